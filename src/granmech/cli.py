@@ -1,0 +1,294 @@
+"""The ``granmech`` command: a table of thin subcommands over the library.
+
+Every subcommand validates its input and reports misuse as one line on stderr with
+exit status 2 (never a traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+from .errors import GranmechError
+
+LAW_CHOICES = ("bonded", "hertz-mindlin")
+
+
+def _progress(quiet: bool):
+    if quiet:
+        return None
+    last = [0.0]
+
+    def report(message: str) -> None:
+        now = time.perf_counter()
+        if now - last[0] > 0.5:
+            last[0] = now
+            if sys.stderr.isatty():
+                sys.stderr.write("\r\033[K" + message)
+            else:
+                sys.stderr.write(message + "\n")
+            sys.stderr.flush()
+
+    return report
+
+
+def _end_progress(quiet: bool) -> None:
+    if not quiet and sys.stderr.isatty():
+        sys.stderr.write("\r\033[K")
+
+
+def _add_law_arguments(p: argparse.ArgumentParser, required: bool = False) -> None:
+    p.add_argument("--law", choices=LAW_CHOICES, default=None if not required else "hertz-mindlin",
+                   help="contact law")
+    p.add_argument("--kn", type=float, help="bonded normal stiffness (N/m; N/m per metre in 2D)")
+    p.add_argument("--ks", type=float, help="bonded tangential stiffness (N/m; N/m per metre in 2D)")
+    p.add_argument("--shear-modulus", type=float, help="Hertz-Mindlin particle shear modulus G (Pa)")
+    p.add_argument("--poisson-ratio", type=float, help="Hertz-Mindlin particle Poisson ratio (-)")
+    p.add_argument("--friction-angle", type=float, help="Hertz-Mindlin friction angle (degrees)")
+
+
+def _law_from_args(args, metadata: dict | None = None, preset=None):
+    from .laws import make_law
+
+    meta_law = (metadata or {}).get("law", {})
+    name = args.law or meta_law.get("name") or "hertz-mindlin"
+    if name == "bonded":
+        names = {"kn": args.kn, "ks": args.ks}
+    else:
+        names = {"shear_modulus": args.shear_modulus, "poisson_ratio": args.poisson_ratio,
+                 "friction_angle": args.friction_angle}
+    defaults = {}
+    if preset is not None:
+        defaults = preset.law_parameters(name)
+    elif meta_law.get("name") == name:
+        defaults = meta_law.get("parameters", {})
+    params = {k: (v if v is not None else defaults.get(k)) for k, v in names.items()}
+    missing = [k for k, v in params.items() if v is None]
+    if missing:
+        flags = ", ".join("--" + k.replace("_", "-") for k in missing)
+        raise GranmechError(f"the {name} law needs {flags}")
+    for k, v in params.items():
+        if not math.isfinite(v):
+            raise GranmechError(f"--{k.replace('_', '-')} must be a finite number, got {v}")
+    return make_law(name, **params), {"name": name, "parameters": params}
+
+
+# ------------------------------------------------------------------ pack
+def _cmd_pack(args) -> int:
+    from .generation import generate_packing, make_radii
+    from .io import write_packing
+    from .presets import get_preset
+    from .report_info import packing_info
+
+    if args.preset:
+        pre = get_preset(args.preset)
+        dim, n, diameter = pre.dim, pre.n_particles, pre.diameter
+        ratio, frac, pressure, phi0 = pre.size_ratio, pre.small_fraction, pre.pressure, pre.initial_fraction
+    else:
+        pre = None
+        if args.dim is None or args.n is None or args.diameter is None or args.pressure is None:
+            raise GranmechError("give --preset A|B|C, or all of --dim, --n, --diameter and --pressure")
+        dim, n, diameter, ratio, frac, pressure, phi0 = args.dim, args.n, args.diameter, 1.0, 0.0, args.pressure, None
+    if args.n is not None:
+        n = args.n
+    if args.diameter is not None:
+        diameter = args.diameter
+    if args.pressure is not None:
+        pressure = args.pressure
+    if args.size_ratio is not None:
+        ratio = args.size_ratio
+    if args.small_fraction is not None:
+        frac = args.small_fraction
+    if args.dim is not None:
+        dim = args.dim
+    if dim not in (2, 3):
+        raise GranmechError(f"--dim must be 2 or 3, got {dim}")
+    law, law_meta = _law_from_args(args, preset=pre)
+    radii = make_radii(n, dim, diameter, ratio, frac, args.polydispersity,
+                       rng=None if args.polydispersity == 0 else __import__("numpy").random.default_rng(args.seed))
+    t0 = time.perf_counter()
+    result = generate_packing(n, dim, radii, law, pressure, seed=args.seed, initial_fraction=phi0,
+                              progress=_progress(args.quiet))
+    _end_progress(args.quiet)
+    meta = {"preset": pre.name if pre else None, "seed": args.seed, "pressure": pressure, "law": law_meta,
+            "generation_s": time.perf_counter() - t0}
+    write_packing(args.output, result.packing, result.contacts, result.state, meta)
+    info = packing_info(result.packing, result.contacts, result.state)
+    info.update({"max_unbalanced_force_ratio": result.max_unbalanced_force / result.mean_contact_force,
+                 "stress": result.stress.tolist(), "generation_s": meta["generation_s"]})
+    if args.json:
+        print(json.dumps(info))
+    else:
+        print(f"wrote {args.output}")
+        _print_info(info)
+        print(f"  unbalanced force   {info['max_unbalanced_force_ratio']:.2e} x mean contact force")
+        print(f"  generation time    {info['generation_s']:.2f} s")
+    return 0
+
+
+def _print_info(info: dict) -> None:
+    unit = "m^2" if info["dim"] == 2 else "m^3"
+    print(f"  particles          {info['n_particles']} ({info['dim']}D, {'periodic' if info['periodic'] else 'box'})")
+    print(f"  contacts (Table 1) {info['n_contacts']}  (pairs: {info['n_contact_pairs']})")
+    print(f"  coordination       {info['coordination_number']:.3f}  (non-rattlers: "
+          f"{info['mechanical_coordination_number']:.3f})")
+    print(f"  area/volume        {info['area_or_volume']:.4g} {unit}")
+    print(f"  void ratio         {info['void_ratio']:.4f}")
+    print(f"  rattlers           {info['rattlers']}")
+    if info.get("mean_stress") is not None:
+        print(f"  mean stress        {info['mean_stress']:.6g} Pa")
+
+
+# ------------------------------------------------------------------ info
+def _load(path: str, tolerance: float):
+    from .contacts import detect_contacts
+    from .io import read_packing
+
+    pf = read_packing(path)
+    contacts = detect_contacts(pf.packing, tolerance)
+    return pf, contacts
+
+
+def _stored_state(pf, contacts):
+    """The stored contact state, if the file has one for exactly these contacts."""
+    import numpy as np
+
+    if pf.state is None or pf.contact_keys is None:
+        return None
+    keys = contacts.keys()
+    if keys.shape != pf.contact_keys.shape or not np.array_equal(keys, pf.contact_keys):
+        return None
+    return pf.state
+
+
+def _cmd_info(args) -> int:
+    from .report_info import packing_info
+
+    pf, contacts = _load(args.packing, args.contact_tolerance)
+    info = packing_info(pf.packing, contacts, _stored_state(pf, contacts))
+    if args.json:
+        print(json.dumps(info))
+    else:
+        print(args.packing)
+        _print_info(info)
+    return 0
+
+
+# ------------------------------------------------------------------ moduli
+def _cmd_moduli(args) -> int:
+    from .laws import check_overlaps
+    from .mechanics.uniform_strain import uniform_strain_moduli
+    from .report_info import packing_info
+
+    pf, contacts = _load(args.packing, args.contact_tolerance)
+    if contacts.n_contacts == 0:
+        raise GranmechError(f"{args.packing}: the packing has no contacts (try a larger --contact-tolerance?)")
+    law, law_meta = _law_from_args(args, pf.metadata)
+    check_overlaps(contacts, pf.packing.radii, law.name)
+    state = _stored_state(pf, contacts)
+    if state is None or pf.metadata.get("law", {}).get("name") != law.name:
+        state = law.initial_state(contacts, pf.packing.radii)
+    if args.method != "uniform-strain":
+        raise GranmechError(f"--method {args.method} is not available yet; use --method uniform-strain")
+    res = uniform_strain_moduli(pf.packing, contacts, state, law)
+    info = packing_info(pf.packing, contacts, state)
+    out = {"method": res.method, "law": law_meta, "stiffness_tensor": res.tensor.tolist(),
+           "voigt_stiffness": res.voigt.tolist(), "moduli": res.moduli,
+           "coordination_number": info["coordination_number"], "void_ratio": info["void_ratio"],
+           "n_particles": info["n_particles"], "n_contacts": info["n_contacts"],
+           "n_contact_pairs": info["n_contact_pairs"], "mean_stress": info["mean_stress"]}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{args.packing}: {res.method} moduli, {law.name} law")
+        for k, v in res.moduli.items():
+            unit = "" if k.startswith("nu") else " Pa"
+            print(f"  {k:6s} {v:.6g}{unit}")
+    return 0
+
+
+# ------------------------------------------------------------------ demo
+def _cmd_demo(args) -> int:
+    """Built-in example: preset C by both laws' uniform-strain moduli."""
+    import os
+    import tempfile
+
+    out = args.output or os.path.join(tempfile.gettempdir(), "granmech-demo-C.npz")
+    print("granmech demo: packing C (Table 1) at 69 kPa with Hertz-Mindlin contacts")
+    ns = argparse.Namespace(preset="C", seed=args.seed, output=out, json=False, quiet=args.quiet, n=None,
+                            dim=None, diameter=None, pressure=None, size_ratio=None, small_fraction=None,
+                            polydispersity=0.0, law=None, kn=None, ks=None, shear_modulus=None,
+                            poisson_ratio=None, friction_angle=None)
+    _cmd_pack(ns)
+    ns_m = argparse.Namespace(packing=out, contact_tolerance=1e-9, json=False, method="uniform-strain",
+                              law=None, kn=None, ks=None, shear_modulus=None, poisson_ratio=None,
+                              friction_angle=None)
+    _cmd_moduli(ns_m)
+    print("Table 3 (paper, uniform strain): E_xx 5.49e8, E_yy 5.39e8, E_zz 5.21e8, G_xy 2.68e8 Pa")
+    return 0
+
+
+# ------------------------------------------------------------------ main
+def build_parser() -> argparse.ArgumentParser:
+    from .contacts import DEFAULT_CONTACT_TOLERANCE
+
+    parser = argparse.ArgumentParser(prog="granmech", description="Micromechanics of granular solids "
+                                     "(Chang & Misra uniform strain theory and quasi-static simulation).")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("pack", help="generate a packing at an isotropic confining stress")
+    p.add_argument("--preset", help="A, B or C (Table 1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-o", "--output", required=True, help="output file (.npz, or YADE text .spheres/.txt)")
+    p.add_argument("--dim", type=int, help="2 (disks) or 3 (spheres)")
+    p.add_argument("--n", type=int, help="number of particles")
+    p.add_argument("--diameter", type=float, help="diameter of the (large) particles (m)")
+    p.add_argument("--size-ratio", type=float, help="small/large diameter ratio (two sizes)")
+    p.add_argument("--small-fraction", type=float, help="number fraction of small particles")
+    p.add_argument("--polydispersity", type=float, default=0.0, help="relative std of diameters")
+    p.add_argument("--pressure", type=float, help="confining stress (Pa)")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
+    _add_law_arguments(p)
+    p.set_defaults(func=_cmd_pack)
+
+    p = sub.add_parser("info", help="Table 1 quantities of a packing")
+    p.add_argument("packing")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--contact-tolerance", type=float, default=DEFAULT_CONTACT_TOLERANCE)
+    p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("moduli", help="stiffness tensor and initial moduli of a packing")
+    p.add_argument("packing")
+    p.add_argument("--method", default="uniform-strain", choices=("uniform-strain", "simulation", "both"))
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--contact-tolerance", type=float, default=DEFAULT_CONTACT_TOLERANCE)
+    _add_law_arguments(p)
+    p.set_defaults(func=_cmd_moduli)
+
+    p = sub.add_parser("demo", help="built-in example (packing C, uniform-strain moduli)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-o", "--output", help="where to write the packing")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except GranmechError as exc:
+        print(f"granmech: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("granmech: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,41 @@
+"""Reading and writing packings; the format is chosen from the file extension.
+
+* ``.npz`` -- granmech's native format (:mod:`granmech.io.native`): particles, cell,
+  and optionally the contact state and metadata.
+* ``.spheres``, ``.txt``, ``.dat`` -- plain-text sphere (disk) lists as written by
+  YADE's ``SpherePack.save`` (:mod:`granmech.io.yade`).
+"""
+
+from __future__ import annotations
+
+import os
+
+from ..errors import GranmechError
+from . import native, yade
+
+FORMATS = {".npz": native, ".spheres": yade, ".txt": yade, ".dat": yade}
+
+
+def _format(path: str):
+    ext = os.path.splitext(str(path))[1].lower()
+    if ext not in FORMATS:
+        raise GranmechError(f"unknown packing file extension {ext or '(none)'!r} for {path}; "
+                            f"use one of {', '.join(FORMATS)}")
+    return FORMATS[ext]
+
+
+def read_packing(path: str):
+    """Read a packing file; returns a :class:`~granmech.io.native.PackingFile`."""
+    if not os.path.exists(path):
+        raise GranmechError(f"no such file: {path}")
+    if os.path.isdir(path):
+        raise GranmechError(f"{path} is a directory, not a packing file")
+    return _format(path).read(path)
+
+
+def write_packing(path: str, packing, contacts=None, state=None, metadata=None) -> None:
+    """Write a packing (and, for ``.npz``, its contact state and metadata)."""
+    _format(path).write(path, packing, contacts=contacts, state=state, metadata=metadata)
+
+
+__all__ = ["read_packing", "write_packing", "FORMATS"]

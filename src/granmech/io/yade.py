@@ -1,0 +1,89 @@
+"""Plain-text sphere lists as written by YADE's ``SpherePack.save``.
+
+3D: one sphere a line, ``x y z r`` or ``x y z r clumpId``; an optional first line
+``##PERIODIC:: Lx Ly Lz`` gives an orthogonal periodic cell with its corner at the
+origin.  2D (granmech's analogue for disks): ``x y r`` and ``##PERIODIC:: Lx Ly``.
+
+The dimension comes from the header when there is one (2 or 3 lengths), otherwise
+from the number of columns: 3 -> disks, 4 or 5 -> spheres.  A file without header is
+a non-periodic specimen whose box is the bounding box of the particles.
+Other lines starting with ``#`` are comments.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import GranmechError
+from ..packing import Packing
+from .native import PackingFile
+
+HEADER = "##PERIODIC::"
+
+
+def read(path) -> PackingFile:
+    try:
+        with open(path, "r", encoding="utf-8") as fh:
+            lines = fh.read().splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise GranmechError(f"cannot read {path}: {exc}") from None
+    lengths = None
+    rows = []
+    for number, line in enumerate(lines, start=1):
+        text = line.strip()
+        if not text:
+            continue
+        if text.startswith(HEADER):
+            try:
+                lengths = np.array([float(v) for v in text[len(HEADER):].split()])
+            except ValueError:
+                raise GranmechError(f"{path}:{number}: garbled {HEADER} header: {text!r}") from None
+            if lengths.size not in (2, 3) or not np.all(np.isfinite(lengths)) or np.any(lengths <= 0):
+                raise GranmechError(f"{path}:{number}: {HEADER} needs 2 or 3 positive lengths, got {text!r}")
+            continue
+        if text.startswith("#"):
+            continue
+        try:
+            rows.append([float(v) for v in text.split()])
+        except ValueError:
+            raise GranmechError(f"{path}:{number}: not a list of numbers: {text!r}") from None
+    if not rows:
+        raise GranmechError(f"{path}: no particles found")
+    widths = {len(r) for r in rows}
+    if len(widths) != 1:
+        raise GranmechError(f"{path}: lines have different numbers of columns {sorted(widths)}")
+    width = widths.pop()
+    if lengths is not None:
+        dim = lengths.size
+    elif width == 3:
+        dim = 2
+    elif width in (4, 5):
+        dim = 3
+    else:
+        raise GranmechError(f"{path}: expected 3 (x y r) or 4-5 (x y z r [clump]) columns, got {width}")
+    if width not in (dim + 1, dim + 2):
+        raise GranmechError(f"{path}: {dim}D file needs {dim + 1} or {dim + 2} columns, got {width}")
+    data = np.array(rows)
+    if not np.all(np.isfinite(data)):
+        raise GranmechError(f"{path}: contains NaN or infinite values")
+    pos, radii = data[:, :dim], data[:, dim]
+    if lengths is not None:
+        packing = Packing.create(pos, radii, np.diag(lengths), periodic=True)
+    else:
+        if np.any(radii <= 0):
+            raise GranmechError(f"{path}: radii must be positive")
+        lo = (pos - radii[:, None]).min(axis=0)
+        hi = (pos + radii[:, None]).max(axis=0)
+        packing = Packing.create(pos, radii, np.diag(hi - lo), periodic=False, origin=lo)
+    return PackingFile(packing, metadata={"source": "yade-text"})
+
+
+def write(path, packing: Packing, contacts=None, state=None, metadata=None) -> None:
+    if packing.periodic and not np.allclose(packing.cell, np.diag(np.diag(packing.cell))):
+        raise GranmechError("YADE text files hold only orthogonal periodic cells; save as .npz")
+    with open(path, "w", encoding="utf-8") as fh:
+        if packing.periodic:
+            fh.write(HEADER + " " + " ".join(f"{v:.16g}" for v in np.diag(packing.cell)) + "\n")
+        pos = packing.positions - (packing.origin if packing.periodic else 0.0)
+        for p, r in zip(pos, packing.radii):
+            fh.write(" ".join(f"{v:.16g}" for v in p) + f" {r:.16g}\n")

@@ -1,0 +1,151 @@
+"""The contact-law seam: the state every law carries and the interface it exposes.
+
+A law passes the three stages of YADE's contact functors: geometry (a
+:class:`~granmech.contacts.ContactSet`), parameters from the two particles' radii, and
+an incremental update that returns new forces and flags.  Each law owns its history:
+the tangential force (Mindlin partial slip and Coulomb sliding are path dependent, so a
+law is an *update*, not the gradient of an energy).
+
+Sign convention: the contact force ``f = f_n n + f_t`` is the force exerted **on
+particle j by particle i** (``n`` points from i to j), so a compressive contact has
+``f_n > 0``.  The relative displacement ``d_delta`` handed to a law is the *approach*
+of the two contact points, ``(du_i + dw_i x r_i) - (du_j + dw_j x r_j)`` -- Eq. 1 with
+the sign chosen so that ``d f = K d_delta`` (Eq. 3) stiffens in compression.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Protocol
+
+import numpy as np
+
+from ..contacts import ContactSet
+from ..errors import GranmechError
+
+#: Largest overlap, as a fraction of the smaller radius, that a law accepts.  Beyond
+#: it the small-strain contact theories (Hertz, Mindlin, linear springs between rigid
+#: particles) no longer describe the contact.
+MAX_OVERLAP_FRACTION = 0.05
+
+
+@dataclass(frozen=True)
+class ContactState:
+    """Forces and flags of a set of contacts (aligned with a ContactSet).
+
+    Attributes
+    ----------
+    normal_force : ndarray, shape (C,)
+        f_n (N in 3D, N/m in 2D), positive in compression.
+    tangential_force : ndarray, shape (C, d)
+        f_t, orthogonal to the contact normal (N or N/m).
+    sliding : ndarray of bool, shape (C,)
+        Coulomb limit reached in the last update.
+    lost : ndarray of bool, shape (C,)
+        Contact inactive (f_n <= 0 for a frictional law).
+    """
+
+    normal_force: np.ndarray
+    tangential_force: np.ndarray
+    sliding: np.ndarray
+    lost: np.ndarray
+
+    @classmethod
+    def zeros(cls, n_contacts: int, dim: int) -> "ContactState":
+        return cls(np.zeros(n_contacts), np.zeros((n_contacts, dim)),
+                   np.zeros(n_contacts, dtype=bool), np.zeros(n_contacts, dtype=bool))
+
+    def forces(self, normal: np.ndarray) -> np.ndarray:
+        """Total contact force vectors f (on j by i), shape (C, d)."""
+        return self.normal_force[:, None] * normal + self.tangential_force
+
+    def subset(self, mask) -> "ContactState":
+        return ContactState(self.normal_force[mask], self.tangential_force[mask],
+                            self.sliding[mask], self.lost[mask])
+
+    def rotated_to(self, normal: np.ndarray) -> "ContactState":
+        """Tangential forces carried onto the tangent planes of new ``normal``s.
+
+        The tangential force is projected onto the new plane and rescaled to keep its
+        magnitude (the usual rotation of the contact frame between increments).
+        """
+        ft = self.tangential_force
+        mag = np.linalg.norm(ft, axis=1)
+        proj = ft - np.sum(ft * normal, axis=1)[:, None] * normal
+        pmag = np.linalg.norm(proj, axis=1)
+        scale = np.divide(mag, pmag, out=np.zeros_like(mag), where=pmag > 0)
+        return replace(self, tangential_force=proj * scale[:, None])
+
+
+def effective_radius(r_i: np.ndarray, r_j: np.ndarray) -> np.ndarray:
+    """The radius r of Eq. 27: 1/r = (1/r_1 + 1/r_2)/2 (harmonic mean), shape (C,)."""
+    return 2.0 * r_i * r_j / (r_i + r_j)
+
+
+def contact_stiffness_matrices(kn: np.ndarray, kt: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Tangent contact stiffness tensors of Eq. 4: K = k_n n n + k_t (I - n n).
+
+    Parameters
+    ----------
+    kn, kt : ndarray, shape (C,)
+        Normal and tangential tangent stiffnesses (N/m in 3D, Pa in 2D).
+    normal : ndarray, shape (C, d)
+
+    Returns
+    -------
+    ndarray, shape (C, d, d)
+    """
+    d = normal.shape[1]
+    nn = normal[:, :, None] * normal[:, None, :]
+    return (kn - kt)[:, None, None] * nn + kt[:, None, None] * np.eye(d)[None]
+
+
+class ContactLaw(Protocol):
+    """What every contact law provides (see :mod:`granmech.laws`)."""
+
+    name: str
+    #: tan(phi_mu), or ``inf`` for a law without sliding
+    friction_coefficient: float
+
+    def normal_force(self, overlap: np.ndarray, r_eff: np.ndarray, dim: int) -> np.ndarray:
+        """Frictionless force-overlap relation f_n(delta) (N, or N/m in 2D)."""
+
+    def initial_state(self, contacts: ContactSet, radii: np.ndarray) -> ContactState:
+        """State of contacts that are new: f_n from the overlap, no tangential force."""
+
+    def update(self, state: ContactState, contacts: ContactSet, radii: np.ndarray,
+               approach: np.ndarray) -> ContactState:
+        """New state after the approach increment ``approach`` (C, d) from ``state``."""
+
+    def stiffness(self, state: ContactState, contacts: ContactSet,
+                  radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Tangent k_n, k_t of each contact at ``state`` (Eq. 4; zero where lost)."""
+
+
+def check_overlaps(contacts: ContactSet, radii: np.ndarray, law_name: str) -> None:
+    """Raise GranmechError when an overlap is too large for small-strain contact laws."""
+    if contacts.n_contacts == 0:
+        return
+    rmin = np.minimum(radii[contacts.i], radii[contacts.j])
+    ratio = contacts.overlap / rmin
+    k = int(np.argmax(ratio))
+    if ratio[k] > MAX_OVERLAP_FRACTION:
+        raise GranmechError(
+            f"overlap too large for the {law_name} law: contact {int(contacts.i[k])}-{int(contacts.j[k])} "
+            f"overlaps by {100 * ratio[k]:.3g}% of the smaller radius (limit "
+            f"{100 * MAX_OVERLAP_FRACTION:g}%); check the radii/units of the packing")
+
+
+def split_approach(approach: np.ndarray, normal: np.ndarray):
+    """Normal part (C,) and tangential part (C, d) of approach increments."""
+    dn = np.sum(approach * normal, axis=1)
+    return dn, approach - dn[:, None] * normal
+
+
+def coulomb_return(ft_trial: np.ndarray, fn: np.ndarray, mu: float):
+    """Cap tangential forces at mu f_n (Coulomb); return (f_t, sliding)."""
+    mag = np.linalg.norm(ft_trial, axis=1)
+    cap = mu * np.maximum(fn, 0.0)
+    sliding = mag > cap
+    scale = np.where(sliding, np.divide(cap, mag, out=np.zeros_like(mag), where=mag > 0), 1.0)
+    return ft_trial * scale[:, None], sliding

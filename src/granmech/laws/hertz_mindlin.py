@@ -1,0 +1,184 @@
+"""Nonlinear frictional Hertz-Mindlin contacts (paper Appendix I, Eqs. 24-31).
+
+Spheres (Eqs. 28-31)
+--------------------
+Hertz: ``f_n = (4/3) E* sqrt(R*) delta^(3/2)`` with ``E* = G/(1-nu)`` (two equal
+materials) and ``R* = r/2``, where r is the harmonic-mean radius of Eq. 27.  Its
+tangent is ``k_n = 2 E* sqrt(R* delta) = C1 f_n^(1/3)`` with
+``C1 = [3 r G^2/(1-nu)^2]^(1/3)`` -- exactly Eqs. 28 and 30 (a test checks this).
+
+Disks, per unit thickness (Eqs. 24-27) -- the dimensional decision
+-----------------------------------------------------------------
+Eq. 24 as printed, ``(1-nu)/(pi G) [2 ln(2r/A) - 1]``, has units of 1/Pa: it is a
+**compliance** (metre of approach per N/m of line load), not a stiffness.  granmech
+reads it as the *tangent compliance* of the two-disk contact, ``d delta / d f_n``, and
+takes its reciprocal as the tangent normal stiffness (Pa = (N/m)/m)::
+
+    k_n = pi G / ((1 - nu) [2 ln(2r/A) - 1]),    A = [2 r (1-nu) f_n / (pi G)]^(1/2)
+
+where A (Eq. 26) is the Hertz half-width of the line contact.  Integrating the
+compliance from a load-free contact gives the force-overlap relation that ties the
+normal force to the overlap (so that a new contact starts at f_n = 0, delta = 0)::
+
+    delta(f_n) = (2 (1-nu) / (pi G)) f_n ln(2r/A(f_n)).
+
+With ``c = 2(1-nu)/(pi G)`` and ``x = c f_n / (4 r)`` this is ``delta/(2r) = -x ln x``,
+inverted in closed form with the Lambert W function, ``x = exp(W_{-1}(-delta/(2r)))``
+(valid for ``delta < 2r/e``, far beyond any admissible overlap).
+
+Tangential stiffness (Eqs. 25, 29, 31)
+--------------------------------------
+``k_t = C2 k_n (1 - f_s/(f_n tan phi_mu))^p`` with ``p = 1/3`` for spheres (Eq. 29),
+``p = 1/2`` for disks (Eq. 25) and ``C2 = 2(1-nu)/(2-nu)`` (Eq. 31, Mindlin's ratio;
+for disks Eq. 25 calls C2 "a material constant": the same value by default, or set
+``c2``).  This is Mindlin-Deresiewicz's stiffness for monotonic loading at constant
+normal force, as in the paper; unloading uses the same expression (a simplification).
+Coulomb: ``|f_t| <= f_n tan phi_mu``; a contact whose trial force exceeds it slides
+and carries no additional tangential force (k_t = 0).  A contact is lost when
+``f_n <= 0`` (overlap <= 0); it can be regained when the overlap returns.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import lambertw
+
+from ..contacts import ContactSet
+from ..errors import require
+from .base import ContactState, coulomb_return, effective_radius, split_approach
+
+
+@dataclass(frozen=True)
+class HertzMindlin:
+    """Frictional Hertz-Mindlin law for disks (2D) and spheres (3D).
+
+    Parameters
+    ----------
+    shear_modulus : float
+        Particle shear modulus G_g (Pa).
+    poisson_ratio : float
+        Particle Poisson ratio nu_g (-), in [0, 0.5).
+    friction_angle : float
+        Inter-particle friction angle phi_mu (degrees), in [0, 90).
+    c2 : float, optional
+        Ratio k_t/k_n at zero shear force; default Eq. 31, 2(1-nu)/(2-nu).
+    """
+
+    shear_modulus: float
+    poisson_ratio: float
+    friction_angle: float
+    c2: float | None = None
+    name: str = "hertz-mindlin"
+
+    def __post_init__(self):
+        g, nu, phi = self.shear_modulus, self.poisson_ratio, self.friction_angle
+        require(np.isfinite(g) and g > 0, f"hertz-mindlin: --shear-modulus must be positive (Pa), got {g}")
+        require(np.isfinite(nu) and 0.0 <= nu < 0.5,
+                f"hertz-mindlin: --poisson-ratio must be in [0, 0.5), got {nu}")
+        require(np.isfinite(phi) and 0.0 <= phi < 90.0,
+                f"hertz-mindlin: --friction-angle must be in [0, 90) degrees, got {phi}")
+        if self.c2 is not None:
+            require(np.isfinite(self.c2) and self.c2 > 0, f"hertz-mindlin: c2 must be positive, got {self.c2}")
+
+    # ------------------------------------------------------------------ params
+    @property
+    def friction_coefficient(self) -> float:
+        return float(np.tan(np.radians(self.friction_angle)))
+
+    @property
+    def stiffness_ratio(self) -> float:
+        """C2 of Eq. 31 (or the value given)."""
+        nu = self.poisson_ratio
+        return float(self.c2) if self.c2 is not None else 2.0 * (1.0 - nu) / (2.0 - nu)
+
+    @property
+    def contact_modulus(self) -> float:
+        """E* = G/(1 - nu) for two particles of the same material (Pa)."""
+        return self.shear_modulus / (1.0 - self.poisson_ratio)
+
+    def _disk_compliance_scale(self) -> float:
+        """c = 2(1-nu)/(pi G) (1/Pa)."""
+        return 2.0 * (1.0 - self.poisson_ratio) / (np.pi * self.shear_modulus)
+
+    # ------------------------------------------------------------- normal part
+    def normal_force(self, overlap, r_eff, dim):
+        """f_n(delta): Hertz for spheres; integrated Eq. 24 for disks (see module doc).
+
+        Parameters
+        ----------
+        overlap : ndarray (m)
+        r_eff : ndarray
+            r of Eq. 27 (m).
+        dim : int
+        """
+        overlap = np.asarray(overlap, dtype=float)
+        delta = np.maximum(overlap, 0.0)
+        if dim == 3:
+            r_star = 0.5 * r_eff
+            return 4.0 / 3.0 * self.contact_modulus * np.sqrt(r_star) * delta**1.5
+        c = self._disk_compliance_scale()
+        y = delta / (2.0 * r_eff)
+        y = np.minimum(y, 1.0 / np.e)
+        x = np.zeros_like(y)
+        pos = y > 0
+        x[pos] = np.real(np.exp(lambertw(-y[pos], k=-1)))
+        return 4.0 * r_eff * x / c
+
+    def normal_stiffness(self, normal_force, r_eff, dim):
+        """Tangent k_n(f_n): Eq. 28 (spheres) or the reciprocal of Eq. 24 (disks)."""
+        fn = np.maximum(np.asarray(normal_force, dtype=float), 0.0)
+        g, nu = self.shear_modulus, self.poisson_ratio
+        if dim == 3:
+            c1 = (3.0 * r_eff * g**2 / (1.0 - nu) ** 2) ** (1.0 / 3.0)  # Eq. 30
+            return c1 * np.cbrt(fn)  # Eq. 28
+        kn = np.zeros_like(fn)
+        pos = fn > 0
+        a = np.sqrt(2.0 * r_eff[pos] * (1.0 - nu) * fn[pos] / (np.pi * g))  # Eq. 26
+        compliance = (1.0 - nu) / (np.pi * g) * (2.0 * np.log(2.0 * r_eff[pos] / a) - 1.0)  # Eq. 24
+        kn[pos] = 1.0 / compliance
+        return kn
+
+    def tangential_stiffness(self, kn, fn, fs, dim):
+        """Eq. 25 (disks) / Eq. 29 (spheres): C2 k_n (1 - f_s/(f_n tan phi))^p."""
+        mu = self.friction_coefficient
+        p = 1.0 / 3.0 if dim == 3 else 0.5
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(fn > 0, fs / (fn * mu), 1.0) if mu > 0 else np.where(fs > 0, 1.0, 0.0)
+        ratio = np.clip(np.nan_to_num(ratio, nan=1.0), 0.0, 1.0)
+        return self.stiffness_ratio * kn * (1.0 - ratio) ** p
+
+    # ------------------------------------------------------------------- stages
+    def initial_state(self, contacts: ContactSet, radii) -> ContactState:
+        r = effective_radius(radii[contacts.i], radii[contacts.j])
+        fn = self.normal_force(contacts.overlap, r, contacts.dim)
+        lost = ~(fn > 0)
+        return ContactState(fn, np.zeros((contacts.n_contacts, contacts.dim)),
+                            np.zeros(contacts.n_contacts, dtype=bool), lost)
+
+    def update(self, state, contacts, radii, approach) -> ContactState:
+        d = contacts.dim
+        r = effective_radius(radii[contacts.i], radii[contacts.j])
+        dn, dt = split_approach(approach, contacts.normal)
+        fn = self.normal_force(contacts.overlap + dn, r, d)
+        lost = ~(fn > 0)
+        kn = self.normal_stiffness(fn, r, d)
+        fs0 = np.linalg.norm(state.tangential_force, axis=1)
+        kt = self.tangential_stiffness(kn, fn, fs0, d)
+        ft, sliding = coulomb_return(state.tangential_force + kt[:, None] * dt, fn,
+                                     self.friction_coefficient)
+        ft[lost] = 0.0
+        sliding &= ~lost
+        return ContactState(np.where(lost, 0.0, fn), ft, sliding, lost)
+
+    def stiffness(self, state, contacts, radii):
+        d = contacts.dim
+        r = effective_radius(radii[contacts.i], radii[contacts.j])
+        fn = np.where(state.lost, 0.0, state.normal_force)
+        kn = self.normal_stiffness(fn, r, d)
+        fs = np.linalg.norm(state.tangential_force, axis=1)
+        kt = self.tangential_stiffness(kn, fn, fs, d)
+        kt = np.where(state.sliding | state.lost, 0.0, kt)
+        kn = np.where(state.lost, 0.0, kn)
+        return kn, kt

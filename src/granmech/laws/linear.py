@@ -1,0 +1,64 @@
+"""Linear bonded contacts (Table 2, columns 5-6): constant k_n, k_s.
+
+No sliding and no separation: the bond carries tension.  The normal force is tied to
+the overlap, ``f_n = k_n * overlap``, so a packing compressed with this law starts in
+equilibrium with its own contact forces; the tangential force is incremental,
+``d f_t = k_s d delta_t``.
+
+Units: k_n, k_s in N/m for spheres; **per unit thickness** for disks, (N/m)/m = Pa.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..contacts import ContactSet
+from ..errors import require
+from .base import ContactState, split_approach
+
+
+@dataclass(frozen=True)
+class LinearBonded:
+    """Linear bonded contact law.
+
+    Parameters
+    ----------
+    kn : float
+        Normal stiffness k_n (N/m in 3D; N/m per metre of thickness in 2D).
+    ks : float
+        Tangential stiffness k_s (same units).
+    """
+
+    kn: float
+    ks: float
+    name: str = "bonded"
+    friction_coefficient: float = float("inf")
+
+    def __post_init__(self):
+        require(np.isfinite(self.kn) and self.kn > 0,
+                f"bonded law: --kn must be a positive stiffness, got {self.kn}")
+        require(np.isfinite(self.ks) and self.ks >= 0,
+                f"bonded law: --ks must be a non-negative stiffness, got {self.ks}")
+
+    def normal_force(self, overlap, r_eff, dim):
+        return self.kn * np.asarray(overlap, dtype=float)
+
+    def normal_stiffness(self, normal_force, r_eff, dim):
+        return np.full_like(np.asarray(normal_force, dtype=float), self.kn)
+
+    def initial_state(self, contacts: ContactSet, radii) -> ContactState:
+        state = ContactState.zeros(contacts.n_contacts, contacts.dim)
+        return ContactState(self.kn * contacts.overlap, state.tangential_force,
+                            state.sliding, state.lost)
+
+    def update(self, state, contacts, radii, approach) -> ContactState:
+        dn, dt = split_approach(approach, contacts.normal)
+        fn = self.kn * (contacts.overlap + dn)
+        ft = state.tangential_force + self.ks * dt
+        return ContactState(fn, ft, np.zeros_like(state.sliding), np.zeros_like(state.lost))
+
+    def stiffness(self, state, contacts, radii):
+        c = contacts.n_contacts
+        return np.full(c, self.kn), np.full(c, self.ks)

@@ -1,0 +1,96 @@
+"""From a stiffness tensor to engineering moduli (shared by both methods).
+
+The non-symmetric strain of Eq. 9 has ``d*d`` components: the symmetric strain and the
+mean particle rotation in excess of the rigid rotation (Eq. 11).  The rotation is an
+unknown closed by moment balance -- the skew part of the stress increment vanishes --
+which is a static condensation of the macroscopic stiffness onto its symmetric block:
+
+    D = K_ss - K_sw K_ww^+ K_ws     (Voigt, engineering shear strains).
+
+Voigt order: 2D ``xx yy xy``; 3D ``xx yy zz yz zx xy``.  In 2D the moduli are the
+plane moduli of a unit-thickness layer (Pa).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import GranmechError
+from .assembly import macro_stiffness
+from .kinematics import macro_basis
+
+
+def condense(matrix: np.ndarray, n_keep: int) -> np.ndarray:
+    """Schur complement of ``matrix`` onto its first ``n_keep`` rows/columns.
+
+    Uses a pseudo-inverse for the eliminated block, so modes with no stiffness (for
+    instance the mean rotation when k_t = 0) are simply left free.
+    """
+    a = matrix[:n_keep, :n_keep]
+    b = matrix[:n_keep, n_keep:]
+    c = matrix[n_keep:, n_keep:]
+    if c.size == 0:
+        return a.copy()
+    return a - b @ np.linalg.pinv(c, rcond=1e-10, hermitian=True) @ b.T
+
+
+def voigt_stiffness(tensor: np.ndarray) -> np.ndarray:
+    """Symmetrised Voigt stiffness (3x3 in 2D, 6x6 in 3D, Pa) of a C_ijkl tensor.
+
+    The skew (rotation) components are condensed out by moment balance, then the
+    matrix is symmetrised (it is symmetric to round-off when C has major symmetry).
+    """
+    d = tensor.shape[0]
+    _, _, n_sym = macro_basis(d)
+    full = macro_stiffness(tensor, 1.0)
+    voigt = condense(full, n_sym)
+    return 0.5 * (voigt + voigt.T)
+
+
+def engineering_moduli(voigt: np.ndarray) -> dict[str, float]:
+    """Young's moduli, shear moduli and Poisson ratios from a Voigt stiffness.
+
+    ``E_a = 1/S_aa``, ``G_ab = 1/S_(ab)(ab)`` and ``nu_ab = -S_ba/S_aa`` (the strain in
+    b per strain in a under uniaxial stress along a), with S the compliance.
+
+    Raises
+    ------
+    GranmechError
+        When the stiffness is singular (a packing that cannot carry load).
+    """
+    n = voigt.shape[0]
+    d = 2 if n == 3 else 3
+    try:
+        eig = np.linalg.eigvalsh(voigt)
+    except np.linalg.LinAlgError:  # pragma: no cover - NaN input
+        raise GranmechError("stiffness matrix contains NaN") from None
+    if not np.all(np.isfinite(voigt)) or eig.min() <= 1e-12 * max(abs(eig).max(), 1e-300):
+        raise GranmechError("the packing's stiffness is singular: it cannot carry every load "
+                            "(too few contacts, or a mechanism); moduli are undefined")
+    s = np.linalg.inv(voigt)
+    axes = "xyz"[:d]
+    out: dict[str, float] = {}
+    for a in range(d):
+        out[f"E_{axes[a]*2}"] = float(1.0 / s[a, a])
+    shear = ["xy"] if d == 2 else ["yz", "zx", "xy"]
+    for k, name in enumerate(shear):
+        out[f"G_{name}"] = float(1.0 / s[d + k, d + k])
+    for a in range(d):
+        for b in range(d):
+            if a != b:
+                out[f"nu_{axes[a]}{axes[b]}"] = float(-s[b, a] / s[a, a])
+    return out
+
+
+def isotropic_moduli(voigt: np.ndarray) -> dict[str, float]:
+    """Voigt-average bulk and shear moduli of a Voigt stiffness (Pa)."""
+    n = voigt.shape[0]
+    if n == 3:
+        bulk = (voigt[0, 0] + voigt[1, 1] + 2 * voigt[0, 1]) / 4.0
+        shear = (voigt[0, 0] + voigt[1, 1] - 2 * voigt[0, 1] + 4 * voigt[2, 2]) / 8.0
+    else:
+        c = voigt
+        bulk = (c[0, 0] + c[1, 1] + c[2, 2] + 2 * (c[0, 1] + c[1, 2] + c[0, 2])) / 9.0
+        shear = (c[0, 0] + c[1, 1] + c[2, 2] - (c[0, 1] + c[1, 2] + c[0, 2])
+                 + 3 * (c[3, 3] + c[4, 4] + c[5, 5])) / 15.0
+    return {"bulk": float(bulk), "shear": float(shear)}

@@ -1,0 +1,79 @@
+"""The paper's packings A, B, C (Tables 1-2) as generation presets.
+
+Table 1 is not self-consistent, so each preset states what it matches:
+
+* The identity ``sum_n C_n = N Z`` (number of contacts counted per particle = particle
+  count x coordination number) holds for A (276 x 5.12 = 1413 ~ 1,414) but not for B
+  (278 x 5.17 = 1437, not 2,094) nor for C (25 x 5.16 = 129, not 490; 490/5.16 = 95).
+* Area and void ratio are not consistent with the diameter: 276 disks of 12.7 mm cover
+  3.50e-2 m^2, which in 3.61e-2 m^2 is a void ratio of 0.033, not 0.117; 25 spheres of
+  0.6 mm in 5.83e-9 m^3 are a void ratio of 1.06, not 0.5.
+
+granmech therefore fixes what a generation needs -- particle size(s), count and the
+confining stress -- and lets the area/volume, void ratio and coordination number come
+out of the generation, reporting them beside Table 1:
+
+* **A** -- 276 one-size disks, d = 12.7 mm, 17.25 kPa.  Quenched from an overlapping
+  random state (initial solid fraction 1.2), which for one-size disks gives the
+  polycrystalline structure that Table 1's e = 0.117 implies (a random amorphous disk
+  packing has e ~ 0.19).
+* **B** -- 278 two-size disks: 12.7 mm and 12.7/1.4 = 9.07 mm, half of each by number
+  (Table 1 gives only 12.7 mm; the ratio 1.4 is the usual choice that prevents
+  crystallisation), 17.25 kPa.
+* **C** -- 95 spheres, d = 0.6 mm, 69 kPa: the count that makes Table 1's 490 contacts
+  and Z = 5.16 consistent (the printed "25" is not).
+
+Contact parameters (Table 2): frictional G = 2.1e6 kPa, nu = 0.1 (A, B), G = 29e6 kPa,
+nu = 0.2 (C), phi_mu = 15 deg; bonded k_n = 17.5e5, k_s = 8.8e5 -- N/m for spheres and
+N/m per metre of thickness for disks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .errors import GranmechError
+
+
+@dataclass(frozen=True)
+class Preset:
+    name: str
+    dim: int
+    n_particles: int
+    diameter: float  # m, of the large particles
+    size_ratio: float
+    small_fraction: float
+    pressure: float  # Pa
+    shear_modulus: float  # Pa
+    poisson_ratio: float
+    friction_angle: float  # degrees
+    kn: float
+    ks: float
+    initial_fraction: float | None
+    table1: dict
+
+    def law_parameters(self, law: str) -> dict:
+        if law == "bonded":
+            return {"kn": self.kn, "ks": self.ks}
+        return {"shear_modulus": self.shear_modulus, "poisson_ratio": self.poisson_ratio,
+                "friction_angle": self.friction_angle}
+
+
+PRESETS = {
+    "A": Preset("A", 2, 276, 12.7e-3, 1.0, 0.0, 17.25e3, 2.1e9, 0.1, 15.0, 17.5e5, 8.8e5, 1.2,
+                {"n_particles": 276, "n_contacts": 1414, "coordination_number": 5.12,
+                 "area_or_volume": 3.61e-2, "void_ratio": 0.117}),
+    "B": Preset("B", 2, 278, 12.7e-3, 1.0 / 1.4, 0.5, 17.25e3, 2.1e9, 0.1, 15.0, 17.5e5, 8.8e5, None,
+                {"n_particles": 278, "n_contacts": 2094, "coordination_number": 5.17,
+                 "area_or_volume": 3.8e-2, "void_ratio": 0.108}),
+    "C": Preset("C", 3, 95, 0.6e-3, 1.0, 0.0, 69e3, 29e9, 0.2, 15.0, 17.5e5, 8.8e5, None,
+                {"n_particles": 25, "n_contacts": 490, "coordination_number": 5.16,
+                 "area_or_volume": 5.83e-9, "void_ratio": 0.5}),
+}
+
+
+def get_preset(name: str) -> Preset:
+    key = str(name).upper()
+    if key not in PRESETS:
+        raise GranmechError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+    return PRESETS[key]
