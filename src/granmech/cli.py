@@ -191,22 +191,43 @@ def _cmd_moduli(args) -> int:
     state = _stored_state(pf, contacts)
     if state is None or pf.metadata.get("law", {}).get("name") != law.name:
         state = law.initial_state(contacts, pf.packing.radii)
-    if args.method != "uniform-strain":
-        raise GranmechError(f"--method {args.method} is not available yet; use --method uniform-strain")
-    res = uniform_strain_moduli(pf.packing, contacts, state, law)
+    from .mechanics.simulation import simulation_moduli
+
     info = packing_info(pf.packing, contacts, state)
-    out = {"method": res.method, "law": law_meta, "stiffness_tensor": res.tensor.tolist(),
-           "voigt_stiffness": res.voigt.tolist(), "moduli": res.moduli,
-           "coordination_number": info["coordination_number"], "void_ratio": info["void_ratio"],
-           "n_particles": info["n_particles"], "n_contacts": info["n_contacts"],
-           "n_contact_pairs": info["n_contact_pairs"], "mean_stress": info["mean_stress"]}
+
+    def record(res):
+        return {"method": res.method, "law": law_meta, "stiffness_tensor": res.tensor.tolist(),
+                "voigt_stiffness": res.voigt.tolist(), "moduli": res.moduli,
+                "coordination_number": info["coordination_number"], "void_ratio": info["void_ratio"],
+                "n_particles": info["n_particles"], "n_contacts": info["n_contacts"],
+                "n_contact_pairs": info["n_contact_pairs"], "mean_stress": info["mean_stress"]}
+
+    results = []
+    if args.method in ("uniform-strain", "both"):
+        results.append(uniform_strain_moduli(pf.packing, contacts, state, law))
+    if args.method in ("simulation", "both"):
+        results.append(simulation_moduli(pf.packing, contacts, state, law))
+    if args.method == "both":
+        us, sim = results
+        diff = {k: (us.moduli[k] - sim.moduli[k]) / sim.moduli[k] for k in us.moduli}
+        out = {"method": "both", "uniform_strain": record(us), "simulation": record(sim),
+               "relative_difference": diff}
+    else:
+        out = record(results[0])
     if args.json:
         print(json.dumps(out))
-    else:
-        print(f"{args.packing}: {res.method} moduli, {law.name} law")
-        for k, v in res.moduli.items():
-            unit = "" if k.startswith("nu") else " Pa"
-            print(f"  {k:6s} {v:.6g}{unit}")
+        return 0
+    print(f"{args.packing}: {law.name} law, {info['n_particles']} particles, {info['n_contact_pairs']} contacts")
+    header = "  modulus " + "".join(f"{r.method:>18s}" for r in results)
+    if args.method == "both":
+        header += "   (US - sim)/sim"
+    print(header)
+    for k in results[0].moduli:
+        unit = "   " if k.startswith("nu") else " Pa"
+        line = f"  {k:7s} " + "".join(f"{r.moduli[k]:15.6g}{unit}" for r in results)
+        if args.method == "both":
+            line += f"   {100 * out['relative_difference'][k]:+8.2f} %"
+        print(line)
     return 0
 
 

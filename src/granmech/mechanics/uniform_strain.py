@@ -15,7 +15,9 @@ The paper iterates with an initial-stress method: the excess tangential force of
 sliding contacts is converted to an unbalanced stress (Eq. 13) and applied back.
 granmech solves the same residual -- target stress minus the stress of the updated
 contact forces -- by modified Newton with the law's current tangent (Eq. 4, k_t = 0 on
-sliding contacts), which converges in a few iterations instead of tens.
+sliding contacts), which converges in a few iterations instead of tens.  The solver is
+the one of the simulation method (:mod:`granmech.mechanics.system`) with no particle
+unknowns.
 
 Evolution (Eqs. 15-16)
 ----------------------
@@ -31,17 +33,17 @@ second-order differences of the geometric update never accumulate.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..contacts import ContactSet, refresh_geometry
+from ..contacts import ContactSet
 from ..errors import GranmechError, require
 from ..laws.base import ContactState, contact_stiffness_matrices
 from ..packing import Packing
-from .assembly import macro_stiffness, stiffness_tensor, stress
-from .kinematics import macro_basis, macro_coordinates, macro_operator, strain_tensor
+from .assembly import stiffness_tensor
 from .moduli import engineering_moduli, voigt_stiffness
+from .system import Control, Increment, IncrementSolver, SystemState, start_state
 
 
 def tangent_matrices(law, state: ContactState, contacts: ContactSet, radii) -> np.ndarray:
@@ -76,77 +78,11 @@ def uniform_strain_moduli(packing: Packing, contacts: ContactSet, state: Contact
 
 
 # --------------------------------------------------------------------------- driver
-@dataclass(frozen=True)
-class Control:
-    """Mixed stress/strain control of one increment, per macroscopic component.
-
-    Components follow :func:`~granmech.mechanics.kinematics.macro_basis` (Voigt order,
-    then the skew parts).
-
-    Attributes
-    ----------
-    stress_controlled : ndarray of bool, shape (d*d,)
-    increment : ndarray, shape (d*d,)
-        Stress increment (Pa) on stress-controlled components, strain increment
-        (engineering shear) on strain-controlled ones.
-    """
-
-    stress_controlled: np.ndarray
-    increment: np.ndarray
-
-    @classmethod
-    def stress_path(cls, dim: int, d_stress: dict) -> "Control":
-        """All components stress controlled; ``d_stress`` maps labels ('yy', ...) to Pa."""
-        _, labels, _ = macro_basis(dim)
-        inc = np.zeros(dim * dim)
-        for key, value in d_stress.items():
-            require(key in labels, f"unknown stress component {key!r}; use one of {labels}")
-            inc[labels.index(key)] = value
-        return cls(np.ones(dim * dim, dtype=bool), inc)
-
-    @classmethod
-    def mixed(cls, dim: int, d_stress: dict, d_strain: dict) -> "Control":
-        """Strain control on the components in ``d_strain``, stress control elsewhere."""
-        base = cls.stress_path(dim, d_stress)
-        _, labels, _ = macro_basis(dim)
-        mask = base.stress_controlled.copy()
-        inc = base.increment.copy()
-        for key, value in d_strain.items():
-            require(key in labels, f"unknown strain component {key!r}; use one of {labels}")
-            k = labels.index(key)
-            mask[k] = False
-            inc[k] = value
-        return cls(mask, inc)
-
-
-@dataclass(frozen=True)
-class Increment:
-    """Record of one converged increment."""
-
-    stress: np.ndarray  # (d, d) Pa
-    strain: np.ndarray  # (d, d) accumulated symmetric strain, compression positive
-    volumetric_strain: float  # 1 - V/V0, compression positive
-    stress_ratio: float  # sigma_axial / sigma_lateral
-    sliding_fraction: float
-    lost_fraction: float
-    iterations: int
-    residual: float  # max |unbalanced stress| / stress scale
-
-
-@dataclass(frozen=True)
-class ModelState:
-    """Everything the model carries from one increment to the next."""
-
-    packing: Packing
-    contacts: ContactSet
-    contact_state: ContactState
-    stress: np.ndarray
-    strain: np.ndarray
-    initial_volume: float
-
-
 class UniformStrainModel:
     """Incremental nonlinear loading under the uniform strain hypothesis (Eqs. 14-16).
+
+    The shared :class:`~granmech.mechanics.system.IncrementSolver` with no particle
+    unknowns: the fluctuations are held at zero.
 
     Parameters
     ----------
@@ -158,70 +94,24 @@ class UniformStrainModel:
     """
 
     def __init__(self, law, tolerance: float = 1e-9, max_iterations: int = 100):
-        require(tolerance > 0, "tolerance must be positive")
         self.law = law
-        self.tolerance = tolerance
-        self.max_iterations = max_iterations
+        self.solver = IncrementSolver(law, "uniform-strain", tolerance, max_iterations)
 
-    def start(self, packing: Packing, contacts: ContactSet, contact_state: ContactState) -> ModelState:
-        sig = stress(contacts.branch, contact_state.forces(contacts.normal), packing.volume)
-        d = packing.dim
-        return ModelState(packing, contacts, contact_state, sig, np.zeros((d, d)), packing.volume)
+    def start(self, packing: Packing, contacts: ContactSet, contact_state: ContactState) -> SystemState:
+        return start_state(packing, contacts, contact_state)
 
-    def step(self, ms: ModelState, control: Control) -> tuple[ModelState, Increment]:
+    def step(self, ms: SystemState, control: Control) -> tuple[SystemState, Increment]:
         """Solve one increment; returns the new state and its record.
 
         Raises
         ------
         GranmechError
-            When Eq. 14 cannot be satisfied (no contacts left, or no convergence);
-            the message says at which stress ratio.
+            When Eq. 14 cannot be satisfied; the message says at which stress ratio.
         """
-        pk, cs, st = ms.packing, ms.contacts, ms.contact_state
-        d = pk.dim
-        vol = pk.volume
-        radii = pk.radii
-        free = control.stress_controlled
-        target = macro_coordinates(ms.stress) + np.where(free, control.increment, 0.0)
-        e = np.where(free, 0.0, control.increment)
-        be = macro_operator(cs.branch)
-        scale = max(np.abs(target).max(), np.abs(ms.stress).max(), 1e-300)
-        residual = np.inf
-        for it in range(1, self.max_iterations + 1):
-            new = self.law.update(st, cs, radii, be @ e)
-            sig = stress(cs.branch, new.forces(cs.normal), vol)
-            r = (target - macro_coordinates(sig))[free]
-            residual = float(np.abs(r).max()) / scale if r.size else 0.0
-            if residual <= self.tolerance:
-                break
-            k = tangent_matrices(self.law, new, cs, radii)
-            m = macro_stiffness(stiffness_tensor(cs.branch, k, vol), 1.0)
-            mff = m[np.ix_(free, free)]
-            delta = np.linalg.lstsq(mff, r, rcond=1e-12)[0]
-            if not np.all(np.isfinite(delta)):
-                break
-            e = e.copy()
-            e[free] += delta
-        else:
-            it = self.max_iterations
-        if not residual <= self.tolerance:
-            raise GranmechError(
-                f"uniform strain: Eq. 14 not satisfied after {it} iterations (residual {residual:.2e}) "
-                f"at stress ratio {_ratio(ms.stress):.3g}: the assembly has failed")
-        eps = strain_tensor(e, d)
-        eps_sym = 0.5 * (eps + eps.T)
-        pk_new = pk.deformed(np.eye(d) - eps_sym)
-        cs_new = refresh_geometry(pk_new, cs)
-        st_new = new.rotated_to(cs_new.normal)
-        sig_new = stress(cs.branch, new.forces(cs.normal), vol)
-        nxt = ModelState(pk_new, cs_new, st_new, sig_new, ms.strain + eps_sym, ms.initial_volume)
-        rec = Increment(sig_new, nxt.strain, 1.0 - pk_new.volume / ms.initial_volume, _ratio(sig_new),
-                        float(new.sliding.mean()) if cs.n_contacts else 0.0,
-                        float(new.lost.mean()) if cs.n_contacts else 0.0, it, residual)
+        nxt, rec = self.solver.step(ms, control)
+        if not rec.converged:
+            raise GranmechError(f"uniform strain: {rec.message}")
         return nxt, rec
 
 
-def _ratio(sig: np.ndarray) -> float:
-    """Stress ratio sigma_axial / sigma_lateral: yy/xx in 2D, zz/xx in 3D."""
-    d = sig.shape[0]
-    return float(sig[d - 1, d - 1] / sig[0, 0]) if sig[0, 0] != 0 else float("nan")
+ModelState = SystemState

@@ -1,0 +1,57 @@
+"""The computer simulation method (Appendix I, Eqs. 32-33): quasi-static equilibrium of
+every particle with a sparse global stiffness matrix.
+
+Built on the shared :class:`~granmech.mechanics.system.IncrementSolver`; the relaxed
+(initial) moduli are the Schur complement of the assembled stiffness onto the
+macroscopic strain: the uniform-strain stiffness minus the non-affine correction.
+"""
+
+from __future__ import annotations
+
+from ..contacts import ContactSet
+from ..errors import require
+from ..laws.base import ContactState
+from ..packing import Packing
+from .moduli import engineering_moduli
+from .system import Control, Increment, IncrementSolver, SystemState, relaxed_macro_stiffness, start_state
+from .uniform_strain import ModuliResult, uniform_strain_moduli
+
+
+def simulation_moduli(packing: Packing, contacts: ContactSet, state: ContactState, law,
+                      backend: str | None = None) -> ModuliResult:
+    """Initial moduli by the simulation method (Table 3, column 3).
+
+    The returned ``tensor`` is the uniform-strain C_ijkl (the relaxed moduli are a
+    Voigt matrix; the relaxed fourth-order tensor is not unique on its skew part).
+    """
+    require(contacts.n_contacts > 0, "the packing has no contacts: nothing carries load")
+    voigt = relaxed_macro_stiffness(packing, contacts, state, law, backend) / packing.volume
+    us = uniform_strain_moduli(packing, contacts, state, law)
+    return ModuliResult(us.tensor, voigt, engineering_moduli(voigt), "simulation")
+
+
+class QuasiStaticSimulation:
+    """Incremental quasi-static loading with equilibrium of every particle.
+
+    Parameters
+    ----------
+    law : contact law
+    tolerance : float
+        Largest unbalanced force / mean contact force at convergence (default 1e-6).
+    max_iterations : int
+    backend : str, optional
+        Sparse Cholesky backend.
+    """
+
+    def __init__(self, law, tolerance: float = 1e-6, max_iterations: int = 50, backend=None,
+                 detect_new_contacts=None):
+        self.law = law
+        self.solver = IncrementSolver(law, "simulation", tolerance, max_iterations, detect_new_contacts, backend)
+
+    def start(self, packing: Packing, contacts: ContactSet, contact_state: ContactState) -> SystemState:
+        return start_state(packing, contacts, contact_state)
+
+    def step(self, ss: SystemState, control: Control) -> tuple[SystemState, Increment]:
+        """One increment; a failed increment returns the old state and a record with
+        ``converged=False`` and a message such as "failure at stress ratio 3.1"."""
+        return self.solver.step(ss, control)

@@ -1,0 +1,75 @@
+"""Sparse symmetric positive-definite solvers, injected where a factorization is needed.
+
+:func:`factorize` returns a callable ``solve(b)`` for a sparse SPD matrix.  It uses
+``cholespy`` (CHOLMOD supernodal Cholesky, shipped as wheels) when it is installed and
+SciPy's SuperLU otherwise.  A matrix that is not positive definite raises
+:class:`NotPositiveDefinite` -- for a stress-controlled path that is the sign of failure
+(the tangent has lost positive definiteness).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+try:  # pragma: no cover - depends on the environment
+    import cholespy as _cholespy
+except ImportError:  # pragma: no cover
+    _cholespy = None
+
+
+class NotPositiveDefinite(ArithmeticError):
+    """The tangent stiffness is not positive definite (a mechanism, or failure)."""
+
+
+def available_backends() -> tuple[str, ...]:
+    return ("cholespy", "superlu") if _cholespy is not None else ("superlu",)
+
+
+def factorize(matrix: sp.spmatrix, backend: str | None = None):
+    """Factorize a sparse SPD matrix; return ``solve(b) -> x`` (b: (n,) or (n, k)).
+
+    Raises
+    ------
+    NotPositiveDefinite
+    """
+    n = matrix.shape[0]
+    if n == 0:
+        return lambda b: np.zeros_like(np.asarray(b, dtype=float))
+    backend = backend or ("cholespy" if _cholespy is not None else "superlu")
+    if backend == "cholespy":
+        if _cholespy is None:
+            raise ValueError("cholespy is not installed; pip install cholespy, or use backend='superlu'")
+        csr = sp.csr_matrix(matrix)
+        csr.sum_duplicates()
+        try:
+            chol = _cholespy.CholeskySolverD(n, csr.indptr.astype(np.int32), csr.indices.astype(np.int32),
+                                             np.ascontiguousarray(csr.data, dtype=np.float64),
+                                             _cholespy.MatrixType.CSR)
+        except ValueError as exc:
+            raise NotPositiveDefinite(str(exc)) from None
+
+        def solve(b):
+            b = np.ascontiguousarray(b, dtype=np.float64)
+            x = np.zeros_like(b)
+            chol.solve(b, x)
+            return x
+
+        return solve
+    if backend != "superlu":
+        raise ValueError(f"unknown solver backend {backend!r}; use one of {available_backends()}")
+    try:
+        lu = spla.splu(sp.csc_matrix(matrix), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
+    except RuntimeError as exc:  # exactly singular
+        raise NotPositiveDefinite(str(exc)) from None
+    # symmetric mode, no row pivoting: P^T A P = L D L^T, so A is SPD iff diag(U) = D > 0
+    diag_u = lu.U.diagonal()
+    if np.any(diag_u <= 0) or not np.all(np.isfinite(diag_u)):
+        raise NotPositiveDefinite("matrix is not positive definite (non-positive pivot)")
+
+    def solve(b):
+        return lu.solve(np.asarray(b, dtype=np.float64))
+
+    return solve

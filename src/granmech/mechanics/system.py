@@ -1,0 +1,461 @@
+"""One system, two kinematics: the incremental solver shared by both methods.
+
+Unknowns (see :mod:`granmech.mechanics.kinematics`): particle translations and
+rotations ``q`` and the macroscopic strain components ``e``.  The contact approach of
+an increment is ``B_q dq + B_e de``; the contact law turns it into forces; the residual
+is the external load minus ``B^T f`` (Eqs. 32-33 for the particles, Eq. 13 for the
+cell).  The two methods differ only in which unknowns are free:
+
+* ``simulation`` (the computer simulation method, Appendix I): every particle that is
+  held by its contacts is free; the skew strain (a rigid rotation of the cell) is
+  fixed at zero; one particle's translation is fixed (periodic translation mode).
+  Rigid-body modes are thus removed explicitly -- no penalty.
+* ``uniform-strain`` (Eqs. 7-16): no particle unknowns (fluctuations held at zero);
+  the skew strain -- the mean particle rotation -- is free and closed by moment
+  balance (zero skew stress).
+
+Iterations: modified Newton with the contact laws' tangents (Eq. 4; k_t = 0 on sliding
+contacts) re-assembled every iteration.  The paper used the initial-stress method
+(constant stiffness, excess forces applied back as loads); Newton with the current
+tangent solves the same residual in a handful of iterations instead of tens, and for
+linear contacts in one.  Converged means every particle is in force and moment
+equilibrium -- the largest unbalanced force at most ``tolerance`` times the mean
+contact force, the largest unbalanced moment at most ``tolerance`` times mean force x
+mean radius -- and the stress-controlled components within ``tolerance`` of their
+targets (relative to the largest stress).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..contacts import ContactSet, detect_contacts, refresh_geometry
+from ..errors import GranmechError, require
+from ..laws.base import ContactState, contact_stiffness_matrices
+from ..packing import Packing
+from .assembly import assemble, internal_forces, stress
+from .kinematics import (macro_basis, macro_coordinates, macro_operator, particle_operators,
+                         rotation_dofs, strain_tensor)
+from .solvers import NotPositiveDefinite, factorize
+
+METHODS = ("simulation", "uniform-strain")
+
+
+# --------------------------------------------------------------------------- control
+@dataclass(frozen=True)
+class Control:
+    """Mixed stress/strain control of one increment, per macroscopic component.
+
+    Components follow :func:`~granmech.mechanics.kinematics.macro_basis` (Voigt order,
+    then the skew parts); the method decides the skew parts itself.
+
+    Attributes
+    ----------
+    stress_controlled : ndarray of bool, shape (d*d,)
+    increment : ndarray, shape (d*d,)
+        Stress increment (Pa) on stress-controlled components, strain increment
+        (compression positive, engineering shear) on strain-controlled ones.
+    """
+
+    stress_controlled: np.ndarray
+    increment: np.ndarray
+
+    @classmethod
+    def stress_path(cls, dim: int, d_stress: dict) -> "Control":
+        """All components stress controlled; ``d_stress`` maps labels ('yy', ...) to Pa."""
+        _, labels, _ = macro_basis(dim)
+        inc = np.zeros(dim * dim)
+        for key, value in d_stress.items():
+            require(key in labels, f"unknown stress component {key!r}; use one of {labels}")
+            inc[labels.index(key)] = value
+        return cls(np.ones(dim * dim, dtype=bool), inc)
+
+    @classmethod
+    def mixed(cls, dim: int, d_stress: dict, d_strain: dict) -> "Control":
+        """Strain control on the components in ``d_strain``, stress control elsewhere."""
+        base = cls.stress_path(dim, d_stress)
+        _, labels, _ = macro_basis(dim)
+        mask = base.stress_controlled.copy()
+        inc = base.increment.copy()
+        for key, value in d_strain.items():
+            require(key in labels, f"unknown strain component {key!r}; use one of {labels}")
+            k = labels.index(key)
+            mask[k] = False
+            inc[k] = value
+        return cls(mask, inc)
+
+    def for_method(self, method: str, dim: int) -> "Control":
+        """The control with the skew components set as the method needs them."""
+        _, _, n_sym = macro_basis(dim)
+        mask = self.stress_controlled.copy()
+        inc = self.increment.copy()
+        mask[n_sym:] = method == "uniform-strain"  # moment balance / no rigid rotation
+        inc[n_sym:] = 0.0
+        return Control(mask, inc)
+
+
+# --------------------------------------------------------------------------- state
+@dataclass(frozen=True)
+class SystemState:
+    """Everything carried from one increment to the next (an immutable value).
+
+    Attributes
+    ----------
+    packing : Packing
+        Current configuration (periodic positions kept unwrapped).
+    contacts : ContactSet
+    contact_state : ContactState
+    stress : ndarray, shape (d, d)
+        Stress of Eq. 13 (Pa).
+    strain : ndarray, shape (d, d)
+        Accumulated symmetric strain, compression positive.
+    initial_volume : float
+    rotation : ndarray, shape (N, rot)
+        Accumulated particle rotations (rad).
+    """
+
+    packing: Packing
+    contacts: ContactSet
+    contact_state: ContactState
+    stress: np.ndarray
+    strain: np.ndarray
+    initial_volume: float
+    rotation: np.ndarray
+
+
+@dataclass(frozen=True)
+class Increment:
+    """Record of one increment (converged or not).
+
+    Attributes
+    ----------
+    stress, strain : ndarray, shape (d, d)
+        After the increment (Pa; accumulated strain, compression positive).
+    volumetric_strain : float
+        1 - V/V0 (compression positive).
+    stress_ratio : float
+        sigma_axial/sigma_lateral: yy/xx in 2D, zz/xx in 3D.
+    sliding_fraction, lost_fraction : float
+        Of the contacts at the start of the increment.
+    iterations : int
+    residual : float
+        Largest of the relative unbalanced force, moment and stress.
+    converged : bool
+    message : str
+    displacement : ndarray, shape (N, d)
+        Particle displacement increments (affine + fluctuation), m.
+    rotation : ndarray, shape (N, rot)
+        Particle rotation increments (rad).
+    held : ndarray of bool, shape (N,)
+        Particles solved for (the others are rattlers/floaters that follow the cell).
+    """
+
+    stress: np.ndarray
+    strain: np.ndarray
+    volumetric_strain: float
+    stress_ratio: float
+    sliding_fraction: float
+    lost_fraction: float
+    iterations: int
+    residual: float
+    converged: bool
+    message: str = ""
+    displacement: np.ndarray | None = None
+    rotation: np.ndarray | None = None
+    held: np.ndarray | None = None
+
+
+def stress_ratio(sig: np.ndarray) -> float:
+    """sigma_axial / sigma_lateral: yy/xx in 2D, zz/xx in 3D."""
+    d = sig.shape[0]
+    return float(sig[d - 1, d - 1] / sig[0, 0]) if sig[0, 0] != 0 else float("nan")
+
+
+def start_state(packing: Packing, contacts: ContactSet, contact_state: ContactState) -> SystemState:
+    sig = stress(contacts.branch, contact_state.forces(contacts.normal), packing.volume)
+    d = packing.dim
+    return SystemState(packing, contacts, contact_state, sig, np.zeros((d, d)), packing.volume,
+                       np.zeros((packing.n_particles, rotation_dofs(d))))
+
+
+# --------------------------------------------------------------------------- dofs
+def held_particles(contacts: ContactSet, kn: np.ndarray, kt: np.ndarray, dim: int):
+    """Which particles are held by their contacts, and which can take rotations.
+
+    A particle's translations are held by d+1 normal-stiff contacts, or by d
+    (2D: 2, 3D: 3) contacts that are also tangentially stiff; its rotation needs at
+    least one (2D) / two (3D) tangentially stiff contacts.  Applied recursively: a
+    contact with a particle that is not held does not hold its partner.
+
+    Returns
+    -------
+    held : ndarray of bool, shape (N,)
+        Translations solved for.
+    rotating : ndarray of bool, shape (N,)
+        Rotations solved for (subset of ``held``).
+    """
+    n = contacts.n_particles
+    normal_active = kn > 0
+    sticking = normal_active & (kt > 0)
+    held = np.ones(n, dtype=bool)
+    while True:
+        ok = held[contacts.i] & held[contacts.j]
+        n_normal = contacts.contact_counts(normal_active & ok)
+        n_stick = contacts.contact_counts(sticking & ok)
+        new_held = held & ((n_normal >= dim + 1) | (n_stick >= dim))
+        if np.array_equal(new_held, held):
+            break
+        held = new_held
+    ok = held[contacts.i] & held[contacts.j]
+    rotating = held & (contacts.contact_counts(sticking & ok) >= (1 if dim == 2 else 2))
+    return held, rotating
+
+
+# --------------------------------------------------------------------------- solver
+@dataclass
+class IncrementSolver:
+    """Solve increments of either method on a shared system.
+
+    Parameters
+    ----------
+    law : contact law
+    method : {'simulation', 'uniform-strain'}
+    tolerance : float
+        Relative equilibrium tolerance (see module docstring); default 1e-6.
+    max_iterations : int
+    detect_new_contacts : bool, optional
+        Add contacts where gaps close at the end of each increment.  Default: for the
+        simulation with a frictional law (bonded contacts never change; the uniform
+        strain model keeps its contact set, losing contacts only).
+    backend : str, optional
+        Sparse solver backend (see :mod:`granmech.mechanics.solvers`).
+    """
+
+    law: object
+    method: str = "simulation"
+    tolerance: float = 1e-6
+    max_iterations: int = 50
+    detect_new_contacts: bool | None = None
+    backend: str | None = None
+
+    def __post_init__(self):
+        require(self.method in METHODS, f"unknown method {self.method!r}; use one of {METHODS}")
+        require(self.tolerance > 0, "tolerance must be positive")
+        if self.detect_new_contacts is None:
+            self.detect_new_contacts = (self.method == "simulation"
+                                        and np.isfinite(getattr(self.law, "friction_coefficient", np.inf)))
+
+    # ---------------------------------------------------------------- helpers
+    def _tangent(self, state: ContactState, contacts: ContactSet, radii):
+        kn, kt = self.law.stiffness(state, contacts, radii)
+        return kn, kt, contact_stiffness_matrices(kn, kt, contacts.normal)
+
+    def step(self, ss: SystemState, control: Control) -> tuple[SystemState, Increment]:
+        """One increment: iterate to equilibrium, then update coordinates and contacts.
+
+        Returns the new state and the record; when the increment does not converge the
+        returned state is the *old* one and ``record.converged`` is False, with the
+        reason in ``record.message`` (failure is data, not an exception).
+        """
+        pk, cs, st0 = ss.packing, ss.contacts, ss.contact_state
+        d, n = pk.dim, pk.n_particles
+        rot = rotation_dofs(d)
+        nd = d + rot
+        vol = pk.volume
+        radii = pk.radii
+        ctl = control.for_method(self.method, d)
+        free_e = ctl.stress_controlled
+        target = macro_coordinates(ss.stress) + np.where(free_e, ctl.increment, 0.0)
+        e = np.where(free_e, 0.0, ctl.increment)
+        stress_scale = max(np.abs(target).max(), np.abs(ss.stress).max(), 1e-300)
+
+        b_i, b_j = particle_operators(cs.contact_vector_i, cs.contact_vector_j)
+        b_e = macro_operator(cs.branch)
+        kn0, kt0, _ = self._tangent(st0, cs, radii)
+        if self.method == "simulation":
+            held, rotating = held_particles(cs, kn0, kt0, d)
+            if not held.any():
+                return ss, self._failed(ss, 0, np.inf, "no particle is held by its contacts")
+            dof_mask = np.zeros((n, nd), dtype=bool)
+            dof_mask[held, :d] = True
+            dof_mask[rotating, d:] = True
+            gauge = int(np.flatnonzero(held)[0])
+            if pk.periodic:
+                dof_mask[gauge, :d] = False
+            free_q = np.flatnonzero(dof_mask.ravel())
+        else:
+            held = np.zeros(n, dtype=bool)
+            free_q = np.zeros(0, dtype=np.int64)
+        q = np.zeros(n * nd)
+        mean_radius = float(radii.mean())
+        residual = np.inf
+        new = st0
+        it = 0
+        for it in range(1, self.max_iterations + 1):
+            qq = q.reshape(n, nd)
+            approach = (np.einsum("cda,ca->cd", b_i, qq[cs.i]) + np.einsum("cda,ca->cd", b_j, qq[cs.j])
+                        + b_e @ e)
+            new = self.law.update(st0, cs, radii, approach)
+            forces = new.forces(cs.normal)
+            g_q, g_e = internal_forces(cs, forces, vol)
+            r_q = -g_q[free_q]
+            r_e = (vol * target - g_e)[free_e]
+            active = ~new.lost
+            fmean = float(np.abs(new.normal_force[active]).mean()) if active.any() else 1.0
+            rq = r_q.reshape(-1)
+            res_f = 0.0
+            if rq.size:
+                kinds = free_q % nd
+                f_part = np.abs(rq[kinds < d])
+                m_part = np.abs(rq[kinds >= d])
+                res_f = max(f_part.max(initial=0.0) / fmean,
+                            m_part.max(initial=0.0) / (fmean * mean_radius))
+            res_s = float(np.abs(r_e).max(initial=0.0)) / (vol * stress_scale)
+            residual = max(res_f, res_s)
+            if residual <= self.tolerance:
+                break
+            if not np.isfinite(residual) or (it > 5 and residual > 1e6):
+                return ss, self._failed(ss, it, residual, "iterations diverged")
+            kn, kt, kmat = self._tangent(new, cs, radii)
+            asm = assemble(cs, kmat, vol)
+            try:
+                dq, de = self._solve(asm, free_q, free_e, r_q, r_e)
+            except NotPositiveDefinite:
+                return ss, self._failed(ss, it, residual, "the tangent stiffness lost positive definiteness")
+            q[free_q] += dq
+            e = e.copy()
+            e[free_e] += de
+        else:
+            return ss, self._failed(ss, it, residual, f"no equilibrium after {self.max_iterations} iterations")
+        return self._advance(ss, new, q.reshape(n, nd), e, held, it, residual)
+
+    def _solve(self, asm, free_q, free_e, r_q, r_e):
+        """Block solve of the free dofs: sparse factor of K_qq, dense Schur complement."""
+        kee = asm.macro[np.ix_(free_e, free_e)]
+        if free_q.size == 0:
+            if kee.size == 0:
+                return np.zeros(0), np.zeros(0)
+            return np.zeros(0), np.linalg.lstsq(kee, r_e, rcond=1e-12)[0]
+        kqq = asm.particle[free_q][:, free_q]
+        solve = factorize(kqq, self.backend)
+        x_q = solve(r_q)
+        if not free_e.any():
+            return x_q, np.zeros(0)
+        kqe = asm.coupling[free_q][:, free_e]
+        y = solve(kqe)
+        schur = kee - kqe.T @ y
+        rhs = r_e - kqe.T @ x_q
+        try:
+            np.linalg.cholesky(0.5 * (schur + schur.T))
+        except np.linalg.LinAlgError:
+            raise NotPositiveDefinite("macroscopic Schur complement not positive definite") from None
+        de = np.linalg.solve(schur, rhs)
+        return x_q - y @ de, de
+
+    def _failed(self, ss: SystemState, it: int, residual: float, why: str) -> Increment:
+        ratio = stress_ratio(ss.stress)
+        return Increment(ss.stress, ss.strain, 1.0 - ss.packing.volume / ss.initial_volume, ratio,
+                         float(ss.contact_state.sliding.mean()) if ss.contacts.n_contacts else 0.0,
+                         float(ss.contact_state.lost.mean()) if ss.contacts.n_contacts else 0.0,
+                         it, residual, False, f"failure at stress ratio {ratio:.4g}: {why}")
+
+    def _advance(self, ss: SystemState, new: ContactState, q: np.ndarray, e: np.ndarray,
+                 held: np.ndarray, iterations: int, residual: float):
+        pk, cs = ss.packing, ss.contacts
+        d = pk.dim
+        vol = pk.volume
+        eps = strain_tensor(e, d)
+        eps_sym = 0.5 * (eps + eps.T)
+        sig = stress(cs.branch, new.forces(cs.normal), vol)
+        grad = np.eye(d) - eps_sym
+        du = q[:, :d]
+        dw = q[:, d:]
+        if self.method == "uniform-strain":
+            # every particle rotates with the mean rotation (skew strain, Eq. 11)
+            skew = 0.5 * (eps - eps.T)
+            if d == 2:
+                dw = np.full((pk.n_particles, 1), skew[0, 1])
+            else:
+                dw = np.broadcast_to(np.array([skew[1, 2], skew[2, 0], skew[0, 1]]),
+                                     (pk.n_particles, 3)).copy()
+        pk_new = pk.deformed(grad, du)
+        displacement = pk_new.positions - pk.positions
+        cs_new = refresh_geometry(pk_new, cs)
+        st_new = new.rotated_to(cs_new.normal)
+        if self.detect_new_contacts:
+            cs_new, st_new = self._update_contact_set(pk_new, cs_new, st_new)
+        nxt = SystemState(pk_new, cs_new, st_new, sig, ss.strain + eps_sym, ss.initial_volume,
+                          ss.rotation + dw)
+        rec = Increment(sig, nxt.strain, 1.0 - pk_new.volume / ss.initial_volume, stress_ratio(sig),
+                        float(new.sliding.mean()) if cs.n_contacts else 0.0,
+                        float(new.lost.mean()) if cs.n_contacts else 0.0,
+                        iterations, residual, True, "", displacement, dw, held)
+        return nxt, rec
+
+    def _update_contact_set(self, pk: Packing, cs: ContactSet, st: ContactState):
+        """Add contacts whose gap closed; drop lost contacts that have separated."""
+        found = detect_contacts(pk)
+        old_keys = cs.keys()
+        new_keys = found.keys()
+        # match rows by key
+        both = np.concatenate([old_keys, new_keys])
+        _, inverse = np.unique(both, axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        old_id, new_id = inverse[:len(old_keys)], inverse[len(old_keys):]
+        keep_old = ~st.lost | np.isin(old_id, new_id)
+        is_new = ~np.isin(new_id, old_id[keep_old])
+        if not is_new.any() and keep_old.all():
+            return cs, st
+        cs_keep, st_keep = cs.subset(keep_old), st.subset(keep_old)
+        cs_add = found.subset(is_new)
+        st_add = self.law.initial_state(cs_add, pk.radii)
+        cat = lambda a, b: np.concatenate([a, b])
+        merged = ContactSet(cat(cs_keep.i, cs_add.i), cat(cs_keep.j, cs_add.j), cat(cs_keep.shift, cs_add.shift),
+                            cat(cs_keep.branch, cs_add.branch), cat(cs_keep.normal, cs_add.normal),
+                            cat(cs_keep.overlap, cs_add.overlap), cat(cs_keep.arm_i, cs_add.arm_i),
+                            cat(cs_keep.arm_j, cs_add.arm_j), pk.n_particles)
+        state = ContactState(cat(st_keep.normal_force, st_add.normal_force),
+                             cat(st_keep.tangential_force, st_add.tangential_force),
+                             cat(st_keep.sliding, st_add.sliding), cat(st_keep.lost, st_add.lost))
+        return merged, state
+
+
+# --------------------------------------------------------------------------- moduli
+def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_state: ContactState, law,
+                            backend: str | None = None) -> np.ndarray:
+    """V C_relaxed on the symmetric components: K_ee - K_eq K_qq^-1 K_qe (Schur complement).
+
+    The uniform strain stiffness minus the non-affine correction from relaxing the
+    particle translations and rotations (fluctuations) at fixed macroscopic strain.
+
+    Returns
+    -------
+    ndarray, shape (n_sym, n_sym)
+        Voigt stiffness (Pa) times the volume.
+    """
+    d, n = packing.dim, packing.n_particles
+    nd = d + rotation_dofs(d)
+    _, _, n_sym = macro_basis(d)
+    kn, kt = law.stiffness(contact_state, contacts, packing.radii)
+    kmat = contact_stiffness_matrices(kn, kt, contacts.normal)
+    asm = assemble(contacts, kmat, packing.volume)
+    held, rotating = held_particles(contacts, kn, kt, d)
+    require(held.any(), "no particle is held by its contacts: the packing carries no load")
+    mask = np.zeros((n, nd), dtype=bool)
+    mask[held, :d] = True
+    mask[rotating, d:] = True
+    if packing.periodic:
+        mask[int(np.flatnonzero(held)[0]), :d] = False
+    free = np.flatnonzero(mask.ravel())
+    kee = asm.macro[:n_sym, :n_sym]
+    kqe = asm.coupling[free][:, :n_sym]
+    try:
+        solve = factorize(asm.particle[free][:, free], backend)
+    except NotPositiveDefinite:
+        raise GranmechError("the particle stiffness matrix is singular: the packing has a mechanism "
+                            "(floating particles or clusters); moduli by simulation are undefined") from None
+    schur = kee - kqe.T @ solve(kqe)
+    return 0.5 * (schur + schur.T)
