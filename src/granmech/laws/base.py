@@ -117,9 +117,15 @@ class ContactLaw(Protocol):
                approach: np.ndarray) -> ContactState:
         """New state after the approach increment ``approach`` (C, d) from ``state``."""
 
-    def stiffness(self, state: ContactState, contacts: ContactSet,
-                  radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Tangent k_n, k_t of each contact at ``state`` (Eq. 4; zero where lost)."""
+    def increment_tangent(self, state: ContactState, contacts: ContactSet, radii: np.ndarray,
+                          approach: np.ndarray) -> np.ndarray:
+        """d f / d approach of :meth:`update` at ``approach`` (C, d, d); may be non-symmetric."""
+
+    def stiffness(self, state: ContactState, contacts: ContactSet, radii: np.ndarray,
+                  consistent: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Tangent k_n, k_t of each contact at ``state`` (Eq. 4; zero where lost).
+
+        ``consistent=False`` gives the elastic k_t also on sliding contacts."""
 
 
 def check_overlaps(contacts: ContactSet, radii: np.ndarray, law_name: str) -> None:

@@ -163,22 +163,80 @@ class HertzMindlin:
         dn, dt = split_approach(approach, contacts.normal)
         fn = self.normal_force(contacts.overlap + dn, r, d)
         lost = ~(fn > 0)
-        kn = self.normal_stiffness(fn, r, d)
-        fs0 = np.linalg.norm(state.tangential_force, axis=1)
-        kt = self.tangential_stiffness(kn, fn, fs0, d)
+        kt = self._increment_shear_stiffness(state, contacts, r)
         ft, sliding = coulomb_return(state.tangential_force + kt[:, None] * dt, fn,
                                      self.friction_coefficient)
         ft[lost] = 0.0
         sliding &= ~lost
         return ContactState(np.where(lost, 0.0, fn), ft, sliding, lost)
 
-    def stiffness(self, state, contacts, radii):
+    def _increment_shear_stiffness(self, state, contacts, r):
+        """k_t for an increment: Eq. 25/29 at the state of the start of the increment.
+
+        Held constant within the increment (a forward-Euler integration of the rate
+        law, exact as the increments shrink): near the Coulomb limit Eq. 29 has an
+        infinite slope in f_s/f_n, which would make an implicit update ill-posed.
+        """
+        d = contacts.dim
+        fn0 = self.normal_force(contacts.overlap, r, d)
+        kn0 = self.normal_stiffness(fn0, r, d)
+        fs0 = np.linalg.norm(state.tangential_force, axis=1)
+        kt = self.tangential_stiffness(kn0, fn0, fs0, d)
+        # a contact that is sliding keeps sliding at the elastic shear stiffness of a
+        # fresh unloading (Mindlin: unloading restarts from C2 k_n)
+        return np.where(state.sliding, self.stiffness_ratio * kn0, kt)
+
+    def increment_tangent(self, state, contacts, radii, approach):
+        """Derivative of :meth:`update` with respect to the approach increment.
+
+        Stick: ``k_n n n + k_t (I - n n)``.  Slide (Coulomb return onto
+        ``f_t = mu f_n u``): ``k_n n n + mu k_n u n + (mu f_n k_t / |f_t^trial|)(I - n n - u u)``
+        -- not symmetric.  Lost: zero.  Exact where the update is smooth (k_t is
+        constant within an increment).
+
+        Returns
+        -------
+        ndarray, shape (C, d, d)
+        """
+        d = contacts.dim
+        r = effective_radius(radii[contacts.i], radii[contacts.j])
+        n = contacts.normal
+        dn, dt = split_approach(approach, n)
+        fn = self.normal_force(contacts.overlap + dn, r, d)
+        lost = ~(fn > 0)
+        kn = self.normal_stiffness(fn, r, d)
+        kt = self._increment_shear_stiffness(state, contacts, r)
+        trial = state.tangential_force + kt[:, None] * dt
+        mag = np.linalg.norm(trial, axis=1)
+        mu = self.friction_coefficient
+        sliding = (mag > mu * fn) & ~lost
+        nn = n[:, :, None] * n[:, None, :]
+        eye = np.eye(d)[None]
+        j_trial = kt[:, None, None] * (eye - nn)  # d trial / d approach
+        k = kn[:, None, None] * nn + j_trial
+        if sliding.any():
+            s = np.flatnonzero(sliding)
+            u = trial[s] / mag[s, None]
+            uu = u[:, :, None] * u[:, None, :]
+            k[s] = (kn[s, None, None] * nn[s] + mu * kn[s, None, None] * u[:, :, None] * n[s][:, None, :]
+                    + (mu * fn[s] / mag[s])[:, None, None] * np.einsum("cab,cbe->cae", eye - uu, j_trial[s]))
+        k[lost] = 0.0
+        return k
+
+    def stiffness(self, state, contacts, radii, consistent: bool = True):
+        """Tangent k_n, k_t (Eq. 4); k_t = 0 on sliding contacts unless ``consistent`` is
+        False (the elastic stiffness of Eq. 25/29, used as an initial-stress iteration
+        matrix when the consistent tangent is singular)."""
         d = contacts.dim
         r = effective_radius(radii[contacts.i], radii[contacts.j])
         fn = np.where(state.lost, 0.0, state.normal_force)
         kn = self.normal_stiffness(fn, r, d)
         fs = np.linalg.norm(state.tangential_force, axis=1)
         kt = self.tangential_stiffness(kn, fn, fs, d)
-        kt = np.where(state.sliding | state.lost, 0.0, kt)
+        if consistent:
+            kt = np.where(state.sliding, 0.0, kt)
+        else:  # a sliding contact unloads elastically (Mindlin: from C2 k_n)
+            kt = np.where(state.sliding, self.stiffness_ratio * kn, kt)
+        kt = np.where(state.lost, 0.0, kt)
         kn = np.where(state.lost, 0.0, kn)
         return kn, kt

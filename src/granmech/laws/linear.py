@@ -59,6 +59,13 @@ class LinearBonded:
         ft = state.tangential_force + self.ks * dt
         return ContactState(fn, ft, np.zeros_like(state.sliding), np.zeros_like(state.lost))
 
-    def stiffness(self, state, contacts, radii):
+    def increment_tangent(self, state, contacts, radii, approach):
+        """Derivative of :meth:`update` w.r.t. the approach: constant K of Eq. 4."""
+        from .base import contact_stiffness_matrices
+
+        kn, kt = self.stiffness(state, contacts, radii)
+        return contact_stiffness_matrices(kn, kt, contacts.normal)
+
+    def stiffness(self, state, contacts, radii, consistent: bool = True):
         c = contacts.n_contacts
         return np.full(c, self.kn), np.full(c, self.ks)

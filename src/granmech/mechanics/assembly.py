@@ -127,6 +127,8 @@ class Assembly:
         K_qq; particle p owns dofs ``p*(d+rot) + [u..., w...]``.
     coupling : ndarray, shape (N*(d+rot), d*d)
         K_qe.
+    coupling_t : ndarray, shape (N*(d+rot), d*d)
+        K_eq^T (equal to ``coupling`` when the contact stiffnesses are symmetric).
     macro : ndarray, shape (d*d, d*d)
         K_ee = V T:C:T.
     tensor : ndarray, shape (d, d, d, d)
@@ -137,6 +139,11 @@ class Assembly:
     coupling: np.ndarray
     macro: np.ndarray
     tensor: np.ndarray
+    coupling_t: np.ndarray | None = None
+
+    @property
+    def symmetric(self) -> bool:
+        return self.coupling_t is None
 
 
 def assemble(contacts: ContactSet, contact_stiffness: np.ndarray, volume: float,
@@ -169,14 +176,21 @@ def assemble(contacts: ContactSet, contact_stiffness: np.ndarray, volume: float,
     cols = np.broadcast_to(idx[:, None, :], local.shape).ravel()
     kqq = sp.coo_matrix((local.ravel(), (rows, cols)), shape=(n * nd, n * nd)).tocsr()
     be = macro_operator(contacts.branch)  # (C, d, m)
-    local_qe = np.einsum("cda,cde,cem->cam", b, contact_stiffness, be)  # (C, 2nd, m)
-    m = be.shape[2]
-    kqe = np.zeros((n * nd, m))
     flat_idx = idx.ravel()
-    for col in range(m):
-        kqe[:, col] = np.bincount(flat_idx, local_qe[:, :, col].ravel(), minlength=n * nd)
+    m = be.shape[2]
+
+    def coupling(kmat):
+        local_qe = np.einsum("cda,cde,cem->cam", b, kmat, be)  # (C, 2nd, m)
+        out = np.zeros((n * nd, m))
+        for col in range(m):
+            out[:, col] = np.bincount(flat_idx, local_qe[:, :, col].ravel(), minlength=n * nd)
+        return out
+
+    kqe = coupling(contact_stiffness)
+    symmetric = np.array_equal(contact_stiffness, contact_stiffness.transpose(0, 2, 1))
+    keq_t = None if symmetric else coupling(contact_stiffness.transpose(0, 2, 1))
     tensor = stiffness_tensor(contacts.branch, contact_stiffness, volume)
-    return Assembly(kqq, kqe, macro_stiffness(tensor, volume), tensor)
+    return Assembly(kqq, kqe, macro_stiffness(tensor, volume), tensor, keq_t)
 
 
 def internal_forces(contacts: ContactSet, forces: np.ndarray, volume: float,

@@ -27,6 +27,26 @@ def available_backends() -> tuple[str, ...]:
     return ("cholespy", "superlu") if _cholespy is not None else ("superlu",)
 
 
+class Singular(ArithmeticError):
+    """A general (non-symmetric) tangent is singular."""
+
+
+def factorize_general(matrix: sp.spmatrix):
+    """LU factorization of a general sparse matrix; ``solve(b) -> x``.
+
+    Raises
+    ------
+    Singular
+    """
+    if matrix.shape[0] == 0:
+        return lambda b: np.zeros_like(np.asarray(b, dtype=float))
+    try:
+        lu = spla.splu(sp.csc_matrix(matrix))
+    except RuntimeError as exc:
+        raise Singular(str(exc)) from None
+    return lambda b: lu.solve(np.asarray(b, dtype=np.float64))
+
+
 def factorize(matrix: sp.spmatrix, backend: str | None = None):
     """Factorize a sparse SPD matrix; return ``solve(b) -> x`` (b: (n,) or (n, k)).
 

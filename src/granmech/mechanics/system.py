@@ -39,7 +39,7 @@ from ..packing import Packing
 from .assembly import assemble, internal_forces, stress
 from .kinematics import (macro_basis, macro_coordinates, macro_operator, particle_operators,
                          rotation_dofs, strain_tensor)
-from .solvers import NotPositiveDefinite, factorize
+from .solvers import NotPositiveDefinite, Singular, factorize, factorize_general
 
 METHODS = ("simulation", "uniform-strain")
 
@@ -249,8 +249,8 @@ class IncrementSolver:
                                         and np.isfinite(getattr(self.law, "friction_coefficient", np.inf)))
 
     # ---------------------------------------------------------------- helpers
-    def _tangent(self, state: ContactState, contacts: ContactSet, radii):
-        kn, kt = self.law.stiffness(state, contacts, radii)
+    def _tangent(self, state: ContactState, contacts: ContactSet, radii, consistent: bool = True):
+        kn, kt = self.law.stiffness(state, contacts, radii, consistent=consistent)
         return kn, kt, contact_stiffness_matrices(kn, kt, contacts.normal)
 
     def step(self, ss: SystemState, control: Control) -> tuple[SystemState, Increment]:
@@ -274,85 +274,126 @@ class IncrementSolver:
 
         b_i, b_j = particle_operators(cs.contact_vector_i, cs.contact_vector_j)
         b_e = macro_operator(cs.branch)
-        kn0, kt0, _ = self._tangent(st0, cs, radii)
         if self.method == "simulation":
-            held, rotating = held_particles(cs, kn0, kt0, d)
+            held, free_q = self._free_dofs(st0, cs, radii, pk.periodic)
             if not held.any():
                 return ss, self._failed(ss, 0, np.inf, "no particle is held by its contacts")
-            dof_mask = np.zeros((n, nd), dtype=bool)
-            dof_mask[held, :d] = True
-            dof_mask[rotating, d:] = True
-            gauge = int(np.flatnonzero(held)[0])
-            if pk.periodic:
-                dof_mask[gauge, :d] = False
-            free_q = np.flatnonzero(dof_mask.ravel())
         else:
             held = np.zeros(n, dtype=bool)
             free_q = np.zeros(0, dtype=np.int64)
         q = np.zeros(n * nd)
         mean_radius = float(radii.mean())
-        residual = np.inf
-        new = st0
-        it = 0
-        for it in range(1, self.max_iterations + 1):
+        kinds_all = np.arange(n * nd) % nd
+
+        def evaluate(q, e, free_q):
+            """Contact update, residuals on the free dofs and the relative residual."""
             qq = q.reshape(n, nd)
             approach = (np.einsum("cda,ca->cd", b_i, qq[cs.i]) + np.einsum("cda,ca->cd", b_j, qq[cs.j])
                         + b_e @ e)
-            new = self.law.update(st0, cs, radii, approach)
-            forces = new.forces(cs.normal)
-            g_q, g_e = internal_forces(cs, forces, vol)
+            state = self.law.update(st0, cs, radii, approach)
+            current["approach"] = approach
+            g_q, g_e = internal_forces(cs, state.forces(cs.normal), vol)
             r_q = -g_q[free_q]
             r_e = (vol * target - g_e)[free_e]
-            active = ~new.lost
-            fmean = float(np.abs(new.normal_force[active]).mean()) if active.any() else 1.0
-            rq = r_q.reshape(-1)
-            res_f = 0.0
-            if rq.size:
-                kinds = free_q % nd
-                f_part = np.abs(rq[kinds < d])
-                m_part = np.abs(rq[kinds >= d])
-                res_f = max(f_part.max(initial=0.0) / fmean,
-                            m_part.max(initial=0.0) / (fmean * mean_radius))
+            active = ~state.lost
+            fmean = float(np.abs(state.normal_force[active]).mean()) if active.any() else 1.0
+            kinds = kinds_all[free_q]
+            res_f = max(np.abs(r_q[kinds < d]).max(initial=0.0) / fmean,
+                        np.abs(r_q[kinds >= d]).max(initial=0.0) / (fmean * mean_radius))
             res_s = float(np.abs(r_e).max(initial=0.0)) / (vol * stress_scale)
-            residual = max(res_f, res_s)
+            return state, r_q, r_e, max(res_f, res_s)
+
+        current = {}
+        new, r_q, r_e, residual = evaluate(q, e, free_q)
+        it = 0
+        for it in range(1, self.max_iterations + 1):
             if residual <= self.tolerance:
                 break
-            if not np.isfinite(residual) or (it > 5 and residual > 1e6):
+            if not np.isfinite(residual):
                 return ss, self._failed(ss, it, residual, "iterations diverged")
-            kn, kt, kmat = self._tangent(new, cs, radii)
-            asm = assemble(cs, kmat, vol)
-            try:
-                dq, de = self._solve(asm, free_q, free_e, r_q, r_e)
-            except NotPositiveDefinite:
+            if self.method == "simulation" and it > 1:
+                # contacts lost in this iteration may leave particles unheld: freeze them
+                _, free_now = self._free_dofs(new, cs, radii, pk.periodic)
+                if free_now.size != free_q.size or not np.array_equal(free_now, free_q):
+                    keep = np.isin(free_q, free_now)
+                    free_q, r_q = free_q[keep], r_q[keep]
+            # Newton with the derivative of the contact update (non-symmetric where
+            # contacts slide); where it is singular, the elastic tangent of the iterate,
+            # then that of the start state (the initial-stress method of the paper)
+            dq = None
+            tangents = (lambda: self.law.increment_tangent(st0, cs, radii, current["approach"]),
+                        lambda: self._tangent(new, cs, radii, False)[2],
+                        lambda: self._tangent(st0, cs, radii, False)[2])
+            for make in tangents:
+                try:
+                    dq, de = self._solve(assemble(cs, make(), vol), free_q, free_e, r_q, r_e)
+                    break
+                except (NotPositiveDefinite, Singular):
+                    continue
+            if dq is None:
                 return ss, self._failed(ss, it, residual, "the tangent stiffness lost positive definiteness")
-            q[free_q] += dq
-            e = e.copy()
-            e[free_e] += de
+            # backtracking line search on the relative residual
+            step = 1.0
+            for _ in range(8):
+                q_try = q.copy()
+                q_try[free_q] += step * dq
+                e_try = e.copy()
+                e_try[free_e] += step * de
+                trial = evaluate(q_try, e_try, free_q)
+                if trial[3] < residual or step < 0.02:
+                    break
+                step *= 0.5
+            q, e = q_try, e_try
+            new, r_q, r_e, residual = trial
         else:
             return ss, self._failed(ss, it, residual, f"no equilibrium after {self.max_iterations} iterations")
         return self._advance(ss, new, q.reshape(n, nd), e, held, it, residual)
 
+    def _free_dofs(self, state: ContactState, cs: ContactSet, radii, periodic: bool):
+        """Held particles and the indices of the free particle dofs (gauge removed)."""
+        n, d = cs.n_particles, cs.dim
+        nd = d + rotation_dofs(d)
+        kn, kt = self.law.stiffness(state, cs, radii, consistent=False)
+        held, rotating = held_particles(cs, kn, kt, d)
+        mask = np.zeros((n, nd), dtype=bool)
+        mask[held, :d] = True
+        mask[rotating, d:] = True
+        if periodic and held.any():
+            mask[int(np.flatnonzero(held)[0]), :d] = False
+        return held, np.flatnonzero(mask.ravel())
+
     def _solve(self, asm, free_q, free_e, r_q, r_e):
-        """Block solve of the free dofs: sparse factor of K_qq, dense Schur complement."""
+        """Block solve of the free dofs: sparse factor of K_qq, dense Schur complement.
+
+        Symmetric tangents use a Cholesky factorization (which also tests positive
+        definiteness); non-symmetric ones (sliding contacts) a sparse LU.
+        """
         kee = asm.macro[np.ix_(free_e, free_e)]
         if free_q.size == 0:
             if kee.size == 0:
                 return np.zeros(0), np.zeros(0)
             return np.zeros(0), np.linalg.lstsq(kee, r_e, rcond=1e-12)[0]
         kqq = asm.particle[free_q][:, free_q]
-        solve = factorize(kqq, self.backend)
+        solve = factorize(kqq, self.backend) if asm.symmetric else factorize_general(kqq)
         x_q = solve(r_q)
+        if not np.all(np.isfinite(x_q)):
+            raise Singular("non-finite solution")
         if not free_e.any():
             return x_q, np.zeros(0)
         kqe = asm.coupling[free_q][:, free_e]
+        keq = (asm.coupling if asm.symmetric else asm.coupling_t)[free_q][:, free_e].T
         y = solve(kqe)
-        schur = kee - kqe.T @ y
-        rhs = r_e - kqe.T @ x_q
+        schur = kee - keq @ y
+        rhs = r_e - keq @ x_q
+        if asm.symmetric:
+            try:
+                np.linalg.cholesky(0.5 * (schur + schur.T))
+            except np.linalg.LinAlgError:
+                raise NotPositiveDefinite("macroscopic Schur complement not positive definite") from None
         try:
-            np.linalg.cholesky(0.5 * (schur + schur.T))
+            de = np.linalg.solve(schur, rhs)
         except np.linalg.LinAlgError:
-            raise NotPositiveDefinite("macroscopic Schur complement not positive definite") from None
-        de = np.linalg.solve(schur, rhs)
+            raise Singular("singular macroscopic Schur complement") from None
         return x_q - y @ de, de
 
     def _failed(self, ss: SystemState, it: int, residual: float, why: str) -> Increment:
