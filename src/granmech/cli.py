@@ -252,6 +252,19 @@ def _cmd_demo(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------ run
+def _cmd_run(args) -> int:
+    from .runs import load_config, run
+
+    config = load_config(args.config)
+    statuses = run(config, resume=args.resume, progress=_progress(args.quiet))
+    _end_progress(args.quiet)
+    for method, status in statuses.items():
+        print(f"{method}: {status}")
+    print(f"results in {config.folder}")
+    return 0
+
+
 # ------------------------------------------------------------------ main
 def build_parser() -> argparse.ArgumentParser:
     from .contacts import DEFAULT_CONTACT_TOLERANCE
@@ -289,6 +302,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--contact-tolerance", type=float, default=DEFAULT_CONTACT_TOLERANCE)
     _add_law_arguments(p)
     p.set_defaults(func=_cmd_moduli)
+
+    p = sub.add_parser("run", help="run a loading path from a TOML configuration")
+    p.add_argument("config")
+    p.add_argument("--resume", action="store_true", help="continue from the last finished increment")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("demo", help="built-in example (packing C, uniform-strain moduli)")
     p.add_argument("--seed", type=int, default=0)

@@ -132,6 +132,21 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
             if ds.step_fraction / 2 >= path.min_fraction:
                 ds = replace(ds, step_fraction=ds.step_fraction / 2)
                 continue
+            strain_driven = ds.phase == "post-peak" or (ds.phase == "compression" and path.control == "strain")
+            if strain_driven:
+                # no static increment even at the smallest step: relax through the
+                # instability at the current load, then carry on
+                ss_relaxed, relax_records, ok = solver.relax(ss, _control(path, replace(ds, step_fraction=0.0), ss),
+                                                             progress=progress)
+                if ok:
+                    ss = ss_relaxed
+                    for r in relax_records:
+                        ds = replace(ds, index=ds.index + 1)
+                        records.append(r)
+                        if on_increment is not None:
+                            on_increment(ss, r, ds)
+                    ds = replace(ds, step_fraction=path.min_fraction * 4)
+                    continue
             if ds.phase == "compression" and path.control == "stress" and path.continue_post_peak:
                 if progress:
                     progress(f"{rec.message}; continuing under axial strain control")

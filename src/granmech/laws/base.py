@@ -95,9 +95,13 @@ def contact_stiffness_matrices(kn: np.ndarray, kt: np.ndarray, normal: np.ndarra
     -------
     ndarray, shape (C, d, d)
     """
-    d = normal.shape[1]
-    nn = normal[:, :, None] * normal[:, None, :]
-    return (kn - kt)[:, None, None] * nn + kt[:, None, None] * np.eye(d)[None]
+    kn, kt = np.asarray(kn), np.asarray(kt)
+    c, d = normal.shape
+    k = np.empty((c, d, d), dtype=np.result_type(normal, kn, kt, 1.0))
+    np.multiply(normal[:, :, None], normal[:, None, :], out=k)  # n n
+    k *= (kn - kt)[:, None, None]
+    k.reshape(c, d * d)[:, ::d + 1] += kt[:, None]  # + k_t I
+    return k
 
 
 class ContactLaw(Protocol):

@@ -21,7 +21,8 @@ import scipy.sparse as sp
 from ..contacts import ContactSet
 from .kinematics import macro_basis, macro_operator, particle_operators, rotation_dofs
 
-_CHUNK = 131072
+#: Contacts per block in :func:`stiffness_tensor` (a block's l (x) l stays in L2 cache).
+_CHUNK = 16384
 
 
 def stress(branch: np.ndarray, forces: np.ndarray, volume: float) -> np.ndarray:
@@ -62,13 +63,15 @@ def stiffness_tensor(branch: np.ndarray, contact_stiffness: np.ndarray, volume: 
         C_ijkl = (1/V) sum_c l_i K_jl l_k, so that d sigma_ij = C_ijkl d eps_kl.
     """
     c, d = branch.shape
-    acc = np.zeros((d * d * d, d))
+    # sum_c (l_i l_k) K_jl as one (d*d, C) @ (C, d*d) product per chunk of contacts:
+    # the chunk's l (x) l stays in cache and K is used in place
+    k_flat = contact_stiffness.reshape(c, d * d)
+    acc = np.zeros((d * d, d * d))  # (ik, jl)
     for start in range(0, c, _CHUNK):
         l = branch[start:start + _CHUNK]
-        k = contact_stiffness[start:start + _CHUNK]
-        p = (l[:, :, None, None] * k[:, None, :, :]).reshape(len(l), d * d * d)  # l_i K_jl
-        acc += p.T @ l  # (ijl, k)
-    return acc.reshape(d, d, d, d).transpose(0, 1, 3, 2) / volume
+        ll = (l[:, :, None] * l[:, None, :]).reshape(len(l), d * d)
+        acc += ll.T @ k_flat[start:start + _CHUNK]
+    return acc.reshape(d, d, d, d).transpose(0, 2, 1, 3) / volume
 
 
 def macro_stiffness(tensor: np.ndarray, volume: float) -> np.ndarray:
@@ -109,6 +112,31 @@ def particle_loads(contacts: ContactSet, forces: np.ndarray, moments: np.ndarray
         moment[:, a] = (np.bincount(contacts.i, mi[:, a], minlength=n)
                         + np.bincount(contacts.j, mj[:, a], minlength=n))
     return force, moment
+
+
+def particle_stress(contacts: ContactSet, forces: np.ndarray, particle_volumes: np.ndarray,
+                    void_ratio: float) -> np.ndarray:
+    """Stress of every particle, Eq. 20 (Pa, compression positive).
+
+    ``sigma^n = -1/(V_s (1+e)) sum_c r^c (x) f^c`` with ``f^c`` the force *on* particle
+    n at contact c and ``r^c`` the vector from its centroid to the contact; the minus
+    sign makes it compression positive, like Eq. 13.  Because
+    ``r_j - r_i = -l``, the volume-weighted mean of the particle stresses is exactly
+    the stress of Eq. 13 (Eq. 21).
+
+    Returns
+    -------
+    ndarray, shape (N, d, d)
+    """
+    n, d = contacts.n_particles, contacts.dim
+    ri, rj = contacts.contact_vector_i, contacts.contact_vector_j
+    ti = -(ri[:, :, None] * (-forces)[:, None, :]).reshape(-1, d * d)
+    tj = -(rj[:, :, None] * forces[:, None, :]).reshape(-1, d * d)
+    out = np.zeros((n, d * d))
+    for a in range(d * d):
+        out[:, a] = (np.bincount(contacts.i, ti[:, a], minlength=n)
+                     + np.bincount(contacts.j, tj[:, a], minlength=n))
+    return out.reshape(n, d, d) / (particle_volumes * (1.0 + void_ratio))[:, None, None]
 
 
 def _cross(r: np.ndarray, f: np.ndarray) -> np.ndarray:

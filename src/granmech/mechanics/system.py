@@ -27,7 +27,7 @@ targets (relative to the largest stress).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -230,6 +230,10 @@ class IncrementSolver:
         Add contacts where gaps close at the end of each increment.  Default: for the
         simulation with a frictional law (bonded contacts never change; the uniform
         strain model keeps its contact set, losing contacts only).
+    max_lost_per_increment : float
+        An increment whose solution loses more than this fraction of the contacts is
+        rejected as a jump to a distant equilibrium (the driver then takes smaller
+        increments, or relaxes through the instability, see :meth:`relax`).
     backend : str, optional
         Sparse solver backend (see :mod:`granmech.mechanics.solvers`).
     """
@@ -240,6 +244,7 @@ class IncrementSolver:
     max_iterations: int = 50
     detect_new_contacts: bool | None = None
     backend: str | None = None
+    max_lost_per_increment: float = 0.05
 
     def __post_init__(self):
         require(self.method in METHODS, f"unknown method {self.method!r}; use one of {METHODS}")
@@ -253,12 +258,16 @@ class IncrementSolver:
         kn, kt = self.law.stiffness(state, contacts, radii, consistent=consistent)
         return kn, kt, contact_stiffness_matrices(kn, kt, contacts.normal)
 
-    def step(self, ss: SystemState, control: Control) -> tuple[SystemState, Increment]:
+    def step(self, ss: SystemState, control: Control, damping: float = 0.0) -> tuple[SystemState, Increment]:
         """One increment: iterate to equilibrium, then update coordinates and contacts.
 
         Returns the new state and the record; when the increment does not converge the
         returned state is the *old* one and ``record.converged`` is False, with the
         reason in ``record.message`` (failure is data, not an exception).
+
+        With ``damping > 0`` the call is one *relaxation* step instead (see
+        :meth:`relax`): a single solve with ``K + damping * diag(K)`` on the particle
+        dofs, accepted whatever its residual.
         """
         pk, cs, st0 = ss.packing, ss.contacts, ss.contact_state
         d, n = pk.dim, pk.n_particles
@@ -324,9 +333,11 @@ class IncrementSolver:
             tangents = (lambda: self.law.increment_tangent(st0, cs, radii, current["approach"]),
                         lambda: self._tangent(new, cs, radii, False)[2],
                         lambda: self._tangent(st0, cs, radii, False)[2])
+            if damping > 0:
+                tangents = tangents[1:]
             for make in tangents:
                 try:
-                    dq, de = self._solve(assemble(cs, make(), vol), free_q, free_e, r_q, r_e)
+                    dq, de = self._solve(assemble(cs, make(), vol), free_q, free_e, r_q, r_e, damping)
                     break
                 except (NotPositiveDefinite, Singular):
                     continue
@@ -345,9 +356,55 @@ class IncrementSolver:
                 step *= 0.5
             q, e = q_try, e_try
             new, r_q, r_e, residual = trial
+            if damping > 0:
+                break
         else:
             return ss, self._failed(ss, it, residual, f"no equilibrium after {self.max_iterations} iterations")
-        return self._advance(ss, new, q.reshape(n, nd), e, held, it, residual)
+        newly_lost = float(np.mean(new.lost & ~st0.lost)) if cs.n_contacts else 0.0
+        if damping == 0 and newly_lost > self.max_lost_per_increment:
+            return ss, self._failed(ss, it, residual, f"the contact network jumped ({100 * newly_lost:.1f}% "
+                                    "of the contacts lost in one increment)")
+        nxt, rec = self._advance(ss, new, q.reshape(n, nd), e, held, it, residual)
+        if damping > 0:
+            rec = replace(rec, converged=residual <= self.tolerance, message="relaxation")
+        return nxt, rec
+
+    def relax(self, ss: SystemState, control: Control, max_steps: int = 200,
+              progress=None) -> tuple[SystemState, list[Increment], bool]:
+        """Pass an instability by damped implicit steps at a fixed macroscopic load.
+
+        Where no static increment exists (a local collapse: the contact network must
+        rearrange), the state is moved by pseudo-time steps ``(K + a D) dq = r`` with
+        D the diagonal of the elastic tangent -- implicit dynamics with a numerical
+        mass ``a D`` -- each one a small physical increment for the contact laws, so
+        friction stays path dependent.  ``a`` adapts to the progress; the loop ends
+        at a new equilibrium (converged) or after ``max_steps``.
+
+        Returns the state, the relaxation records and whether it converged.
+        """
+        records = []
+        damping = 100.0
+        current = None
+        for k in range(max_steps):
+            nxt, rec = self.step(ss, control, damping=damping)
+            lost_jump = (float(np.mean(rec.lost_fraction)) - float(np.mean(ss.contact_state.lost))
+                         if rec.message == "relaxation" else np.inf)
+            ok = (rec.message == "relaxation" and np.isfinite(rec.residual)
+                  and lost_jump <= self.max_lost_per_increment
+                  and (current is None or rec.residual <= 10.0 * current))
+            if not ok:
+                damping *= 4.0
+                if damping > 1e10:
+                    return ss, records, False
+                continue
+            ss, current = nxt, rec.residual
+            records.append(rec)
+            if progress is not None:
+                progress(f"relaxing: step {k + 1}, residual {rec.residual:.2e}, damping {damping:.2g}")
+            if rec.residual <= self.tolerance:
+                return ss, records, True
+            damping = max(damping / 2.0, 1e-8)
+        return ss, records, False
 
     def _free_dofs(self, state: ContactState, cs: ContactSet, radii, periodic: bool):
         """Held particles and the indices of the free particle dofs (gauge removed)."""
@@ -362,18 +419,22 @@ class IncrementSolver:
             mask[int(np.flatnonzero(held)[0]), :d] = False
         return held, np.flatnonzero(mask.ravel())
 
-    def _solve(self, asm, free_q, free_e, r_q, r_e):
+    def _solve(self, asm, free_q, free_e, r_q, r_e, damping: float = 0.0):
         """Block solve of the free dofs: sparse factor of K_qq, dense Schur complement.
 
         Symmetric tangents use a Cholesky factorization (which also tests positive
         definiteness); non-symmetric ones (sliding contacts) a sparse LU.
         """
         kee = asm.macro[np.ix_(free_e, free_e)]
+        if damping > 0 and kee.size:
+            kee = kee + damping * np.diag(np.diag(kee))
         if free_q.size == 0:
             if kee.size == 0:
                 return np.zeros(0), np.zeros(0)
             return np.zeros(0), np.linalg.lstsq(kee, r_e, rcond=1e-12)[0]
         kqq = asm.particle[free_q][:, free_q]
+        if damping > 0:
+            kqq = kqq + damping * sp.diags(kqq.diagonal())
         solve = factorize(kqq, self.backend) if asm.symmetric else factorize_general(kqq)
         x_q = solve(r_q)
         if not np.all(np.isfinite(x_q)):
