@@ -117,7 +117,8 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
     ax = d - 1
     while ds.phase != "done":
         if ds.index >= path.max_increments:
-            ds = replace(ds, phase="done", status=f"stopped: {path.max_increments} increments")
+            # paused, not done: a resume with a larger max_increments carries on
+            ds = replace(ds, status=f"stopped: {path.max_increments} increments")
             break
         if ds.phase == "confinement":
             if np.abs(ss.stress - path.confinement * np.eye(d)).max() <= 1e-6 * path.confinement:

@@ -1,0 +1,251 @@
+"""The computer simulation method (issue: quasi-static equilibrium of every particle)."""
+
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from granmech.contacts import detect_contacts
+from granmech.generation import generate_packing, make_radii
+from granmech.io import read_packing
+from granmech.laws import HertzMindlin, LinearBonded, contact_stiffness_matrices
+from granmech.lattices import face_centred_cubic, hexagonal
+from granmech.loading import CompressionPath, run_path
+from granmech.mechanics.assembly import assemble, internal_forces
+from granmech.mechanics.kinematics import particle_operators, macro_operator, rotation_dofs
+from granmech.mechanics.simulation import simulation_moduli
+from granmech.mechanics.system import Control, IncrementSolver, start_state
+from granmech.mechanics.uniform_strain import uniform_strain_moduli
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+BONDED = LinearBonded(1.75e6, 8.8e5)
+
+
+def _setup(packing, law):
+    contacts = detect_contacts(packing)
+    return packing, contacts, law.initial_state(contacts, packing.radii)
+
+
+@pytest.fixture(scope="module")
+def bonded_2d():
+    res = generate_packing(90, 2, make_radii(90, 2, 0.0127, 1 / 1.4, 0.5), BONDED, 17.25e3, seed=3)
+    return res.packing, res.contacts, res.state
+
+
+@pytest.fixture(scope="module")
+def bonded_3d():
+    res = generate_packing(70, 3, make_radii(70, 3, 6e-4), BONDED, 69e3, seed=4)
+    return res.packing, res.contacts, res.state
+
+
+# ---------------------------------------------------------------- moduli
+@pytest.mark.parametrize("packing", [hexagonal(0.005, 4, 4), face_centred_cubic(0.0003, 2)], ids=["hex", "fcc"])
+def test_lattice_simulation_equals_uniform_strain(packing):
+    """On hexagonal and FCC lattices the affine field is exact: the methods agree to 1e-9."""
+    pk, cs, st = _setup(packing, BONDED)
+    us = uniform_strain_moduli(pk, cs, st, BONDED)
+    sim = simulation_moduli(pk, cs, st, BONDED)
+    assert np.abs(us.voigt - sim.voigt).max() <= 1e-9 * np.abs(us.voigt).max()
+
+
+@pytest.mark.parametrize("which", ["bonded_2d", "bonded_3d"])
+def test_relaxed_stiffness_never_above_uniform_strain(which, request):
+    """Linear contacts: C_uniform - C_relaxed is positive semi-definite, and not zero."""
+    pk, cs, st = request.getfixturevalue(which)
+    us = uniform_strain_moduli(pk, cs, st, BONDED)
+    sim = simulation_moduli(pk, cs, st, BONDED)
+    eig = np.linalg.eigvalsh(us.voigt - sim.voigt)
+    assert eig.min() >= -1e-9 * np.abs(us.voigt).max()
+    assert eig.max() > 1e-3 * np.abs(us.voigt).max()
+    assert np.all(np.linalg.eigvalsh(sim.voigt) > 0)
+
+
+# ---------------------------------------------------------------- assembly
+def _assembled(packing, contacts, law, state):
+    kn, kt = law.stiffness(state, contacts, packing.radii)
+    return assemble(contacts, contact_stiffness_matrices(kn, kt, contacts.normal), packing.volume)
+
+
+def _full_matrix(asm):
+    top = np.hstack([asm.particle.toarray(), asm.coupling])
+    bottom = np.hstack([asm.coupling.T, asm.macro])
+    return np.vstack([top, bottom])
+
+
+@pytest.mark.parametrize("which", ["bonded_2d", "bonded_3d"])
+def test_stiffness_symmetric_with_rigid_body_null_space(which, request):
+    """K is symmetric; its null space is exactly the rigid-body modes (rattler-free packing:
+    d translations and the rigid rotations: uniform particle rotation with the opposite
+    skew cell strain, whose approaches cancel: (w/2 + omega) x l = 0)."""
+    pk, cs, st = request.getfixturevalue(which)
+    counts = cs.contact_counts()
+    k = _full_matrix(_assembled(pk, cs, BONDED, st))
+    assert np.abs(k - k.T).max() <= 1e-12 * np.abs(k).max()
+    d, n = pk.dim, pk.n_particles
+    nd = d + rotation_dofs(d)
+    # settled rattlers have no contact at all: their dofs are empty rows, leave them out;
+    # every other particle must be held (>= d+1 bonded contacts)
+    assert set(np.unique(counts[counts < d + 1])) <= {0}
+    keep = np.concatenate([np.repeat(counts > 0, nd), np.ones(d * d, dtype=bool)])
+    k = k[np.ix_(keep, keep)]
+    null = scipy.linalg.null_space(k, rcond=1e-10)
+    n_rot = 1 if d == 2 else 3
+    assert null.shape[1] == d + n_rot
+    # the rigid modes themselves
+    modes = []
+    for a in range(d):
+        v = np.zeros(n * nd + d * d)
+        v[np.arange(n) * nd + a] = 1.0
+        modes.append(v[keep])
+    for r in range(n_rot):
+        v = np.zeros(n * nd + d * d)
+        v[np.arange(n) * nd + d + r] = 1.0  # every particle rotates by 1 ...
+        v[n * nd + d * (d + 1) // 2 + r] = -2.0  # ... with the cell: skew strain w = -2 omega
+        modes.append(v[keep])
+    for v in modes:
+        assert np.abs(k @ v).max() <= 1e-9 * np.abs(k).max() * np.abs(v).max()
+
+
+@pytest.mark.parametrize("which", ["bonded_2d", "bonded_3d"])
+def test_stiffness_is_derivative_of_internal_forces(which, request):
+    """K = d(B^T f)/dq: central finite differences of the internal force vector."""
+    pk, cs, st = request.getfixturevalue(which)
+    law = HertzMindlin(2.1e9, 0.1, 30.0) if pk.dim == 2 else HertzMindlin(29e9, 0.2, 30.0)
+    st = law.initial_state(cs, pk.radii)
+    d, n = pk.dim, pk.n_particles
+    nd = d + rotation_dofs(d)
+    asm = _assembled(pk, cs, law, st)
+    k = _full_matrix(asm)
+    b_i, b_j = particle_operators(cs.contact_vector_i, cs.contact_vector_j)
+    b_e = macro_operator(cs.branch)
+    rng = np.random.default_rng(0)
+    cols = list(rng.choice(n * nd, 8, replace=False)) + [n * nd, n * nd + 1]
+
+    def forces(x):
+        q = x[:n * nd].reshape(n, nd)
+        approach = (np.einsum("cda,ca->cd", b_i, q[cs.i]) + np.einsum("cda,ca->cd", b_j, q[cs.j])
+                    + b_e @ x[n * nd:])
+        new = law.update(st, cs, pk.radii, approach)
+        g_q, g_e = internal_forces(cs, new.forces(cs.normal), pk.volume)
+        return np.concatenate([g_q, g_e])
+
+    for c in cols:
+        x = np.zeros(n * nd + d * d)
+        h = 1e-13 if c < n * nd else 1e-10
+        if c < n * nd and c % nd >= d:
+            h /= pk.radii.mean()
+        x[c] = h
+        fd = (forces(x) - forces(-x)) / (2 * h)
+        assert np.abs(fd - k[:, c]).max() <= 1e-5 * np.abs(k[:, c]).max()
+
+
+# ---------------------------------------------------------------- increments
+def test_every_increment_in_equilibrium_and_stress_path_held():
+    law = HertzMindlin(2.1e9, 0.1, 15.0)
+    res = generate_packing(80, 2, make_radii(80, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=5)
+    pk, cs, st = res.packing, res.contacts, res.state
+    solver = IncrementSolver(law, "simulation", tolerance=1e-6)
+    ss = start_state(pk, cs, st)
+    sxx = ss.stress[0, 0]
+    ctl = Control.stress_path(2, {"yy": 1000.0})
+    ratios = []
+    for _ in range(6):
+        ss, rec = solver.step(ss, ctl)
+        assert rec.converged, rec.message
+        assert rec.residual <= 1e-6
+        assert abs(rec.stress[0, 0] - sxx) <= 1e-6 * sxx
+        assert abs(rec.stress[0, 1]) <= 1e-6 * sxx
+        ratios.append(rec.stress_ratio)
+    assert np.all(np.diff(ratios) > 0)
+    assert rec.sliding_fraction > 0  # friction is mobilised
+
+
+@pytest.mark.parametrize("method", ["simulation", "uniform-strain"])
+def test_bonded_load_unload_returns_to_start(bonded_2d, method):
+    """Linear bonded contacts, small increments: unloading retraces loading."""
+    pk, cs, st = bonded_2d
+    solver = IncrementSolver(BONDED, method, tolerance=1e-10)
+    ss0 = start_state(pk, cs, st)
+    ss = ss0
+    peak_strain, peak_move = 0.0, 0.0
+    for sign in (+1, -1):
+        for _ in range(5):
+            ss, rec = solver.step(ss, Control.stress_path(2, {"yy": sign * 50.0}))
+            assert rec.converged, rec.message
+            peak_strain = max(peak_strain, np.abs(ss.strain).max())
+            peak_move = max(peak_move, np.abs(ss.packing.positions - ss0.packing.positions).max())
+    # one increment at constant load re-establishes equilibrium on the updated geometry
+    # (the geometric effect of the initial contact forces lags one increment behind)
+    ss, rec = solver.step(ss, Control.stress_path(2, {}))
+    assert rec.converged
+    scale = np.abs(ss0.stress).max()
+    assert peak_strain > 1e-5
+    assert np.abs(ss.stress - ss0.stress).max() <= 1e-8 * scale
+    assert np.abs(ss.strain).max() <= 1e-3 * peak_strain
+    assert np.abs(ss.packing.positions - ss0.packing.positions).max() <= 1e-3 * peak_move
+
+
+def test_resume_gives_the_same_result(tmp_path, bonded_2d):
+    from granmech.io import write_packing
+    from granmech.runs import config_from_dict, run
+
+    pk, cs, st = bonded_2d
+    write_packing(str(tmp_path / "p.npz"), pk, cs, st)
+    raw = {"packing": {"file": "p.npz"}, "law": {"name": "bonded", "kn": 1.75e6, "ks": 8.8e5},
+           "loading": {"confinement": 17250.0, "increment": 3000.0, "max_stress_ratio": 10.0, "max_increments": 8},
+           "solver": {"methods": ["simulation"]}, "output": {"folder": "full"}}
+    run(config_from_dict(raw, str(tmp_path)))
+    # interrupted run: Ctrl-C while the 4th increment is being written
+    import granmech.runs as runs_module
+
+    original = runs_module._Writer.__call__
+
+    def interrupting(self, ss, rec, ds):
+        if ds.index == 4:
+            raise KeyboardInterrupt
+        original(self, ss, rec, ds)
+
+    raw_b = dict(raw, output={"folder": "part"})
+    runs_module._Writer.__call__ = interrupting
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run(config_from_dict(raw_b, str(tmp_path)))
+    finally:
+        runs_module._Writer.__call__ = original
+    assert sorted(os.listdir(tmp_path / "part" / "simulation" / "increments"))[-1] == "00003.npz"
+    run(config_from_dict(raw_b, str(tmp_path)), resume=True)
+
+    def rows(folder):
+        with open(tmp_path / folder / "simulation" / "history.csv", newline="") as fh:
+            return list(csv.DictReader(fh))
+
+    full, part = rows("full"), rows("part")
+    assert len(full) == len(part) == 8
+    for a, b in zip(full, part):
+        assert a == b
+    za = np.load(tmp_path / "full" / "simulation" / "increments" / "00008.npz")
+    zb = np.load(tmp_path / "part" / "simulation" / "increments" / "00008.npz")
+    assert np.array_equal(za["positions"], zb["positions"])
+    assert np.array_equal(za["tangential_force"], zb["tangential_force"])
+
+
+# ---------------------------------------------------------------- validation
+@pytest.mark.skipif(not (DATA / "yade_N100_13digits.spheres").exists(), reason="shared/data not available")
+def test_yade_moduli_within_two_percent():
+    """Simulation-method moduli of the YADE packing vs YADE's own strain probes."""
+    pf = read_packing(str(DATA / "yade_N100_13digits.spheres"))
+    law = HertzMindlin(29e9, 0.2, 15.0)
+    pk, cs, st = _setup(pf.packing, law)
+    sim = simulation_moduli(pk, cs, st, law)
+    with open(DATA / "yade_N100_probes.csv", newline="") as fh:
+        probes = {r["probe"]: float(r["modulus_Pa"]) for r in csv.DictReader(fh)}
+    for key, ref in probes.items():
+        assert abs(sim.moduli[key] / ref - 1) <= 0.02, (key, sim.moduli[key], ref)
+    # the uniform strain moduli are upper bounds, well above
+    us = uniform_strain_moduli(pk, cs, st, law)
+    assert all(us.moduli[k] > 1.1 * probes[k] for k in probes)
