@@ -83,6 +83,12 @@ def _cmd_pack(args) -> int:
     from .presets import get_preset
     from .report_info import packing_info
 
+    import os
+
+    if os.path.splitext(args.output)[1].lower() != ".npz":
+        raise GranmechError(f"-o {args.output}: generated packings have a sheared periodic cell (the "
+                            "whole stress tensor is brought to P I), which YADE text cannot hold; "
+                            "write .npz")
     if args.preset:
         pre = get_preset(args.preset)
         dim, n, diameter = pre.dim, pre.n_particles, pre.diameter

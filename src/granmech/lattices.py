@@ -24,9 +24,10 @@ def hexagonal(radius: float, nx: int = 4, ny: int = 4) -> Packing:
     """Triangular (hexagonal) packing of equal disks, 6 contacts per disk.
 
     The cell holds ``nx x ny`` rectangular unit cells of two disks each
-    (``2r x 2 sqrt(3) r``); ``nx, ny >= 2``.
+    (``2r x 2 sqrt(3) r``); ``nx >= 3`` and ``ny >= 2`` so that the cell is more than
+    two contact distances wide.
     """
-    require(nx >= 2 and ny >= 2, "hexagonal lattice needs nx, ny >= 2")
+    require(nx >= 3 and ny >= 2, "hexagonal lattice needs nx >= 3 and ny >= 2")
     a = 2.0 * radius
     lattice = np.diag([a, np.sqrt(3.0) * a])
     pos, cell = _tile([[0.0, 0.0], [0.5, 0.5]], lattice, (nx, ny))

@@ -148,6 +148,8 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
                             on_increment(ss, r, ds)
                     ds = replace(ds, step_fraction=path.min_fraction * 4)
                     continue
+                if progress:
+                    progress(f"relaxation did not reach equilibrium: {relax_records[-1].message if relax_records else ''}")
             if ds.phase == "compression" and path.control == "stress" and path.continue_post_peak:
                 if progress:
                     progress(f"{rec.message}; continuing under axial strain control")

@@ -94,9 +94,11 @@ class Packing:
         require(abs(det) > 0 and np.isfinite(det), "cell matrix is singular (zero volume)")
         frac = np.linalg.solve(cell, (positions - origin).T).T
         if periodic and wrap:
-            frac -= np.floor(frac)
-            frac[frac >= 1.0] = 0.0  # floor of values like 1 - 1e-17
-            positions = origin + frac @ cell.T
+            # subtract whole lattice vectors only: positions already inside stay bitwise
+            shift = np.floor(frac)
+            if np.any(shift != 0):
+                moved = np.any(shift != 0, axis=1)
+                positions[moved] -= shift[moved] @ cell.T
         elif not periodic:
             tol = 1e-12
             outside = np.any((frac < -tol) | (frac > 1 + tol), axis=1)

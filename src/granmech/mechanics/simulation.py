@@ -44,9 +44,10 @@ class QuasiStaticSimulation:
     """
 
     def __init__(self, law, tolerance: float = 1e-6, max_iterations: int = 50, backend=None,
-                 detect_new_contacts=None):
+                 detect_new_contacts=None, geometric: bool = False):
         self.law = law
-        self.solver = IncrementSolver(law, "simulation", tolerance, max_iterations, detect_new_contacts, backend)
+        self.solver = IncrementSolver(law, "simulation", tolerance, max_iterations, detect_new_contacts, backend,
+                                      geometric=geometric)
 
     def start(self, packing: Packing, contacts: ContactSet, contact_state: ContactState) -> SystemState:
         return start_state(packing, contacts, contact_state)

@@ -109,7 +109,12 @@ class SystemState:
     contacts : ContactSet
     contact_state : ContactState
     stress : ndarray, shape (d, d)
-        Stress of Eq. 13 (Pa).
+        Stress of Eq. 13 (Pa) reached by the last increment.  In the default
+        small-strain increments it is evaluated on that increment's start
+        configuration (the paper's incremental stress); recomputed on the updated
+        coordinates it differs by O(sigma/E x strain increment), which the next
+        increment's equilibrium iterations remove.  With ``geometric=True`` it is
+        the stress of the current configuration itself.
     strain : ndarray, shape (d, d)
         Accumulated symmetric strain, compression positive.
     initial_volume : float
@@ -183,35 +188,54 @@ def start_state(packing: Packing, contacts: ContactSet, contact_state: ContactSt
 
 # --------------------------------------------------------------------------- dofs
 def held_particles(contacts: ContactSet, kn: np.ndarray, kt: np.ndarray, dim: int):
-    """Which particles are held by their contacts, and which can take rotations.
+    """Which particles are solved for, and which of them take rotations.
 
-    A particle's translations are held by d+1 normal-stiff contacts, or by d
-    (2D: 2, 3D: 3) contacts that are also tangentially stiff; its rotation needs at
-    least one (2D) / two (3D) tangentially stiff contacts.  Applied recursively: a
-    contact with a particle that is not held does not hold its partner.
+    A particle is solved for when it has at least one contact with normal stiffness
+    (the others -- rattlers with no active contact -- carry no force and follow the
+    cell); its rotation when at least one of those contacts is also tangentially
+    stiff.  Local mechanisms that remain (a sphere spinning about the axis through
+    its only two contact points, a disk with one contact sliding off) are found per
+    particle and stabilised explicitly (:func:`local_mechanism_stabiliser`).
 
     Returns
     -------
     held : ndarray of bool, shape (N,)
-        Translations solved for.
     rotating : ndarray of bool, shape (N,)
-        Rotations solved for (subset of ``held``).
     """
-    n = contacts.n_particles
     normal_active = kn > 0
     sticking = normal_active & (kt > 0)
-    held = np.ones(n, dtype=bool)
-    while True:
-        ok = held[contacts.i] & held[contacts.j]
-        n_normal = contacts.contact_counts(normal_active & ok)
-        n_stick = contacts.contact_counts(sticking & ok)
-        new_held = held & ((n_normal >= dim + 1) | (n_stick >= dim))
-        if np.array_equal(new_held, held):
-            break
-        held = new_held
-    ok = held[contacts.i] & held[contacts.j]
-    rotating = held & (contacts.contact_counts(sticking & ok) >= (1 if dim == 2 else 2))
-    return held, rotating
+    held = contacts.contact_counts(normal_active) > 0
+    rotating = contacts.contact_counts(sticking) > 0
+    return held, rotating & held
+
+
+def local_mechanism_stabiliser(kqq: sp.spmatrix, n: int, nd: int, factor: float = 1e-8) -> sp.csr_matrix:
+    """Block-diagonal matrix that stiffens each particle's local zero-energy modes.
+
+    For every particle the nd x nd diagonal block of the tangent (its stiffness with
+    the neighbours held fixed) is diagonalised; eigen-directions with an eigenvalue
+    below ``1e-9`` of the block's largest get ``factor`` times that largest
+    eigenvalue.  Zero modes of a single particle cannot carry load, so this only
+    removes the singularity (the response along them is of order ``factor``); it is
+    not applied to the rigid-body modes of the assembly, which are removed by fixing
+    dofs.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (n*nd, n*nd)
+    """
+    idx = np.arange(n)[:, None, None] * nd
+    rows = (idx + np.arange(nd)[None, :, None]).repeat(nd, axis=2)
+    cols = (idx + np.arange(nd)[None, None, :]).repeat(nd, axis=1)
+    blocks = np.asarray(kqq[rows.ravel(), cols.ravel()]).reshape(n, nd, nd)
+    blocks = 0.5 * (blocks + blocks.transpose(0, 2, 1))
+    w, v = np.linalg.eigh(blocks)
+    top = w[:, -1:]
+    weak = (w < 1e-9 * top) & (top > 0)
+    if not weak.any():
+        return sp.csr_matrix((n * nd, n * nd))
+    add = np.einsum("pak,pk,pbk->pab", v, np.where(weak, factor * top, 0.0), v)
+    return sp.coo_matrix((add.ravel(), (rows.ravel(), cols.ravel())), shape=(n * nd, n * nd)).tocsr()
 
 
 # --------------------------------------------------------------------------- solver
@@ -230,6 +254,13 @@ class IncrementSolver:
         Add contacts where gaps close at the end of each increment.  Default: for the
         simulation with a frictional law (bonded contacts never change; the uniform
         strain model keeps its contact set, losing contacts only).
+    geometric : bool
+        Off (default, as in the paper): each increment is small-strain -- equilibrium
+        and the stress of Eq. 13 on the configuration at the start of the increment,
+        coordinates updated at its end.  On: forces are balanced on the deformed
+        configuration of the increment, so the initial contact forces' geometric
+        effect (Kuhn & Chang 2006) enters the response; iterations then converge
+        linearly (the geometric term is not in the tangent).
     max_lost_per_increment : float
         An increment whose solution loses more than this fraction of the contacts is
         rejected as a jump to a distant equilibrium (the driver then takes smaller
@@ -245,6 +276,7 @@ class IncrementSolver:
     detect_new_contacts: bool | None = None
     backend: str | None = None
     max_lost_per_increment: float = 0.05
+    geometric: bool = False
 
     def __post_init__(self):
         require(self.method in METHODS, f"unknown method {self.method!r}; use one of {METHODS}")
@@ -273,6 +305,7 @@ class IncrementSolver:
         d, n = pk.dim, pk.n_particles
         rot = rotation_dofs(d)
         nd = d + rot
+        self._nd = nd
         vol = pk.volume
         radii = pk.radii
         ctl = control.for_method(self.method, d)
@@ -295,21 +328,35 @@ class IncrementSolver:
         kinds_all = np.arange(n * nd) % nd
 
         def evaluate(q, e, free_q):
-            """Contact update, residuals on the free dofs and the relative residual."""
+            """Contact update, residuals on the free dofs and the relative residual.
+
+            The approach of the contacts comes from the kinematics of the start of the
+            increment (B).  With ``geometric`` the forces are balanced on the *deformed*
+            configuration (branch vectors, arms, normals and volume of the trial
+            state); otherwise on the start configuration (small-strain increment).
+            """
             qq = q.reshape(n, nd)
             approach = (np.einsum("cda,ca->cd", b_i, qq[cs.i]) + np.einsum("cda,ca->cd", b_j, qq[cs.j])
                         + b_e @ e)
             state = self.law.update(st0, cs, radii, approach)
             current["approach"] = approach
-            g_q, g_e = internal_forces(cs, state.forces(cs.normal), vol)
+            if self.geometric:
+                config = self._configure(ss, qq, e)
+                cs_new, vol_new = config[1], config[0].volume
+                state_new = state.rotated_to(cs_new.normal)
+                current["config"] = config
+            else:
+                cs_new, vol_new, state_new = cs, vol, state
+                current["config"] = None
+            g_q, g_e = internal_forces(cs_new, state_new.forces(cs_new.normal), vol_new)
             r_q = -g_q[free_q]
-            r_e = (vol * target - g_e)[free_e]
+            r_e = (vol_new * target - g_e)[free_e]
             active = ~state.lost
             fmean = float(np.abs(state.normal_force[active]).mean()) if active.any() else 1.0
             kinds = kinds_all[free_q]
             res_f = max(np.abs(r_q[kinds < d]).max(initial=0.0) / fmean,
                         np.abs(r_q[kinds >= d]).max(initial=0.0) / (fmean * mean_radius))
-            res_s = float(np.abs(r_e).max(initial=0.0)) / (vol * stress_scale)
+            res_s = float(np.abs(r_e).max(initial=0.0)) / (vol_new * stress_scale)
             return state, r_q, r_e, max(res_f, res_s)
 
         current = {}
@@ -364,47 +411,107 @@ class IncrementSolver:
         if damping == 0 and newly_lost > self.max_lost_per_increment:
             return ss, self._failed(ss, it, residual, f"the contact network jumped ({100 * newly_lost:.1f}% "
                                     "of the contacts lost in one increment)")
-        nxt, rec = self._advance(ss, new, q.reshape(n, nd), e, held, it, residual)
+        nxt, rec = self._advance(ss, new, q.reshape(n, nd), e, held, it, residual, current["config"])
         if damping > 0:
             rec = replace(rec, converged=residual <= self.tolerance, message="relaxation")
         return nxt, rec
 
-    def relax(self, ss: SystemState, control: Control, max_steps: int = 200,
-              progress=None) -> tuple[SystemState, list[Increment], bool]:
-        """Pass an instability by damped implicit steps at a fixed macroscopic load.
+    def relax(self, ss: SystemState, control: Control, max_steps: int = 20000,
+              progress=None, tolerance: float | None = None) -> tuple[SystemState, list[Increment], bool]:
+        """Pass an instability by dynamic relaxation at a fixed macroscopic load.
 
-        Where no static increment exists (a local collapse: the contact network must
-        rearrange), the state is moved by pseudo-time steps ``(K + a D) dq = r`` with
-        D the diagonal of the elastic tangent -- implicit dynamics with a numerical
-        mass ``a D`` -- each one a small physical increment for the contact laws, so
-        friction stays path dependent.  ``a`` adapts to the progress; the loop ends
-        at a new equilibrium (converged) or after ``max_steps``.
+        Where no static increment exists (a collapse: the contact network must
+        rearrange), the state is moved by explicit pseudo-time steps with FIRE
+        (Bitzek et al. 2006) and masses from the row sums of the elastic tangent
+        (Gershgorin: stable at unit time step).  Every step is a small physical
+        increment for the contact laws, so friction stays path dependent, and the
+        stress-controlled cell components are driven to their targets.  The loop ends
+        at a new static equilibrium (residual below ``tolerance``, by default ten
+        times the solver's: the next implicit increment polishes it) or after
+        ``max_steps``.
 
-        Returns the state, the relaxation records and whether it converged.
+        Returns the state, one record summarising the relaxation, and whether it
+        converged.
         """
-        records = []
-        damping = 100.0
-        current = None
-        for k in range(max_steps):
-            nxt, rec = self.step(ss, control, damping=damping)
-            lost_jump = (float(np.mean(rec.lost_fraction)) - float(np.mean(ss.contact_state.lost))
-                         if rec.message == "relaxation" else np.inf)
-            ok = (rec.message == "relaxation" and np.isfinite(rec.residual)
-                  and lost_jump <= self.max_lost_per_increment
-                  and (current is None or rec.residual <= 10.0 * current))
-            if not ok:
-                damping *= 4.0
-                if damping > 1e10:
-                    return ss, records, False
-                continue
-            ss, current = nxt, rec.residual
-            records.append(rec)
-            if progress is not None:
-                progress(f"relaxing: step {k + 1}, residual {rec.residual:.2e}, damping {damping:.2g}")
-            if rec.residual <= self.tolerance:
-                return ss, records, True
-            damping = max(damping / 2.0, 1e-8)
-        return ss, records, False
+        pk = ss.packing
+        d, n = pk.dim, pk.n_particles
+        nd = d + rotation_dofs(d)
+        tol = 10.0 * self.tolerance if tolerance is None else tolerance
+        ctl = control.for_method(self.method, d)
+        free_e = ctl.stress_controlled
+        target = macro_coordinates(ss.stress) + np.where(free_e, ctl.increment, 0.0)
+        e_fixed = np.where(free_e, 0.0, ctl.increment)
+        stress_scale = max(np.abs(target).max(), 1e-300)
+        v_q = np.zeros(n * nd)
+        v_e = np.zeros(d * d)
+        dt, dt_max, alpha, since = 0.1, 1.0, 0.1, 0
+        masses = None
+        residual = np.inf
+        steps = 0
+        start = ss
+        for steps in range(1, max_steps + 1):
+            cs, st = ss.contacts, ss.contact_state
+            vol = ss.packing.volume
+            if masses is None or steps % 10 == 0:
+                asm = assemble(cs, self._tangent(st, cs, ss.packing.radii, False)[2], vol)
+                m_q = np.asarray(abs(asm.particle).sum(axis=1)).ravel() + np.abs(asm.coupling).sum(axis=1)
+                m_e = np.abs(asm.macro).sum(axis=1) + np.abs(asm.coupling).sum(axis=0)
+                floor = 1e-6 * max(m_q.max(initial=0.0), 1e-300)
+                m_q = 2.0 * np.maximum(m_q, floor)  # safety factor 2 on Gershgorin's bound
+                m_e = 2.0 * np.maximum(m_e, floor)
+                masses = True
+            g_q, g_e = internal_forces(cs, st.forces(cs.normal), vol)
+            r_q = -g_q
+            if pk.periodic:
+                r_q = r_q - np.tile(np.concatenate([r_q.reshape(n, nd)[:, :d].mean(axis=0),
+                                                    np.zeros(nd - d)]), n)  # no net drift
+            r_e = np.where(free_e, vol * target - g_e, 0.0)
+            active = ~st.lost
+            fmean = float(np.abs(st.normal_force[active]).mean()) if active.any() else 1.0
+            kinds = np.arange(n * nd) % nd
+            contact_count = cs.contact_counts(active)
+            loaded = np.repeat(contact_count > 0, nd)
+            res_f = max(np.abs(r_q[(kinds < d) & loaded]).max(initial=0.0) / fmean,
+                        np.abs(r_q[(kinds >= d) & loaded]).max(initial=0.0) / (fmean * float(pk.radii.mean())))
+            residual = max(res_f, float(np.abs(r_e).max()) / (vol * stress_scale))
+            if progress is not None and steps % 500 == 0:
+                progress(f"relaxing: step {steps}, residual {residual:.2e}")
+            if residual <= tol:
+                break
+            a_q, a_e = r_q / m_q, r_e / m_e
+            power = float(np.dot(r_q, v_q) + np.dot(r_e, v_e))
+            if power > 0:
+                since += 1
+                if since > 5:
+                    dt, alpha = min(dt * 1.1, dt_max), alpha * 0.99
+            else:
+                since, dt, alpha = 0, dt * 0.5, 0.1
+                v_q[:] = 0.0
+                v_e[:] = 0.0
+            v_q += dt * a_q
+            v_e += dt * a_e
+            # FIRE mixing in the mass-weighted metric
+            vn = np.sqrt(np.dot(v_q * m_q, v_q) + np.dot(v_e * m_e, v_e))
+            fn_ = np.sqrt(np.dot(a_q * m_q, a_q) + np.dot(a_e * m_e, a_e))
+            if fn_ > 0:
+                v_q = (1 - alpha) * v_q + alpha * a_q * (vn / fn_)
+                v_e = (1 - alpha) * v_e + alpha * a_e * (vn / fn_)
+            dq = (dt * v_q).reshape(n, nd)
+            de = dt * v_e + (e_fixed if steps == 1 else 0.0)
+            b_i, b_j = particle_operators(cs.contact_vector_i, cs.contact_vector_j)
+            approach = (np.einsum("cda,ca->cd", b_i, dq[cs.i]) + np.einsum("cda,ca->cd", b_j, dq[cs.j])
+                        + macro_operator(cs.branch) @ de)
+            new = self.law.update(st, cs, ss.packing.radii, approach)
+            ss, _ = self._advance(ss, new, dq, de, np.ones(n, dtype=bool), 1, residual)
+        converged = residual <= tol
+        sig = ss.stress
+        rec = Increment(sig, ss.strain, 1.0 - ss.packing.volume / ss.initial_volume, stress_ratio(sig),
+                        float(ss.contact_state.sliding.mean()) if ss.contacts.n_contacts else 0.0,
+                        float(ss.contact_state.lost.mean()) if ss.contacts.n_contacts else 0.0,
+                        steps, residual, converged, f"relaxation ({steps} steps)",
+                        ss.packing.positions - start.packing.positions, ss.rotation - start.rotation,
+                        np.ones(n, dtype=bool))
+        return ss, [rec], converged
 
     def _free_dofs(self, state: ContactState, cs: ContactSet, radii, periodic: bool):
         """Held particles and the indices of the free particle dofs (gauge removed)."""
@@ -432,7 +539,9 @@ class IncrementSolver:
             if kee.size == 0:
                 return np.zeros(0), np.zeros(0)
             return np.zeros(0), np.linalg.lstsq(kee, r_e, rcond=1e-12)[0]
-        kqq = asm.particle[free_q][:, free_q]
+        n_all = asm.particle.shape[0]
+        kfull = asm.particle + local_mechanism_stabiliser(asm.particle, n_all // self._nd, self._nd)
+        kqq = kfull[free_q][:, free_q]
         if damping > 0:
             kqq = kqq + damping * sp.diags(kqq.diagonal())
         solve = factorize(kqq, self.backend) if asm.symmetric else factorize_general(kqq)
@@ -464,16 +573,16 @@ class IncrementSolver:
                          float(ss.contact_state.lost.mean()) if ss.contacts.n_contacts else 0.0,
                          it, residual, False, f"failure at stress ratio {ratio:.4g}: {why}")
 
-    def _advance(self, ss: SystemState, new: ContactState, q: np.ndarray, e: np.ndarray,
-                 held: np.ndarray, iterations: int, residual: float):
+    def _configure(self, ss: SystemState, q: np.ndarray, e: np.ndarray):
+        """The deformed configuration of an increment: (packing, contacts, dw, eps_sym).
+
+        Centroids follow the symmetric strain and the fluctuations; the contact list is
+        the start's, with its geometry recomputed.
+        """
         pk, cs = ss.packing, ss.contacts
         d = pk.dim
-        vol = pk.volume
         eps = strain_tensor(e, d)
         eps_sym = 0.5 * (eps + eps.T)
-        sig = stress(cs.branch, new.forces(cs.normal), vol)
-        grad = np.eye(d) - eps_sym
-        du = q[:, :d]
         dw = q[:, d:]
         if self.method == "uniform-strain":
             # every particle rotates with the mean rotation (skew strain, Eq. 11)
@@ -483,10 +592,19 @@ class IncrementSolver:
             else:
                 dw = np.broadcast_to(np.array([skew[1, 2], skew[2, 0], skew[0, 1]]),
                                      (pk.n_particles, 3)).copy()
-        pk_new = pk.deformed(grad, du)
+        pk_new = pk.deformed(np.eye(d) - eps_sym, q[:, :d])
+        return pk_new, refresh_geometry(pk_new, cs), dw, eps_sym
+
+    def _advance(self, ss: SystemState, new: ContactState, q: np.ndarray, e: np.ndarray,
+                 held: np.ndarray, iterations: int, residual: float, config=None):
+        pk, cs = ss.packing, ss.contacts
+        pk_new, cs_new, dw, eps_sym = config if config is not None else self._configure(ss, q, e)
         displacement = pk_new.positions - pk.positions
-        cs_new = refresh_geometry(pk_new, cs)
         st_new = new.rotated_to(cs_new.normal)
+        if self.geometric:  # the stress of Eq. 13 of the new configuration
+            sig = stress(cs_new.branch, st_new.forces(cs_new.normal), pk_new.volume)
+        else:  # the paper's small-strain increment: Eq. 13 on the start configuration
+            sig = stress(cs.branch, new.forces(cs.normal), pk.volume)
         if self.detect_new_contacts:
             cs_new, st_new = self._update_contact_set(pk_new, cs_new, st_new)
         nxt = SystemState(pk_new, cs_new, st_new, sig, ss.strain + eps_sym, ss.initial_volume,
@@ -554,8 +672,9 @@ def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_stat
     free = np.flatnonzero(mask.ravel())
     kee = asm.macro[:n_sym, :n_sym]
     kqe = asm.coupling[free][:, :n_sym]
+    kfull = asm.particle + local_mechanism_stabiliser(asm.particle, n, nd)
     try:
-        solve = factorize(asm.particle[free][:, free], backend)
+        solve = factorize(kfull[free][:, free], backend)
     except NotPositiveDefinite:
         raise GranmechError("the particle stiffness matrix is singular: the packing has a mechanism "
                             "(floating particles or clusters); moduli by simulation are undefined") from None

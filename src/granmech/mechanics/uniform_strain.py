@@ -91,11 +91,14 @@ class UniformStrainModel:
         Converged when the largest unbalanced stress component is at most
         ``tolerance`` times the largest stress magnitude.
     max_iterations : int
+    geometric : bool
+        Balance the stress on the deformed configuration of each increment (see
+        :class:`~granmech.mechanics.system.IncrementSolver`); off as in the paper.
     """
 
-    def __init__(self, law, tolerance: float = 1e-9, max_iterations: int = 100):
+    def __init__(self, law, tolerance: float = 1e-9, max_iterations: int = 100, geometric: bool = False):
         self.law = law
-        self.solver = IncrementSolver(law, "uniform-strain", tolerance, max_iterations)
+        self.solver = IncrementSolver(law, "uniform-strain", tolerance, max_iterations, geometric=geometric)
 
     def start(self, packing: Packing, contacts: ContactSet, contact_state: ContactState) -> SystemState:
         return start_state(packing, contacts, contact_state)
