@@ -249,3 +249,58 @@ def test_yade_moduli_within_two_percent():
     # the uniform strain moduli are upper bounds, well above
     us = uniform_strain_moduli(pk, cs, st, law)
     assert all(us.moduli[k] > 1.1 * probes[k] for k in probes)
+
+
+def _finite_specimen(seed=2):
+    """A disk specimen cut from a periodic bonded packing, trimmed of particles with
+    fewer than 3 contacts (which could not be held by their contacts)."""
+    from granmech.packing import Packing
+
+    res = generate_packing(300, 2, make_radii(300, 2, 0.0127, 1 / 1.4, 0.5), BONDED, 17.25e3, seed=seed)
+    pk = res.packing
+    centre = pk.cell.sum(axis=1) / 2
+    keep = np.linalg.norm(pk.positions - centre, axis=1) < 0.4 * np.abs(np.diag(pk.cell)).min()
+    while True:
+        pos, rad = pk.positions[keep], pk.radii[keep]
+        lo, hi = (pos - rad[:, None]).min(0), (pos + rad[:, None]).max(0)
+        fin = Packing.create(pos, rad, np.diag(hi - lo) * 1.001, periodic=False, origin=lo - 5e-4 * (hi - lo))
+        cs = detect_contacts(fin)
+        counts = cs.contact_counts()
+        if counts.min() >= 3:
+            return fin, cs, BONDED.initial_state(cs, fin.radii)
+        idx = np.flatnonzero(keep)
+        keep[idx[counts < 3]] = False
+
+
+def test_finite_specimen_boundary_forces_carry_the_applied_stress():
+    """Non-periodic specimen (Eqs. 32-33): external forces on the hull particles, none on
+    the others; at equilibrium the Eq. 13 stress over the hull volume is the applied
+    stress, every particle is balanced, and compression shortens the loaded axis."""
+    from granmech.mechanics.assembly import particle_loads
+    from granmech.mechanics.system import boundary_areas
+
+    fin, cs, st = _finite_specimen()
+    solver = IncrementSolver(BONDED, "simulation", tolerance=1e-9)
+    ss = start_state(fin, cs, st)
+    target = 17.25e3
+    ctl = Control.stress_path(2, {"xx": target - ss.stress[0, 0], "yy": target - ss.stress[1, 1],
+                                  "xy": -0.5 * (ss.stress[0, 1] + ss.stress[1, 0])})
+    ss, rec = solver.step(ss, ctl)
+    assert rec.converged, rec.message
+    assert np.abs(rec.stress - target * np.eye(2)).max() <= 1e-8 * target
+    strains = []
+    for _ in range(2):
+        ss, rec = solver.step(ss, Control.stress_path(2, {"yy": 1000.0}))
+        assert rec.converged, rec.message
+        strains.append(rec.strain.copy())
+    assert rec.stress[1, 1] == pytest.approx(target + 2000.0, rel=1e-8)
+    assert strains[1][1, 1] - strains[0][1, 1] > 0  # axial shortening (compression positive)
+    assert strains[1][0, 0] - strains[0][0, 0] < 0  # lateral extension
+    # equilibrium of every particle with the external forces (on the start geometry
+    # of the last increment the solver balanced; re-evaluated here on the new one)
+    areas, _ = boundary_areas(ss.packing.positions)
+    force, moment = particle_loads(ss.contacts, ss.contact_state.forces(ss.contacts.normal))
+    external = -areas @ rec.stress
+    fmean = np.abs(ss.contact_state.normal_force).mean()
+    assert np.abs(force + external).max() <= 1e-2 * fmean  # O(strain increment) geometric lag
+    assert np.count_nonzero(np.abs(areas).sum(axis=1)) < fin.n_particles  # interior particles unloaded

@@ -173,6 +173,16 @@ class Increment:
     held: np.ndarray | None = None
 
 
+def _stress_tensor(coords: np.ndarray, dim: int) -> np.ndarray:
+    """The symmetric stress tensor whose work-conjugate coordinates are ``coords``."""
+    _, labels, n_sym = macro_basis(dim)
+    sig = np.zeros((dim, dim))
+    for k, lab in enumerate(labels[:n_sym]):
+        a, b = "xyz".index(lab[0]), "xyz".index(lab[1])
+        sig[a, b] = sig[b, a] = coords[k]
+    return sig
+
+
 def stress_ratio(sig: np.ndarray) -> float:
     """sigma_axial / sigma_lateral: yy/xx in 2D, zz/xx in 3D."""
     d = sig.shape[0]
@@ -180,7 +190,7 @@ def stress_ratio(sig: np.ndarray) -> float:
 
 
 def start_state(packing: Packing, contacts: ContactSet, contact_state: ContactState) -> SystemState:
-    sig = stress(contacts.branch, contact_state.forces(contacts.normal), packing.volume)
+    sig = stress(contacts.branch, contact_state.forces(contacts.normal), stress_volume(packing))
     d = packing.dim
     return SystemState(packing, contacts, contact_state, sig, np.zeros((d, d)), packing.volume,
                        np.zeros((packing.n_particles, rotation_dofs(d))))
@@ -236,6 +246,84 @@ def local_mechanism_stabiliser(kqq: sp.spmatrix, n: int, nd: int, factor: float 
         return sp.csr_matrix((n * nd, n * nd))
     add = np.einsum("pak,pk,pbk->pab", v, np.where(weak, factor * top, 0.0), v)
     return sp.coo_matrix((add.ravel(), (rows.ravel(), cols.ravel())), shape=(n * nd, n * nd)).tocsr()
+
+
+# --------------------------------------------------------------------------- finite specimens
+def boundary_areas(positions: np.ndarray):
+    """Outward area vectors of the boundary particles of a finite specimen.
+
+    The boundary is the convex hull of the centroids; each hull facet's area vector
+    (an edge's outward normal times its length in 2D) is shared equally by its
+    vertices.  A uniform traction ``-sigma n`` on the hull then becomes the particle
+    forces ``F_p = -sigma a_p``, which balance exactly (sum a_p = 0, and no moment for
+    a symmetric sigma) and make the Eq. 13 stress over the hull volume equal sigma.
+
+    Returns
+    -------
+    areas : ndarray, shape (N, d)
+        Zero for interior particles (m in 2D, m^2 in 3D).
+    volume : float
+        Hull area (2D) or volume (3D).
+    """
+    from scipy.spatial import ConvexHull
+
+    n, d = positions.shape
+    hull = ConvexHull(positions)
+    areas = np.zeros((n, d))
+    centre = positions[hull.vertices].mean(axis=0)
+    for simplex in hull.simplices:
+        pts = positions[simplex]
+        if d == 2:
+            edge = pts[1] - pts[0]
+            normal = np.array([edge[1], -edge[0]])
+        else:
+            normal = 0.5 * np.cross(pts[1] - pts[0], pts[2] - pts[0])
+        if np.dot(normal, pts.mean(axis=0) - centre) < 0:
+            normal = -normal
+        areas[simplex] += normal / d
+    return areas, float(hull.volume)
+
+
+def stress_volume(packing: Packing) -> float:
+    """V of Eq. 13: the cell volume, or for a finite specimen its centroid hull."""
+    if packing.periodic:
+        return packing.volume
+    return boundary_areas(packing.positions)[1]
+
+
+def rigid_body_gauge(positions: np.ndarray, candidates: np.ndarray, nd: int) -> np.ndarray:
+    """Dof indices whose fixing removes the rigid-body modes of a finite specimen.
+
+    2D: both translations of the particle A nearest the centre and the translation
+    of the farthest particle B across AB.  3D: A's three translations, B's two across
+    AB and one of a third particle C along the normal of the plane ABC.
+    """
+    pts = positions[candidates]
+    d = positions.shape[1]
+    a = candidates[np.argmin(np.linalg.norm(pts - pts.mean(axis=0), axis=1))]
+    b = candidates[np.argmax(np.linalg.norm(pts - positions[a], axis=1))]
+    ab = positions[b] - positions[a]
+    ab /= np.linalg.norm(ab)
+    dofs = [a * nd + k for k in range(d)]
+    order = np.argsort(np.abs(ab))  # axes least aligned with AB first
+    dofs += [b * nd + int(k) for k in order[:d - 1]]
+    if d == 3:
+        rel = pts - positions[a]
+        dist = np.linalg.norm(rel - np.outer(rel @ ab, ab), axis=1)
+        c = candidates[int(np.argmax(dist))]
+        normal = np.cross(ab, positions[c] - positions[a])
+        dofs.append(c * nd + int(np.argmax(np.abs(normal))))
+    return np.array(sorted(dofs), dtype=np.int64)
+
+
+def fitted_strain(positions: np.ndarray, displacement: np.ndarray) -> np.ndarray:
+    """Compression-positive strain of the least-squares linear displacement field
+    (Eq. 17, ``du = a + H x``): ``-sym(H)``, shape (d, d)."""
+    n, d = positions.shape
+    x = np.concatenate([np.ones((n, 1)), positions - positions.mean(axis=0)], axis=1)
+    coef, *_ = np.linalg.lstsq(x, displacement, rcond=None)
+    grad = coef[1:].T  # du_a/dx_b
+    return -0.5 * (grad + grad.T)
 
 
 # --------------------------------------------------------------------------- solver
@@ -313,6 +401,20 @@ class IncrementSolver:
         target = macro_coordinates(ss.stress) + np.where(free_e, ctl.increment, 0.0)
         e = np.where(free_e, 0.0, ctl.increment)
         stress_scale = max(np.abs(target).max(), np.abs(ss.stress).max(), 1e-300)
+        f_ext = np.zeros((n, nd))
+        finite = not pk.periodic
+        if finite:
+            # finite specimen (Eqs. 32-33): the stress acts through external forces on
+            # the boundary particles, F = M = 0 on all others; no cell unknowns
+            require(self.method == "simulation", "the uniform strain model needs a periodic cell")
+            _, _, n_sym = macro_basis(d)
+            require(bool(free_e[:n_sym].all()), "a finite specimen is stress controlled only")
+            areas, vol = boundary_areas(pk.positions)
+            sig_target = _stress_tensor(target, d)
+            f_ext[:, :d] = -areas @ sig_target  # F_p = -sigma a_p (sigma symmetric)
+            free_e = np.zeros_like(free_e)
+            e = np.zeros_like(e)
+        f_ext = f_ext.ravel()
 
         b_i, b_j = particle_operators(cs.contact_vector_i, cs.contact_vector_j)
         b_e = macro_operator(cs.branch)
@@ -320,6 +422,9 @@ class IncrementSolver:
             held, free_q = self._free_dofs(st0, cs, radii, pk.periodic)
             if not held.any():
                 return ss, self._failed(ss, 0, np.inf, "no particle is held by its contacts")
+            if finite:
+                gauge = rigid_body_gauge(pk.positions, np.flatnonzero(held), nd)
+                free_q = free_q[~np.isin(free_q, gauge)]
         else:
             held = np.zeros(n, dtype=bool)
             free_q = np.zeros(0, dtype=np.int64)
@@ -349,7 +454,7 @@ class IncrementSolver:
                 cs_new, vol_new, state_new = cs, vol, state
                 current["config"] = None
             g_q, g_e = internal_forces(cs_new, state_new.forces(cs_new.normal), vol_new)
-            r_q = -g_q[free_q]
+            r_q = (f_ext - g_q)[free_q]
             r_e = (vol_new * target - g_e)[free_e]
             active = ~state.lost
             fmean = float(np.abs(state.normal_force[active]).mean()) if active.any() else 1.0
@@ -602,9 +707,11 @@ class IncrementSolver:
         displacement = pk_new.positions - pk.positions
         st_new = new.rotated_to(cs_new.normal)
         if self.geometric:  # the stress of Eq. 13 of the new configuration
-            sig = stress(cs_new.branch, st_new.forces(cs_new.normal), pk_new.volume)
+            sig = stress(cs_new.branch, st_new.forces(cs_new.normal), stress_volume(pk_new))
         else:  # the paper's small-strain increment: Eq. 13 on the start configuration
-            sig = stress(cs.branch, new.forces(cs.normal), pk.volume)
+            sig = stress(cs.branch, new.forces(cs.normal), stress_volume(pk))
+        if not pk.periodic:  # strain of a finite specimen: the fitted linear field (Eq. 17)
+            eps_sym = fitted_strain(pk.positions, displacement)
         if self.detect_new_contacts:
             cs_new, st_new = self._update_contact_set(pk_new, cs_new, st_new)
         nxt = SystemState(pk_new, cs_new, st_new, sig, ss.strain + eps_sym, ss.initial_volume,
