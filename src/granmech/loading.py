@@ -46,7 +46,12 @@ class CompressionPath:
         After a stress-controlled failure, continue under axial strain control.
     post_peak_strain_increment : float
     min_fraction : float
-        Smallest step as a fraction of the nominal one before declaring failure.
+        Smallest step as a fraction of the nominal one before relaxing or declaring
+        failure.
+    max_relaxations : int
+        How many times a path may pass a step that has no static solution by dynamic
+        relaxation (:meth:`~granmech.mechanics.system.IncrementSolver.relax`) before
+        it ends in failure.
     """
 
     confinement: float
@@ -60,6 +65,7 @@ class CompressionPath:
     min_fraction: float = 1.0 / 64.0
     confinement_steps: int = 4
     initial_fraction: float = 1.0
+    max_relaxations: int = 5
 
     def __post_init__(self):
         require(self.control in ("stress", "strain"), f"loading.control must be 'stress' or 'strain', got {self.control!r}")
@@ -78,6 +84,7 @@ class DriverState:
     confinement_done: int = 0
     index: int = 0
     status: str = "running"
+    relaxations: int = 0
 
 
 def _axial_label(dim: int) -> str:
@@ -133,12 +140,12 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
             if ds.step_fraction / 2 >= path.min_fraction:
                 ds = replace(ds, step_fraction=ds.step_fraction / 2)
                 continue
-            strain_driven = ds.phase == "post-peak" or (ds.phase == "compression" and path.control == "strain")
-            if strain_driven:
-                # no static increment even at the smallest step: relax through the
-                # instability at the current load, then carry on
-                ss_relaxed, relax_records, ok = solver.relax(ss, _control(path, replace(ds, step_fraction=0.0), ss),
-                                                             progress=progress)
+            if ds.phase != "confinement" and ds.relaxations < path.max_relaxations:
+                # no static increment even at the smallest step: relax dynamically to an
+                # equilibrium at the load of that step (a collapse or a rearrangement the
+                # implicit iterations cannot follow), then carry on
+                ds = replace(ds, relaxations=ds.relaxations + 1)
+                ss_relaxed, relax_records, ok = solver.relax(ss, ctl, progress=progress)
                 if ok:
                     ss = ss_relaxed
                     for r in relax_records:

@@ -464,6 +464,13 @@ class IncrementSolver:
             res_s = float(np.abs(r_e).max(initial=0.0)) / (vol_new * stress_scale)
             return state, r_q, r_e, max(res_f, res_s)
 
+        force_scale = float(np.abs(st0.normal_force[~st0.lost]).mean()) if (~st0.lost).any() else 1.0
+
+        def merit_of(r_q, r_e, free_q):
+            kinds = kinds_all[free_q]
+            scaled = np.where(kinds < d, r_q, r_q / mean_radius) / force_scale
+            return float(np.sum(scaled**2) + np.sum((r_e / (vol * stress_scale)) ** 2))
+
         current = {}
         new, r_q, r_e, residual = evaluate(q, e, free_q)
         it = 0
@@ -495,7 +502,9 @@ class IncrementSolver:
                     continue
             if dq is None:
                 return ss, self._failed(ss, it, residual, "the tangent stiffness lost positive definiteness")
-            # backtracking line search on the relative residual
+            # backtracking line search on the Euclidean norm of the scaled residual
+            # (Newton's direction descends it; the max norm is only the stopping test)
+            merit = merit_of(r_q, r_e, free_q)
             step = 1.0
             for _ in range(8):
                 q_try = q.copy()
@@ -503,7 +512,7 @@ class IncrementSolver:
                 e_try = e.copy()
                 e_try[free_e] += step * de
                 trial = evaluate(q_try, e_try, free_q)
-                if trial[3] < residual or step < 0.02:
+                if merit_of(trial[1], trial[2], free_q) < merit or step < 0.02:
                     break
                 step *= 0.5
             q, e = q_try, e_try
@@ -521,7 +530,7 @@ class IncrementSolver:
             rec = replace(rec, converged=residual <= self.tolerance, message="relaxation")
         return nxt, rec
 
-    def relax(self, ss: SystemState, control: Control, max_steps: int = 20000,
+    def relax(self, ss: SystemState, control: Control, max_steps: int = 5000,
               progress=None, tolerance: float | None = None) -> tuple[SystemState, list[Increment], bool]:
         """Pass an instability by dynamic relaxation at a fixed macroscopic load.
 

@@ -1,0 +1,180 @@
+"""Benchmarks of the computer simulation method (issue 3's performance targets).
+
+Run ``python benchmarks/bench_simulation.py [--quick] [--cases a,b,...]``.  Every time is
+the best of a few repetitions and is printed beside a baseline measured in the same
+run, as a ratio:
+
+* ``increment``: one converged increment of a linear-contact (bonded) 2D packing of
+  10^5 disks (a jittered hexagonal lattice, so that the increment also has to remove
+  an initial imbalance) vs one sparse Cholesky factorization of its particle stiffness
+  matrix.  Target: ratio <= 2.
+* ``biaxial-A``: a frictional (Hertz-Mindlin) stress-controlled biaxial test of preset A
+  to failure (generation excluded).  Target: < 10 s.
+* ``triaxial-yade``: the triaxial test of the YADE reference packing (lateral 69 kPa,
+  axial strain control) as far as it goes within 120 s; reports the strain reached.
+  Target: 5 % axial strain in < 0.75 s (YADE: 7-15 s).
+* ``memory``: peak resident memory of one increment of 10^6 bonded disks.
+  Target: < 8 GB.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from granmech.contacts import detect_contacts
+from granmech.laws import HertzMindlin, LinearBonded, contact_stiffness_matrices
+from granmech.mechanics.assembly import assemble
+from granmech.mechanics.solvers import factorize
+from granmech.mechanics.system import Control, IncrementSolver, start_state
+from granmech.packing import Packing
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+def best(fn, repeat=3):
+    times = []
+    out = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), out
+
+
+def jittered_hexagonal(n_target: int, seed: int = 0) -> Packing:
+    """Hexagonal disks (d = 1 cm) compressed by 0.5 % with +-0.2 % radius scatter."""
+    nx = int(np.sqrt(n_target / 2 / np.sqrt(3)))
+    ny = max(2, int(n_target / 2 / nx))
+    a = 0.01
+    lattice = np.diag([a, np.sqrt(3) * a])
+    grid = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"), -1).reshape(-1, 2)
+    frac = np.concatenate([grid, grid + 0.5]) @ lattice.T
+    rng = np.random.default_rng(seed)
+    radii = 0.5 * a * 1.005 * (1 + 0.002 * rng.uniform(-1, 1, len(frac)))
+    return Packing.create(frac, radii, lattice * np.array([nx, ny]))
+
+
+def case_increment(quick: bool):
+    n = 20_000 if quick else 100_000
+    pk = jittered_hexagonal(n)
+    law = LinearBonded(1.75e6, 8.8e5)
+    cs = detect_contacts(pk)
+    st = law.initial_state(cs, pk.radii)
+    ss = start_state(pk, cs, st)
+    kn, kt = law.stiffness(st, cs, pk.radii)
+    asm = assemble(cs, contact_stiffness_matrices(kn, kt, cs.normal), pk.volume)
+    nd = 3
+    free = np.arange(nd, pk.n_particles * nd)  # particle 0's dofs fixed (gauge + one rotation)
+    kqq = asm.particle[free][:, free].tocsr()
+    t_chol, _ = best(lambda: factorize(kqq))
+    solver = IncrementSolver(law, "simulation", tolerance=1e-6)
+    ctl = Control.stress_path(2, {"yy": 100.0})
+    t_inc, (nxt, rec) = best(lambda: solver.step(ss, ctl), repeat=2)
+    assert rec.converged, rec.message
+    return {"case": "increment", "size": f"{pk.n_particles} disks, {cs.n_contacts} contacts",
+            "time_s": t_inc, "baseline": "1 Cholesky factorization", "baseline_s": t_chol,
+            "ratio": t_inc / t_chol, "target": "ratio <= 2", "pass": t_inc / t_chol <= 2,
+            "note": f"{rec.iterations} iterations, residual {rec.residual:.1e}"}
+
+
+def case_biaxial(quick: bool):
+    from granmech.generation import generate_packing, make_radii
+    from granmech.loading import CompressionPath, run_path
+    from granmech.presets import get_preset
+
+    pre = get_preset("A")
+    law = HertzMindlin(pre.shear_modulus, pre.poisson_ratio, pre.friction_angle)
+    res = generate_packing(pre.n_particles, 2, make_radii(pre.n_particles, 2, pre.diameter), law, pre.pressure,
+                           seed=0, initial_fraction=pre.initial_fraction)
+    ss = start_state(res.packing, res.contacts, res.state)
+    path = CompressionPath(pre.pressure, control="stress", increment=0.05 * pre.pressure, max_stress_ratio=20.0,
+                           max_increments=400 if not quick else 60)
+    solver = IncrementSolver(law, "simulation", tolerance=1e-6)
+    t0 = time.perf_counter()
+    ss, ds, recs = run_path(solver, ss, path)
+    t = time.perf_counter() - t0
+    peak = max(r.stress_ratio for r in recs) if recs else float("nan")
+    return {"case": "biaxial-A", "size": f"{res.packing.n_particles} disks", "time_s": t, "baseline": "-",
+            "baseline_s": float("nan"), "ratio": float("nan"), "target": "< 10 s", "pass": t < 10,
+            "note": f"{len(recs)} increments, peak stress ratio {peak:.3f}; {ds.status}"}
+
+
+def case_triaxial_yade(quick: bool):
+    from granmech.io import read_packing
+    from granmech.loading import CompressionPath, run_path
+
+    path_file = DATA / "yade_N100_13digits.spheres"
+    if not path_file.exists():
+        return None
+    pf = read_packing(str(path_file))
+    law = HertzMindlin(29e9, 0.2, 15.0)
+    cs = detect_contacts(pf.packing)
+    ss = start_state(pf.packing, cs, law.initial_state(cs, pf.packing.radii))
+    budget = 20.0 if quick else 120.0
+    path = CompressionPath(69e3, control="strain", increment=5e-4, max_axial_strain=0.05, initial_fraction=0.01,
+                           min_fraction=1e-3, max_increments=100000)
+    solver = IncrementSolver(law, "simulation", tolerance=1e-6, max_iterations=30)
+    t0 = time.perf_counter()
+    reached = [0.0]
+
+    def stop_on_budget(state, rec, ds):
+        reached[0] = rec.strain[2, 2]
+        if time.perf_counter() - t0 > budget:
+            raise TimeoutError
+
+    try:
+        _, ds, recs = run_path(solver, ss, path, on_increment=stop_on_budget)
+        status = ds.status
+    except TimeoutError:
+        status = f"stopped after the {budget:.0f} s budget"
+    t = time.perf_counter() - t0
+    return {"case": "triaxial-yade", "size": "100 spheres", "time_s": t, "baseline": "YADE 7-15 s",
+            "baseline_s": 7.0, "ratio": t / 7.0, "target": "5% in < 0.75 s",
+            "pass": reached[0] >= 0.05 and t < 0.75, "note": f"axial strain reached {100 * reached[0]:.3f}%: {status}"}
+
+
+def case_memory(quick: bool):
+    n = 100_000 if quick else 1_000_000
+    pk = jittered_hexagonal(n)
+    law = LinearBonded(1.75e6, 8.8e5)
+    cs = detect_contacts(pk)
+    ss = start_state(pk, cs, law.initial_state(cs, pk.radii))
+    solver = IncrementSolver(law, "simulation", tolerance=1e-6)
+    t0 = time.perf_counter()
+    _, rec = solver.step(ss, Control.stress_path(2, {"yy": 100.0}))
+    t = time.perf_counter() - t0
+    peak_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
+    return {"case": "memory", "size": f"{pk.n_particles} disks", "time_s": t, "baseline": "-",
+            "baseline_s": float("nan"), "ratio": float("nan"), "target": "peak < 8 GB",
+            "pass": peak_gb < 8, "note": f"peak RSS {peak_gb:.2f} GB (whole process), converged={rec.converged}"}
+
+
+CASES = {"increment": case_increment, "biaxial-A": case_biaxial, "triaxial-yade": case_triaxial_yade,
+         "memory": case_memory}
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smaller sizes")
+    parser.add_argument("--cases", default=",".join(CASES), help="comma-separated subset of " + ", ".join(CASES))
+    args = parser.parse_args(argv)
+    rows = []
+    for name in args.cases.split(","):
+        print(f"running {name} ...", file=sys.stderr, flush=True)
+        row = CASES[name](args.quick)
+        if row is not None:
+            rows.append(row)
+            print(f"{row['case']:14s} {row['size']:34s} {row['time_s']:9.3f} s  baseline {row['baseline']} "
+                  f"{row['baseline_s']:.3f} s  ratio {row['ratio']:.2f}  target {row['target']}: "
+                  f"{'PASS' if row['pass'] else 'MISS'}  ({row['note']})", flush=True)
+    return rows
+
+
+if __name__ == "__main__":
+    main()
