@@ -9,6 +9,10 @@ SciPy's SuperLU otherwise.  A matrix that is not positive definite raises
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -17,6 +21,30 @@ try:  # pragma: no cover - depends on the environment
     import cholespy as _cholespy
 except ImportError:  # pragma: no cover
     _cholespy = None
+
+
+@contextlib.contextmanager
+def _quiet_c_output():
+    """Silence C-level writes to stdout/stderr (CHOLMOD warns on every non-SPD matrix,
+    which is an expected outcome here, reported as :class:`NotPositiveDefinite`)."""
+    try:
+        fds = [sys.stdout.fileno(), sys.stderr.fileno()]
+    except (AttributeError, ValueError, OSError):  # no real file descriptors (captured)
+        yield
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(fd) for fd in fds]
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        for fd in fds:
+            os.dup2(devnull, fd)
+        yield
+    finally:
+        for fd, keep in zip(fds, saved):
+            os.dup2(keep, fd)
+            os.close(keep)
+        os.close(devnull)
 
 
 class NotPositiveDefinite(ArithmeticError):
@@ -64,9 +92,10 @@ def factorize(matrix: sp.spmatrix, backend: str | None = None):
         csr = sp.csr_matrix(matrix)
         csr.sum_duplicates()
         try:
-            chol = _cholespy.CholeskySolverD(n, csr.indptr.astype(np.int32), csr.indices.astype(np.int32),
-                                             np.ascontiguousarray(csr.data, dtype=np.float64),
-                                             _cholespy.MatrixType.CSR)
+            with _quiet_c_output():
+                chol = _cholespy.CholeskySolverD(n, csr.indptr.astype(np.int32), csr.indices.astype(np.int32),
+                                                 np.ascontiguousarray(csr.data, dtype=np.float64),
+                                                 _cholespy.MatrixType.CSR)
         except ValueError as exc:
             raise NotPositiveDefinite(str(exc)) from None
 

@@ -1,0 +1,129 @@
+"""Analyses of the paper's Figs. 3-10 as pure functions of arrays.
+
+* :func:`linear_fit` / :func:`zeta` -- the least-squares linear displacement field of
+  Eq. 17 and the displacement variation coefficient of Eqs. 18-19.
+* :func:`stress_deviation` -- Lambda of Eq. 22 from the particle stresses of Eq. 20
+  (:func:`granmech.mechanics.assembly.particle_stress`).
+* :func:`contact_force_ratio` -- rho of Eq. 23 with the sign convention of Fig. 8.
+* :func:`fabric_tensor`, :func:`polar_histogram` -- contact-normal distributions
+  (Fig. 3b).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import require
+
+
+def linear_fit(positions: np.ndarray, displacement: np.ndarray):
+    """Least-squares linear field ``du_i = a_i + b_i X + c_i Y [+ d_i Z]`` (Eq. 17).
+
+    Parameters
+    ----------
+    positions : ndarray, shape (N, d)
+        Particle centroids X (m).
+    displacement : ndarray, shape (N, d)
+        Incremental displacements (m).
+
+    Returns
+    -------
+    coefficients : ndarray, shape (d + 1, d)
+        Row 0 is a (m), rows 1.. the gradient columns (b, c, [d]) (-).
+    fitted : ndarray, shape (N, d)
+        The fitted field at the particles.
+    """
+    positions = np.asarray(positions, dtype=float)
+    displacement = np.asarray(displacement, dtype=float)
+    require(positions.shape == displacement.shape, "positions and displacements must have the same shape")
+    require(positions.shape[0] > positions.shape[1], "need more particles than dimensions + 1 for the fit")
+    design = np.concatenate([np.ones((len(positions), 1)), positions], axis=1)
+    coef, *_ = np.linalg.lstsq(design, displacement, rcond=None)
+    return coef, design @ coef
+
+
+def zeta(positions: np.ndarray, displacement: np.ndarray) -> np.ndarray:
+    """Displacement variation coefficient of every particle (Eqs. 18-19), in percent.
+
+    ``zeta_n = 100 (|du_n| - |du_fit(X_n)|) / dU`` where ``dU`` is the standard
+    deviation of ``|du_n|`` over the particles (Eq. 19).  Zero for an exactly linear
+    field.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+    """
+    _, fitted = linear_fit(positions, displacement)
+    mag = np.linalg.norm(displacement, axis=1)
+    spread = np.sqrt(np.mean((mag - mag.mean()) ** 2))  # Eq. 19
+    diff = mag - np.linalg.norm(fitted, axis=1)
+    if spread == 0:
+        return np.zeros_like(mag)
+    return 100.0 * diff / spread
+
+
+def stress_deviation(particle_stress: np.ndarray, mean_stress: np.ndarray) -> np.ndarray:
+    """Lambda_ij of Eq. 22: (sigma^n_ij - sigma_ij) / sigma_mm, shape (N, d, d)."""
+    trace = float(np.trace(mean_stress))
+    require(trace != 0, "the mean stress has zero trace; Lambda (Eq. 22) is undefined")
+    return (np.asarray(particle_stress) - np.asarray(mean_stress)[None]) / trace
+
+
+def contact_force_ratio(normal: np.ndarray, normal_force: np.ndarray, tangential_force: np.ndarray,
+                        friction_coefficient: float | None = None) -> np.ndarray:
+    """rho of Eq. 23 for every contact.
+
+    ``rho = f_s / (f_n tan phi)`` for frictional contacts, ``f_s / f_n`` for bonded ones
+    (``friction_coefficient=None``).  In 2D f_s is signed as in Fig. 8: for a particle,
+    the local axes are its outward normal at the contact and ``s = e_z x n`` (right-hand
+    rule), and the shear force it receives along +s is positive.  With granmech's
+    convention (``normal`` from i to j, ``f`` the force on j) that is
+    ``f_s = -f_t . (e_z x n)`` -- the same value seen from either particle.  Under
+    compression along Y a contact whose normal lies in the first quadrant then has a
+    negative shear force, as the paper states.  In 3D f_s = |f_t| (no sign).  Lost
+    contacts (f_n <= 0) give NaN.
+
+    Returns
+    -------
+    ndarray, shape (C,)
+    """
+    normal = np.asarray(normal, dtype=float)
+    fn = np.asarray(normal_force, dtype=float)
+    ft = np.asarray(tangential_force, dtype=float)
+    if normal.shape[1] == 2:
+        s = np.stack([-normal[:, 1], normal[:, 0]], axis=1)
+        fs = -np.sum(ft * s, axis=1)
+    else:
+        fs = np.linalg.norm(ft, axis=1)
+    denom = fn * (friction_coefficient if friction_coefficient is not None else 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(fn > 0, fs / denom, np.nan)
+
+
+def fabric_tensor(normals: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """Fabric tensor ``<n (x) n>`` of contact normals (optionally weighted), (d, d)."""
+    normals = np.asarray(normals, dtype=float)
+    require(len(normals) > 0, "no contact normals")
+    w = np.ones(len(normals)) if weights is None else np.asarray(weights, dtype=float)
+    return np.einsum("c,ci,cj->ij", w, normals, normals) / w.sum()
+
+
+def polar_histogram(normals: np.ndarray, bins: int = 36) -> tuple[np.ndarray, np.ndarray]:
+    """Distribution of 2D contact-normal directions over [0, 2 pi) (Fig. 3b).
+
+    Contact normals are axial: each contact counts at theta and theta + pi, so the
+    histogram is centrally symmetric.
+
+    Returns
+    -------
+    edges : ndarray, shape (bins + 1,)
+        Bin edges (rad).
+    fraction : ndarray, shape (bins,)
+        Fraction of contact directions per bin (sums to 1).
+    """
+    normals = np.asarray(normals, dtype=float)
+    require(normals.shape[1] == 2, "polar histograms are for 2D normals")
+    theta = np.arctan2(normals[:, 1], normals[:, 0])
+    both = np.mod(np.concatenate([theta, theta + np.pi]), 2 * np.pi)
+    counts, edges = np.histogram(both, bins=bins, range=(0.0, 2 * np.pi))
+    return edges, counts / counts.sum()

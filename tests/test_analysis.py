@@ -1,0 +1,102 @@
+"""Analyses with known answers (paper Eqs. 17-23, Fig. 3b)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from granmech.analysis import (contact_force_ratio, fabric_tensor, linear_fit, polar_histogram,
+                               stress_deviation, zeta)
+from granmech.contacts import detect_contacts
+from granmech.generation import generate_packing, make_radii
+from granmech.laws import HertzMindlin
+from granmech.laws.base import ContactState
+from granmech.mechanics.assembly import particle_stress, stress
+
+
+def test_zeta_is_zero_for_a_linear_field():
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0, 1, (200, 2))
+    grad = np.array([[1e-3, 2e-4], [-3e-4, -2e-3]])
+    du = np.array([1e-4, -2e-4]) + x @ grad.T
+    coef, fitted = linear_fit(x, du)
+    np.testing.assert_allclose(fitted, du, atol=1e-15)
+    np.testing.assert_allclose(coef[1:].T, grad, atol=1e-14)
+    assert np.abs(zeta(x, du)).max() < 1e-8
+
+
+def test_zeta_measures_the_nonlinear_part():
+    rng = np.random.default_rng(1)
+    x = rng.uniform(0, 1, (500, 2))
+    du = x @ np.diag([1e-3, -1e-3])
+    noisy = du + 1e-5 * rng.normal(size=du.shape)
+    z = zeta(x, noisy)
+    assert abs(z.mean()) < 5.0  # the fit is unbiased: mean ~ 0 (Fig. 5)
+    assert z.std() > 1.0
+
+
+def test_particle_stresses_average_to_the_mean_stress():
+    """Eq. 21: the volume-weighted particle stresses (Eq. 20) are the Eq. 13 stress,
+    and Lambda (Eq. 22) then averages to zero with weights V_s (1+e)."""
+    law = HertzMindlin(2.1e9, 0.1, 15.0)
+    res = generate_packing(60, 2, make_radii(60, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=2)
+    pk, cs = res.packing, res.contacts
+    rng = np.random.default_rng(3)
+    ft = 0.1 * res.state.normal_force[:, None] * rng.normal(size=(cs.n_contacts, 2))
+    ft -= np.sum(ft * cs.normal, axis=1)[:, None] * cs.normal  # any tangential forces
+    forces = res.state.normal_force[:, None] * cs.normal + ft
+    ps = particle_stress(cs, forces, pk.particle_volumes, pk.void_ratio)
+    weights = pk.particle_volumes * (1 + pk.void_ratio)
+    mean = stress(cs.branch, forces, pk.volume)
+    np.testing.assert_allclose(np.einsum("n,nij->ij", weights, ps) / pk.volume, mean,
+                               rtol=0, atol=1e-10 * np.abs(mean).max())
+    lam = stress_deviation(ps, mean)
+    assert np.abs(np.einsum("n,nij->ij", weights, lam)).max() < 1e-12 * pk.volume
+    # a particle with no contact has zero stress and Lambda = -sigma / sigma_mm
+    assert lam.shape == (pk.n_particles, 2, 2)
+
+
+def test_contact_force_ratio_is_plus_minus_one_on_sliding_contacts():
+    """Frictional contacts at the Coulomb limit have |rho| = 1; the 2D sign follows Fig. 8."""
+    mu = np.tan(np.radians(15.0))
+    n = np.array([[1.0, 0.0], [0.0, 1.0], [np.sqrt(0.5), np.sqrt(0.5)]])
+    s = np.stack([-n[:, 1], n[:, 0]], axis=1)
+    fn = np.array([10.0, 5.0, 2.0])
+    ft = -(mu * fn * np.array([1.0, -1.0, 0.5]))[:, None] * s  # force on i along +s
+    rho = contact_force_ratio(n, fn, ft, mu)
+    np.testing.assert_allclose(rho, [1.0, -1.0, 0.5])
+    # bonded: f_s / f_n, can exceed 1
+    np.testing.assert_allclose(contact_force_ratio(n, fn, 3 * ft, None), 3 * mu * np.array([1.0, -1.0, 0.5]))
+    # lost contacts: undefined
+    assert np.isnan(contact_force_ratio(n[:1], np.array([0.0]), ft[:1], mu)[0])
+
+
+def test_fig8_sign_under_vertical_compression():
+    """Fig. 8: a contact normal in the first quadrant under compression in Y gets a
+    negative shear force.  Two disks touching at 45 deg, the upper one pushed down
+    (approach with a -x tangential slip of j relative to i)."""
+    law = HertzMindlin(2.1e9, 0.1, 15.0)
+    from granmech.packing import Packing
+
+    r = 0.005
+    pos = np.array([[0.0, 0.0], [np.sqrt(0.5), np.sqrt(0.5)]]) * (2 * r - 1e-7)
+    pk = Packing.create(pos, r, [1.0, 1.0], periodic=False, origin=[-0.5, -0.5])
+    cs = detect_contacts(pk)
+    st = law.initial_state(cs, pk.radii)
+    # particle j moves down (compression in Y): approach = du_i - du_j = (0, +1e-8)
+    new = law.update(st, cs, pk.radii, np.array([[0.0, 1e-8]]))
+    rho = contact_force_ratio(cs.normal, new.normal_force, new.tangential_force, law.friction_coefficient)
+    assert rho[0] < 0
+
+
+def test_fabric_and_polar_histogram_of_known_normals():
+    theta = np.radians([0.0, 90.0, 45.0, 135.0])
+    n = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    np.testing.assert_allclose(fabric_tensor(n), 0.5 * np.eye(2), atol=1e-15)
+    only_x = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    np.testing.assert_allclose(fabric_tensor(only_x), np.diag([1.0, 0.0]))
+    edges, frac = polar_histogram(n, bins=8)
+    assert frac.sum() == pytest.approx(1.0)
+    # axial directions: 0, 45, 90, 135 deg and their opposites, one each in 8 bins of 45 deg
+    np.testing.assert_allclose(frac, np.full(8, 1 / 8))
+    assert np.allclose(frac[:4], frac[4:])  # central symmetry
