@@ -138,50 +138,116 @@ def _periodic_pairs_orthogonal(frac_pos, lengths, cutoff):
     return i, j, shift
 
 
-def _periodic_pairs_general(frac_pos, cell, cutoff):
-    """Pairs within ``cutoff`` in a sheared periodic cell via ghost images."""
+#: Options of the k-d trees of the ghost-image search.  An unbalanced tree (split at
+#: the midpoint of the bounding box) with small leaves builds up to 3x faster than
+#: SciPy's default and answers ``query_pairs`` faster for the uniform densities of
+#: granular packings; the pairs found do not depend on them (but for pairs within
+#: round-off of the cutoff).
+_TREE_OPTIONS = {"leafsize": 8, "balanced_tree": False, "compact_nodes": False}
+
+
+def _half_shell(d):
+    """Image offsets with their first nonzero component positive (one of each +-m)."""
+    return [np.asarray(m, dtype=np.int64) for m in product((-1, 0, 1), repeat=d)
+            if any(m) and m[int(np.flatnonzero(m)[0])] > 0]
+
+
+def _pair_key(i, j, n):
+    """``i * n + j``: an int64 key ordered like (i, j), or None if it could overflow."""
+    if n > 0 and n <= 3_037_000_499:  # n * n < 2**63
+        return i * n + j
+    return None
+
+
+def _periodic_pairs_general(frac_pos, cell, cutoff, exact_cartesian=True):
+    """Pairs within ``cutoff`` in a (sheared) periodic cell via ghost images.
+
+    Ghost images are made only for the half of the neighbouring images whose offset
+    has its first nonzero component positive: a pair that touches through the image
+    ``m`` is found once, either as (i, ghost of j at m) or as (ghost of i at -m, j)
+    (the cell size check of :func:`candidate_pairs` excludes a pair touching through
+    two images, or a particle its own image).  ``exact_cartesian=False`` computes the
+    Cartesian points without BLAS (may differ from ``frac @ cell.T`` in the last bit).
+
+    Returns (i, j, shift) with ``i < j``, sorted by (i, j, shift) and unique: the rows
+    of ``np.unique`` of the keys.
+    """
     n, d = frac_pos.shape
     heights = 1.0 / np.linalg.norm(np.linalg.inv(cell), axis=1)
     margin = cutoff / heights  # in fractional units, per axis
-    pts = [frac_pos @ cell.T]
+    cart = (lambda s: s @ cell.T) if exact_cartesian else (lambda s: _to_cartesian(s, cell))
+    pts = [cart(frac_pos)]
     owner = [np.arange(n)]
-    shifts = [np.zeros((n, d), dtype=np.int64)]
-    for m in product((-1, 0, 1), repeat=d):
-        if not any(m):
-            continue
-        s = frac_pos + np.asarray(m)
-        keep = np.all((s > -margin) & (s < 1.0 + margin), axis=1)
-        if np.any(keep):
-            pts.append(s[keep] @ cell.T)
-            owner.append(np.flatnonzero(keep))
-            shifts.append(np.broadcast_to(np.asarray(m, dtype=np.int64), (int(keep.sum()), d)))
+    images = [np.zeros((1, d), dtype=np.int64)]  # image of each ghost block
+    sizes = [n]
+    for m in _half_shell(d):
+        s = frac_pos + m
+        keep = np.flatnonzero(np.all((s > -margin) & (s < 1.0 + margin), axis=1))
+        if keep.size:
+            pts.append(cart(s[keep]))
+            owner.append(keep)
+            images.append(m[None, :])
+            sizes.append(keep.size)
     pts = np.concatenate(pts)
     owner = np.concatenate(owner)
-    shifts = np.concatenate(shifts)
-    tree = cKDTree(pts)
+    tree = cKDTree(pts, copy_data=False, **_TREE_OPTIONS)
     pairs = tree.query_pairs(cutoff, output_type="ndarray")
-    a, b = pairs[:, 0], pairs[:, 1]
-    # keep pairs with at least one real point; put the real point first
-    real_a = a < n
-    real_b = b < n
-    keep = real_a | real_b
-    a, b, real_a = a[keep], b[keep], real_a[keep]
-    first = np.where(real_a, a, b)
-    second = np.where(real_a, b, a)
-    i = owner[first]
-    j = owner[second]
-    shift = shifts[second] - shifts[first]
-    # canonical orientation i < j (self-images are excluded by the cell size check)
+    a, b = pairs[:, 0], pairs[:, 1]  # a < b
+    keep = np.flatnonzero(a < n)  # at least one real point; ghost-ghost pairs repeat others
+    i, b = a[keep], b[keep]  # i real, b real or ghost
+    del pairs, a, keep
+    j = owner[b]
+    # one int64 key per pair, (i, j, shift) in lexicographic order: the shift (entries
+    # -1, 0, 1) in base 3, first component most significant; (j, i, -shift) is
+    # canonical when i > j, and -shift has the code 3^d - 1 - code(shift)
+    base = 3 ** d
+    images = np.concatenate(images)
+    digits = (images + 1) @ (3 ** np.arange(d - 1, -1, -1, dtype=np.int64))
+    code = np.repeat(digits, sizes)[b]
     flip = i > j
+    if n * n * base < 2**63:
+        code[flip] = base - 1 - code[flip]
+        key = (np.minimum(i, j) * n + np.maximum(i, j)) * base + code
+        key = np.sort(key)  # (np.unique is ~50x slower than a sort in NumPy 2.x)
+        if key.size > 1:
+            dup = key[1:] == key[:-1]
+            if dup.any():
+                key = key[np.concatenate([[True], ~dup])]
+        code = key % base
+        key //= base
+        i = key // n
+        j = key - i * n
+        shift = np.empty((len(key), d), dtype=np.int64)
+        for k in range(d):
+            shift[:, k] = (code // 3 ** (d - 1 - k)) % 3 - 1
+        return i, j, shift
+    shift = np.repeat(images, sizes, axis=0)[b]
     i, j = np.where(flip, j, i), np.where(flip, i, j)
-    shift = np.where(flip[:, None], -shift, shift)
+    shift[flip] *= -1
     keys = np.concatenate([i[:, None], j[:, None], shift], axis=1)
     keys = np.unique(keys, axis=0)
     return keys[:, 0], keys[:, 1], keys[:, 2:]
 
 
+def _to_cartesian(s, cell):
+    """``s @ cell.T`` for a tall (N, d) ``s``, without BLAS.
+
+    (Multithreaded BLAS is slow for this shape when the cores are busy; the caller
+    needs no bitwise agreement with ``@``.)
+    """
+    out = s[:, :1] * cell[:, 0]
+    for k in range(1, s.shape[1]):
+        out += s[:, k:k + 1] * cell[:, k]
+    return out
+
+
 def candidate_pairs(packing: Packing, cutoff: float):
     """All pairs (i, j, shift) whose centroids are closer than ``cutoff`` (m).
+
+    The pairs of an orthogonal periodic cell or a non-periodic box come in the order
+    of SciPy's ``cKDTree.query_pairs`` (kept as it is: force sums over these pairs,
+    as in the FIRE relaxation of :mod:`granmech.generation`, depend on it); those of a
+    sheared cell are sorted by (i, j, shift).
 
     Raises
     ------
@@ -189,11 +255,18 @@ def candidate_pairs(packing: Packing, cutoff: float):
         If a periodic cell is too small for the cutoff (a particle would touch its
         own image or one neighbour through two images).
     """
+    return _candidate_pairs(packing, cutoff, fast=False)
+
+
+def _candidate_pairs(packing: Packing, cutoff: float, fast: bool):
+    """:func:`candidate_pairs`; ``fast=True`` (for :func:`detect_contacts`) gives the
+    same pairs in another order (sorted by (i, j, shift) for a periodic cell), from
+    faster trees (and the ghost-image search for orthogonal cells too)."""
     d = packing.dim
     if packing.n_particles < 2:
         return (np.zeros(0, dtype=np.int64),) * 2 + (np.zeros((0, d), dtype=np.int64),)
     if not packing.periodic:
-        tree = cKDTree(packing.positions)
+        tree = cKDTree(packing.positions, **(_TREE_OPTIONS if fast else {}))
         pairs = tree.query_pairs(cutoff, output_type="ndarray")
         return pairs[:, 0], pairs[:, 1], np.zeros((pairs.shape[0], d), dtype=np.int64)
     heights = packing.face_heights()
@@ -201,18 +274,20 @@ def candidate_pairs(packing: Packing, cutoff: float):
         raise GranmechError(
             f"periodic cell too small: face height {heights.min():.4g} m is not more than twice "
             f"the contact cutoff {cutoff:.4g} m; use a larger cell or fewer/smaller particles")
-    frac = packing.fractional_positions
-    frac = frac - np.floor(frac)
+    stored = packing.fractional_positions
+    offset = np.floor(stored)
+    frac = stored - offset
     cell = packing.cell
-    if np.allclose(cell, np.diag(np.diag(cell)), rtol=0, atol=1e-14 * np.abs(cell).max()):
+    if not fast and np.allclose(cell, np.diag(np.diag(cell)), rtol=0, atol=1e-14 * np.abs(cell).max()):
+        # (the shifts are in cell coordinates: no sign flip for a negative diagonal)
         i, j, shift = _periodic_pairs_orthogonal(frac, np.abs(np.diag(cell)), cutoff)
-        shift = shift * np.sign(np.diag(cell)).astype(np.int64)
     else:
-        i, j, shift = _periodic_pairs_general(frac, cell, cutoff)
+        i, j, shift = _periodic_pairs_general(frac, cell, cutoff, exact_cartesian=not fast)
     # shifts found for the wrapped positions; correct them for the stored (possibly
     # unwrapped) positions: l = x_j + cell @ shift - x_i must hold for the stored x.
-    offset = np.floor(packing.fractional_positions).astype(np.int64)
-    shift = shift - offset[j] + offset[i]
+    if offset.any():
+        offset = offset.astype(np.int64)
+        shift = shift - offset[j] + offset[i]
     return i, j, shift
 
 
@@ -235,8 +310,31 @@ def detect_contacts(packing: Packing, tolerance: float = DEFAULT_CONTACT_TOLERAN
     require(np.isfinite(tolerance) and tolerance >= 0,
             f"contact tolerance must be a non-negative number, got {tolerance}")
     cutoff = 2.0 * packing.radii.max() * (1.0 + tolerance)
-    i, j, shift = candidate_pairs(packing, cutoff)
-    return contacts_from_pairs(packing, i, j, shift, tolerance)
+    i, j, shift = _candidate_pairs(packing, cutoff, fast=True)
+    return _contacts_from_pairs(packing, i, j, shift, tolerance, keep_all=False, owned=True)
+
+
+def _sorted_order(i, j, shift, n):
+    """Indices that sort the pairs by (i, j, shift[:, 0], shift[:, 1], ...), or None
+    when they are sorted already.
+
+    The same permutation as ``np.lexsort`` of those keys: when the (i, j) are unique
+    (always, for pairs in a cell that passes the size check) one int64 key
+    ``i * n + j`` decides, and an already sorted input (the periodic candidates of
+    :func:`detect_contacts`) costs one pass.
+    """
+    if len(i) < 2:
+        return None
+    if int(i.min()) >= 0 and int(j.min()) >= 0 and int(i.max()) < n and int(j.max()) < n:
+        key = _pair_key(i, j, n)
+        if key is not None:
+            if bool(np.all(key[1:] > key[:-1])):
+                return None
+            order = np.argsort(key)
+            key = key[order]
+            if bool(np.all(key[1:] != key[:-1])):
+                return order
+    return np.lexsort(tuple(shift.T[::-1]) + (j, i))
 
 
 def contacts_from_pairs(packing: Packing, i, j, shift, tolerance: float = DEFAULT_CONTACT_TOLERANCE,
@@ -245,19 +343,49 @@ def contacts_from_pairs(packing: Packing, i, j, shift, tolerance: float = DEFAUL
 
     ``keep_all=True`` keeps every candidate (used for Verlet lists), sorted.
     """
+    return _contacts_from_pairs(packing, i, j, shift, tolerance, keep_all, owned=False)
+
+
+def _contacts_from_pairs(packing, i, j, shift, tolerance, keep_all, owned):
+    """:func:`contacts_from_pairs`; ``owned``: i, j, shift may become the result's arrays.
+
+    The geometry is that of :func:`contact_geometry`, bit for bit: the periodic term
+    ``shift @ cell.T`` is added only to the rows with a nonzero shift (x + 0.0 == x),
+    ``|l|`` is ``np.linalg.norm``'s sum of squares, and the normals and arms are
+    computed for the kept pairs only.
+    """
     i = np.asarray(i, dtype=np.int64)
     j = np.asarray(j, dtype=np.int64)
     shift = np.asarray(shift, dtype=np.int64).reshape(len(i), packing.dim)
-    branch, normal, overlap, arm_i, arm_j = contact_geometry(
-        packing.positions, packing.radii, packing.cell, i, j, shift)
-    if keep_all:
-        mask = np.ones(len(i), dtype=bool)
+    pos, radii = packing.positions, packing.radii
+    branch = pos[j] - pos[i]
+    through = np.flatnonzero(shift.any(axis=1))
+    if through.size:
+        branch[through] += shift[through] @ packing.cell.T
+    sq = branch[:, 0] * branch[:, 0]
+    for k in range(1, branch.shape[1]):
+        sq += branch[:, k] * branch[:, k]
+    dist = np.sqrt(sq)
+    ri, rj = radii[i], radii[j]
+    overlap = ri + rj - dist
+    touching = None if keep_all else overlap >= -tolerance * (ri + rj)
+    if touching is None or touching.all():
+        sel = _sorted_order(i, j, shift, packing.n_particles)
     else:
-        mask = overlap >= -tolerance * (packing.radii[i] + packing.radii[j])
-    order = np.lexsort(tuple(shift[mask].T[::-1]) + (j[mask], i[mask]))
-    sel = np.flatnonzero(mask)[order]
-    return ContactSet(i[sel], j[sel], shift[sel], branch[sel], normal[sel], overlap[sel],
-                      arm_i[sel], arm_j[sel], packing.n_particles)
+        sel = np.flatnonzero(touching)
+        order = _sorted_order(i[sel], j[sel], shift[sel], packing.n_particles)
+        if order is not None:
+            sel = sel[order]
+    if sel is None:  # every pair, in the given order
+        if owned:
+            i, j, shift = (np.ascontiguousarray(a) for a in (i, j, shift))
+        else:
+            i, j, shift = i.copy(), j.copy(), shift.copy()
+    else:
+        i, j, shift, branch = i[sel], j[sel], shift[sel], branch[sel]
+        ri, rj, dist, overlap = ri[sel], rj[sel], dist[sel], overlap[sel]
+    return ContactSet(i, j, shift, branch, branch / dist[:, None], overlap,
+                      ri - 0.5 * overlap, rj - 0.5 * overlap, packing.n_particles)
 
 
 def refresh_geometry(packing: Packing, contacts: ContactSet) -> ContactSet:

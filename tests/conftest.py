@@ -1,0 +1,86 @@
+"""Shared fixtures: small generated packings (session scoped) and the reference data.
+
+The generated packings are small (60-150 particles) and their seeds were chosen so
+that each generation takes about a second; everything expensive is built once.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granmech.generation import generate_packing, make_radii
+from granmech.laws import HertzMindlin, LinearBonded
+
+#: ``shared/`` lies beside the repository (``/work/main`` -> ``/work/shared``; CI
+#: clones the repository into another folder with a copy of ``shared/`` beside it).
+DATA_DIR = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+# Table 2 parameters
+KN, KS = 17.5e5, 8.8e5
+P2D, P3D = 17.25e3, 69e3
+D2D, D3D = 12.7e-3, 0.6e-3
+
+
+def bonded_law():
+    return LinearBonded(KN, KS)
+
+
+def hm_law(dim: int):
+    """Table 2 Hertz-Mindlin parameters: packings A/B (2D) and C (3D)."""
+    return HertzMindlin(2.1e9, 0.1, 15.0) if dim == 2 else HertzMindlin(29e9, 0.2, 15.0)
+
+
+def radii_for(dim: int, n: int, seed: int) -> np.ndarray:
+    """Two-size disks (ratio 1.4, half each: no crystallisation) or polydisperse spheres."""
+    if dim == 2:
+        return make_radii(n, 2, D2D, 1.0 / 1.4, 0.5)
+    return make_radii(n, 3, D3D, polydispersity=0.2, rng=np.random.default_rng(seed))
+
+
+def generate(dim: int, n: int, law, seed: int):
+    return generate_packing(n, dim, radii_for(dim, n, seed), law, P2D if dim == 2 else P3D, seed=seed)
+
+
+@pytest.fixture(scope="session")
+def data_dir() -> Path:
+    if not (DATA_DIR / "yade_N100_13digits.spheres").exists():
+        pytest.skip(f"reference data not found in {DATA_DIR} (shared/data must lie beside the repository)")
+    return DATA_DIR
+
+
+@pytest.fixture(scope="session")
+def gen2d_bonded():
+    """80 two-size disks at 17.25 kPa, bonded law (Table 2, packing A/B values)."""
+    return generate(2, 80, bonded_law(), seed=1)
+
+
+@pytest.fixture(scope="session")
+def gen3d_bonded():
+    """60 polydisperse spheres at 69 kPa, bonded law; this seed has rattlers."""
+    return generate(3, 60, bonded_law(), seed=1)
+
+
+@pytest.fixture(scope="session")
+def gen2d_hm():
+    """80 two-size disks at 17.25 kPa, Hertz-Mindlin (G = 2.1 GPa, nu = 0.1, 15 deg)."""
+    return generate(2, 80, hm_law(2), seed=1)
+
+
+@pytest.fixture(scope="session")
+def gen3d_hm():
+    """60 polydisperse spheres at 69 kPa, Hertz-Mindlin (G = 29 GPa, nu = 0.2, 15 deg)."""
+    return generate(3, 60, hm_law(3), seed=1)
+
+
+@pytest.fixture(scope="session")
+def generated(gen2d_bonded, gen3d_bonded, gen2d_hm, gen3d_hm):
+    """All four small packings with their laws, keyed by (dim, law name)."""
+    return {
+        (2, "bonded"): (gen2d_bonded, bonded_law()),
+        (3, "bonded"): (gen3d_bonded, bonded_law()),
+        (2, "hertz-mindlin"): (gen2d_hm, hm_law(2)),
+        (3, "hertz-mindlin"): (gen3d_hm, hm_law(3)),
+    }

@@ -1,0 +1,412 @@
+"""File formats (.npz, YADE text), the YADE reference data and the command line."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from granmech.cli import main
+from granmech.contacts import detect_contacts
+from granmech.errors import GranmechError
+from granmech.io import read_packing, write_packing
+from granmech.laws import HertzMindlin
+from granmech.laws.base import ContactState
+from granmech.mechanics.assembly import stress
+from granmech.packing import Packing
+from granmech.report_info import packing_info
+
+YADE_FILES = ["yade_N100_13digits.spheres", "yade_N100.spheres"]
+BONDED = ["--law", "bonded", "--kn", "1e6", "--ks", "5e5"]
+HM_ARGS = ["--law", "hertz-mindlin", "--shear-modulus", "29e9", "--poisson-ratio", "0.2",
+           "--friction-angle", "15"]
+
+
+def run_cli(capsys, *argv):
+    """main(argv) -> (exit status, stdout, stderr); argparse's SystemExit is an exit status."""
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as exc:
+        rc = exc.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def assert_one_line_error(rc, err):
+    assert rc == 2
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("granmech: error: ")
+
+
+def header_lengths(path):
+    with open(path) as fh:
+        first = fh.readline()
+    assert first.startswith("##PERIODIC::")
+    return np.array([float(v) for v in first.split()[1:]])
+
+
+# ----------------------------------------------------------------------------- npz
+def npz_round_trip(tmp_path, res):
+    rng = np.random.default_rng(0)
+    c, d = res.contacts.n_contacts, res.packing.dim
+    # a state with every field non-trivial
+    st = ContactState(res.state.normal_force, rng.normal(size=(c, d)), rng.random(c) < 0.3,
+                      rng.random(c) < 0.1)
+    meta = {"law": {"name": "hertz-mindlin", "parameters": {"shear_modulus": 29e9}}, "seed": 1,
+            "pressure": 69e3, "note": "round trip"}
+    path = tmp_path / "p.npz"
+    write_packing(str(path), res.packing, res.contacts, st, meta)
+    return st, meta, read_packing(str(path))
+
+
+def test_npz_round_trip(tmp_path, gen3d_hm):
+    res = gen3d_hm
+    st, meta, pf = npz_round_trip(tmp_path, res)
+    for name in ("radii", "cell", "origin"):
+        a, b = getattr(pf.packing, name), getattr(res.packing, name)
+        assert a.dtype == b.dtype
+        np.testing.assert_array_equal(a, b)
+    assert pf.packing.periodic is True
+    np.testing.assert_allclose(pf.packing.positions, res.packing.positions, rtol=0,
+                               atol=4 * np.finfo(float).eps * np.abs(res.packing.cell).max())
+    np.testing.assert_array_equal(pf.contact_keys, res.contacts.keys())
+    for name in ("normal_force", "tangential_force", "sliding", "lost"):
+        np.testing.assert_array_equal(getattr(pf.state, name), getattr(st, name))
+    assert pf.state.sliding.dtype == bool
+    assert pf.metadata == meta
+    # the stored contacts are still those of the packing read back
+    np.testing.assert_array_equal(detect_contacts(pf.packing).keys(), pf.contact_keys)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_npz_round_trip_positions_are_bitwise(tmp_path, generated, dim):
+    res, _ = generated[(dim, "hertz-mindlin")]
+    _, _, pf = npz_round_trip(tmp_path, res)
+    np.testing.assert_array_equal(pf.packing.positions, res.packing.positions)
+
+
+def test_npz_round_trip_without_state_and_non_periodic(tmp_path):
+    pk = Packing.create([[0.1, 0.2], [0.5, 0.5]], [0.05, 0.07], np.diag([1.0, 2.0]), periodic=False,
+                        origin=[-0.5, -1.0])
+    path = tmp_path / "box.npz"
+    write_packing(str(path), pk)
+    pf = read_packing(str(path))
+    assert pf.packing.periodic is False and pf.state is None and pf.contact_keys is None
+    np.testing.assert_array_equal(pf.packing.origin, [-0.5, -1.0])
+    np.testing.assert_array_equal(pf.packing.positions, pk.positions)
+
+
+def test_npz_that_is_not_a_granmech_file(tmp_path):
+    path = tmp_path / "other.npz"
+    np.savez(path, positions=np.zeros((2, 3)))
+    with pytest.raises(GranmechError, match="not a granmech packing"):
+        read_packing(str(path))
+
+
+# ----------------------------------------------------------------------------- YADE text
+@pytest.mark.parametrize("name", YADE_FILES)
+def test_yade_reference_files(data_dir, name):
+    """README: 100 spheres of 0.3 mm, periodic; YADE reports Z = 5.94, void ratio 0.587,
+    2 floaters, 297 contacts."""
+    path = data_dir / name
+    pf = read_packing(str(path))
+    pk = pf.packing
+    assert pk.n_particles == 100 and pk.dim == 3 and pk.periodic
+    np.testing.assert_array_equal(pk.cell, np.diag(header_lengths(path)))
+    np.testing.assert_allclose(pk.radii, 3e-4, rtol=1e-12)
+    frac = pk.fractional_positions
+    assert np.all((frac >= 0) & (frac < 1))  # wrapped into the cell
+    cs = detect_contacts(pk)
+    info = packing_info(pk, cs)
+    assert info["n_contact_pairs"] == 297
+    assert info["n_contacts"] == 594
+    assert info["coordination_number"] == pytest.approx(5.94, abs=5e-3)
+    assert info["void_ratio"] == pytest.approx(0.587, abs=5e-4)
+    assert info["rattlers"] == 2
+    assert info["area_or_volume"] == pytest.approx(np.prod(header_lengths(path)), rel=1e-14)
+    assert np.all(cs.overlap > 0)  # every contact carries force in YADE's state
+
+
+@pytest.mark.parametrize("name,rel", [("yade_N100_13digits.spheres", 1e-4), ("yade_N100.spheres", 1e-2)])
+def test_yade_mean_stress_is_69kpa_by_our_hertz_law(data_dir, name, rel):
+    """Independent check of the Hertz law against YADE: the mean stress of Eq. 13 comes
+    from the normal forces only (l . f_t = 0), so the overlaps in YADE's equilibrated
+    state must give its 69 kPa with E* = G/(1-nu), R* = r/2 (13 digits: to 1e-4)."""
+    pf = read_packing(str(data_dir / name))
+    cs = detect_contacts(pf.packing)
+    law = HertzMindlin(29e9, 0.2, 15.0)
+    st = law.initial_state(cs, pf.packing.radii)
+    sig = stress(cs.branch, st.forces(cs.normal), pf.packing.volume)
+    assert np.trace(sig) / 3 == pytest.approx(69e3, rel=rel)
+
+
+def orthogonal_packing(dim, n=60, seed=3):
+    """Random particles in an orthogonal periodic cell (what YADE text can hold)."""
+    rng = np.random.default_rng(seed)
+    radii = rng.uniform(0.8e-3, 1.2e-3, n)
+    side = 9e-3 * (n / 10) ** (1 / dim) if dim == 2 else 4.5e-3 * (n / 10) ** (1 / 3)
+    cell = np.diag(side * rng.uniform(0.9, 1.1, dim))
+    return Packing.create(rng.uniform(0, 1, (n, dim)) @ cell.T, radii, cell)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_yade_write_read_round_trip(tmp_path, dim):
+    pk = orthogonal_packing(dim)
+    cs = detect_contacts(pk)
+    assert cs.n_contacts > 10
+    path = tmp_path / f"p{dim}.spheres"
+    write_packing(str(path), pk)
+    lines = path.read_text().splitlines()
+    assert lines[0].startswith("##PERIODIC::") and len(lines[0].split()) == dim + 1
+    assert len(lines) == pk.n_particles + 1 and all(len(l.split()) == dim + 1 for l in lines[1:])
+    back = read_packing(str(path)).packing
+    assert back.dim == dim and back.periodic
+    np.testing.assert_allclose(back.cell, pk.cell, rtol=1e-15)
+    np.testing.assert_allclose(back.positions, pk.positions, rtol=0, atol=1e-15 * pk.cell.max())
+    np.testing.assert_allclose(back.radii, pk.radii, rtol=1e-15)
+    cs_back = detect_contacts(back)
+    np.testing.assert_array_equal(cs_back.keys(), cs.keys())
+    np.testing.assert_allclose(cs_back.overlap, cs.overlap, rtol=0, atol=1e-14 * pk.cell.max())
+
+
+def test_generated_cells_are_sheared_and_yade_text_refuses_them(tmp_path, generated):
+    """The barostat of the generation lets the cell shape relax (the whole stress tensor
+    is driven to P I), so generated cells are slightly sheared: YADE text cannot hold them."""
+    for (d, _), (res, _) in generated.items():
+        cell = res.packing.cell
+        assert np.abs(cell - np.diag(np.diag(cell))).max() > 1e-6 * np.abs(cell).max()
+        with pytest.raises(GranmechError, match="orthogonal"):
+            write_packing(str(tmp_path / "g.spheres"), res.packing)
+
+
+def test_cli_pack_to_yade_text_is_refused_before_generating(capsys, tmp_path):
+    """Generated cells are sheared (sigma = P I on every component), which YADE text
+    cannot hold: the refusal comes at once, before any generation work."""
+    out = tmp_path / "p.spheres"
+    rc, _, err = run_cli(capsys, "pack", "--dim", "2", "--n", "40", "--diameter", "1e-2", "--pressure", "1e4",
+                         *BONDED, "--seed", "1", "--quiet", "-o", out)
+    assert rc == 2
+    assert err.startswith("granmech: error:") and ".npz" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_cli_pack_npz(capsys, tmp_path):
+    out = tmp_path / "p.npz"
+    rc, stdout, err = run_cli(capsys, "pack", "--dim", "2", "--n", "40", "--diameter", "1e-2", "--pressure",
+                              "1e4", *BONDED, "--seed", "1", "--quiet", "--json", "-o", out)
+    assert rc == 0, err
+    info = json.loads(stdout)
+    assert info["n_particles"] == 40
+    np.testing.assert_allclose(info["stress"], 1e4 * np.eye(2), rtol=0, atol=1e-8 * 1e4)
+    assert info["max_unbalanced_force_ratio"] < 1e-8
+    pf = read_packing(str(out))
+    assert pf.metadata["law"]["name"] == "bonded" and pf.metadata["seed"] == 1
+    # info on the written file uses the stored contact state: the same mean stress
+    rc, stdout, _ = run_cli(capsys, "info", out, "--json")
+    assert rc == 0
+    assert json.loads(stdout)["mean_stress"] == pytest.approx(1e4, rel=1e-8)
+
+
+def test_yade_clump_column_and_comments(tmp_path):
+    path = tmp_path / "c.spheres"
+    path.write_text("##PERIODIC:: 1 1 1\n# a comment\n0.1 0.1 0.1 0.11 -1\n\n0.9 0.1 0.1 0.11 -1\n")
+    pk = read_packing(str(path)).packing
+    assert pk.n_particles == 2 and pk.dim == 3
+    cs = detect_contacts(pk)
+    assert cs.n_contacts == 1 and tuple(cs.shift[0]) == (-1, 0, 0)
+    np.testing.assert_allclose(cs.branch[0], [-0.2, 0, 0], atol=1e-15)
+
+
+def test_yade_without_header_is_a_box(tmp_path):
+    path = tmp_path / "box.txt"
+    path.write_text("0 0 1\n3 0 1\n")  # two disks, x y r
+    pk = read_packing(str(path)).packing
+    assert pk.dim == 2 and not pk.periodic
+    np.testing.assert_allclose(pk.origin, [-1, -1])
+    np.testing.assert_allclose(pk.cell, np.diag([5.0, 2.0]))
+
+
+def test_yade_cannot_hold_a_sheared_cell(tmp_path):
+    pk = Packing.create([[0.1, 0.1]], 0.01, [[1.0, 0.3], [0.0, 1.0]])
+    with pytest.raises(GranmechError, match="orthogonal"):
+        write_packing(str(tmp_path / "s.spheres"), pk)
+
+
+# ----------------------------------------------------------------------------- CLI info/moduli
+INFO_KEYS = {"n_particles", "n_contacts", "coordination_number", "void_ratio", "area_or_volume", "rattlers"}
+
+
+@pytest.mark.parametrize("name", YADE_FILES)
+def test_cli_info_json(capsys, data_dir, name):
+    rc, out, err = run_cli(capsys, "info", data_dir / name, "--json")
+    assert rc == 0
+    info = json.loads(out)
+    assert INFO_KEYS <= set(info)
+    assert info["n_particles"] == 100
+    assert info["n_contacts"] == 594  # Table 1 convention: sum over particles
+    assert info["n_contact_pairs"] == 297
+    assert info["coordination_number"] == pytest.approx(5.94, abs=5e-3)
+    assert info["void_ratio"] == pytest.approx(0.587, abs=5e-4)
+    assert info["rattlers"] == 2
+    assert info["area_or_volume"] == pytest.approx(np.prod(header_lengths(data_dir / name)), rel=1e-12)
+
+
+def test_cli_info_text(capsys, data_dir):
+    rc, out, _ = run_cli(capsys, "info", data_dir / YADE_FILES[0])
+    assert rc == 0
+    assert "297" in out and "5.940" in out
+
+
+@pytest.fixture(scope="module")
+def yade_probes():
+    from conftest import DATA_DIR
+
+    path = DATA_DIR / "yade_N100_probes.csv"
+    if not path.exists():
+        pytest.skip(f"reference data not found: {path}")
+    with open(path) as fh:
+        return {row["probe"]: float(row["modulus_Pa"]) for row in csv.DictReader(fh)}
+
+
+@pytest.mark.parametrize("name", YADE_FILES)
+def test_cli_moduli_json_above_yade_relaxed_moduli(capsys, data_dir, yade_probes, name):
+    """Uniform strain (affine) moduli are an upper bound of the relaxed ones.
+
+    Measured (13 digits): E_xx, E_yy, E_zz are 26-30% above YADE's probes, G_xy 49%
+    above: relaxation (non-affine fluctuations) softens shear more than extension, so
+    the bound is 40% for the Young's moduli and 60% for the shear modulus."""
+    rc, out, err = run_cli(capsys, "moduli", data_dir / name, *HM_ARGS, "--json")
+    assert rc == 0, err
+    res = json.loads(out)
+    assert res["method"] == "uniform-strain"
+    c = np.array(res["stiffness_tensor"])
+    assert c.shape == (3, 3, 3, 3)
+    v = np.array(res["voigt_stiffness"])
+    assert v.shape == (6, 6)
+    np.testing.assert_allclose(v, v.T, rtol=1e-12)
+    m = res["moduli"]
+    assert {"E_xx", "E_yy", "E_zz", "G_yz", "G_zx", "G_xy", "nu_xy", "nu_yx"} <= set(m)
+    for key in ("E_xx", "E_yy", "E_zz"):
+        assert yade_probes[key] < m[key] < 1.4 * yade_probes[key], key
+    assert yade_probes["G_xy"] < m["G_xy"] < 1.6 * yade_probes["G_xy"]
+    # the other entries of the record
+    assert res["n_particles"] == 100 and res["n_contact_pairs"] == 297
+    assert res["law"]["name"] == "hertz-mindlin"
+
+
+def test_cli_moduli_text_and_bonded(capsys, data_dir):
+    rc, out, err = run_cli(capsys, "moduli", data_dir / YADE_FILES[0], "--law", "bonded", "--kn", "1.75e6",
+                           "--ks", "8.8e5", "--json")
+    assert rc == 0, err
+    res = json.loads(out)
+    # bonded: the Voigt-average bulk modulus is exactly sum(kn l^2)/(9V)
+    pf = read_packing(str(data_dir / YADE_FILES[0]))
+    cs = detect_contacts(pf.packing)
+    v = np.array(res["voigt_stiffness"])
+    bulk = (v[:3, :3].sum()) / 9
+    assert bulk == pytest.approx(1.75e6 * np.sum(cs.branch**2) / (9 * pf.packing.volume), rel=1e-10)
+    rc, out, _ = run_cli(capsys, "moduli", data_dir / YADE_FILES[0], *HM_ARGS)
+    assert rc == 0 and "E_xx" in out
+
+
+# ----------------------------------------------------------------------------- CLI errors
+def write(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def outside_box_npz(tmp_path):
+    path = tmp_path / "outside.npz"
+    np.savez(path, format=np.array("granmech-packing"), version=np.array(1),
+             positions=np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5]]), radii=np.array([0.1, 0.1]),
+             cell=np.eye(3), origin=np.zeros(3), periodic=np.array(False), metadata=np.array("{}"))
+    return path
+
+
+@pytest.mark.parametrize("case", [
+    "missing", "garbled", "nan", "negative-radius", "negative-radius-box", "outside-box", "binary",
+    "empty", "columns", "bad-extension", "directory", "friction-95", "negative-kn", "nan-kn",
+    "missing-parameter", "no-contacts", "overlap-20%", "negative-tolerance",
+])
+def test_cli_bad_input_is_one_error_line(capsys, tmp_path, case):
+    ok = "##PERIODIC:: 0.01 0.01 0.01\n0.002 0.002 0.002 0.001\n0.00398 0.002 0.002 0.001\n"
+    if case == "missing":
+        argv = ["info", tmp_path / "nope.spheres"]
+    elif case == "garbled":
+        argv = ["info", write(tmp_path, "g.spheres", "##PERIODIC:: 1 1 1\n0.1 0.2 zero 0.1\n")]
+    elif case == "nan":
+        argv = ["info", write(tmp_path, "n.spheres", "##PERIODIC:: 1 1 1\n0.1 nan 0.2 0.1\n0.5 0.5 0.5 0.1\n")]
+    elif case == "negative-radius":
+        argv = ["info", write(tmp_path, "r.spheres", "##PERIODIC:: 1 1 1\n0.1 0.1 0.1 -0.1\n0.5 0.5 0.5 0.1\n")]
+    elif case == "negative-radius-box":
+        argv = ["info", write(tmp_path, "r.txt", "0.1 0.1 0.1 -0.1\n0.5 0.5 0.5 0.1\n")]
+    elif case == "outside-box":
+        argv = ["info", outside_box_npz(tmp_path)]
+    elif case == "binary":
+        path = tmp_path / "b.spheres"
+        path.write_bytes(b"\x00\xff\xfe\x89PNG")
+        argv = ["info", path]
+    elif case == "empty":
+        argv = ["info", write(tmp_path, "e.spheres", "# nothing\n")]
+    elif case == "columns":
+        argv = ["info", write(tmp_path, "c.spheres", "0 0 0 1\n1 1 1\n")]
+    elif case == "bad-extension":
+        argv = ["info", write(tmp_path, "p.xyz", ok)]
+    elif case == "directory":
+        (tmp_path / "d.spheres").mkdir()
+        argv = ["info", tmp_path / "d.spheres"]
+    elif case == "friction-95":
+        argv = ["moduli", write(tmp_path, "ok.spheres", ok), "--law", "hertz-mindlin", "--shear-modulus",
+                "29e9", "--poisson-ratio", "0.2", "--friction-angle", "95"]
+    elif case == "negative-kn":
+        argv = ["moduli", write(tmp_path, "ok.spheres", ok), "--law", "bonded", "--kn=-1e6", "--ks", "1e5"]
+    elif case == "nan-kn":
+        argv = ["moduli", write(tmp_path, "ok.spheres", ok), "--law", "bonded", "--kn", "nan", "--ks", "1e5"]
+    elif case == "missing-parameter":
+        argv = ["moduli", write(tmp_path, "ok.spheres", ok), "--law", "hertz-mindlin", "--shear-modulus", "29e9"]
+    elif case == "no-contacts":
+        argv = ["moduli", write(tmp_path, "far.spheres",
+                                "##PERIODIC:: 0.01 0.01 0.01\n0.001 0.001 0.001 0.001\n0.005 0.005 0.005 0.001\n"),
+                *BONDED]
+    elif case == "overlap-20%":
+        # centres 1.8 mm apart, radii 1 mm: overlap 0.2 mm = 20% of the radius
+        argv = ["moduli", write(tmp_path, "ov.spheres",
+                                "##PERIODIC:: 0.01 0.01 0.01\n0.002 0.002 0.002 0.001\n0.0038 0.002 0.002 0.001\n"),
+                *BONDED]
+    elif case == "negative-tolerance":
+        argv = ["info", write(tmp_path, "ok.spheres", ok), "--contact-tolerance", "-1"]
+    rc, out, err = run_cli(capsys, *argv)
+    assert_one_line_error(rc, err)
+    assert out == ""
+    if case == "overlap-20%":
+        assert "overlap too large" in err and "20" in err
+    if case == "no-contacts":
+        assert "no contacts" in err
+    if case == "friction-95":
+        assert "friction" in err
+
+
+def test_cli_unknown_law_exits_2(capsys, tmp_path):
+    path = write(tmp_path, "ok.spheres", "##PERIODIC:: 0.01 0.01 0.01\n0.002 0.002 0.002 0.001\n0.00398 0.002 0.002 0.001\n")
+    rc, out, err = run_cli(capsys, "moduli", path, "--law", "plastic", "--kn", "1e6", "--ks", "1e5")
+    assert rc == 2
+    assert "invalid choice" in err and "Traceback" not in err
+    assert out == ""
+
+
+def test_cli_valid_small_file_works(capsys, tmp_path):
+    """The files of the error cases differ from this valid one in one thing only."""
+    path = write(tmp_path, "ok.spheres", "##PERIODIC:: 0.01 0.01 0.01\n0.002 0.002 0.002 0.001\n0.00398 0.002 0.002 0.001\n")
+    rc, out, err = run_cli(capsys, "info", path, "--json")
+    assert rc == 0 and err == ""
+    info = json.loads(out)
+    assert info["n_contact_pairs"] == 1 and info["rattlers"] == 2
+    # a single contact cannot carry every load: a clear error, not a traceback
+    rc, out, err = run_cli(capsys, "moduli", path, *BONDED)
+    assert_one_line_error(rc, err)
+    assert "singular" in err
