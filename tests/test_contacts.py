@@ -233,9 +233,6 @@ def test_negative_tolerance_raises():
         detect_contacts(pk, tolerance=-1e-3)
 
 
-@pytest.mark.xfail(strict=True, reason="BUG: candidate_pairs returns no pairs for a single particle "
-                   "before checking the cell size, so a particle overlapping its own periodic image "
-                   "is silently contact-free instead of raising GranmechError")
 def test_single_particle_touching_its_own_image_raises():
     pk = Packing.create([[0.5, 0.5]], 1.0, [1.5, 1.5])  # diameter 2 > cell 1.5
     with pytest.raises(GranmechError):

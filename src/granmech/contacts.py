@@ -263,17 +263,18 @@ def _candidate_pairs(packing: Packing, cutoff: float, fast: bool):
     same pairs in another order (sorted by (i, j, shift) for a periodic cell), from
     faster trees (and the ghost-image search for orthogonal cells too)."""
     d = packing.dim
+    if packing.periodic:  # first: even a single particle may touch its own image
+        heights = packing.face_heights()
+        if np.any(heights <= 2.0 * cutoff):
+            raise GranmechError(
+                f"periodic cell too small: face height {heights.min():.4g} m is not more than twice "
+                f"the contact cutoff {cutoff:.4g} m; use a larger cell or fewer/smaller particles")
     if packing.n_particles < 2:
         return (np.zeros(0, dtype=np.int64),) * 2 + (np.zeros((0, d), dtype=np.int64),)
     if not packing.periodic:
         tree = cKDTree(packing.positions, **(_TREE_OPTIONS if fast else {}))
         pairs = tree.query_pairs(cutoff, output_type="ndarray")
         return pairs[:, 0], pairs[:, 1], np.zeros((pairs.shape[0], d), dtype=np.int64)
-    heights = packing.face_heights()
-    if np.any(heights <= 2.0 * cutoff):
-        raise GranmechError(
-            f"periodic cell too small: face height {heights.min():.4g} m is not more than twice "
-            f"the contact cutoff {cutoff:.4g} m; use a larger cell or fewer/smaller particles")
     stored = packing.fractional_positions
     offset = np.floor(stored)
     frac = stored - offset
