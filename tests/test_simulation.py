@@ -304,3 +304,38 @@ def test_finite_specimen_boundary_forces_carry_the_applied_stress():
     fmean = np.abs(ss.contact_state.normal_force).mean()
     assert np.abs(force + external).max() <= 1e-2 * fmean  # O(strain increment) geometric lag
     assert np.count_nonzero(np.abs(areas).sum(axis=1)) < fin.n_particles  # interior particles unloaded
+
+
+@pytest.mark.parametrize("patch, key", [
+    ({"loading": {"confinement": 1.0, "increment": -5.0}}, "loading.increment"),
+    ({"loading": {"confinement": 1.0, "increment": 5.0, "max_strain": 3}}, "loading.max_strain"),
+    ({"law": {"name": "elastic"}}, "law.name"),
+    ({"solver": {"methods": ["dem"]}}, "solver.methods"),
+    ({"output": {}}, "output.folder"),
+    ({"packing": {"file": "missing.npz"}}, "packing.file"),
+])
+def test_bad_configs_name_the_key(tmp_path, capsys, patch, key):
+    """A bad config gets one line naming the key and exit status 2, before any work."""
+    from granmech.cli import main
+
+    base = {"packing": {"preset": "A"}, "law": {"name": "bonded", "kn": 1.75e6, "ks": 8.8e5},
+            "loading": {"confinement": 17250.0, "increment": 1000.0}, "output": {"folder": "out"}}
+    for section, value in patch.items():
+        base[section] = value
+
+    def toml(d):
+        lines = []
+        for section, values in d.items():
+            lines.append(f"[{section}]")
+            for k, v in values.items():
+                lines.append(f"{k} = {v!r}".replace("'", '"') if not isinstance(v, bool) else f"{k} = {str(v).lower()}")
+        return "\n".join(lines) + "\n"
+
+    path = tmp_path / "c.toml"
+    path.write_text(toml(base))
+    rc = main(["run", str(path)])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.startswith("granmech: error: config:") and key in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
