@@ -157,18 +157,36 @@ class HertzMindlin:
         return ContactState(fn, np.zeros((contacts.n_contacts, contacts.dim)),
                             np.zeros(contacts.n_contacts, dtype=bool), lost)
 
-    def update(self, state, contacts, radii, approach) -> ContactState:
+    def update(self, state, contacts, radii, approach, slip=None) -> ContactState:
+        """Forces after the approach increment ``approach`` (C, d) from ``state``.
+
+        ``slip`` (bool, C), optional, imposes the stick/slip status instead of the
+        Coulomb test: slipping contacts carry ``mu f_n`` along the trial direction,
+        sticking ones the elastic trial force (uncapped).  The solver uses it to
+        iterate with a frozen status (a smooth problem) and then checks the status.
+        """
         d = contacts.dim
         r = effective_radius(radii[contacts.i], radii[contacts.j])
         dn, dt = split_approach(approach, contacts.normal)
         fn = self.normal_force(contacts.overlap + dn, r, d)
         lost = ~(fn > 0)
         kt = self._increment_shear_stiffness(state, contacts, r)
-        ft, sliding = coulomb_return(state.tangential_force + kt[:, None] * dt, fn,
-                                     self.friction_coefficient)
+        trial = state.tangential_force + kt[:, None] * dt
+        if slip is None:
+            ft, sliding = coulomb_return(trial, fn, self.friction_coefficient)
+        else:
+            sliding = np.asarray(slip, dtype=bool).copy()
+            mag = np.linalg.norm(trial, axis=1)
+            scale = np.where(sliding, np.divide(self.friction_coefficient * np.maximum(fn, 0.0), mag,
+                                                out=np.zeros_like(mag), where=mag > 0), 1.0)
+            ft = trial * scale[:, None]
         ft[lost] = 0.0
         sliding &= ~lost
         return ContactState(np.where(lost, 0.0, fn), ft, sliding, lost)
+
+    def slip_status(self, state, contacts, radii, approach) -> np.ndarray:
+        """The Coulomb test of :meth:`update` alone: which contacts slide (bool, C)."""
+        return self.update(state, contacts, radii, approach).sliding
 
     def _increment_shear_stiffness(self, state, contacts, r):
         """k_t for an increment: Eq. 25/29 at the state of the start of the increment.
@@ -186,7 +204,7 @@ class HertzMindlin:
         # fresh unloading (Mindlin: unloading restarts from C2 k_n)
         return np.where(state.sliding, self.stiffness_ratio * kn0, kt)
 
-    def increment_tangent(self, state, contacts, radii, approach):
+    def increment_tangent(self, state, contacts, radii, approach, slip=None):
         """Derivative of :meth:`update` with respect to the approach increment.
 
         Stick: ``k_n n n + k_t (I - n n)``.  Slide (Coulomb return onto
@@ -209,7 +227,7 @@ class HertzMindlin:
         trial = state.tangential_force + kt[:, None] * dt
         mag = np.linalg.norm(trial, axis=1)
         mu = self.friction_coefficient
-        sliding = (mag > mu * fn) & ~lost
+        sliding = ((mag > mu * fn) if slip is None else np.asarray(slip, dtype=bool)) & ~lost & (mag > 0)
         nn = n[:, :, None] * n[:, None, :]
         eye = np.eye(d)[None]
         j_trial = kt[:, None, None] * (eye - nn)  # d trial / d approach

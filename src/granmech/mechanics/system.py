@@ -234,14 +234,32 @@ def local_mechanism_stabiliser(kqq: sp.spmatrix, n: int, nd: int, factor: float 
     -------
     scipy.sparse.csr_matrix, shape (n*nd, n*nd)
     """
+    blocks, rows, cols = _particle_blocks(kqq, n, nd)
+    w, v = np.linalg.eigh(blocks)
+    top = w[:, -1:]
+    weak = (w < 1e-9 * top) & (top > 0)
+    stabiliser = _stabiliser_matrix(weak, w, v, top, rows, cols, n, nd, factor)
+    return stabiliser
+
+
+def count_local_mechanisms(kqq: sp.spmatrix, n: int, nd: int) -> int:
+    """Number of zero-energy modes of single particles in a tangent (see
+    :func:`local_mechanism_stabiliser`)."""
+    blocks, _, _ = _particle_blocks(kqq, n, nd)
+    w = np.linalg.eigvalsh(blocks)
+    top = w[:, -1:]
+    return int(np.count_nonzero((w < 1e-9 * top) & (top > 0)))
+
+
+def _particle_blocks(kqq, n, nd):
     idx = np.arange(n)[:, None, None] * nd
     rows = (idx + np.arange(nd)[None, :, None]).repeat(nd, axis=2)
     cols = (idx + np.arange(nd)[None, None, :]).repeat(nd, axis=1)
     blocks = np.asarray(kqq[rows.ravel(), cols.ravel()]).reshape(n, nd, nd)
-    blocks = 0.5 * (blocks + blocks.transpose(0, 2, 1))
-    w, v = np.linalg.eigh(blocks)
-    top = w[:, -1:]
-    weak = (w < 1e-9 * top) & (top > 0)
+    return 0.5 * (blocks + blocks.transpose(0, 2, 1)), rows, cols
+
+
+def _stabiliser_matrix(weak, w, v, top, rows, cols, n, nd, factor):
     if not weak.any():
         return sp.csr_matrix((n * nd, n * nd))
     add = np.einsum("pak,pk,pbk->pab", v, np.where(weak, factor * top, 0.0), v)
@@ -443,7 +461,7 @@ class IncrementSolver:
             qq = q.reshape(n, nd)
             approach = (np.einsum("cda,ca->cd", b_i, qq[cs.i]) + np.einsum("cda,ca->cd", b_j, qq[cs.j])
                         + b_e @ e)
-            state = self.law.update(st0, cs, radii, approach)
+            state = self.law.update(st0, cs, radii, approach, slip=current.get("slip"))
             current["approach"] = approach
             if self.geometric:
                 config = self._configure(ss, qq, e)
@@ -471,12 +489,32 @@ class IncrementSolver:
             scaled = np.where(kinds < d, r_q, r_q / mean_radius) / force_scale
             return float(np.sum(scaled**2) + np.sum((r_e / (vol * stress_scale)) ** 2))
 
-        current = {}
+        # Stick/slip status: frozen during Newton iterations (a smooth problem that
+        # converges quadratically), then checked against the Coulomb test and updated,
+        # until the status is consistent (an active-set strategy).
+        base_mechanisms = (count_local_mechanisms(assemble(cs, self._tangent(st0, cs, radii, False)[2], vol).particle,
+                                                  n, nd) if free_q.size else 0)
+        current = {"slip": None}
+        approach0 = b_e @ e
+        current["slip"] = self.law.slip_status(st0, cs, radii, approach0)
+        status_updates = 0
         new, r_q, r_e, residual = evaluate(q, e, free_q)
         it = 0
         for it in range(1, self.max_iterations + 1):
             if residual <= self.tolerance:
-                break
+                if current["slip"] is None:
+                    break
+                actual = self.law.slip_status(st0, cs, radii, current["approach"])
+                if np.array_equal(actual, current["slip"]):
+                    break
+                status_updates += 1
+                # after repeated flips, let the Coulomb test decide every iteration
+                current["slip"] = actual if status_updates < 8 else None
+                new, r_q, r_e, residual = evaluate(q, e, free_q)
+                if residual <= self.tolerance:
+                    if current["slip"] is None or np.array_equal(
+                            self.law.slip_status(st0, cs, radii, current["approach"]), current["slip"]):
+                        break
             if not np.isfinite(residual):
                 return ss, self._failed(ss, it, residual, "iterations diverged")
             if self.method == "simulation" and it > 1:
@@ -489,14 +527,20 @@ class IncrementSolver:
             # contacts slide); where it is singular, the elastic tangent of the iterate,
             # then that of the start state (the initial-stress method of the paper)
             dq = None
-            tangents = (lambda: self.law.increment_tangent(st0, cs, radii, current["approach"]),
+            tangents = (lambda: self.law.increment_tangent(st0, cs, radii, current["approach"], current["slip"]),
                         lambda: self._tangent(new, cs, radii, False)[2],
                         lambda: self._tangent(st0, cs, radii, False)[2])
             if damping > 0:
                 tangents = tangents[1:]
-            for make in tangents:
+            for k, make in enumerate(tangents):
                 try:
-                    dq, de = self._solve(assemble(cs, make(), vol), free_q, free_e, r_q, r_e, damping)
+                    asm_k = assemble(cs, make(), vol)
+                    if k == 0 and damping == 0 and free_q.size and (
+                            count_local_mechanisms(asm_k.particle, n, nd) > base_mechanisms):
+                        # sliding left a particle free to roll or spin: Newton would send
+                        # it off along that mode; the elastic tangent restrains it
+                        continue
+                    dq, de = self._solve(asm_k, free_q, free_e, r_q, r_e, damping)
                     break
                 except (NotPositiveDefinite, Singular):
                     continue
