@@ -239,7 +239,7 @@ def _cmd_moduli(args) -> int:
 
 # ------------------------------------------------------------------ demo
 def _cmd_demo(args) -> int:
-    """Built-in example: preset C by both laws' uniform-strain moduli."""
+    """Built-in example: packing C (Table 1) and its initial moduli by both methods (Table 3)."""
     import os
     import tempfile
 
@@ -250,11 +250,14 @@ def _cmd_demo(args) -> int:
                             polydispersity=0.0, law=None, kn=None, ks=None, shear_modulus=None,
                             poisson_ratio=None, friction_angle=None)
     _cmd_pack(ns)
-    ns_m = argparse.Namespace(packing=out, contact_tolerance=1e-9, json=False, method="uniform-strain",
+    ns_m = argparse.Namespace(packing=out, contact_tolerance=1e-9, json=False, method="both",
                               law=None, kn=None, ks=None, shear_modulus=None, poisson_ratio=None,
                               friction_angle=None)
     _cmd_moduli(ns_m)
-    print("Table 3 (paper, uniform strain): E_xx 5.49e8, E_yy 5.39e8, E_zz 5.21e8, G_xy 2.68e8 Pa")
+    print("Table 3 of the paper (packing C):      uniform strain   simulation")
+    for name, us, sim in (("E_xx", 5.49e8, 5.14e8), ("E_yy", 5.39e8, 5.63e8), ("E_zz", 5.21e8, 5.44e8),
+                          ("G_xy", 2.68e8, 2.59e8)):
+        print(f"  {name}                              {us:10.3g} Pa   {sim:10.3g} Pa")
     return 0
 
 
@@ -315,7 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("demo", help="built-in example (packing C, uniform-strain moduli)")
+    p = sub.add_parser("demo", help="built-in example (packing C, initial moduli by both methods)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-o", "--output", help="where to write the packing")
     p.add_argument("--quiet", action="store_true")
