@@ -173,6 +173,15 @@ class Assembly:
     def symmetric(self) -> bool:
         return self.coupling_t is None
 
+    @property
+    def dofs_per_particle(self) -> int:
+        d = self.tensor.shape[0]
+        return d + (1 if d == 2 else 3)
+
+    @property
+    def n_particles(self) -> int:
+        return self.particle.shape[0] // self.dofs_per_particle
+
 
 def assemble(contacts: ContactSet, contact_stiffness: np.ndarray, volume: float,
              rotational_stiffness: np.ndarray | None = None) -> Assembly:

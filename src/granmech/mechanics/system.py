@@ -411,7 +411,6 @@ class IncrementSolver:
         d, n = pk.dim, pk.n_particles
         rot = rotation_dofs(d)
         nd = d + rot
-        self._nd = nd
         vol = pk.volume
         radii = pk.radii
         ctl = control.for_method(self.method, d)
@@ -697,8 +696,8 @@ class IncrementSolver:
             if kee.size == 0:
                 return np.zeros(0), np.zeros(0)
             return np.zeros(0), np.linalg.lstsq(kee, r_e, rcond=1e-12)[0]
-        n_all = asm.particle.shape[0]
-        kfull = asm.particle + local_mechanism_stabiliser(asm.particle, n_all // self._nd, self._nd)
+        n, nd = asm.n_particles, asm.dofs_per_particle
+        kfull = asm.particle + local_mechanism_stabiliser(asm.particle, n, nd)
         kqq = kfull[free_q][:, free_q]
         if damping > 0:
             kqq = kqq + damping * sp.diags(kqq.diagonal())
