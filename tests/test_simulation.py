@@ -339,3 +339,23 @@ def test_bad_configs_name_the_key(tmp_path, capsys, patch, key):
     assert err.startswith("granmech: error: config:") and key in err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+def test_rotational_springs_stiffen_the_relaxed_moduli_towards_uniform_strain(bonded_2d):
+    """Eqs. 5-6: rolling springs resist the particle rotations the simulation relaxes, so
+    C_relaxed grows monotonically with G_r and stays below the uniform-strain C (which
+    they do not change: Eq. 2 gives no relative rotation under uniform rotation)."""
+    from granmech.laws import RotationalSprings
+
+    pk, cs, st = bonded_2d
+    us = uniform_strain_moduli(pk, cs, st, BONDED).voigt
+    r2 = float(np.mean(pk.radii)) ** 2
+    previous = simulation_moduli(pk, cs, st, BONDED).voigt
+    for g in (0.01, 0.1, 1.0):
+        springs = RotationalSprings(rolling=g * BONDED.kn * r2)
+        now = simulation_moduli(pk, cs, st, BONDED, rotational=springs).voigt
+        scale = np.abs(us).max()
+        assert np.linalg.eigvalsh(now - previous).min() >= -1e-9 * scale
+        assert np.linalg.eigvalsh(us - now).min() >= -1e-9 * scale
+        assert np.abs(now - previous).max() > 1e-6 * scale
+        previous = now

@@ -18,14 +18,16 @@ from .uniform_strain import ModuliResult, uniform_strain_moduli
 
 
 def simulation_moduli(packing: Packing, contacts: ContactSet, state: ContactState, law,
-                      backend: str | None = None) -> ModuliResult:
+                      backend: str | None = None, rotational=None) -> ModuliResult:
     """Initial moduli by the simulation method (Table 3, column 3).
 
     The returned ``tensor`` is the uniform-strain C_ijkl (the relaxed moduli are a
     Voigt matrix; the relaxed fourth-order tensor is not unique on its skew part).
+    ``rotational`` adds rotational springs (Eqs. 5-6); in the uniform strain model they
+    do not act, every particle rotating alike (Eq. 2 gives zero relative rotation).
     """
     require(contacts.n_contacts > 0, "the packing has no contacts: nothing carries load")
-    voigt = relaxed_macro_stiffness(packing, contacts, state, law, backend) / packing.volume
+    voigt = relaxed_macro_stiffness(packing, contacts, state, law, backend, rotational) / packing.volume
     us = uniform_strain_moduli(packing, contacts, state, law)
     return ModuliResult(us.tensor, voigt, engineering_moduli(voigt), "simulation")
 

@@ -804,11 +804,14 @@ class IncrementSolver:
 
 # --------------------------------------------------------------------------- moduli
 def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_state: ContactState, law,
-                            backend: str | None = None) -> np.ndarray:
+                            backend: str | None = None, rotational=None) -> np.ndarray:
     """V C_relaxed on the symmetric components: K_ee - K_eq K_qq^-1 K_qe (Schur complement).
 
     The uniform strain stiffness minus the non-affine correction from relaxing the
     particle translations and rotations (fluctuations) at fixed macroscopic strain.
+
+    ``rotational`` (a :class:`~granmech.laws.RotationalSprings`) adds the contact
+    couples of Eqs. 5-6 (G_ij on the relative rotation, Eq. 2) to the particle block.
 
     Returns
     -------
@@ -820,7 +823,8 @@ def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_stat
     _, _, n_sym = macro_basis(d)
     kn, kt = law.stiffness(contact_state, contacts, packing.radii)
     kmat = contact_stiffness_matrices(kn, kt, contacts.normal)
-    asm = assemble(contacts, kmat, packing.volume)
+    gmat = rotational.matrices(contacts.normal) if rotational is not None and rotational.active else None
+    asm = assemble(contacts, kmat, packing.volume, gmat)
     held, rotating = held_particles(contacts, kn, kt, d)
     require(held.any(), "no particle is held by its contacts: the packing carries no load")
     mask = np.zeros((n, nd), dtype=bool)
