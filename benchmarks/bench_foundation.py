@@ -253,7 +253,7 @@ def bench_generate(repeat, target, n=None, profile=False):
 
 
 #: generation.py functions timed by --profile (those that exist are wrapped)
-_PROFILED = ("_fire_barostat", "confine", "_pair_forces", "candidate_pairs", "assemble",
+_PROFILED = ("_fire_barostat", "_confine", "_pair_forces", "candidate_pairs", "assemble",
              "detect_contacts", "_settle_rattlers")
 
 
@@ -266,7 +266,7 @@ def profile_generation(n=None):
     dispatch on its type).
     """
     clock, log = {}, []
-    originals = {name: _wrap(generation, name, clock, log if name in ("_fire_barostat", "confine") else None)
+    originals = {name: _wrap(generation, name, clock, log if name in ("_fire_barostat", "_confine") else None)
                  for name in _PROFILED if callable(getattr(generation, name, None))}
     sp_orig = _wrap(generation.spla, "spsolve", clock)
     newton = []
@@ -304,7 +304,7 @@ def profile_generation(n=None):
     print(f"\n  profile of generate preset A (n={n}), instrumented run {total:.2f} s:")
     print(f"    {'stage':<28s} {'steps':>7s} {'time (s)':>9s} {'ms/step':>8s}")
     fire = [e for e in log if e[0] == "_fire_barostat"]
-    conf = [e for e in log if e[0] == "confine"]
+    conf = [e for e in log if e[0] == "_confine"]
     for k, steps in enumerate(stages):
         label = labels[k] if k < len(labels) else f"FIRE stage {k}"
         dt = fire[k][1] if k < len(fire) else math.nan

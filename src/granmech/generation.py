@@ -8,15 +8,20 @@ Protocol (frictionless, as YADE's compaction of the reference data):
    between the internal and a small target pressure (a barostat).  The reduced
    pressure is lowered in stages to ``1e-4`` (overlaps ~1e-4 of a diameter), which
    gives a jammed, statistically isotropic structure close to the hard-particle limit.
-2. **Confinement.**  The packing is scaled to SI units and solved for exact static
-   equilibrium under the *chosen law's* normal force-overlap relation with Newton's
-   method on the particle translations and the symmetric cell strain, the stress of
-   Eq. 13 being held at ``P I`` (stress control on every cell component).  The
-   tangent is the law's normal stiffness (Eq. 4 with k_t = 0: no friction during
-   compaction).
+2. **Confinement.**  FIRE goes on with the *chosen law's* normal force-overlap
+   relation at the target stress, and from its state, each time its out-of-balance
+   force has halved, the packing is scaled to SI units and solved for exact static
+   equilibrium with Newton's method on the particle translations and the symmetric
+   cell strain, the stress of Eq. 13 being held at ``P I`` (stress control on every
+   cell component).  The tangent is the exact Hessian of the enthalpy: the law's
+   normal stiffness (Eq. 4 with k_t = 0: no friction during compaction) plus the
+   geometric term of the contact forces, so that Newton converges in a few
+   iterations once FIRE has found the contact network.
 3. **Rattlers** -- particles with fewer than d+1 force-carrying contacts, found
    recursively -- are excluded from the Newton system and then moved, one by one,
-   off any overlap with their cage so that they carry no force.
+   off any overlap with their cage so that they carry no force.  Rattlers that hold
+   each other up in a relaxed state (an unstable equilibrium FIRE can sit on) are
+   pushed out sideways and FIRE goes on.
 
 The result is bitwise reproducible for a given seed (a NumPy ``default_rng``; no
 threading in the kernels).
@@ -37,7 +42,7 @@ from .contacts import ContactSet, candidate_pairs, contacts_from_pairs, detect_c
 from .errors import GranmechError, require
 from .laws import effective_radius
 from .laws.base import ContactState
-from .mechanics.assembly import assemble, internal_forces, stress
+from .mechanics.assembly import internal_forces, stress
 from .mechanics.kinematics import macro_basis, rotation_dofs, strain_tensor
 from .packing import Packing
 
@@ -76,104 +81,277 @@ def make_radii(n: int, dim: int, diameter: float, size_ratio: float = 1.0,
 
 
 # ------------------------------------------------------------------ FIRE
-def _pair_forces(pos, radii, cell, i, j, normal_force):
-    """Central repulsion in a periodic cell (minimum image).
+class _ReducedForce:
+    """A normal force-overlap relation in the reduced units of the FIRE relaxation.
 
-    Returns the net forces (N, d), the virial sum_c l (x) f (d, d) and the number of
-    force-carrying pairs.
+    ``pairs(i, j)`` (called at each neighbour-list rebuild) returns the function that
+    maps the overlaps of all the pairs of that list, clamped to a tiny positive value
+    (the caller zeroes the separated pairs), to their normal forces.  ``law=None`` is
+    the soft harmonic repulsion ``f = overlap``; a law is evaluated by a closed form
+    where one is known (checked against ``law.normal_force`` to 1e-12; the law itself
+    otherwise).  FIRE only needs a close approximation of the law: the exact law is
+    solved by Newton afterwards.
     """
-    inv = np.linalg.inv(cell)
-    frac = (pos[j] - pos[i]) @ inv.T
-    frac -= np.rint(frac)
-    delta = frac @ cell.T
-    dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
-    ov = radii[i] + radii[j] - dist
-    on = ov > 0
-    fn = np.where(on, normal_force(np.maximum(ov, 0.0), i, j), 0.0)
-    fvec = (fn / np.where(dist > 0, dist, 1.0))[:, None] * delta  # on j
-    force = np.zeros_like(pos)
-    n = len(pos)
-    for a in range(pos.shape[1]):
-        force[:, a] = np.bincount(j, fvec[:, a], minlength=n) - np.bincount(i, fvec[:, a], minlength=n)
-    return force, delta.T @ fvec, int(on.sum())
+
+    def __init__(self, law=None, radii=None, unit=1.0, f_unit=1.0, dim=2):
+        self.law, self.radii, self.unit, self.f_unit, self.dim = law, radii, unit, f_unit, dim
+        self.kind = "harmonic" if law is None else "generic"
+        if law is None:
+            return
+        from .laws import HertzMindlin, LinearBonded
+
+        if type(law) is LinearBonded:
+            self.kind = "linear"
+            self.scale = law.kn * unit / f_unit
+        elif type(law) is HertzMindlin and dim == 2:
+            # f = (2 / c) delta / L with L - ln L = ln(2 r / delta) (the Lambert-W
+            # inversion of the law, solved by Newton in real arithmetic)
+            self.kind = "disk-hertz"
+            self.scale = 2.0 / law._disk_compliance_scale() * unit / f_unit
+        elif type(law) is HertzMindlin and dim == 3:
+            self.kind = "sphere-hertz"
+            self.scale = 4.0 / 3.0 * law.contact_modulus * unit**1.5 / f_unit
+        if self.kind != "generic" and not self._agrees():
+            self.kind = "generic"
+
+    def _agrees(self) -> bool:
+        """The closed form matches ``law.normal_force`` (relative 1e-12) on a range of
+        overlaps, from 1e-10 to 1e-2 of the diameter."""
+        r = self.radii
+        ii = np.arange(len(r))
+        jj = np.roll(ii, 1)
+        r_eff = effective_radius(r[ii], r[jj])
+        ov = np.geomspace(1e-10, 1e-2, len(r)) * 2.0 * r_eff / self.unit
+        fast = self.pairs(ii, jj, accurate=True)(ov)
+        ref = self.law.normal_force(ov * self.unit, r_eff, self.dim) / self.f_unit
+        return bool(np.all(np.abs(fast - ref) <= 1e-12 * np.abs(ref)))
+
+    def pairs(self, i, j, accurate: bool = False):
+        kind = self.kind
+        if kind == "harmonic":
+            return lambda ov: ov
+        if kind == "linear":
+            scale = self.scale
+            return lambda ov: scale * ov
+        r_eff = effective_radius(self.radii[i], self.radii[j])
+        if kind == "sphere-hertz":
+            pre = self.scale * np.sqrt(0.5 * r_eff)
+            return lambda ov: pre * (ov * np.sqrt(ov))
+        if kind == "disk-hertz":
+            two_r = 2.0 * r_eff / self.unit
+            scale = self.scale
+            memory = []  # L of the previous call: a warm start for one Newton step
+
+            def disk(ov):
+                u = np.log(two_r / ov)
+                if u.min() < 4.0:  # overlap > 2% of the diameter: never in practice
+                    return self._generic(r_eff, ov)
+                if accurate or not memory:
+                    lu = np.log(u)
+                    big_l = u + lu + lu / u  # asymptotic start (relative error < 2e-3)
+                    # Newton: two steps leave < 1e-13 (relative), three < 3e-16
+                    for _ in range(2 if u.min() >= 6.0 else 3):
+                        big_l -= big_l * (big_l - np.log(big_l) - u) / (big_l - 1.0)
+                    if not accurate:
+                        memory.append(big_l)
+                else:
+                    # one Newton step from the previous L: the error e of the start
+                    # becomes ~e^2 / (2 L^2), so L is exact once the overlaps settle
+                    # (the state FIRE stops at); meanwhile the force is within the
+                    # square of its relative change in a step
+                    big_l = memory[0]
+                    big_l -= big_l * (big_l - np.log(big_l) - u) / (big_l - 1.0)
+                return scale * ov / big_l
+
+            return disk
+        return lambda ov: self._generic(r_eff, ov)
+
+    def _generic(self, r_eff, ov):
+        return self.law.normal_force(ov * self.unit, r_eff, self.dim) / self.f_unit
 
 
-def _harmonic(overlap, i, j):
-    return overlap
+_HARMONIC = _ReducedForce()
+
+
+#: FIRE parameters (reduced units: unit masses, contact stiffness ~1): the initial
+#: and largest time steps (the largest with the harmonic repulsion, which sets the
+#: structure, and the first one tried with the chosen law, lowered as needed), the
+#: mixing alpha and its decay, the steps of positive power before dt grows, and the
+#: mass of the cell dof per particle.
+_FIRE = {"dt0": 0.05, "dt_max": 0.5, "law_dt_max": 0.7, "alpha0": 0.1, "f_alpha": 0.99,
+         "n_min": 5, "mass_cell": 1.0}
+
+
+def _det(m, d):
+    """Determinant of a d x d matrix given as a flat list (d = 2 or 3)."""
+    if d == 2:
+        return m[0] * m[3] - m[1] * m[2]
+    return (m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6])
+            + m[2] * (m[3] * m[7] - m[4] * m[6]))
 
 
 def _fire_barostat(pos, radii, cell, p_target, ftol, max_steps, progress=None,
-                   normal_force=_harmonic, stol=1e-3):
+                   normal_force=_HARMONIC, stol=1e-3, resume=None):
     """FIRE 2.0 relaxation of positions and cell shape at isotropic stress ``p_target``.
 
     The cell deforms by a symmetric stretch whose generalised force is
     ``V (sigma - p_target I)`` (compression positive), so the whole stress tensor of
     Eq. 13 is driven to ``p_target I``.  Reduced units: lengths in mean diameters,
-    forces such that the typical contact stiffness is 1 (``normal_force(overlap, i,
-    j)``, harmonic by default).
+    forces such that the typical contact stiffness is 1 (``normal_force``, a
+    :class:`_ReducedForce`, harmonic by default).
+
+    The pairs of a neighbour list keep the periodic image they had at its rebuild
+    (their centres move less than the skin between rebuilds), so a step is a few
+    gathers and one ``bincount`` for the net forces, with no matrix inverse: the
+    coordinates, the cell vectors and the image offsets are the columns of one (d, M)
+    array that each step's stretch maps at once.  Particle and cell dofs share one
+    state vector; the d x d algebra is done on Python floats.
+
+    ``resume`` (a dict, filled on return) carries the velocities and the FIRE
+    parameters over to a next call that continues from the returned state.
 
     Returns
     -------
     pos, cell, stress, steps
     """
     n, d = pos.shape
+    nd = n * d
+    dd = d * d
     rmax = radii.max()
     skin = 0.3 * rmax
-    dt, dt_max, dt_min = 0.05, 0.5, 1e-4
-    alpha0, alpha, f_inc, f_dec, f_alpha, n_min = 0.1, 0.1, 1.1, 0.5, 0.99, 5
-    mass_cell = float(n)
+    two_rmean = 2.0 * radii.mean()
+    harmonic = normal_force.kind == "harmonic"
+    # with the chosen law, a larger time step is tried, and lowered by 10% whenever
+    # FIRE restarts (power <= 0) more than 20 times in 400 steps: the signature of a
+    # step beyond the stability limit of the stiffest contacts (a stable relaxation
+    # restarts some 25 times in 20,000 steps)
+    dt, dt_max, dt_min = _FIRE["dt0"], _FIRE["dt_max" if harmonic else "law_dt_max"], 1e-4
+    restarts = []
+    alpha0, f_inc, f_dec, f_alpha, n_min = _FIRE["alpha0"], 1.1, 0.5, _FIRE["f_alpha"], _FIRE["n_min"]
+    alpha = alpha0
+    mass_cell = _FIRE["mass_cell"] * n
     sq = math.sqrt(mass_cell)
-    weight = np.ones((d, d))  # off-diagonal strain-rate entries appear twice in the power
-    v = np.zeros_like(pos)
-    v_cell = np.zeros((d, d))
+    sym = [(a * d + b, b * d + a, p_target if a == b else 0.0) for a in range(d) for b in range(d)]
+    diag = [a * d + a for a in range(d)]
+    eye = np.eye(d).ravel().tolist()
+    xt = np.ascontiguousarray(pos.T, dtype=float)  # (d, N)
+    cell = np.array(cell, dtype=float)
+    state_v = np.zeros(nd + dd)  # particle velocities (d, N), then the cell's
     since_neg = 0
-    ref_pos, ref_cell = None, None
-    sig = np.zeros((d, d))
-    target = p_target * np.eye(d)
+    if resume:
+        dt_max = resume.get("dt_max", dt_max)
+        if "v" in resume:
+            state_v, dt, alpha, since_neg = resume["v"].copy(), resume["dt"], resume["alpha"], resume["since_neg"]
+    v = state_v[:nd].reshape(d, n)
+    if max_steps <= 0:
+        return np.array(pos, dtype=float), cell, np.full((d, d), np.nan), 0
+    max_move = 0.4 * skin
+    moved = math.inf  # bound on the largest displacement since the last rebuild
+    strained = 0.0  # bound on the cell change since the last rebuild, / (d |cell|)
+    vnorm = 0.0
     for step in range(max_steps):
-        if (ref_pos is None or np.max(np.abs(pos - ref_pos)) > 0.4 * skin
-                or np.abs(cell - ref_cell).max() > 0.02 * np.abs(ref_cell).max()):
-            pk = Packing.create(pos, radii, cell)
-            pos = pk.positions
-            i, j, _ = candidate_pairs(pk, 2 * rmax + skin)
-            ref_pos, ref_cell = pos.copy(), cell.copy()
-        force, virial, n_on = _pair_forces(pos, radii, cell, i, j, normal_force)
-        vol = abs(np.linalg.det(cell))
-        sig = virial / vol
-        f_cell = vol * (0.5 * (sig + sig.T) - target) / sq
-        fmax = np.abs(force).max()
-        mean_f = np.trace(virial) / max(n_on, 1) / (2 * radii.mean())
-        if (n_on > 0 and fmax <= ftol * max(mean_f, 1e-300)
-                and np.abs(sig - target).max() <= stol * p_target):
-            return pos, cell, sig, step
-        power = float(np.sum(force * v) + np.sum(weight * f_cell * v_cell))
+        if moved > max_move or d * strained > 0.019:
+            rebuild = moved == math.inf
+            if not rebuild:
+                moved = float(np.abs(xt - ref_x).max())
+                change = float(np.abs(cols[:, n:n + d] - ref_cell).max())
+                strained = change / (d * ref_size)
+                rebuild = moved > max_move or change > 0.02 * ref_size
+            if rebuild:
+                cell = np.array(cols[:, n:n + d]) if step else cell
+                pk = Packing.create(xt.T, radii, cell)
+                i, j, shift = candidate_pairs(pk, 2 * rmax + skin)
+                n_pairs = len(i)
+                images, image_of = np.unique(shift, axis=0, return_inverse=True)
+                image_col = n + d + image_of.ravel()
+                cols = np.concatenate([pk.positions.T, cell, cell @ images.T.astype(float)], axis=1)
+                xt = cols[:, :n]
+                rsum = radii[i] + radii[j]
+                pair_force = normal_force.pairs(i, j)
+                rows = (np.arange(d) * n)[:, None]
+                scatter = np.concatenate([(rows + j).ravel(), (rows + i).ravel()])
+                weights = np.empty(2 * d * n_pairs)
+                fvec = weights[:d * n_pairs].reshape(d, n_pairs)  # on j
+                ref_x, ref_cell = xt.copy(), cell.copy()
+                ref_size = float(np.abs(cell).max())
+                vol = abs(float(np.linalg.det(cell)))
+                moved, strained = 0.0, 0.0
+        delta = cols.take(j, axis=1)
+        delta -= cols.take(i, axis=1)
+        delta += cols.take(image_col, axis=1)
+        dist = delta[0] * delta[0]
+        for a in range(1, d):
+            dist += delta[a] * delta[a]
+        np.sqrt(dist, out=dist)
+        ov = rsum - dist
+        if harmonic:
+            coef = np.maximum(ov, 0.0)
+            n_on = int(np.count_nonzero(coef))
+        else:
+            on = ov > 0
+            n_on = int(np.count_nonzero(on))
+            coef = pair_force(np.maximum(ov, 1e-300))
+            coef *= on
+        coef /= dist
+        np.multiply(delta, coef, out=fvec)
+        np.negative(weights[:d * n_pairs], out=weights[d * n_pairs:])
+        state_f = np.bincount(scatter, weights, minlength=nd + dd)
+        force = state_f[:nd]
+        vir = (fvec @ delta.T).ravel().tolist()  # sum_c (f/|l|) l (x) l
+        h = 0.5 / vol
+        s_err = [h * (vir[ab] + vir[ba]) - p for ab, ba, p in sym]  # sigma - p I
+        g = vol / sq
+        state_f[nd:] = [g * s for s in s_err]
+        mean_f = sum(vir[k] for k in diag) / (max(n_on, 1) * two_rmean)
+        ff = float(np.vdot(force, force))
+        f_lim = ftol * max(mean_f, 1e-300)
+        if (n_on > 0 and ff <= nd * f_lim * f_lim and max(map(abs, s_err)) <= stol * p_target
+                and max(force.max(), -force.min()) <= f_lim):
+            sig = np.array(s_err).reshape(d, d) + p_target * np.eye(d)
+            if resume is not None:
+                resume.update(v=state_v, dt=dt, alpha=alpha, since_neg=since_neg, dt_max=dt_max)
+            return np.ascontiguousarray(xt.T), np.array(cols[:, n:n + d]), sig, step
+        power = float(np.vdot(state_f, state_v))
         if power > 0:
             since_neg += 1
             if since_neg > n_min:
                 dt = min(dt * f_inc, dt_max)
                 alpha *= f_alpha
         else:
+            if not harmonic:
+                restarts.append(step)
+                if len(restarts) > 20:
+                    if step - restarts.pop(0) < 400:
+                        dt_max *= 0.9
+                        restarts.clear()
             since_neg = 0
             dt = max(dt * f_dec, dt_min)
             alpha = alpha0
-            pos = pos - 0.5 * dt * v
-            v[:] = 0.0
-            v_cell[:] = 0.0
-        v = v + dt * force
-        v_cell = v_cell + dt * f_cell
-        vnorm = math.sqrt(float(np.sum(v * v) + np.sum(v_cell * v_cell)))
-        fnorm = math.sqrt(float(np.sum(force * force) + np.sum(f_cell * f_cell)))
+            xt -= (0.5 * dt) * v
+            moved += 0.5 * dt * vnorm
+            state_v[:] = 0.0
+        state_v += dt * state_f
+        vnorm = math.sqrt(float(np.vdot(state_v, state_v)))
+        fnorm = math.sqrt(ff + g * g * sum(s * s for s in s_err))
         if fnorm > 0:
-            v = (1 - alpha) * v + alpha * force * (vnorm / fnorm)
-            v_cell = (1 - alpha) * v_cell + alpha * f_cell * (vnorm / fnorm)
-        pos = pos + dt * v
-        stretch = np.clip(dt * v_cell / sq, -0.01, 0.01)
-        grad = np.eye(d) + stretch
-        pos = pos @ grad.T
-        cell = grad @ cell
+            state_v *= 1 - alpha
+            state_v += (alpha * vnorm / fnorm) * state_f
+        xt += dt * v
+        moved += dt * vnorm  # |v|_inf <= |state_v|_2 <= vnorm
+        c = dt / sq
+        stretch = [min(max(c * w, -0.01), 0.01) for w in state_v[nd:].tolist()]
+        strained += max(map(abs, stretch))
+        grad = [e + s for e, s in zip(eye, stretch)]
+        vol *= _det(grad, d)
+        cols = np.array(grad).reshape(d, d) @ cols
+        xt = cols[:, :n]
         if progress is not None and step % 5000 == 0 and step:
-            progress(f"structure: step {step}, reduced pressure {np.trace(sig) / d:.3e}")
-    return pos, cell, sig, max_steps
+            progress(f"structure: step {step}, reduced pressure "
+                     f"{p_target + sum(s_err[k] for k in diag) / d:.3e}")
+    sig = np.array(s_err).reshape(d, d) + p_target * np.eye(d)
+    if resume is not None:
+        resume.update(v=state_v, dt=dt, alpha=alpha, since_neg=since_neg, dt_max=dt_max)
+    return np.ascontiguousarray(xt.T), np.array(cols[:, n:n + d]), sig, max_steps
 
 
 # ------------------------------------------------------------------ Newton
@@ -222,12 +400,133 @@ def _normal_state(law, contacts: ContactSet, radii):
     return fn, kn
 
 
+@dataclass
+class _Equilibrium:
+    """Contacts, forces and out-of-balance of one Newton iterate of :func:`confine`."""
+
+    packing: Packing
+    contacts: ContactSet
+    fn: np.ndarray
+    kn: np.ndarray
+    active: np.ndarray  # force-carrying contacts between non-rattlers
+    rattler: np.ndarray
+    unbalanced: np.ndarray  # net force on each non-rattler (N, d); zero on rattlers
+    gap: np.ndarray  # V sigma : T_m - V P delta_m on the symmetric strain components
+    virial: np.ndarray  # V sigma
+    fmean: float
+    fmax: float
+    serr: float
+
+
+def _symmetric_basis(d):
+    basis, _, n_sym = macro_basis(d)
+    return basis[:n_sym], n_sym
+
+
+def _equilibrium(pk: Packing, law, pressure: float, rattler: np.ndarray) -> _Equilibrium:
+    """Evaluate a Newton iterate; the rattler set only grows (a particle left with
+    fewer than d+1 force-carrying contacts joins it, with the rattlers it leaves)."""
+    n, d = pk.n_particles, pk.dim
+    i, j, s = candidate_pairs(pk, 2 * pk.radii.max() * 1.02)
+    cs = contacts_from_pairs(pk, i, j, s, keep_all=True)
+    cs = cs.subset(cs.overlap > -0.01 * (pk.radii[cs.i] + pk.radii[cs.j]))
+    fn, kn = _normal_state(law, cs, pk.radii)
+    carrying = fn > 0
+    with_rattler = rattler[cs.i] | rattler[cs.j]
+    rattler = rattler | find_rattlers(cs, carrying & ~with_rattler, d)
+    # rattlers are left out of the system (and settled afterwards): their contacts
+    # must not load the backbone
+    active = carrying & ~(rattler[cs.i] | rattler[cs.j])
+    f = np.where(active, fn, 0.0)
+    fvec = f[:, None] * cs.normal  # on j
+    unbalanced = np.zeros((n, d))
+    for a in range(d):
+        unbalanced[:, a] = np.bincount(cs.j, fvec[:, a], minlength=n) - np.bincount(cs.i, fvec[:, a], minlength=n)
+    unbalanced[rattler] = 0.0
+    virial = cs.branch.T @ fvec
+    basis, n_sym = _symmetric_basis(d)
+    gap = np.tensordot(basis, virial, axes=([1, 2], [0, 1]))
+    gap[:d] -= pk.volume * pressure
+    fmean = float(fn[active].mean()) if active.any() else 0.0
+    serr = float(np.abs(virial / pk.volume - pressure * np.eye(d)).max() / pressure)
+    return _Equilibrium(pk, cs, fn, kn, active, rattler, unbalanced, gap, virial, fmean,
+                        float(np.abs(unbalanced).max()), serr)
+
+
+def _newton_step(eq: _Equilibrium, pressure: float):
+    """Newton increment (du (N, d), strain eps (d, d)) towards equilibrium at ``P I``.
+
+    The system is the exact Hessian of the enthalpy ``sum_c U(delta_c) + P V`` over
+    the translations of the non-rattlers (one held fixed) and the symmetric cell
+    strain: per contact ``Q^T (k_n n n - (f_n/|l|)(I - n n)) Q`` with ``Q`` the map from
+    the unknowns to the change of the branch vector, ``dl = du_j - du_i - eps l``, plus
+    ``P d2V/de2``.  The geometric term ``f_n/|l|`` is what makes Newton converge in a
+    few iterations from a relaxed (FIRE) state: the softest modes of a packing near
+    jamming have a normal stiffness of its order.
+    """
+    pk, cs = eq.packing, eq.contacts
+    n, d = pk.n_particles, pk.dim
+    basis, n_sym = _symmetric_basis(d)
+    free = np.flatnonzero(~eq.rattler)
+    c = np.flatnonzero(eq.active)
+    nc = len(c)
+    normal, branch, ci, cj = cs.normal[c], cs.branch[c], cs.i[c], cs.j[c]
+    # unknowns: translations of free[1:], then the strain; -1 for the fixed dofs
+    index = np.full(n * d + n_sym, -1, dtype=np.int64)
+    keep = np.concatenate([(free[1:, None] * d + np.arange(d)).ravel(), n * d + np.arange(n_sym)])
+    index[keep] = np.arange(len(keep))
+    nq = len(keep) - n_sym
+    t_l = np.einsum("mab,cb->cma", basis, branch)  # T_m l, (C, n_sym, d)
+    dof_i = ci[:, None] * d + np.arange(d)
+    dof_j = cj[:, None] * d + np.arange(d)
+    dof_e = np.broadcast_to(n * d + np.arange(n_sym), (nc, n_sym))
+    # normal part: b . q = n . dl (the change of |l|)
+    cols = index[np.concatenate([dof_i, dof_j, dof_e], axis=1)]
+    vals = np.concatenate([-normal, normal, -np.einsum("cma,ca->cm", t_l, normal)], axis=1)
+    rows = np.broadcast_to(np.arange(nc)[:, None], cols.shape)
+    ok = cols >= 0
+    b = sp.csr_matrix((vals[ok], (rows[ok], cols[ok])), shape=(nc, len(keep)))
+    geo = eq.fn[c] / np.linalg.norm(branch, axis=1)
+    mat = (b.T.multiply(eq.kn[c] + geo)).tocsr() @ b
+    # geometric part: - g |dl|^2 (the components of dl, row (c, a))
+    cols = index[np.concatenate([dof_i[:, :, None], dof_j[:, :, None],
+                                 np.broadcast_to(dof_e[:, None, :], (nc, d, n_sym))], axis=2)]
+    vals = np.concatenate([-np.ones((nc, d, 1)), np.ones((nc, d, 1)), -t_l.transpose(0, 2, 1)], axis=2)
+    rows = np.broadcast_to(np.arange(nc * d).reshape(nc, d, 1), cols.shape)
+    ok = cols >= 0
+    q = sp.csr_matrix((vals[ok], (rows[ok], cols[ok])), shape=(nc * d, len(keep)))
+    mat = mat - (q.T.multiply(np.repeat(geo, d))).tocsr() @ q
+    # P d2V/de2: V = V0 det(I - eps), second order sum_{a<b} eps_aa eps_bb - eps_ab^2
+    d2v = np.zeros((n_sym, n_sym))
+    d2v[:d, :d] = 1.0 - np.eye(d)
+    d2v[d:, d:] = -0.5 * np.eye(n_sym - d)
+    diag = mat.diagonal()[:nq]
+    reg = 1e-10 * (diag.mean() if nq else 1.0)
+    r_macro = np.arange(nq, nq + n_sym)
+    mat = (mat + sp.csr_matrix(((pk.volume * pressure * d2v).ravel(),
+                                (np.repeat(r_macro, n_sym), np.tile(r_macro, n_sym))), shape=mat.shape)
+           + sp.diags(np.concatenate([np.full(nq, reg), np.zeros(n_sym)])))
+    rhs = np.concatenate([eq.unbalanced[free[1:]].ravel(), -eq.gap])
+    # symmetric: a symmetric fill-reducing ordering, diagonal pivots preferred
+    try:
+        sol = spla.splu(mat.tocsc(), permc_spec="MMD_AT_PLUS_A", options={"SymmetricMode": True}).solve(rhs)
+    except RuntimeError:  # exactly singular
+        sol = np.full(len(rhs), np.nan)
+    du = np.zeros((n, d))
+    du[free[1:]] = sol[:nq].reshape(-1, d)
+    e = np.zeros(d * d)
+    e[:n_sym] = sol[nq:]
+    return du, strain_tensor(e, d)
+
+
 def confine(packing: Packing, law, pressure: float, force_tolerance: float = 1e-9,
             max_iterations: int = 200, progress=None) -> ConfinementResult:
     """Bring a periodic packing to equilibrium at isotropic stress ``pressure`` (Pa).
 
     Newton on the translations of the non-rattlers and the symmetric cell strain with
-    sigma (Eq. 13) = pressure * I, using the law's frictionless normal force.
+    sigma (Eq. 13) = pressure * I, using the law's frictionless normal force (with
+    the exact tangent of the equilibrium equations, see :func:`_newton_step`).
+    Particles left with fewer than d+1 force-carrying contacts join the rattlers.
 
     Returns
     -------
@@ -236,80 +535,52 @@ def confine(packing: Packing, law, pressure: float, force_tolerance: float = 1e-
     Raises
     ------
     GranmechError
-        If the packing cannot be brought to equilibrium (not jammed, or diverges).
+        If the packing cannot be brought to equilibrium (not jammed, or diverges), or
+        if its rattlers cannot be moved off their cages (the result would not be in
+        equilibrium).
     """
+    return _confine(packing, law, pressure, force_tolerance, max_iterations, progress)
+
+
+def _confine(packing: Packing, law, pressure: float, force_tolerance: float = 1e-9,
+             max_iterations: int = 200, progress=None, patience: int | None = None) -> ConfinementResult:
+    """:func:`confine`; with ``patience``, it gives up after that many iterations
+    unless the last one cut the out-of-balance force by 4 (a try from a FIRE state)."""
     require(packing.periodic, "confinement needs a periodic cell")
     require(pressure > 0 and math.isfinite(pressure), f"confining pressure must be positive, got {pressure}")
     d = packing.dim
     n = packing.n_particles
     nd = d + rotation_dofs(d)
-    basis, _, n_sym = macro_basis(d)
-    target = np.zeros(d * d)
-    target[:d] = pressure
-    cutoff_factor = 1.02
-    pk = packing
+    eq = _equilibrium(packing, law, pressure, np.zeros(n, dtype=bool))
     history = []
     for it in range(max_iterations):
-        i, j, s = candidate_pairs(pk, 2 * pk.radii.max() * cutoff_factor)
-        cs = contacts_from_pairs(pk, i, j, s, keep_all=True)
-        cs = cs.subset(cs.overlap > -0.01 * (pk.radii[cs.i] + pk.radii[cs.j]))
-        fn, kn = _normal_state(law, cs, pk.radii)
-        carrying = fn > 0
-        if it == 0:  # the rattler set is frozen during the Newton iterations
-            rattler = find_rattlers(cs, carrying, d)
-        # rattlers are left out of the system (and settled afterwards): their contacts
-        # must not load the backbone
-        with_rattler = rattler[cs.i] | rattler[cs.j]
-        fn = np.where(with_rattler, 0.0, fn)
-        kn = np.where(with_rattler, 0.0, kn)
-        carrying &= ~with_rattler
-        forces = fn[:, None] * cs.normal
-        r_q, r_e = internal_forces(cs, forces, pk.volume)
-        free_particles = np.flatnonzero(~rattler)
-        if len(free_particles) < d + 1:
+        history.append((eq.fmax / max(eq.fmean, 1e-300), eq.serr))
+        if progress is not None:
+            progress(f"confinement: iteration {it}, unbalanced/mean force {history[-1][0]:.2e}, "
+                     f"stress error {eq.serr:.2e}")
+        if eq.fmax <= force_tolerance * eq.fmean and eq.serr <= force_tolerance:
+            break
+        if patience is not None and it >= patience and history[-1][0] > 0.25 * history[-2][0]:
+            raise GranmechError(f"confinement stalled after {it} Newton iterations "
+                                f"(unbalanced/mean force {history[-1][0]:.2e})")
+        if np.count_nonzero(~eq.rattler) < d + 1:
             raise GranmechError("packing is not jammed at this pressure: every particle is a rattler; "
                                 "increase the pressure or the initial density")
-        unbalanced = -r_q.reshape(n, nd)[:, :d]
-        unbalanced[rattler] = 0.0
-        fmean = float(fn[carrying].mean()) if carrying.any() else 0.0
-        fmax = float(np.abs(unbalanced).max())
-        sig = stress(cs.branch, forces, pk.volume)
-        serr = float(np.abs(sig - pressure * np.eye(d)).max() / pressure)
-        history.append((fmax / max(fmean, 1e-300), serr))
-        if progress is not None:
-            progress(f"confinement: iteration {it}, unbalanced/mean force {history[-1][0]:.2e}, stress error {serr:.2e}")
-        if fmax <= force_tolerance * fmean and serr <= force_tolerance:
-            break
-        # linear system on translations of free particles (one fixed) + sym strain
-        kc = kn[:, None, None] * cs.normal[:, :, None] * cs.normal[:, None, :]
-        asm = assemble(cs, kc, pk.volume)
-        tdofs = (free_particles[1:, None] * nd + np.arange(d)).ravel()
-        kqq = asm.particle[tdofs][:, tdofs]
-        kqe = asm.coupling[tdofs][:, :n_sym]
-        kee = asm.macro[:n_sym, :n_sym]
-        reg = 1e-10 * (kqq.diagonal().mean() if kqq.shape[0] else 1.0)
-        mat = sp.bmat([[kqq + reg * sp.identity(kqq.shape[0]), sp.csr_matrix(kqe)],
-                       [sp.csr_matrix(kqe.T), sp.csr_matrix(kee)]], format="csc")
-        rhs = np.concatenate([-r_q[tdofs], pk.volume * target[:n_sym] - r_e[:n_sym]])
-        sol = spla.spsolve(mat, rhs)
-        if not np.all(np.isfinite(sol)):
+        du, eps = _newton_step(eq, pressure)
+        if not (np.all(np.isfinite(du)) and np.all(np.isfinite(eps))):
             raise GranmechError("confinement diverged: singular stiffness (packing not jammed?)")
-        du = np.zeros((n, d))
-        du[free_particles[1:]] = sol[:len(tdofs)].reshape(-1, d)
-        e = np.zeros(d * d)
-        e[:n_sym] = sol[len(tdofs):]
-        eps = strain_tensor(e, d)
         # limit the step: no particle moves more than 1% of the smallest radius per iteration
+        pk = eq.packing
         scale = 1.0
         max_move = max(np.abs(du).max(), np.abs(eps).max() * np.abs(pk.cell).max())
         limit = 0.01 * pk.radii.min()
         if max_move > limit:
             scale = limit / max_move
-        pk = pk.deformed(np.eye(d) - scale * eps, scale * du)
+        eq = _equilibrium(pk.deformed(np.eye(d) - scale * eps, scale * du), law, pressure, eq.rattler)
     else:
         raise GranmechError(f"confinement did not converge in {max_iterations} Newton iterations "
                             f"(last unbalanced/mean force {history[-1][0]:.2e})")
-    pk = _settle_rattlers(pk, law, rattler, progress)
+    pk = _settle_rattlers(eq.packing, law, eq.rattler, progress)
     contacts = detect_contacts(pk)
     fn, _ = _normal_state(law, contacts, pk.radii)
     carrying = fn > 0
@@ -319,33 +590,97 @@ def confine(packing: Packing, law, pressure: float, force_tolerance: float = 1e-
     unbalanced = np.abs(r_q.reshape(n, nd)[:, :d]).max(axis=1)
     sig = stress(contacts.branch, forces, pk.volume)
     state = law.initial_state(contacts, pk.radii)
-    fmean = float(fn[carrying].mean())
+    fmean = float(fn[carrying].mean()) if carrying.any() else 0.0
+    serr = float(np.abs(sig - pressure * np.eye(d)).max() / pressure)
+    if not (float(unbalanced.max()) <= force_tolerance * fmean and serr <= 10 * force_tolerance):
+        raise GranmechError(f"confinement: the rattlers could not be settled off their cages "
+                            f"(unbalanced/mean force {float(unbalanced.max()) / max(fmean, 1e-300):.2e}, "
+                            f"stress error {serr:.2e})")
     return ConfinementResult(pk.wrapped(), contacts, state, rattler, sig, float(unbalanced.max()), fmean,
                              len(history), {"history": history})
 
 
 def _settle_rattlers(pk: Packing, law, rattler: np.ndarray, progress=None) -> Packing:
-    """Move each rattler off the overlaps with its (fixed) neighbours."""
+    """Move each rattler off the overlaps with its (fixed) neighbours.
+
+    Each is pushed until its gaps exceed 1.5e-9 (R_i + R_j), beyond the default
+    contact tolerance: a rattler then has no contact at all, rather than one of a
+    round-off overlap (a force, however small) or gap (a bonded law's tension).
+    """
     if not rattler.any():
         return pk
     d = pk.dim
     pos = pk.positions.copy()
     for sweep in range(100):
-        cs = detect_contacts(pk.with_positions(pos), tolerance=0.0)
-        involved = rattler[cs.i] | rattler[cs.j]
-        cs = cs.subset(involved & (cs.overlap > 0))
+        cs = detect_contacts(pk.with_positions(pos), tolerance=1.5e-9)
+        cs = cs.subset(rattler[cs.i] | rattler[cs.j])
         if cs.n_contacts == 0:
             break
-        # push each rattler along its net overlap vector (geometric, law independent)
+        # push each rattler along its net overlap vector (geometric, law independent),
+        # aiming at a gap of 2e-9 (R_i + R_j)
         push = np.zeros_like(pos)
-        w = (cs.overlap * 0.55)[:, None] * cs.normal
+        w = (0.55 * (cs.overlap + 2e-9 * (pk.radii[cs.i] + pk.radii[cs.j])))[:, None] * cs.normal
         for a in range(d):
             push[:, a] += np.bincount(cs.j, w[:, a], minlength=len(pos)) - np.bincount(cs.i, w[:, a], minlength=len(pos))
         pos[rattler] += push[rattler]
     return pk.with_positions(pos)
 
 
+def _loaded_rattlers(pk: Packing, law):
+    """Rattlers (:func:`find_rattlers`) that carry force, and a push for each.
+
+    In a relaxed state such particles hold each other up: a disk pinched between two
+    others on a line, or a cluster whose weakest member sits on contacts whose normals
+    do not span space.  That is an equilibrium that FIRE can sit on for long (or for
+    good), and one that Newton cannot use: its rattlers would carry force, and left
+    out they would be squeezed by the backbone.  Each is pushed along the direction
+    least restrained by its force-carrying contacts (the last right singular vector
+    of their normals), towards the neighbour that it reaches first that way (so that
+    it touches it: a third contact can make it part of the backbone), or by 2% of
+    its radius if none is near.
+
+    Returns
+    -------
+    index : ndarray of int
+    displacement : ndarray, shape (len(index), d)
+        In the length unit of ``pk``.
+    """
+    d = pk.dim
+    cs = detect_contacts(pk, tolerance=0.1)
+    fn, _ = _normal_state(law, cs, pk.radii)
+    carrying = fn > 0
+    rattler = find_rattlers(cs, carrying, d)
+    loaded = np.flatnonzero(rattler & (cs.contact_counts(carrying) > 0))
+    push = np.zeros((len(loaded), d))
+    for k, p in enumerate(loaded):
+        mine = (cs.i == p) | (cs.j == p)
+        sign = np.where(cs.i == p, 1.0, -1.0)[:, None]  # normals from p
+        _, _, vt = np.linalg.svd(np.vstack([cs.normal[mine & carrying], np.zeros((d, d))]))
+        v = vt[-1]
+        v = v if v[np.flatnonzero(np.abs(v) > 1e-12)[0]] > 0 else -v
+        step = 0.02 * pk.radii[p]
+        near = np.flatnonzero(mine & ~carrying)
+        if near.size:
+            along = (sign[near] * cs.normal[near]) @ v  # approach rate along +v
+            reach = -cs.overlap[near] / np.maximum(np.abs(along), 1e-3)  # distance to touch
+            first = int(np.argmin(reach))
+            if reach[first] < 0.05 * pk.radii[p]:
+                v = v if along[first] > 0 else -v
+                step = reach[first] + 0.002 * pk.radii[p]
+        push[k] = step * v
+    return loaded, push
+
+
 # ------------------------------------------------------------------ driver
+#: Out-of-balance force (relative to the mean contact force) of the FIRE states from
+#: which Newton is tried: from 1e-3 down to 1e-7, halving below 1e-4.
+_NEWTON_TRIES = (1e-3, 3e-4) + tuple(1e-4 * 0.5**k for k in range(11))
+#: Below this out-of-balance force, a failed try pushes out the rattlers that carry force.
+_KICK_BELOW = 3e-5
+#: Most FIRE steps with the chosen law between two tries.
+_LAW_STEPS = 60000
+
+
 def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, seed: int = 0,
                      initial_fraction: float | None = None, force_tolerance: float = 1e-9,
                      progress=None) -> ConfinementResult:
@@ -370,6 +705,7 @@ def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, 
     ConfinementResult
     """
     require(dim in (2, 3), f"dimension must be 2 or 3, got {dim}")
+    require(math.isfinite(pressure) and pressure > 0, f"confining pressure must be positive (Pa), got {pressure}")
     radii = np.asarray(radii, dtype=float)
     require(radii.shape == (n,), "radii must have one entry per particle")
     rng = np.random.default_rng(seed)
@@ -395,28 +731,39 @@ def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, 
     k_ref = float(law.normal_stiffness(np.array([fn_ref]), r_all, dim)[0])
     f_unit = k_ref * unit
 
-    def law_force(overlap, i, j):
-        r = effective_radius(radii[i], radii[j])
-        return law.normal_force(overlap * unit, r, dim) / f_unit
-
+    law_force = _ReducedForce(law, radii, unit, f_unit, dim)
     p_law = pressure * unit ** (dim - 1) / f_unit
-    # FIRE with the law until Newton converges from the FIRE state (tighter each try)
+    # FIRE with the law, trying Newton from the FIRE state each time the out-of-balance
+    # force halves (Newton converges in a few iterations once FIRE has found the
+    # contact network; a failed try costs a few iterations)
     result = None
-    for ftol in (1e-4, 1e-5, 1e-6, 1e-7):
-        pos, cell, _, k = _fire_barostat(pos, r_red, cell, p_law, ftol=ftol, max_steps=200000,
-                                         progress=progress, normal_force=law_force, stol=10 * ftol)
+    resume = {}
+    kicks = 0
+    for ftol in _NEWTON_TRIES:
+        pos, cell, _, k = _fire_barostat(pos, r_red, cell, p_law, ftol=ftol, max_steps=_LAW_STEPS,
+                                         progress=progress, normal_force=law_force, stol=10 * ftol,
+                                         resume=resume)
         steps += k
         stage_steps.append(k)
         pk = Packing.create(pos * unit, radii, cell * unit)
         try:
-            result = confine(pk, law, pressure, force_tolerance=force_tolerance, progress=progress,
-                             max_iterations=40)
+            result = _confine(pk, law, pressure, force_tolerance=force_tolerance, max_iterations=40,
+                              progress=progress, patience=7 if ftol > 1e-6 else None)
             break
         except GranmechError:
+            pass
+        if ftol > _KICK_BELOW:
             continue
+        # FIRE has relaxed, and Newton still fails: if under-connected particles hold
+        # each other up, push them sideways and let FIRE find another structure
+        loaded, push = _loaded_rattlers(pk, law)
+        if len(loaded):
+            pos[loaded] += push / unit
+            resume = {"dt_max": resume["dt_max"]}  # the velocities are dropped
+            kicks += len(loaded)
     if result is None:
         raise GranmechError("could not bring the packing to equilibrium at the target stress; "
                             "try another seed or more particles")
-    result.info.update({"fire_steps": steps, "fire_stage_steps": stage_steps,
+    result.info.update({"fire_steps": steps, "fire_stage_steps": stage_steps, "kicked_particles": kicks,
                         "generation_s": time.perf_counter() - t0, "seed": seed})
     return result

@@ -1,0 +1,212 @@
+"""Generated packings: isotropic stress of Eq. 13, static equilibrium, rattlers, seeds;
+the presets of Tables 1-2."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from conftest import D2D, D3D, KN, KS, P2D, P3D, bonded_law, generate, hm_law, radii_for
+from granmech.contacts import detect_contacts
+from granmech.errors import GranmechError
+from granmech.generation import find_rattlers, generate_packing, make_radii
+from granmech.laws import make_law
+from granmech.mechanics.assembly import particle_loads, stress
+from granmech.presets import PRESETS, get_preset
+
+KEYS = [(2, "bonded"), (3, "bonded"), (2, "hertz-mindlin"), (3, "hertz-mindlin")]
+
+
+@pytest.mark.parametrize("key", KEYS)
+def test_stress_is_the_target_isotropic_pressure(generated, key):
+    res, law = generated[key]
+    d = res.packing.dim
+    p = P2D if d == 2 else P3D
+    cs, st = res.contacts, res.state
+    sig = stress(cs.branch, st.forces(cs.normal), res.packing.volume)  # Eq. 13 of the returned state
+    np.testing.assert_allclose(sig, p * np.eye(d), rtol=0, atol=1e-8 * p)
+    np.testing.assert_allclose(res.stress, p * np.eye(d), rtol=0, atol=1e-8 * p)
+    # the contact set of the result is the one detected in the returned packing
+    again = detect_contacts(res.packing)
+    np.testing.assert_array_equal(again.keys(), cs.keys())
+    # compaction is frictionless: no tangential force, no sliding
+    assert not np.any(st.tangential_force) and not st.sliding.any()
+
+
+@pytest.mark.parametrize("key", KEYS)
+def test_every_particle_is_in_force_equilibrium(generated, key):
+    res, law = generated[key]
+    cs, st = res.contacts, res.state
+    force, moment = particle_loads(cs, st.forces(cs.normal))
+    carrying = st.normal_force > 0
+    mean_force = float(st.normal_force[carrying].mean())
+    backbone = ~res.rattlers
+    assert backbone.sum() > 0.8 * res.packing.n_particles
+    assert np.abs(force[backbone]).max() <= 1e-8 * mean_force
+    # central forces: no moments at all
+    assert np.abs(moment).max() <= 1e-12 * mean_force * res.packing.radii.max()
+    # at least d+1 force-carrying contacts on each backbone particle
+    d = res.packing.dim
+    assert cs.contact_counts(carrying)[backbone].min() >= d + 1
+    assert res.max_unbalanced_force <= 1e-8 * res.mean_contact_force
+
+
+@pytest.mark.parametrize("key", KEYS)
+def test_rattlers_carry_no_force(generated, key):
+    res, _ = generated[key]
+    cs, st = res.contacts, res.state
+    on_rattler = res.rattlers[cs.i] | res.rattlers[cs.j]
+    assert np.all(st.normal_force[on_rattler] == 0.0)
+    force, _ = particle_loads(cs, st.forces(cs.normal))
+    assert np.all(force[res.rattlers] == 0.0)
+    # the rattler set is the recursive definition applied to the force-carrying contacts
+    np.testing.assert_array_equal(find_rattlers(cs, st.normal_force > 0, res.packing.dim), res.rattlers)
+
+
+def test_some_fixture_has_rattlers(gen3d_bonded):
+    """Make sure the rattler tests above test something."""
+    assert gen3d_bonded.rattlers.sum() >= 1
+
+
+def test_find_rattlers_is_recursive():
+    """A chain: removing an under-connected particle can make its neighbour a rattler."""
+    from granmech.contacts import ContactSet
+
+    # 2D, d+1 = 3 contacts needed. Particles 0-3 form a K4 (3 contacts each); particle 4
+    # touches 0, 1 and 5; particle 5 touches only 4.  5 is a rattler, then 4 is one.
+    pairs = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3), (0, 4), (1, 4), (4, 5)]
+    i = np.array([p[0] for p in pairs])
+    j = np.array([p[1] for p in pairs])
+    z = np.zeros((len(pairs), 2))
+    cs = ContactSet(i, j, np.zeros((len(pairs), 2), int), z + 1, z + 1, np.zeros(len(pairs)),
+                    np.zeros(len(pairs)), np.zeros(len(pairs)), 6)
+    r = find_rattlers(cs, np.ones(len(pairs), bool), 2)
+    np.testing.assert_array_equal(r, [False, False, False, False, True, True])
+
+
+def test_same_seed_is_bitwise_identical_and_other_seed_differs(gen2d_bonded):
+    again = generate(2, 80, bonded_law(), seed=1)
+    np.testing.assert_array_equal(again.packing.positions, gen2d_bonded.packing.positions)
+    np.testing.assert_array_equal(again.packing.cell, gen2d_bonded.packing.cell)
+    np.testing.assert_array_equal(again.packing.radii, gen2d_bonded.packing.radii)
+    np.testing.assert_array_equal(again.state.normal_force, gen2d_bonded.state.normal_force)
+    other = generate(2, 80, bonded_law(), seed=2)
+    assert other.packing.positions.shape == again.packing.positions.shape
+    assert not np.array_equal(other.packing.positions, again.packing.positions)
+    # the same radii (reordered by the seed), a different structure
+    np.testing.assert_array_equal(np.sort(other.packing.radii), np.sort(again.packing.radii))
+    assert other.packing.volume != again.packing.volume
+
+
+def test_void_ratio_and_volume_are_consistent(generated):
+    for (d, _), (res, _) in generated.items():
+        pk = res.packing
+        vs = np.sum(np.pi * pk.radii**2) if d == 2 else np.sum(4 / 3 * np.pi * pk.radii**3)
+        assert pk.void_ratio == pytest.approx(abs(np.linalg.det(pk.cell)) / vs - 1, rel=1e-12)
+        # jammed packings: disk packing fraction ~0.84, sphere ~0.64 (e ~0.19 and ~0.56)
+        lo, hi = (0.1, 0.3) if d == 2 else (0.45, 0.75)
+        assert lo < pk.void_ratio < hi
+
+
+def test_make_radii():
+    r = make_radii(10, 2, 12.7e-3, 1 / 1.4, 0.5)
+    np.testing.assert_allclose(np.sort(r), [12.7e-3 / 2.8] * 5 + [6.35e-3] * 5, rtol=1e-15)
+    r = make_radii(1000, 3, 1.0, polydispersity=0.2, rng=np.random.default_rng(0))
+    assert np.std(2 * r) / np.mean(2 * r) == pytest.approx(0.2, rel=0.1)
+    with pytest.raises(GranmechError):
+        make_radii(1, 2, 1.0)
+    with pytest.raises(GranmechError):
+        make_radii(10, 2, -1.0)
+    with pytest.raises(GranmechError):
+        make_radii(10, 2, 1.0, size_ratio=1.5)
+
+
+def test_generation_rejects_bad_input():
+    law = bonded_law()
+    with pytest.raises(GranmechError):
+        generate_packing(10, 4, np.full(10, 1e-3), law, 1e3)
+    with pytest.raises(GranmechError):
+        generate_packing(10, 2, np.full(9, 1e-3), law, 1e3)
+
+
+@pytest.mark.parametrize("pressure", [-1e3, 0.0, float("nan")])
+def test_generation_validates_the_pressure_up_front(monkeypatch, pressure):
+    import granmech.generation as gen
+
+    def no_relaxation(*args, **kwargs):
+        raise RuntimeError("the FIRE relaxation started before the input was validated")
+
+    monkeypatch.setattr(gen, "_fire_barostat", no_relaxation)
+    with pytest.raises(GranmechError, match="pressure"):
+        gen.generate_packing(10, 2, np.full(10, 1e-3), bonded_law(), pressure)
+
+
+# ----------------------------------------------------------------------------- presets
+def test_preset_parameters_match_tables_1_and_2():
+    a, b, c = get_preset("A"), get_preset("b"), get_preset("C")
+    assert (a.dim, a.n_particles, a.diameter, a.pressure) == (2, 276, 12.7e-3, 17.25e3)
+    assert (a.size_ratio, a.small_fraction) == (1.0, 0.0)
+    assert (b.dim, b.n_particles, b.diameter, b.pressure) == (2, 278, 12.7e-3, 17.25e3)
+    assert b.size_ratio == pytest.approx(1 / 1.4) and b.small_fraction == 0.5
+    assert (c.dim, c.n_particles, c.diameter, c.pressure) == (3, 95, 0.6e-3, 69e3)
+    for pre in (a, b):  # Table 2: 2.1e6 kPa, 0.1, 15 deg
+        assert (pre.shear_modulus, pre.poisson_ratio, pre.friction_angle) == (2.1e9, 0.1, 15.0)
+    assert (c.shear_modulus, c.poisson_ratio, c.friction_angle) == (29e9, 0.2, 15.0)
+    for pre in (a, b, c):
+        assert (pre.kn, pre.ks) == (17.5e5, 8.8e5)
+        law = make_law("bonded", **pre.law_parameters("bonded"))
+        assert (law.kn, law.ks) == (KN, KS)
+        law = make_law("hertz-mindlin", **pre.law_parameters("hertz-mindlin"))
+        assert law.shear_modulus == pre.shear_modulus
+    # Table 1 as printed
+    assert a.table1 == {"n_particles": 276, "n_contacts": 1414, "coordination_number": 5.12,
+                        "area_or_volume": 3.61e-2, "void_ratio": 0.117}
+    assert c.table1["n_contacts"] == 490 and c.table1["coordination_number"] == 5.16
+    with pytest.raises(GranmechError):
+        get_preset("D")
+    assert set(PRESETS) == {"A", "B", "C"}
+
+
+def test_preset_docstring_arithmetic_about_table_1():
+    """The inconsistencies of Table 1 that the presets document."""
+    a, b, c = (get_preset(k).table1 for k in "ABC")
+    assert a["n_particles"] * a["coordination_number"] == pytest.approx(a["n_contacts"], abs=1)
+    assert b["n_particles"] * b["coordination_number"] != pytest.approx(b["n_contacts"], rel=0.1)
+    assert c["n_contacts"] / c["coordination_number"] == pytest.approx(95, abs=0.5)  # -> preset C: 95
+    solid_a = 276 * math.pi * (12.7e-3 / 2) ** 2
+    assert solid_a == pytest.approx(3.50e-2, rel=2e-3)
+    assert a["area_or_volume"] / solid_a - 1 == pytest.approx(0.033, abs=1e-3)
+    solid_c = 25 * 4 / 3 * math.pi * (0.3e-3) ** 3
+    assert c["area_or_volume"] / solid_c - 1 == pytest.approx(1.06, abs=5e-3)
+
+
+@pytest.fixture(scope="module")
+def preset_c():
+    pre = get_preset("C")
+    law = make_law("hertz-mindlin", **pre.law_parameters("hertz-mindlin"))
+    t0 = time.perf_counter()
+    res = generate_packing(pre.n_particles, pre.dim,
+                           make_radii(pre.n_particles, pre.dim, pre.diameter, pre.size_ratio,
+                                      pre.small_fraction),
+                           law, pre.pressure, seed=0, initial_fraction=pre.initial_fraction)
+    return pre, law, res, time.perf_counter() - t0
+
+
+def test_preset_c_generation(preset_c):
+    pre, law, res, _ = preset_c
+    pk, cs, st = res.packing, res.contacts, res.state
+    assert pk.n_particles == 95 and pk.dim == 3
+    np.testing.assert_allclose(pk.radii, 0.3e-3)
+    sig = stress(cs.branch, st.forces(cs.normal), pk.volume)
+    np.testing.assert_allclose(sig, 69e3 * np.eye(3), rtol=0, atol=1e-8 * 69e3)
+    force, _ = particle_loads(cs, st.forces(cs.normal))
+    assert np.abs(force[~res.rattlers]).max() <= 1e-8 * st.normal_force[st.normal_force > 0].mean()
+    # a jammed frictionless sphere packing: Z of the backbone near the isostatic 6,
+    # and Hertz overlaps far below the 5% limit of the small-strain theory
+    back = ~(res.rattlers[cs.i] | res.rattlers[cs.j])
+    z_back = 2 * back.sum() / (~res.rattlers).sum()
+    assert 5.5 < z_back < 7.0
+    assert cs.overlap.max() < 1e-3 * 0.3e-3
