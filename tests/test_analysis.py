@@ -10,7 +10,6 @@ from granmech.analysis import (contact_force_ratio, fabric_tensor, linear_fit, p
 from granmech.contacts import detect_contacts
 from granmech.generation import generate_packing, make_radii
 from granmech.laws import HertzMindlin
-from granmech.laws.base import ContactState
 from granmech.mechanics.assembly import particle_stress, stress
 
 

@@ -15,7 +15,6 @@ from granmech.generation import generate_packing, make_radii
 from granmech.io import read_packing
 from granmech.laws import HertzMindlin, LinearBonded, contact_stiffness_matrices
 from granmech.lattices import face_centred_cubic, hexagonal
-from granmech.loading import CompressionPath, run_path
 from granmech.mechanics.assembly import assemble, internal_forces
 from granmech.mechanics.kinematics import particle_operators, macro_operator, rotation_dofs
 from granmech.mechanics.simulation import simulation_moduli

@@ -30,7 +30,6 @@ threading in the kernels).
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import dataclass, field
 

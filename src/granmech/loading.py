@@ -15,8 +15,8 @@ Axial direction: y in 2D (d sigma_yy > 0, d sigma_xx = d sigma_xy = 0), z in 3D
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from typing import Callable, Iterator
+from dataclasses import dataclass, replace
+from typing import Callable
 
 import numpy as np
 

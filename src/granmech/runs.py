@@ -46,7 +46,6 @@ import csv
 import json
 import math
 import os
-import shutil
 import tomllib
 from dataclasses import asdict, dataclass, field, fields
 
