@@ -358,3 +358,39 @@ def test_rotational_springs_stiffen_the_relaxed_moduli_towards_uniform_strain(bo
         assert np.linalg.eigvalsh(us - now).min() >= -1e-9 * scale
         assert np.abs(now - previous).max() > 1e-6 * scale
         previous = now
+
+
+def test_vtk_series_holds_the_particles_contacts_and_stresses(tmp_path, bonded_2d):
+    """The ParaView files parse, hold every particle and contact, and their particle
+    stresses (Eq. 20) average to the run's stress (Eq. 21)."""
+    import xml.etree.ElementTree as ET
+
+    from granmech.io import write_packing
+    from granmech.runs import config_from_dict, run
+
+    pk, cs, st = bonded_2d
+    write_packing(str(tmp_path / "p.npz"), pk, cs, st)
+    raw = {"packing": {"file": "p.npz"}, "law": {"name": "bonded", "kn": 1.75e6, "ks": 8.8e5},
+           "loading": {"confinement": 17250.0, "increment": 2000.0, "max_increments": 2},
+           "solver": {"methods": ["simulation"]}, "output": {"folder": "out", "vtk": True}}
+    run(config_from_dict(raw, str(tmp_path)))
+    vdir = tmp_path / "out" / "simulation" / "vtk"
+    series = ET.parse(vdir / "particles.pvd").getroot()
+    files = [d.attrib["file"] for d in series.iter("DataSet")]
+    assert files == ["particles_00001.vtp", "particles_00002.vtp"]
+    piece = ET.parse(vdir / files[-1]).getroot().find("PolyData/Piece")
+    assert int(piece.attrib["NumberOfPoints"]) == pk.n_particles
+    arrays = {a.attrib["Name"]: np.array(a.text.split(), dtype=float) for a in piece.iter("DataArray")}
+    radius = arrays["radius"]
+    np.testing.assert_allclose(np.sort(radius), np.sort(pk.radii), rtol=1e-8)
+    sig = arrays["stress"].reshape(-1, 3, 3)[:, :2, :2]
+    last = np.load(tmp_path / "out" / "simulation" / "increments" / "00002.npz")
+    volume = abs(np.linalg.det(last["cell"]))
+    void = volume / np.sum(np.pi * last["radii"] ** 2) - 1
+    mean = np.einsum("n,nij->ij", np.pi * radius**2 * (1 + void), sig) / volume
+    stress_now = last["stress"]
+    # the files show the updated configuration; the recorded stress is the increment's
+    # small-strain one: they differ by O(sigma/E x strain increment), here ~1.5e-3
+    assert np.abs(mean - stress_now).max() <= 5e-3 * np.abs(stress_now).max()
+    contacts = ET.parse(vdir / "contacts_00002.vtp").getroot().find("PolyData/Piece")
+    assert int(contacts.attrib["NumberOfLines"]) == len(last["contact_i"])
