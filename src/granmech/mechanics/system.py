@@ -367,6 +367,9 @@ class IncrementSolver:
         configuration of the increment, so the initial contact forces' geometric
         effect (Kuhn & Chang 2006) enters the response; iterations then converge
         linearly (the geometric term is not in the tangent).
+    initial_stress_iterations : int
+        Iterations of the paper's initial-stress method (constant elastic tangent)
+        tried after ``max_iterations`` of Newton fail to settle.
     max_lost_per_increment : float
         An increment whose solution loses more than this fraction of the contacts is
         rejected as a jump to a distant equilibrium (the driver then takes smaller
@@ -383,6 +386,7 @@ class IncrementSolver:
     backend: str | None = None
     max_lost_per_increment: float = 0.05
     geometric: bool = False
+    initial_stress_iterations: int = 100
 
     def __post_init__(self):
         require(self.method in METHODS, f"unknown method {self.method!r}; use one of {METHODS}")
@@ -563,7 +567,28 @@ class IncrementSolver:
             if damping > 0:
                 break
         else:
-            return ss, self._failed(ss, it, residual, f"no equilibrium after {self.max_iterations} iterations")
+            if damping > 0:
+                return ss, self._failed(ss, it, residual, f"no equilibrium after {self.max_iterations} iterations")
+            # Newton did not settle (stick/slip or loss switching): the paper's
+            # initial-stress method -- one factorization of the elastic tangent of the
+            # start state, excess forces applied back as loads until they vanish
+            try:
+                apply0 = self._factor(assemble(cs, self._tangent(st0, cs, radii, False)[2], vol), free_q, free_e)
+            except (NotPositiveDefinite, Singular):
+                return ss, self._failed(ss, it, residual, "the tangent stiffness lost positive definiteness")
+            current["slip"] = None
+            new, r_q, r_e, residual = evaluate(q, e, free_q)
+            for extra in range(1, self.initial_stress_iterations + 1):
+                if residual <= self.tolerance or not np.isfinite(residual):
+                    break
+                dq, de = apply0(r_q, r_e)
+                q[free_q] += dq
+                e = e.copy()
+                e[free_e] += de
+                new, r_q, r_e, residual = evaluate(q, e, free_q)
+            it += extra if self.initial_stress_iterations else 0
+            if not residual <= self.tolerance:
+                return ss, self._failed(ss, it, residual, f"no equilibrium after {it} iterations")
         newly_lost = float(np.mean(new.lost & ~st0.lost)) if cs.n_contacts else 0.0
         if damping == 0 and newly_lost > self.max_lost_per_increment:
             return ss, self._failed(ss, it, residual, f"the contact network jumped ({100 * newly_lost:.1f}% "
@@ -689,39 +714,53 @@ class IncrementSolver:
         Symmetric tangents use a Cholesky factorization (which also tests positive
         definiteness); non-symmetric ones (sliding contacts) a sparse LU.
         """
+        return self._factor(asm, free_q, free_e, damping)(r_q, r_e)
+
+    def _factor(self, asm, free_q, free_e, damping: float = 0.0):
+        """Factorize the free-dof system once; return ``apply(r_q, r_e) -> (dq, de)``."""
         kee = asm.macro[np.ix_(free_e, free_e)]
         if damping > 0 and kee.size:
             kee = kee + damping * np.diag(np.diag(kee))
         if free_q.size == 0:
             if kee.size == 0:
-                return np.zeros(0), np.zeros(0)
-            return np.zeros(0), np.linalg.lstsq(kee, r_e, rcond=1e-12)[0]
+                return lambda r_q, r_e: (np.zeros(0), np.zeros(0))
+            pinv = np.linalg.pinv(kee, rcond=1e-12)
+            return lambda r_q, r_e: (np.zeros(0), pinv @ r_e)
         n, nd = asm.n_particles, asm.dofs_per_particle
         kfull = asm.particle + local_mechanism_stabiliser(asm.particle, n, nd)
         kqq = kfull[free_q][:, free_q]
         if damping > 0:
             kqq = kqq + damping * sp.diags(kqq.diagonal())
         solve = factorize(kqq, self.backend) if asm.symmetric else factorize_general(kqq)
-        x_q = solve(r_q)
-        if not np.all(np.isfinite(x_q)):
-            raise Singular("non-finite solution")
         if not free_e.any():
-            return x_q, np.zeros(0)
+            def apply_q(r_q, r_e):
+                x_q = solve(r_q)
+                if not np.all(np.isfinite(x_q)):
+                    raise Singular("non-finite solution")
+                return x_q, np.zeros(0)
+            return apply_q
         kqe = asm.coupling[free_q][:, free_e]
         keq = (asm.coupling if asm.symmetric else asm.coupling_t)[free_q][:, free_e].T
         y = solve(kqe)
         schur = kee - keq @ y
-        rhs = r_e - keq @ x_q
         if asm.symmetric:
             try:
                 np.linalg.cholesky(0.5 * (schur + schur.T))
             except np.linalg.LinAlgError:
                 raise NotPositiveDefinite("macroscopic Schur complement not positive definite") from None
         try:
-            de = np.linalg.solve(schur, rhs)
+            schur_inv = np.linalg.inv(schur)
         except np.linalg.LinAlgError:
             raise Singular("singular macroscopic Schur complement") from None
-        return x_q - y @ de, de
+
+        def apply(r_q, r_e):
+            x_q = solve(r_q)
+            if not np.all(np.isfinite(x_q)):
+                raise Singular("non-finite solution")
+            de = schur_inv @ (r_e - keq @ x_q)
+            return x_q - y @ de, de
+
+        return apply
 
     def _failed(self, ss: SystemState, it: int, residual: float, why: str) -> Increment:
         ratio = stress_ratio(ss.stress)
