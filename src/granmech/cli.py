@@ -18,19 +18,26 @@ LAW_CHOICES = ("bonded", "hertz-mindlin")
 
 
 def _progress(quiet: bool):
+    """A progress reporter: a bar redrawn in place on a terminal, log lines otherwise."""
     if quiet:
         return None
     last = [0.0]
+    tty = sys.stderr.isatty()
 
-    def report(message: str) -> None:
+    def report(message: str, fraction: float | None = None) -> None:
         now = time.perf_counter()
-        if now - last[0] > 0.5:
-            last[0] = now
-            if sys.stderr.isatty():
-                sys.stderr.write("\r\033[K" + message)
-            else:
-                sys.stderr.write(message + "\n")
-            sys.stderr.flush()
+        if now - last[0] < (0.2 if tty else 2.0):
+            return
+        last[0] = now
+        if tty:
+            bar = ""
+            if fraction is not None:
+                filled = int(round(30 * fraction))
+                bar = f"[{'#' * filled}{'.' * (30 - filled)}] {100 * fraction:3.0f}% "
+            sys.stderr.write("\r\033[K" + bar + message[:100])
+        else:
+            sys.stderr.write(message + (f" ({100 * fraction:.0f}%)" if fraction is not None else "") + "\n")
+        sys.stderr.flush()
 
     return report
 

@@ -175,8 +175,15 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
         if on_increment is not None:
             on_increment(ss, rec, ds)
         if progress:
+            done = 0.0
+            if ds.phase in ("compression", "post-peak"):
+                if np.isfinite(path.max_stress_ratio) and path.max_stress_ratio > 1:
+                    done = max(done, (rec.stress_ratio - 1) / (path.max_stress_ratio - 1))
+                if np.isfinite(path.max_axial_strain) and path.max_axial_strain > 0:
+                    done = max(done, rec.strain[ax, ax] / path.max_axial_strain)
+                done = max(done, ds.index / path.max_increments)
             progress(f"{ds.phase} increment {ds.index}: stress ratio {rec.stress_ratio:.3f}, "
-                     f"axial strain {rec.strain[ax, ax]:.4%}, {rec.iterations} iterations")
+                     f"axial strain {rec.strain[ax, ax]:.4%}, {rec.iterations} iterations", min(done, 1.0))
         if ds.phase in ("compression", "post-peak"):
             if rec.stress_ratio >= path.max_stress_ratio:
                 ds = replace(ds, phase="done", status=f"reached stress ratio {rec.stress_ratio:.4g}")

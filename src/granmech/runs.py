@@ -275,7 +275,7 @@ def run(config: RunConfig, resume: bool = False, progress=None) -> dict:
             continue
         solver = IncrementSolver(law, method, config.tolerance, config.max_iterations)
         writer = _Writer(mdir, hist, config.vtk)
-        say = (lambda m, _meth=method: progress(f"[{_meth}] {m}")) if progress else None
+        say = (lambda m, f=None, _meth=method: progress(f"[{_meth}] {m}", f)) if progress else None
         ss, ds, _ = run_path(solver, ss, config.path, ds, on_increment=writer, progress=say)
         writer.close()
         status = {"status": ds.status, "increments": ds.index, "phase": ds.phase}
