@@ -526,6 +526,8 @@ class IncrementSolver:
                 if free_now.size != free_q.size or not np.array_equal(free_now, free_q):
                     keep = np.isin(free_q, free_now)
                     free_q, r_q = free_q[keep], r_q[keep]
+                    if free_q.size == 0:
+                        return ss, self._failed(ss, it, residual, "the iterations lost every contact")
             # Newton with the derivative of the contact update (non-symmetric where
             # contacts slide); where it is singular, the elastic tangent of the iterate,
             # then that of the start state (the initial-stress method of the paper)
