@@ -13,7 +13,8 @@ run, as a ratio:
 * ``triaxial-yade``: the triaxial test of the YADE reference packing (lateral 69 kPa,
   axial strain control) as far as it goes within 120 s; reports the strain reached.
   Target: 5 % axial strain in < 0.75 s (YADE: 7-15 s).
-* ``memory``: peak resident memory of one increment of 10^6 bonded disks.
+* ``memory``: peak resident memory of one increment of 10^6 bonded disks with the
+  conjugate-gradient backend (a direct factorization's fill does not fit).
   Target: < 8 GB.
 """
 
@@ -139,20 +140,20 @@ def case_triaxial_yade(quick: bool):
             "pass": reached[0] >= 0.05 and t < 0.75, "note": f"axial strain reached {100 * reached[0]:.3f}%: {status}"}
 
 
-def case_memory(quick: bool):
+def case_memory(quick: bool, backend: str = "cg"):
     n = 100_000 if quick else 1_000_000
     pk = jittered_hexagonal(n)
     law = LinearBonded(1.75e6, 8.8e5)
     cs = detect_contacts(pk)
     ss = start_state(pk, cs, law.initial_state(cs, pk.radii))
-    solver = IncrementSolver(law, "simulation", tolerance=1e-6)
+    solver = IncrementSolver(law, "simulation", tolerance=1e-6, backend=backend)
     t0 = time.perf_counter()
     _, rec = solver.step(ss, Control.stress_path(2, {"yy": 100.0}))
     t = time.perf_counter() - t0
     peak_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
     return {"case": "memory", "size": f"{pk.n_particles} disks", "time_s": t, "baseline": "-",
             "baseline_s": float("nan"), "ratio": float("nan"), "target": "peak < 8 GB",
-            "pass": peak_gb < 8, "note": f"peak RSS {peak_gb:.2f} GB (whole process), converged={rec.converged}"}
+            "pass": peak_gb < 8, "note": f"peak RSS {peak_gb:.2f} GB (whole process), {backend} solver, converged={rec.converged}"}
 
 
 CASES = {"increment": case_increment, "biaxial-A": case_biaxial, "triaxial-yade": case_triaxial_yade,

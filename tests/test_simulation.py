@@ -394,3 +394,17 @@ def test_vtk_series_holds_the_particles_contacts_and_stresses(tmp_path, bonded_2
     assert np.abs(mean - stress_now).max() <= 5e-3 * np.abs(stress_now).max()
     contacts = ET.parse(vdir / "contacts_00002.vtp").getroot().find("PolyData/Piece")
     assert int(contacts.attrib["NumberOfLines"]) == len(last["contact_i"])
+
+
+def test_conjugate_gradient_backend_matches_the_direct_solver(bonded_2d):
+    """The factorization-free backend (for systems too large for a direct fill) gives the
+    same increment as the Cholesky one."""
+    pk, cs, st = bonded_2d
+    ss = start_state(pk, cs, st)
+    ctl = Control.stress_path(2, {"yy": 500.0})
+    direct, rec_d = IncrementSolver(BONDED, "simulation", tolerance=1e-9).step(ss, ctl)
+    iterative, rec_i = IncrementSolver(BONDED, "simulation", tolerance=1e-9, backend="cg").step(ss, ctl)
+    assert rec_d.converged and rec_i.converged
+    scale = np.abs(direct.packing.positions - pk.positions).max()
+    assert np.abs(iterative.packing.positions - direct.packing.positions).max() <= 1e-6 * scale
+    assert np.abs(iterative.strain - direct.strain).max() <= 1e-6 * np.abs(direct.strain).max()

@@ -1,8 +1,9 @@
 """Sparse symmetric positive-definite solvers, injected where a factorization is needed.
 
 :func:`factorize` returns a callable ``solve(b)`` for a sparse SPD matrix.  It uses
-``cholespy`` (CHOLMOD supernodal Cholesky, shipped as wheels) when it is installed and
-SciPy's SuperLU otherwise.  A matrix that is not positive definite raises
+``cholespy`` (CHOLMOD Cholesky, shipped as wheels) when it is installed and SciPy's
+SuperLU otherwise; ``backend="cg"`` selects Jacobi-preconditioned conjugate gradients,
+which need no factorization (memory of the order of the matrix) for very large systems.  A matrix that is not positive definite raises
 :class:`NotPositiveDefinite` -- for a stress-controlled path that is the sign of failure
 (the tangent has lost positive definiteness).
 """
@@ -52,7 +53,54 @@ class NotPositiveDefinite(ArithmeticError):
 
 
 def available_backends() -> tuple[str, ...]:
-    return ("cholespy", "superlu") if _cholespy is not None else ("superlu",)
+    base = ("cholespy", "superlu") if _cholespy is not None else ("superlu",)
+    return base + ("cg",)
+
+
+def _conjugate_gradients(matrix: sp.spmatrix, rtol: float = 1e-10, maxiter: int | None = None):
+    """Jacobi-preconditioned conjugate gradients: no factorization, memory ~ the matrix.
+
+    For systems too large for a direct factorization's fill (10^6 particles and more).
+    Raises :class:`NotPositiveDefinite` on a non-positive diagonal or curvature.
+    """
+    csr = sp.csr_matrix(matrix)
+    diag = csr.diagonal()
+    if np.any(diag <= 0) or not np.all(np.isfinite(diag)):
+        raise NotPositiveDefinite("matrix has a non-positive diagonal entry")
+    inv_diag = 1.0 / diag
+    n = csr.shape[0]
+    limit = maxiter or max(1000, 10 * int(np.sqrt(n)) * 10)
+
+    def solve_one(b):
+        x = np.zeros_like(b)
+        r = b.copy()
+        z = inv_diag * r
+        p = z.copy()
+        rz = float(r @ z)
+        target = rtol * float(np.linalg.norm(b))
+        for _ in range(limit):
+            if float(np.linalg.norm(r)) <= target:
+                return x
+            ap = csr @ p
+            curvature = float(p @ ap)
+            if curvature <= 0:
+                raise NotPositiveDefinite("conjugate gradients met non-positive curvature")
+            alpha = rz / curvature
+            x += alpha * p
+            r -= alpha * ap
+            z = inv_diag * r
+            rz_new = float(r @ z)
+            p = z + (rz_new / rz) * p
+            rz = rz_new
+        raise NotPositiveDefinite(f"conjugate gradients did not converge in {limit} iterations")
+
+    def solve(b):
+        b = np.asarray(b, dtype=np.float64)
+        if b.ndim == 1:
+            return solve_one(b)
+        return np.stack([solve_one(np.ascontiguousarray(b[:, k])) for k in range(b.shape[1])], axis=1)
+
+    return solve
 
 
 class Singular(ArithmeticError):
@@ -86,6 +134,8 @@ def factorize(matrix: sp.spmatrix, backend: str | None = None):
     if n == 0:
         return lambda b: np.zeros_like(np.asarray(b, dtype=float))
     backend = backend or ("cholespy" if _cholespy is not None else "superlu")
+    if backend == "cg":
+        return _conjugate_gradients(matrix)
     if backend == "cholespy":
         if _cholespy is None:
             raise ValueError("cholespy is not installed; pip install cholespy, or use backend='superlu'")
