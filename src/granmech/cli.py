@@ -98,25 +98,21 @@ def _cmd_pack(args) -> int:
                             "write .npz")
     if args.preset:
         pre = get_preset(args.preset)
-        dim, n, diameter = pre.dim, pre.n_particles, pre.diameter
-        ratio, frac, pressure, phi0 = pre.size_ratio, pre.small_fraction, pre.pressure, pre.initial_fraction
+        spec = {"dim": pre.dim, "n": pre.n_particles, "diameter": pre.diameter, "size_ratio": pre.size_ratio,
+                "small_fraction": pre.small_fraction, "pressure": pre.pressure}
+        phi0 = pre.initial_fraction
     else:
         pre = None
         if args.dim is None or args.n is None or args.diameter is None or args.pressure is None:
             raise GranmechError("give --preset A|B|C, or all of --dim, --n, --diameter and --pressure")
-        dim, n, diameter, ratio, frac, pressure, phi0 = args.dim, args.n, args.diameter, 1.0, 0.0, args.pressure, None
-    if args.n is not None:
-        n = args.n
-    if args.diameter is not None:
-        diameter = args.diameter
-    if args.pressure is not None:
-        pressure = args.pressure
-    if args.size_ratio is not None:
-        ratio = args.size_ratio
-    if args.small_fraction is not None:
-        frac = args.small_fraction
-    if args.dim is not None:
-        dim = args.dim
+        spec = {"size_ratio": 1.0, "small_fraction": 0.0}
+        phi0 = None
+    # explicit options override the preset
+    for key in ("dim", "n", "diameter", "size_ratio", "small_fraction", "pressure"):
+        if getattr(args, key) is not None:
+            spec[key] = getattr(args, key)
+    dim, n, diameter, pressure = spec["dim"], spec["n"], spec["diameter"], spec["pressure"]
+    ratio, frac = spec["size_ratio"], spec["small_fraction"]
     if dim not in (2, 3):
         raise GranmechError(f"--dim must be 2 or 3, got {dim}")
     law, law_meta = _law_from_args(args, preset=pre)
