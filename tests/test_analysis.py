@@ -99,3 +99,40 @@ def test_fabric_and_polar_histogram_of_known_normals():
     # axial directions: 0, 45, 90, 135 deg and their opposites, one each in 8 bins of 45 deg
     np.testing.assert_allclose(frac, np.full(8, 1 / 8))
     assert np.allclose(frac[:4], frac[4:])  # central symmetry
+
+
+def test_analyze_run_tables_and_stages(tmp_path):
+    """granmech analyze on a small bonded run by both methods: the uniform strain field
+    is exactly linear (zeta = 0), the simulation's is not; fabric tensors have unit
+    trace; the stress-strain table has one row per increment with a rising ratio."""
+    import csv
+    import json
+
+    from granmech.cli import main
+    from granmech.io import write_packing
+    from granmech.laws import LinearBonded
+    from granmech.runs import config_from_dict, run
+
+    law = LinearBonded(1.75e6, 8.8e5)
+    res = generate_packing(80, 2, make_radii(80, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=4)
+    write_packing(str(tmp_path / "p.npz"), res.packing, res.contacts, res.state)
+    raw = {"packing": {"file": "p.npz"}, "law": {"name": "bonded", "kn": 1.75e6, "ks": 8.8e5},
+           "loading": {"confinement": 17250.0, "increment": 3000.0, "max_increments": 6},
+           "solver": {"methods": ["simulation", "uniform-strain"]}, "output": {"folder": "run"}}
+    run(config_from_dict(raw, str(tmp_path)))
+    assert main(["analyze", str(tmp_path / "run"), "--json"]) == 0
+    for method in ("simulation", "uniform-strain"):
+        mdir = tmp_path / "run" / method
+        with open(mdir / "stress_strain.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        assert len(rows) == 6
+        ratios = [float(r["stress_ratio"]) for r in rows]
+        assert all(b > a for a, b in zip(ratios, ratios[1:]))
+        stages = json.loads((mdir / "stages.json").read_text())
+        assert stages["1"]["increment"] == 0 and stages["4"]["increment"] == 6
+        for info in stages.values():
+            assert np.trace(np.array(info["fabric"])) == pytest.approx(1.0, rel=1e-12)
+    us = json.loads((tmp_path / "run" / "uniform-strain" / "stages.json").read_text())
+    sim = json.loads((tmp_path / "run" / "simulation" / "stages.json").read_text())
+    assert us["4"]["zeta"]["std"] < 1e-6
+    assert sim["4"]["zeta"]["std"] > 1.0

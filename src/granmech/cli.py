@@ -277,6 +277,28 @@ def _cmd_run(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------ analyze
+def _cmd_analyze(args) -> int:
+    from .run_analysis import analyze_run
+
+    result = analyze_run(args.run_dir)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    for method, stages in result.items():
+        print(f"{method}: stress_strain.csv and stages.json written")
+        for stage, info in stages.items():
+            zeta = info.get("zeta", {})
+            line = f"  stage {stage}: increment {info['increment']:5d}, stress ratio {info['stress_ratio']:.3f}"
+            if zeta.get("n"):
+                line += f", zeta std {zeta['std']:.3g} %"
+            rho = info["rho"]
+            if rho.get("n"):
+                line += f", rho mean {rho['mean']:+.3f} std {rho['std']:.3f}"
+            print(line)
+    return 0
+
+
 # ------------------------------------------------------------------ main
 def build_parser() -> argparse.ArgumentParser:
     from .contacts import DEFAULT_CONTACT_TOLERANCE
@@ -320,6 +342,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue from the last finished increment")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("analyze", help="tables and stage analyses of a run folder")
+    p.add_argument("run_dir")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_cmd_analyze)
 
     p = sub.add_parser("demo", help="built-in example (packing C, initial moduli by both methods)")
     p.add_argument("--seed", type=int, default=0)

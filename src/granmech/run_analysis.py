@@ -1,0 +1,121 @@
+"""Analyses of a finished run folder (``granmech analyze RUN_DIR``): tables and stages.
+
+For every method folder of a run (see :mod:`granmech.runs`) this writes
+
+* ``stress_strain.csv`` -- axial strain, stress ratio, volumetric strain, fractions of
+  contacts sliding and lost per increment (Figs. 2, 3a);
+* ``stages.json`` -- the four loading stages of the paper (1: the isotropic state; 3:
+  the onset of dilation, where the compression-positive volumetric strain peaks; 2:
+  the increment whose stress ratio is midway between stages 1 and 3; 4: the last
+  increment, failure or the end of the path) with, at each stage, the fabric tensor
+  (Fig. 3b), the statistics of zeta (Eqs. 18-19, Fig. 5), of the particle rotations
+  (Fig. 6), of Lambda (Eq. 22, Fig. 7) and of rho (Eq. 23, Figs. 9-10).
+
+Figures are a later step (they need matplotlib); every number behind them is here.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+
+import numpy as np
+
+from .analysis import contact_force_ratio, fabric_tensor, stress_deviation, zeta
+from .errors import GranmechError
+from .mechanics.assembly import particle_stress
+from .runs import load_state
+
+
+def _history(method_dir: str) -> list[dict]:
+    path = os.path.join(method_dir, "history.csv")
+    if not os.path.exists(path):
+        raise GranmechError(f"{method_dir}: no history.csv (is this a granmech run folder?)")
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+def choose_stages(rows: list[dict]) -> dict[int, int]:
+    """Increment indices of the paper's stages 1-4 from a run's history rows."""
+    if not rows:
+        raise GranmechError("the run has no increment")
+    index = np.array([int(r["increment"]) for r in rows])
+    ratio = np.array([float(r["stress_ratio"]) for r in rows])
+    ev = np.array([float(r["volumetric_strain"]) for r in rows])
+    s3 = int(np.argmax(ev))  # onset of dilation: compression-positive e_v peaks
+    mid = 0.5 * (1.0 + ratio[s3])
+    s2 = int(np.argmin(np.abs(ratio[: s3 + 1] - mid)))
+    return {1: 0, 2: int(index[s2]), 3: int(index[s3]), 4: int(index[-1])}
+
+
+def _stats(values: np.ndarray) -> dict:
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return {"n": 0}
+    return {"n": int(values.size), "mean": float(values.mean()), "std": float(values.std()),
+            "min": float(values.min()), "max": float(values.max())}
+
+
+def stage_summary(increment_file: str, friction_coefficient: float | None) -> dict:
+    """Fabric, zeta, rotations, Lambda and rho at one stored increment."""
+    ss, _ = load_state(increment_file)
+    pk, cs, st = ss.packing, ss.contacts, ss.contact_state
+    d = pk.dim
+    active = ~st.lost
+    out: dict = {"stress": ss.stress.tolist(), "stress_ratio": float(ss.stress[d - 1, d - 1] / ss.stress[0, 0])}
+    out["fabric"] = fabric_tensor(cs.normal[active]).tolist() if active.any() else None
+    ps = particle_stress(cs, st.forces(cs.normal), pk.particle_volumes, pk.void_ratio)
+    lam = stress_deviation(ps, ss.stress)
+    out["lambda"] = {f"{'xyz'[a]}{'xyz'[b]}": _stats(lam[:, a, b]) for a in range(d) for b in range(a, d)}
+    rho = contact_force_ratio(cs.normal, st.normal_force, st.tangential_force, friction_coefficient)
+    out["rho"] = _stats(rho)
+    with np.load(increment_file, allow_pickle=False) as z:
+        disp = z["increment_displacement"] if "increment_displacement" in z else None
+        rot = z["increment_rotation"] if "increment_rotation" in z else None
+    if disp is not None and np.any(disp):
+        # the increment's own displacements, at the positions it started from
+        out["zeta"] = _stats(zeta(pk.positions - disp, disp))
+    if rot is not None:
+        out["rotation_increment"] = _stats(rot[:, -1] if d == 2 else np.linalg.norm(rot, axis=1))
+    out["rotation_total"] = _stats(ss.rotation[:, -1] if d == 2 else np.linalg.norm(ss.rotation, axis=1))
+    return out
+
+
+def analyze_run(run_dir: str) -> dict:
+    """Write the tables and stage summaries of every method of a run; return them."""
+    if not os.path.isdir(run_dir):
+        raise GranmechError(f"no such run folder: {run_dir}")
+    config_path = os.path.join(run_dir, "config.json")
+    mu = None
+    if os.path.exists(config_path):
+        with open(config_path, encoding="utf-8") as fh:
+            law = json.load(fh).get("law", {})
+        if law.get("name") == "hertz-mindlin":
+            mu = float(np.tan(np.radians(float(law["friction_angle"]))))
+    methods = [m for m in sorted(os.listdir(run_dir)) if os.path.isdir(os.path.join(run_dir, m, "increments"))]
+    if not methods:
+        raise GranmechError(f"{run_dir}: no method folders with increments")
+    result = {}
+    for method in methods:
+        mdir = os.path.join(run_dir, method)
+        rows = _history(mdir)
+        d = 3 if "stress_zz" in rows[0] else 2
+        axial = "zz" if d == 3 else "yy"
+        with open(os.path.join(mdir, "stress_strain.csv"), "w", newline="", encoding="utf-8") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(["increment", "axial_strain", "stress_ratio", "volumetric_strain",
+                             "sliding_fraction", "lost_fraction"])
+            for r in rows:
+                writer.writerow([r["increment"], r[f"strain_{axial}"], r["stress_ratio"], r["volumetric_strain"],
+                                 r["sliding_fraction"], r["lost_fraction"]])
+        stages = choose_stages(rows)
+        summary = {}
+        for stage, index in stages.items():
+            path = os.path.join(mdir, "increments", f"{index:05d}.npz")
+            summary[str(stage)] = {"increment": index, **stage_summary(path, mu)}
+        with open(os.path.join(mdir, "stages.json"), "w", encoding="utf-8") as fh:
+            json.dump(summary, fh, indent=1)
+        result[method] = summary
+    return result
