@@ -65,8 +65,12 @@ def write_contacts(path, positions, contacts, state):
 
 
 def _write(path, piece):
-    text = ('<?xml version="1.0"?>\n<VTKFile type="PolyData" version="0.1" byte_order="LittleEndian">'
-            f"<PolyData>{piece}</PolyData></VTKFile>\n")
+    _atomic_write(path, '<?xml version="1.0"?>\n<VTKFile type="PolyData" version="0.1" byte_order="LittleEndian">'
+                  f"<PolyData>{piece}</PolyData></VTKFile>\n")
+
+
+def _atomic_write(path, text):
+    """Write ``text`` to ``path`` through a temporary file, so a crash leaves no half file."""
     tmp = str(path) + ".tmp"
     with open(tmp, "w", encoding="ascii") as fh:
         fh.write(text)
@@ -76,8 +80,5 @@ def _write(path, piece):
 def write_series(path, files_and_times):
     """A ParaView ``.pvd`` collection of (file name relative to the .pvd, time)."""
     rows = "".join(f'<DataSet timestep="{t:g}" part="0" file="{f}"/>' for f, t in files_and_times)
-    text = f'<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1"><Collection>{rows}</Collection></VTKFile>\n'
-    tmp = str(path) + ".tmp"
-    with open(tmp, "w", encoding="ascii") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
+    _atomic_write(path, '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">'
+                  f"<Collection>{rows}</Collection></VTKFile>\n")

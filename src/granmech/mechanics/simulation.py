@@ -14,7 +14,7 @@ from ..laws.base import ContactState
 from ..packing import Packing
 from .moduli import engineering_moduli
 from .system import Control, Increment, IncrementSolver, SystemState, relaxed_macro_stiffness, start_state
-from .uniform_strain import ModuliResult, uniform_strain_moduli
+from .uniform_strain import ModuliResult
 
 
 def simulation_moduli(packing: Packing, contacts: ContactSet, state: ContactState, law,
@@ -27,9 +27,9 @@ def simulation_moduli(packing: Packing, contacts: ContactSet, state: ContactStat
     do not act, every particle rotating alike (Eq. 2 gives zero relative rotation).
     """
     require(contacts.n_contacts > 0, "the packing has no contacts: nothing carries load")
-    voigt = relaxed_macro_stiffness(packing, contacts, state, law, backend, rotational) / packing.volume
-    us = uniform_strain_moduli(packing, contacts, state, law)
-    return ModuliResult(us.tensor, voigt, engineering_moduli(voigt), "simulation")
+    relaxed, tensor = relaxed_macro_stiffness(packing, contacts, state, law, backend, rotational)
+    voigt = relaxed / packing.volume
+    return ModuliResult(tensor, voigt, engineering_moduli(voigt), "simulation")
 
 
 class QuasiStaticSimulation:

@@ -219,6 +219,30 @@ def held_particles(contacts: ContactSet, kn: np.ndarray, kt: np.ndarray, dim: in
     return held, rotating & held
 
 
+def free_particle_dofs(contacts: ContactSet, kn: np.ndarray, kt: np.ndarray, periodic: bool):
+    """Held particles and the indices of their free dofs, periodic gauge removed.
+
+    Translations of held particles and rotations of rotating ones (:func:`held_particles`)
+    are free; in a periodic cell the translation of the first held particle is fixed
+    (the rigid translation mode).
+
+    Returns
+    -------
+    held : ndarray of bool, shape (N,)
+    free : ndarray of int
+        Indices into the particle dofs ``p * (d + rot) + k``.
+    """
+    n, d = contacts.n_particles, contacts.dim
+    nd = d + rotation_dofs(d)
+    held, rotating = held_particles(contacts, kn, kt, d)
+    mask = np.zeros((n, nd), dtype=bool)
+    mask[held, :d] = True
+    mask[rotating, d:] = True
+    if periodic and held.any():
+        mask[int(np.flatnonzero(held)[0]), :d] = False
+    return held, np.flatnonzero(mask.ravel())
+
+
 def local_mechanism_stabiliser(kqq: sp.spmatrix, n: int, nd: int, factor: float = 1e-8) -> sp.csr_matrix:
     """Block-diagonal matrix that stiffens each particle's local zero-energy modes.
 
@@ -699,16 +723,8 @@ class IncrementSolver:
 
     def _free_dofs(self, state: ContactState, cs: ContactSet, radii, periodic: bool):
         """Held particles and the indices of the free particle dofs (gauge removed)."""
-        n, d = cs.n_particles, cs.dim
-        nd = d + rotation_dofs(d)
         kn, kt = self.law.stiffness(state, cs, radii, consistent=False)
-        held, rotating = held_particles(cs, kn, kt, d)
-        mask = np.zeros((n, nd), dtype=bool)
-        mask[held, :d] = True
-        mask[rotating, d:] = True
-        if periodic and held.any():
-            mask[int(np.flatnonzero(held)[0]), :d] = False
-        return held, np.flatnonzero(mask.ravel())
+        return free_particle_dofs(cs, kn, kt, periodic)
 
     def _solve(self, asm, free_q, free_e, r_q, r_e, damping: float = 0.0):
         """Block solve of the free dofs: sparse factor of K_qq, dense Schur complement.
@@ -856,8 +872,10 @@ def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_stat
 
     Returns
     -------
-    ndarray, shape (n_sym, n_sym)
+    relaxed : ndarray, shape (n_sym, n_sym)
         Voigt stiffness (Pa) times the volume.
+    tensor : ndarray, shape (d, d, d, d)
+        The uniform-strain C_ijkl of the same assembly (Eq. 8, Pa).
     """
     d, n = packing.dim, packing.n_particles
     nd = d + rotation_dofs(d)
@@ -866,14 +884,8 @@ def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_stat
     kmat = contact_stiffness_matrices(kn, kt, contacts.normal)
     gmat = rotational.matrices(contacts.normal) if rotational is not None and rotational.active else None
     asm = assemble(contacts, kmat, packing.volume, gmat)
-    held, rotating = held_particles(contacts, kn, kt, d)
+    held, free = free_particle_dofs(contacts, kn, kt, packing.periodic)
     require(held.any(), "no particle is held by its contacts: the packing carries no load")
-    mask = np.zeros((n, nd), dtype=bool)
-    mask[held, :d] = True
-    mask[rotating, d:] = True
-    if packing.periodic:
-        mask[int(np.flatnonzero(held)[0]), :d] = False
-    free = np.flatnonzero(mask.ravel())
     kee = asm.macro[:n_sym, :n_sym]
     kqe = asm.coupling[free][:, :n_sym]
     kfull = asm.particle + local_mechanism_stabiliser(asm.particle, n, nd)
@@ -883,4 +895,4 @@ def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_stat
         raise GranmechError("the particle stiffness matrix is singular: the packing has a mechanism "
                             "(floating particles or clusters); moduli by simulation are undefined") from None
     schur = kee - kqe.T @ solve(kqe)
-    return 0.5 * (schur + schur.T)
+    return 0.5 * (schur + schur.T), asm.tensor
