@@ -227,6 +227,10 @@ def test_resume_gives_the_same_result(tmp_path, bonded_2d):
     assert len(full) == len(part) == 8
     for a, b in zip(full, part):
         assert a == b
+    # resuming a finished run changes nothing
+    statuses = run(config_from_dict(raw, str(tmp_path)), resume=True)
+    assert rows("full") == full
+    assert statuses["simulation"].startswith("stopped") or "reached" in statuses["simulation"]
     za = np.load(tmp_path / "full" / "simulation" / "increments" / "00008.npz")
     zb = np.load(tmp_path / "part" / "simulation" / "increments" / "00008.npz")
     assert np.array_equal(za["positions"], zb["positions"])

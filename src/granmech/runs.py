@@ -47,7 +47,7 @@ import json
 import math
 import os
 import tomllib
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
@@ -257,14 +257,21 @@ def run(config: RunConfig, resume: bool = False, progress=None) -> dict:
         os.makedirs(inc_dir, exist_ok=True)
         files = sorted(f for f in os.listdir(inc_dir) if f.endswith(".npz"))
         hist = os.path.join(mdir, "history.csv")
+        status_file = os.path.join(mdir, "status.json")
         if resume and files:
             ss, ds = load_state(os.path.join(inc_dir, files[-1]))
             _truncate_history(hist, ds.index)
+            if os.path.exists(status_file):  # a finished path (status.json is written at its end)
+                with open(status_file, encoding="utf-8") as fh:
+                    done = json.load(fh)
+                if done.get("phase") == "done" and done.get("increments") == ds.index:
+                    ds = replace(ds, phase="done", status=done["status"])
         else:
             for f in files:
                 os.remove(os.path.join(inc_dir, f))
-            if os.path.exists(hist):
-                os.remove(hist)
+            for path in (hist, status_file):
+                if os.path.exists(path):
+                    os.remove(path)
             if initial is None:
                 initial = _initial(config, law, progress)
             ss, ds = start_state(*initial), None
@@ -279,18 +286,8 @@ def run(config: RunConfig, resume: bool = False, progress=None) -> dict:
         ss, ds, _ = run_path(solver, ss, config.path, ds, on_increment=writer, progress=say)
         writer.close()
         status = {"status": ds.status, "increments": ds.index, "phase": ds.phase}
-        with open(os.path.join(mdir, "status.json"), "w", encoding="utf-8") as fh:
+        with open(status_file, "w", encoding="utf-8") as fh:
             json.dump(status, fh, indent=1)
-        # mark the end in the last increment file so that --resume knows it is done
-        last = os.path.join(inc_dir, f"{ds.index:05d}.npz")
-        if os.path.exists(last):
-            with np.load(last, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-            data["driver"] = np.array(json.dumps(asdict(ds)))
-            tmp = last + ".tmp"
-            with open(tmp, "wb") as fh:
-                np.savez(fh, **data)
-            os.replace(tmp, last)
         statuses[method] = ds.status
     return statuses
 

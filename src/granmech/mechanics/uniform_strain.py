@@ -116,5 +116,3 @@ class UniformStrainModel:
             raise GranmechError(f"uniform strain: {rec.message}")
         return nxt, rec
 
-
-ModelState = SystemState
