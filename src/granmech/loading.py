@@ -49,9 +49,9 @@ class CompressionPath:
         Smallest step as a fraction of the nominal one before relaxing or declaring
         failure.
     max_relaxations : int
-        How many times a path may pass a step that has no static solution by dynamic
-        relaxation (:meth:`~granmech.mechanics.system.IncrementSolver.relax`) before
-        it ends in failure.
+        How many times a path may pass a step that has no static solution nearby by
+        a rearrangement of the network
+        (:meth:`~granmech.mechanics.system.IncrementSolver.relax`) before it ends.
     """
 
     confinement: float
@@ -65,7 +65,7 @@ class CompressionPath:
     min_fraction: float = 1.0 / 64.0
     confinement_steps: int = 4
     initial_fraction: float = 1.0
-    max_relaxations: int = 5
+    max_relaxations: int = 1000
 
     def __post_init__(self):
         require(self.control in ("stress", "strain"), f"loading.control must be 'stress' or 'strain', got {self.control!r}")
@@ -137,13 +137,12 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
         ctl = _control(path, ds, ss)
         nxt, rec = solver.step(ss, ctl)
         if not rec.converged:
-            if ds.step_fraction / 2 >= path.min_fraction:
+            if not rec.unstable and ds.step_fraction / 2 >= path.min_fraction:
                 ds = replace(ds, step_fraction=ds.step_fraction / 2)
                 continue
             if ds.phase != "confinement" and ds.relaxations < path.max_relaxations:
-                # no static increment even at the smallest step: relax dynamically to an
-                # equilibrium at the load of that step (a collapse or a rearrangement the
-                # implicit iterations cannot follow), then carry on
+                # no static equilibrium near (or none found even at the smallest step):
+                # let the network rearrange at the load of that step, then carry on
                 ds = replace(ds, relaxations=ds.relaxations + 1)
                 ss_relaxed, relax_records, ok = solver.relax(ss, ctl, progress=progress)
                 if ok:
@@ -153,10 +152,10 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
                         records.append(r)
                         if on_increment is not None:
                             on_increment(ss, r, ds)
-                    ds = replace(ds, step_fraction=path.min_fraction * 4)
                     continue
+                rec = relax_records[-1]
                 if progress:
-                    progress(f"relaxation did not reach equilibrium: {relax_records[-1].message if relax_records else ''}")
+                    progress(rec.message)
             if ds.phase == "compression" and path.control == "stress" and path.continue_post_peak:
                 if progress:
                     progress(f"{rec.message}; continuing under axial strain control")

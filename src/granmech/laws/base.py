@@ -118,12 +118,16 @@ class ContactLaw(Protocol):
         """State of contacts that are new: f_n from the overlap, no tangential force."""
 
     def update(self, state: ContactState, contacts: ContactSet, radii: np.ndarray,
-               approach: np.ndarray) -> ContactState:
-        """New state after the approach increment ``approach`` (C, d) from ``state``."""
+               approach: np.ndarray, cap: np.ndarray | None = None) -> ContactState:
+        """New state after the approach increment ``approach`` (C, d) from ``state``.
+
+        ``cap`` (C,) replaces the sliding limit ``mu f_n`` by fixed values (ignored by
+        laws that do not slide)."""
 
     def increment_tangent(self, state: ContactState, contacts: ContactSet, radii: np.ndarray,
-                          approach: np.ndarray) -> np.ndarray:
-        """d f / d approach of :meth:`update` at ``approach`` (C, d, d); may be non-symmetric."""
+                          approach: np.ndarray, cap: np.ndarray | None = None) -> np.ndarray:
+        """d f / d approach of :meth:`update` at ``approach`` (C, d, d): symmetric
+        positive semi-definite with a fixed ``cap``; without, possibly non-symmetric."""
 
     def stiffness(self, state: ContactState, contacts: ContactSet, radii: np.ndarray,
                   consistent: bool = True) -> tuple[np.ndarray, np.ndarray]:

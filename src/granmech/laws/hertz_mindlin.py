@@ -157,13 +157,12 @@ class HertzMindlin:
         return ContactState(fn, np.zeros((contacts.n_contacts, contacts.dim)),
                             np.zeros(contacts.n_contacts, dtype=bool), lost)
 
-    def update(self, state, contacts, radii, approach, slip=None) -> ContactState:
+    def update(self, state, contacts, radii, approach, cap=None) -> ContactState:
         """Forces after the approach increment ``approach`` (C, d) from ``state``.
 
-        ``slip`` (bool, C), optional, imposes the stick/slip status instead of the
-        Coulomb test: slipping contacts carry ``mu f_n`` along the trial direction,
-        sticking ones the elastic trial force (uncapped).  The solver uses it to
-        iterate with a frozen status (a smooth problem) and then checks the status.
+        ``cap`` (C,), optional, replaces the Coulomb limit ``mu f_n`` by given values
+        (N, or N/m in 2D): with the cap fixed, the increment is the minimum of a convex
+        energy (see :meth:`increment_tangent`), which is how the solver iterates.
         """
         d = contacts.dim
         r = effective_radius(radii[contacts.i], radii[contacts.j])
@@ -172,21 +171,11 @@ class HertzMindlin:
         lost = ~(fn > 0)
         kt = self._increment_shear_stiffness(state, contacts, r)
         trial = state.tangential_force + kt[:, None] * dt
-        if slip is None:
-            ft, sliding = coulomb_return(trial, fn, self.friction_coefficient)
-        else:
-            sliding = np.asarray(slip, dtype=bool).copy()
-            mag = np.linalg.norm(trial, axis=1)
-            scale = np.where(sliding, np.divide(self.friction_coefficient * np.maximum(fn, 0.0), mag,
-                                                out=np.zeros_like(mag), where=mag > 0), 1.0)
-            ft = trial * scale[:, None]
+        limit = self.friction_coefficient * fn if cap is None else np.asarray(cap, dtype=float)
+        ft, sliding = coulomb_return(trial, limit, 1.0)
         ft[lost] = 0.0
         sliding &= ~lost
         return ContactState(np.where(lost, 0.0, fn), ft, sliding, lost)
-
-    def slip_status(self, state, contacts, radii, approach) -> np.ndarray:
-        """The Coulomb test of :meth:`update` alone: which contacts slide (bool, C)."""
-        return self.update(state, contacts, radii, approach).sliding
 
     def _increment_shear_stiffness(self, state, contacts, r):
         """k_t for an increment: Eq. 25/29 at the state of the start of the increment.
@@ -204,13 +193,18 @@ class HertzMindlin:
         # fresh unloading (Mindlin: unloading restarts from C2 k_n)
         return np.where(state.sliding, self.stiffness_ratio * kn0, kt)
 
-    def increment_tangent(self, state, contacts, radii, approach, slip=None):
+    def increment_tangent(self, state, contacts, radii, approach, cap=None):
         """Derivative of :meth:`update` with respect to the approach increment.
 
         Stick: ``k_n n n + k_t (I - n n)``.  Slide (Coulomb return onto
-        ``f_t = mu f_n u``): ``k_n n n + mu k_n u n + (mu f_n k_t / |f_t^trial|)(I - n n - u u)``
-        -- not symmetric.  Lost: zero.  Exact where the update is smooth (k_t is
-        constant within an increment).
+        ``f_t = c u``, ``u`` the trial direction): ``k_n n n + (c k_t/|f_t^trial|)
+        (I - n n - u u)``, plus ``mu k_n u n`` when the cap is the Coulomb limit
+        ``c = mu f_n`` itself (``cap=None``: the exact tangent, not symmetric).  With
+        a fixed ``cap`` the tangent is symmetric positive semi-definite: it is the
+        Hessian of the convex increment energy ``Phi_n(delta) + psi_t``, where
+        ``psi_t`` is the elastic-plastic (Moreau-envelope) energy of a tangential
+        spring ``k_t`` capped at ``c``.  Lost: zero.  Exact where the update is
+        smooth (k_t is constant within an increment).
 
         Returns
         -------
@@ -227,7 +221,8 @@ class HertzMindlin:
         trial = state.tangential_force + kt[:, None] * dt
         mag = np.linalg.norm(trial, axis=1)
         mu = self.friction_coefficient
-        sliding = ((mag > mu * fn) if slip is None else np.asarray(slip, dtype=bool)) & ~lost & (mag > 0)
+        limit = mu * fn if cap is None else np.asarray(cap, dtype=float)
+        sliding = (mag > limit) & ~lost & (mag > 0)
         nn = n[:, :, None] * n[:, None, :]
         eye = np.eye(d)[None]
         j_trial = kt[:, None, None] * (eye - nn)  # d trial / d approach
@@ -236,8 +231,12 @@ class HertzMindlin:
             s = np.flatnonzero(sliding)
             u = trial[s] / mag[s, None]
             uu = u[:, :, None] * u[:, None, :]
-            k[s] = (kn[s, None, None] * nn[s] + mu * kn[s, None, None] * u[:, :, None] * n[s][:, None, :]
-                    + (mu * fn[s] / mag[s])[:, None, None] * np.einsum("cab,cbe->cae", eye - uu, j_trial[s]))
+            k[s] = (kn[s, None, None] * nn[s]
+                    + (limit[s] / mag[s])[:, None, None] * np.einsum("cab,cbe->cae", eye - uu, j_trial[s]))
+            if cap is None:
+                k[s] += mu * kn[s, None, None] * u[:, :, None] * n[s][:, None, :]
+            else:  # symmetric in exact arithmetic: make it so in floating point
+                k[s] = 0.5 * (k[s] + k[s].transpose(0, 2, 1))
         k[lost] = 0.0
         return k
 

@@ -53,22 +53,18 @@ class LinearBonded:
         return ContactState(self.kn * contacts.overlap, state.tangential_force,
                             state.sliding, state.lost)
 
-    def update(self, state, contacts, radii, approach, slip=None) -> ContactState:
+    def update(self, state, contacts, radii, approach, cap=None) -> ContactState:
         dn, dt = split_approach(approach, contacts.normal)
         fn = self.kn * (contacts.overlap + dn)
         ft = state.tangential_force + self.ks * dt
         return ContactState(fn, ft, np.zeros_like(state.sliding), np.zeros_like(state.lost))
 
-    def increment_tangent(self, state, contacts, radii, approach, slip=None):
+    def increment_tangent(self, state, contacts, radii, approach, cap=None):
         """Derivative of :meth:`update` w.r.t. the approach: constant K of Eq. 4."""
         from .base import contact_stiffness_matrices
 
         kn, kt = self.stiffness(state, contacts, radii)
         return contact_stiffness_matrices(kn, kt, contacts.normal)
-
-    def slip_status(self, state, contacts, radii, approach) -> np.ndarray:
-        """Bonded contacts never slide."""
-        return np.zeros(contacts.n_contacts, dtype=bool)
 
     def stiffness(self, state, contacts, radii, consistent: bool = True):
         c = contacts.n_contacts

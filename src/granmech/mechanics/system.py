@@ -43,6 +43,10 @@ from .solvers import NotPositiveDefinite, Singular, factorize, factorize_general
 
 METHODS = ("simulation", "uniform-strain")
 
+#: Gap, as a fraction of the radii sum, below which a pair enters an increment as a
+#: (lost) contact that the increment can close; covers the reach of one increment
+NEAR_GAP = 0.03
+
 
 # --------------------------------------------------------------------------- control
 @dataclass(frozen=True)
@@ -156,6 +160,8 @@ class Increment:
         Particle rotation increments (rad).
     held : ndarray of bool, shape (N,)
         Particles solved for (the others are rattlers/floaters that follow the cell).
+    unstable : bool
+        Not converged because no equilibrium is near (see :meth:`IncrementSolver.step`).
     """
 
     stress: np.ndarray
@@ -171,6 +177,7 @@ class Increment:
     displacement: np.ndarray | None = None
     rotation: np.ndarray | None = None
     held: np.ndarray | None = None
+    unstable: bool = False
 
 
 def _stress_tensor(coords: np.ndarray, dim: int) -> np.ndarray:
@@ -264,15 +271,6 @@ def local_mechanism_stabiliser(kqq: sp.spmatrix, n: int, nd: int, factor: float 
     weak = (w < 1e-9 * top) & (top > 0)
     stabiliser = _stabiliser_matrix(weak, w, v, top, rows, cols, n, nd, factor)
     return stabiliser
-
-
-def count_local_mechanisms(kqq: sp.spmatrix, n: int, nd: int) -> int:
-    """Number of zero-energy modes of single particles in a tangent (see
-    :func:`local_mechanism_stabiliser`)."""
-    blocks, _, _ = _particle_blocks(kqq, n, nd)
-    w = np.linalg.eigvalsh(blocks)
-    top = w[:, -1:]
-    return int(np.count_nonzero((w < 1e-9 * top) & (top > 0)))
 
 
 def _particle_blocks(kqq, n, nd):
@@ -391,9 +389,6 @@ class IncrementSolver:
         configuration of the increment, so the initial contact forces' geometric
         effect (Kuhn & Chang 2006) enters the response; iterations then converge
         linearly (the geometric term is not in the tangent).
-    initial_stress_iterations : int
-        Iterations of the paper's initial-stress method (constant elastic tangent)
-        tried after ``max_iterations`` of Newton fail to settle.
     max_lost_per_increment : float
         An increment whose solution loses more than this fraction of the contacts is
         rejected as a jump to a distant equilibrium (the driver then takes smaller
@@ -410,7 +405,6 @@ class IncrementSolver:
     backend: str | None = None
     max_lost_per_increment: float = 0.05
     geometric: bool = False
-    initial_stress_iterations: int = 100
 
     def __post_init__(self):
         require(self.method in METHODS, f"unknown method {self.method!r}; use one of {METHODS}")
@@ -424,21 +418,34 @@ class IncrementSolver:
         kn, kt = self.law.stiffness(state, contacts, radii, consistent=consistent)
         return kn, kt, contact_stiffness_matrices(kn, kt, contacts.normal)
 
-    def step(self, ss: SystemState, control: Control, damping: float = 0.0) -> tuple[SystemState, Increment]:
+    def step(self, ss: SystemState, control: Control, partial: bool = False) -> tuple[SystemState, Increment]:
         """One increment: iterate to equilibrium, then update coordinates and contacts.
 
         Returns the new state and the record; when the increment does not converge the
         returned state is the *old* one and ``record.converged`` is False, with the
-        reason in ``record.message`` (failure is data, not an exception).
+        reason in ``record.message`` (failure is data, not an exception), and
+        ``record.unstable`` set where the energy of the increment keeps decreasing
+        beyond the reach of one increment (no equilibrium nearby: the network must
+        rearrange).  With ``partial`` such an increment is taken anyway, up to that
+        reach, and the state advanced (a step of :meth:`relax`).
 
-        With ``damping > 0`` the call is one *relaxation* step instead (see
-        :meth:`relax`): a single solve with ``K + damping * diag(K)`` on the particle
-        dofs, accepted whatever its residual.
+        Iterations (see the module docstring): at each iterate the sliding limits are
+        frozen at ``mu f_n`` of the iterate; the increment is then the minimum of a
+        convex energy whose Hessian is the symmetric tangent of
+        :meth:`~granmech.laws.HertzMindlin.increment_tangent`.  A Newton direction of
+        that energy (Levenberg-Marquardt damped where the tangent is singular: a
+        particle whose contacts all slide) is searched for the minimum along it
+        (the directional derivative is monotone there), and the limits are updated.
         """
+        origin = ss
+        if self.detect_new_contacts:
+            # pairs within reach (gap below the NEAR_GAP of the radii sum) join the
+            # increment as lost contacts: a particle that moves meets its neighbours
+            # within the increment, not only at its end
+            ss = self._with_near_pairs(ss)
         pk, cs, st0 = ss.packing, ss.contacts, ss.contact_state
         d, n = pk.dim, pk.n_particles
-        rot = rotation_dofs(d)
-        nd = d + rot
+        nd = d + rotation_dofs(d)
         vol = pk.volume
         radii = pk.radii
         ctl = control.for_method(self.method, d)
@@ -466,7 +473,7 @@ class IncrementSolver:
         if self.method == "simulation":
             held, free_q = self._free_dofs(st0, cs, radii, pk.periodic)
             if not held.any():
-                return ss, self._failed(ss, 0, np.inf, "no particle is held by its contacts")
+                return origin, self._failed(origin, 0, np.inf, "no particle is held by its contacts")
             if finite:
                 gauge = rigid_body_gauge(pk.positions, np.flatnonzero(held), nd)
                 free_q = free_q[~np.isin(free_q, gauge)]
@@ -476,8 +483,10 @@ class IncrementSolver:
         q = np.zeros(n * nd)
         mean_radius = float(radii.mean())
         kinds_all = np.arange(n * nd) % nd
+        mu = float(getattr(self.law, "friction_coefficient", np.inf))
+        frictional = np.isfinite(mu)
 
-        def evaluate(q, e, free_q):
+        def evaluate(q, e, free_q, cap=None):
             """Contact update, residuals on the free dofs and the relative residual.
 
             The approach of the contacts comes from the kinematics of the start of the
@@ -488,16 +497,13 @@ class IncrementSolver:
             qq = q.reshape(n, nd)
             approach = (np.einsum("cda,ca->cd", b_i, qq[cs.i]) + np.einsum("cda,ca->cd", b_j, qq[cs.j])
                         + b_e @ e)
-            state = self.law.update(st0, cs, radii, approach, slip=current.get("slip"))
-            current["approach"] = approach
+            state = self.law.update(st0, cs, radii, approach, cap=cap)
             if self.geometric:
                 config = self._configure(ss, qq, e)
                 cs_new, vol_new = config[1], config[0].volume
                 state_new = state.rotated_to(cs_new.normal)
-                current["config"] = config
             else:
-                cs_new, vol_new, state_new = cs, vol, state
-                current["config"] = None
+                config, cs_new, vol_new, state_new = None, cs, vol, state
             g_q, g_e = internal_forces(cs_new, state_new.forces(cs_new.normal), vol_new)
             r_q = (f_ext - g_q)[free_q]
             r_e = (vol_new * target - g_e)[free_e]
@@ -507,238 +513,259 @@ class IncrementSolver:
             res_f = max(np.abs(r_q[kinds < d]).max(initial=0.0) / fmean,
                         np.abs(r_q[kinds >= d]).max(initial=0.0) / (fmean * mean_radius))
             res_s = float(np.abs(r_e).max(initial=0.0)) / (vol_new * stress_scale)
-            return state, r_q, r_e, max(res_f, res_s)
+            return _Iterate(state, approach, r_q, r_e, max(res_f, res_s), config)
 
-        force_scale = float(np.abs(st0.normal_force[~st0.lost]).mean()) if (~st0.lost).any() else 1.0
-
-        def merit_of(r_q, r_e, free_q):
-            kinds = kinds_all[free_q]
-            scaled = np.where(kinds < d, r_q, r_q / mean_radius) / force_scale
-            return float(np.sum(scaled**2) + np.sum((r_e / (vol * stress_scale)) ** 2))
-
-        # Stick/slip status: frozen during Newton iterations (a smooth problem that
-        # converges quadratically), then checked against the Coulomb test and updated,
-        # until the status is consistent (an active-set strategy).
-        base_mechanisms = (count_local_mechanisms(assemble(cs, self._tangent(st0, cs, radii, False)[2], vol).particle,
-                                                  n, nd) if free_q.size else 0)
-        current = {"slip": None}
-        approach0 = b_e @ e
-        current["slip"] = self.law.slip_status(st0, cs, radii, approach0)
-        status_updates = 0
-        new, r_q, r_e, residual = evaluate(q, e, free_q)
+        # the damping metric: the diagonal of the elastic (all-stick) tangent
+        elastic = assemble(cs, self._tangent(st0, cs, radii, False)[2], vol)
+        metric_q = np.maximum(elastic.particle.diagonal(), 1e-12 * max(elastic.particle.diagonal().max(initial=0), 1e-300))
+        metric_e = np.maximum(np.diag(elastic.macro), 1e-12 * max(np.diag(elastic.macro).max(), 1e-300))
+        # how far one increment may reach: a particle moves at most 2 % of the mean
+        # radius, the strain at most what changes the stress by a fifth of its level
+        # elastically (beyond, the linearised contact geometry of an increment, with
+        # its fixed contact list, no longer describes the network)
+        reach_q = 0.02 * mean_radius
+        reach_e = 0.2 * stress_scale * vol / max(float(np.diag(elastic.macro).max()), 1e-300)
+        # Iterations on two levels.  With the sliding limits ``cap`` frozen, Newton
+        # steps with a line search minimise the convex energy of the increment
+        # (robust: mechanisms, contacts lost and regained, stick/slip switches).  When
+        # that has converged (or after a few steps) the limits are set to mu f_n of
+        # the iterate, and Newton with the exact tangent takes over while it at least
+        # halves the residual (quadratic convergence once the status has settled).
+        cap = mu * np.where(st0.lost, 0.0, st0.normal_force) if frictional else None
+        cur = evaluate(q, e, free_q, cap)
+        fresh = not frictional  # cap is mu f_n of the iterate: cur is the true residual
+        damping = 0.0
+        inner = 0
         it = 0
-        for it in range(1, self.max_iterations + 1):
-            if residual <= self.tolerance:
-                if current["slip"] is None:
-                    break
-                actual = self.law.slip_status(st0, cs, radii, current["approach"])
-                if np.array_equal(actual, current["slip"]):
-                    break
-                status_updates += 1
-                # after repeated flips, let the Coulomb test decide every iteration
-                current["slip"] = actual if status_updates < 8 else None
-                new, r_q, r_e, residual = evaluate(q, e, free_q)
-                if residual <= self.tolerance:
-                    if current["slip"] is None or np.array_equal(
-                            self.law.slip_status(st0, cs, radii, current["approach"]), current["slip"]):
-                        break
-            if not np.isfinite(residual):
-                return ss, self._failed(ss, it, residual, "iterations diverged")
+        converged = False
+        translation = kinds_all[free_q] < d
+        for it in range(1, self.max_iterations + 2):
+            if not np.isfinite(cur.residual):
+                return origin, self._failed(origin, it, cur.residual, "iterations diverged")
+            if not fresh and (cur.residual <= 0.5 * self.tolerance or inner >= 6):
+                cap, inner, fresh = mu * cur.state.normal_force, 0, True
+                cur = evaluate(q, e, free_q, cap)
+            if fresh and cur.residual <= self.tolerance:
+                converged = True
+                break
+            if it > self.max_iterations:
+                break
             if self.method == "simulation" and it > 1:
                 # contacts lost in this iteration may leave particles unheld: freeze them
-                _, free_now = self._free_dofs(new, cs, radii, pk.periodic)
+                _, free_now = self._free_dofs(cur.state, cs, radii, pk.periodic)
                 if free_now.size != free_q.size or not np.array_equal(free_now, free_q):
-                    keep = np.isin(free_q, free_now)
-                    free_q, r_q = free_q[keep], r_q[keep]
+                    free_q = free_q[np.isin(free_q, free_now)]
                     if free_q.size == 0:
-                        return ss, self._failed(ss, it, residual, "the iterations lost every contact")
-            # Newton with the derivative of the contact update (non-symmetric where
-            # contacts slide); where it is singular, the elastic tangent of the iterate,
-            # then that of the start state (the initial-stress method of the paper)
-            dq = None
-            tangents = (lambda: self.law.increment_tangent(st0, cs, radii, current["approach"], current["slip"]),
-                        lambda: self._tangent(new, cs, radii, False)[2],
-                        lambda: self._tangent(st0, cs, radii, False)[2])
-            if damping > 0:
-                tangents = tangents[1:]
-            for k, make in enumerate(tangents):
-                try:
-                    asm_k = assemble(cs, make(), vol)
-                    if k == 0 and damping == 0 and free_q.size and (
-                            count_local_mechanisms(asm_k.particle, n, nd) > base_mechanisms):
-                        # sliding left a particle free to roll or spin: Newton would send
-                        # it off along that mode; the elastic tangent restrains it
-                        continue
-                    dq, de = self._solve(asm_k, free_q, free_e, r_q, r_e, damping)
-                    break
-                except (NotPositiveDefinite, Singular):
+                        return origin, self._failed(origin, it, cur.residual, "the iterations lost every contact")
+                    translation = kinds_all[free_q] < d
+                    cur = evaluate(q, e, free_q, cap)
+            # sliding contacts can leave mechanisms (a disk whose contacts all slide
+            # spins freely; two such disks can counter-rotate like gears): a floor on
+            # the damping keeps their steps finite, the line search sizes them
+            floor = 1e-8 if cur.state.sliding.any() else 0.0
+            if frictional and fresh:
+                trial = self._exact_newton(evaluate, st0, cs, radii, vol, cur, q, e, free_q, free_e,
+                                           max(damping, floor), metric_q, metric_e, translation,
+                                           reach_q, reach_e)
+                if trial is not None and trial[2].residual < 0.5 * cur.residual:
+                    q, e, cur = trial
+                    cap = mu * cur.state.normal_force
                     continue
-            if dq is None:
-                return ss, self._failed(ss, it, residual, "the tangent stiffness lost positive definiteness")
-            # backtracking line search on the Euclidean norm of the scaled residual
-            # (Newton's direction descends it; the max norm is only the stopping test)
-            merit = merit_of(r_q, r_e, free_q)
-            step = 1.0
-            for _ in range(8):
-                q_try = q.copy()
-                q_try[free_q] += step * dq
-                e_try = e.copy()
-                e_try[free_e] += step * de
-                trial = evaluate(q_try, e_try, free_q)
-                if merit_of(trial[1], trial[2], free_q) < merit or step < 0.02:
-                    break
-                step *= 0.5
-            q, e = q_try, e_try
-            new, r_q, r_e, residual = trial
-            if damping > 0:
-                break
-        else:
-            if damping > 0:
-                return ss, self._failed(ss, it, residual, f"no equilibrium after {self.max_iterations} iterations")
-            # Newton did not settle (stick/slip or loss switching): the paper's
-            # initial-stress method -- one factorization of the elastic tangent of the
-            # start state, excess forces applied back as loads until they vanish
+            inner += 1
+            fresh = not frictional
+            asm = assemble(cs, self.law.increment_tangent(st0, cs, radii, cur.approach, cap=cap), vol)
+            # sliding contacts can leave mechanisms (a disk whose contacts all slide
+            # spins freely; two such disks can counter-rotate like gears): a floor on
+            # the damping keeps their steps finite, the line search sizes them
+            floor = 1e-8 if cur.state.sliding.any() else 0.0
             try:
-                apply0 = self._factor(assemble(cs, self._tangent(st0, cs, radii, False)[2], vol), free_q, free_e)
+                dq, de = self._solve(asm, free_q, free_e, cur.r_q, cur.r_e, max(damping, floor),
+                                     metric_q[free_q], metric_e[free_e])
+                if not -(cur.r_q @ dq + cur.r_e @ de) < 0:
+                    raise Singular("not a descent direction")
             except (NotPositiveDefinite, Singular):
-                return ss, self._failed(ss, it, residual, "the tangent stiffness lost positive definiteness")
-            current["slip"] = None
-            new, r_q, r_e, residual = evaluate(q, e, free_q)
-            for extra in range(1, self.initial_stress_iterations + 1):
-                if residual <= self.tolerance or not np.isfinite(residual):
-                    break
-                dq, de = apply0(r_q, r_e)
-                q[free_q] += dq
-                e = e.copy()
-                e[free_e] += de
-                new, r_q, r_e, residual = evaluate(q, e, free_q)
-            it += extra if self.initial_stress_iterations else 0
-            if not residual <= self.tolerance:
-                return ss, self._failed(ss, it, residual, f"no equilibrium after {it} iterations")
+                # a mechanism of the sliding network (or, under stress control, of the
+                # cell): damp the step as Levenberg-Marquardt does
+                if damping >= 1e3:
+                    return origin, self._failed(origin, it, cur.residual, "the tangent stiffness lost positive definiteness")
+                damping = max(10.0 * damping, 1e-6)
+                continue
+            found = self._line_search(evaluate, q, e, free_q, free_e, dq, de, cur, cap, reach_q, reach_e,
+                                      translation)
+            if found is None:
+                return origin, self._failed(origin, it, cur.residual, "the tangent is not a descent direction")
+            t, q_t, e_t, beyond = found
+            if beyond:
+                if not partial:
+                    return origin, replace(self._failed(
+                        origin, it, cur.residual, "no equilibrium near the start of the increment (the load "
+                        "exceeds what the contact network carries, or it must rearrange)"), unstable=True)
+                q, e = q_t, e_t
+                cur = evaluate(q, e, free_q)
+                break
+            q, e = q_t, e_t
+            damping = damping / 10.0 if t >= 0.5 else max(10.0 * damping, 1e-6) if t < 0.05 else damping
+            if damping < 1e-9:
+                damping = 0.0
+            cur = evaluate(q, e, free_q, cap)
+        it -= 1  # the last pass only tested convergence
+        if partial and not converged:
+            if not fresh:
+                cur = evaluate(q, e, free_q)
+            nxt, rec = self._advance(ss, cur.state, q.reshape(n, nd), e, held, it, cur.residual, cur.config)
+            return nxt, replace(rec, converged=False, message="rearrangement step")
+        if not converged:
+            return origin, self._failed(origin, it, cur.residual, f"no equilibrium after {self.max_iterations} iterations")
+        new = cur.state
         newly_lost = float(np.mean(new.lost & ~st0.lost)) if cs.n_contacts else 0.0
-        if damping == 0 and newly_lost > self.max_lost_per_increment:
-            return ss, self._failed(ss, it, residual, f"the contact network jumped ({100 * newly_lost:.1f}% "
+        if newly_lost > self.max_lost_per_increment and not partial:
+            return origin, self._failed(origin, it, cur.residual, f"the contact network jumped ({100 * newly_lost:.1f}% "
                                     "of the contacts lost in one increment)")
-        nxt, rec = self._advance(ss, new, q.reshape(n, nd), e, held, it, residual, current["config"])
-        if damping > 0:
-            rec = replace(rec, converged=residual <= self.tolerance, message="relaxation")
-        return nxt, rec
+        return self._advance(ss, new, q.reshape(n, nd), e, held, it, cur.residual, cur.config)
 
-    def relax(self, ss: SystemState, control: Control, max_steps: int = 5000,
-              progress=None, tolerance: float | None = None) -> tuple[SystemState, list[Increment], bool]:
-        """Pass an instability by dynamic relaxation at a fixed macroscopic load.
+    def _exact_newton(self, evaluate, st0, cs, radii, vol, cur, q, e, free_q, free_e, damping,
+                      metric_q, metric_e, translation, reach_q, reach_e):
+        """One full Newton step with the exact tangent; ``(q, e, iterate)`` or None."""
+        asm = assemble(cs, self.law.increment_tangent(st0, cs, radii, cur.approach), vol)
+        try:
+            dq, de = self._solve(asm, free_q, free_e, cur.r_q, cur.r_e, damping, metric_q[free_q], metric_e[free_e])
+        except (NotPositiveDefinite, Singular):
+            return None
+        if (np.abs(dq[translation]).max(initial=0.0) > reach_q or np.abs(de).max(initial=0.0) > reach_e):
+            return None
+        q_t, e_t = _offset(q, e, free_q, free_e, dq, de, 1.0)
+        return q_t, e_t, evaluate(q_t, e_t, free_q)
 
-        Where no static increment exists (a collapse: the contact network must
-        rearrange), the state is moved by explicit pseudo-time steps with FIRE
-        (Bitzek et al. 2006) and masses from the row sums of the elastic tangent
-        (Gershgorin: stable at unit time step).  Every step is a small physical
-        increment for the contact laws, so friction stays path dependent, and the
-        stress-controlled cell components are driven to their targets.  The loop ends
-        at a new static equilibrium (residual below ``tolerance``, by default ten
-        times the solver's: the next implicit increment polishes it) or after
-        ``max_steps``.
+    @staticmethod
+    def _line_search(evaluate, q, e, free_q, free_e, dq, de, cur, cap, reach_q, reach_e, translation,
+                     eta: float = 0.5, max_evaluations: int = 40):
+        """Minimum of the increment energy along ``(dq, de)``, by its derivative.
 
-        Returns the state, one record summarising the relaxation, and whether it
-        converged.
+        With the sliding limits ``cap`` fixed the energy is convex, so its derivative
+        along the direction, ``phi'(t) = -r(t) . d``, is non-decreasing in t: the
+        step brackets the root and refines it by regula falsi (Illinois) until
+        ``|phi'(t)| <= eta |phi'(0)|``.  The first try is the full Newton step, or
+        the largest step within the reach of one increment (``reach_q`` for the
+        particle translations, ``reach_e`` for the strain).  Returns ``(t, q, e,
+        beyond)``, with ``beyond`` True when the energy still decreases at the reach
+        (no equilibrium near: the point returned is at the reach), or None when the
+        direction does not descend.
         """
-        pk = ss.packing
-        d, n = pk.dim, pk.n_particles
-        nd = d + rotation_dofs(d)
-        tol = 10.0 * self.tolerance if tolerance is None else tolerance
+        g0 = -(cur.r_q @ dq + cur.r_e @ de)
+        if not g0 < 0:
+            return None
+        big_q = float(np.abs(dq[translation]).max(initial=0.0))
+        big_e = float(np.abs(de).max(initial=0.0))
+        t_max = min(reach_q / big_q if big_q > 0 else np.inf, reach_e / big_e if big_e > 0 else np.inf)
+        t = min(1.0, t_max)
+        t_lo, g_lo, t_hi, g_hi = 0.0, g0, None, None
+        side = 0
+        for _ in range(max_evaluations):
+            q_t = q.copy()
+            q_t[free_q] += t * dq
+            e_t = e.copy()
+            e_t[free_e] += t * de
+            trial = evaluate(q_t, e_t, free_q, cap)
+            g = -(trial.r_q @ dq + trial.r_e @ de)
+            if not np.isfinite(g):
+                g = np.inf
+            if abs(g) <= eta * abs(g0):
+                return t, q_t, e_t, False
+            if g < 0:
+                t_lo, g_lo = t, g
+                if side == -1 and g_hi is not None:
+                    g_hi *= 0.5  # Illinois: the kept end is halved
+                side = -1
+                if t_hi is None:
+                    if t >= t_max:
+                        return t, q_t, e_t, True
+                    t = min(4.0 * t, t_max)
+                    continue
+            else:
+                t_hi, g_hi = t, g
+                if side == 1:
+                    g_lo *= 0.5
+                side = 1
+            if not np.isfinite(g_hi):
+                t = 0.5 * (t_lo + t_hi)
+            else:
+                t = t_lo - g_lo * (t_hi - t_lo) / (g_hi - g_lo)
+        return (t_lo, *_offset(q, e, free_q, free_e, dq, de, t_lo), False) if t_lo > 0 else None
+
+    def relax(self, ss: SystemState, control: Control, max_steps: int = 200, max_strain: float = 0.01,
+              progress=None) -> tuple[SystemState, list[Increment], bool]:
+        """Pass an instability: rearrange the network at the load of ``control``.
+
+        Where no static equilibrium is near (a force chain buckles, a cluster rolls
+        over its neighbours), the state is moved by partial increments (see
+        :meth:`step`): each goes down the energy of the increment as far as one
+        increment may reach, then coordinates and contacts are updated (new contacts
+        detected) and the next starts from there, at the same macroscopic load --
+        a quasi-static, energy-decreasing path through the rearrangement, with the
+        contact laws' history carried step by step.  It ends at the first step that
+        converges to equilibrium, or fails after ``max_steps`` or when the strain
+        moves by more than ``max_strain`` (the packing flows at this load: failure).
+
+        Returns the state, one record summarising the rearrangement, and whether it
+        ended in equilibrium.
+        """
+        d = ss.packing.dim
         ctl = control.for_method(self.method, d)
         free_e = ctl.stress_controlled
         target = macro_coordinates(ss.stress) + np.where(free_e, ctl.increment, 0.0)
-        e_fixed = np.where(free_e, 0.0, ctl.increment)
-        stress_scale = max(np.abs(target).max(), 1e-300)
-        v_q = np.zeros(n * nd)
-        v_e = np.zeros(d * d)
-        dt, dt_max, alpha, since = 0.1, 1.0, 0.1, 0
-        masses = None
-        residual = np.inf
-        steps = 0
         start = ss
+        ok = False
+        message = ""
+        steps = 0
+        rec = None
         for steps in range(1, max_steps + 1):
-            cs, st = ss.contacts, ss.contact_state
-            vol = ss.packing.volume
-            if masses is None or steps % 10 == 0:
-                asm = assemble(cs, self._tangent(st, cs, ss.packing.radii, False)[2], vol)
-                m_q = np.asarray(abs(asm.particle).sum(axis=1)).ravel() + np.abs(asm.coupling).sum(axis=1)
-                m_e = np.abs(asm.macro).sum(axis=1) + np.abs(asm.coupling).sum(axis=0)
-                floor = 1e-6 * max(m_q.max(initial=0.0), 1e-300)
-                m_q = 2.0 * np.maximum(m_q, floor)  # safety factor 2 on Gershgorin's bound
-                m_e = 2.0 * np.maximum(m_e, floor)
-                masses = True
-            g_q, g_e = internal_forces(cs, st.forces(cs.normal), vol)
-            r_q = -g_q
-            if pk.periodic:
-                r_q = r_q - np.tile(np.concatenate([r_q.reshape(n, nd)[:, :d].mean(axis=0),
-                                                    np.zeros(nd - d)]), n)  # no net drift
-            r_e = np.where(free_e, vol * target - g_e, 0.0)
-            active = ~st.lost
-            fmean = float(np.abs(st.normal_force[active]).mean()) if active.any() else 1.0
-            kinds = np.arange(n * nd) % nd
-            contact_count = cs.contact_counts(active)
-            loaded = np.repeat(contact_count > 0, nd)
-            res_f = max(np.abs(r_q[(kinds < d) & loaded]).max(initial=0.0) / fmean,
-                        np.abs(r_q[(kinds >= d) & loaded]).max(initial=0.0) / (fmean * float(pk.radii.mean())))
-            residual = max(res_f, float(np.abs(r_e).max()) / (vol * stress_scale))
-            if progress is not None and steps % 500 == 0:
-                progress(f"relaxing: step {steps}, residual {residual:.2e}")
-            if residual <= tol:
+            inc = np.where(free_e, target - macro_coordinates(ss.stress), ctl.increment if steps == 1 else 0.0)
+            nxt, rec = self.step(ss, Control(ctl.stress_controlled, inc), partial=True)
+            if nxt is ss:  # not even a partial step (no descent direction)
+                message = rec.message
                 break
-            a_q, a_e = r_q / m_q, r_e / m_e
-            power = float(np.dot(r_q, v_q) + np.dot(r_e, v_e))
-            if power > 0:
-                since += 1
-                if since > 5:
-                    dt, alpha = min(dt * 1.1, dt_max), alpha * 0.99
-            else:
-                since, dt, alpha = 0, dt * 0.5, 0.1
-                v_q[:] = 0.0
-                v_e[:] = 0.0
-            v_q += dt * a_q
-            v_e += dt * a_e
-            # FIRE mixing in the mass-weighted metric
-            vn = np.sqrt(np.dot(v_q * m_q, v_q) + np.dot(v_e * m_e, v_e))
-            fn_ = np.sqrt(np.dot(a_q * m_q, a_q) + np.dot(a_e * m_e, a_e))
-            if fn_ > 0:
-                v_q = (1 - alpha) * v_q + alpha * a_q * (vn / fn_)
-                v_e = (1 - alpha) * v_e + alpha * a_e * (vn / fn_)
-            dq = (dt * v_q).reshape(n, nd)
-            de = dt * v_e + (e_fixed if steps == 1 else 0.0)
-            b_i, b_j = particle_operators(cs.contact_vector_i, cs.contact_vector_j)
-            approach = (np.einsum("cda,ca->cd", b_i, dq[cs.i]) + np.einsum("cda,ca->cd", b_j, dq[cs.j])
-                        + macro_operator(cs.branch) @ de)
-            new = self.law.update(st, cs, ss.packing.radii, approach)
-            ss, _ = self._advance(ss, new, dq, de, np.ones(n, dtype=bool), 1, residual)
-        converged = residual <= tol
+            ss = nxt
+            if rec.converged:
+                ok = True
+                break
+            moved = float(np.abs(ss.strain - start.strain).max())
+            if progress is not None and steps % 10 == 0:
+                progress(f"rearranging: step {steps}, residual {rec.residual:.2e}, strain moved {moved:.2e}")
+            if moved > max_strain:
+                message = f"the packing flows at this load (strain moved by {moved:.3g})"
+                break
+        else:
+            message = f"no equilibrium after {max_steps} rearrangement steps"
         sig = ss.stress
-        rec = Increment(sig, ss.strain, 1.0 - ss.packing.volume / ss.initial_volume, stress_ratio(sig),
-                        float(ss.contact_state.sliding.mean()) if ss.contacts.n_contacts else 0.0,
-                        float(ss.contact_state.lost.mean()) if ss.contacts.n_contacts else 0.0,
-                        steps, residual, converged, f"relaxation ({steps} steps)",
-                        ss.packing.positions - start.packing.positions, ss.rotation - start.rotation,
-                        np.ones(n, dtype=bool))
-        return ss, [rec], converged
+        n = ss.packing.n_particles
+        summary = Increment(sig, ss.strain, 1.0 - ss.packing.volume / ss.initial_volume, stress_ratio(sig),
+                            float(ss.contact_state.sliding.mean()) if ss.contacts.n_contacts else 0.0,
+                            float(ss.contact_state.lost.mean()) if ss.contacts.n_contacts else 0.0,
+                            steps, rec.residual if rec is not None else np.inf, ok,
+                            f"rearrangement ({steps} steps)" if ok else f"rearrangement failed: {message}",
+                            ss.packing.positions - start.packing.positions, ss.rotation - start.rotation,
+                            np.ones(n, dtype=bool))
+        return (ss if ok else start), [summary], ok
 
     def _free_dofs(self, state: ContactState, cs: ContactSet, radii, periodic: bool):
         """Held particles and the indices of the free particle dofs (gauge removed)."""
         kn, kt = self.law.stiffness(state, cs, radii, consistent=False)
         return free_particle_dofs(cs, kn, kt, periodic)
 
-    def _solve(self, asm, free_q, free_e, r_q, r_e, damping: float = 0.0):
+    def _solve(self, asm, free_q, free_e, r_q, r_e, damping: float = 0.0, metric_q=None, metric_e=None):
         """Block solve of the free dofs: sparse factor of K_qq, dense Schur complement.
 
         Symmetric tangents use a Cholesky factorization (which also tests positive
-        definiteness); non-symmetric ones (sliding contacts) a sparse LU.
+        definiteness); non-symmetric ones a sparse LU.  ``damping`` adds
+        ``damping * metric`` to the diagonal (Levenberg-Marquardt).
         """
-        return self._factor(asm, free_q, free_e, damping)(r_q, r_e)
+        return self._factor(asm, free_q, free_e, damping, metric_q, metric_e)(r_q, r_e)
 
-    def _factor(self, asm, free_q, free_e, damping: float = 0.0):
+    def _factor(self, asm, free_q, free_e, damping: float = 0.0, metric_q=None, metric_e=None):
         """Factorize the free-dof system once; return ``apply(r_q, r_e) -> (dq, de)``."""
         kee = asm.macro[np.ix_(free_e, free_e)]
         if damping > 0 and kee.size:
-            kee = kee + damping * np.diag(np.diag(kee))
+            kee = kee + damping * np.diag(np.diag(kee) if metric_e is None else metric_e)
         if free_q.size == 0:
             if kee.size == 0:
                 return lambda r_q, r_e: (np.zeros(0), np.zeros(0))
@@ -748,7 +775,7 @@ class IncrementSolver:
         kfull = asm.particle + local_mechanism_stabiliser(asm.particle, n, nd)
         kqq = kfull[free_q][:, free_q]
         if damping > 0:
-            kqq = kqq + damping * sp.diags(kqq.diagonal())
+            kqq = kqq + damping * sp.diags(kqq.diagonal() if metric_q is None else metric_q)
         solve = factorize(kqq, self.backend) if asm.symmetric else factorize_general(kqq)
         if not free_e.any():
             def apply_q(r_q, r_e):
@@ -831,6 +858,17 @@ class IncrementSolver:
                         iterations, residual, True, "", displacement, dw, held)
         return nxt, rec
 
+    def _with_near_pairs(self, ss: SystemState) -> SystemState:
+        """``ss`` with the pairs of gap below ``NEAR_GAP (R_i + R_j)`` added as lost contacts."""
+        found = detect_contacts(ss.packing, tolerance=NEAR_GAP)
+        extra = ~np.isin(_row_keys(found.keys()), _row_keys(ss.contacts.keys()))
+        if not extra.any():
+            return ss
+        add = found.subset(extra)
+        st_add = self.law.initial_state(add, ss.packing.radii)
+        return replace(ss, contacts=_concat_contacts(ss.contacts, add, ss.packing.n_particles),
+                       contact_state=_concat_states(ss.contact_state, st_add))
+
     def _update_contact_set(self, pk: Packing, cs: ContactSet, st: ContactState):
         """Add contacts whose gap closed; drop lost contacts that have separated."""
         found = detect_contacts(pk)
@@ -848,15 +886,46 @@ class IncrementSolver:
         cs_keep, st_keep = cs.subset(keep_old), st.subset(keep_old)
         cs_add = found.subset(is_new)
         st_add = self.law.initial_state(cs_add, pk.radii)
-        cat = lambda a, b: np.concatenate([a, b])
-        merged = ContactSet(cat(cs_keep.i, cs_add.i), cat(cs_keep.j, cs_add.j), cat(cs_keep.shift, cs_add.shift),
-                            cat(cs_keep.branch, cs_add.branch), cat(cs_keep.normal, cs_add.normal),
-                            cat(cs_keep.overlap, cs_add.overlap), cat(cs_keep.arm_i, cs_add.arm_i),
-                            cat(cs_keep.arm_j, cs_add.arm_j), pk.n_particles)
-        state = ContactState(cat(st_keep.normal_force, st_add.normal_force),
-                             cat(st_keep.tangential_force, st_add.tangential_force),
-                             cat(st_keep.sliding, st_add.sliding), cat(st_keep.lost, st_add.lost))
-        return merged, state
+        return _concat_contacts(cs_keep, cs_add, pk.n_particles), _concat_states(st_keep, st_add)
+
+
+@dataclass(frozen=True)
+class _Iterate:
+    """One evaluation of an increment: contact state, approach, residuals."""
+
+    state: ContactState
+    approach: np.ndarray
+    r_q: np.ndarray
+    r_e: np.ndarray
+    residual: float
+    config: tuple | None
+
+
+def _row_keys(keys: np.ndarray) -> np.ndarray:
+    """One hashable row per contact key (for set membership of whole rows)."""
+    keys = np.ascontiguousarray(keys)
+    return keys.view(np.dtype((np.void, keys.dtype.itemsize * keys.shape[1]))).ravel()
+
+
+def _concat_contacts(a: ContactSet, b: ContactSet, n_particles: int) -> ContactSet:
+    cat = np.concatenate
+    return ContactSet(cat([a.i, b.i]), cat([a.j, b.j]), cat([a.shift, b.shift]), cat([a.branch, b.branch]),
+                      cat([a.normal, b.normal]), cat([a.overlap, b.overlap]), cat([a.arm_i, b.arm_i]),
+                      cat([a.arm_j, b.arm_j]), n_particles)
+
+
+def _concat_states(a: ContactState, b: ContactState) -> ContactState:
+    cat = np.concatenate
+    return ContactState(cat([a.normal_force, b.normal_force]), cat([a.tangential_force, b.tangential_force]),
+                        cat([a.sliding, b.sliding]), cat([a.lost, b.lost]))
+
+
+def _offset(q, e, free_q, free_e, dq, de, t):
+    q_t = q.copy()
+    q_t[free_q] += t * dq
+    e_t = e.copy()
+    e_t[free_e] += t * de
+    return q_t, e_t
 
 
 # --------------------------------------------------------------------------- moduli
