@@ -168,7 +168,7 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
         ds = replace(ds, index=ds.index + 1)
         if ds.phase == "confinement":
             ds = replace(ds, confinement_done=ds.confinement_done + 1)
-        elif rec.iterations <= 6 and ds.step_fraction < 1.0:
+        elif rec.iterations <= solver.max_iterations // 3 and ds.step_fraction < 1.0:
             ds = replace(ds, step_fraction=min(1.0, ds.step_fraction * 2))
         records.append(rec)
         if on_increment is not None:

@@ -179,6 +179,9 @@ def _save_state(path: str, ss: SystemState, ds: DriverState, rec: Increment) -> 
                   lost=st.lost, stress=ss.stress, strain=ss.strain, initial_volume=np.array(ss.initial_volume),
                   rotation=ss.rotation, driver=np.array(json.dumps(asdict(ds))),
                   record=np.array(json.dumps(_record_row(rec))))
+    if ss.predictor is not None:
+        for key, value in zip(("q", "e", "increment"), ss.predictor):
+            arrays["predictor_" + key] = value
     for key in ("displacement", "held"):
         value = getattr(rec, key)
         if value is not None:
@@ -199,7 +202,10 @@ def load_state(path: str) -> tuple[SystemState, DriverState]:
         branch, normal, overlap, arm_i, arm_j = contact_geometry(pk.positions, pk.radii, pk.cell, i, j, shift)
         cs = ContactSet(i, j, shift, branch, normal, overlap, arm_i, arm_j, pk.n_particles)
         st = ContactState(z["normal_force"], z["tangential_force"], z["sliding"], z["lost"])
-        ss = SystemState(pk, cs, st, z["stress"], z["strain"], float(z["initial_volume"]), z["rotation"])
+        predictor = (tuple(z["predictor_" + key] for key in ("q", "e", "increment"))
+                     if "predictor_q" in z.files else None)
+        ss = SystemState(pk, cs, st, z["stress"], z["strain"], float(z["initial_volume"]), z["rotation"],
+                         predictor)
         ds = DriverState(**json.loads(str(z["driver"])))
     return ss, ds
 

@@ -40,7 +40,7 @@ and carries no additional tangential force (k_t = 0).  A contact is lost when
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.special import lambertw
@@ -48,6 +48,28 @@ from scipy.special import lambertw
 from ..contacts import ContactSet
 from ..errors import require
 from .base import ContactState, coulomb_return, effective_radius, split_approach
+
+
+def _small_root_of_x_log_x(y: np.ndarray) -> np.ndarray:
+    """The root x in (0, 1/e] of ``-x ln x = y`` for y in (0, 1/e]: ``exp(W_-1(-y))``.
+
+    Newton on ``s = ln x`` (``y = -s e^s``, monotone for s < -1) from the asymptotic
+    start ``s0 = ln y - ln(-ln y)``, a few vectorised steps instead of the
+    complex-valued :func:`scipy.special.lambertw`; where Newton has not settled to
+    1e-14 (y near 1/e, where the branch point makes it slow) Lambert W is used.
+    """
+    ly = np.log(y)
+    s = ly - np.log(np.maximum(-ly, 1.0))
+    s = np.minimum(s, -1.0 - 1e-9)
+    for _ in range(6):
+        # f(s) = ln(-s) + s - ln y = 0 (the log of y = -s e^s): smooth and concave
+        step = (np.log(-s) + s - ly) / (1.0 / s + 1.0)
+        s = np.minimum(s - step, -1.0 - 1e-12)
+    bad = ~(np.abs(np.log(-s) + s - ly) <= 1e-14 * np.maximum(1.0, np.abs(ly)))
+    x = np.exp(s)
+    if bad.any():
+        x[bad] = np.real(np.exp(lambertw(-y[bad], k=-1)))
+    return x
 
 
 @dataclass(frozen=True)
@@ -71,6 +93,8 @@ class HertzMindlin:
     friction_angle: float
     c2: float | None = None
     name: str = "hertz-mindlin"
+    #: last (state, contacts, k_t) of :meth:`_increment_shear_stiffness` (by identity)
+    _kt_cache: tuple | None = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self):
         g, nu, phi = self.shear_modulus, self.poisson_ratio, self.friction_angle
@@ -123,7 +147,7 @@ class HertzMindlin:
         y = np.minimum(y, 1.0 / np.e)
         x = np.zeros_like(y)
         pos = y > 0
-        x[pos] = np.real(np.exp(lambertw(-y[pos], k=-1)))
+        x[pos] = _small_root_of_x_log_x(y[pos])
         return 4.0 * r_eff * x / c
 
     def normal_stiffness(self, normal_force, r_eff, dim):
@@ -184,6 +208,9 @@ class HertzMindlin:
         law, exact as the increments shrink): near the Coulomb limit Eq. 29 has an
         infinite slope in f_s/f_n, which would make an implicit update ill-posed.
         """
+        cached = self._kt_cache
+        if cached is not None and cached[0] is state and cached[1] is contacts:
+            return cached[2]  # the solver evaluates one increment many times
         d = contacts.dim
         fn0 = self.normal_force(contacts.overlap, r, d)
         kn0 = self.normal_stiffness(fn0, r, d)
@@ -191,7 +218,9 @@ class HertzMindlin:
         kt = self.tangential_stiffness(kn0, fn0, fs0, d)
         # a contact that is sliding keeps sliding at the elastic shear stiffness of a
         # fresh unloading (Mindlin: unloading restarts from C2 k_n)
-        return np.where(state.sliding, self.stiffness_ratio * kn0, kt)
+        kt = np.where(state.sliding, self.stiffness_ratio * kn0, kt)
+        object.__setattr__(self, "_kt_cache", (state, contacts, kt))
+        return kt
 
     def increment_tangent(self, state, contacts, radii, approach, cap=None):
         """Derivative of :meth:`update` with respect to the approach increment.

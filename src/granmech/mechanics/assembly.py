@@ -198,6 +198,13 @@ def assemble(contacts: ContactSet, contact_stiffness: np.ndarray, volume: float,
     n, d = contacts.n_particles, contacts.dim
     rot = rotation_dofs(d)
     nd = d + rot
+    carries = contact_stiffness.reshape(len(contact_stiffness), -1).any(axis=1)
+    if rotational_stiffness is not None:
+        carries |= rotational_stiffness.reshape(len(rotational_stiffness), -1).any(axis=1)
+    if not carries.all():  # lost contacts add nothing (and no fill to the factorization)
+        contacts, contact_stiffness = contacts.subset(carries), contact_stiffness[carries]
+        if rotational_stiffness is not None:
+            rotational_stiffness = rotational_stiffness[carries]
     b_i, b_j = particle_operators(contacts.contact_vector_i, contacts.contact_vector_j)
     b = np.concatenate([b_i, b_j], axis=2)  # (C, d, 2nd)
     kb = np.einsum("cde,ceb->cdb", contact_stiffness, b)
@@ -217,7 +224,7 @@ def assemble(contacts: ContactSet, contact_stiffness: np.ndarray, volume: float,
     m = be.shape[2]
 
     def coupling(kmat):
-        local_qe = np.einsum("cda,cde,cem->cam", b, kmat, be)  # (C, 2nd, m)
+        local_qe = np.einsum("cda,cdm->cam", b, np.einsum("cde,cem->cdm", kmat, be))  # (C, 2nd, m)
         out = np.zeros((n * nd, m))
         for col in range(m):
             out[:, col] = np.bincount(flat_idx, local_qe[:, :, col].ravel(), minlength=n * nd)

@@ -3,7 +3,11 @@
 :func:`factorize` returns a callable ``solve(b)`` for a sparse SPD matrix.  It uses
 ``cholespy`` (CHOLMOD Cholesky, shipped as wheels) when it is installed and SciPy's
 SuperLU otherwise; ``backend="cg"`` selects Jacobi-preconditioned conjugate gradients,
-which need no factorization (memory of the order of the matrix) for very large systems.  A matrix that is not positive definite raises
+which need no factorization (memory of the order of the matrix) for very large systems;
+``backend="dense"`` factorizes a dense copy with LAPACK.  Without a backend, small
+matrices with much fill (a few hundred spheres) go dense -- LAPACK's blocked Cholesky
+beats a sparse one there, see :func:`_prefers_dense` -- and the rest sparse.  A matrix
+that is not positive definite raises
 :class:`NotPositiveDefinite` -- for a stress-controlled path that is the sign of failure
 (the tangent has lost positive definiteness).
 """
@@ -15,6 +19,7 @@ import os
 import sys
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -54,7 +59,16 @@ class NotPositiveDefinite(ArithmeticError):
 
 def available_backends() -> tuple[str, ...]:
     base = ("cholespy", "superlu") if _cholespy is not None else ("superlu",)
-    return base + ("cg",)
+    return base + ("dense", "cg")
+
+
+def _prefers_dense(matrix: sp.spmatrix) -> bool:
+    """Dense LAPACK for small matrices: up to 300 unknowns, or up to 3000 with 30 or
+    more non-zeros a row (3D packings, whose sparse factors fill in).  Measured on a
+    2-core machine: a 585-dof sphere packing factorizes in 4 ms dense against 9-12 ms
+    sparse; an 826-dof disk packing in 5 ms sparse against 12 ms dense."""
+    n = matrix.shape[0]
+    return n <= 300 or (n <= 3000 and matrix.nnz >= 30 * n)
 
 
 def _conjugate_gradients(matrix: sp.spmatrix, rtol: float = 1e-10, maxiter: int | None = None):
@@ -116,6 +130,13 @@ def factorize_general(matrix: sp.spmatrix):
     """
     if matrix.shape[0] == 0:
         return lambda b: np.zeros_like(np.asarray(b, dtype=float))
+    if _prefers_dense(matrix):
+        a = matrix.toarray()
+        lu, piv = sla.lu_factor(a, check_finite=False)
+        pivots = np.abs(np.diag(lu))
+        if not np.all(np.isfinite(pivots)) or pivots.min() <= 1e-14 * max(pivots.max(), 1e-300):
+            raise Singular("singular matrix (zero pivot)")
+        return lambda b: sla.lu_solve((lu, piv), np.asarray(b, dtype=np.float64), check_finite=False)
     try:
         lu = spla.splu(sp.csc_matrix(matrix))
     except RuntimeError as exc:
@@ -133,7 +154,14 @@ def factorize(matrix: sp.spmatrix, backend: str | None = None):
     n = matrix.shape[0]
     if n == 0:
         return lambda b: np.zeros_like(np.asarray(b, dtype=float))
-    backend = backend or ("cholespy" if _cholespy is not None else "superlu")
+    if backend is None:
+        backend = "dense" if _prefers_dense(matrix) else ("cholespy" if _cholespy is not None else "superlu")
+    if backend == "dense":
+        try:
+            factor = sla.cho_factor(matrix.toarray(), lower=True, check_finite=False)
+        except np.linalg.LinAlgError as exc:
+            raise NotPositiveDefinite(f"matrix is not positive definite ({exc})") from None
+        return lambda b: sla.cho_solve(factor, np.asarray(b, dtype=np.float64), check_finite=False)
     if backend == "cg":
         return _conjugate_gradients(matrix)
     if backend == "cholespy":

@@ -124,6 +124,12 @@ class SystemState:
     initial_volume : float
     rotation : ndarray, shape (N, rot)
         Accumulated particle rotations (rad).
+    predictor : tuple of ndarray, optional
+        ``(q, e, increment)`` of the last converged increment: particle dofs
+        (N*(d+rot),), macroscopic strain components (d*d,) and the control increment
+        that produced them.  The next increment starts its iterations from them,
+        scaled to its own control (a secant predictor: about half the iterations on
+        a smooth path).
     """
 
     packing: Packing
@@ -133,6 +139,7 @@ class SystemState:
     strain: np.ndarray
     initial_volume: float
     rotation: np.ndarray
+    predictor: tuple | None = None
 
 
 @dataclass(frozen=True)
@@ -481,6 +488,13 @@ class IncrementSolver:
             held = np.zeros(n, dtype=bool)
             free_q = np.zeros(0, dtype=np.int64)
         q = np.zeros(n * nd)
+        if ss.predictor is not None and ss.predictor[0].shape == q.shape and not partial:
+            # start from the last increment's solution scaled to this control
+            pq, pe, pinc = ss.predictor
+            scale = float(np.dot(pinc, ctl.increment)) / max(float(np.dot(pinc, pinc)), 1e-300)
+            if 0.0 < scale < 10.0:
+                q[free_q] = pq[free_q] * scale
+                e = np.where(free_e, pe * scale, e)
         mean_radius = float(radii.mean())
         kinds_all = np.arange(n * nd) % nd
         mu = float(getattr(self.law, "friction_coefficient", np.inf))
@@ -542,7 +556,7 @@ class IncrementSolver:
         for it in range(1, self.max_iterations + 2):
             if not np.isfinite(cur.residual):
                 return origin, self._failed(origin, it, cur.residual, "iterations diverged")
-            if not fresh and (cur.residual <= 0.5 * self.tolerance or inner >= 6):
+            if not fresh and (cur.residual <= 0.5 * self.tolerance or inner >= 4):
                 cap, inner, fresh = mu * cur.state.normal_force, 0, True
                 cur = evaluate(q, e, free_q, cap)
             if fresh and cur.residual <= self.tolerance:
@@ -621,7 +635,8 @@ class IncrementSolver:
         if newly_lost > self.max_lost_per_increment and not partial:
             return origin, self._failed(origin, it, cur.residual, f"the contact network jumped ({100 * newly_lost:.1f}% "
                                     "of the contacts lost in one increment)")
-        return self._advance(ss, new, q.reshape(n, nd), e, held, it, cur.residual, cur.config)
+        nxt, rec = self._advance(ss, new, q.reshape(n, nd), e, held, it, cur.residual, cur.config)
+        return replace(nxt, predictor=(q, e, ctl.increment)), rec
 
     def _exact_newton(self, evaluate, st0, cs, radii, vol, cur, q, e, free_q, free_e, damping,
                       metric_q, metric_e, translation, reach_q, reach_e):
@@ -638,7 +653,7 @@ class IncrementSolver:
 
     @staticmethod
     def _line_search(evaluate, q, e, free_q, free_e, dq, de, cur, cap, reach_q, reach_e, translation,
-                     eta: float = 0.5, max_evaluations: int = 40):
+                     eta: float = 0.25, max_evaluations: int = 40):
         """Minimum of the increment energy along ``(dq, de)``, by its derivative.
 
         With the sliding limits ``cap`` fixed the energy is convex, so its derivative
@@ -692,7 +707,7 @@ class IncrementSolver:
                 t = t_lo - g_lo * (t_hi - t_lo) / (g_hi - g_lo)
         return (t_lo, *_offset(q, e, free_q, free_e, dq, de, t_lo), False) if t_lo > 0 else None
 
-    def relax(self, ss: SystemState, control: Control, max_steps: int = 200, max_strain: float = 0.01,
+    def relax(self, ss: SystemState, control: Control, max_steps: int = 100, max_strain: float = 2e-3,
               progress=None) -> tuple[SystemState, list[Increment], bool]:
         """Pass an instability: rearrange the network at the load of ``control``.
 
