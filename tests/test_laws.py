@@ -306,3 +306,58 @@ def test_forces_are_normal_plus_tangential():
     st = ContactState(np.array([2.0, 3.0]), np.array([[0.0, 1.0, 0.0], [0.0, 0.8, -0.6]]),
                       np.zeros(2, bool), np.zeros(2, bool))
     np.testing.assert_allclose(st.forces(n), [[2.0, 1.0, 0.0], [0.0, 2.6, 1.8]], rtol=1e-15)
+
+
+# ----------------------------------------------------------------------------- increment tangent
+def _loaded_pair(dim):
+    """A Hertz-Mindlin contact carrying half its Coulomb limit in shear (Mindlin-reduced k_t)."""
+    law = HertzMindlin(G3, NU3, PHI)
+    r = 3e-4
+    pk, cs = pair(dim, r, 0.8 * r, 1e-3 * r)
+    st = law.initial_state(cs, pk.radii)
+    t = tangent(cs.normal, seed=2)
+    st = ContactState(st.normal_force, 0.5 * law.friction_coefficient * st.normal_force[:, None] * t,
+                      st.sliding, st.lost)
+    return law, pk, cs, st, t
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("case", ["stick", "slide", "slide-compress"])
+@pytest.mark.parametrize("fixed_cap", [False, True])
+def test_increment_tangent_is_the_derivative_of_the_update(dim, case, fixed_cap):
+    """d f / d approach of the update, by central differences: the exact tangent
+    (non-symmetric where the contact slides) and the fixed-cap one (symmetric)."""
+    law, pk, cs, st, t = _loaded_pair(dim)
+    n = cs.normal
+    delta = 1e-3 * 3e-4
+    approach = {"stick": 1e-3 * delta * t + 1e-2 * delta * n,
+                "slide": 2.0 * delta * t,
+                "slide-compress": 2.0 * delta * t + 0.1 * delta * n}[case]
+    cap = law.friction_coefficient * st.normal_force * 1.3 if fixed_cap else None
+    k = law.increment_tangent(st, cs, pk.radii, approach, cap=cap)[0]
+    h = 1e-6 * delta
+    fd = np.empty((dim, dim))
+    for b in range(dim):
+        e = np.zeros((1, dim))
+        e[0, b] = h
+        plus = law.update(st, cs, pk.radii, approach + e, cap=cap).forces(n)[0]
+        minus = law.update(st, cs, pk.radii, approach - e, cap=cap).forces(n)[0]
+        fd[:, b] = (plus - minus) / (2 * h)
+    assert law.update(st, cs, pk.radii, approach, cap=cap).sliding[0] == (case != "stick")
+    np.testing.assert_allclose(k, fd, rtol=1e-6, atol=1e-7 * np.abs(k).max())
+    if fixed_cap:
+        np.testing.assert_array_equal(k, k.T)
+        assert np.linalg.eigvalsh(k).min() >= -1e-12 * np.abs(k).max()
+    elif case != "stick":
+        assert not np.allclose(k, k.T)  # mu k_n u n: Coulomb friction is non-associated
+
+
+def test_disk_force_root_matches_lambert_w():
+    """The Newton root that replaces Lambert W in the 2D force-overlap inversion."""
+    from scipy.special import lambertw
+
+    from granmech.laws.hertz_mindlin import _small_root_of_x_log_x
+
+    y = np.concatenate([np.logspace(-15, np.log10(0.367), 400), [1 / np.e - 1e-9]])
+    ref = np.real(np.exp(lambertw(-y, k=-1)))
+    np.testing.assert_allclose(_small_root_of_x_log_x(y), ref, rtol=1e-12)

@@ -14,15 +14,35 @@ cell).  The two methods differ only in which unknowns are free:
   the skew strain -- the mean particle rotation -- is free and closed by moment
   balance (zero skew stress).
 
-Iterations: modified Newton with the contact laws' tangents (Eq. 4; k_t = 0 on sliding
-contacts) re-assembled every iteration.  The paper used the initial-stress method
-(constant stiffness, excess forces applied back as loads); Newton with the current
-tangent solves the same residual in a handful of iterations instead of tens, and for
-linear contacts in one.  Converged means every particle is in force and moment
-equilibrium -- the largest unbalanced force at most ``tolerance`` times the mean
-contact force, the largest unbalanced moment at most ``tolerance`` times mean force x
-mean radius -- and the stress-controlled components within ``tolerance`` of their
-targets (relative to the largest stress).
+Iterations (the paper used the initial-stress method: a constant stiffness, excess
+forces applied back as loads; granmech solves the same residual by Newton, in a
+handful of iterations instead of tens, and for linear contacts in one):
+
+1. With the sliding limits ``c = mu f_n`` frozen, an increment of the frictional
+   law is the minimum of a convex energy: the normal force-overlap potential of
+   every contact plus an elastic-plastic tangential spring capped at ``c``, minus
+   the work of the applied loads.  Newton steps on it use its Hessian, the symmetric
+   tangent of the law (sliding contacts keep no tangential stiffness), and a line
+   search for the minimum along the step (the directional derivative is monotone,
+   so stick/slip switches and contacts lost and regained cannot make it cycle).
+2. Sliding can leave mechanisms -- a disk whose contacts all slide spins freely, two
+   such disks counter-rotate like gears -- so the steps are Levenberg-Marquardt
+   damped (a floor of 1e-8 of the elastic diagonal where contacts slide; more where
+   a factorization fails), and the line search sizes the step along the mechanism.
+3. When the frozen problem has converged the limits are set to ``mu f_n`` of the
+   iterate, and Newton with the exact (non-symmetric) tangent takes over while it at
+   least halves the residual: quadratic convergence once the status has settled.
+4. Pairs with a gap below :data:`NEAR_GAP` join the increment as lost contacts, so
+   particles that move meet their neighbours within the increment.  Where the energy
+   still decreases beyond the reach of one increment (2 % of the mean radius), there
+   is no equilibrium nearby: the increment is flagged ``unstable`` and
+   :meth:`IncrementSolver.relax` lets the network rearrange by partial increments.
+
+Converged means every particle is in force and moment equilibrium -- the largest
+unbalanced force at most ``tolerance`` times the mean contact force, the largest
+unbalanced moment at most ``tolerance`` times mean force x mean radius -- and the
+stress-controlled components within ``tolerance`` of their targets (relative to the
+largest stress).
 """
 
 from __future__ import annotations
@@ -534,11 +554,12 @@ class IncrementSolver:
         metric_q = np.maximum(elastic.particle.diagonal(), 1e-12 * max(elastic.particle.diagonal().max(initial=0), 1e-300))
         metric_e = np.maximum(np.diag(elastic.macro), 1e-12 * max(np.diag(elastic.macro).max(), 1e-300))
         # how far one increment may reach: a particle moves at most 2 % of the mean
-        # radius, the strain at most what changes the stress by a fifth of its level
+        # radius, the strain at most what changes the stress by its own level
         # elastically (beyond, the linearised contact geometry of an increment, with
         # its fixed contact list, no longer describes the network)
-        reach_q = 0.02 * mean_radius
-        reach_e = 0.2 * stress_scale * vol / max(float(np.diag(elastic.macro).max()), 1e-300)
+        # (bonded contacts never change: their increment is one linear solve, any size)
+        reach_q = 0.02 * mean_radius if frictional else np.inf
+        reach_e = stress_scale * vol / max(float(np.diag(elastic.macro).max()), 1e-300) if frictional else np.inf
         # Iterations on two levels.  With the sliding limits ``cap`` frozen, Newton
         # steps with a line search minimise the convex energy of the increment
         # (robust: mechanisms, contacts lost and regained, stick/slip switches).  When
