@@ -164,6 +164,36 @@ def test_every_increment_in_equilibrium_and_stress_path_held():
     assert rec.sliding_fraction > 0  # friction is mobilised
 
 
+def test_frictional_biaxial_path_stays_in_equilibrium_and_mobilises_friction():
+    """Hertz-Mindlin disks, stress-controlled biaxial compression to a stress ratio of
+    1.8 in 1 kPa steps: every increment converges (largest unbalanced force below 1e-6
+    of the mean contact force), the lateral stress is held, friction is mobilised, and
+    the uniform strain model is stiffer than the simulation at every stress level."""
+    from granmech.loading import CompressionPath, run_path
+
+    law = HertzMindlin(2.1e9, 0.1, 15.0)
+    res = generate_packing(80, 2, make_radii(80, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=6)
+    path = CompressionPath(17.25e3, control="stress", increment=1000.0, max_stress_ratio=1.8,
+                           max_increments=200)
+    out = {}
+    for method in ("simulation", "uniform-strain"):
+        ss = start_state(res.packing, res.contacts, res.state)
+        _, ds, recs = run_path(IncrementSolver(law, method), ss, path)
+        assert ds.status.startswith("reached stress ratio"), ds.status
+        assert all(r.converged and r.residual <= 1e-6 for r in recs)
+        sig = np.array([r.stress for r in recs])
+        assert np.abs(sig[:, 0, 0] / 17.25e3 - 1).max() <= 1e-6
+        assert np.abs(sig[:, 0, 1]).max() <= 1e-6 * 17.25e3
+        ratio = np.array([r.stress_ratio for r in recs])
+        assert np.all(np.diff(ratio) > 0) and ratio[-1] >= 1.8
+        out[method] = (ratio, np.array([r.strain[1, 1] for r in recs]), recs)
+    ratio, strain, recs = out["simulation"]
+    assert recs[0].sliding_fraction < 0.05 < 0.10 < recs[-1].sliding_fraction
+    us_ratio, us_strain, _ = out["uniform-strain"]
+    levels = np.linspace(1.1, 1.8, 8)
+    assert np.all(np.interp(levels, us_ratio, us_strain) < np.interp(levels, ratio, strain))
+
+
 @pytest.mark.parametrize("method", ["simulation", "uniform-strain"])
 def test_bonded_load_unload_returns_to_start(bonded_2d, method):
     """Linear bonded contacts, small increments: unloading retraces loading."""

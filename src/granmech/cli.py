@@ -6,13 +6,20 @@ exit status 2 (never a traceback).
 
 from __future__ import annotations
 
-import argparse
-import json
-import math
-import sys
-import time
+import os
 
-from .errors import GranmechError
+# One BLAS thread unless the user chose otherwise: the increments of a simulation are
+# many small factorizations, which OpenBLAS's threads slow down by 2x on a 2-core
+# machine (measured on the YADE triaxial test); set before numpy loads.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+from .errors import GranmechError  # noqa: E402
 
 LAW_CHOICES = ("bonded", "hertz-mindlin")
 

@@ -501,9 +501,10 @@ class IncrementSolver:
             held, free_q = self._free_dofs(st0, cs, radii, pk.periodic)
             if not held.any():
                 return origin, self._failed(origin, 0, np.inf, "no particle is held by its contacts")
-            if finite:
-                gauge = rigid_body_gauge(pk.positions, np.flatnonzero(held), nd)
-                free_q = free_q[~np.isin(free_q, gauge)]
+            # the dofs fixed against rigid-body motion, kept for the whole increment
+            gauge = (rigid_body_gauge(pk.positions, np.flatnonzero(held), nd) if finite
+                     else np.setdiff1d(np.flatnonzero(np.repeat(held, nd)), free_q))
+            free_q = free_q[~np.isin(free_q, gauge)]
         else:
             held = np.zeros(n, dtype=bool)
             free_q = np.zeros(0, dtype=np.int64)
@@ -586,10 +587,12 @@ class IncrementSolver:
             if it > self.max_iterations:
                 break
             if self.method == "simulation" and it > 1:
-                # contacts lost in this iteration may leave particles unheld: freeze them
+                # particles that lost every contact in this iteration are frozen (they
+                # carry no force); rattlers that a closing gap has loaded are freed
                 _, free_now = self._free_dofs(cur.state, cs, radii, pk.periodic)
+                free_now = free_now[~np.isin(free_now, gauge)]
                 if free_now.size != free_q.size or not np.array_equal(free_now, free_q):
-                    free_q = free_q[np.isin(free_q, free_now)]
+                    free_q = free_now
                     if free_q.size == 0:
                         return origin, self._failed(origin, it, cur.residual, "the iterations lost every contact")
                     translation = kinds_all[free_q] < d
@@ -647,16 +650,19 @@ class IncrementSolver:
         if partial and not converged:
             if not fresh:
                 cur = evaluate(q, e, free_q)
-            nxt, rec = self._advance(ss, cur.state, q.reshape(n, nd), e, held, it, cur.residual, cur.config)
+            nxt, rec = self._advance(ss, cur.state, q.reshape(n, nd), e, held, it, cur.residual, cur.config,
+                                     origin.contacts.n_contacts)
             return nxt, replace(rec, converged=False, message="rearrangement step")
         if not converged:
             return origin, self._failed(origin, it, cur.residual, f"no equilibrium after {self.max_iterations} iterations")
         new = cur.state
-        newly_lost = float(np.mean(new.lost & ~st0.lost)) if cs.n_contacts else 0.0
+        kept = origin.contacts.n_contacts
+        newly_lost = float(np.mean((new.lost & ~st0.lost)[:kept])) if kept else 0.0
         if newly_lost > self.max_lost_per_increment and not partial:
             return origin, self._failed(origin, it, cur.residual, f"the contact network jumped ({100 * newly_lost:.1f}% "
                                     "of the contacts lost in one increment)")
-        nxt, rec = self._advance(ss, new, q.reshape(n, nd), e, held, it, cur.residual, cur.config)
+        nxt, rec = self._advance(ss, new, q.reshape(n, nd), e, held, it, cur.residual, cur.config,
+                                 origin.contacts.n_contacts)
         return replace(nxt, predictor=(q, e, ctl.increment)), rec
 
     def _exact_newton(self, evaluate, st0, cs, radii, vol, cur, q, e, free_q, free_e, damping,
@@ -873,8 +879,12 @@ class IncrementSolver:
         return pk_new, refresh_geometry(pk_new, cs), dw, eps_sym
 
     def _advance(self, ss: SystemState, new: ContactState, q: np.ndarray, e: np.ndarray,
-                 held: np.ndarray, iterations: int, residual: float, config=None):
+                 held: np.ndarray, iterations: int, residual: float, config=None, counted: int | None = None):
+        """The state at the end of an increment and its record.  The fractions sliding
+        and lost are of the first ``counted`` contacts (those of the start state, not
+        the near pairs an increment adds)."""
         pk, cs = ss.packing, ss.contacts
+        counted = cs.n_contacts if counted is None else counted
         pk_new, cs_new, dw, eps_sym = config if config is not None else self._configure(ss, q, e)
         displacement = pk_new.positions - pk.positions
         st_new = new.rotated_to(cs_new.normal)
@@ -889,8 +899,8 @@ class IncrementSolver:
         nxt = SystemState(pk_new, cs_new, st_new, sig, ss.strain + eps_sym, ss.initial_volume,
                           ss.rotation + dw)
         rec = Increment(sig, nxt.strain, 1.0 - pk_new.volume / ss.initial_volume, stress_ratio(sig),
-                        float(new.sliding.mean()) if cs.n_contacts else 0.0,
-                        float(new.lost.mean()) if cs.n_contacts else 0.0,
+                        float(new.sliding[:counted].mean()) if counted else 0.0,
+                        float(new.lost[:counted].mean()) if counted else 0.0,
                         iterations, residual, True, "", displacement, dw, held)
         return nxt, rec
 
