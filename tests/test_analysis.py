@@ -129,7 +129,9 @@ def test_analyze_run_tables_and_stages(tmp_path):
         ratios = [float(r["stress_ratio"]) for r in rows]
         assert all(b > a for a, b in zip(ratios, ratios[1:]))
         stages = json.loads((mdir / "stages.json").read_text())
-        assert stages["1"]["increment"] == 0 and stages["4"]["increment"] == 6
+        assert stages["1"]["increment"] == 1 and stages["4"]["increment"] == 6  # stage 1: first increment
+        # bonded contacts never slide nor separate (Fig. 3a of a bonded run is flat at 0)
+        assert all(float(r["sliding_fraction"]) == 0.0 == float(r["lost_fraction"]) for r in rows)
         for info in stages.values():
             assert np.trace(np.array(info["fabric"])) == pytest.approx(1.0, rel=1e-12)
     us = json.loads((tmp_path / "run" / "uniform-strain" / "stages.json").read_text())

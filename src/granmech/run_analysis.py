@@ -3,8 +3,9 @@
 For every method folder of a run (see :mod:`granmech.runs`) this writes
 
 * ``stress_strain.csv`` -- axial strain, stress ratio, volumetric strain, fractions of
-  contacts sliding and lost per increment (Figs. 2, 3a);
-* ``stages.json`` -- the four loading stages of the paper (1: the isotropic state; 3:
+  contacts sliding and lost per increment (Figs. 2, 3a; see :func:`contact_evolution`);
+* ``stages.json`` -- the four loading stages of the paper (1: the isotropic state, at
+  its first load increment; 3:
   the onset of dilation, where the compression-positive volumetric strain peaks; 2:
   the increment whose stress ratio is midway between stages 1 and 3; 4: the last
   increment, failure or the end of the path) with, at each stage, the fabric tensor
@@ -46,7 +47,35 @@ def choose_stages(rows: list[dict]) -> dict[int, int]:
     s3 = int(np.argmax(ev))  # onset of dilation: compression-positive e_v peaks
     mid = 0.5 * (1.0 + ratio[s3])
     s2 = int(np.argmin(np.abs(ratio[: s3 + 1] - mid)))
-    return {1: 0, 2: int(index[s2]), 3: int(index[s3]), 4: int(index[-1])}
+    # stage 1, the isotropic state: its first load increment (the first history row),
+    # where the incremental fields (displacements, rotations) of Figs. 4-6 exist
+    return {1: int(index[0]), 2: int(index[s2]), 3: int(index[s3]), 4: int(index[-1])}
+
+
+def contact_evolution(method_dir: str, rows: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """Fractions of contacts sliding and lost at every increment (Fig. 3a).
+
+    Lost: the fraction of the contacts carrying force in the first stored state that
+    carry none at the increment (lost contacts that separate leave the contact list,
+    so this is counted by contact keys across the increment files).  Sliding: the
+    fraction of the contacts carrying force that slide.
+    """
+    def active_keys(index: int):
+        path = os.path.join(method_dir, "increments", f"{index:05d}.npz")
+        with np.load(path, allow_pickle=False) as z:
+            keys = np.concatenate([z["contact_i"][:, None], z["contact_j"][:, None], z["contact_shift"]], axis=1)
+            active = ~z["lost"]
+            n_sliding = int((z["sliding"] & active).sum())
+        return {tuple(k) for k in keys[active].tolist()}, n_sliding
+
+    start = 0 if os.path.exists(os.path.join(method_dir, "increments", "00000.npz")) else int(rows[0]["increment"])
+    first, _ = active_keys(start)  # the state the path starts from
+    sliding, lost = [], []
+    for r in rows:
+        now, n_sliding = active_keys(int(r["increment"]))
+        sliding.append(n_sliding / max(len(now), 1))
+        lost.append(len(first - now) / max(len(first), 1))
+    return np.array(sliding, dtype=float), np.array(lost, dtype=float)
 
 
 def _stats(values: np.ndarray) -> dict:
@@ -103,13 +132,14 @@ def analyze_run(run_dir: str) -> dict:
         rows = _history(mdir)
         d = 3 if "stress_zz" in rows[0] else 2
         axial = "zz" if d == 3 else "yy"
+        sliding, lost = contact_evolution(mdir, rows)
         with open(os.path.join(mdir, "stress_strain.csv"), "w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
             writer.writerow(["increment", "axial_strain", "stress_ratio", "volumetric_strain",
                              "sliding_fraction", "lost_fraction"])
-            for r in rows:
+            for r, s_, l_ in zip(rows, sliding, lost):
                 writer.writerow([r["increment"], r[f"strain_{axial}"], r["stress_ratio"], r["volumetric_strain"],
-                                 r["sliding_fraction"], r["lost_fraction"]])
+                                 repr(float(s_)), repr(float(l_))])
         stages = choose_stages(rows)
         summary = {}
         for stage, index in stages.items():
