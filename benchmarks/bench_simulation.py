@@ -20,20 +20,26 @@ run, as a ratio:
 
 from __future__ import annotations
 
-import argparse
-import resource
-import sys
-import time
-from pathlib import Path
+import os
 
-import numpy as np
+# as the granmech command does: one BLAS thread (OpenBLAS's threads slow the many small
+# factorizations of a frictional path down by 2x on a 2-core machine)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from granmech.contacts import detect_contacts
-from granmech.laws import HertzMindlin, LinearBonded, contact_stiffness_matrices
-from granmech.mechanics.assembly import assemble
-from granmech.mechanics.solvers import factorize
-from granmech.mechanics.system import Control, IncrementSolver, start_state
-from granmech.packing import Packing
+import argparse  # noqa: E402
+import resource  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from granmech.contacts import detect_contacts  # noqa: E402
+from granmech.laws import HertzMindlin, LinearBonded, contact_stiffness_matrices  # noqa: E402
+from granmech.mechanics.assembly import assemble  # noqa: E402
+from granmech.mechanics.solvers import factorize  # noqa: E402
+from granmech.mechanics.system import Control, IncrementSolver, start_state  # noqa: E402
+from granmech.packing import Packing  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 

@@ -306,6 +306,19 @@ def _cmd_analyze(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------ reproduce
+def _cmd_reproduce(args) -> int:
+    from .reproduce import reproduce
+
+    summary = reproduce(args.out, quick=args.quick, particles=args.particles, seed=args.seed,
+                        progress=_progress(args.quiet))
+    _end_progress(args.quiet)
+    for claim in summary["claims"]:
+        print(f"- {claim['verdict']:>13s}: {claim['claim']} -- measured: {claim['measured']}")
+    print(f"report: {summary['report']} ({summary['seconds']:.0f} s)")
+    return 0
+
+
 # ------------------------------------------------------------------ main
 def build_parser() -> argparse.ArgumentParser:
     from .contacts import DEFAULT_CONTACT_TOLERANCE
@@ -354,6 +367,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_cmd_analyze)
+
+    p = sub.add_parser("reproduce", help="the paper's whole study: packings A, B, C, bonded and frictional, both "
+                       "methods; figures, tables and report.html")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--quick", action="store_true", help="coarser load increments (a few minutes)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--particles", type=int, help="testing aid: this many particles in every packing")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser("demo", help="built-in example (packing C, initial moduli by both methods)")
     p.add_argument("--seed", type=int, default=0)

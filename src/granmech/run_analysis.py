@@ -112,17 +112,23 @@ def stage_summary(increment_file: str, friction_coefficient: float | None) -> di
     return out
 
 
+def run_friction_coefficient(run_dir: str) -> float | None:
+    """tan(phi_mu) of a Hertz-Mindlin run, from its ``config.json``; None if bonded."""
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.exists(path):
+        return None
+    with open(path, encoding="utf-8") as fh:
+        law = json.load(fh).get("law", {})
+    if law.get("name") == "hertz-mindlin":
+        return float(np.tan(np.radians(float(law["friction_angle"]))))
+    return None
+
+
 def analyze_run(run_dir: str) -> dict:
     """Write the tables and stage summaries of every method of a run; return them."""
     if not os.path.isdir(run_dir):
         raise GranmechError(f"no such run folder: {run_dir}")
-    config_path = os.path.join(run_dir, "config.json")
-    mu = None
-    if os.path.exists(config_path):
-        with open(config_path, encoding="utf-8") as fh:
-            law = json.load(fh).get("law", {})
-        if law.get("name") == "hertz-mindlin":
-            mu = float(np.tan(np.radians(float(law["friction_angle"]))))
+    mu = run_friction_coefficient(run_dir)
     methods = [m for m in sorted(os.listdir(run_dir)) if os.path.isdir(os.path.join(run_dir, m, "increments"))]
     if not methods:
         raise GranmechError(f"{run_dir}: no method folders with increments")

@@ -1,0 +1,762 @@
+"""Figures of the paper (Figs. 2-7, 9-10), from plain arrays or from a run folder.
+
+One function per figure takes plain arrays (mappings of arrays, keyed by method or by
+stage label), draws it with matplotlib and writes it into ``out_dir`` as
+``NAME.png`` (150 dpi), ``NAME.svg`` and ``NAME.csv`` -- the numbers drawn, so that a
+figure can be replotted elsewhere -- and returns those three paths:
+
+========================  ==================================================  =========
+function (file NAME)      what                                                paper
+========================  ==================================================  =========
+:func:`fig2_stress_strain`  stress ratio and volumetric strain vs axial strain  Fig. 2
+:func:`fig3a_contacts`      % contacts sliding and lost vs stress ratio         Fig. 3a
+:func:`fig3b_normals`       rose diagrams of active contact normals             Fig. 3b
+:func:`fig4_displacements`  incremental displacements and their linear fit      Fig. 4
+:func:`fig5_zeta`           distribution of zeta (Eqs. 18-19)                   Fig. 5
+:func:`fig6_rotations`      distribution of particle rotation increments        Fig. 6
+:func:`fig7_lambda`         distributions of Lambda_ij (Eq. 22)                 Fig. 7
+:func:`fig9_rho`            rho (Eq. 23) against the contact normal direction   Figs. 9-10
+========================  ==================================================  =========
+
+:func:`plot_run` draws all of them for a run folder (:mod:`granmech.runs`), from the
+tables and stages of :func:`granmech.run_analysis.analyze_run` (computed first when
+missing) and the stored increments, into ``<run>/figures/`` by default.
+
+Conventions of the driver: axial is y in 2D and z in 3D; 3D vector fields and
+directions are shown projected on the x-z plane (the plane of the axial direction).
+Figs. 3b-9 show the simulation (the uniform-strain method when the run has no
+simulation); Fig. 9 draws the uniform-strain run's rho at the same stage over it.  An
+increment field (displacements, rotation increments) at a stage is the field of the
+increment that ends there; a stage at the start state (increment 0), which ends no
+increment, shows the field of the first increment, leaving it; the labels name the
+increment used.  Stages that fall on the same increment (a path shorter than
+the paper's) share one curve, labelled e.g. "stages 3, 4 (increment 6)".
+
+The figures are built on :class:`matplotlib.figure.Figure` objects, never through
+pyplot, so that nothing is left open and no global figure state changes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import warnings
+from collections.abc import Mapping
+
+import numpy as np
+
+from .analysis import contact_force_ratio, fabric_tensor, linear_fit, polar_histogram, stress_deviation, zeta
+from .errors import GranmechError, require
+from .run_analysis import analyze_run, run_friction_coefficient
+
+#: Resolution of the PNG files (dots per inch).
+DPI = 150
+#: Order in which methods are drawn; the first present is the "primary" of Figs. 3b-9.
+METHOD_ORDER = ("simulation", "uniform-strain")
+#: Uniform strain as symbols, the simulation as a line (caption of the paper's Fig. 2).
+_STYLE = {"simulation": {"linestyle": "-", "marker": ""},
+          "uniform-strain": {"linestyle": "none", "marker": "o", "markerfacecolor": "none", "markersize": 5}}
+_MARKERS = ("o", "s", "^", "D", "v", "x")
+
+__all__ = ["DPI", "fig2_stress_strain", "fig3a_contacts", "fig3b_normals", "fig4_displacements", "fig5_zeta",
+           "fig6_rotations", "fig7_lambda", "fig9_rho", "plot_run"]
+
+
+# ---------------------------------------------------------------- shared helpers
+def _figure(nrows: int = 1, ncols: int = 1, panel: tuple[float, float] = (4.0, 3.0), polar: bool = False,
+            margins: tuple[float, float, float, float] = (0.9, 0.25, 0.6, 0.6), gaps: tuple[float, float] = (0.9, 0.9)):
+    """A pyplot-free figure with a (nrows, ncols) array of axes.
+
+    Sizes are in inches: ``panel`` (width, height) of every axes, ``margins`` (left,
+    right, bottom, top) around them and ``gaps`` (between columns, between rows).  A
+    fixed layout rather than matplotlib's constrained one, which doubles the drawing
+    time.
+    """
+    from matplotlib.figure import Figure  # saved without pyplot: no backend, no global state
+
+    (w, h), (left, right, bottom, top), (wgap, hgap) = panel, margins, gaps
+    width = left + right + ncols * w + (ncols - 1) * wgap
+    height = bottom + top + nrows * h + (nrows - 1) * hgap
+    fig = Figure(figsize=(width, height))
+    fig.subplots_adjust(left=left / width, right=1 - right / width, bottom=bottom / height, top=1 - top / height,
+                        wspace=wgap / w, hspace=hgap / h)
+    axes = fig.subplots(nrows, ncols, squeeze=False, subplot_kw={"projection": "polar"} if polar else None)
+    if not polar:
+        for ax in axes.flat:  # few ticks, and powers of ten for tiny strains and displacements
+            ax.locator_params(nbins=6)
+            ax.ticklabel_format(style="sci", scilimits=(-2, 4), useMathText=True)
+    return fig, axes
+
+
+def _save(fig, out_dir: str, name: str, header: list[str], rows) -> list[str]:
+    """Write ``fig`` as NAME.png (DPI) and NAME.svg and its data as NAME.csv; return the paths."""
+    import matplotlib
+
+    os.makedirs(out_dir, exist_ok=True)
+    base = os.path.join(out_dir, name)
+    paths = [base + ".png", base + ".svg", base + ".csv"]
+    fig.savefig(paths[0], dpi=DPI)
+    with matplotlib.rc_context({"svg.hashsalt": "granmech"}):  # fixed ids and no date: same data, same file
+        fig.savefig(paths[1], metadata={"Date": None})
+    with open(paths[2], "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        writer.writerows(rows)
+    return paths
+
+
+def _arrays(entry: Mapping, keys: tuple[str, ...], where: str) -> list[np.ndarray]:
+    """The arrays ``entry[key]`` as floats; they must all have the same first length."""
+    require(isinstance(entry, Mapping), f"{where}: expected a mapping with keys {', '.join(keys)}")
+    missing = [k for k in keys if k not in entry]
+    require(not missing, f"{where}: missing {', '.join(missing)}")
+    out = [np.asarray(entry[k], dtype=float) for k in keys]
+    lengths = {k: (a.shape[0] if a.ndim else 0) for k, a in zip(keys, out)}
+    require(len(set(lengths.values())) == 1,
+            f"{where}: arrays of different lengths ({', '.join(f'{k}: {n}' for k, n in lengths.items())})")
+    require(next(iter(lengths.values())) > 0, f"{where}: no data")
+    return out
+
+
+def _nonempty(mapping: Mapping, what: str) -> None:
+    require(isinstance(mapping, Mapping) and len(mapping) > 0, f"{what}: nothing to plot (give at least one entry)")
+
+
+def _vectors(value, where: str, dims: tuple[int, ...] = (2, 3)) -> np.ndarray:
+    a = np.asarray(value, dtype=float)
+    require(a.ndim == 2 and a.shape[1] in dims and a.shape[0] > 0,
+            f"{where}: expected an array of shape (n, {' or '.join(map(str, dims))}), got {a.shape}")
+    return a
+
+
+def _plane(dim: int) -> tuple[int, int]:
+    """Components drawn in a plane: (x, y) in 2D, the x-z projection in 3D."""
+    return (0, 1) if dim == 2 else (0, 2)
+
+
+def _axial(dim: int) -> str:
+    return "yy" if dim == 2 else "zz"
+
+
+def _stage_name(numbers) -> str:
+    """'stage 2' or, for stages on one increment, 'stages 3, 4'."""
+    numbers = list(numbers)
+    return f"stage {numbers[0]}" if len(numbers) == 1 else "stages " + ", ".join(map(str, numbers))
+
+
+def _direction_ticks(ax, dim: int) -> None:
+    """Angular ticks of a polar panel, naming the axes of the drawing plane."""
+    vertical = "y" if dim == 2 else "z"
+    names = {0: "0° (x)", 90: f"90° ({vertical})", 180: "180° (-x)", 270: f"270° (-{vertical})"}
+    degrees = np.arange(0, 360, 45)
+    ax.set_xticks(np.radians(degrees), [names.get(int(g), f"{g}°") for g in degrees], fontsize="x-small")
+
+
+def _stats_label(label: str, values: np.ndarray, unit: str = "") -> str:
+    return f"{label}: mean {values.mean():.3g}{unit}, std {values.std():.3g}{unit}"
+
+
+def _distributions(ax, values: Mapping[str, np.ndarray], xlabel: str, bins: int, unit: str = "") -> None:
+    """Frequency polygons (% of particles per bin) of every entry, on common bins."""
+    pooled = np.concatenate(list(values.values()))
+    edges = np.histogram_bin_edges(pooled, bins=bins)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    for k, (label, v) in enumerate(values.items()):
+        counts, _ = np.histogram(v, bins=edges)
+        ax.plot(centres, 100.0 * counts / v.size, marker=_MARKERS[k % len(_MARKERS)], markersize=4,
+                label=_stats_label(label, v, unit))
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("particles (%)")
+    ax.legend(fontsize="x-small", framealpha=0.8)
+
+
+def _per_particle_rows(columns: Mapping[str, list[np.ndarray]]):
+    """CSV rows ``label, particle, values...`` from {label: [column arrays of shape (N,)]}."""
+    for label, cols in columns.items():
+        for n, values in enumerate(zip(*cols)):
+            yield [label, n, *(float(v) for v in values)]
+
+
+def _finite_values(values: Mapping, where: str) -> dict[str, np.ndarray]:
+    _nonempty(values, where)
+    out = {}
+    for label, v in values.items():
+        a = np.asarray(v, dtype=float).ravel()
+        require(a.size > 0, f"{where}: {label}: no values")
+        require(bool(np.all(np.isfinite(a))), f"{where}: {label}: {int(np.sum(~np.isfinite(a)))} values are not finite")
+        out[label] = a
+    return out
+
+
+# ---------------------------------------------------------------- Fig. 2, 3a: per-increment curves
+def _curves(curves: Mapping, keys: tuple[str, ...], what: str) -> dict[str, list[np.ndarray]]:
+    _nonempty(curves, what)
+    return {m: _arrays(c, keys, f"{what}: {m}") for m, c in curves.items()}
+
+
+def fig2_stress_strain(curves: Mapping[str, Mapping], out_dir: str, *, dim: int = 2,
+                       marks: Mapping[str, int] | None = None) -> list[str]:
+    """Fig. 2: stress ratio and volumetric strain against axial strain, every method.
+
+    Parameters
+    ----------
+    curves : mapping method -> mapping
+        Per method, arrays of shape (M,) (one entry per increment): ``increment``,
+        ``axial_strain``, ``stress_ratio`` (sigma_axial / sigma_lateral) and
+        ``volumetric_strain``; strains as fractions (-), compression positive.
+    out_dir : str
+    dim : {2, 3}
+        Names the axial direction (y in 2D, z in 3D) in the labels.
+    marks : mapping label -> increment, optional
+        Increments marked (e.g. the stages) on the simulation's curve, or the first
+        method's when there is no simulation.
+
+    Returns
+    -------
+    list of str
+        ``fig2_stress_strain.png``, ``.svg`` and ``.csv`` (one row per method and
+        increment: strains in %).
+    """
+    data = _curves(curves, ("increment", "axial_strain", "stress_ratio", "volumetric_strain"), "fig2")
+    ax_lab = _axial(dim)
+    lat = "xx"
+    fig, axes = _figure(1, 2, margins=(0.9, 0.25, 0.6, 0.5))
+    ratio_ax, vol_ax = axes[0]
+    rows = []
+    for method, (inc, ea, ratio, ev) in data.items():
+        style = _STYLE.get(method, {"linestyle": "--", "marker": ""})
+        ratio_ax.plot(100 * ea, ratio, label=method, **style)
+        vol_ax.plot(100 * ea, 100 * ev, label=method, **style)
+        rows += [[method, int(i), 100 * a, r, 100 * v] for i, a, r, v in zip(inc, ea, ratio, ev)]
+    if marks:
+        method = "simulation" if "simulation" in data else next(iter(data))
+        inc, ea, ratio, _ = data[method]
+        for label, index in marks.items():
+            hit = np.flatnonzero(inc == index)
+            if hit.size:
+                k = int(hit[0])
+                ratio_ax.plot(100 * ea[k], ratio[k], "k+", markersize=9)
+                ratio_ax.annotate(label, (100 * ea[k], ratio[k]), textcoords="offset points", xytext=(-5, 5),
+                                  ha="right")
+    ratio_ax.set_xlabel(rf"axial strain $\varepsilon_{{{ax_lab}}}$ (%)")
+    ratio_ax.set_ylabel(rf"stress ratio $\sigma_{{{ax_lab}}}/\sigma_{{{lat}}}$ (-)")
+    vol_ax.set_xlabel(rf"axial strain $\varepsilon_{{{ax_lab}}}$ (%)")
+    vol_ax.set_ylabel(r"volumetric strain $\varepsilon_v$ (%, compression +)")
+    for ax in (ratio_ax, vol_ax):
+        ax.legend(fontsize="small")
+        ax.grid(alpha=0.3)
+    fig.suptitle("Stress-strain behaviour (symbols: uniform strain, line: simulation)")
+    header = ["method", "increment", "axial_strain_percent", "stress_ratio", "volumetric_strain_percent"]
+    return _save(fig, out_dir, "fig2_stress_strain", header, rows)
+
+
+def fig3a_contacts(curves: Mapping[str, Mapping], out_dir: str) -> list[str]:
+    """Fig. 3a: percentage of contacts sliding and lost against the stress ratio.
+
+    Parameters
+    ----------
+    curves : mapping method -> mapping
+        Per method, arrays of shape (M,): ``increment``, ``stress_ratio`` (-),
+        ``sliding_fraction`` and ``lost_fraction`` (fractions of all contacts, -).
+    out_dir : str
+
+    Returns
+    -------
+    list of str
+        ``fig3a_contacts.png``, ``.svg`` and ``.csv`` (percentages).
+    """
+    data = _curves(curves, ("increment", "stress_ratio", "sliding_fraction", "lost_fraction"), "fig3a")
+    fig, axes = _figure(1, 1, panel=(5.0, 3.6), margins=(0.8, 0.25, 0.6, 0.4))
+    ax = axes[0, 0]
+    rows = []
+    for method, (inc, ratio, sliding, lost) in data.items():
+        style = _STYLE.get(method, {"linestyle": "--", "marker": ""})
+        ax.plot(ratio, 100 * sliding, color="C0", label=f"{method}: sliding", **style)
+        ax.plot(ratio, 100 * lost, color="C3", label=f"{method}: lost", **style)
+        rows += [[method, int(i), r, 100 * s, 100 * c] for i, r, s, c in zip(inc, ratio, sliding, lost)]
+    ax.set_xlabel("stress ratio (axial / lateral) (-)")
+    ax.set_ylabel("contacts (%)")
+    ax.set_ylim(0.0, max(5.0, 1.1 * max(100 * max(s.max(), c.max()) for _, _, s, c in data.values())))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small")
+    ax.set_title("Contacts sliding and lost")
+    return _save(fig, out_dir, "fig3a_contacts", ["method", "increment", "stress_ratio", "sliding_percent",
+                                                  "lost_percent"], rows)
+
+
+# ---------------------------------------------------------------- Fig. 3b: contact normals
+def fig3b_normals(normals: Mapping[str, np.ndarray], out_dir: str, *, method: str = "simulation",
+                  bins: int = 36) -> list[str]:
+    """Fig. 3b: rose diagrams of the directions of active contact normals per stage.
+
+    Each contact counts at theta and theta + 180 deg (a normal is an axis), so the
+    fractions of a stage sum to 1.  The title gives the principal values of the
+    fabric tensor ``<n (x) n>`` (:func:`granmech.analysis.fabric_tensor`).
+
+    Parameters
+    ----------
+    normals : mapping stage label -> ndarray, shape (C, d)
+        Unit normals of the active contacts.  For d = 3 the rose is of their
+        projections on the x-z plane; the fabric tensor is the full 3D one.
+    out_dir : str
+    method : str
+        Named in the title.
+    bins : int
+        Direction bins over 360 deg.
+
+    Returns
+    -------
+    list of str
+        ``fig3b_normals.png``, ``.svg`` and ``.csv`` (stage, bin edges in degrees,
+        fraction, number of active contacts).
+    """
+    _nonempty(normals, "fig3b")
+    arrays = {label: _vectors(n, f"fig3b: {label}") for label, n in normals.items()}
+    dim = next(iter(arrays.values())).shape[1]
+    fig, axes = _figure(1, len(arrays), panel=(3.4, 3.4), polar=True,
+                        margins=(0.7, 0.7, 0.4, 1.25 if dim == 2 else 1.5), gaps=(1.4, 0.0))
+    rows = []
+    for ax, (label, n) in zip(axes[0], arrays.items()):
+        a, b = _plane(n.shape[1])
+        edges, fraction = polar_histogram(n[:, [a, b]], bins=bins)
+        ax.bar(edges[:-1], fraction, width=np.diff(edges), align="edge", edgecolor="k", linewidth=0.4)
+        principal = np.sort(np.linalg.eigvalsh(fabric_tensor(n)))[::-1]
+        where = "" if n.shape[1] == 2 else "\n(x-z projection of the 3D normals)"
+        ax.set_title(f"{label}: {len(n)} contacts{where}\nfabric principal values "
+                     + ", ".join(f"{v:.3f}" for v in principal), fontsize="small")
+        _direction_ticks(ax, n.shape[1])
+        ax.tick_params(axis="y", labelsize="x-small")
+        ax.set_rlabel_position(67.5)
+        rows += [[label, np.degrees(lo), np.degrees(hi), f, len(n)]
+                 for lo, hi, f in zip(edges[:-1], edges[1:], fraction)]
+    fig.suptitle(f"Contact normal distribution, active contacts ({method}); radius: fraction per "
+                 f"{360 / bins:g}° bin (-)", fontsize="medium")
+    return _save(fig, out_dir, "fig3b_normals",
+                 ["stage", "theta_low_deg", "theta_high_deg", "fraction", "active_contacts"], rows)
+
+
+# ---------------------------------------------------------------- Figs. 4, 5: displacement fields
+def _fields(fields: Mapping, what: str) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    _nonempty(fields, what)
+    out = {}
+    for label, entry in fields.items():
+        pos, disp = _arrays(entry, ("positions", "displacement"), f"{what}: {label}")
+        _vectors(pos, f"{what}: {label}: positions")
+        require(pos.shape == disp.shape, f"{what}: {label}: positions {pos.shape} and displacement "
+                f"{disp.shape} must have the same shape")
+        out[label] = (pos, disp)
+    return out
+
+
+def fig4_displacements(fields: Mapping[str, Mapping], out_dir: str, *, method: str = "simulation") -> list[str]:
+    """Fig. 4: incremental displacement field and its least-squares linear fit (Eq. 17).
+
+    One row per stage: the field (left) and the fit of
+    :func:`granmech.analysis.linear_fit` (right), drawn at the same arrow scale,
+    which differs between stages (as in the paper).
+
+    Parameters
+    ----------
+    fields : mapping stage label -> mapping
+        ``positions`` (N, d): particle centroids at the start of the increment (m);
+        ``displacement`` (N, d): the increment's displacements (m).  For d = 3 the
+        x-z projection is drawn (the fit is the full 3D one).
+    out_dir : str
+    method : str
+        Named in the titles.
+
+    Returns
+    -------
+    list of str
+        ``fig4_displacements.png``, ``.svg`` and ``.csv`` (stage, particle, positions,
+        displacements and fitted displacements, every component, m).
+    """
+    data = _fields(fields, "fig4")
+    fig, axes = _figure(len(data), 2, panel=(3.8, 3.8), margins=(0.9, 0.25, 0.6, 0.9), gaps=(0.9, 1.0))
+    rows = []
+    for row_axes, (label, (pos, disp)) in zip(axes, data.items()):
+        d = pos.shape[1]
+        a, b = _plane(d)
+        _, fitted = linear_fit(pos, disp)
+        peak = max(np.abs(disp[:, [a, b]]).max(), np.abs(fitted[:, [a, b]]).max())
+        spacing = np.sqrt(np.ptp(pos[:, a]) * np.ptp(pos[:, b]) / len(pos))
+        scale = peak / (1.5 * spacing) if peak > 0 else 1.0  # the longest arrow: 1.5 particle spacings
+        for ax, field, name in zip(row_axes, (disp, fitted), (method, "linear LS fit (Eq. 17)")):
+            ax.quiver(pos[:, a], pos[:, b], field[:, a], field[:, b], angles="xy", scale_units="xy", scale=scale,
+                      width=0.004)
+            ax.set_aspect("equal")
+            ax.set_xlabel("x (m)")
+            ax.set_ylabel("y (m)" if d == 2 else "z (m)")
+            ax.set_title(f"{label}: {name}\nlongest arrow {peak:.3g} m" + ("" if d == 2 else ", x-z projection"),
+                         fontsize="small")
+        rows += [[label, n, *p, *u, *f] for n, (p, u, f) in enumerate(zip(pos, disp, fitted))]
+    fig.suptitle("Incremental displacement fields and their linear least-squares approximation")
+    comps = "xyz"[: next(iter(data.values()))[0].shape[1]]
+    header = ["stage", "particle", *comps, *(f"du_{c}" for c in comps), *(f"fit_{c}" for c in comps)]
+    return _save(fig, out_dir, "fig4_displacements", header, rows)
+
+
+def fig5_zeta(fields: Mapping[str, Mapping], out_dir: str, *, method: str = "simulation",
+              bins: int = 20) -> list[str]:
+    """Fig. 5: frequency distribution (% of particles) of zeta (Eqs. 18-19) per stage.
+
+    Parameters
+    ----------
+    fields : mapping stage label -> mapping
+        As for :func:`fig4_displacements`: ``positions`` (N, d) at the start of the
+        increment (m) and its ``displacement`` (N, d) (m).
+    out_dir : str
+    method : str
+    bins : int
+        Common bins over all stages.
+
+    Returns
+    -------
+    list of str
+        ``fig5_zeta.png``, ``.svg`` and ``.csv`` (stage, particle, zeta in %).
+    """
+    data = _fields(fields, "fig5")
+    values = {label: zeta(pos, disp) for label, (pos, disp) in data.items()}
+    fig, axes = _figure(1, 1, panel=(5.5, 3.6), margins=(0.8, 0.25, 0.6, 0.4))
+    _distributions(axes[0, 0], values, r"displacement variation coefficient $\zeta$ (%)", bins, unit="%")
+    axes[0, 0].set_title(f"Distribution of zeta, Eqs. 18-19 ({method})")
+    return _save(fig, out_dir, "fig5_zeta", ["stage", "particle", "zeta_percent"],
+                 _per_particle_rows({k: [v] for k, v in values.items()}))
+
+
+# ---------------------------------------------------------------- Figs. 6, 7: per-particle distributions
+def fig6_rotations(rotations: Mapping[str, np.ndarray], out_dir: str, *, method: str = "simulation",
+                   bins: int = 20) -> list[str]:
+    """Fig. 6: frequency distribution (% of particles) of the particle rotation increments.
+
+    Parameters
+    ----------
+    rotations : mapping stage label -> ndarray
+        Rotation increments (rad): shape (N,) or (N, 1) -- the signed rotation about z
+        of disks -- or (N, 3), of which the magnitude is shown.  All stages alike.
+    out_dir : str
+    method : str
+    bins : int
+
+    Returns
+    -------
+    list of str
+        ``fig6_rotations.png``, ``.svg`` and ``.csv`` (stage, particle, rotation in rad).
+    """
+    _nonempty(rotations, "fig6")
+    arrays = {label: np.asarray(r, dtype=float) for label, r in rotations.items()}
+    shapes = {a.shape[1:] for a in arrays.values()}
+    require(len(shapes) == 1 and shapes <= {(), (1,), (3,)},
+            f"fig6: rotations must all have shape (N,), (N, 1) (2D) or (N, 3) (3D), got {sorted(shapes)}")
+    spatial = shapes == {(3,)}
+    values = _finite_values({label: np.linalg.norm(a, axis=1) if spatial else a.ravel()
+                             for label, a in arrays.items()}, "fig6")
+    xlabel = (r"rotation increment magnitude $|\Delta\omega|$ (rad)" if spatial
+              else r"rotation increment $\Delta\omega_z$ (rad, counter-clockwise +)")
+    fig, axes = _figure(1, 1, panel=(5.5, 3.6), margins=(0.8, 0.25, 0.6, 0.4))
+    _distributions(axes[0, 0], values, xlabel, bins, unit=" rad")
+    axes[0, 0].set_title(f"Distribution of particle rotation increments ({method})")
+    return _save(fig, out_dir, "fig6_rotations", ["stage", "particle", "rotation_rad"],
+                 _per_particle_rows({k: [v] for k, v in values.items()}))
+
+
+def fig7_lambda(lambdas: Mapping[str, np.ndarray], out_dir: str, *, method: str = "simulation",
+                bins: int = 20) -> list[str]:
+    """Fig. 7: distributions of the particle stress deviations Lambda_ij (Eq. 22).
+
+    One panel per component: xx, yy, xy in 2D; xx, zz, xz in 3D (the axial plane).
+
+    Parameters
+    ----------
+    lambdas : mapping stage label -> ndarray, shape (N, d, d)
+        Lambda of every particle (:func:`granmech.analysis.stress_deviation`) (-).
+    out_dir : str
+    method : str
+    bins : int
+
+    Returns
+    -------
+    list of str
+        ``fig7_lambda.png``, ``.svg`` and ``.csv`` (stage, particle, the three
+        components).
+    """
+    _nonempty(lambdas, "fig7")
+    arrays = {label: np.asarray(v, dtype=float) for label, v in lambdas.items()}
+    dims = {a.shape[1:] for a in arrays.values()}
+    require(len(dims) == 1 and dims.pop() in ((2, 2), (3, 3)),
+            "fig7: Lambda must have shape (N, d, d) with d = 2 or 3, the same for every stage")
+    d = next(iter(arrays.values())).shape[1]
+    a, b = _plane(d)
+    comps = [(a, a), (b, b), (a, b)]
+    names = ["xyz"[i] + "xyz"[j] for i, j in comps]
+    fig, axes = _figure(1, 3, panel=(4.0, 3.4), margins=(0.8, 0.25, 0.6, 0.7), gaps=(0.8, 0.0))
+    columns = {}
+    for ax, (i, j), name in zip(axes[0], comps, names):
+        values = _finite_values({label: v[:, i, j] for label, v in arrays.items()}, f"fig7: {name}")
+        _distributions(ax, values, rf"$\Lambda_{{{name}}}$ (-)", bins)
+        ax.set_title(rf"$\Lambda_{{{name}}}$ ({method})")
+        for label, v in values.items():
+            columns.setdefault(label, []).append(v)
+    fig.suptitle("Distribution of particle stress deviations, Eq. 22")
+    return _save(fig, out_dir, "fig7_lambda", ["stage", "particle", *(f"lambda_{n}" for n in names)],
+                 _per_particle_rows(columns))
+
+
+# ---------------------------------------------------------------- Fig. 9 (10): contact force ratio
+def _rho(entry: Mapping, where: str, friction_coefficient: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """(angle of the normal in the drawing plane (rad), rho) of the contacts of one stage."""
+    normal, fn, ft = _arrays(entry, ("normal", "normal_force", "tangential_force"), where)
+    _vectors(normal, f"{where}: normal")
+    require(ft.shape == normal.shape, f"{where}: tangential_force {ft.shape} must have the shape of normal "
+            f"{normal.shape}")
+    a, b = _plane(normal.shape[1])
+    theta = np.mod(np.arctan2(normal[:, b], normal[:, a]), 2 * np.pi)
+    return theta, contact_force_ratio(normal, fn, ft, friction_coefficient)
+
+
+def fig9_rho(contacts: Mapping[str, Mapping], out_dir: str, *, friction_coefficient: float | None = None,
+             reference: Mapping[str, Mapping] | None = None, method: str = "simulation",
+             reference_method: str = "uniform-strain") -> list[str]:
+    """Figs. 9-10: contact force ratio rho (Eq. 23) against the contact normal direction.
+
+    Polar plots, one per stage: the radius is rho (dashed circles at rho = -1, 0, +1,
+    as in the paper); every contact is drawn at the direction of its normal and the
+    opposite one (rho is the same seen from either particle).  ``reference`` (the
+    uniform-strain run) is drawn over them as smaller points of another colour: its
+    rho depends on the direction almost alone, so they trace a line (the paper's
+    continuous curve).  Contacts with f_n <= 0 -- lost, or bonded contacts in tension
+    -- have no rho (:func:`granmech.analysis.contact_force_ratio`) and are left out.
+
+    Parameters
+    ----------
+    contacts : mapping stage label -> mapping
+        ``normal`` (C, d) unit normals, ``normal_force`` (C,) (N; N/m in 2D),
+        ``tangential_force`` (C, d) (N; N/m in 2D), as stored in the increments.  In
+        3D the direction drawn is that of the normal's x-z projection and f_s = |f_t|.
+    out_dir : str
+    friction_coefficient : float, optional
+        tan phi_mu for frictional contacts; None for bonded ones, where rho = f_s / f_n
+        (Eq. 23, Fig. 10).
+    reference : mapping stage label -> mapping, optional
+        Same keys for the reference method at the same stages (labels must be among
+        those of ``contacts``); an optional ``increment`` names its increment.
+    method, reference_method : str
+
+    Returns
+    -------
+    list of str
+        ``fig9_rho.png``, ``.svg`` and ``.csv`` (method, stage, contact, direction of
+        the normal in degrees, rho; each contact once).
+    """
+    _nonempty(contacts, "fig9")
+    reference = reference or {}
+    unknown = [k for k in reference if k not in contacts]
+    require(not unknown, f"fig9: reference stages {unknown} are not among the stages {list(contacts)}")
+    data = {label: _rho(e, f"fig9: {label}", friction_coefficient) for label, e in contacts.items()}
+    ref = {label: _rho(e, f"fig9: reference {label}", friction_coefficient) for label, e in reference.items()}
+    finite = np.concatenate([r[np.isfinite(r)] for _, r in (*data.values(), *ref.values())] + [np.zeros(1)])
+    lo, hi = min(-2.0, finite.min() - 0.5), max(1.5, finite.max() + 0.25)
+    if friction_coefficient is None:
+        quantity = r"$\rho = f_s/f_n$ (bonded contacts, Eq. 23)"
+    else:
+        quantity = rf"$\rho = f_s/(f_n \tan\phi_\mu)$, $\tan\phi_\mu$ = {friction_coefficient:.3g} (Eq. 23)"
+    dim = np.asarray(next(iter(contacts.values()))["normal"]).shape[1]
+    fig, axes = _figure(1, len(data), panel=(3.4, 3.4), polar=True, margins=(0.7, 0.7, 1.0, 1.3 if dim == 2 else 1.5),
+                        gaps=(1.4, 0.0))
+    circle = np.linspace(0, 2 * np.pi, 181)
+    rows = []
+    for ax, (label, (theta, rho)) in zip(axes[0], data.items()):
+        for level in (-1.0, 0.0, 1.0):
+            ax.plot(circle, np.full_like(circle, level), color="0.5", linestyle="--", linewidth=0.7)
+        ok = np.isfinite(rho)
+        ax.plot(np.concatenate([theta[ok], theta[ok] + np.pi]), np.tile(rho[ok], 2), "o", markersize=2.5,
+                color="C0", label=method)
+        rows += [[method, label, c, np.degrees(theta[c]), rho[c]] for c in np.flatnonzero(ok)]
+        if label in ref:
+            rt, rr = ref[label]
+            rok = np.isfinite(rr)
+            both_t = np.concatenate([rt[rok], rt[rok] + np.pi])
+            inc = reference[label].get("increment")
+            ax.plot(both_t, np.tile(rr[rok], 2), ".", color="C3", markersize=3,
+                    label=reference_method + ("" if inc is None else f" (increment {inc})"))
+            rows += [[reference_method, label, c, np.degrees(rt[c]), rr[c]] for c in np.flatnonzero(rok)]
+        ax.set_rlim(lo, hi)
+        ax.set_rticks([-1.0, 0.0, 1.0], ["-1", "0", "+1"], fontsize="x-small")
+        ax.set_rlabel_position(112.5)
+        _direction_ticks(ax, dim)
+        ax.set_title(f"{label}\n{int(ok.sum())} of {len(rho)} contacts (those with $f_n > 0$)", fontsize="small")
+        ax.legend(fontsize="x-small", loc="upper center", bbox_to_anchor=(0.5, -0.08))
+    where = "" if dim == 2 else "\ndirection: x-z projection of the normal; $f_s = |f_t|$ (unsigned)"
+    fig.suptitle(f"Contact force ratio {quantity}{where}\nradius: ρ (-), circles at ρ = -1, 0, +1",
+                 fontsize="medium")
+    return _save(fig, out_dir, "fig9_rho", ["method", "stage", "contact", "theta_deg", "rho"], rows)
+
+
+# ---------------------------------------------------------------- run folders
+def _stage_groups(stages: Mapping[int, int]) -> list[tuple[str, int, tuple[int, ...]]]:
+    """Distinct increments of the stages: (label, increment, stage numbers), in stage order."""
+    by_increment: dict[int, list[int]] = {}
+    for stage in sorted(stages):
+        by_increment.setdefault(int(stages[stage]), []).append(stage)
+    groups = []
+    for index, numbers in sorted(by_increment.items(), key=lambda kv: kv[1][0]):
+        groups.append((f"{_stage_name(numbers)} (increment {index})", index, tuple(numbers)))
+    return groups
+
+
+class _MethodRun:
+    """The analysed tables, stages and stored increments of one method of a run."""
+
+    def __init__(self, run_dir: str, method: str):
+        self.method = method
+        self.dir = os.path.join(run_dir, method)
+        with open(os.path.join(self.dir, "stress_strain.csv"), newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+        require(rows, f"{self.dir}/stress_strain.csv has no increment")
+        self.table = {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
+        self.table["increment"] = self.table["increment"].astype(int)
+        with open(os.path.join(self.dir, "stages.json"), encoding="utf-8") as fh:
+            self.stages = {int(k): int(v["increment"]) for k, v in json.load(fh).items()}
+        self._states: dict = {}
+
+    def path(self, index: int) -> str:
+        path = os.path.join(self.dir, "increments", f"{index:05d}.npz")
+        if not os.path.exists(path):
+            raise GranmechError(f"{path} is missing: the figures need the stored increment {index} of "
+                                f"{self.method} (rerun the method, or granmech run --resume)")
+        return path
+
+    def state(self, index: int):
+        from .runs import load_state
+
+        if index not in self._states:
+            self._states[index] = load_state(self.path(index))[0]
+        return self._states[index]
+
+    @property
+    def dim(self) -> int:
+        return self.state(self.stages[min(self.stages)]).packing.dim
+
+    def increment_field(self, index: int) -> tuple[int, dict] | None:
+        """(increment, its fields) of the increment ending at ``index``, or leaving it at
+        the start state; None where the run stored none (or a zero field)."""
+        for k in (index, index + 1) if index == 0 else (index,):
+            if k > int(self.table["increment"][-1]):
+                break
+            with np.load(self.path(k), allow_pickle=False) as z:
+                if "increment_displacement" in z.files and np.any(z["increment_displacement"]):
+                    disp = z["increment_displacement"]
+                    rot = z["increment_rotation"] if "increment_rotation" in z.files else None
+                    # the increment's displacements, at the positions it started from
+                    return k, {"positions": self.state(k).packing.positions - disp, "displacement": disp,
+                               "rotation": rot}
+        return None
+
+    def contacts(self, index: int) -> dict:
+        ss = self.state(index)
+        return {"normal": ss.contacts.normal, "normal_force": ss.contact_state.normal_force,
+                "tangential_force": ss.contact_state.tangential_force}
+
+    def lambdas(self, index: int) -> np.ndarray:
+        from .mechanics.assembly import particle_stress
+
+        ss = self.state(index)
+        pk, cs, st = ss.packing, ss.contacts, ss.contact_state
+        ps = particle_stress(cs, st.forces(cs.normal), pk.particle_volumes, pk.void_ratio)
+        return stress_deviation(ps, ss.stress)
+
+
+def _method_runs(run_dir: str) -> dict[str, _MethodRun]:
+    require(os.path.isdir(run_dir), f"no such run folder: {run_dir}")
+    found = [m for m in sorted(os.listdir(run_dir)) if os.path.isdir(os.path.join(run_dir, m, "increments"))]
+    require(found, f"{run_dir}: no method folders with increments (is this a granmech run folder?)")
+    methods = [m for m in METHOD_ORDER if m in found] + [m for m in found if m not in METHOD_ORDER]
+    needed = ("stress_strain.csv", "stages.json")
+    if any(not os.path.exists(os.path.join(run_dir, m, f)) for m in methods for f in needed):
+        try:
+            analyze_run(run_dir)
+        except FileNotFoundError as exc:
+            raise GranmechError(f"{run_dir}: cannot analyze the run: {exc.filename} is missing") from None
+    runs = {m: _MethodRun(run_dir, m) for m in methods}
+    for mr in runs.values():  # every increment the figures read, before drawing any
+        for index in sorted(set(mr.stages.values())):
+            mr.path(index)
+            if index == 0 and mr.table["increment"][-1] >= 1:
+                mr.path(1)  # the field leaving the start state
+    return runs
+
+
+def _field_groups(mr: _MethodRun) -> list[tuple[str, dict]]:
+    """(label, fields) of every stage's increment field, stages on the same increment merged."""
+    fields, field_index = {}, {}
+    for stage in sorted(mr.stages):
+        hit = mr.increment_field(mr.stages[stage])
+        if hit is None:
+            warnings.warn(f"{mr.dir}: no increment field at stage {stage} (increment {mr.stages[stage]}); "
+                          "left out of Figs. 4-6", stacklevel=3)
+            continue
+        field_index[stage], fields[hit[0]] = hit
+    return [(label, fields[index]) for label, index, _ in _stage_groups(field_index)]
+
+
+def plot_run(run_dir: str, out_dir: str | None = None) -> list[str]:
+    """Draw every figure of a run folder; returns the files written.
+
+    Reads ``<method>/stress_strain.csv`` and ``<method>/stages.json`` (running
+    :func:`granmech.run_analysis.analyze_run` first when one is missing) and the
+    stored increments of the stages.  Writes, each as .png, .svg and .csv:
+    ``fig2_stress_strain``, ``fig3a_contacts``, ``fig3b_normals`` (stages 1 and 4),
+    ``fig4_displacements``, ``fig5_zeta``, ``fig6_rotations``, ``fig7_lambda`` and
+    ``fig9_rho`` (stages 1-4).  Figs. 3b-9 are of the simulation (or, in a run without
+    one, the first method); Fig. 9 draws the uniform-strain run's rho at the same
+    stage number over it.
+
+    Parameters
+    ----------
+    run_dir : str
+        A run folder (:mod:`granmech.runs`).
+    out_dir : str, optional
+        Where to write; default ``<run_dir>/figures``.
+
+    Returns
+    -------
+    list of str
+        Paths of the files written.
+
+    Raises
+    ------
+    GranmechError
+        No such run folder, no method folders, or a stage's increment file missing.
+    """
+    runs = _method_runs(run_dir)
+    out_dir = out_dir if out_dir is not None else os.path.join(run_dir, "figures")
+    primary = next(iter(runs.values()))
+    dim = primary.dim
+    groups = _stage_groups(primary.stages)
+    written = fig2_stress_strain({m: r.table for m, r in runs.items()}, out_dir, dim=dim,
+                                 marks={", ".join(map(str, nums)): index for _, index, nums in groups})
+    written += fig3a_contacts({m: r.table for m, r in runs.items()}, out_dir)
+    ends = _stage_groups({s: primary.stages[s] for s in (min(primary.stages), max(primary.stages))})
+    written += fig3b_normals({label: primary.contacts(index)["normal"][~primary.state(index).contact_state.lost]
+                              for label, index, _ in ends}, out_dir, method=primary.method)
+    fields = _field_groups(primary)
+    if fields:
+        written += fig4_displacements(dict(fields), out_dir, method=primary.method)
+        written += fig5_zeta(dict(fields), out_dir, method=primary.method)
+        rotations = {label: f["rotation"] for label, f in fields if f["rotation"] is not None}
+        if rotations:
+            written += fig6_rotations(rotations, out_dir, method=primary.method)
+    written += fig7_lambda({label: primary.lambdas(index) for label, index, _ in groups}, out_dir,
+                           method=primary.method)
+    reference, ref_method = {}, None
+    if primary.method == "simulation" and "uniform-strain" in runs:
+        ref_method = runs["uniform-strain"]
+        for label, _, numbers in groups:
+            index = ref_method.stages.get(numbers[0])
+            if index is not None:
+                reference[label] = {**ref_method.contacts(index), "increment": index}
+    written += fig9_rho({label: primary.contacts(index) for label, index, _ in groups}, out_dir,
+                        friction_coefficient=run_friction_coefficient(run_dir), reference=reference,
+                        method=primary.method)
+    return written

@@ -1,0 +1,342 @@
+"""The figures layer: every figure of a run folder, and the numbers behind each.
+
+Two tiny bonded runs are built once: 50 disks by both methods (6 increments, whose
+stages 3 and 4 fall on the same increment) and 30 spheres by the simulation alone,
+whose stages are rewritten to four distinct increments.  The CSV written beside each
+figure is checked against the run's own files and the analysis kernels.  Stage 1 is
+read from stages.json (the start state or the first increment, as
+:func:`granmech.run_analysis.choose_stages` decides); the increment fields at stage 1
+are those of increment 1 either way.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import sys
+
+import numpy as np
+import pytest
+
+from granmech import figures
+from granmech.analysis import contact_force_ratio, linear_fit, polar_histogram, zeta
+from granmech.errors import GranmechError
+from granmech.generation import generate_packing, make_radii
+from granmech.io import write_packing
+from granmech.laws import LinearBonded
+from granmech.run_analysis import run_friction_coefficient
+from granmech.runs import config_from_dict, load_state, run
+
+KN, KS = 1.75e6, 8.8e5
+NAMES = ("fig2_stress_strain", "fig3a_contacts", "fig3b_normals", "fig4_displacements", "fig5_zeta",
+         "fig6_rotations", "fig7_lambda", "fig9_rho")
+
+
+def _make_run(folder, dim: int, methods: list[str], increments: int) -> str:
+    law = LinearBonded(KN, KS)
+    if dim == 2:
+        res = generate_packing(50, 2, make_radii(50, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=4)
+        loading = {"confinement": 17250.0, "increment": 3000.0}
+    else:
+        res = generate_packing(30, 3, make_radii(30, 3, 6e-4), law, 69e3, seed=1)
+        loading = {"confinement": 69e3, "increment": 12000.0}
+    write_packing(str(folder / "p.npz"), res.packing, res.contacts, res.state)
+    raw = {"packing": {"file": "p.npz"}, "law": {"name": "bonded", "kn": KN, "ks": KS},
+           "loading": {**loading, "max_increments": increments}, "solver": {"methods": methods},
+           "output": {"folder": "run"}}
+    run(config_from_dict(raw, str(folder)))
+    return str(folder / "run")
+
+
+def _read(path) -> list[dict]:
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _by_stage(rows: list[dict], key: str) -> dict[str, np.ndarray]:
+    out: dict[str, list[float]] = {}
+    for r in rows:
+        out.setdefault(r["stage"], []).append(float(r[key]))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def _summary(run_dir: str, method: str = "simulation") -> dict:
+    with open(os.path.join(run_dir, method, "stages.json"), encoding="utf-8") as fh:
+        return json.load(fh)
+
+
+def _stages(run_dir: str, method: str = "simulation") -> dict[str, int]:
+    return {k: v["increment"] for k, v in _summary(run_dir, method).items()}
+
+
+def _increment(run_dir: str, method: str, index: int):
+    path = os.path.join(run_dir, method, "increments", f"{index:05d}.npz")
+    with np.load(path) as z:
+        extra = {k: z[k] for k in ("increment_displacement", "increment_rotation") if k in z.files}
+    return load_state(path)[0], extra
+
+
+@pytest.fixture(scope="module")
+def run2d(tmp_path_factory):
+    """(run folder, files written by plot_run): 50 bonded disks, both methods."""
+    run_dir = _make_run(tmp_path_factory.mktemp("fig2d"), 2, ["simulation", "uniform-strain"], 6)
+    assert not os.path.exists(os.path.join(run_dir, "simulation", "stages.json"))
+    return run_dir, figures.plot_run(run_dir)
+
+
+@pytest.fixture(scope="module")
+def run3d(tmp_path_factory):
+    """(run folder, files written by plot_run): 30 bonded spheres, simulation only, four
+    distinct stages written into stages.json before plotting."""
+    from granmech.run_analysis import analyze_run
+
+    run_dir = _make_run(tmp_path_factory.mktemp("fig3d"), 3, ["simulation"], 4)
+    analyze_run(run_dir)
+    path = os.path.join(run_dir, "simulation", "stages.json")
+    with open(path, encoding="utf-8") as fh:
+        stages = json.load(fh)
+    assert stages["3"]["increment"] == stages["4"]["increment"] == 4  # no dilation in 4 bonded increments
+    for stage, index in (("2", 2), ("3", 3)):
+        stages[stage]["increment"] = index
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(stages, fh)
+    return run_dir, figures.plot_run(run_dir, os.path.join(run_dir, "plots"))
+
+
+# ---------------------------------------------------------------- plot_run: the files
+@pytest.mark.parametrize("which", ["run2d", "run3d"])
+def test_plot_run_writes_every_figure_as_png_svg_and_csv(which, request):
+    run_dir, written = request.getfixturevalue(which)
+    out = os.path.join(run_dir, "figures" if which == "run2d" else "plots")
+    expected = [os.path.join(out, f"{name}.{ext}") for name in NAMES for ext in ("png", "svg", "csv")]
+    assert written == expected
+    assert sorted(os.listdir(out)) == sorted(os.path.basename(p) for p in expected)
+    for path in expected:
+        with open(path, "rb") as fh:
+            head = fh.read(512)
+        assert os.path.getsize(path) > 1000 or path.endswith(".csv")
+        if path.endswith(".png"):
+            assert head.startswith(b"\x89PNG\r\n\x1a\n")
+        elif path.endswith(".svg"):
+            assert b"<svg" in head
+        else:
+            assert len(_read(path)) > 0
+    # the analysis the figures need was run on demand (2D) and kept (3D: the edited stages)
+    assert os.path.exists(os.path.join(run_dir, "simulation", "stress_strain.csv"))
+    pyplot = sys.modules.get("matplotlib.pyplot")
+    assert pyplot is None or not pyplot.get_fignums()  # nothing left open in pyplot
+
+
+def test_fig2_data_is_the_history(run2d):
+    run_dir, _ = run2d
+    rows = _read(os.path.join(run_dir, "figures", "fig2_stress_strain.csv"))
+    assert {r["method"] for r in rows} == {"simulation", "uniform-strain"}
+    for method in ("simulation", "uniform-strain"):
+        hist = _read(os.path.join(run_dir, method, "history.csv"))
+        mine = [r for r in rows if r["method"] == method]
+        assert len(mine) == len(hist) == 6
+        for r, h in zip(mine, hist):
+            assert int(r["increment"]) == int(h["increment"])
+            assert float(r["axial_strain_percent"]) == pytest.approx(100 * float(h["strain_yy"]), rel=1e-12)
+            assert float(r["stress_ratio"]) == pytest.approx(float(h["stress_ratio"]), rel=1e-12)
+            assert float(r["volumetric_strain_percent"]) == pytest.approx(100 * float(h["volumetric_strain"]),
+                                                                          rel=1e-12)
+    contacts = _read(os.path.join(run_dir, "figures", "fig3a_contacts.csv"))
+    table = _read(os.path.join(run_dir, "simulation", "stress_strain.csv"))
+    sim = [r for r in contacts if r["method"] == "simulation"]
+    assert len(sim) == len(table) == 6
+    assert [float(r["lost_percent"]) for r in sim] == pytest.approx([100 * float(t["lost_fraction"]) for t in table])
+    assert [float(r["sliding_percent"]) for r in sim] == pytest.approx(
+        [100 * float(t["sliding_fraction"]) for t in table])
+    assert [float(r["stress_ratio"]) for r in sim] == pytest.approx([float(t["stress_ratio"]) for t in table])
+
+
+def test_fig3b_rose_of_the_active_normals_at_stages_1_and_4(run2d):
+    run_dir, _ = run2d
+    rows = _read(os.path.join(run_dir, "figures", "fig3b_normals.csv"))
+    fractions = _by_stage(rows, "fraction")
+    s1 = _stages(run_dir)["1"]
+    assert list(fractions) == [f"stage 1 (increment {s1})", "stage 4 (increment 6)"]
+    for label, index in ((f"stage 1 (increment {s1})", s1), ("stage 4 (increment 6)", 6)):
+        ss, _ = _increment(run_dir, "simulation", index)
+        active = ~ss.contact_state.lost
+        assert fractions[label].sum() == pytest.approx(1.0, rel=1e-12)
+        assert {int(r["active_contacts"]) for r in rows if r["stage"] == label} == {int(active.sum())}
+        _, direct = polar_histogram(ss.contacts.normal[active], bins=36)
+        np.testing.assert_allclose(fractions[label], direct, rtol=1e-12)
+        np.testing.assert_allclose(fractions[label][:18], fractions[label][18:])  # each normal is an axis
+
+
+def test_fig4_and_fig5_use_each_increments_own_field(run2d):
+    """Stage 1 (the start state) shows the first increment's field; stages 3 and 4 share
+    increment 6; zeta is that of analysis.zeta at the increment's start positions."""
+    run_dir, _ = run2d
+    zetas = _by_stage(_read(os.path.join(run_dir, "figures", "fig5_zeta.csv")), "zeta_percent")
+    labels = {"stage 1 (increment 1)": 1, "stage 2 (increment 3)": 3, "stages 3, 4 (increment 6)": 6}
+    assert list(zetas) == list(labels)
+    fig4 = _read(os.path.join(run_dir, "figures", "fig4_displacements.csv"))
+    stages = _summary(run_dir)
+    for label, index in labels.items():
+        ss, extra = _increment(run_dir, "simulation", index)
+        disp = extra["increment_displacement"]
+        start = ss.packing.positions - disp
+        direct = zeta(start, disp)
+        assert zetas[label].mean() == pytest.approx(direct.mean(), rel=1e-9, abs=1e-12)
+        np.testing.assert_allclose(zetas[label], direct, rtol=1e-12, atol=1e-12)
+        mine = [r for r in fig4 if r["stage"] == label]
+        got = np.array([[float(r[k]) for k in ("du_x", "du_y")] for r in mine])
+        fit = np.array([[float(r[k]) for k in ("fit_x", "fit_y")] for r in mine])
+        np.testing.assert_allclose(got, disp, rtol=1e-12)
+        np.testing.assert_allclose(fit, linear_fit(start, disp)[1], rtol=1e-9, atol=1e-15)
+    # the same numbers as granmech analyze at the stages where it has them
+    assert zetas["stage 2 (increment 3)"].std() == pytest.approx(stages["2"]["zeta"]["std"], rel=1e-9)
+    assert zetas["stages 3, 4 (increment 6)"].std() == pytest.approx(stages["4"]["zeta"]["std"], rel=1e-9)
+    assert zetas["stage 2 (increment 3)"].std() > 1.0  # the simulation's field is not linear
+
+
+def test_fig6_and_fig7_per_particle_values(run2d):
+    run_dir, _ = run2d
+    rot = _by_stage(_read(os.path.join(run_dir, "figures", "fig6_rotations.csv")), "rotation_rad")
+    _, extra = _increment(run_dir, "simulation", 3)
+    np.testing.assert_allclose(rot["stage 2 (increment 3)"], extra["increment_rotation"][:, 0], rtol=1e-12)
+    assert rot["stage 2 (increment 3)"].min() < 0 < rot["stage 2 (increment 3)"].max()  # 2D: signed
+    rows = _read(os.path.join(run_dir, "figures", "fig7_lambda.csv"))
+    assert list(rows[0]) == ["stage", "particle", "lambda_xx", "lambda_yy", "lambda_xy"]
+    stages = _summary(run_dir)
+    for comp in ("xx", "yy", "xy"):
+        values = _by_stage(rows, f"lambda_{comp}")
+        assert list(values) == [f"stage 1 (increment {_stages(run_dir)['1']})", "stage 2 (increment 3)",
+                                "stages 3, 4 (increment 6)"]
+        for label, stage in (("stage 2 (increment 3)", "2"), ("stages 3, 4 (increment 6)", "4")):
+            assert values[label].std() == pytest.approx(stages[stage]["lambda"][comp]["std"], rel=1e-9)
+            assert values[label].size == 50
+
+
+def test_fig9_rho_of_both_methods_at_each_stage(run2d):
+    run_dir, _ = run2d
+    rows = _read(os.path.join(run_dir, "figures", "fig9_rho.csv"))
+    us_stages = _stages(run_dir, "uniform-strain")
+    for method, label, index in (("simulation", "stage 2 (increment 3)", 3),
+                                 ("uniform-strain", "stage 2 (increment 3)", us_stages["2"]),
+                                 ("simulation", "stages 3, 4 (increment 6)", 6)):
+        ss, _ = _increment(run_dir, method, index)
+        st = ss.contact_state
+        rho = contact_force_ratio(ss.contacts.normal, st.normal_force, st.tangential_force, None)  # bonded
+        mine = [r for r in rows if r["method"] == method and r["stage"] == label]
+        contacts = np.array([int(r["contact"]) for r in mine])
+        np.testing.assert_array_equal(contacts, np.flatnonzero(st.normal_force > 0))
+        np.testing.assert_allclose([float(r["rho"]) for r in mine], rho[contacts], rtol=1e-12)
+        n = ss.contacts.normal[contacts]
+        np.testing.assert_allclose([float(r["theta_deg"]) for r in mine],
+                                   np.degrees(np.mod(np.arctan2(n[:, 1], n[:, 0]), 2 * np.pi)), rtol=1e-12)
+
+
+# ---------------------------------------------------------------- 3D, one method, four stages
+def test_3d_single_method_run_four_stages_and_xz_plane(run3d):
+    run_dir, _ = run3d
+    out = os.path.join(run_dir, "plots")
+    assert {r["method"] for r in _read(os.path.join(out, "fig2_stress_strain.csv"))} == {"simulation"}
+    assert {r["method"] for r in _read(os.path.join(out, "fig9_rho.csv"))} == {"simulation"}
+    zetas = _by_stage(_read(os.path.join(out, "fig5_zeta.csv")), "zeta_percent")
+    assert list(zetas) == ["stage 1 (increment 1)", "stage 2 (increment 2)", "stage 3 (increment 3)",
+                           "stage 4 (increment 4)"]
+    lam = _read(os.path.join(out, "fig7_lambda.csv"))
+    assert list(lam[0]) == ["stage", "particle", "lambda_xx", "lambda_zz", "lambda_xz"]
+    assert list(_by_stage(lam, "lambda_zz")) == [f"stage 1 (increment {_stages(run_dir)['1']})",
+                                                 "stage 2 (increment 2)", "stage 3 (increment 3)",
+                                                 "stage 4 (increment 4)"]
+    rot = _by_stage(_read(os.path.join(out, "fig6_rotations.csv")), "rotation_rad")
+    _, extra = _increment(run_dir, "simulation", 4)
+    np.testing.assert_allclose(rot[list(rot)[-1]], np.linalg.norm(extra["increment_rotation"], axis=1),
+                               rtol=1e-12)
+    assert list(_read(os.path.join(out, "fig4_displacements.csv"))[0])[2:] == [
+        "x", "y", "z", "du_x", "du_y", "du_z", "fit_x", "fit_y", "fit_z"]
+    rho = _read(os.path.join(out, "fig9_rho.csv"))
+    ss, _ = _increment(run_dir, "simulation", 3)
+    n = ss.contacts.normal[[int(r["contact"]) for r in rho if r["stage"] == "stage 3 (increment 3)"]]
+    np.testing.assert_allclose([float(r["theta_deg"]) for r in rho if r["stage"] == "stage 3 (increment 3)"],
+                               np.degrees(np.mod(np.arctan2(n[:, 2], n[:, 0]), 2 * np.pi)), rtol=1e-12)
+    assert min(float(r["rho"]) for r in rho) >= 0  # 3D: f_s = |f_t|
+    fabric = _by_stage(_read(os.path.join(out, "fig3b_normals.csv")), "fraction")
+    assert all(v.sum() == pytest.approx(1.0) for v in fabric.values())
+
+
+# ---------------------------------------------------------------- failures
+@pytest.mark.parametrize("analysed", [True, False], ids=["stages-json", "analyze-on-demand"])
+def test_missing_increment_file_is_a_clear_error(run2d, tmp_path, analysed):
+    src, _ = run2d
+    run_dir = str(tmp_path / "copy")
+    shutil.copytree(src, run_dir, ignore=shutil.ignore_patterns("figures"))
+    if not analysed:
+        os.remove(os.path.join(run_dir, "simulation", "stages.json"))
+    os.remove(os.path.join(run_dir, "simulation", "increments", "00003.npz"))  # stage 2
+    with pytest.raises(GranmechError, match="00003.npz"):
+        figures.plot_run(run_dir)
+    assert not os.path.exists(os.path.join(run_dir, "figures"))  # fails before drawing anything
+
+
+def test_plot_run_needs_a_run_folder(tmp_path):
+    with pytest.raises(GranmechError, match="no such run folder"):
+        figures.plot_run(str(tmp_path / "nowhere"))
+    with pytest.raises(GranmechError, match="no method folders"):
+        figures.plot_run(str(tmp_path))
+
+
+def test_figure_functions_reject_inconsistent_arrays(tmp_path):
+    out = str(tmp_path / "out")
+    curve = {"increment": [1, 2, 3], "axial_strain": [0.1, 0.2], "stress_ratio": [1, 2, 3],
+             "volumetric_strain": [0, 0, 0]}
+    with pytest.raises(GranmechError, match="different lengths"):
+        figures.fig2_stress_strain({"simulation": curve}, out)
+    with pytest.raises(GranmechError, match="missing sliding_fraction"):
+        figures.fig3a_contacts({"simulation": {"increment": [1], "stress_ratio": [1.0], "lost_fraction": [0]}}, out)
+    rng = np.random.default_rng(0)
+    with pytest.raises(GranmechError, match="same shape|different lengths"):
+        figures.fig4_displacements({"s": {"positions": rng.random((6, 2)), "displacement": rng.random((5, 2))}}, out)
+    with pytest.raises(GranmechError, match="same shape"):
+        figures.fig5_zeta({"s": {"positions": rng.random((6, 2)), "displacement": rng.random((6, 3))}}, out)
+    with pytest.raises(GranmechError, match="different lengths"):
+        figures.fig9_rho({"s": {"normal": rng.random((4, 2)), "normal_force": np.ones(3),
+                                "tangential_force": rng.random((4, 2))}}, out)
+    good = {"normal": [[1.0, 0.0]], "normal_force": [1.0], "tangential_force": [[0.0, 0.1]]}
+    with pytest.raises(GranmechError, match="not among the stages"):
+        figures.fig9_rho({"a": good}, out, reference={"b": good})
+    with pytest.raises(GranmechError, match=r"shape \(N,\)"):
+        figures.fig6_rotations({"a": np.zeros((4, 1)), "b": np.zeros((4, 3))}, out)
+    with pytest.raises(GranmechError, match="Lambda must have shape"):
+        figures.fig7_lambda({"a": np.zeros((4, 2, 3))}, out)
+    with pytest.raises(GranmechError, match="nothing to plot"):
+        figures.fig3b_normals({}, out)
+    with pytest.raises(GranmechError, match=r"shape \(n, 2 or 3\)"):
+        figures.fig3b_normals({"a": np.ones(5)}, out)
+    assert not os.path.exists(out)  # every check comes before any file is written
+
+
+def test_figure_function_on_plain_arrays(tmp_path):
+    """fig9 with a Coulomb law: rho = f_s / (f_n mu), signed as in Fig. 8, each contact once;
+    the same data gives byte-identical SVG files."""
+    normal = np.array([[1.0, 0.0], [0.0, 1.0], [np.sqrt(0.5), np.sqrt(0.5)], [1.0, 0.0]])
+    fn = np.array([2.0, 1.0, 4.0, 0.0])  # the last one lost
+    ft = np.array([[0.0, -0.5], [0.25, 0.0], [0.0, 0.0], [0.0, 1.0]])
+    entry = {"normal": normal, "normal_force": fn, "tangential_force": ft}
+    paths = figures.fig9_rho({"stage 3": entry}, str(tmp_path / "a"), friction_coefficient=0.5)
+    assert [os.path.basename(p) for p in paths] == ["fig9_rho.png", "fig9_rho.svg", "fig9_rho.csv"]
+    rows = _read(paths[2])
+    assert [int(r["contact"]) for r in rows] == [0, 1, 2]
+    # s = e_z x n; f_s = -f_t . s: n = x, s = y, f_t = -0.5 y -> f_s = 0.5; rho = 0.5 / (2 * 0.5)
+    assert [float(r["rho"]) for r in rows] == pytest.approx([0.5, 0.5, 0.0])
+    assert [float(r["theta_deg"]) for r in rows] == pytest.approx([0.0, 90.0, 45.0])
+    again = figures.fig9_rho({"stage 3": entry}, str(tmp_path / "b"), friction_coefficient=0.5)
+    with open(paths[1], "rb") as a, open(again[1], "rb") as b:
+        assert a.read() == b.read()
+
+
+def test_friction_coefficient_from_the_run_configuration(tmp_path):
+    """rho of a Hertz-Mindlin run is scaled by tan(phi_mu) of config.json; bonded: None."""
+    (tmp_path / "config.json").write_text(json.dumps({"law": {"name": "hertz-mindlin", "shear_modulus": 2.1e9,
+                                                              "poisson_ratio": 0.1, "friction_angle": 15.0}}))
+    assert run_friction_coefficient(str(tmp_path)) == pytest.approx(np.tan(np.radians(15.0)), rel=1e-14)
+    (tmp_path / "config.json").write_text(json.dumps({"law": {"name": "bonded", "kn": KN, "ks": KS}}))
+    assert run_friction_coefficient(str(tmp_path)) is None
