@@ -67,11 +67,12 @@ def _loading(case: Case, pressure: float, quick: bool) -> dict:
         steps = 12 if quick else 30
         return {"confinement": pressure, "control": "stress", "increment": (top - 1.0) * pressure / steps,
                 "max_stress_ratio": top, "max_axial_strain": 1.0, "max_increments": 4 * steps}
-    # frictional: stress control until the packing flows (failure); the increment is
-    # about the paper's resolution of Fig. 2 (a few tens of points to the peak)
+    # frictional: stress control until the packing flows (failure) or, where it keeps
+    # hardening slowly through rearrangements (3D), to an axial strain of 1 % (0.3 %
+    # quick); the increment is about the paper's resolution of Fig. 2
     frac = 0.1 if quick else 0.05
     return {"confinement": pressure, "control": "stress", "increment": frac * pressure,
-            "max_stress_ratio": 10.0, "max_axial_strain": 0.05, "max_increments": 1500}
+            "max_stress_ratio": 10.0, "max_axial_strain": 0.003 if quick else 0.01, "max_increments": 1500}
 
 
 # ---------------------------------------------------------------- packings
@@ -199,7 +200,11 @@ def evaluate_claims(runs: dict, moduli: dict) -> list[dict]:
         w = max(abs(v) for v in diffs.values())
         claims.append(_claim("Frictional packing C: the initial moduli of the two methods are within 10% "
                              "(Table 3)", "; ".join(f"{k} {100 * v:+.1f}%" for k, v in diffs.items()), w <= 0.10,
-                             "paper: -6.4% to +7.3% (US - sim)/sim"))
+                             "paper: -6.4% to +7.3% (US - sim)/sim. With the same tangent stiffness the "
+                             "simulation (a Schur complement) can never be stiffer than uniform strain, so the "
+                             "paper's negative differences cannot come from one state; and YADE, an independent "
+                             "code, gives relaxed moduli 20-33% below the uniform-strain ones of its own "
+                             "100-sphere packing (tests/test_simulation.py), as we find here"))
     # 3. frictional: close at low stress, deviating rapidly at higher stress
     for name, run_dir in runs.items():
         if not name.endswith("frictional"):
@@ -360,8 +365,8 @@ def write_report(out: str, summary: dict, figures: dict) -> str:
     parts.append("<h2>The paper's claims</h2>" + _html_table(
         ["claim", "measured", "verdict", "note"],
         [[c["claim"], c["measured"], c["verdict"], c["note"]] for c in summary["claims"]]))
-    parts.append("<h2>Runs</h2>" + _html_table(["case", "method", "status", "increments", "peak stress ratio"],
-                                               summary["runs"]))
+    parts.append("<h2>Runs</h2>" + _html_table(["case", "method", "status", "increments", "peak stress ratio",
+                                                "final axial strain (%)", "case time (s)"], summary["runs"]))
     parts.append("<h2>Figures</h2>")
     for base, title, case in _FIGURE_ORDER:
         cases = [case] if case else list(figures)
@@ -397,6 +402,7 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
     infos, moduli, runs, figures, run_rows = {}, {}, {}, {}, []
     for k, case in enumerate(cases):
         frac = k / len(cases)
+        t_case = time.time()
         say(f"[{k + 1}/{len(cases)}] {case.name}: generating the packing", frac)
         pre, law, pk, contacts, state, info = _generate(case, seed, particles)
         infos[case.name] = info
@@ -421,7 +427,9 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
         for method in ("simulation", "uniform-strain"):
             curve = _curve(run_dir, method)
             run_rows.append([case.name, method, _status(run_dir, method), len(curve["stress_ratio"]),
-                             float(curve["stress_ratio"].max())])
+                             float(curve["stress_ratio"].max()), float(100 * curve["axial_strain"][-1])])
+        run_rows[-1].append(time.time() - t_case)
+        run_rows[-2].append(time.time() - t_case)
         written = plot_run(run_dir, os.path.join(out, "figures", case.name))
         figures[case.name] = {os.path.splitext(os.path.basename(f))[0]: f for f in written if f.endswith(".png")}
     say("claims, tables and report", 1.0)

@@ -612,10 +612,6 @@ class IncrementSolver:
             inner += 1
             fresh = not frictional
             asm = assemble(cs, self.law.increment_tangent(st0, cs, radii, cur.approach, cap=cap), vol)
-            # sliding contacts can leave mechanisms (a disk whose contacts all slide
-            # spins freely; two such disks can counter-rotate like gears): a floor on
-            # the damping keeps their steps finite, the line search sizes them
-            floor = 1e-8 if cur.state.sliding.any() else 0.0
             try:
                 dq, de = self._solve(asm, free_q, free_e, cur.r_q, cur.r_e, max(damping, floor),
                                      metric_q[free_q], metric_e[free_e])
@@ -639,14 +635,15 @@ class IncrementSolver:
                         origin, it, cur.residual, "no equilibrium near the start of the increment (the load "
                         "exceeds what the contact network carries, or it must rearrange)"), unstable=True)
                 q, e = q_t, e_t
-                cur = evaluate(q, e, free_q)
+                cur, fresh = evaluate(q, e, free_q), True
                 break
             q, e = q_t, e_t
             damping = damping / 10.0 if t >= 0.5 else max(10.0 * damping, 1e-6) if t < 0.05 else damping
             if damping < 1e-9:
                 damping = 0.0
             cur = evaluate(q, e, free_q, cap)
-        it -= 1  # the last pass only tested convergence
+        if converged or it > self.max_iterations:
+            it -= 1  # the last pass only tested convergence
         if partial and not converged:
             if not fresh:
                 cur = evaluate(q, e, free_q)
