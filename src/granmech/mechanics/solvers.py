@@ -134,7 +134,9 @@ def factorize_general(matrix: sp.spmatrix):
         a = matrix.toarray()
         lu, piv = sla.lu_factor(a, check_finite=False)
         pivots = np.abs(np.diag(lu))
-        if not np.all(np.isfinite(pivots)) or pivots.min() <= 1e-14 * max(pivots.max(), 1e-300):
+        # the local stabiliser leaves single-particle zero modes at 1e-12 of a block: a
+        # zero pivot is one far below that
+        if not np.all(np.isfinite(pivots)) or pivots.min() <= 1e-17 * max(pivots.max(), 1e-300):
             raise Singular("singular matrix (zero pivot)")
         return lambda b: sla.lu_solve((lu, piv), np.asarray(b, dtype=np.float64), check_finite=False)
     try:

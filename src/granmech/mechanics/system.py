@@ -277,16 +277,19 @@ def free_particle_dofs(contacts: ContactSet, kn: np.ndarray, kt: np.ndarray, per
     return held, np.flatnonzero(mask.ravel())
 
 
-def local_mechanism_stabiliser(kqq: sp.spmatrix, n: int, nd: int, factor: float = 1e-8) -> sp.csr_matrix:
+def local_mechanism_stabiliser(kqq: sp.spmatrix, n: int, nd: int, factor: float = 1e-12) -> sp.csr_matrix:
     """Block-diagonal matrix that stiffens each particle's local zero-energy modes.
 
     For every particle the nd x nd diagonal block of the tangent (its stiffness with
     the neighbours held fixed) is diagonalised; eigen-directions with an eigenvalue
-    below ``1e-9`` of the block's largest get ``factor`` times that largest
+    below ``1e-13`` of the block's largest get ``factor`` times that largest
     eigenvalue.  Zero modes of a single particle cannot carry load, so this only
     removes the singularity (the response along them is of order ``factor``); it is
     not applied to the rigid-body modes of the assembly, which are removed by fixing
-    dofs.
+    dofs.  Both numbers stay far below real, if soft, modes: stiffening a mode of 1e-10
+    of its block to 1e-8 (the earlier values) shortened Newton steps along it a
+    hundredfold on post-peak sphere packings (exact Newton contracting at 0.99 per
+    iteration; 4x slower triaxial tests).
 
     Returns
     -------
@@ -295,7 +298,7 @@ def local_mechanism_stabiliser(kqq: sp.spmatrix, n: int, nd: int, factor: float 
     blocks, rows, cols = _particle_blocks(kqq, n, nd)
     w, v = np.linalg.eigh(blocks)
     top = w[:, -1:]
-    weak = (w < 1e-9 * top) & (top > 0)
+    weak = (w < 1e-13 * top) & (top > 0)
     stabiliser = _stabiliser_matrix(weak, w, v, top, rows, cols, n, nd, factor)
     return stabiliser
 
