@@ -784,7 +784,9 @@ class IncrementSolver:
                             float(ss.contact_state.sliding.mean()) if ss.contacts.n_contacts else 0.0,
                             float(ss.contact_state.lost.mean()) if ss.contacts.n_contacts else 0.0,
                             steps, rec.residual if rec is not None else np.inf, ok,
-                            f"rearrangement ({steps} steps)" if ok else f"rearrangement failed: {message}",
+                            f"rearrangement ({steps} steps)" if ok else
+                            f"failure at stress ratio {stress_ratio(start.stress):.4g}: no rearrangement found "
+                            f"an equilibrium: {message}",
                             ss.packing.positions - start.packing.positions, ss.rotation - start.rotation,
                             np.ones(n, dtype=bool))
         return (ss if ok else start), [summary], ok
