@@ -194,6 +194,29 @@ def test_frictional_biaxial_path_stays_in_equilibrium_and_mobilises_friction():
     assert np.all(np.interp(levels, us_ratio, us_strain) < np.interp(levels, ratio, strain))
 
 
+def test_frictional_biaxial_failure_is_a_property_of_the_packing():
+    """Stress-controlled to failure: the path ends with 'failure at stress ratio X',
+    X being the peak of the recorded curve, every recorded state in equilibrium; and the
+    peak does not depend on the increment size (1/10 and 1/20 of the confinement give
+    peaks within 5 % of each other)."""
+    from granmech.loading import CompressionPath, run_path
+
+    law = HertzMindlin(2.1e9, 0.1, 15.0)
+    res = generate_packing(40, 2, make_radii(40, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=1)
+    peaks = []
+    for increment in (1725.0, 862.5):
+        ss = start_state(res.packing, res.contacts, res.state)
+        _, ds, recs = run_path(IncrementSolver(law, "simulation"), ss,
+                               CompressionPath(17.25e3, control="stress", increment=increment, max_increments=300))
+        assert ds.status.startswith("failure at stress ratio"), ds.status
+        peak = max(r.stress_ratio for r in recs)
+        assert float(ds.status.split()[4].rstrip(":")) == pytest.approx(peak, rel=1e-3)
+        assert all(r.converged and r.residual <= 1e-6 for r in recs)
+        assert 1.5 < peak < 4.0
+        peaks.append(peak)
+    assert abs(peaks[0] - peaks[1]) <= 0.05 * peaks[1]
+
+
 @pytest.mark.parametrize("method", ["simulation", "uniform-strain"])
 def test_bonded_load_unload_returns_to_start(bonded_2d, method):
     """Linear bonded contacts, small increments: unloading retraces loading."""
