@@ -134,6 +134,11 @@ def test_analyze_run_tables_and_stages(tmp_path):
         assert all(float(r["sliding_fraction"]) == 0.0 == float(r["lost_fraction"]) for r in rows)
         for info in stages.values():
             assert np.trace(np.array(info["fabric"])) == pytest.approx(1.0, rel=1e-12)
+    moduli = json.loads((tmp_path / "run" / "initial_moduli.json").read_text())
+    for k, diff in moduli["relative_difference"].items():
+        if not k.startswith("nu"):  # the simulation is never stiffer than uniform strain
+            assert 0.0 <= diff == pytest.approx((moduli["uniform-strain"][k] - moduli["simulation"][k])
+                                                / moduli["simulation"][k], rel=1e-12)
     us = json.loads((tmp_path / "run" / "uniform-strain" / "stages.json").read_text())
     sim = json.loads((tmp_path / "run" / "simulation" / "stages.json").read_text())
     assert us["4"]["zeta"]["std"] < 1e-6

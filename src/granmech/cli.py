@@ -289,6 +289,7 @@ def _cmd_analyze(args) -> int:
     from .run_analysis import analyze_run
 
     result = analyze_run(args.run_dir)
+    moduli_path = os.path.join(args.run_dir, "initial_moduli.json")
     if args.json:
         print(json.dumps(result))
         return 0
@@ -303,6 +304,11 @@ def _cmd_analyze(args) -> int:
             if rho.get("n"):
                 line += f", rho mean {rho['mean']:+.3f} std {rho['std']:.3f}"
             print(line)
+    if os.path.exists(moduli_path):
+        with open(moduli_path, encoding="utf-8") as fh:
+            diff = json.load(fh)["relative_difference"]
+        print("initial moduli (initial_moduli.json), (US - sim)/sim: "
+              + ", ".join(f"{k} {100 * v:+.1f}%" for k, v in diff.items() if not k.startswith("nu")))
     return 0
 
 

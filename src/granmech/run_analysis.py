@@ -4,6 +4,8 @@ For every method folder of a run (see :mod:`granmech.runs`) this writes
 
 * ``stress_strain.csv`` -- axial strain, stress ratio, volumetric strain, fractions of
   contacts sliding and lost per increment (Figs. 2, 3a; see :func:`contact_evolution`);
+* ``RUN_DIR/initial_moduli.json`` -- the moduli of the start state by both methods and
+  their relative differences (Table 3);
 * ``stages.json`` -- the four loading stages of the paper (1: the isotropic state, at
   its first load increment; 3:
   the onset of dilation, where the compression-positive volumetric strain peaks; 2:
@@ -124,8 +126,37 @@ def run_friction_coefficient(run_dir: str) -> float | None:
     return None
 
 
+def initial_moduli(run_dir: str) -> dict | None:
+    """Initial moduli of a run's start state by both methods (Table 3), with
+    ``(US - sim)/sim``; written to ``RUN_DIR/initial_moduli.json``.  None when the run
+    has no stored start state or no law in its ``config.json``."""
+    from .laws import make_law
+    from .mechanics.simulation import simulation_moduli
+    from .mechanics.uniform_strain import uniform_strain_moduli
+
+    config_path = os.path.join(run_dir, "config.json")
+    starts = [os.path.join(run_dir, m, "increments", "00000.npz") for m in sorted(os.listdir(run_dir))]
+    starts = [p for p in starts if os.path.exists(p)]
+    if not starts or not os.path.exists(config_path):
+        return None
+    with open(config_path, encoding="utf-8") as fh:
+        law_cfg = dict(json.load(fh).get("law", {}))
+    if "name" not in law_cfg:
+        return None
+    law = make_law(law_cfg.pop("name"), **law_cfg)
+    ss, _ = load_state(starts[0])
+    us = uniform_strain_moduli(ss.packing, ss.contacts, ss.contact_state, law).moduli
+    sim = simulation_moduli(ss.packing, ss.contacts, ss.contact_state, law).moduli
+    out = {"uniform-strain": us, "simulation": sim,
+           "relative_difference": {k: (us[k] - sim[k]) / sim[k] for k in us}}
+    with open(os.path.join(run_dir, "initial_moduli.json"), "w", encoding="utf-8") as fh:
+        json.dump(out, fh, indent=1)
+    return out
+
+
 def analyze_run(run_dir: str) -> dict:
-    """Write the tables and stage summaries of every method of a run; return them."""
+    """Write the tables and stage summaries of every method of a run (and its initial
+    moduli, :func:`initial_moduli`); return the summaries by method."""
     if not os.path.isdir(run_dir):
         raise GranmechError(f"no such run folder: {run_dir}")
     mu = run_friction_coefficient(run_dir)
@@ -154,4 +185,5 @@ def analyze_run(run_dir: str) -> dict:
         with open(os.path.join(mdir, "stages.json"), "w", encoding="utf-8") as fh:
             json.dump(summary, fh, indent=1)
         result[method] = summary
+    initial_moduli(run_dir)
     return result
