@@ -920,13 +920,7 @@ class IncrementSolver:
     def _update_contact_set(self, pk: Packing, cs: ContactSet, st: ContactState):
         """Add contacts whose gap closed; drop lost contacts that have separated."""
         found = detect_contacts(pk)
-        old_keys = cs.keys()
-        new_keys = found.keys()
-        # match rows by key
-        both = np.concatenate([old_keys, new_keys])
-        _, inverse = np.unique(both, axis=0, return_inverse=True)
-        inverse = inverse.ravel()
-        old_id, new_id = inverse[:len(old_keys)], inverse[len(old_keys):]
+        old_id, new_id = _row_keys(cs.keys()), _row_keys(found.keys())
         keep_old = ~st.lost | np.isin(old_id, new_id)
         is_new = ~np.isin(new_id, old_id[keep_old])
         if not is_new.any() and keep_old.all():
@@ -951,7 +945,7 @@ class _Iterate:
 
 def _row_keys(keys: np.ndarray) -> np.ndarray:
     """One hashable row per contact key (for set membership of whole rows)."""
-    keys = np.ascontiguousarray(keys)
+    keys = np.ascontiguousarray(keys, dtype=np.int64)  # one dtype, whatever the source of the set
     return keys.view(np.dtype((np.void, keys.dtype.itemsize * keys.shape[1]))).ravel()
 
 
