@@ -553,17 +553,22 @@ class IncrementSolver:
             res_s = float(np.abs(r_e).max(initial=0.0)) / (vol_new * stress_scale)
             return _Iterate(state, approach, r_q, r_e, max(res_f, res_s), config)
 
-        # the damping metric: the diagonal of the elastic (all-stick) tangent
-        elastic = assemble(cs, self._tangent(st0, cs, radii, False)[2], vol)
-        metric_q = np.maximum(elastic.particle.diagonal(), 1e-12 * max(elastic.particle.diagonal().max(initial=0), 1e-300))
-        metric_e = np.maximum(np.diag(elastic.macro), 1e-12 * max(np.diag(elastic.macro).max(), 1e-300))
+        # the damping metric: the diagonal of the elastic (all-stick) tangent (for
+        # bonded contacts, whose tangent never changes, the tangent's own diagonal)
+        metric_q = metric_e = None
+        if frictional:
+            elastic = assemble(cs, self._tangent(st0, cs, radii, False)[2], vol)
+            diag_q, diag_e = elastic.particle.diagonal(), np.diag(elastic.macro)
+            metric_q = np.maximum(diag_q, 1e-12 * max(diag_q.max(initial=0), 1e-300))
+            metric_e = np.maximum(diag_e, 1e-12 * max(diag_e.max(), 1e-300))
         # how far one increment may reach: a particle moves at most 2 % of the mean
         # radius, the strain at most what changes the stress by its own level
         # elastically (beyond, the linearised contact geometry of an increment, with
         # its fixed contact list, no longer describes the network)
         # (bonded contacts never change: their increment is one linear solve, any size)
         reach_q = 0.02 * mean_radius if frictional else np.inf
-        reach_e = stress_scale * vol / max(float(np.diag(elastic.macro).max()), 1e-300) if frictional else np.inf
+        reach_e = stress_scale * vol / max(float(metric_e.max()), 1e-300) if frictional else np.inf
+        on = (lambda metric, free: None if metric is None else metric[free])  # the metric on free dofs
         # Iterations on two levels.  With the sliding limits ``cap`` frozen, Newton
         # steps with a line search minimise the convex energy of the increment
         # (robust: mechanisms, contacts lost and regained, stick/slip switches).  When
@@ -617,7 +622,7 @@ class IncrementSolver:
             asm = assemble(cs, self.law.increment_tangent(st0, cs, radii, cur.approach, cap=cap), vol)
             try:
                 dq, de = self._solve(asm, free_q, free_e, cur.r_q, cur.r_e, max(damping, floor),
-                                     metric_q[free_q], metric_e[free_e])
+                                     on(metric_q, free_q), on(metric_e, free_e))
                 if not -(cur.r_q @ dq + cur.r_e @ de) < 0:
                     raise Singular("not a descent direction")
             except (NotPositiveDefinite, Singular):
@@ -631,7 +636,7 @@ class IncrementSolver:
                                       translation)
             if found is None:
                 return origin, self._failed(origin, it, cur.residual, "the tangent is not a descent direction")
-            t, q_t, e_t, beyond = found
+            t, q_t, e_t, beyond, trial = found
             if beyond:
                 if not partial:
                     return origin, replace(self._failed(
@@ -644,7 +649,7 @@ class IncrementSolver:
             damping = damping / 10.0 if t >= 0.5 else max(10.0 * damping, 1e-6) if t < 0.05 else damping
             if damping < 1e-9:
                 damping = 0.0
-            cur = evaluate(q, e, free_q, cap)
+            cur = trial if trial is not None else evaluate(q, e, free_q, cap)
         if converged or it > self.max_iterations:
             it -= 1  # the last pass only tested convergence
         if partial and not converged:
@@ -670,7 +675,8 @@ class IncrementSolver:
         """One full Newton step with the exact tangent; ``(q, e, iterate)`` or None."""
         asm = assemble(cs, self.law.increment_tangent(st0, cs, radii, cur.approach), vol)
         try:
-            dq, de = self._solve(asm, free_q, free_e, cur.r_q, cur.r_e, damping, metric_q[free_q], metric_e[free_e])
+            dq, de = self._solve(asm, free_q, free_e, cur.r_q, cur.r_e, damping, metric_q[free_q],
+                                 metric_e[free_e])
         except (NotPositiveDefinite, Singular):
             return None
         if (np.abs(dq[translation]).max(initial=0.0) > reach_q or np.abs(de).max(initial=0.0) > reach_e):
@@ -689,8 +695,9 @@ class IncrementSolver:
         ``|phi'(t)| <= eta |phi'(0)|``.  The first try is the full Newton step, or
         the largest step within the reach of one increment (``reach_q`` for the
         particle translations, ``reach_e`` for the strain).  Returns ``(t, q, e,
-        beyond)``, with ``beyond`` True when the energy still decreases at the reach
-        (no equilibrium near: the point returned is at the reach), or None when the
+        beyond, iterate)``, with ``beyond`` True when the energy still decreases at the
+        reach (no equilibrium near: the point returned is at the reach) and the
+        evaluation at the point (None where it was not evaluated), or None when the
         direction does not descend.
         """
         g0 = -(cur.r_q @ dq + cur.r_e @ de)
@@ -712,7 +719,7 @@ class IncrementSolver:
             if not np.isfinite(g):
                 g = np.inf
             if abs(g) <= eta * abs(g0):
-                return t, q_t, e_t, False
+                return t, q_t, e_t, False, trial
             if g < 0:
                 t_lo, g_lo = t, g
                 if side == -1 and g_hi is not None:
@@ -720,7 +727,7 @@ class IncrementSolver:
                 side = -1
                 if t_hi is None:
                     if t >= t_max:
-                        return t, q_t, e_t, True
+                        return t, q_t, e_t, True, trial
                     t = min(4.0 * t, t_max)
                     continue
             else:
@@ -732,7 +739,7 @@ class IncrementSolver:
                 t = 0.5 * (t_lo + t_hi)
             else:
                 t = t_lo - g_lo * (t_hi - t_lo) / (g_hi - g_lo)
-        return (t_lo, *_offset(q, e, free_q, free_e, dq, de, t_lo), False) if t_lo > 0 else None
+        return (t_lo, *_offset(q, e, free_q, free_e, dq, de, t_lo), False, None) if t_lo > 0 else None
 
     def relax(self, ss: SystemState, control: Control, max_steps: int = 100, max_strain: float = 2e-3,
               progress=None) -> tuple[SystemState, list[Increment], bool]:
