@@ -48,7 +48,7 @@ import numpy as np
 
 from .analysis import contact_force_ratio, fabric_tensor, linear_fit, polar_histogram, stress_deviation, zeta
 from .errors import GranmechError, require
-from .run_analysis import analyze_run, run_friction_coefficient
+from .run_analysis import analyze_run, read_stress_strain, run_friction_coefficient
 
 #: Resolution of the PNG files (dots per inch).
 DPI = 150
@@ -611,11 +611,7 @@ class _MethodRun:
     def __init__(self, run_dir: str, method: str):
         self.method = method
         self.dir = os.path.join(run_dir, method)
-        with open(os.path.join(self.dir, "stress_strain.csv"), newline="", encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
-        require(rows, f"{self.dir}/stress_strain.csv has no increment")
-        self.table = {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
-        self.table["increment"] = self.table["increment"].astype(int)
+        self.table = read_stress_strain(self.dir)
         with open(os.path.join(self.dir, "stages.json"), encoding="utf-8") as fh:
             self.stages = {int(k): int(v["increment"]) for k, v in json.load(fh).items()}
         self._states: dict = {}

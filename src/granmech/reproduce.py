@@ -109,29 +109,16 @@ def _moduli(pk, contacts, state, law) -> dict:
 
 
 # ---------------------------------------------------------------- reading runs
-def _rows(path: str) -> list[dict]:
-    with open(path, newline="", encoding="utf-8") as fh:
-        return list(csv.DictReader(fh))
-
-
 def _curve(run_dir: str, method: str):
-    """(stress ratio, axial strain, volumetric strain, sliding, lost) arrays of a run."""
-    rows = _rows(os.path.join(run_dir, method, "stress_strain.csv"))
-    cols = ("stress_ratio", "axial_strain", "volumetric_strain", "sliding_fraction", "lost_fraction")
-    return {c: np.array([float(r[c]) for r in rows]) for c in cols}
+    """The stress-strain table of one method of a run (columns as arrays)."""
+    from .run_analysis import read_stress_strain
+
+    return read_stress_strain(os.path.join(run_dir, method))
 
 
 def _stages(run_dir: str, method: str) -> dict:
     with open(os.path.join(run_dir, method, "stages.json"), encoding="utf-8") as fh:
         return json.load(fh)
-
-
-def _status(run_dir: str, method: str) -> str:
-    path = os.path.join(run_dir, method, "status.json")
-    if not os.path.exists(path):
-        return "unknown"
-    with open(path, encoding="utf-8") as fh:
-        return str(json.load(fh).get("status", "unknown"))
 
 
 def strain_difference(ratio_a, strain_a, ratio_b, strain_b, low: float = 1.05):
@@ -425,12 +412,12 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
         def run_progress(message, fraction=None, _name=case.name):
             say(f"[{k + 1}/{len(cases)}] {_name}: {message}", frac + (fraction or 0.0) / len(cases))
 
-        run(config, progress=run_progress)
+        statuses = run(config, progress=run_progress)
         analyze_run(run_dir)
         runs[case.name] = run_dir
         for method in ("simulation", "uniform-strain"):
             curve = _curve(run_dir, method)
-            run_rows.append([case.name, method, _status(run_dir, method), len(curve["stress_ratio"]),
+            run_rows.append([case.name, method, statuses[method], len(curve["stress_ratio"]),
                              float(curve["stress_ratio"].max()), float(100 * curve["axial_strain"][-1])])
         run_rows[-1].append(time.time() - t_case)
         run_rows[-2].append(time.time() - t_case)

@@ -39,6 +39,18 @@ def _history(method_dir: str) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
+def read_stress_strain(method_dir: str) -> dict[str, np.ndarray]:
+    """The columns of ``<method>/stress_strain.csv`` as arrays (increment as int)."""
+    path = os.path.join(method_dir, "stress_strain.csv")
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        raise GranmechError(f"{path} has no increment")
+    table = {key: np.array([float(r[key]) for r in rows]) for key in rows[0]}
+    table["increment"] = table["increment"].astype(int)
+    return table
+
+
 def choose_stages(rows: list[dict]) -> dict[int, int]:
     """Increment indices of the paper's stages 1-4 from a run's history rows."""
     if not rows:

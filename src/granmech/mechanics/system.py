@@ -785,18 +785,13 @@ class IncrementSolver:
                 break
         else:
             message = f"no equilibrium after {max_steps} rearrangement steps"
-        sig = ss.stress
-        n = ss.packing.n_particles
-        summary = Increment(sig, ss.strain, 1.0 - ss.packing.volume / ss.initial_volume, stress_ratio(sig),
-                            float(ss.contact_state.sliding.mean()) if ss.contacts.n_contacts else 0.0,
-                            float(ss.contact_state.lost.mean()) if ss.contacts.n_contacts else 0.0,
-                            steps, rec.residual if rec is not None else np.inf, ok,
-                            f"rearrangement ({steps} steps)" if ok else
-                            f"failure at stress ratio {stress_ratio(start.stress):.4g}: no rearrangement found "
-                            f"an equilibrium: {message}",
-                            ss.packing.positions - start.packing.positions, ss.rotation - start.rotation,
-                            np.ones(n, dtype=bool))
-        return (ss if ok else start), [summary], ok
+        residual = rec.residual if rec is not None else np.inf
+        if not ok:
+            return start, [self._failed(start, steps, residual, f"no rearrangement found an equilibrium: {message}")], False
+        summary = replace(_state_record(ss, steps, residual, True, f"rearrangement ({steps} steps)"),
+                          displacement=ss.packing.positions - start.packing.positions,
+                          rotation=ss.rotation - start.rotation, held=np.ones(ss.packing.n_particles, dtype=bool))
+        return ss, [summary], True
 
     def _free_dofs(self, state: ContactState, cs: ContactSet, radii, periodic: bool):
         """Held particles and the indices of the free particle dofs (gauge removed)."""
@@ -859,11 +854,7 @@ class IncrementSolver:
         return apply
 
     def _failed(self, ss: SystemState, it: int, residual: float, why: str) -> Increment:
-        ratio = stress_ratio(ss.stress)
-        return Increment(ss.stress, ss.strain, 1.0 - ss.packing.volume / ss.initial_volume, ratio,
-                         float(ss.contact_state.sliding.mean()) if ss.contacts.n_contacts else 0.0,
-                         float(ss.contact_state.lost.mean()) if ss.contacts.n_contacts else 0.0,
-                         it, residual, False, f"failure at stress ratio {ratio:.4g}: {why}")
+        return _state_record(ss, it, residual, False, f"failure at stress ratio {stress_ratio(ss.stress):.4g}: {why}")
 
     def _configure(self, ss: SystemState, q: np.ndarray, e: np.ndarray):
         """The deformed configuration of an increment: (packing, contacts, dw, eps_sym).
@@ -936,6 +927,15 @@ class IncrementSolver:
         cs_add = found.subset(is_new)
         st_add = self.law.initial_state(cs_add, pk.radii)
         return _concat_contacts(cs_keep, cs_add, pk.n_particles), _concat_states(st_keep, st_add)
+
+
+def _state_record(ss: SystemState, iterations: int, residual: float, converged: bool, message: str) -> Increment:
+    """The record of a state as it stands (a failed increment, a rearrangement)."""
+    c = ss.contacts.n_contacts
+    return Increment(ss.stress, ss.strain, 1.0 - ss.packing.volume / ss.initial_volume, stress_ratio(ss.stress),
+                     float(ss.contact_state.sliding.mean()) if c else 0.0,
+                     float(ss.contact_state.lost.mean()) if c else 0.0,
+                     iterations, residual, converged, message)
 
 
 @dataclass(frozen=True)
