@@ -369,6 +369,8 @@ def test_finite_specimen_boundary_forces_carry_the_applied_stress():
     ({"solver": {"methods": ["dem"]}}, "solver.methods"),
     ({"output": {}}, "output.folder"),
     ({"packing": {"file": "missing.npz"}}, "packing.file"),
+    ({"rotational": {"rolling": -1.0}}, "rotational.rolling"),
+    ({"rotational": {"spin": 1.0}}, "rotational.spin"),
 ])
 def test_bad_configs_name_the_key(tmp_path, capsys, patch, key):
     """A bad config gets one line naming the key and exit status 2, before any work."""
@@ -415,6 +417,77 @@ def test_rotational_springs_stiffen_the_relaxed_moduli_towards_uniform_strain(bo
         assert np.linalg.eigvalsh(us - now).min() >= -1e-9 * scale
         assert np.abs(now - previous).max() > 1e-6 * scale
         previous = now
+
+
+@pytest.mark.parametrize("which", ["bonded_2d", "bonded_3d"])
+def test_rotational_springs_in_loading_follow_their_moduli(which, request):
+    """Incremental loading with rotational springs (Eqs. 5-6): the strain of a small
+    stress increment is that of the relaxed moduli with the same springs (not of those
+    without), every couple is G times the accumulated relative rotation (Eq. 2), and
+    unloading returns the couples to zero."""
+    from granmech.laws import RotationalSprings
+
+    pk, cs, st = request.getfixturevalue(which)
+    d = pk.dim
+    r2 = float(np.mean(pk.radii)) ** 2
+    springs = RotationalSprings(torsional=0.2 * BONDED.kn * r2, rolling=0.5 * BONDED.kn * r2)
+    solver = IncrementSolver(BONDED, "simulation", tolerance=1e-10, rotational=springs)
+    ss0 = start_state(pk, cs, st)
+    label = "yy" if d == 2 else "zz"
+    dsig = 1e-4 * np.abs(ss0.stress).max()
+    # first balance the generated packing at its own stress (its residual imbalance is
+    # removed with the springs on), then load and unload from there
+    hold = Control.stress_path(d, {})
+    ss_a, rec = solver.step(ss0, hold)
+    assert rec.converged, rec.message
+    ss1, rec = solver.step(ss_a, Control.stress_path(d, {label: dsig}))
+    assert rec.converged, rec.message
+    with_springs = simulation_moduli(pk, cs, st, BONDED, rotational=springs).voigt
+    without = simulation_moduli(pk, cs, st, BONDED).voigt
+    load = np.zeros(len(with_springs))
+    load[d - 1] = dsig
+    # compression-positive strain of Eq. 13's sign convention: d eps = C^-1 d sigma
+    expected = np.linalg.solve(with_springs, load)[d - 1]
+    other = np.linalg.solve(without, load)[d - 1]
+    got = ss1.strain[d - 1, d - 1] - ss_a.strain[d - 1, d - 1]
+    assert abs(got - expected) <= 1e-6 * abs(expected)
+    assert abs(other - expected) > 1e-3 * abs(expected)  # the springs matter here
+    # couples: G (w_i - w_j) of the accumulated rotations
+    g = springs.matrices(ss1.contacts.normal)
+    rel = ss1.rotation[cs.i] - ss1.rotation[cs.j]
+    couples = ss1.contact_state.moment
+    assert np.abs(couples).max() > 0
+    assert np.abs(couples - np.einsum("crs,cs->cr", g, rel)).max() <= 1e-6 * np.abs(couples).max()
+    ss2, rec = solver.step(ss1, Control.stress_path(d, {label: -dsig}))
+    assert rec.converged
+    ss2, rec = solver.step(ss2, hold)  # the geometric lag of one increment (see load-unload)
+    assert rec.converged
+    moved = np.abs(couples - ss_a.contact_state.moment).max()
+    assert moved > 0
+    assert np.abs(ss2.contact_state.moment - ss_a.contact_state.moment).max() <= 1e-3 * moved
+
+
+def test_rolling_springs_raise_the_frictional_peak():
+    """Rolling resistance (Eq. 5-6 springs on frictional contacts) blocks the particle
+    rolling by which a frictional disk assembly fails, so the peak stress ratio of
+    the stress-controlled biaxial test rises (2.58 -> 4.92 on this packing), every
+    increment still in equilibrium with the couples in the moment balance."""
+    from granmech.laws import RotationalSprings
+    from granmech.loading import CompressionPath, run_path
+
+    law = HertzMindlin(2.1e9, 0.1, 15.0)
+    res = generate_packing(40, 2, make_radii(40, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=1)
+    kn = float(np.median(law.stiffness(res.state, res.contacts, res.packing.radii)[0]))
+    r2 = float(np.mean(res.packing.radii)) ** 2
+    peaks = []
+    for springs in (None, RotationalSprings(rolling=0.05 * kn * r2)):
+        ss = start_state(res.packing, res.contacts, res.state)
+        _, ds, recs = run_path(IncrementSolver(law, "simulation", rotational=springs), ss,
+                               CompressionPath(17.25e3, control="stress", increment=862.5, max_increments=300))
+        assert ds.status.startswith("failure at stress ratio"), ds.status
+        assert all(r.converged and r.residual <= 1e-6 for r in recs)
+        peaks.append(max(r.stress_ratio for r in recs))
+    assert peaks[1] > 1.3 * peaks[0]
 
 
 def test_vtk_series_holds_the_particles_contacts_and_stresses(tmp_path, bonded_2d):

@@ -64,6 +64,13 @@ def _add_law_arguments(p: argparse.ArgumentParser, required: bool = False) -> No
     p.add_argument("--friction-angle", type=float, help="Hertz-Mindlin friction angle (degrees)")
 
 
+def _non_negative(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a non-negative number, got {text}")
+    return value
+
+
 def _law_from_args(args, metadata: dict | None = None, preset=None):
     from .laws import make_law
 
@@ -218,11 +225,17 @@ def _cmd_moduli(args) -> int:
                 "n_particles": info["n_particles"], "n_contacts": info["n_contacts"],
                 "n_contact_pairs": info["n_contact_pairs"], "mean_stress": info["mean_stress"]}
 
+    from .laws import RotationalSprings
+
+    springs = RotationalSprings(args.torsional, args.rolling)
+    springs = springs if springs.active else None
+    if springs is not None:
+        law_meta = {**law_meta, "rotational": {"torsional": args.torsional, "rolling": args.rolling}}
     results = []
     if args.method in ("uniform-strain", "both"):
         results.append(uniform_strain_moduli(pf.packing, contacts, state, law))
     if args.method in ("simulation", "both"):
-        results.append(simulation_moduli(pf.packing, contacts, state, law))
+        results.append(simulation_moduli(pf.packing, contacts, state, law, rotational=springs))
     if args.method == "both":
         us, sim = results
         diff = {k: (us.moduli[k] - sim.moduli[k]) / sim.moduli[k] for k in us.moduli}
@@ -262,7 +275,7 @@ def _cmd_demo(args) -> int:
     _cmd_pack(ns)
     ns_m = argparse.Namespace(packing=out, contact_tolerance=1e-9, json=False, method="both",
                               law=None, kn=None, ks=None, shear_modulus=None, poisson_ratio=None,
-                              friction_angle=None)
+                              friction_angle=None, rolling=0.0, torsional=0.0)
     _cmd_moduli(ns_m)
     print("Table 3 of the paper (packing C):      uniform strain   simulation")
     for name, us, sim in (("E_xx", 5.49e8, 5.14e8), ("E_yy", 5.39e8, 5.63e8), ("E_zz", 5.21e8, 5.44e8),
@@ -360,6 +373,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", default="uniform-strain", choices=("uniform-strain", "simulation", "both"))
     p.add_argument("--json", action="store_true")
     p.add_argument("--contact-tolerance", type=float, default=DEFAULT_CONTACT_TOLERANCE)
+    p.add_argument("--rolling", type=_non_negative, default=0.0, metavar="G_R",
+                   help="rotational springs (Eqs. 5-6): rolling stiffness, N m/rad (2D: per metre); "
+                        "they act in the simulation method only")
+    p.add_argument("--torsional", type=_non_negative, default=0.0, metavar="G_N",
+                   help="torsional stiffness of the rotational springs, N m/rad (3D)")
     _add_law_arguments(p)
     p.set_defaults(func=_cmd_moduli)
 

@@ -13,6 +13,10 @@ Configuration (``granmech run CONFIG.toml``)::
     poisson_ratio = 0.1
     friction_angle = 15.0     # degrees
 
+    [rotational]              # optional rotational springs (Eqs. 5-6), off by default
+    rolling = 0.0             # G_r, N m/rad (2D: per metre of thickness, N m/rad/m)
+    torsional = 0.0           # G_n, N m/rad (3D only)
+
     [loading]
     confinement = 17250.0     # Pa, isotropic stress reached first
     control = "stress"        # axial control: "stress" (Pa) or "strain"
@@ -53,7 +57,7 @@ import numpy as np
 
 from .contacts import ContactSet, contact_geometry, detect_contacts
 from .errors import GranmechError, require
-from .laws import make_law
+from .laws import RotationalSprings, make_law
 from .laws.base import ContactState
 from .loading import CompressionPath, DriverState, run_path
 from .mechanics.assembly import particle_stress
@@ -64,6 +68,7 @@ from .packing import Packing
 _SECTIONS = {
     "packing": {"file", "preset", "seed"},
     "law": {"name", "kn", "ks", "shear_modulus", "poisson_ratio", "friction_angle"},
+    "rotational": {"rolling", "torsional"},
     "loading": {f.name for f in fields(CompressionPath)},
     "solver": {"methods", "tolerance", "max_iterations"},
     "output": {"folder", "vtk"},
@@ -84,6 +89,7 @@ class RunConfig:
     folder: str
     vtk: bool
     source: dict = field(default_factory=dict)
+    rotational: RotationalSprings | None = None
 
 
 def _bad(key: str, fix: str) -> GranmechError:
@@ -129,6 +135,14 @@ def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
         make_law(name, **law)
     except GranmechError as exc:
         raise _bad("law", str(exc)) from None
+    springs = None
+    rot_raw = raw.get("rotational", {})
+    for key, value in rot_raw.items():
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
+            raise _bad(f"rotational.{key}", f"must be a non-negative number (N m/rad), got {value!r}")
+    if rot_raw:
+        springs = RotationalSprings(float(rot_raw.get("torsional", 0.0)), float(rot_raw.get("rolling", 0.0)))
+        springs = springs if springs.active else None
     loading = dict(raw.get("loading", {}))
     if "confinement" not in loading:
         raise _bad("loading.confinement", "missing: the isotropic stress (Pa) to reach first")
@@ -167,7 +181,7 @@ def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
     if not isinstance(vtk, bool):
         raise _bad("output.vtk", "must be true or false")
     return RunConfig(pfile, pack.get("preset"), seed, name, law, path, tuple(methods), float(tol), int(max_it),
-                     os.path.join(base, folder), vtk, raw)
+                     os.path.join(base, folder), vtk, raw, springs)
 
 
 # ---------------------------------------------------------------- state files
@@ -176,7 +190,7 @@ def _save_state(path: str, ss: SystemState, ds: DriverState, rec: Increment) -> 
     arrays = dict(positions=pk.positions, radii=pk.radii, cell=pk.cell, origin=pk.origin,
                   periodic=np.array(pk.periodic), contact_i=cs.i, contact_j=cs.j, contact_shift=cs.shift,
                   normal_force=st.normal_force, tangential_force=st.tangential_force, sliding=st.sliding,
-                  lost=st.lost, stress=ss.stress, strain=ss.strain, initial_volume=np.array(ss.initial_volume),
+                  lost=st.lost, **({} if st.moment is None else {"moment": st.moment}), stress=ss.stress, strain=ss.strain, initial_volume=np.array(ss.initial_volume),
                   rotation=ss.rotation, driver=np.array(json.dumps(asdict(ds))),
                   record=np.array(json.dumps(_record_row(rec))))
     if ss.predictor is not None:
@@ -201,7 +215,8 @@ def load_state(path: str) -> tuple[SystemState, DriverState]:
         i, j, shift = z["contact_i"], z["contact_j"], z["contact_shift"]
         branch, normal, overlap, arm_i, arm_j = contact_geometry(pk.positions, pk.radii, pk.cell, i, j, shift)
         cs = ContactSet(i, j, shift, branch, normal, overlap, arm_i, arm_j, pk.n_particles)
-        st = ContactState(z["normal_force"], z["tangential_force"], z["sliding"], z["lost"])
+        st = ContactState(z["normal_force"], z["tangential_force"], z["sliding"], z["lost"],
+                          z["moment"] if "moment" in z.files else None)
         predictor = (tuple(z["predictor_" + key] for key in ("q", "e", "increment"))
                      if "predictor_q" in z.files else None)
         ss = SystemState(pk, cs, st, z["stress"], z["strain"], float(z["initial_volume"]), z["rotation"],
@@ -286,7 +301,7 @@ def run(config: RunConfig, resume: bool = False, progress=None) -> dict:
         if ds is not None and ds.phase == "done":
             statuses[method] = ds.status
             continue
-        solver = IncrementSolver(law, method, config.tolerance, config.max_iterations)
+        solver = IncrementSolver(law, method, config.tolerance, config.max_iterations, rotational=config.rotational)
         writer = _Writer(mdir, hist, config.vtk)
         say = (lambda m, f=None, _meth=method: progress(f"[{_meth}] {m}", f)) if progress else None
         ss, ds, _ = run_path(solver, ss, config.path, ds, on_increment=writer, progress=say)

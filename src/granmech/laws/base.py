@@ -43,12 +43,18 @@ class ContactState:
         Coulomb limit reached in the last update.
     lost : ndarray of bool, shape (C,)
         Contact inactive (f_n <= 0 for a frictional law).
+    moment : ndarray, shape (C, rot), optional
+        Contact couples on j by i of the rotational springs (Eqs. 5-6; N m in 3D,
+        N m/m in 2D, rot = 1 or 3); None where no springs act (all zero).  The
+        laws leave them alone: the system (:mod:`granmech.mechanics.system`) updates
+        them, as it does the contact list.
     """
 
     normal_force: np.ndarray
     tangential_force: np.ndarray
     sliding: np.ndarray
     lost: np.ndarray
+    moment: np.ndarray | None = None
 
     @classmethod
     def zeros(cls, n_contacts: int, dim: int) -> "ContactState":
@@ -61,7 +67,8 @@ class ContactState:
 
     def subset(self, mask) -> "ContactState":
         return ContactState(self.normal_force[mask], self.tangential_force[mask],
-                            self.sliding[mask], self.lost[mask])
+                            self.sliding[mask], self.lost[mask],
+                            None if self.moment is None else self.moment[mask])
 
     def rotated_to(self, normal: np.ndarray) -> "ContactState":
         """Tangential forces carried onto the tangent planes of new ``normal``s.

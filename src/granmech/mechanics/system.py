@@ -231,13 +231,13 @@ def start_state(packing: Packing, contacts: ContactSet, contact_state: ContactSt
 
 
 # --------------------------------------------------------------------------- dofs
-def held_particles(contacts: ContactSet, kn: np.ndarray, kt: np.ndarray, dim: int):
+def held_particles(contacts: ContactSet, kn: np.ndarray, kt: np.ndarray, dim: int, couples: bool = False):
     """Which particles are solved for, and which of them take rotations.
 
     A particle is solved for when it has at least one contact with normal stiffness
     (the others -- rattlers with no active contact -- carry no force and follow the
     cell); its rotation when at least one of those contacts is also tangentially
-    stiff.  Local mechanisms that remain (a sphere spinning about the axis through
+    stiff, or carries a rotational spring (``couples``).  Local mechanisms that remain (a sphere spinning about the axis through
     its only two contact points, a disk with one contact sliding off) are found per
     particle and stabilised explicitly (:func:`local_mechanism_stabiliser`).
 
@@ -247,17 +247,18 @@ def held_particles(contacts: ContactSet, kn: np.ndarray, kt: np.ndarray, dim: in
     rotating : ndarray of bool, shape (N,)
     """
     normal_active = kn > 0
-    sticking = normal_active & (kt > 0)
+    sticking = normal_active & ((kt > 0) | couples)
     held = contacts.contact_counts(normal_active) > 0
     rotating = contacts.contact_counts(sticking) > 0
     return held, rotating & held
 
 
-def free_particle_dofs(contacts: ContactSet, kn: np.ndarray, kt: np.ndarray, periodic: bool):
+def free_particle_dofs(contacts: ContactSet, kn: np.ndarray, kt: np.ndarray, periodic: bool,
+                       couples: bool = False):
     """Held particles and the indices of their free dofs, periodic gauge removed.
 
-    Translations of held particles and rotations of rotating ones (:func:`held_particles`)
-    are free; in a periodic cell the translation of the first held particle is fixed
+    Translations of held particles and rotations of rotating ones (:func:`held_particles`;
+    ``couples``: the active contacts carry rotational springs) are free; in a periodic cell the translation of the first held particle is fixed
     (the rigid translation mode).
 
     Returns
@@ -268,7 +269,7 @@ def free_particle_dofs(contacts: ContactSet, kn: np.ndarray, kt: np.ndarray, per
     """
     n, d = contacts.n_particles, contacts.dim
     nd = d + rotation_dofs(d)
-    held, rotating = held_particles(contacts, kn, kt, d)
+    held, rotating = held_particles(contacts, kn, kt, d, couples)
     mask = np.zeros((n, nd), dtype=bool)
     mask[held, :d] = True
     mask[rotating, d:] = True
@@ -425,6 +426,13 @@ class IncrementSolver:
         increments, or relaxes through the instability, see :meth:`relax`).
     backend : str, optional
         Sparse solver backend (see :mod:`granmech.mechanics.solvers`).
+    rotational : RotationalSprings, optional
+        Contact couples against the relative rotation of the particles (Eqs. 5-6, a
+        :class:`~granmech.laws.RotationalSprings`), off by default as in the paper.
+        Linear springs: each active contact's couple grows by ``G (dw_i - dw_j)``
+        (Eq. 2) in an increment and is released when the contact is lost; new
+        contacts start without a couple.  They act in the simulation only (in the
+        uniform strain model every particle rotates alike).
     """
 
     law: object
@@ -435,6 +443,7 @@ class IncrementSolver:
     backend: str | None = None
     max_lost_per_increment: float = 0.05
     geometric: bool = False
+    rotational: object = None
 
     def __post_init__(self):
         require(self.method in METHODS, f"unknown method {self.method!r}; use one of {METHODS}")
@@ -444,6 +453,12 @@ class IncrementSolver:
                                         and np.isfinite(getattr(self.law, "friction_coefficient", np.inf)))
 
     # ---------------------------------------------------------------- helpers
+    @property
+    def _springs(self):
+        """The active rotational springs of the simulation, or None."""
+        rot = self.rotational
+        return rot if self.method == "simulation" and rot is not None and rot.active else None
+
     def _tangent(self, state: ContactState, contacts: ContactSet, radii, consistent: bool = True):
         kn, kt = self.law.stiffness(state, contacts, radii, consistent=consistent)
         return kn, kt, contact_stiffness_matrices(kn, kt, contacts.normal)
@@ -500,6 +515,11 @@ class IncrementSolver:
 
         b_i, b_j = particle_operators(cs.contact_vector_i, cs.contact_vector_j)
         b_e = macro_operator(cs.branch)
+        springs = self._springs
+        if springs is not None:  # G_ij of Eq. 6 and the couples at the start (Eq. 5)
+            g_spring = springs.matrices(cs.normal)
+            m_start = st0.moment if st0.moment is not None else np.zeros((cs.n_contacts, rotation_dofs(d)))
+        couple_k = (lambda state: None if springs is None else np.where(state.lost[:, None, None], 0.0, g_spring))
         if self.method == "simulation":
             held, free_q = self._free_dofs(st0, cs, radii, pk.periodic)
             if not held.any():
@@ -536,13 +556,16 @@ class IncrementSolver:
             approach = (np.einsum("cda,ca->cd", b_i, qq[cs.i]) + np.einsum("cda,ca->cd", b_j, qq[cs.j])
                         + b_e @ e)
             state = self.law.update(st0, cs, radii, approach, cap=cap)
+            if springs is not None:  # Eq. 5 on the relative rotation (Eq. 2); none where lost
+                turn = np.einsum("crs,cs->cr", g_spring, qq[cs.i, d:] - qq[cs.j, d:])
+                state = replace(state, moment=np.where(state.lost[:, None], 0.0, m_start + turn))
             if self.geometric:
                 config = self._configure(ss, qq, e)
                 cs_new, vol_new = config[1], config[0].volume
                 state_new = state.rotated_to(cs_new.normal)
             else:
                 config, cs_new, vol_new, state_new = None, cs, vol, state
-            g_q, g_e = internal_forces(cs_new, state_new.forces(cs_new.normal), vol_new)
+            g_q, g_e = internal_forces(cs_new, state_new.forces(cs_new.normal), vol_new, state_new.moment)
             r_q = (f_ext - g_q)[free_q]
             r_e = (vol_new * target - g_e)[free_e]
             active = ~state.lost
@@ -557,7 +580,7 @@ class IncrementSolver:
         # bonded contacts, whose tangent never changes, the tangent's own diagonal)
         metric_q = metric_e = None
         if frictional:
-            elastic = assemble(cs, self._tangent(st0, cs, radii, False)[2], vol)
+            elastic = assemble(cs, self._tangent(st0, cs, radii, False)[2], vol, couple_k(st0))
             diag_q, diag_e = elastic.particle.diagonal(), np.diag(elastic.macro)
             metric_q = np.maximum(diag_q, 1e-12 * max(diag_q.max(initial=0), 1e-300))
             metric_e = np.maximum(diag_e, 1e-12 * max(diag_e.max(), 1e-300))
@@ -612,14 +635,15 @@ class IncrementSolver:
             if frictional and fresh:
                 trial = self._exact_newton(evaluate, st0, cs, radii, vol, cur, q, e, free_q, free_e,
                                            max(damping, floor), metric_q, metric_e, translation,
-                                           reach_q, reach_e)
+                                           reach_q, reach_e, couple_k(cur.state))
                 if trial is not None and trial[2].residual < 0.5 * cur.residual:
                     q, e, cur = trial
                     cap = mu * cur.state.normal_force
                     continue
             inner += 1
             fresh = not frictional
-            asm = assemble(cs, self.law.increment_tangent(st0, cs, radii, cur.approach, cap=cap), vol)
+            asm = assemble(cs, self.law.increment_tangent(st0, cs, radii, cur.approach, cap=cap), vol,
+                           couple_k(cur.state))
             try:
                 dq, de = self._solve(asm, free_q, free_e, cur.r_q, cur.r_e, max(damping, floor),
                                      on(metric_q, free_q), on(metric_e, free_e))
@@ -671,9 +695,9 @@ class IncrementSolver:
         return replace(nxt, predictor=(q, e, ctl.increment)), rec
 
     def _exact_newton(self, evaluate, st0, cs, radii, vol, cur, q, e, free_q, free_e, damping,
-                      metric_q, metric_e, translation, reach_q, reach_e):
+                      metric_q, metric_e, translation, reach_q, reach_e, couples=None):
         """One full Newton step with the exact tangent; ``(q, e, iterate)`` or None."""
-        asm = assemble(cs, self.law.increment_tangent(st0, cs, radii, cur.approach), vol)
+        asm = assemble(cs, self.law.increment_tangent(st0, cs, radii, cur.approach), vol, couples)
         try:
             dq, de = self._solve(asm, free_q, free_e, cur.r_q, cur.r_e, damping, metric_q[free_q],
                                  metric_e[free_e])
@@ -796,7 +820,7 @@ class IncrementSolver:
     def _free_dofs(self, state: ContactState, cs: ContactSet, radii, periodic: bool):
         """Held particles and the indices of the free particle dofs (gauge removed)."""
         kn, kt = self.law.stiffness(state, cs, radii, consistent=False)
-        return free_particle_dofs(cs, kn, kt, periodic)
+        return free_particle_dofs(cs, kn, kt, periodic, self._springs is not None)
 
     def _solve(self, asm, free_q, free_e, r_q, r_e, damping: float = 0.0, metric_q=None, metric_e=None):
         """Block solve of the free dofs: sparse factor of K_qq, dense Schur complement.
@@ -965,8 +989,12 @@ def _concat_contacts(a: ContactSet, b: ContactSet, n_particles: int) -> ContactS
 
 def _concat_states(a: ContactState, b: ContactState) -> ContactState:
     cat = np.concatenate
+    moment = None
+    if a.moment is not None or b.moment is not None:  # contacts without couples: zero couples
+        rot = (a.moment if a.moment is not None else b.moment).shape[1]
+        moment = cat([np.zeros((len(s.normal_force), rot)) if s.moment is None else s.moment for s in (a, b)])
     return ContactState(cat([a.normal_force, b.normal_force]), cat([a.tangential_force, b.tangential_force]),
-                        cat([a.sliding, b.sliding]), cat([a.lost, b.lost]))
+                        cat([a.sliding, b.sliding]), cat([a.lost, b.lost]), moment)
 
 
 def _offset(q, e, free_q, free_e, dq, de, t):
@@ -1002,7 +1030,7 @@ def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_stat
     kmat = contact_stiffness_matrices(kn, kt, contacts.normal)
     gmat = rotational.matrices(contacts.normal) if rotational is not None and rotational.active else None
     asm = assemble(contacts, kmat, packing.volume, gmat)
-    held, free = free_particle_dofs(contacts, kn, kt, packing.periodic)
+    held, free = free_particle_dofs(contacts, kn, kt, packing.periodic, gmat is not None)
     require(held.any(), "no particle is held by its contacts: the packing carries no load")
     kee = asm.macro[:n_sym, :n_sym]
     kqe = asm.coupling[free][:, :n_sym]
