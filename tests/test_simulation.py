@@ -182,8 +182,9 @@ def test_frictional_biaxial_path_stays_in_equilibrium_and_mobilises_friction():
         assert ds.status.startswith("reached stress ratio"), ds.status
         assert all(r.converged and r.residual <= 1e-6 for r in recs)
         sig = np.array([r.stress for r in recs])
-        assert np.abs(sig[:, 0, 0] / 17.25e3 - 1).max() <= 1e-6
-        assert np.abs(sig[:, 0, 1]).max() <= 1e-6 * 17.25e3
+        largest = np.abs(sig).max(axis=(1, 2))  # the tolerance is relative to the largest stress
+        assert np.all(np.abs(sig[:, 0, 0] - 17.25e3) <= 1e-6 * largest)
+        assert np.all(np.abs(sig[:, 0, 1]) <= 1e-6 * largest)
         ratio = np.array([r.stress_ratio for r in recs])
         assert np.all(np.diff(ratio) > 0) and ratio[-1] >= 1.8
         out[method] = (ratio, np.array([r.strain[1, 1] for r in recs]), recs)

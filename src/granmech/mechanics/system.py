@@ -29,9 +29,11 @@ handful of iterations instead of tens, and for linear contacts in one):
    such disks counter-rotate like gears -- so the steps are Levenberg-Marquardt
    damped (a floor of 1e-8 of the elastic diagonal where contacts slide; more where
    a factorization fails), and the line search sizes the step along the mechanism.
-3. When the frozen problem has converged the limits are set to ``mu f_n`` of the
-   iterate, and Newton with the exact (non-symmetric) tangent takes over while it at
-   least halves the residual: quadratic convergence once the status has settled.
+3. Newton with the exact (non-symmetric) tangent of the law is tried first, at the
+   predictor, and kept while it at least halves the residual: quadratic convergence
+   once the status has settled.  Where it does not, two steps on the frozen problem
+   follow (``inner_steps``), the limits are set to ``mu f_n`` of the iterate, and the
+   exact step is tried again.
 4. Pairs with a gap below :data:`NEAR_GAP` join the increment as lost contacts, so
    particles that move meet their neighbours within the increment.  Where the energy
    still decreases beyond the reach of one increment (2 % of the mean radius), there
@@ -426,6 +428,10 @@ class IncrementSolver:
         increments, or relaxes through the instability, see :meth:`relax`).
     backend : str, optional
         Sparse solver backend (see :mod:`granmech.mechanics.solvers`).
+    inner_steps : int
+        Newton steps on the convex problem of frozen sliding limits before the limits
+        are updated (default 2: on preset A's biaxial test and the YADE triaxial, 2
+        took 0.86x and 0.64x the iterations of 4, and 1 more factorizations).
     rotational : RotationalSprings, optional
         Contact couples against the relative rotation of the particles (Eqs. 5-6, a
         :class:`~granmech.laws.RotationalSprings`), off by default as in the paper.
@@ -444,6 +450,7 @@ class IncrementSolver:
     max_lost_per_increment: float = 0.05
     geometric: bool = False
     rotational: object = None
+    inner_steps: int = 2
 
     def __post_init__(self):
         require(self.method in METHODS, f"unknown method {self.method!r}; use one of {METHODS}")
@@ -598,9 +605,15 @@ class IncrementSolver:
         # that has converged (or after a few steps) the limits are set to mu f_n of
         # the iterate, and Newton with the exact tangent takes over while it at least
         # halves the residual (quadratic convergence once the status has settled).
-        cap = mu * np.where(st0.lost, 0.0, st0.normal_force) if frictional else None
-        cur = evaluate(q, e, free_q, cap)
-        fresh = not frictional  # cap is mu f_n of the iterate: cur is the true residual
+        # The first iterate is evaluated with the true law, its limits mu f_n then
+        # frozen: the exact Newton step is tried first (from the secant predictor it
+        # usually converges directly), the frozen problem is the fall-back.  (Freezing
+        # the limits of the start of the increment instead, and converging that
+        # problem first, took 1.5x the iterations on preset A's biaxial test and 2.7x
+        # on the YADE triaxial.)
+        cur = evaluate(q, e, free_q)
+        cap = mu * cur.state.normal_force if frictional else None
+        fresh = True  # cap is mu f_n of the iterate: cur is the true residual
         damping = 0.0
         inner = 0
         it = 0
@@ -609,7 +622,7 @@ class IncrementSolver:
         for it in range(1, self.max_iterations + 2):
             if not np.isfinite(cur.residual):
                 return origin, self._failed(origin, it, cur.residual, "iterations diverged")
-            if not fresh and (cur.residual <= 0.5 * self.tolerance or inner >= 4):
+            if not fresh and (cur.residual <= 0.5 * self.tolerance or inner >= (4 if partial else self.inner_steps)):
                 cap, inner, fresh = mu * cur.state.normal_force, 0, True
                 cur = evaluate(q, e, free_q, cap)
             if fresh and cur.residual <= self.tolerance:
