@@ -4,7 +4,9 @@
 ``cholespy`` (CHOLMOD Cholesky, shipped as wheels) when it is installed and SciPy's
 SuperLU otherwise; ``backend="cg"`` selects Jacobi-preconditioned conjugate gradients,
 which need no factorization (memory of the order of the matrix) for very large systems;
-``backend="dense"`` factorizes a dense copy with LAPACK.  Without a backend, small
+``backend="dense"`` factorizes a dense copy with LAPACK, ``backend="banded"`` a band
+copy after reverse Cuthill-McKee reordering (:class:`_Band`).  Without a backend, a
+matrix whose reordered band is narrow (small disk packings) goes banded, small
 matrices with much fill (a few hundred spheres) go dense -- LAPACK's blocked Cholesky
 beats a sparse one there, see :func:`_prefers_dense` -- and the rest sparse.  A matrix
 that is not positive definite raises
@@ -22,6 +24,8 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from scipy.linalg import lapack
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 try:  # pragma: no cover - depends on the environment
     import cholespy as _cholespy
@@ -59,7 +63,7 @@ class NotPositiveDefinite(ArithmeticError):
 
 def available_backends() -> tuple[str, ...]:
     base = ("cholespy", "superlu") if _cholespy is not None else ("superlu",)
-    return base + ("dense", "cg")
+    return base + ("banded", "dense", "cg")
 
 
 def _prefers_dense(matrix: sp.spmatrix) -> bool:
@@ -69,6 +73,95 @@ def _prefers_dense(matrix: sp.spmatrix) -> bool:
     sparse; an 826-dof disk packing in 5 ms sparse against 12 ms dense."""
     n = matrix.shape[0]
     return n <= 300 or (n <= 3000 and matrix.nnz >= 30 * n)
+
+
+#: Largest ``n * bandwidth^2`` (after reverse Cuthill-McKee) factorized as a band
+#: matrix (about 2 ms for a banded Cholesky on the 2-core development machine; the
+#: YADE packing, 585 unknowns of bandwidth 282: 1.6 ms banded, 2.2 ms dense)
+BANDED_WORK = 6e7
+
+
+class _Band:
+    """A sparse matrix reordered by reverse Cuthill-McKee into LAPACK band storage.
+
+    Small periodic disk packings have a narrow band once reordered: preset A's 826
+    unknowns have a bandwidth of 144, and its banded Cholesky takes 0.7 ms against
+    2.3 ms for CHOLMOD and 5.5 ms dense (banded LU: 2.5 ms against 5.8 ms for SuperLU).
+
+    Attributes
+    ----------
+    perm : ndarray of int, shape (n,)
+        New position k holds old unknown ``perm[k]``.
+    rows, cols, data : ndarray
+        The non-zeros in the new numbering.
+    width : int
+        Largest ``|row - col|``.
+    """
+
+    def __init__(self, matrix: sp.spmatrix):
+        csr = sp.csr_matrix(matrix)
+        csr.sum_duplicates()
+        n = csr.shape[0]
+        self.perm = reverse_cuthill_mckee(csr, symmetric_mode=True)
+        inverse = np.empty(n, dtype=np.int64)
+        inverse[self.perm] = np.arange(n)
+        coo = csr.tocoo()
+        self.n = n
+        self.rows, self.cols, self.data = inverse[coo.row], inverse[coo.col], coo.data
+        self.width = int(np.abs(self.rows - self.cols).max(initial=0))
+
+    @property
+    def work(self) -> float:
+        return float(self.n) * self.width ** 2
+
+    def _solver(self, solve_permuted):
+        perm = self.perm
+
+        def solve(b):
+            b = np.asarray(b, dtype=np.float64)
+            x = np.empty_like(b)
+            x[perm] = solve_permuted(b[perm])
+            return x
+
+        return solve
+
+    def cholesky(self):
+        """``solve(b)`` by a banded Cholesky factorization; NotPositiveDefinite if not SPD."""
+        w, lower = self.width, self.rows >= self.cols
+        ab = np.zeros((w + 1, self.n))
+        ab[self.rows[lower] - self.cols[lower], self.cols[lower]] = self.data[lower]
+        try:
+            factor = sla.cholesky_banded(ab, lower=True, check_finite=False)
+        except np.linalg.LinAlgError as exc:
+            raise NotPositiveDefinite(f"matrix is not positive definite ({exc})") from None
+        return self._solver(lambda b: sla.cho_solve_banded((factor, True), b, check_finite=False))
+
+    def lu(self):
+        """``solve(b)`` by a banded LU factorization (partial pivoting); Singular if singular."""
+        w = self.width
+        ab = np.zeros((3 * w + 1, self.n))
+        ab[2 * w + self.rows - self.cols, self.cols] = self.data
+        lub, piv, info = lapack.dgbtrf(ab, w, w)
+        pivots = np.abs(lub[2 * w])
+        # a zero pivot of a singular matrix comes out at round-off (~1e-15 of the
+        # largest); the local stabiliser's single-particle modes sit at 1e-12 of a block
+        if info != 0 or not np.all(np.isfinite(pivots)) or pivots.min() <= 1e-14 * max(pivots.max(), 1e-300):
+            raise Singular("singular matrix (zero pivot)")
+
+        def solve_permuted(b):
+            x, info = lapack.dgbtrs(lub, w, w, b, piv)
+            return x
+
+        return self._solver(solve_permuted)
+
+
+def _band_if_narrow(matrix: sp.spmatrix):
+    """The band form of ``matrix`` when it is worth factorizing as one, else None."""
+    n = matrix.shape[0]
+    if n > 20000 or n < 64:
+        return None
+    band = _Band(matrix)
+    return band if band.work <= BANDED_WORK else None
 
 
 def _conjugate_gradients(matrix: sp.spmatrix, rtol: float = 1e-10, maxiter: int | None = None):
@@ -130,6 +223,9 @@ def factorize_general(matrix: sp.spmatrix):
     """
     if matrix.shape[0] == 0:
         return lambda b: np.zeros_like(np.asarray(b, dtype=float))
+    band = _band_if_narrow(matrix)
+    if band is not None:
+        return band.lu()
     if _prefers_dense(matrix):
         a = matrix.toarray()
         lu, piv = sla.lu_factor(a, check_finite=False)
@@ -156,8 +252,13 @@ def factorize(matrix: sp.spmatrix, backend: str | None = None):
     n = matrix.shape[0]
     if n == 0:
         return lambda b: np.zeros_like(np.asarray(b, dtype=float))
+    band = None
     if backend is None:
-        backend = "dense" if _prefers_dense(matrix) else ("cholespy" if _cholespy is not None else "superlu")
+        band = _band_if_narrow(matrix)
+        backend = ("banded" if band is not None else "dense" if _prefers_dense(matrix)
+                   else "cholespy" if _cholespy is not None else "superlu")
+    if backend == "banded":
+        return (band or _Band(matrix)).cholesky()
     if backend == "dense":
         try:
             factor = sla.cho_factor(matrix.toarray(), lower=True, check_finite=False)
