@@ -39,6 +39,10 @@ def test_banded_backend_reports_indefinite_and_singular_matrices():
     a = _periodic_grid_laplacian(12, shift=-0.5)  # indefinite: eigenvalues from -0.5
     with pytest.raises(NotPositiveDefinite):
         factorize(a, "banded")
-    singular = _periodic_grid_laplacian(12, shift=0.0)  # the constant vector is a null vector
+    # two unknowns coupled only to each other by [[1, 1], [1, 1]]: an exactly zero pivot
+    singular = _periodic_grid_laplacian(12).tolil()
+    singular[:2, :] = 0.0
+    singular[:, :2] = 0.0
+    singular[:2, :2] = 1.0
     with pytest.raises(Singular):
-        _Band(singular).lu()
+        _Band(singular.tocsr()).lu()

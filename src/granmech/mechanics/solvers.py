@@ -143,9 +143,9 @@ class _Band:
         ab[2 * w + self.rows - self.cols, self.cols] = self.data
         lub, piv, info = lapack.dgbtrf(ab, w, w)
         pivots = np.abs(lub[2 * w])
-        # a zero pivot of a singular matrix comes out at round-off (~1e-15 of the
-        # largest); the local stabiliser's single-particle modes sit at 1e-12 of a block
-        if info != 0 or not np.all(np.isfinite(pivots)) or pivots.min() <= 1e-14 * max(pivots.max(), 1e-300):
+        # as the dense LU: the local stabiliser leaves single-particle zero modes at
+        # 1e-12 of a block (relative to the largest pivot they can be far smaller)
+        if info != 0 or not np.all(np.isfinite(pivots)) or pivots.min() <= 1e-17 * max(pivots.max(), 1e-300):
             raise Singular("singular matrix (zero pivot)")
 
         def solve_permuted(b):
