@@ -13,6 +13,9 @@ run, as a ratio:
 * ``triaxial-yade``: the triaxial test of the YADE reference packing (lateral 69 kPa,
   axial strain control) as far as it goes within 120 s; reports the strain reached.
   Target: 5 % axial strain in < 0.75 s (YADE: 7-15 s).
+* ``triaxial-1000``: the same triaxial test on a generated packing of 1000 spheres
+  (0.6 mm, Hertz-Mindlin with the YADE packing's parameters, 69 kPa; generation
+  excluded), as far as it goes within 120 s.  Target: 5 % in < 2 s (YADE: 111-220 s).
 * ``memory``: peak resident memory of one increment of 10^6 bonded disks with the
   conjugate-gradient backend (a direct factorization's fill does not fit).
   Target: < 8 GB.
@@ -112,18 +115,11 @@ def case_biaxial(quick: bool):
             "note": f"{len(recs)} increments, peak stress ratio {peak:.3f}; {ds.status}"}
 
 
-def case_triaxial_yade(quick: bool):
-    from granmech.io import read_packing
+def _triaxial(ss, law, budget: float):
+    """Strain-controlled triaxial test (lateral stress held) for ``budget`` seconds:
+    (seconds, axial strain reached, status)."""
     from granmech.loading import CompressionPath, run_path
 
-    path_file = DATA / "yade_N100_13digits.spheres"
-    if not path_file.exists():
-        return None
-    pf = read_packing(str(path_file))
-    law = HertzMindlin(29e9, 0.2, 15.0)
-    cs = detect_contacts(pf.packing)
-    ss = start_state(pf.packing, cs, law.initial_state(cs, pf.packing.radii))
-    budget = 20.0 if quick else 120.0
     path = CompressionPath(69e3, control="strain", increment=5e-4, max_axial_strain=0.05, initial_fraction=0.01,
                            min_fraction=1e-3, max_increments=100000)
     solver = IncrementSolver(law, "simulation", tolerance=1e-6, max_iterations=30)
@@ -140,10 +136,36 @@ def case_triaxial_yade(quick: bool):
         status = ds.status
     except TimeoutError:
         status = f"stopped after the {budget:.0f} s budget"
-    t = time.perf_counter() - t0
+    return time.perf_counter() - t0, reached[0], status
+
+
+def case_triaxial_yade(quick: bool):
+    from granmech.io import read_packing
+
+    path_file = DATA / "yade_N100_13digits.spheres"
+    if not path_file.exists():
+        return None
+    pf = read_packing(str(path_file))
+    law = HertzMindlin(29e9, 0.2, 15.0)
+    cs = detect_contacts(pf.packing)
+    ss = start_state(pf.packing, cs, law.initial_state(cs, pf.packing.radii))
+    t, reached, status = _triaxial(ss, law, 20.0 if quick else 120.0)
     return {"case": "triaxial-yade", "size": "100 spheres", "time_s": t, "baseline": "YADE 7-15 s",
             "baseline_s": 7.0, "ratio": t / 7.0, "target": "5% in < 0.75 s",
-            "pass": reached[0] >= 0.05 and t < 0.75, "note": f"axial strain reached {100 * reached[0]:.3f}%: {status}"}
+            "pass": reached >= 0.05 and t < 0.75, "note": f"axial strain reached {100 * reached:.3f}%: {status}"}
+
+
+def case_triaxial_1000(quick: bool):
+    from granmech.generation import generate_packing, make_radii
+
+    n = 300 if quick else 1000
+    law = HertzMindlin(29e9, 0.2, 15.0)
+    res = generate_packing(n, 3, make_radii(n, 3, 0.6e-3), law, 69e3, seed=0)
+    ss = start_state(res.packing, res.contacts, res.state)
+    t, reached, status = _triaxial(ss, law, 20.0 if quick else 120.0)
+    return {"case": "triaxial-1000", "size": f"{n} spheres, {res.contacts.n_contacts} contacts", "time_s": t,
+            "baseline": "YADE 111-220 s", "baseline_s": 111.0, "ratio": t / 111.0, "target": "5% in < 2 s",
+            "pass": reached >= 0.05 and t < 2.0, "note": f"axial strain reached {100 * reached:.3f}%: {status}"}
 
 
 def case_memory(quick: bool, backend: str = "cg"):
@@ -163,7 +185,7 @@ def case_memory(quick: bool, backend: str = "cg"):
 
 
 CASES = {"increment": case_increment, "biaxial-A": case_biaxial, "triaxial-yade": case_triaxial_yade,
-         "memory": case_memory}
+         "triaxial-1000": case_triaxial_1000, "memory": case_memory}
 
 
 def main(argv=None):

@@ -46,3 +46,28 @@ def test_banded_backend_reports_indefinite_and_singular_matrices():
     singular[:2, :2] = 1.0
     with pytest.raises(Singular):
         _Band(singular.tocsr()).lu()
+
+
+def test_symmetric_mode_lu_of_large_tangents_and_its_fallback(monkeypatch):
+    """Above SYMMETRIC_ORDER_SIZE a general matrix is factorized without pivoting (the
+    symmetric ordering); a matrix that needs pivoting still gets its exact solution."""
+    import granmech.mechanics.solvers as solvers
+
+    monkeypatch.setattr(solvers, "SYMMETRIC_ORDER_SIZE", 10)
+    monkeypatch.setattr(solvers, "BANDED_WORK", 0.0)  # not the banded path
+    monkeypatch.setattr(solvers, "_prefers_dense", lambda m: False)  # nor the dense one
+    a = _periodic_grid_laplacian(20)
+    rng = np.random.default_rng(3)
+    near = a + 0.05 * sp.random(a.shape[0], a.shape[0], density=0.001, random_state=4).multiply(a != 0)
+    # zero diagonal entries: no factorization without row interchanges exists
+    swap = sp.lil_matrix(a.shape)
+    swap[0, 1] = swap[1, 0] = 1.0
+    rest = a.tolil()
+    rest[:2, :] = 0.0
+    rest[:, :2] = 0.0
+    needs_pivots = (rest + swap).tocsr()
+    for m in (near.tocsr(), needs_pivots):
+        b = rng.standard_normal(m.shape[0])
+        ref = np.linalg.solve(m.toarray(), b)
+        x = solvers.factorize_general(m)(b)
+        assert np.abs(x - ref).max() <= 1e-9 * np.abs(ref).max()

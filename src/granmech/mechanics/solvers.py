@@ -81,6 +81,11 @@ def _prefers_dense(matrix: sp.spmatrix) -> bool:
 BANDED_WORK = 6e7
 
 
+#: Above this many unknowns a general (non-symmetric) tangent is first factorized in
+#: SuperLU's symmetric mode (see :func:`factorize_general`)
+SYMMETRIC_ORDER_SIZE = 3000
+
+
 class _Band:
     """A sparse matrix reordered by reverse Cuthill-McKee into LAPACK band storage.
 
@@ -235,11 +240,39 @@ def factorize_general(matrix: sp.spmatrix):
         if not np.all(np.isfinite(pivots)) or pivots.min() <= 1e-17 * max(pivots.max(), 1e-300):
             raise Singular("singular matrix (zero pivot)")
         return lambda b: sla.lu_solve((lu, piv), np.asarray(b, dtype=np.float64), check_finite=False)
+    csc = sp.csc_matrix(matrix)
+
+    def pivoted():
+        try:
+            return spla.splu(csc)
+        except RuntimeError as exc:
+            raise Singular(str(exc)) from None
+
+    if matrix.shape[0] <= SYMMETRIC_ORDER_SIZE:
+        lu = pivoted()
+        return lambda b: lu.solve(np.asarray(b, dtype=np.float64))
+    # large tangents (3D packings of 10^3 particles) are nearly symmetric: SuperLU's
+    # symmetric mode (minimum degree on A^T + A, diagonal pivots) keeps the fill of a
+    # Cholesky factor -- 0.46 s against 1.6 s for 1000 spheres -- and every solution is
+    # checked; a poor one switches to the pivoted factorization for good
     try:
-        lu = spla.splu(sp.csc_matrix(matrix))
-    except RuntimeError as exc:
-        raise Singular(str(exc)) from None
-    return lambda b: lu.solve(np.asarray(b, dtype=np.float64))
+        lu = spla.splu(csc, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    except RuntimeError:
+        lu = None
+    fallback = []
+
+    def solve(b):
+        b = np.asarray(b, dtype=np.float64)
+        if lu is not None and not fallback:
+            x = lu.solve(b)
+            if np.all(np.isfinite(x)) and (np.linalg.norm(csc @ x - b) <= 1e-9 * np.linalg.norm(b)):
+                return x
+            fallback.append(pivoted())
+        if not fallback:
+            fallback.append(pivoted())
+        return fallback[0].solve(b)
+
+    return solve
 
 
 def factorize(matrix: sp.spmatrix, backend: str | None = None):
