@@ -243,7 +243,8 @@ def test_bonded_load_unload_returns_to_start(bonded_2d, method):
     assert np.abs(ss.packing.positions - ss0.packing.positions).max() <= 1e-3 * peak_move
 
 
-def test_resume_gives_the_same_result(tmp_path, bonded_2d):
+@pytest.mark.parametrize("springs", [False, True], ids=["plain", "rotational-springs"])
+def test_resume_gives_the_same_result(tmp_path, bonded_2d, springs):
     from granmech.io import write_packing
     from granmech.runs import config_from_dict, run
 
@@ -252,6 +253,8 @@ def test_resume_gives_the_same_result(tmp_path, bonded_2d):
     raw = {"packing": {"file": "p.npz"}, "law": {"name": "bonded", "kn": 1.75e6, "ks": 8.8e5},
            "loading": {"confinement": 17250.0, "increment": 3000.0, "max_stress_ratio": 10.0, "max_increments": 8},
            "solver": {"methods": ["simulation"]}, "output": {"folder": "full"}}
+    if springs:  # the couples are part of the state a resume must restore
+        raw["rotational"] = {"rolling": 0.1 * 1.75e6 * float(np.mean(pk.radii)) ** 2}
     run(config_from_dict(raw, str(tmp_path)))
     # interrupted run: Ctrl-C while the 4th increment is being written
     import granmech.runs as runs_module
@@ -289,6 +292,10 @@ def test_resume_gives_the_same_result(tmp_path, bonded_2d):
     zb = np.load(tmp_path / "part" / "simulation" / "increments" / "00008.npz")
     assert np.array_equal(za["positions"], zb["positions"])
     assert np.array_equal(za["tangential_force"], zb["tangential_force"])
+    if springs:
+        assert np.abs(za["moment"]).max() > 0 and np.array_equal(za["moment"], zb["moment"])
+    else:
+        assert "moment" not in za.files
 
 
 # ---------------------------------------------------------------- validation
