@@ -231,11 +231,14 @@ def _cmd_moduli(args) -> int:
     springs = springs if springs.active else None
     if springs is not None:
         law_meta = {**law_meta, "rotational": {"torsional": args.torsional, "rolling": args.rolling}}
+    if args.geometric:
+        law_meta = {**law_meta, "geometric_stiffness": True}
     results = []
     if args.method in ("uniform-strain", "both"):
         results.append(uniform_strain_moduli(pf.packing, contacts, state, law))
     if args.method in ("simulation", "both"):
-        results.append(simulation_moduli(pf.packing, contacts, state, law, rotational=springs))
+        results.append(simulation_moduli(pf.packing, contacts, state, law, rotational=springs,
+                                         geometric=args.geometric))
     if args.method == "both":
         us, sim = results
         diff = {k: (us.moduli[k] - sim.moduli[k]) / sim.moduli[k] for k in us.moduli}
@@ -275,7 +278,7 @@ def _cmd_demo(args) -> int:
     _cmd_pack(ns)
     ns_m = argparse.Namespace(packing=out, contact_tolerance=1e-9, json=False, method="both",
                               law=None, kn=None, ks=None, shear_modulus=None, poisson_ratio=None,
-                              friction_angle=None, rolling=0.0, torsional=0.0)
+                              friction_angle=None, rolling=0.0, torsional=0.0, geometric=False)
     _cmd_moduli(ns_m)
     print("Table 3 of the paper (packing C):      uniform strain   simulation")
     for name, us, sim in (("E_xx", 5.49e8, 5.14e8), ("E_yy", 5.39e8, 5.63e8), ("E_zz", 5.21e8, 5.44e8),
@@ -378,6 +381,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "they act in the simulation method only")
     p.add_argument("--torsional", type=_non_negative, default=0.0, metavar="G_N",
                    help="torsional stiffness of the rotational springs, N m/rad (3D)")
+    p.add_argument("--geometric", action="store_true",
+                   help="simulation method: add the geometric stiffness of the contact forces "
+                        "(Kuhn & Chang 2006; off by default, as in the paper)")
     _add_law_arguments(p)
     p.set_defaults(func=_cmd_moduli)
 

@@ -61,7 +61,7 @@ def engineering_moduli(voigt: np.ndarray) -> dict[str, float]:
     n = voigt.shape[0]
     d = 2 if n == 3 else 3
     try:
-        eig = np.linalg.eigvalsh(voigt)
+        eig = np.linalg.eigvalsh(0.5 * (voigt + voigt.T))  # (non-symmetric with geometric stiffness)
     except np.linalg.LinAlgError:  # pragma: no cover - NaN input
         raise GranmechError("stiffness matrix contains NaN") from None
     if not np.all(np.isfinite(voigt)) or eig.min() <= 1e-12 * max(abs(eig).max(), 1e-300):

@@ -18,16 +18,18 @@ from .uniform_strain import ModuliResult
 
 
 def simulation_moduli(packing: Packing, contacts: ContactSet, state: ContactState, law,
-                      backend: str | None = None, rotational=None) -> ModuliResult:
+                      backend: str | None = None, rotational=None, geometric: bool = False) -> ModuliResult:
     """Initial moduli by the simulation method (Table 3, column 3).
 
     The returned ``tensor`` is the uniform-strain C_ijkl (the relaxed moduli are a
     Voigt matrix; the relaxed fourth-order tensor is not unique on its skew part).
     ``rotational`` adds rotational springs (Eqs. 5-6); in the uniform strain model they
     do not act, every particle rotating alike (Eq. 2 gives zero relative rotation).
+    ``geometric`` adds the geometric stiffness of the contact forces (Kuhn & Chang
+    2006; :mod:`granmech.mechanics.geometric`), off by default as in the paper.
     """
     require(contacts.n_contacts > 0, "the packing has no contacts: nothing carries load")
-    relaxed, tensor = relaxed_macro_stiffness(packing, contacts, state, law, backend, rotational)
+    relaxed, tensor = relaxed_macro_stiffness(packing, contacts, state, law, backend, rotational, geometric)
     voigt = relaxed / packing.volume
     return ModuliResult(tensor, voigt, engineering_moduli(voigt), "simulation")
 

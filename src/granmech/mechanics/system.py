@@ -1020,7 +1020,7 @@ def _offset(q, e, free_q, free_e, dq, de, t):
 
 # --------------------------------------------------------------------------- moduli
 def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_state: ContactState, law,
-                            backend: str | None = None, rotational=None) -> np.ndarray:
+                            backend: str | None = None, rotational=None, geometric: bool = False) -> np.ndarray:
     """V C_relaxed on the symmetric components: K_ee - K_eq K_qq^-1 K_qe (Schur complement).
 
     The uniform strain stiffness minus the non-affine correction from relaxing the
@@ -1028,6 +1028,10 @@ def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_stat
 
     ``rotational`` (a :class:`~granmech.laws.RotationalSprings`) adds the contact
     couples of Eqs. 5-6 (G_ij on the relative rotation, Eq. 2) to the particle block.
+    ``geometric`` adds the geometric stiffness of the contact forces
+    (:mod:`~granmech.mechanics.geometric`; off by default, as in the paper): the
+    tangent is then non-symmetric, and so is the returned stiffness, which relates
+    increments of ``V sigma`` to the strain.
 
     Returns
     -------
@@ -1043,15 +1047,22 @@ def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_stat
     kmat = contact_stiffness_matrices(kn, kt, contacts.normal)
     gmat = rotational.matrices(contacts.normal) if rotational is not None and rotational.active else None
     asm = assemble(contacts, kmat, packing.volume, gmat)
+    if geometric:
+        from .geometric import with_geometric_stiffness
+
+        active = ~contact_state.lost
+        asm = with_geometric_stiffness(asm, contacts, np.where(active, contact_state.normal_force, 0.0),
+                                       np.where(active[:, None], contact_state.tangential_force, 0.0))
     held, free = free_particle_dofs(contacts, kn, kt, packing.periodic, gmat is not None)
     require(held.any(), "no particle is held by its contacts: the packing carries no load")
     kee = asm.macro[:n_sym, :n_sym]
     kqe = asm.coupling[free][:, :n_sym]
+    keq = (asm.coupling if asm.symmetric else asm.coupling_t)[free][:, :n_sym].T
     kfull = asm.particle + local_mechanism_stabiliser(asm.particle, n, nd)
     try:
-        solve = factorize(kfull[free][:, free], backend)
-    except NotPositiveDefinite:
+        solve = factorize(kfull[free][:, free], backend) if asm.symmetric else factorize_general(kfull[free][:, free])
+    except (NotPositiveDefinite, Singular):
         raise GranmechError("the particle stiffness matrix is singular: the packing has a mechanism "
                             "(floating particles or clusters); moduli by simulation are undefined") from None
-    schur = kee - kqe.T @ solve(kqe)
-    return 0.5 * (schur + schur.T), asm.tensor
+    schur = kee - keq @ solve(kqe)
+    return (0.5 * (schur + schur.T) if asm.symmetric else schur), asm.tensor

@@ -1,0 +1,147 @@
+"""Geometric stiffness of finite contact forces (Kuhn & Chang 2006), off by default.
+
+The internal force vector ``g = B(x)^T f`` of :func:`~granmech.mechanics.assembly.internal_forces`
+depends on the configuration twice: through the contact forces (the contact stiffness,
+``B^T K B``) and through the geometry that carries them -- the normal ``n = l/|l|``
+along which ``f_n`` acts, the tangent plane ``f_t`` is rotated with, the arms
+``r = a n`` of the moments and the branch vectors of the stress.  The second part,
+at fixed contact forces, is the geometric stiffness.  For disks and spheres (contact
+point on the line of centres, arms ``a_i = R_i - overlap/2``) it depends on the
+relative displacement of the centres only:
+
+    dl = (du_j - du_i) - sym(eps) l          (compression-positive strain)
+    dn = P dl / |l|,  P = I - n n
+    dF = f_n dn - n (f_t . dn)                (f_n fixed, f_t carried with the frame)
+    d(a n x F) = (n . dl)/2 (n x f_t) + a (dn x f_t)
+    d(l (x) F) = dl (x) F + l (x) dF
+
+so ``K_geo = Gamma L`` with ``Gamma = dg/dl`` per contact and ``L = dl/d(dofs)``.  It is
+the derivative of the residual that :class:`~granmech.mechanics.system.IncrementSolver`
+balances with ``geometric=True`` (forces on the deformed configuration, tangential
+forces rotated onto the new tangent planes); compressive forces make it negative along
+the transverse relative displacements (the softening of buckling force chains).  It
+is not symmetric where tangential forces act.  Its macroscopic block is the derivative
+of ``sum_c l (x) f = V sigma``: moduli with it relate increments of ``V sigma`` (the
+stress of Eq. 13 times the current volume) to the strain.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..contacts import ContactSet
+from .assembly import Assembly
+from .kinematics import macro_basis, rotation_dofs
+
+
+def _cross_matrix(f: np.ndarray) -> np.ndarray:
+    """X(f) with X(f) v = v x f: shape (C, 1, 2) in 2D (z component), (C, 3, 3) in 3D."""
+    c, d = f.shape
+    if d == 2:
+        return np.stack([f[:, 1], -f[:, 0]], axis=1)[:, None, :]
+    x = np.zeros((c, 3, 3))  # v x f = -[f]_x v
+    x[:, 0, 1], x[:, 0, 2] = f[:, 2], -f[:, 1]
+    x[:, 1, 0], x[:, 1, 2] = -f[:, 2], f[:, 0]
+    x[:, 2, 0], x[:, 2, 1] = f[:, 1], -f[:, 0]
+    return x
+
+
+def _n_cross(n: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """n x f per contact: shape (C, 1) in 2D, (C, 3) in 3D."""
+    if n.shape[1] == 2:
+        return (n[:, 0] * f[:, 1] - n[:, 1] * f[:, 0])[:, None]
+    return np.cross(n, f)
+
+
+def contact_geometric_terms(contacts: ContactSet, normal_force: np.ndarray, tangential_force: np.ndarray):
+    """Per-contact derivatives of the generalised internal forces w.r.t. the branch vector.
+
+    Parameters
+    ----------
+    contacts : ContactSet
+    normal_force : ndarray, shape (C,)
+        f_n (N, or N/m in 2D); zero on lost contacts.
+    tangential_force : ndarray, shape (C, d)
+
+    Returns
+    -------
+    gamma_q : ndarray, shape (C, 2(d+rot), d)
+        d g / d l for the dofs (u_i, w_i, u_j, w_j) of the contact.
+    gamma_e : ndarray, shape (C, d*d, d)
+        d g_e / d l for the macroscopic components (g_e,m = l . T_m f).
+    """
+    n, l = contacts.normal, contacts.branch
+    c, d = n.shape
+    rot = rotation_dofs(d)
+    length = np.linalg.norm(l, axis=1)
+    proj = np.eye(d)[None] - n[:, :, None] * n[:, None, :]
+    dn = proj / length[:, None, None]  # dn/dl
+    f_t = tangential_force
+    force = normal_force[:, None] * n + f_t
+    g_f = normal_force[:, None, None] * dn - n[:, :, None] * np.einsum("ca,cab->cb", f_t, dn)[:, None, :]
+    moment_dir = 0.5 * _n_cross(n, f_t)[:, :, None] * n[:, None, :]  # (n x f_t) (x) n / 2
+    x_dn = np.einsum("cra,cab->crb", _cross_matrix(f_t), dn)  # d(n) x f_t
+    g_wi = moment_dir + contacts.arm_i[:, None, None] * x_dn
+    g_wj = moment_dir + contacts.arm_j[:, None, None] * x_dn
+    gamma_q = np.concatenate([g_f, g_wi, -g_f, g_wj], axis=1)
+    assert gamma_q.shape[1] == 2 * (d + rot)
+    basis, _, _ = macro_basis(d)
+    # d(l . T_m F)/dl = T_m F + dF^T T_m^T l
+    t_f = np.einsum("mab,cb->cma", basis, force)
+    t_l = np.einsum("mba,cb->cma", basis, l)  # T_m^T l
+    gamma_e = t_f + np.einsum("cma,cab->cmb", t_l, g_f)
+    return gamma_q, gamma_e
+
+
+def geometric_stiffness(contacts: ContactSet, normal_force: np.ndarray, tangential_force: np.ndarray):
+    """Geometric stiffness blocks of the whole system (see the module docstring).
+
+    Returns
+    -------
+    particle : scipy.sparse.csr_matrix, shape (N*(d+rot), N*(d+rot))
+    coupling : ndarray, shape (N*(d+rot), d*d)
+        d g_q / d e.
+    coupling_t : ndarray, shape (N*(d+rot), d*d)
+        (d g_e / d q)^T.
+    macro : ndarray, shape (d*d, d*d)
+        d g_e / d e.
+    """
+    n_p, d = contacts.n_particles, contacts.dim
+    nd = d + rotation_dofs(d)
+    active = (normal_force != 0) | np.any(tangential_force != 0, axis=1)
+    cs = contacts.subset(active)
+    gamma_q, gamma_e = contact_geometric_terms(cs, normal_force[active], tangential_force[active])
+    c = cs.n_contacts
+    # dl/d(u_i) = -I, dl/d(u_j) = +I: columns of the two translations
+    rows = np.concatenate([cs.i[:, None] * nd + np.arange(nd), cs.j[:, None] * nd + np.arange(nd)], axis=1)
+    cols = np.concatenate([cs.i[:, None] * nd + np.arange(d), cs.j[:, None] * nd + np.arange(d)], axis=1)
+    local = np.concatenate([-gamma_q, gamma_q], axis=2)  # (C, 2nd, 2d)
+    particle = sp.coo_matrix((local.ravel(), (np.broadcast_to(rows[:, :, None], local.shape).ravel(),
+                                              np.broadcast_to(cols[:, None, :], local.shape).ravel())),
+                             shape=(n_p * nd, n_p * nd)).tocsr()
+    basis, _, n_sym = macro_basis(d)
+    sym = basis.copy()
+    sym[n_sym:] = 0.0  # the configuration follows the symmetric strain only
+    dl_de = -np.einsum("mab,cb->cam", sym, cs.branch)  # (C, d, m)
+    m = d * d
+    local_qe = np.einsum("cqa,cam->cqm", gamma_q, dl_de)  # (C, 2nd, m)
+    local_eq = np.concatenate([-gamma_e, gamma_e], axis=2)  # (C, m, 2d)
+    flat_rows, flat_cols = rows.ravel(), cols.ravel()
+    coupling = np.zeros((n_p * nd, m))
+    coupling_t = np.zeros((n_p * nd, m))
+    for k in range(m):
+        coupling[:, k] = np.bincount(flat_rows, local_qe[:, :, k].ravel(), minlength=n_p * nd)
+        coupling_t[:, k] = np.bincount(flat_cols, local_eq[:, k, :].ravel(), minlength=n_p * nd)
+    macro = np.einsum("cma,cap->mp", gamma_e, dl_de)
+    del c
+    return particle, coupling, coupling_t, macro
+
+
+def with_geometric_stiffness(asm: Assembly, contacts: ContactSet, normal_force: np.ndarray,
+                             tangential_force: np.ndarray) -> Assembly:
+    """``asm`` plus the geometric stiffness of the contact forces (a non-symmetric Assembly)."""
+    particle, coupling, coupling_t, macro = geometric_stiffness(contacts, normal_force, tangential_force)
+    keq_t = asm.coupling if asm.coupling_t is None else asm.coupling_t
+    return Assembly((asm.particle + particle).tocsr(), asm.coupling + coupling, asm.macro + macro, asm.tensor,
+                    keq_t + coupling_t)
