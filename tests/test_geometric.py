@@ -85,6 +85,8 @@ def test_relaxed_moduli_with_geometric_stiffness_predict_the_geometric_increment
     de = 1e-7 * np.random.default_rng(0).standard_normal(n_sym)
     ss1, rec = solver.step(ss0, Control.mixed(d, {}, dict(zip(labels[:n_sym], de))))
     assert rec.converged
+    # Newton with the geometric stiffness in the tangent (without it: 5 iterations in 2D)
+    assert rec.iterations <= 2
     d_vs = (macro_coordinates(ss1.stress * ss1.packing.volume) - macro_coordinates(ss0.stress * ss0.packing.volume))
     d_vs = d_vs[:n_sym]
     with_geo, _ = relaxed_macro_stiffness(ss0.packing, ss0.contacts, ss0.contact_state, law, geometric=True)

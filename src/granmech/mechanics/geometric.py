@@ -72,8 +72,7 @@ def contact_geometric_terms(contacts: ContactSet, normal_force: np.ndarray, tang
         d g_e / d l for the macroscopic components (g_e,m = l . T_m f).
     """
     n, l = contacts.normal, contacts.branch
-    c, d = n.shape
-    rot = rotation_dofs(d)
+    d = n.shape[1]
     length = np.linalg.norm(l, axis=1)
     proj = np.eye(d)[None] - n[:, :, None] * n[:, None, :]
     dn = proj / length[:, None, None]  # dn/dl
@@ -84,8 +83,7 @@ def contact_geometric_terms(contacts: ContactSet, normal_force: np.ndarray, tang
     x_dn = np.einsum("cra,cab->crb", _cross_matrix(f_t), dn)  # d(n) x f_t
     g_wi = moment_dir + contacts.arm_i[:, None, None] * x_dn
     g_wj = moment_dir + contacts.arm_j[:, None, None] * x_dn
-    gamma_q = np.concatenate([g_f, g_wi, -g_f, g_wj], axis=1)
-    assert gamma_q.shape[1] == 2 * (d + rot)
+    gamma_q = np.concatenate([g_f, g_wi, -g_f, g_wj], axis=1)  # (C, 2 (d + rot), d)
     basis, _, _ = macro_basis(d)
     # d(l . T_m F)/dl = T_m F + dF^T T_m^T l
     t_f = np.einsum("mab,cb->cma", basis, force)
@@ -112,7 +110,6 @@ def geometric_stiffness(contacts: ContactSet, normal_force: np.ndarray, tangenti
     active = (normal_force != 0) | np.any(tangential_force != 0, axis=1)
     cs = contacts.subset(active)
     gamma_q, gamma_e = contact_geometric_terms(cs, normal_force[active], tangential_force[active])
-    c = cs.n_contacts
     # dl/d(u_i) = -I, dl/d(u_j) = +I: columns of the two translations
     rows = np.concatenate([cs.i[:, None] * nd + np.arange(nd), cs.j[:, None] * nd + np.arange(nd)], axis=1)
     cols = np.concatenate([cs.i[:, None] * nd + np.arange(d), cs.j[:, None] * nd + np.arange(d)], axis=1)
@@ -134,7 +131,6 @@ def geometric_stiffness(contacts: ContactSet, normal_force: np.ndarray, tangenti
         coupling[:, k] = np.bincount(flat_rows, local_qe[:, :, k].ravel(), minlength=n_p * nd)
         coupling_t[:, k] = np.bincount(flat_cols, local_eq[:, k, :].ravel(), minlength=n_p * nd)
     macro = np.einsum("cma,cap->mp", gamma_e, dl_de)
-    del c
     return particle, coupling, coupling_t, macro
 
 

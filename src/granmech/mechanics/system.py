@@ -420,8 +420,10 @@ class IncrementSolver:
         and the stress of Eq. 13 on the configuration at the start of the increment,
         coordinates updated at its end.  On: forces are balanced on the deformed
         configuration of the increment, so the initial contact forces' geometric
-        effect (Kuhn & Chang 2006) enters the response; iterations then converge
-        linearly (the geometric term is not in the tangent).
+        effect (Kuhn & Chang 2006) enters the response, and its geometric stiffness
+        (:mod:`~granmech.mechanics.geometric`) the Newton tangent: the exact tangent of
+        frictional laws, every tangent of bonded ones (frictional laws keep the
+        symmetric tangent of their frozen problem).
     max_lost_per_increment : float
         An increment whose solution loses more than this fraction of the contacts is
         rejected as a jump to a distant equilibrium (the driver then takes smaller
@@ -657,6 +659,8 @@ class IncrementSolver:
             fresh = not frictional
             asm = assemble(cs, self.law.increment_tangent(st0, cs, radii, cur.approach, cap=cap), vol,
                            couple_k(cur.state))
+            if self.geometric and not frictional:  # (frictional: in the exact tangent only)
+                asm = self._with_geometric(asm, cs, cur.state)
             try:
                 dq, de = self._solve(asm, free_q, free_e, cur.r_q, cur.r_e, max(damping, floor),
                                      on(metric_q, free_q), on(metric_e, free_e))
@@ -711,6 +715,8 @@ class IncrementSolver:
                       metric_q, metric_e, translation, reach_q, reach_e, couples=None):
         """One full Newton step with the exact tangent; ``(q, e, iterate)`` or None."""
         asm = assemble(cs, self.law.increment_tangent(st0, cs, radii, cur.approach), vol, couples)
+        if self.geometric:
+            asm = self._with_geometric(asm, cs, cur.state)
         try:
             dq, de = self._solve(asm, free_q, free_e, cur.r_q, cur.r_e, damping, metric_q[free_q],
                                  metric_e[free_e])
@@ -720,6 +726,16 @@ class IncrementSolver:
             return None
         q_t, e_t = _offset(q, e, free_q, free_e, dq, de, 1.0)
         return q_t, e_t, evaluate(q_t, e_t, free_q)
+
+    @staticmethod
+    def _with_geometric(asm, cs: ContactSet, state: ContactState):
+        """``asm`` plus the geometric stiffness of the forces of ``state`` (on the start
+        configuration: the tangent of the ``geometric`` residual to first order)."""
+        from .geometric import with_geometric_stiffness
+
+        active = ~state.lost
+        return with_geometric_stiffness(asm, cs, np.where(active, state.normal_force, 0.0),
+                                        np.where(active[:, None], state.tangential_force, 0.0))
 
     @staticmethod
     def _line_search(evaluate, q, e, free_q, free_e, dq, de, cur, cap, reach_q, reach_e, translation,
@@ -1048,11 +1064,7 @@ def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_stat
     gmat = rotational.matrices(contacts.normal) if rotational is not None and rotational.active else None
     asm = assemble(contacts, kmat, packing.volume, gmat)
     if geometric:
-        from .geometric import with_geometric_stiffness
-
-        active = ~contact_state.lost
-        asm = with_geometric_stiffness(asm, contacts, np.where(active, contact_state.normal_force, 0.0),
-                                       np.where(active[:, None], contact_state.tangential_force, 0.0))
+        asm = IncrementSolver._with_geometric(asm, contacts, contact_state)
     held, free = free_particle_dofs(contacts, kn, kt, packing.periodic, gmat is not None)
     require(held.any(), "no particle is held by its contacts: the packing carries no load")
     kee = asm.macro[:n_sym, :n_sym]
