@@ -29,7 +29,7 @@ Configuration (``granmech run CONFIG.toml``)::
     [solver]
     methods = ["simulation", "uniform-strain"]
     tolerance = 1e-6
-    max_iterations = 50
+    max_iterations = 30
 
     [output]
     folder = "runs/A"         # relative to the configuration file
@@ -170,7 +170,7 @@ def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
     tol = solver.get("tolerance", 1e-6)
     if not isinstance(tol, (int, float)) or not tol > 0:
         raise _bad("solver.tolerance", "must be a positive number")
-    max_it = solver.get("max_iterations", 50)
+    max_it = solver.get("max_iterations", 30)
     if not isinstance(max_it, int) or max_it < 1:
         raise _bad("solver.max_iterations", "must be a positive integer")
     out = raw.get("output", {})

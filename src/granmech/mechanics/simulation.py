@@ -47,7 +47,7 @@ class QuasiStaticSimulation:
         Sparse Cholesky backend.
     """
 
-    def __init__(self, law, tolerance: float = 1e-6, max_iterations: int = 50, backend=None,
+    def __init__(self, law, tolerance: float = 1e-6, max_iterations: int = 30, backend=None,
                  detect_new_contacts=None, geometric: bool = False):
         self.law = law
         self.solver = IncrementSolver(law, "simulation", tolerance, max_iterations, detect_new_contacts, backend,

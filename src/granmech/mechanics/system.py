@@ -411,6 +411,10 @@ class IncrementSolver:
     tolerance : float
         Relative equilibrium tolerance (see module docstring); default 1e-6.
     max_iterations : int
+        Per increment (default 30).  An increment that has not converged by then is
+        cheaper to retry at half the size: on preset A's biaxial test 30 took 7.7 s
+        against 8.6 s for 50 (8.7 and 11.5 s on a variant of the assembly that differs
+        by round-off, which changes the path), the peak within 0.6 %.
     detect_new_contacts : bool, optional
         Add contacts where gaps close at the end of each increment.  Default: for the
         simulation with a frictional law (bonded contacts never change; the uniform
@@ -446,7 +450,7 @@ class IncrementSolver:
     law: object
     method: str = "simulation"
     tolerance: float = 1e-6
-    max_iterations: int = 50
+    max_iterations: int = 30
     detect_new_contacts: bool | None = None
     backend: str | None = None
     max_lost_per_increment: float = 0.05
