@@ -437,7 +437,8 @@ class IncrementSolver:
     inner_steps : int
         Newton steps on the convex problem of frozen sliding limits before the limits
         are updated (default 2: on preset A's biaxial test and the YADE triaxial, 2
-        took 0.86x and 0.64x the iterations of 4, and 1 more factorizations).
+        took 0.86x and 0.64x the iterations of 4; 1 took fewer iterations but more
+        factorizations).  Rearrangement steps (:meth:`relax`) take 4.
     rotational : RotationalSprings, optional
         Contact couples against the relative rotation of the particles (Eqs. 5-6, a
         :class:`~granmech.laws.RotationalSprings`), off by default as in the paper.
@@ -608,9 +609,9 @@ class IncrementSolver:
         # Iterations on two levels.  With the sliding limits ``cap`` frozen, Newton
         # steps with a line search minimise the convex energy of the increment
         # (robust: mechanisms, contacts lost and regained, stick/slip switches).  When
-        # that has converged (or after a few steps) the limits are set to mu f_n of
-        # the iterate, and Newton with the exact tangent takes over while it at least
-        # halves the residual (quadratic convergence once the status has settled).
+        # that has converged (or after ``inner_steps`` steps) the limits are set to
+        # mu f_n of the iterate, and Newton with the exact tangent is tried, kept while
+        # it at least halves the residual (quadratic once the status has settled).
         # The first iterate is evaluated with the true law, its limits mu f_n then
         # frozen: the exact Newton step is tried first (from the secant predictor it
         # usually converges directly), the frozen problem is the fall-back.  (Freezing
