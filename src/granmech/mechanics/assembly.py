@@ -4,6 +4,7 @@
 * :func:`stiffness_tensor` -- Eq. 8, C_ijkl = (1/V) sum_c l_i K_jl l_k.
 * :func:`assemble` -- the global tangent ``B^T K B`` over particle and macroscopic
   dofs; its macroscopic block is ``V T:C:T`` computed by the same Eq. 8 kernel.
+* :func:`free_block` -- the free-dof block of the (stabilised) particle stiffness.
 * :func:`internal_forces` -- ``B^T f``: minus the net force and moment that the
   contacts exert on every particle (Eqs. 32-33), and ``V sigma : T`` for the cell.
 
@@ -185,7 +186,15 @@ class Assembly:
 
 def assemble(contacts: ContactSet, contact_stiffness: np.ndarray, volume: float,
              rotational_stiffness: np.ndarray | None = None) -> Assembly:
-    """Assemble ``B^T K B`` (Eqs. 32-33 linearised) as COO triplets -> CSR once.
+    """Assemble ``B^T K B`` (Eqs. 32-33 linearised) straight into CSR.
+
+    Every contact adds the four nd x nd blocks (i,i), (i,j), (j,i), (j,j) of its
+    local ``B_c^T K_c B_c``; the block pattern is found once (:func:`_block_pattern`)
+    and the local blocks are summed into the CSR data in chunks of contacts
+    (:func:`_sum_blocks`), so no COO triplets (36 entries and two int64 indices per
+    2D contact) and no CSR with duplicates are ever held: the transient memory is
+    about that of the result.  The pattern is the full blocks of every carrying
+    contact (explicit zeros included), with sorted column indices.
 
     Parameters
     ----------
@@ -206,35 +215,245 @@ def assemble(contacts: ContactSet, contact_stiffness: np.ndarray, volume: float,
         if rotational_stiffness is not None:
             rotational_stiffness = rotational_stiffness[carries]
     b_i, b_j = particle_operators(contacts.contact_vector_i, contacts.contact_vector_j)
+    block_ptr, block_col, slot = _block_pattern(contacts.i, contacts.j, n)
+    kqq = _csr_pattern(block_ptr, block_col, nd)
+    _sum_blocks(kqq.data, _block_offsets(block_ptr, nd), slot, b_i, b_j, contact_stiffness,
+                rotational_stiffness, nd)
+    del slot
+    be = macro_operator(contacts.branch)  # (C, d, m)
+    kqe = _coupling(contacts.i, contacts.j, b_i, b_j, contact_stiffness, be, n)
+    symmetric = np.array_equal(contact_stiffness, contact_stiffness.transpose(0, 2, 1))
+    keq_t = None if symmetric else _coupling(contacts.i, contacts.j, b_i, b_j,
+                                             contact_stiffness.transpose(0, 2, 1), be, n)
+    tensor = stiffness_tensor(contacts.branch, contact_stiffness, volume)
+    return Assembly(kqq, kqe, macro_stiffness(tensor, volume), tensor, keq_t)
+
+
+#: Contacts per chunk in :func:`_sum_blocks` (a chunk's local blocks and their CSR
+#: positions, 2 x 36 x 8 bytes per 2D contact, stay a few tens of MB).
+_ASSEMBLY_CHUNK = 1 << 16
+
+#: The four blocks of a contact, as (side of the row, side of the column): 0 = i, 1 = j.
+_BLOCK_SIDES = ((0, 0), (0, 1), (1, 0), (1, 1))
+
+
+def _block_pattern(i: np.ndarray, j: np.ndarray, n: int):
+    """Block-CSR pattern of the particle stiffness: each contact's four blocks.
+
+    Parameters
+    ----------
+    i, j : ndarray of int, shape (C,)
+        The particles of each contact.
+    n : int
+        Number of particles.
+
+    Returns
+    -------
+    block_ptr : ndarray of int64, shape (n + 1,)
+        The blocks of block row p are ``block_ptr[p]:block_ptr[p + 1]``.
+    block_col : ndarray of int64, shape (B,)
+        Block column of every block, increasing within a block row.
+    slot : ndarray of int64, shape (4, C)
+        Index (into the B blocks) of the (i,i), (i,j), (j,i), (j,j) block of every
+        contact, in the order of :data:`_BLOCK_SIDES`.
+    """
+    i = np.asarray(i, dtype=np.int64)
+    j = np.asarray(j, dtype=np.int64)
+    ends = (i, j)
+    keys = np.concatenate([ends[r] * n + ends[c] for r, c in _BLOCK_SIDES])
+    unique, slot = np.unique(keys, return_inverse=True)
+    del keys
+    rows = unique // n
+    block_ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=n), out=block_ptr[1:])
+    return block_ptr, unique - rows * n, slot.reshape(4, len(i))
+
+
+def _block_offsets(block_ptr: np.ndarray, nd: int):
+    """Where each block's entries lie in the CSR arrays of :func:`_csr_pattern`.
+
+    Entry (a, b) of block k lies at ``base[k] + a * stride[k] + b``.
+
+    Returns
+    -------
+    base, stride : ndarray of int64, shape (B,)
+    """
+    counts = np.diff(block_ptr)
+    rows = np.repeat(np.arange(len(counts)), counts)
+    first = block_ptr[:-1][rows]
+    base = nd * nd * first + nd * (np.arange(len(rows)) - first)
+    return base, nd * counts[rows]
+
+
+def _csr_pattern(block_ptr: np.ndarray, block_col: np.ndarray, nd: int) -> sp.csr_matrix:
+    """The scalar CSR matrix (data zero) of a block pattern of nd x nd blocks.
+
+    Row ``p*nd + a`` holds, block by block in column order, row a of each block of
+    block row p, so its column indices are sorted and unique (canonical CSR).
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (N*nd, N*nd)
+        int32 indices where they fit.
+    """
+    n = len(block_ptr) - 1
+    nnz = nd * nd * int(block_ptr[-1])
+    index = np.int32 if max(nnz, n * nd) < np.iinfo(np.int32).max else np.int64
+    counts = np.diff(block_ptr)
+    indptr = np.empty(n * nd + 1, dtype=index)
+    indptr[:-1] = (nd * nd * block_ptr[:-1, None] + nd * counts[:, None] * np.arange(nd)).ravel()
+    indptr[-1] = nnz
+    base, stride = _block_offsets(block_ptr, nd)
+    indices = np.empty(nnz, dtype=index)
+    for a in range(nd):
+        for b in range(nd):
+            indices[base + a * stride + b] = nd * block_col + b
+    out = sp.csr_matrix((np.zeros(nnz), indices, indptr), shape=(n * nd, n * nd), copy=False)
+    out.has_sorted_indices = True
+    out.has_canonical_format = True
+    return out
+
+
+def _sum_blocks(data: np.ndarray, offsets, slot: np.ndarray, b_i: np.ndarray, b_j: np.ndarray,
+                contact_stiffness: np.ndarray, rotational_stiffness: np.ndarray | None, nd: int) -> None:
+    """Add every contact's local ``B_c^T K_c B_c`` into CSR ``data`` (in place).
+
+    Parameters
+    ----------
+    data : ndarray, shape (nnz,)
+        The data of the :func:`_csr_pattern` matrix; incremented.
+    offsets : (base, stride)
+        Of :func:`_block_offsets`.
+    slot : ndarray of int, shape (4, C)
+        Of :func:`_block_pattern`.
+    b_i, b_j : ndarray, shape (C, d, nd)
+        :func:`~granmech.mechanics.kinematics.particle_operators`.
+    contact_stiffness : ndarray, shape (C, d, d)
+    rotational_stiffness : ndarray, shape (C, rot, rot) or None
+    nd : int
+    """
+    base, stride = offsets
+    d = b_i.shape[1]
+    a_off = np.arange(nd)[None, :, None]
+    b_off = np.arange(nd)[None, None, :]
+    for start in range(0, slot.shape[1], _ASSEMBLY_CHUNK):
+        part = slice(start, start + _ASSEMBLY_CHUNK)
+        local = _local_blocks(b_i[part], b_j[part], contact_stiffness[part],
+                              None if rotational_stiffness is None else rotational_stiffness[part], d)
+        for t, (r, c) in enumerate(_BLOCK_SIDES):
+            k = slot[t, part]
+            dest = base[k][:, None, None] + a_off * stride[k][:, None, None] + b_off
+            np.add.at(data, dest, local[:, r * nd:(r + 1) * nd, c * nd:(c + 1) * nd])
+
+
+def _local_blocks(b_i: np.ndarray, b_j: np.ndarray, kmat: np.ndarray, gmat: np.ndarray | None,
+                  d: int) -> np.ndarray:
+    """Local stiffness ``B_c^T K_c B_c`` (+ the rotational springs) of each contact.
+
+    Parameters
+    ----------
+    b_i, b_j : ndarray, shape (C, d, nd)
+    kmat : ndarray, shape (C, d, d)
+    gmat : ndarray, shape (C, rot, rot) or None
+        Acting on the relative rotation w_i - w_j.
+    d : int
+
+    Returns
+    -------
+    ndarray, shape (C, 2 nd, 2 nd)
+        Over the dofs [u_i, w_i, u_j, w_j] (N/m, N, N m per unit thickness in 2D).
+    """
+    nd = b_i.shape[2]
     b = np.concatenate([b_i, b_j], axis=2)  # (C, d, 2nd)
-    kb = np.einsum("cde,ceb->cdb", contact_stiffness, b)
-    local = np.einsum("cda,cdb->cab", b, kb)  # (C, 2nd, 2nd)
-    if rotational_stiffness is not None:
+    local = np.einsum("cda,cdb->cab", b, np.einsum("cde,ceb->cdb", kmat, b))
+    if gmat is not None:
+        rot = nd - d
         sel = np.zeros((2 * nd, rot))
         sel[d:nd] = np.eye(rot)
         sel[nd + d:] = -np.eye(rot)
-        local = local + np.einsum("ar,crs,bs->cab", sel, rotational_stiffness, sel)
-    idx = np.concatenate([contacts.i[:, None] * nd + np.arange(nd),
-                          contacts.j[:, None] * nd + np.arange(nd)], axis=1)
-    rows = np.broadcast_to(idx[:, :, None], local.shape).ravel()
-    cols = np.broadcast_to(idx[:, None, :], local.shape).ravel()
-    kqq = sp.coo_matrix((local.ravel(), (rows, cols)), shape=(n * nd, n * nd)).tocsr()
-    be = macro_operator(contacts.branch)  # (C, d, m)
-    flat_idx = idx.ravel()
-    m = be.shape[2]
+        local += np.einsum("ar,crs,bs->cab", sel, gmat, sel)
+    return local
 
-    def coupling(kmat):
-        local_qe = np.einsum("cda,cdm->cam", b, np.einsum("cde,cem->cdm", kmat, be))  # (C, 2nd, m)
-        out = np.zeros((n * nd, m))
-        for col in range(m):
-            out[:, col] = np.bincount(flat_idx, local_qe[:, :, col].ravel(), minlength=n * nd)
-        return out
 
-    kqe = coupling(contact_stiffness)
-    symmetric = np.array_equal(contact_stiffness, contact_stiffness.transpose(0, 2, 1))
-    keq_t = None if symmetric else coupling(contact_stiffness.transpose(0, 2, 1))
-    tensor = stiffness_tensor(contacts.branch, contact_stiffness, volume)
-    return Assembly(kqq, kqe, macro_stiffness(tensor, volume), tensor, keq_t)
+def _coupling(i: np.ndarray, j: np.ndarray, b_i: np.ndarray, b_j: np.ndarray, kmat: np.ndarray,
+              be: np.ndarray, n: int) -> np.ndarray:
+    """K_qe = sum_c B_c^T K_c B_e,c summed onto the particles' dofs.
+
+    Parameters
+    ----------
+    i, j : ndarray of int, shape (C,)
+    b_i, b_j : ndarray, shape (C, d, nd)
+    kmat : ndarray, shape (C, d, d)
+    be : ndarray, shape (C, d, m)
+        :func:`~granmech.mechanics.kinematics.macro_operator`.
+    n : int
+
+    Returns
+    -------
+    ndarray, shape (N*nd, m)
+    """
+    nd, m = b_i.shape[2], be.shape[2]
+    out = np.zeros((n, nd, m))
+    for col in range(m):
+        kbe = np.einsum("cde,ce->cd", kmat, be[:, :, col])  # (C, d)
+        for ends, b in ((i, b_i), (j, b_j)):
+            local = np.einsum("cda,cd->ac", b, kbe)  # (nd, C)
+            for a in range(nd):
+                out[:, a, col] += np.bincount(ends, local[a], minlength=n)
+    return out.reshape(n * nd, m)
+
+
+def free_block(matrix: sp.csr_matrix, free: np.ndarray, add: sp.spmatrix | None = None) -> sp.csr_matrix:
+    """``(matrix + add)[free][:, free]`` without the full-size copies on the way.
+
+    The sum of two CSR matrices and a row selection each copy the whole matrix before
+    the column selection copies it again; here one mask over the entries (row and
+    column free, value not zero) selects the result straight from ``matrix``: the
+    temporaries are a few bytes an entry.  As in SciPy's sum, explicit zeros are
+    dropped.  ``add`` is summed at the size of its own free block (the particle
+    stabiliser: empty, or a few particles' blocks).
+
+    Parameters
+    ----------
+    matrix : scipy.sparse.csr_matrix, shape (M, M)
+    free : ndarray of int, shape (F,)
+        Increasing dof indices.
+    add : sparse matrix, shape (M, M), optional
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (F, F)
+        Canonical (sorted indices, no duplicates).
+    """
+    matrix = sp.csr_matrix(matrix)
+    if not matrix.has_canonical_format:  # as the sum would: duplicates summed, indices sorted
+        matrix = matrix.copy()
+        matrix.sum_duplicates()
+    m = matrix.shape[0]
+    index = matrix.indices.dtype
+    renumber = np.full(m, -1, dtype=index)
+    renumber[free] = np.arange(len(free), dtype=index)
+    lengths = np.diff(matrix.indptr)
+    keep = renumber[matrix.indices] >= 0
+    keep &= matrix.data != 0
+    keep &= np.repeat(renumber >= 0, lengths)
+    # kept entries of every row (reduceat over the non-empty rows: each segment then
+    # ends where the row does)
+    counts = np.zeros(m, dtype=np.int64)
+    filled = np.flatnonzero(lengths)
+    if len(filled):
+        counts[filled] = np.add.reduceat(keep, matrix.indptr[filled], dtype=np.int64)
+    indptr = np.zeros(len(free) + 1, dtype=index)
+    np.cumsum(counts[free], out=indptr[1:])
+    indices = renumber[matrix.indices[keep]]
+    data = matrix.data[keep]
+    del keep
+    block = sp.csr_matrix((data, indices, indptr), shape=(len(free), len(free)), copy=False)
+    block.has_sorted_indices = True
+    block.has_canonical_format = True
+    if add is not None and add.nnz:
+        block = block + free_block(add, free)
+    return block
 
 
 def internal_forces(contacts: ContactSet, forces: np.ndarray, volume: float,

@@ -173,6 +173,14 @@ def _conjugate_gradients(matrix: sp.spmatrix, rtol: float = 1e-10, maxiter: int 
     """Jacobi-preconditioned conjugate gradients: no factorization, memory ~ the matrix.
 
     For systems too large for a direct factorization's fill (10^6 particles and more).
+    Each column of a 2-D right-hand side is its own CG run (its own step lengths and
+    stopping test ``|r| <= rtol |b|``; the iterates are those of a run on the column
+    alone), but the runs share one product with the matrix per iteration
+    (:func:`_pcg`), which reads the matrix once for all of them (the 3 coupling
+    columns of a 10^5-disk increment: 0.6 of the product time of 3 runs, 0.9 of the
+    total).  A 3 x 3 block-Jacobi (particle) preconditioner was measured and not
+    kept: the same iterations on the jittered hexagonal packing, 3 % (2D) and 9 %
+    (3D) fewer on random packings, for no less time.
     Raises :class:`NotPositiveDefinite` on a non-positive diagonal or curvature.
     """
     csr = sp.csr_matrix(matrix)
@@ -183,36 +191,83 @@ def _conjugate_gradients(matrix: sp.spmatrix, rtol: float = 1e-10, maxiter: int 
     n = csr.shape[0]
     limit = maxiter or max(1000, 10 * int(np.sqrt(n)) * 10)
 
-    def solve_one(b):
-        x = np.zeros_like(b)
-        r = b.copy()
-        z = inv_diag * r
-        p = z.copy()
-        rz = float(r @ z)
-        target = rtol * float(np.linalg.norm(b))
-        for _ in range(limit):
-            if float(np.linalg.norm(r)) <= target:
-                return x
-            ap = csr @ p
-            curvature = float(p @ ap)
-            if curvature <= 0:
-                raise NotPositiveDefinite("conjugate gradients met non-positive curvature")
-            alpha = rz / curvature
-            x += alpha * p
-            r -= alpha * ap
-            z = inv_diag * r
-            rz_new = float(r @ z)
-            p = z + (rz_new / rz) * p
-            rz = rz_new
-        raise NotPositiveDefinite(f"conjugate gradients did not converge in {limit} iterations")
-
     def solve(b):
         b = np.asarray(b, dtype=np.float64)
         if b.ndim == 1:
-            return solve_one(b)
-        return np.stack([solve_one(np.ascontiguousarray(b[:, k])) for k in range(b.shape[1])], axis=1)
+            return _pcg(csr, inv_diag, b[None, :], rtol, limit)[0]
+        return _pcg(csr, inv_diag, np.ascontiguousarray(b.T), rtol, limit).T
 
     return solve
+
+
+def _pcg(matrix: sp.csr_matrix, inv_diag: np.ndarray, b: np.ndarray, rtol: float, limit: int) -> np.ndarray:
+    """Jacobi-preconditioned CG on every row of ``b`` at once.
+
+    Parameters
+    ----------
+    matrix : scipy.sparse.csr_matrix, shape (n, n)
+        Symmetric positive definite.
+    inv_diag : ndarray, shape (n,)
+        The preconditioner, 1 / diag(matrix).
+    b : ndarray, shape (k, n)
+        One right-hand side per row (rows are contiguous: every vector operation
+        and dot product is a contiguous pass).
+    rtol : float
+        A row stops at the first iterate with ``|r| <= rtol |b|``.
+    limit : int
+        Iterations allowed per row.
+
+    Returns
+    -------
+    ndarray, shape (k, n)
+        Row by row the iterates of a CG run on that row alone (the same operations in
+        the same order; a row that has stopped leaves the block).
+    """
+    k, n = b.shape
+    out = np.empty_like(b)
+    if k == 0:
+        return out
+    rows = np.arange(k)  # the rows of b still iterating
+    x = np.zeros_like(b)
+    r = b.copy()
+    tmp = inv_diag * r  # z = M^-1 r, then scratch
+    p = tmp.copy()
+    rz = _row_dots(r, tmp)
+    target = rtol * np.sqrt(_row_dots(b, b))
+    for _ in range(limit):
+        done = np.sqrt(_row_dots(r, r)) <= target
+        if done.any():
+            out[rows[done]] = x[done]
+            going = ~done
+            if not going.any():
+                return out
+            rows, x, r, p, tmp = rows[going], x[going], r[going], p[going], tmp[going]
+            rz, target = rz[going], target[going]
+        ap = _product(matrix, p)
+        curvature = _row_dots(p, ap)
+        if np.any(curvature <= 0):
+            raise NotPositiveDefinite("conjugate gradients met non-positive curvature")
+        alpha = (rz / curvature)[:, None]
+        x += np.multiply(alpha, p, out=tmp)
+        r -= np.multiply(alpha, ap, out=ap)
+        np.multiply(inv_diag, r, out=tmp)
+        rz_new = _row_dots(r, tmp)
+        p *= (rz_new / rz)[:, None]
+        p += tmp
+        rz = rz_new
+    raise NotPositiveDefinite(f"conjugate gradients did not converge in {limit} iterations")
+
+
+def _row_dots(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a[i] @ b[i]`` for every row (BLAS dots on contiguous rows), shape (k,)."""
+    return np.array([float(u @ v) for u, v in zip(a, b)])
+
+
+def _product(matrix: sp.csr_matrix, p: np.ndarray) -> np.ndarray:
+    """``(matrix @ p.T).T`` as a C-contiguous (k, n) array: one pass over the matrix."""
+    if len(p) == 1:
+        return (matrix @ p[0])[None, :]
+    return np.ascontiguousarray((matrix @ np.ascontiguousarray(p.T)).T)
 
 
 class Singular(ArithmeticError):

@@ -58,7 +58,7 @@ from ..contacts import ContactSet, detect_contacts, refresh_geometry
 from ..errors import GranmechError, require
 from ..laws.base import ContactState, contact_stiffness_matrices
 from ..packing import Packing
-from .assembly import assemble, internal_forces, stress
+from .assembly import assemble, free_block, internal_forces, stress
 from .kinematics import (macro_basis, macro_coordinates, macro_operator, particle_operators,
                          rotation_dofs, strain_tensor)
 from .solvers import NotPositiveDefinite, Singular, factorize, factorize_general
@@ -876,8 +876,7 @@ class IncrementSolver:
             pinv = np.linalg.pinv(kee, rcond=1e-12)
             return lambda r_q, r_e: (np.zeros(0), pinv @ r_e)
         n, nd = asm.n_particles, asm.dofs_per_particle
-        kfull = asm.particle + local_mechanism_stabiliser(asm.particle, n, nd)
-        kqq = kfull[free_q][:, free_q]
+        kqq = free_block(asm.particle, free_q, local_mechanism_stabiliser(asm.particle, n, nd))
         if damping > 0:
             kqq = kqq + damping * sp.diags(kqq.diagonal() if metric_q is None else metric_q)
         solve = factorize(kqq, self.backend) if asm.symmetric else factorize_general(kqq)
