@@ -1074,9 +1074,9 @@ def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_stat
     kee = asm.macro[:n_sym, :n_sym]
     kqe = asm.coupling[free][:, :n_sym]
     keq = (asm.coupling if asm.symmetric else asm.coupling_t)[free][:, :n_sym].T
-    kfull = asm.particle + local_mechanism_stabiliser(asm.particle, n, nd)
+    kqq = free_block(asm.particle, free, local_mechanism_stabiliser(asm.particle, n, nd))
     try:
-        solve = factorize(kfull[free][:, free], backend) if asm.symmetric else factorize_general(kfull[free][:, free])
+        solve = factorize(kqq, backend) if asm.symmetric else factorize_general(kqq)
     except (NotPositiveDefinite, Singular):
         raise GranmechError("the particle stiffness matrix is singular: the packing has a mechanism "
                             "(floating particles or clusters); moduli by simulation are undefined") from None
