@@ -228,8 +228,7 @@ def _cmd_moduli(args) -> int:
     from .laws import RotationalSprings
 
     springs = RotationalSprings(args.torsional, args.rolling)
-    springs = springs if springs.active else None
-    if springs is not None:
+    if springs.active:
         law_meta = {**law_meta, "rotational": {"torsional": args.torsional, "rolling": args.rolling}}
     if args.geometric:
         law_meta = {**law_meta, "geometric_stiffness": True}

@@ -135,14 +135,11 @@ def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
         make_law(name, **law)
     except GranmechError as exc:
         raise _bad("law", str(exc)) from None
-    springs = None
     rot_raw = raw.get("rotational", {})
     for key, value in rot_raw.items():
         if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
             raise _bad(f"rotational.{key}", f"must be a non-negative number (N m/rad), got {value!r}")
-    if rot_raw:
-        springs = RotationalSprings(float(rot_raw.get("torsional", 0.0)), float(rot_raw.get("rolling", 0.0)))
-        springs = springs if springs.active else None
+    springs = RotationalSprings(float(rot_raw.get("torsional", 0.0)), float(rot_raw.get("rolling", 0.0)))
     loading = dict(raw.get("loading", {}))
     if "confinement" not in loading:
         raise _bad("loading.confinement", "missing: the isotropic stress (Pa) to reach first")
@@ -190,9 +187,11 @@ def _save_state(path: str, ss: SystemState, ds: DriverState, rec: Increment) -> 
     arrays = dict(positions=pk.positions, radii=pk.radii, cell=pk.cell, origin=pk.origin,
                   periodic=np.array(pk.periodic), contact_i=cs.i, contact_j=cs.j, contact_shift=cs.shift,
                   normal_force=st.normal_force, tangential_force=st.tangential_force, sliding=st.sliding,
-                  lost=st.lost, **({} if st.moment is None else {"moment": st.moment}), stress=ss.stress, strain=ss.strain, initial_volume=np.array(ss.initial_volume),
+                  lost=st.lost, stress=ss.stress, strain=ss.strain, initial_volume=np.array(ss.initial_volume),
                   rotation=ss.rotation, driver=np.array(json.dumps(asdict(ds))),
                   record=np.array(json.dumps(_record_row(rec))))
+    if st.moment is not None:
+        arrays["moment"] = st.moment
     if ss.predictor is not None:
         for key, value in zip(("q", "e", "increment"), ss.predictor):
             arrays["predictor_" + key] = value

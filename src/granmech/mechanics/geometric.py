@@ -32,26 +32,13 @@ import scipy.sparse as sp
 
 from ..contacts import ContactSet
 from .assembly import Assembly
-from .kinematics import macro_basis, rotation_dofs
+from .kinematics import macro_basis, rotation_arm, rotation_dofs
 
 
 def _cross_matrix(f: np.ndarray) -> np.ndarray:
-    """X(f) with X(f) v = v x f: shape (C, 1, 2) in 2D (z component), (C, 3, 3) in 3D."""
-    c, d = f.shape
-    if d == 2:
-        return np.stack([f[:, 1], -f[:, 0]], axis=1)[:, None, :]
-    x = np.zeros((c, 3, 3))  # v x f = -[f]_x v
-    x[:, 0, 1], x[:, 0, 2] = f[:, 2], -f[:, 1]
-    x[:, 1, 0], x[:, 1, 2] = -f[:, 2], f[:, 0]
-    x[:, 2, 0], x[:, 2, 1] = f[:, 1], -f[:, 0]
-    return x
-
-
-def _n_cross(n: np.ndarray, f: np.ndarray) -> np.ndarray:
-    """n x f per contact: shape (C, 1) in 2D, (C, 3) in 3D."""
-    if n.shape[1] == 2:
-        return (n[:, 0] * f[:, 1] - n[:, 1] * f[:, 0])[:, None]
-    return np.cross(n, f)
+    """X(f) with X(f) v = v x f, shape (C, rot, d): minus the transpose of
+    :func:`~granmech.mechanics.kinematics.rotation_arm` (w . (v x f) = v . (f x w))."""
+    return -rotation_arm(f).transpose(0, 2, 1)
 
 
 def contact_geometric_terms(contacts: ContactSet, normal_force: np.ndarray, tangential_force: np.ndarray):
@@ -79,8 +66,10 @@ def contact_geometric_terms(contacts: ContactSet, normal_force: np.ndarray, tang
     f_t = tangential_force
     force = normal_force[:, None] * n + f_t
     g_f = normal_force[:, None, None] * dn - n[:, :, None] * np.einsum("ca,cab->cb", f_t, dn)[:, None, :]
-    moment_dir = 0.5 * _n_cross(n, f_t)[:, :, None] * n[:, None, :]  # (n x f_t) (x) n / 2
-    x_dn = np.einsum("cra,cab->crb", _cross_matrix(f_t), dn)  # d(n) x f_t
+    x_ft = _cross_matrix(f_t)
+    n_x_ft = np.einsum("cra,ca->cr", x_ft, n)  # n x f_t
+    moment_dir = 0.5 * n_x_ft[:, :, None] * n[:, None, :]  # (n x f_t) (x) n / 2
+    x_dn = np.einsum("cra,cab->crb", x_ft, dn)  # d(n) x f_t
     g_wi = moment_dir + contacts.arm_i[:, None, None] * x_dn
     g_wj = moment_dir + contacts.arm_j[:, None, None] * x_dn
     gamma_q = np.concatenate([g_f, g_wi, -g_f, g_wj], axis=1)  # (C, 2 (d + rot), d)

@@ -147,11 +147,9 @@ class _Band:
         ab = np.zeros((3 * w + 1, self.n))
         ab[2 * w + self.rows - self.cols, self.cols] = self.data
         lub, piv, info = lapack.dgbtrf(ab, w, w)
-        pivots = np.abs(lub[2 * w])
-        # as the dense LU: the local stabiliser leaves single-particle zero modes at
-        # 1e-12 of a block (relative to the largest pivot they can be far smaller)
-        if info != 0 or not np.all(np.isfinite(pivots)) or pivots.min() <= 1e-17 * max(pivots.max(), 1e-300):
+        if info != 0:
             raise Singular("singular matrix (zero pivot)")
+        _check_pivots(lub[2 * w])
 
         def solve_permuted(b):
             x, info = lapack.dgbtrs(lub, w, w, b, piv)
@@ -274,6 +272,19 @@ class Singular(ArithmeticError):
     """A general (non-symmetric) tangent is singular."""
 
 
+def _check_pivots(pivots: np.ndarray) -> None:
+    """Raise :class:`Singular` on a zero pivot of an LU factor (the diagonal of U).
+
+    The local stabiliser leaves single-particle zero modes at 1e-12 of a block,
+    which relative to the largest pivot can be far smaller: a zero pivot is one at
+    1e-17 of the largest or below (1e-14 rejected stabilised modes and made the YADE
+    triaxial test 8x slower).
+    """
+    pivots = np.abs(pivots)
+    if not np.all(np.isfinite(pivots)) or pivots.min() <= 1e-17 * max(pivots.max(), 1e-300):
+        raise Singular("singular matrix (zero pivot)")
+
+
 def factorize_general(matrix: sp.spmatrix):
     """LU factorization of a general sparse matrix; ``solve(b) -> x``.
 
@@ -289,11 +300,7 @@ def factorize_general(matrix: sp.spmatrix):
     if _prefers_dense(matrix):
         a = matrix.toarray()
         lu, piv = sla.lu_factor(a, check_finite=False)
-        pivots = np.abs(np.diag(lu))
-        # the local stabiliser leaves single-particle zero modes at 1e-12 of a block: a
-        # zero pivot is one far below that
-        if not np.all(np.isfinite(pivots)) or pivots.min() <= 1e-17 * max(pivots.max(), 1e-300):
-            raise Singular("singular matrix (zero pivot)")
+        _check_pivots(np.diag(lu))
         return lambda b: sla.lu_solve((lu, piv), np.asarray(b, dtype=np.float64), check_finite=False)
     csc = sp.csc_matrix(matrix)
 
@@ -314,7 +321,7 @@ def factorize_general(matrix: sp.spmatrix):
         lu = spla.splu(csc, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     except RuntimeError:
         lu = None
-    fallback = []
+    fallback = []  # the pivoted factorization, once one solution was poor
 
     def solve(b):
         b = np.asarray(b, dtype=np.float64)
@@ -322,7 +329,6 @@ def factorize_general(matrix: sp.spmatrix):
             x = lu.solve(b)
             if np.all(np.isfinite(x)) and (np.linalg.norm(csc @ x - b) <= 1e-9 * np.linalg.norm(b)):
                 return x
-            fallback.append(pivoted())
         if not fallback:
             fallback.append(pivoted())
         return fallback[0].solve(b)

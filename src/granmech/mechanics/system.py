@@ -239,9 +239,10 @@ def held_particles(contacts: ContactSet, kn: np.ndarray, kt: np.ndarray, dim: in
     A particle is solved for when it has at least one contact with normal stiffness
     (the others -- rattlers with no active contact -- carry no force and follow the
     cell); its rotation when at least one of those contacts is also tangentially
-    stiff, or carries a rotational spring (``couples``).  Local mechanisms that remain (a sphere spinning about the axis through
-    its only two contact points, a disk with one contact sliding off) are found per
-    particle and stabilised explicitly (:func:`local_mechanism_stabiliser`).
+    stiff, or carries a rotational spring (``couples``).  Local mechanisms that
+    remain (a sphere spinning about the axis through its only two contact points, a
+    disk with one contact sliding off) are found per particle and stabilised
+    explicitly (:func:`local_mechanism_stabiliser`).
 
     Returns
     -------
@@ -260,8 +261,9 @@ def free_particle_dofs(contacts: ContactSet, kn: np.ndarray, kt: np.ndarray, per
     """Held particles and the indices of their free dofs, periodic gauge removed.
 
     Translations of held particles and rotations of rotating ones (:func:`held_particles`;
-    ``couples``: the active contacts carry rotational springs) are free; in a periodic cell the translation of the first held particle is fixed
-    (the rigid translation mode).
+    ``couples``: the active contacts carry rotational springs) are free; in a periodic
+    cell the translation of the first held particle is fixed (the rigid translation
+    mode).
 
     Returns
     -------
