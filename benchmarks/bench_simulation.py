@@ -21,6 +21,15 @@ run, as a ratio:
   explicit code's unbalanced-force criterion (YADE scripts take a state as stable at a
   *mean* unbalanced force of 1e-3 to 5e-2 of the mean contact force, and do not test
   it during a strain-controlled loading; ours is the *largest* over the particles).
+* ``floor``: how far the two 3D targets lie below what this method can do, measured
+  rather than argued.  The time of one Cholesky factorization of the particle tangent
+  of the YADE packing and of the 1000-sphere packing; from post-peak states of the
+  YADE packing (0.3, 0.4, 0.5 % axial strain), the largest strain increment that
+  converges (2e-5, doubled until one fails, each from the same state) and its Newton
+  iterations.  Hence a lower bound on the time of the factorizations alone for 5 %:
+  (increments at the largest converging size) x (fewest iterations seen) x (one
+  factorization), and for 1000 spheres at one factorization per increment.  The row's
+  time is the YADE bound; PASS where both bounds are within their targets.
 * ``memory``: peak resident memory of one increment of 10^6 bonded disks with the
   conjugate-gradient backend (a direct factorization's fill does not fit).
   Target: < 8 GB.
@@ -173,6 +182,67 @@ def case_triaxial_1000(quick: bool, tolerance: float = 1e-6):
             "pass": reached >= 0.05 and t < 2.0, "note": f"axial strain reached {100 * reached:.3f}% at tolerance {tolerance:g}: {status}"}
 
 
+def _factorization_time(ss, law):
+    """Seconds of one factorization of the particle tangent of ``ss`` (the free dofs,
+    stabilised, as an increment factorizes it; the best of 20, or of 5 above 2000
+    unknowns) and the number of unknowns."""
+    from granmech.mechanics.system import _stabilised_free_block, free_particle_dofs
+
+    pk, cs, st = ss.packing, ss.contacts, ss.contact_state
+    kn, kt = law.stiffness(st, cs, pk.radii)
+    asm = assemble(cs, contact_stiffness_matrices(kn, kt, cs.normal), pk.volume)
+    _, free = free_particle_dofs(cs, kn, kt, pk.periodic)
+    kqq = _stabilised_free_block(asm, free)
+    return best(lambda: factorize(kqq), repeat=20 if len(free) < 2000 else 5)[0], len(free)
+
+
+def case_floor(quick: bool, tolerance: float = 1e-6):
+    from granmech.generation import generate_packing, make_radii
+    from granmech.io import read_packing
+    from granmech.loading import CompressionPath, DriverState, run_path
+
+    path_file = DATA / "yade_N100_13digits.spheres"
+    if not path_file.exists():
+        return None
+    law = HertzMindlin(29e9, 0.2, 15.0)
+    pf = read_packing(str(path_file))
+    cs = detect_contacts(pf.packing)
+    ss = start_state(pf.packing, cs, law.initial_state(cs, pf.packing.radii))
+    t_yade, n_yade = _factorization_time(ss, law)
+    solver = IncrementSolver(law, "simulation", tolerance=tolerance, max_iterations=30)
+    lateral = {k: 0.0 for k in ("xx", "yy", "xy", "yz", "zx")}
+    largest, iterations, tries, state = 0.0, 10**9, [], ss
+    for eps in (0.003, 0.004, 0.005):  # post-peak states (the peak is at ~0.07 %)
+        path = CompressionPath(69e3, control="strain", increment=5e-4, max_axial_strain=eps, initial_fraction=0.01,
+                               min_fraction=1e-3, max_increments=100000)
+        driver = None if state is ss else DriverState(phase="compression", step_fraction=0.01)
+        state, _, _ = run_path(solver, state, path, driver)
+        step, ok, its = 2e-5, 0.0, 0
+        while step <= 0.01:  # each try from the same state
+            _, rec = solver.step(state, Control.mixed(3, lateral, {"zz": step}))
+            if not rec.converged:
+                break
+            ok, its, step = step, rec.iterations, 2 * step
+            iterations = min(iterations, rec.iterations)
+        tries.append(f"{100 * state.strain[2, 2]:.2f} %: {ok:.0e} in {its} iterations")
+        largest = max(largest, ok)
+    n_min = int(np.ceil(0.045 / largest)) if largest > 0 else 10**9
+    n = 300 if quick else 1000
+    res = generate_packing(n, 3, make_radii(n, 3, 0.6e-3), law, 69e3, seed=0)
+    t_big, n_big = _factorization_time(start_state(res.packing, res.contacts, res.state), law)
+    floor_yade = n_min * iterations * t_yade
+    floor_big = n_min * t_big
+    note = (f"one Cholesky factorization: YADE packing ({n_yade} unknowns) {1e3 * t_yade:.2f} ms, {n} spheres "
+            f"({n_big} unknowns) {t_big:.3f} s, so the targets allow {0.75 / t_yade:.0f} and {2.0 / t_big:.1f} "
+            f"factorizations for the whole 5 % path.  Largest increment that converges from post-peak states "
+            f"({'; '.join(tries)}): >= {n_min} increments for the 4.5 % past 0.5 %.  Factorizations alone, at "
+            f">= {iterations} iterations an increment (the fewest seen): YADE packing >= {floor_yade:.1f} s "
+            f"(target 0.75 s); {n} spheres at one per increment >= {floor_big:.0f} s (target 2 s)")
+    return {"case": "floor", "size": f"100 and {n} spheres", "time_s": floor_yade, "baseline": "-",
+            "baseline_s": float("nan"), "ratio": float("nan"), "target": "floor <= target",
+            "pass": floor_yade <= 0.75 and floor_big <= 2.0, "note": note}
+
+
 def case_memory(quick: bool, backend: str = "cg"):
     n = 100_000 if quick else 1_000_000
     pk = jittered_hexagonal(n)
@@ -190,7 +260,7 @@ def case_memory(quick: bool, backend: str = "cg"):
 
 
 CASES = {"increment": case_increment, "biaxial-A": case_biaxial, "triaxial-yade": case_triaxial_yade,
-         "triaxial-1000": case_triaxial_1000, "memory": case_memory}
+         "triaxial-1000": case_triaxial_1000, "floor": case_floor, "memory": case_memory}
 
 
 def main(argv=None):
@@ -203,7 +273,7 @@ def main(argv=None):
     rows = []
     for name in args.cases.split(","):
         print(f"running {name} ...", file=sys.stderr, flush=True)
-        extra = {"tolerance": args.tolerance} if name.startswith("triaxial") else {}
+        extra = {"tolerance": args.tolerance} if name.startswith("triaxial") or name == "floor" else {}
         row = CASES[name](args.quick, **extra)
         if row is not None:
             rows.append(row)
