@@ -319,6 +319,41 @@ def test_yade_moduli_within_two_percent():
     assert all(us.moduli[k] > 1.1 * probes[k] for k in probes)
 
 
+@pytest.mark.skipif(not (DATA / "yade_N100_13digits.spheres").exists(), reason="shared/data not available")
+def test_yade_triaxial_passes_its_peak_in_equilibrium():
+    """The YADE packing's triaxial test (lateral 69 kPa held, axial strain control)
+    through its first peak: the confinement removes YADE's shear stresses (4 % of the
+    pressure: its controller holds the normal stresses only), every increment is in
+    equilibrium with the lateral and shear stresses held, and the stress ratio peaks
+    near 2.07 and softens after it (the README's run continues to 5 %)."""
+    from granmech.loading import CompressionPath, run_path
+
+    pf = read_packing(str(DATA / "yade_N100_13digits.spheres"))
+    law = HertzMindlin(29e9, 0.2, 15.0)
+    pk, cs, st = _setup(pf.packing, law)
+    ss = start_state(pk, cs, st)
+    p = 69e3
+    assert np.abs(ss.stress - np.diag(np.diag(ss.stress))).max() > 0.02 * p  # YADE's shear stress
+    path = CompressionPath(p, control="strain", increment=5e-4, max_axial_strain=0.0014, initial_fraction=0.01,
+                           min_fraction=1e-3)
+    phases, states = [], []
+    _, ds, recs = run_path(IncrementSolver(law, "simulation", tolerance=1e-6), ss, path,
+                           on_increment=lambda s, r, d: (phases.append(d.phase), states.append(s)))
+    assert ds.status.startswith("reached axial strain"), ds.status
+    n_conf = phases.count("confinement")
+    assert np.abs(states[n_conf - 1].stress - p * np.eye(3)).max() <= 1e-6 * p
+    comp = recs[n_conf:]
+    for rec in comp:
+        assert rec.converged and rec.residual <= 1e-6
+        held = rec.stress - np.diag([p, p, rec.stress[2, 2]])
+        assert np.abs(held).max() <= 1e-6 * rec.stress[2, 2]
+    assert np.all(np.diff([r.strain[2, 2] for r in comp]) > 0)
+    ratio = np.array([r.stress_ratio for r in comp])
+    k = int(ratio.argmax())
+    assert 1.9 <= ratio[k] <= 2.3 and k < len(ratio) - 1
+    assert ratio[-1] < ratio[k] - 0.005
+
+
 def _finite_specimen(seed=2):
     """A disk specimen cut from a periodic bonded packing, trimmed of particles with
     fewer than 3 contacts (which could not be held by their contacts)."""

@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import require
-from .mechanics.kinematics import macro_basis
+from .mechanics.kinematics import macro_basis, macro_coordinates
 from .mechanics.system import Control, Increment, IncrementSolver, SystemState
 
 
@@ -33,7 +33,8 @@ class CompressionPath:
     ----------
     confinement : float
         Isotropic stress reached first (Pa); the packing is ramped to it in
-        ``confinement_steps`` stress-controlled increments (skipped if already there).
+        ``confinement_steps`` stress-controlled increments (skipped if already there),
+        every component: shear stresses of the start go to zero.
     control : {'stress', 'strain'}
         Axial control during compression.
     increment : float
@@ -98,9 +99,10 @@ def _control(path: CompressionPath, ds: DriverState, ss: SystemState) -> Control
     if ds.phase == "confinement":
         remaining = path.confinement_steps - ds.confinement_done
         target = path.confinement * np.eye(d)
-        dsig = (target - ss.stress) / max(remaining, 1)
-        inc = {lab: dsig[k, k] for k, lab in enumerate(labels[:d])}
-        return Control.stress_path(d, inc)
+        # every symmetric component: the shear stress of the start (a packing made by
+        # another code, held by a controller of the normal stresses only) goes to zero
+        dsig = macro_coordinates((target - ss.stress) / max(remaining, 1))
+        return Control.stress_path(d, dict(zip(labels[:n_sym], dsig[:n_sym])))
     if ds.phase == "post-peak":
         return Control.mixed(d, {}, {axial: path.post_peak_strain_increment * ds.step_fraction})
     size = path.increment * ds.step_fraction
