@@ -354,6 +354,30 @@ def test_yade_triaxial_passes_its_peak_in_equilibrium():
     assert ratio[-1] < ratio[k] - 0.005
 
 
+@pytest.mark.skipif(not (DATA / "yade_N100_13digits.spheres").exists(), reason="shared/data not available")
+@pytest.mark.parametrize("method", ["simulation", "uniform-strain"])
+def test_compression_holds_the_other_stresses_at_their_absolute_targets(method):
+    """During compression the lateral and shear stresses are held at the confinement and
+    at zero, not at whatever the last increment left (its end configuration's stress
+    differs from the target it balanced by O(strain increment x stress), which would
+    add up along a path): one increment from the raw YADE state (shear stresses of
+    2.8 kPa, normal ones 0.4 % off) lands on the targets."""
+    from granmech.loading import CompressionPath, DriverState, run_path
+
+    pf = read_packing(str(DATA / "yade_N100_13digits.spheres"))
+    law = HertzMindlin(29e9, 0.2, 15.0)
+    ss = start_state(*_setup(pf.packing, law))
+    p = 69e3
+    assert np.abs(ss.stress - p * np.eye(3)).max() > 2000.0
+    path = CompressionPath(p, control="strain", increment=2e-6, max_increments=1)
+    _, ds, recs = run_path(IncrementSolver(law, method), ss, path, DriverState(phase="compression"))
+    (rec,) = recs
+    assert rec.converged and ds.status.startswith("stopped")
+    assert rec.strain[2, 2] == pytest.approx(2e-6, rel=1e-9)
+    held = rec.stress - np.diag([p, p, rec.stress[2, 2]])
+    assert np.abs(held).max() <= 1e-6 * rec.stress[2, 2]
+
+
 def _finite_specimen(seed=2):
     """A disk specimen cut from a periodic bonded packing, trimmed of particles with
     fewer than 3 contacts (which could not be held by their contacts)."""

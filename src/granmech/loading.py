@@ -103,12 +103,19 @@ def _control(path: CompressionPath, ds: DriverState, ss: SystemState) -> Control
         # another code, held by a controller of the normal stresses only) goes to zero
         dsig = macro_coordinates((target - ss.stress) / max(remaining, 1))
         return Control.stress_path(d, dict(zip(labels[:n_sym], dsig[:n_sym])))
+    # the other components are held at the confinement (normal) and zero (shear) as
+    # absolute targets: an increment balances its forces on its start configuration, and
+    # the stress of its end configuration (Eqs. 15-16) is off by O(strain increment x
+    # stress); each increment takes back what the last one left (as the paper applies
+    # the excess back), so that this does not accumulate over a path
+    back = macro_coordinates(path.confinement * np.eye(d) - ss.stress)
+    held = {lab: back[k] for k, lab in enumerate(labels[:n_sym]) if lab != axial}
     if ds.phase == "post-peak":
-        return Control.mixed(d, {}, {axial: path.post_peak_strain_increment * ds.step_fraction})
+        return Control.mixed(d, held, {axial: path.post_peak_strain_increment * ds.step_fraction})
     size = path.increment * ds.step_fraction
     if path.control == "stress":
-        return Control.stress_path(d, {axial: size})
-    return Control.mixed(d, {}, {axial: size})
+        return Control.stress_path(d, {**held, axial: size})
+    return Control.mixed(d, held, {axial: size})
 
 
 def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
