@@ -193,7 +193,7 @@ def _save_state(path: str, ss: SystemState, ds: DriverState, rec: Increment) -> 
     if st.moment is not None:
         arrays["moment"] = st.moment
     if ss.predictor is not None:
-        for key, value in zip(("q", "e", "increment"), ss.predictor):
+        for key, value in zip(("q", "e", "load"), ss.predictor):
             arrays["predictor_" + key] = value
     for key in ("displacement", "held"):
         value = getattr(rec, key)
@@ -216,8 +216,10 @@ def load_state(path: str) -> tuple[SystemState, DriverState]:
         cs = ContactSet(i, j, shift, branch, normal, overlap, arm_i, arm_j, pk.n_particles)
         st = ContactState(z["normal_force"], z["tangential_force"], z["sliding"], z["lost"],
                           z["moment"] if "moment" in z.files else None)
-        predictor = (tuple(z["predictor_" + key] for key in ("q", "e", "increment"))
-                     if "predictor_q" in z.files else None)
+        # (files of older versions hold the control increment in raw units instead of
+        # the load: they resume without a predictor for one increment)
+        predictor = (tuple(z["predictor_" + key] for key in ("q", "e", "load"))
+                     if "predictor_load" in z.files else None)
         ss = SystemState(pk, cs, st, z["stress"], z["strain"], float(z["initial_volume"]), z["rotation"],
                          predictor)
         ds = DriverState(**json.loads(str(z["driver"])))

@@ -58,7 +58,7 @@ from ..contacts import ContactSet, detect_contacts, refresh_geometry
 from ..errors import GranmechError, require
 from ..laws.base import ContactState, contact_stiffness_matrices
 from ..packing import Packing
-from .assembly import assemble, free_block, internal_forces, stress
+from .assembly import assemble, free_block, internal_forces, macro_stiffness, stiffness_tensor, stress
 from .kinematics import (macro_basis, macro_coordinates, macro_operator, particle_operators,
                          rotation_dofs, strain_tensor)
 from .solvers import NotPositiveDefinite, Singular, factorize, factorize_general
@@ -147,9 +147,10 @@ class SystemState:
     rotation : ndarray, shape (N, rot)
         Accumulated particle rotations (rad).
     predictor : tuple of ndarray, optional
-        ``(q, e, increment)`` of the last converged increment: particle dofs
-        (N*(d+rot),), macroscopic strain components (d*d,) and the control increment
-        that produced them.  The next increment starts its iterations from them,
+        ``(q, e, load)`` of the last converged increment: particle dofs (N*(d+rot),),
+        macroscopic strain components (d*d,) and the control increment that produced
+        them in stress units (d*d,; Pa: strain components times their elastic
+        modulus).  The next increment starts its iterations from them,
         scaled to its own control (a secant predictor: about half the iterations on
         a smooth path).
     """
@@ -554,10 +555,18 @@ class IncrementSolver:
             held = np.zeros(n, dtype=bool)
             free_q = np.zeros(0, dtype=np.int64)
         q = np.zeros(n * nd)
+        # the control increment in stress units (Pa): stress components as they are,
+        # strain components times the elastic (all-stick) modulus C_mm of Eq. 8, so
+        # that the predictor's projection weighs a mixed control by what each part does
+        # (a path's 1e-4 Pa correction of a held stress is nothing beside the stress
+        # 2e-5 of axial strain makes; in raw units it outweighed it 25-fold)
+        moduli = np.diag(macro_stiffness(stiffness_tensor(cs.branch, self._tangent(st0, cs, radii, False)[2], vol),
+                                         vol)) / vol
+        load = np.where(ctl.stress_controlled, ctl.increment, ctl.increment * moduli)
         if ss.predictor is not None and ss.predictor[0].shape == q.shape and not partial:
             # start from the last increment's solution scaled to this control
-            pq, pe, pinc = ss.predictor
-            scale = float(np.dot(pinc, ctl.increment)) / max(float(np.dot(pinc, pinc)), 1e-300)
+            pq, pe, pload = ss.predictor
+            scale = float(np.dot(pload, load)) / max(float(np.dot(pload, pload)), 1e-300)
             if 0.0 < scale < 10.0:
                 q[free_q] = pq[free_q] * scale
                 e = np.where(free_e, pe * scale, e)
@@ -722,7 +731,7 @@ class IncrementSolver:
                                     "of the contacts lost in one increment)")
         nxt, rec = self._advance(ss, new, q.reshape(n, nd), e, held, it, cur.residual, cur.config,
                                  origin.contacts.n_contacts)
-        return replace(nxt, predictor=(q, e, ctl.increment)), rec
+        return replace(nxt, predictor=(q, e, load)), rec
 
     def _exact_newton(self, evaluate, st0, cs, radii, vol, cur, q, e, free_q, free_e, damping,
                       metric_q, metric_e, translation, reach_q, reach_e, couples=None):
