@@ -92,7 +92,7 @@ def _axial_label(dim: int) -> str:
     return "yy" if dim == 2 else "zz"
 
 
-def _control(path: CompressionPath, ds: DriverState, ss: SystemState) -> Control:
+def _control(path: CompressionPath, ds: DriverState, ss: SystemState, tolerance: float = 0.0) -> Control:
     d = ss.packing.dim
     _, labels, n_sym = macro_basis(d)
     axial = _axial_label(d)
@@ -106,9 +106,13 @@ def _control(path: CompressionPath, ds: DriverState, ss: SystemState) -> Control
     # the other components are held at the confinement (normal) and zero (shear) as
     # absolute targets: an increment balances its forces on its start configuration, and
     # the stress of its end configuration (Eqs. 15-16) is off by O(strain increment x
-    # stress); each increment takes back what the last one left (as the paper applies
-    # the excess back), so that this does not accumulate over a path
+    # stress); where that exceeds the equilibrium tolerance the next increment takes it
+    # back (as the paper applies the excess back), so that it does not add up along a
+    # path.  Below the tolerance it is left alone: a path's iterations are chaotic, and
+    # taking back 1e-9 of the stress changed preset-A-like biaxial paths (26 % more
+    # iterations on one) for nothing.
     back = macro_coordinates(path.confinement * np.eye(d) - ss.stress)
+    back[np.abs(back) <= tolerance * np.abs(ss.stress).max()] = 0.0
     held = {lab: back[k] for k, lab in enumerate(labels[:n_sym]) if lab != axial}
     if ds.phase == "post-peak":
         return Control.mixed(d, held, {axial: path.post_peak_strain_increment * ds.step_fraction})
@@ -143,7 +147,7 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
             if ds.confinement_done >= path.confinement_steps:
                 ds = replace(ds, phase="compression", step_fraction=path.initial_fraction)
                 continue
-        ctl = _control(path, ds, ss)
+        ctl = _control(path, ds, ss, solver.tolerance)
         nxt, rec = solver.step(ss, ctl)
         if not rec.converged:
             if not rec.unstable and ds.step_fraction / 2 >= path.min_fraction:
