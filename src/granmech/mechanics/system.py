@@ -555,14 +555,21 @@ class IncrementSolver:
             held = np.zeros(n, dtype=bool)
             free_q = np.zeros(0, dtype=np.int64)
         q = np.zeros(n * nd)
+        mu = float(getattr(self.law, "friction_coefficient", np.inf))
+        frictional = np.isfinite(mu)
+        # the elastic (all-stick) tangent: its diagonal is the damping metric of
+        # frictional increments (for bonded contacts, whose tangent never changes, the
+        # tangent's own diagonal), its macroscopic block the moduli of the load
+        k_elastic = self._tangent(st0, cs, radii, False)[2]
+        elastic = assemble(cs, k_elastic, vol, couple_k(st0)) if frictional else None
+        macro_diag = np.diag(elastic.macro if frictional else
+                             macro_stiffness(stiffness_tensor(cs.branch, k_elastic, vol), vol))
         # the control increment in stress units (Pa): stress components as they are,
-        # strain components times the elastic (all-stick) modulus C_mm of Eq. 8, so
-        # that the predictor's projection weighs a mixed control by what each part does
-        # (a path's 1e-4 Pa correction of a held stress is nothing beside the stress
-        # 2e-5 of axial strain makes; in raw units it outweighed it 25-fold)
-        moduli = np.diag(macro_stiffness(stiffness_tensor(cs.branch, self._tangent(st0, cs, radii, False)[2], vol),
-                                         vol)) / vol
-        load = np.where(ctl.stress_controlled, ctl.increment, ctl.increment * moduli)
+        # strain components times their elastic modulus C_mm (Eq. 8), so that the
+        # predictor's projection weighs a mixed control by what each part does (a path's
+        # 1e-4 Pa correction of a held stress is nothing beside the stress 2e-5 of axial
+        # strain makes; in raw units it outweighed it 25-fold)
+        load = np.where(ctl.stress_controlled, ctl.increment, ctl.increment * macro_diag / vol)
         if ss.predictor is not None and ss.predictor[0].shape == q.shape and not partial:
             # start from the last increment's solution scaled to this control
             pq, pe, pload = ss.predictor
@@ -572,8 +579,6 @@ class IncrementSolver:
                 e = np.where(free_e, pe * scale, e)
         mean_radius = float(radii.mean())
         kinds_all = np.arange(n * nd) % nd
-        mu = float(getattr(self.law, "friction_coefficient", np.inf))
-        frictional = np.isfinite(mu)
 
         def evaluate(q, e, free_q, cap=None):
             """Contact update, residuals on the free dofs and the relative residual.
@@ -607,12 +612,9 @@ class IncrementSolver:
             res_s = float(np.abs(r_e).max(initial=0.0)) / (vol_new * stress_scale)
             return _Iterate(state, approach, r_q, r_e, max(res_f, res_s), config)
 
-        # the damping metric: the diagonal of the elastic (all-stick) tangent (for
-        # bonded contacts, whose tangent never changes, the tangent's own diagonal)
-        metric_q = metric_e = None
+        metric_q = metric_e = None  # the damping metric (see k_elastic above)
         if frictional:
-            elastic = assemble(cs, self._tangent(st0, cs, radii, False)[2], vol, couple_k(st0))
-            diag_q, diag_e = elastic.particle.diagonal(), np.diag(elastic.macro)
+            diag_q, diag_e = elastic.particle.diagonal(), macro_diag
             metric_q = np.maximum(diag_q, 1e-12 * max(diag_q.max(initial=0), 1e-300))
             metric_e = np.maximum(diag_e, 1e-12 * max(diag_e.max(), 1e-300))
         # how far one increment may reach: a particle moves at most 2 % of the mean
