@@ -288,11 +288,13 @@ def _block_offsets(block_ptr: np.ndarray, nd: int):
     return base, nd * counts[rows]
 
 
-def _csr_pattern(block_ptr: np.ndarray, block_col: np.ndarray, nd: int) -> sp.csr_matrix:
+def _csr_pattern(block_ptr: np.ndarray, block_col: np.ndarray, nd: int, base: np.ndarray,
+                 stride: np.ndarray) -> sp.csr_matrix:
     """The scalar CSR matrix (data zero) of a block pattern of nd x nd blocks.
 
     Row ``p*nd + a`` holds, block by block in column order, row a of each block of
     block row p, so its column indices are sorted and unique (canonical CSR).
+    ``base, stride``: the blocks' offsets (:func:`_block_offsets`).
 
     Returns
     -------
@@ -306,7 +308,6 @@ def _csr_pattern(block_ptr: np.ndarray, block_col: np.ndarray, nd: int) -> sp.cs
     indptr = np.empty(n * nd + 1, dtype=index)
     indptr[:-1] = (nd * nd * block_ptr[:-1, None] + nd * counts[:, None] * np.arange(nd)).ravel()
     indptr[-1] = nnz
-    base, stride = _block_offsets(block_ptr, nd)
     indices = np.empty(nnz, dtype=index)
     a_off, b_off = np.arange(nd)[None, :, None], np.arange(nd)[None, None, :]
     for start in range(0, len(base), _ASSEMBLY_CHUNK):  # entry (a, b) of block k
@@ -346,8 +347,8 @@ def block_matrix(i: np.ndarray, j: np.ndarray, n: int, nd: int, local_of) -> sp.
         the pattern, explicit zeros included.
     """
     block_ptr, block_col, slot = _block_pattern(i, j, n)
-    out = _csr_pattern(block_ptr, block_col, nd)
     base, stride = _block_offsets(block_ptr, nd)
+    out = _csr_pattern(block_ptr, block_col, nd, base, stride)
     a_off = np.arange(nd)[None, None, :, None]
     b_off = np.arange(nd)[None, None, None, :]
     for start in range(0, slot.shape[1], _ASSEMBLY_CHUNK):
