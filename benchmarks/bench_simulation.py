@@ -58,7 +58,7 @@ from granmech.mechanics.solvers import factorize  # noqa: E402
 from granmech.mechanics.system import Control, IncrementSolver, start_state  # noqa: E402
 from granmech.packing import Packing  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parents[1] / "data" / "yade"
 
 
 def best(fn, repeat=3):

@@ -14,9 +14,9 @@ import pytest
 from granmech.generation import generate_packing, make_radii
 from granmech.laws import HertzMindlin, LinearBonded
 
-#: ``shared/`` lies beside the repository (``/work/main`` -> ``/work/shared``; CI
-#: clones the repository into another folder with a copy of ``shared/`` beside it).
-DATA_DIR = Path(__file__).resolve().parents[2] / "shared" / "data"
+#: The YADE reference data (``data/yade/``, a copy of the project's shared reference
+#: data: see its README) ships with the repository, so a fresh clone runs every test.
+DATA_DIR = Path(__file__).resolve().parents[1] / "data" / "yade"
 
 # Table 2 parameters
 KN, KS = 17.5e5, 8.8e5
@@ -46,8 +46,8 @@ def generate(dim: int, n: int, law, seed: int):
 
 @pytest.fixture(scope="session")
 def data_dir() -> Path:
-    if not (DATA_DIR / "yade_N100_13digits.spheres").exists():
-        pytest.skip(f"reference data not found in {DATA_DIR} (shared/data must lie beside the repository)")
+    # no skip: the data is part of the repository, and a missing file is a failure
+    assert (DATA_DIR / "yade_N100_13digits.spheres").exists(), f"reference data missing from {DATA_DIR}"
     return DATA_DIR
 
 

@@ -266,8 +266,6 @@ def yade_probes():
     from conftest import DATA_DIR
 
     path = DATA_DIR / "yade_N100_probes.csv"
-    if not path.exists():
-        pytest.skip(f"reference data not found: {path}")
     with open(path) as fh:
         return {row["probe"]: float(row["modulus_Pa"]) for row in csv.DictReader(fh)}
 

@@ -21,7 +21,7 @@ from granmech.mechanics.simulation import simulation_moduli
 from granmech.mechanics.system import Control, IncrementSolver, start_state
 from granmech.mechanics.uniform_strain import uniform_strain_moduli
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parents[1] / "data" / "yade"
 BONDED = LinearBonded(1.75e6, 8.8e5)
 
 
@@ -303,7 +303,6 @@ def test_resume_gives_the_same_result(tmp_path, bonded_2d, springs):
 
 
 # ---------------------------------------------------------------- validation
-@pytest.mark.skipif(not (DATA / "yade_N100_13digits.spheres").exists(), reason="shared/data not available")
 def test_yade_moduli_within_two_percent():
     """Simulation-method moduli of the YADE packing vs YADE's own strain probes."""
     pf = read_packing(str(DATA / "yade_N100_13digits.spheres"))
@@ -319,7 +318,6 @@ def test_yade_moduli_within_two_percent():
     assert all(us.moduli[k] > 1.1 * probes[k] for k in probes)
 
 
-@pytest.mark.skipif(not (DATA / "yade_N100_13digits.spheres").exists(), reason="shared/data not available")
 def test_yade_triaxial_passes_its_peak_in_equilibrium():
     """The YADE packing's triaxial test (lateral 69 kPa held, axial strain control)
     through its first peak: the confinement removes YADE's shear stresses (4 % of the
@@ -354,7 +352,6 @@ def test_yade_triaxial_passes_its_peak_in_equilibrium():
     assert ratio[-1] < ratio[k] - 0.005
 
 
-@pytest.mark.skipif(not (DATA / "yade_N100_13digits.spheres").exists(), reason="shared/data not available")
 @pytest.mark.parametrize("method", ["simulation", "uniform-strain"])
 def test_compression_holds_the_other_stresses_at_their_absolute_targets(method):
     """During compression the lateral and shear stresses are held at the confinement and

@@ -421,7 +421,7 @@ def main(argv=None) -> int:
         return int(args.func(args) or 0)
     except GranmechError as exc:
         print(f"granmech: error: {exc}", file=sys.stderr)
-        return 2
+        return exc.exit_code
     except KeyboardInterrupt:
         print("granmech: interrupted", file=sys.stderr)
         return 130

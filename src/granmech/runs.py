@@ -263,7 +263,7 @@ def _initial(config: RunConfig, law, progress=None):
     return packing, contacts, law.initial_state(contacts, packing.radii)
 
 
-def run(config: RunConfig, resume: bool = False, progress=None) -> dict:
+def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool = False) -> dict:
     """Run every method of ``config``; returns {method: status}."""
     from .mechanics.system import start_state
 
