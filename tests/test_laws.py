@@ -361,3 +361,99 @@ def test_disk_force_root_matches_lambert_w():
     y = np.concatenate([np.logspace(-15, np.log10(0.367), 400), [1 / np.e - 1e-9]])
     ref = np.real(np.exp(lambertw(-y, k=-1)))
     np.testing.assert_allclose(_small_root_of_x_log_x(y), ref, rtol=1e-12)
+
+
+# ----------------------------------------------------------------------------- phi_mu = 0
+def normal_only_moduli(packing, contacts, kn):
+    """Uniform-strain moduli of normal springs only, by hand: for spheres l = |l| n, so
+    C_ijkl = (1/V) sum_c k_n |l|^2 n_i n_j n_k n_l (Eq. 8 with K = k_n n n)."""
+    from granmech.mechanics.moduli import engineering_moduli, voigt_stiffness
+
+    n = contacts.normal
+    weight = kn * np.sum(contacts.branch**2, axis=1)
+    tensor = np.einsum("c,ci,cj,ck,cl->ijkl", weight, n, n, n, n) / packing.volume
+    return engineering_moduli(voigt_stiffness(tensor))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_friction_angle_zero_has_no_tangential_stiffness(dim):
+    """phi_mu = 0 is frictionless: the contact is at the Coulomb limit from the start, so
+    k_t = 0 (Eqs. 25/29 are 0/0 there); the normal part is that of any friction angle."""
+    g, nu = (G3, NU3) if dim == 3 else (G2, NU2)
+    pk, cs = pair(dim, 3e-4, 2e-4, 1e-7)
+    law0, law15 = HertzMindlin(g, nu, 0.0), HertzMindlin(g, nu, 15.0)
+    st0 = law0.initial_state(cs, pk.radii)
+    kn0, kt0 = law0.stiffness(st0, cs, pk.radii)
+    kn15, kt15 = law15.stiffness(law15.initial_state(cs, pk.radii), cs, pk.radii)
+    assert kt0[0] == 0.0 and kt15[0] > 0
+    assert kn0[0] == kn15[0] > 0
+    for consistent in (True, False):
+        assert law0.stiffness(st0, cs, pk.radii, consistent=consistent)[1][0] == 0.0
+    # a tangential approach builds no tangential force, and the increment tangent is k_n n n
+    t = tangent(cs.normal)
+    approach = -1e-8 * cs.normal + 1e-8 * t
+    st = law0.update(st0, cs, pk.radii, approach)
+    np.testing.assert_array_equal(st.tangential_force, 0.0)
+    k = law0.increment_tangent(st0, cs, pk.radii, approach)
+    np.testing.assert_allclose(k[0] @ t[0], 0.0, atol=1e-12 * kn0[0])
+
+
+def test_friction_angle_zero_uniform_strain_shear_modulus_is_normal_only(data_dir):
+    """YADE packing (100 spheres): G_xy with phi_mu = 0 is the normal-springs-only value
+    computed by hand, and well below the 15 degree one (measured: 0.94e8 vs 2.54e8 Pa)."""
+    from granmech.contacts import detect_contacts
+    from granmech.io import read_packing
+    from granmech.mechanics.uniform_strain import uniform_strain_moduli
+
+    pk = read_packing(str(data_dir / "yade_N100_13digits.spheres")).packing
+    cs = detect_contacts(pk)
+    moduli = {}
+    for phi in (0.0, 15.0):
+        law = HertzMindlin(G3, NU3, phi)
+        moduli[phi] = uniform_strain_moduli(pk, cs, law.initial_state(cs, pk.radii), law).moduli
+    law0 = HertzMindlin(G3, NU3, 0.0)
+    kn, _ = law0.stiffness(law0.initial_state(cs, pk.radii), cs, pk.radii)
+    by_hand = normal_only_moduli(pk, cs, kn)
+    for key in ("G_xy", "G_yz", "G_zx", "E_xx", "E_zz"):
+        assert moduli[0.0][key] == pytest.approx(by_hand[key], rel=1e-10), key
+    assert moduli[0.0]["G_xy"] < 0.5 * moduli[15.0]["G_xy"]
+
+
+def test_friction_angle_zero_simulation_moduli_are_a_relaxed_stiffness(data_dir):
+    """Frictionless, the YADE packing (297 contacts for 291 free translations: six
+    redundant) is nearly a mechanism, and its relaxed moduli are tiny -- but they are a
+    number, not garbage: the relaxed Voigt matrix is symmetric positive definite and
+    below the uniform-strain one (their difference is positive semi-definite)."""
+    from granmech.contacts import detect_contacts
+    from granmech.io import read_packing
+    from granmech.mechanics.simulation import simulation_moduli
+    from granmech.mechanics.uniform_strain import uniform_strain_moduli
+
+    pk = read_packing(str(data_dir / "yade_N100_13digits.spheres")).packing
+    cs = detect_contacts(pk)
+    law = HertzMindlin(G3, NU3, 0.0)
+    st = law.initial_state(cs, pk.radii)
+    sim = simulation_moduli(pk, cs, st, law)
+    us = uniform_strain_moduli(pk, cs, st, law)
+    np.testing.assert_allclose(sim.voigt, sim.voigt.T, rtol=0, atol=1e-12 * np.abs(sim.voigt).max())
+    assert np.linalg.eigvalsh(sim.voigt).min() > 0
+    assert np.linalg.eigvalsh(us.voigt - sim.voigt).min() > -1e-9 * np.abs(us.voigt).max()
+    assert all(np.isfinite(v) for v in sim.moduli.values())
+    assert sim.moduli["G_xy"] < 1e-2 * us.moduli["G_xy"]
+
+
+@pytest.mark.parametrize("name,params,expected", [
+    ("hertz-mindlin", {"shear_modulus": 29e9}, "needs --poisson-ratio (-), --friction-angle (degrees)"),
+    ("bonded", {"kn": 1e6}, "needs --ks (N/m"),
+    ("bonded", {"kn": 1e6, "ks": 1e5, "shear_modulus": 1e9}, "unknown parameter(s) shear_modulus"),
+    ("bonded", {"kn": "stiff", "ks": 1e5}, "--kn must be a number (N/m"),
+    ("hertz-mindlin", {"shear_modulus": float("inf"), "poisson_ratio": 0.2, "friction_angle": 1},
+     "--shear-modulus must be a finite number (Pa)"),
+])
+def test_make_law_names_missing_and_bad_parameters_with_units(name, params, expected):
+    """No Python internals (``LinearBonded.__init__() missing ...``) in the message."""
+    with pytest.raises(GranmechError) as info:
+        make_law(name, **params)
+    message = str(info.value)
+    assert expected in message
+    assert "__init__" not in message and "positional" not in message

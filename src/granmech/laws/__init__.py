@@ -54,22 +54,57 @@ class RotationalSprings:
         return contact_stiffness_matrices(np.full(c, self.torsional), np.full(c, self.rolling), normal)
 
 
+#: The parameters of each law: name -> (command-line flag, unit)
+LAW_PARAMETERS = {
+    "bonded": {"kn": ("--kn", "N/m; N/m per metre in 2D"), "ks": ("--ks", "N/m; N/m per metre in 2D")},
+    "hertz-mindlin": {"shear_modulus": ("--shear-modulus", "Pa"), "poisson_ratio": ("--poisson-ratio", "-"),
+                      "friction_angle": ("--friction-angle", "degrees"), "c2": ("c2", "-")},
+}
+#: Parameters a law may be built without
+OPTIONAL_PARAMETERS = {"c2"}
+
+
+def _number(law: str, key: str, value) -> float:
+    flag, unit = LAW_PARAMETERS[law][key]
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise GranmechError(f"{law} law: {flag} must be a number ({unit}), got {value!r}") from None
+    if not np.isfinite(number):
+        raise GranmechError(f"{law} law: {flag} must be a finite number ({unit}), got {value!r}")
+    return number
+
+
 def make_law(name: str, **params) -> ContactLaw:
     """Build a contact law by name (``bonded`` or ``hertz-mindlin``).
+
+    Parameters
+    ----------
+    name : str
+    **params
+        ``kn``, ``ks`` (N/m; N/m per metre in 2D) for ``bonded``; ``shear_modulus``
+        (Pa), ``poisson_ratio`` (-), ``friction_angle`` (degrees) and optionally
+        ``c2`` (-) for ``hertz-mindlin``.  ``None`` counts as not given.
 
     Raises
     ------
     GranmechError
-        For an unknown law or missing/invalid parameters.
+        For an unknown law, or missing, unknown or invalid parameters (the message
+        names them with their units).
     """
     if name not in LAWS:
         raise GranmechError(f"unknown contact law {name!r}; choose one of: {', '.join(LAWS)}")
-    cls = LAWS[name]
-    try:
-        return cls(**{k: float(v) for k, v in params.items() if v is not None})
-    except TypeError as exc:
-        raise GranmechError(f"{name} law: missing or unknown parameter ({exc})") from None
+    known = LAW_PARAMETERS[name]
+    given = {k: v for k, v in params.items() if v is not None}
+    unknown = sorted(set(given) - set(known))
+    if unknown:
+        raise GranmechError(f"{name} law: unknown parameter(s) {', '.join(unknown)}; it takes "
+                            + ", ".join(f"{k} ({u})" for k, (_, u) in known.items()))
+    missing = [k for k in known if k not in given and k not in OPTIONAL_PARAMETERS]
+    if missing:
+        raise GranmechError(f"the {name} law needs " + ", ".join(f"{known[k][0]} ({known[k][1]})" for k in missing))
+    return LAWS[name](**{k: _number(name, k, v) for k, v in given.items()})
 
 
 __all__ = ["ContactLaw", "ContactState", "HertzMindlin", "LinearBonded", "RotationalSprings",
-           "LAWS", "make_law", "check_overlaps", "contact_stiffness_matrices", "effective_radius"]
+           "LAWS", "LAW_PARAMETERS", "make_law", "check_overlaps", "contact_stiffness_matrices", "effective_radius"]

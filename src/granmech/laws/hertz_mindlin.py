@@ -34,7 +34,9 @@ for disks Eq. 25 calls C2 "a material constant": the same value by default, or s
 ``c2``).  This is Mindlin-Deresiewicz's stiffness for monotonic loading at constant
 normal force, as in the paper; unloading uses the same expression (a simplification).
 Coulomb: ``|f_t| <= f_n tan phi_mu``; a contact whose trial force exceeds it slides
-and carries no additional tangential force (k_t = 0).  A contact is lost when
+and carries no additional tangential force (k_t = 0).  ``phi_mu = 0`` is the
+frictionless contact: it is at the Coulomb limit from the start, so its tangential
+force and its tangential stiffness are zero (Eqs. 25 and 29 have ``0/0`` there).  A contact is lost when
 ``f_n <= 0`` (overlap <= 0); it can be regained when the overlap returns.
 """
 
@@ -112,10 +114,20 @@ class HertzMindlin:
         return float(np.tan(np.radians(self.friction_angle)))
 
     @property
+    def frictionless(self) -> bool:
+        """phi_mu = 0: no tangential force, no tangential stiffness."""
+        return self.friction_angle == 0.0
+
+    @property
     def stiffness_ratio(self) -> float:
         """C2 of Eq. 31 (or the value given)."""
         nu = self.poisson_ratio
         return float(self.c2) if self.c2 is not None else 2.0 * (1.0 - nu) / (2.0 - nu)
+
+    @property
+    def _unloading_ratio(self) -> float:
+        """k_t/k_n of a sliding contact that unloads: C2, or 0 without friction."""
+        return 0.0 if self.frictionless else self.stiffness_ratio
 
     @property
     def contact_modulus(self) -> float:
@@ -167,6 +179,8 @@ class HertzMindlin:
     def tangential_stiffness(self, kn, fn, fs, dim):
         """Eq. 25 (disks) / Eq. 29 (spheres): C2 k_n (1 - f_s/(f_n tan phi))^p."""
         mu = self.friction_coefficient
+        if self.frictionless:  # at the Coulomb limit from the start (0/0 in the formula)
+            return np.zeros_like(np.asarray(kn, dtype=float))
         p = 1.0 / 3.0 if dim == 3 else 0.5
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(fn > 0, fs / (fn * mu), 1.0) if mu > 0 else np.where(fs > 0, 1.0, 0.0)
@@ -218,7 +232,7 @@ class HertzMindlin:
         kt = self.tangential_stiffness(kn0, fn0, fs0, d)
         # a contact that is sliding keeps sliding at the elastic shear stiffness of a
         # fresh unloading (Mindlin: unloading restarts from C2 k_n)
-        kt = np.where(state.sliding, self.stiffness_ratio * kn0, kt)
+        kt = np.where(state.sliding, self._unloading_ratio * kn0, kt)
         object.__setattr__(self, "_kt_cache", (state, contacts, kt))
         return kt
 
@@ -282,7 +296,7 @@ class HertzMindlin:
         if consistent:
             kt = np.where(state.sliding, 0.0, kt)
         else:  # a sliding contact unloads elastically (Mindlin: from C2 k_n)
-            kt = np.where(state.sliding, self.stiffness_ratio * kn, kt)
+            kt = np.where(state.sliding, self._unloading_ratio * kn, kt)
         kt = np.where(state.lost, 0.0, kt)
         kn = np.where(state.lost, 0.0, kn)
         return kn, kt
