@@ -16,12 +16,31 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import argparse  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
+import re  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
 from .errors import GranmechError  # noqa: E402
 
 LAW_CHOICES = ("bonded", "hertz-mindlin")
+#: the command-line flags of each law's parameters
+LAW_FLAGS = {"bonded": ("kn", "ks"), "hertz-mindlin": ("shear_modulus", "poisson_ratio", "friction_angle")}
+#: largest --seed: NumPy seeds are non-negative; 2^63 - 1 keeps it an int64 in every file
+MAX_SEED = 2**63 - 1
+#: what argparse counts as a negative number rather than an option: with an exponent,
+#: ``--kn -1.75e6`` is a value (argparse's own pattern has no exponent), as are -inf, -nan
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with granmech's one-line errors and negative numbers with exponents."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
+
+    def error(self, message: str):  # one line, like every other granmech error
+        self.exit(2, f"granmech: error: {message} (see: {self.prog} --help)\n")
 
 
 def _progress(quiet: bool):
@@ -54,60 +73,190 @@ def _end_progress(quiet: bool) -> None:
         sys.stderr.write("\r\033[K")
 
 
-def _add_law_arguments(p: argparse.ArgumentParser, required: bool = False) -> None:
-    p.add_argument("--law", choices=LAW_CHOICES, default=None if not required else "hertz-mindlin",
-                   help="contact law")
-    p.add_argument("--kn", type=float, help="bonded normal stiffness (N/m; N/m per metre in 2D)")
-    p.add_argument("--ks", type=float, help="bonded tangential stiffness (N/m; N/m per metre in 2D)")
-    p.add_argument("--shear-modulus", type=float, help="Hertz-Mindlin particle shear modulus G (Pa)")
-    p.add_argument("--poisson-ratio", type=float, help="Hertz-Mindlin particle Poisson ratio (-)")
-    p.add_argument("--friction-angle", type=float, help="Hertz-Mindlin friction angle (degrees)")
+# ------------------------------------------------------------------ argument types
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+
+
+def _finite(text: str) -> float:
+    """A finite number (its sign is for the consumer to judge: a law names its range)."""
+    value = _number(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+    return value
+
+
+def _positive(text: str) -> float:
+    value = _number(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
 
 
 def _non_negative(text: str) -> float:
-    value = float(text)
+    value = _number(text)
     if not (math.isfinite(value) and value >= 0):
         raise argparse.ArgumentTypeError(f"must be a non-negative number, got {text}")
     return value
 
 
+def _in_range(low: float, high: float, low_open: bool, high_open: bool):
+    """A number in an interval; the message writes the interval as the help does."""
+    interval = f"{'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+
+    def parse(text: str) -> float:
+        value = _number(text)
+        ok = math.isfinite(value) and (value > low if low_open else value >= low) and (
+            value < high if high_open else value <= high)
+        if not ok:
+            raise argparse.ArgumentTypeError(f"must be in {interval}, got {text}")
+        return value
+
+    return parse
+
+
+def _integer(minimum: int, maximum: int | None = None):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+        if value < minimum or (maximum is not None and value > maximum):
+            bound = f"from {minimum} to {maximum}" if maximum is not None else f"of at least {minimum}"
+            raise argparse.ArgumentTypeError(f"must be a whole number {bound}, got {text}")
+        return value
+
+    return parse
+
+
+_seed = _integer(0, MAX_SEED)
+
+
+def _add_law_arguments(p: argparse.ArgumentParser, default_note: str) -> None:
+    p.add_argument("--law", choices=LAW_CHOICES, default=None,
+                   help=f"contact law (default: {default_note})")
+    p.add_argument("--kn", type=_finite, metavar="K_N",
+                   help="bonded law: normal stiffness, N/m (2D: N/m per metre of thickness, Pa) "
+                        "(default: the preset's or the packing file's)")
+    p.add_argument("--ks", type=_finite, metavar="K_S",
+                   help="bonded law: tangential stiffness, N/m (2D: N/m per metre, Pa) "
+                        "(default: the preset's or the packing file's)")
+    p.add_argument("--shear-modulus", type=_finite, metavar="G",
+                   help="hertz-mindlin law: particle shear modulus G, Pa "
+                        "(default: the preset's or the packing file's)")
+    p.add_argument("--poisson-ratio", type=_finite, metavar="NU",
+                   help="hertz-mindlin law: particle Poisson ratio, dimensionless, in [0, 0.5) "
+                        "(default: the preset's or the packing file's)")
+    p.add_argument("--friction-angle", type=_finite, metavar="DEG",
+                   help="hertz-mindlin law: inter-particle friction angle, degrees, in [0, 90); "
+                        "0 is frictionless (default: the preset's or the packing file's)")
+
+
+def _flag(key: str) -> str:
+    return "--" + key.replace("_", "-")
+
+
 def _law_from_args(args, metadata: dict | None = None, preset=None):
+    """The contact law of the command line, the preset or the file's metadata.
+
+    Raises
+    ------
+    GranmechError
+        For the flags of the other law (they would do nothing), missing parameters
+        (named with their units) or values the law refuses.
+    """
     from .laws import make_law
 
     meta_law = (metadata or {}).get("law", {})
+    meta_law = meta_law if isinstance(meta_law, dict) else {}
     name = args.law or meta_law.get("name") or "hertz-mindlin"
-    if name == "bonded":
-        names = {"kn": args.kn, "ks": args.ks}
-    else:
-        names = {"shear_modulus": args.shear_modulus, "poisson_ratio": args.poisson_ratio,
-                 "friction_angle": args.friction_angle}
+    if name not in LAW_FLAGS:
+        raise GranmechError(f"the packing file names an unknown contact law {name!r}; "
+                            f"choose one with --law {'|'.join(LAW_CHOICES)}")
+    other = [k for law, keys in LAW_FLAGS.items() if law != name for k in keys if getattr(args, k) is not None]
+    if other:
+        flags = ", ".join(_flag(k) for k in other)
+        verb = "belongs" if len(other) == 1 else "belong"
+        how = f"--law {name}" if args.law else f"the {name} law (the packing's, or the default)"
+        owner = next(law for law, keys in LAW_FLAGS.items() if other[0] in keys)
+        raise GranmechError(f"{flags} {verb} to the {owner} law and would do nothing with {how}; "
+                            f"drop them or give --law {owner}")
+    names = {k: getattr(args, k) for k in LAW_FLAGS[name]}
     defaults = {}
     if preset is not None:
         defaults = preset.law_parameters(name)
-    elif meta_law.get("name") == name:
-        defaults = meta_law.get("parameters", {})
+    elif meta_law.get("name") == name and isinstance(meta_law.get("parameters"), dict):
+        defaults = meta_law["parameters"]
     params = {k: (v if v is not None else defaults.get(k)) for k, v in names.items()}
-    missing = [k for k, v in params.items() if v is None]
-    if missing:
-        flags = ", ".join("--" + k.replace("_", "-") for k in missing)
-        raise GranmechError(f"the {name} law needs {flags}")
-    for k, v in params.items():
-        if not math.isfinite(v):
-            raise GranmechError(f"--{k.replace('_', '-')} must be a finite number, got {v}")
-    return make_law(name, **params), {"name": name, "parameters": params}
+    law = make_law(name, **params)  # names missing or invalid parameters with their units
+    return law, {"name": name, "parameters": {k: float(v) for k, v in params.items()}}
+
+
+# ------------------------------------------------------------------ paths
+def _shown(path: str) -> str:
+    """A path as printed: normalised, and relative to the working folder if shorter."""
+    path = os.path.normpath(str(path))
+    try:
+        rel = os.path.relpath(path)
+    except ValueError:  # another drive (Windows)
+        return path
+    return rel if len(rel) < len(path) and not rel.startswith("..") else path
+
+
+def _os_reason(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+def _check_output_file(path: str, option: str = "-o") -> None:
+    """Refuse an output file that cannot be written, before any work is done.
+
+    The file is opened for appending (created if missing, then removed again), which
+    tests the folder, the permissions and the file system as the real write will.
+    """
+    shown = _shown(path)
+    if os.path.isdir(path):
+        raise GranmechError(f"{option} {shown}: is a folder; give a file name, e.g. {_shown(os.path.join(path, 'packing.npz'))}")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise GranmechError(f"{option} {shown}: no such folder {_shown(folder)}; create it first")
+    existed = os.path.exists(path)
+    try:
+        with open(path, "ab"):
+            pass
+        if not existed:
+            os.remove(path)
+    except OSError as exc:
+        raise GranmechError(f"cannot write {shown}: {_os_reason(exc)}") from None
+
+
+def _check_input_file(path: str, what: str) -> None:
+    shown = _shown(path)
+    if not os.path.exists(path):
+        raise GranmechError(f"no such file: {shown}")
+    if os.path.isdir(path):
+        raise GranmechError(f"{shown} is a folder, not {what}")
+    if not os.path.isfile(path):
+        raise GranmechError(f"{shown} is not a regular file; give {what}")
+    if not os.access(path, os.R_OK):
+        raise GranmechError(f"cannot read {shown}: permission denied")
 
 
 # ------------------------------------------------------------------ pack
+PACK_SPEC = ("dim", "n", "diameter", "size_ratio", "small_fraction", "pressure")
+
+
 def _cmd_pack(args) -> int:
     from .generation import generate_packing, make_radii
     from .io import write_packing
     from .presets import get_preset
     from .report_info import packing_info
 
-    import os
-
+    _check_output_file(args.output)
     if os.path.splitext(args.output)[1].lower() != ".npz":
-        raise GranmechError(f"-o {args.output}: generated packings have a sheared periodic cell (the "
+        raise GranmechError(f"-o {_shown(args.output)}: generated packings have a sheared periodic cell (the "
                             "whole stress tensor is brought to P I), which YADE text cannot hold; "
                             "write .npz")
     if args.preset:
@@ -122,16 +271,19 @@ def _cmd_pack(args) -> int:
         spec = {"size_ratio": 1.0, "small_fraction": 0.0}
         phi0 = None
     # explicit options override the preset
-    for key in ("dim", "n", "diameter", "size_ratio", "small_fraction", "pressure"):
+    for key in PACK_SPEC:
         if getattr(args, key) is not None:
             spec[key] = getattr(args, key)
     dim, n, diameter, pressure = spec["dim"], spec["n"], spec["diameter"], spec["pressure"]
     ratio, frac = spec["size_ratio"], spec["small_fraction"]
-    if dim not in (2, 3):
-        raise GranmechError(f"--dim must be 2 or 3, got {dim}")
+    if args.size_ratio is not None and args.size_ratio != 1.0 and args.small_fraction is None and frac == 0.0:
+        raise GranmechError("--size-ratio does nothing without --small-fraction (the number fraction of "
+                            "small particles, in [0, 1])")
     law, law_meta = _law_from_args(args, preset=pre)
+    import numpy as np
+
     radii = make_radii(n, dim, diameter, ratio, frac, args.polydispersity,
-                       rng=None if args.polydispersity == 0 else __import__("numpy").random.default_rng(args.seed))
+                       rng=None if args.polydispersity == 0 else np.random.default_rng(args.seed))
     t0 = time.perf_counter()
     result = generate_packing(n, dim, radii, law, pressure, seed=args.seed, initial_fraction=phi0,
                               progress=_progress(args.quiet))
@@ -145,7 +297,7 @@ def _cmd_pack(args) -> int:
     if args.json:
         print(json.dumps(info))
     else:
-        print(f"wrote {args.output}")
+        print(f"wrote {_shown(args.output)}")
         _print_info(info)
         print(f"  unbalanced force   {info['max_unbalanced_force_ratio']:.2e} x mean contact force")
         print(f"  generation time    {info['generation_s']:.2f} s")
@@ -155,7 +307,9 @@ def _cmd_pack(args) -> int:
 def _print_info(info: dict) -> None:
     unit = "m^2" if info["dim"] == 2 else "m^3"
     print(f"  particles          {info['n_particles']} ({info['dim']}D, {'periodic' if info['periodic'] else 'box'})")
-    print(f"  contacts (Table 1) {info['n_contacts']}  (pairs: {info['n_contact_pairs']})")
+    print(f"  contact pairs      {info['n_contact_pairs']}")
+    print(f"  contact ends       {info['n_contacts']}  (Table 1's count: the sum over particles of "
+          "their contacts, 2 x pairs)")
     print(f"  coordination       {info['coordination_number']:.3f}  (non-rattlers: "
           f"{info['mechanical_coordination_number']:.3f})")
     print(f"  area/volume        {info['area_or_volume']:.4g} {unit}")
@@ -195,26 +349,42 @@ def _cmd_info(args) -> int:
     if args.json:
         print(json.dumps(info))
     else:
-        print(args.packing)
+        print(_shown(args.packing))
         _print_info(info)
     return 0
 
 
 # ------------------------------------------------------------------ moduli
+def _check_moduli_options(args, dim: int) -> None:
+    """Refuse options that would do nothing (rather than ignore them)."""
+    if args.method == "uniform-strain":
+        idle = [f for f, on in (("--rolling", args.rolling > 0), ("--torsional", args.torsional > 0),
+                                ("--geometric", args.geometric)) if on]
+        if idle:
+            raise GranmechError(f"{', '.join(idle)} {'acts' if len(idle) == 1 else 'act'} in the simulation method only (under uniform strain "
+                                "every particle rotates alike and the contact forces do not turn); add "
+                                "--method simulation or --method both")
+    if dim == 2 and args.torsional > 0:
+        raise GranmechError("--torsional does nothing on a 2D packing (disks only roll); drop it or "
+                            "use --rolling")
+
+
 def _cmd_moduli(args) -> int:
-    from .laws import check_overlaps
+    from .laws import RotationalSprings, check_overlaps
+    from .mechanics.simulation import simulation_moduli
     from .mechanics.uniform_strain import uniform_strain_moduli
     from .report_info import packing_info
 
     pf, contacts = _load(args.packing, args.contact_tolerance)
+    _check_moduli_options(args, pf.packing.dim)
     if contacts.n_contacts == 0:
-        raise GranmechError(f"{args.packing}: the packing has no contacts (try a larger --contact-tolerance?)")
+        raise GranmechError(f"{_shown(args.packing)}: the packing has no contacts (try a larger "
+                            "--contact-tolerance?)")
     law, law_meta = _law_from_args(args, pf.metadata)
     check_overlaps(contacts, pf.packing.radii, law.name)
     state = _stored_state(pf, contacts)
     if state is None or pf.metadata.get("law", {}).get("name") != law.name:
         state = law.initial_state(contacts, pf.packing.radii)
-    from .mechanics.simulation import simulation_moduli
 
     info = packing_info(pf.packing, contacts, state)
 
@@ -224,8 +394,6 @@ def _cmd_moduli(args) -> int:
                 "coordination_number": info["coordination_number"], "void_ratio": info["void_ratio"],
                 "n_particles": info["n_particles"], "n_contacts": info["n_contacts"],
                 "n_contact_pairs": info["n_contact_pairs"], "mean_stress": info["mean_stress"]}
-
-    from .laws import RotationalSprings
 
     springs = RotationalSprings(args.torsional, args.rolling)
     if springs.active:
@@ -238,6 +406,11 @@ def _cmd_moduli(args) -> int:
     if args.method in ("simulation", "both"):
         results.append(simulation_moduli(pf.packing, contacts, state, law, rotational=springs,
                                          geometric=args.geometric))
+    for res in results:
+        bad = sorted(k for k, v in res.moduli.items() if not math.isfinite(v))
+        if bad:
+            raise GranmechError(f"{_shown(args.packing)}: the {res.method} moduli {', '.join(bad)} are not finite "
+                                "(the stiffness matrix is singular: the packing is a mechanism)")
     if args.method == "both":
         us, sim = results
         diff = {k: (us.moduli[k] - sim.moduli[k]) / sim.moduli[k] for k in us.moduli}
@@ -248,7 +421,8 @@ def _cmd_moduli(args) -> int:
     if args.json:
         print(json.dumps(out))
         return 0
-    print(f"{args.packing}: {law.name} law, {info['n_particles']} particles, {info['n_contact_pairs']} contacts")
+    print(f"{_shown(args.packing)}: {law.name} law, {info['n_particles']} particles, "
+          f"{info['n_contact_pairs']} contact pairs")
     header = "  modulus " + "".join(f"{r.method:>18s}" for r in results)
     if args.method == "both":
         header += "   (US - sim)/sim"
@@ -265,10 +439,13 @@ def _cmd_moduli(args) -> int:
 # ------------------------------------------------------------------ demo
 def _cmd_demo(args) -> int:
     """Built-in example: packing C (Table 1) and its initial moduli by both methods (Table 3)."""
-    import os
     import tempfile
 
-    out = args.output or os.path.join(tempfile.gettempdir(), "granmech-demo-C.npz")
+    if args.output:
+        out = args.output
+        _check_output_file(out)
+    else:
+        out = os.path.join(tempfile.mkdtemp(prefix="granmech-demo-"), "demo-C.npz")
     print("granmech demo: packing C (Table 1) at 69 kPa with Hertz-Mindlin contacts")
     ns = argparse.Namespace(preset="C", seed=args.seed, output=out, json=False, quiet=args.quiet, n=None,
                             dim=None, diameter=None, pressure=None, size_ratio=None, small_fraction=None,
@@ -283,19 +460,50 @@ def _cmd_demo(args) -> int:
     for name, us, sim in (("E_xx", 5.49e8, 5.14e8), ("E_yy", 5.39e8, 5.63e8), ("E_zz", 5.21e8, 5.44e8),
                           ("G_xy", 2.68e8, 2.59e8)):
         print(f"  {name}                              {us:10.3g} Pa   {sim:10.3g} Pa")
+    print(f"the packing is in {_shown(out)}")
     return 0
 
 
 # ------------------------------------------------------------------ run
+def _check_config_file(path: str) -> None:
+    """A run configuration must be a readable UTF-8 text file (the TOML parser's own
+    checks come after, in :func:`granmech.runs.load_config`)."""
+    _check_input_file(path, "a TOML run configuration (e.g. run.toml)")
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(1 << 20)
+    except OSError as exc:
+        raise GranmechError(f"cannot read {_shown(path)}: {_os_reason(exc)}") from None
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        if exc.start < len(head) - 4:  # not just a character cut at the end of the 1 MiB read
+            raise GranmechError(f"{_shown(path)} is not a text file (byte {exc.start} is not UTF-8); "
+                                "give a TOML run configuration") from None
+    if b"\x00" in head:
+        raise GranmechError(f"{_shown(path)} is not a text file (it holds NUL bytes); give a TOML run "
+                            "configuration")
+
+
 def _cmd_run(args) -> int:
+    if args.resume and args.overwrite:
+        raise GranmechError("--resume and --overwrite exclude each other: --resume continues the run in the "
+                            "output folder, --overwrite replaces it; give one")
+    _check_config_file(args.config)
     from .runs import load_config, run
 
     config = load_config(args.config)
-    statuses = run(config, resume=args.resume, progress=_progress(args.quiet))
+    try:
+        statuses = run(config, resume=args.resume, overwrite=args.overwrite, progress=_progress(args.quiet))
+    except KeyboardInterrupt:
+        _end_progress(args.quiet)
+        print(f'granmech: interrupted; the finished increments are saved: resume with '
+              f'"granmech run {args.config} --resume"', file=sys.stderr)
+        return 130
     _end_progress(args.quiet)
     for method, status in statuses.items():
         print(f"{method}: {status}")
-    print(f"results in {config.folder}")
+    print(f"results in {_shown(config.folder)}")
     return 0
 
 
@@ -303,6 +511,11 @@ def _cmd_run(args) -> int:
 def _cmd_analyze(args) -> int:
     from .run_analysis import analyze_run
 
+    if not os.path.exists(args.run_dir):
+        raise GranmechError(f"no such run folder: {_shown(args.run_dir)}")
+    if not os.path.isdir(args.run_dir):
+        raise GranmechError(f"{_shown(args.run_dir)} is a file, not a run folder (give the output folder "
+                            "of 'granmech run')")
     result = analyze_run(args.run_dir)
     moduli_path = os.path.join(args.run_dir, "initial_moduli.json")
     if args.json:
@@ -328,93 +541,142 @@ def _cmd_analyze(args) -> int:
 
 
 # ------------------------------------------------------------------ reproduce
+def _check_output_folder(path: str, option: str) -> None:
+    shown = _shown(path)
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise GranmechError(f"{option} {shown}: is a file, not a folder; give a folder (it is created if missing)")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        raise GranmechError(f"cannot create the folder {shown}: {_os_reason(exc)}") from None
+    if not os.access(path, os.W_OK):
+        raise GranmechError(f"cannot write in {shown}: permission denied")
+
+
 def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
+    _check_output_folder(args.out, "--out")
     summary = reproduce(args.out, quick=args.quick, particles=args.particles, seed=args.seed,
                         progress=_progress(args.quiet))
     _end_progress(args.quiet)
     for claim in summary["claims"]:
         print(f"- {claim['verdict']:>13s}: {claim['claim']} -- measured: {claim['measured']}")
-    print(f"report: {summary['report']} ({summary['seconds']:.0f} s)")
+    print(f"report: {_shown(summary['report'])} ({summary['seconds']:.0f} s)")
     return 0
 
 
 # ------------------------------------------------------------------ main
+def _version() -> str:
+    try:
+        from importlib.metadata import PackageNotFoundError, version
+
+        return version("granmech")
+    except (ImportError, PackageNotFoundError):
+        from . import __version__
+
+        return __version__
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .contacts import DEFAULT_CONTACT_TOLERANCE
 
-    parser = argparse.ArgumentParser(prog="granmech", description="Micromechanics of granular solids "
-                                     "(Chang & Misra uniform strain theory and quasi-static simulation).")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="granmech", description="Micromechanics of granular solids "
+                     "(Chang & Misra uniform strain theory and quasi-static simulation).")
+    parser.add_argument("--version", action="version", version=f"granmech {_version()}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    tolerance_help = ("relative gap below which two particles touch: |l| <= (R_i + R_j)(1 + tol), "
+                      "dimensionless (default: %(default)g)")
 
     p = sub.add_parser("pack", help="generate a packing at an isotropic confining stress")
-    p.add_argument("--preset", help="A, B or C (Table 1)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("-o", "--output", required=True, help="output file (.npz, or YADE text .spheres/.txt)")
-    p.add_argument("--dim", type=int, help="2 (disks) or 3 (spheres)")
-    p.add_argument("--n", type=int, help="number of particles")
-    p.add_argument("--diameter", type=float, help="diameter of the (large) particles (m)")
-    p.add_argument("--size-ratio", type=float, help="small/large diameter ratio (two sizes)")
-    p.add_argument("--small-fraction", type=float, help="number fraction of small particles")
-    p.add_argument("--polydispersity", type=float, default=0.0, help="relative std of diameters")
-    p.add_argument("--pressure", type=float, help="confining stress (Pa)")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--quiet", action="store_true", help="no progress display")
-    _add_law_arguments(p)
+    p.add_argument("--preset", type=str.upper, choices=("A", "B", "C"),
+                   help="the paper's packing A, B or C (Table 1; explicit options override it) (default: none)")
+    p.add_argument("--seed", type=_seed, default=0,
+                   help=f"random seed, a whole number from 0 to {MAX_SEED} (default: %(default)s)")
+    p.add_argument("-o", "--output", required=True, metavar="FILE.npz",
+                   help="output packing file, granmech's .npz format (required)")
+    p.add_argument("--dim", type=int, choices=(2, 3),
+                   help="2 (disks) or 3 (spheres) (default: the preset's)")
+    p.add_argument("--n", type=_integer(2), help="number of particles, at least 2 (default: the preset's)")
+    p.add_argument("--diameter", type=_positive, help="diameter of the (large) particles, m (default: the preset's)")
+    p.add_argument("--size-ratio", type=_in_range(0, 1, True, False),
+                   help="small/large diameter ratio of two sizes, in (0, 1] (default: the preset's, or 1)")
+    p.add_argument("--small-fraction", type=_in_range(0, 1, False, False),
+                   help="number fraction of small particles, in [0, 1] (default: the preset's, or 0)")
+    p.add_argument("--polydispersity", type=_in_range(0, 0.5, False, True), default=0.0,
+                   help="relative standard deviation of the diameters, in [0, 0.5) (default: %(default)s)")
+    p.add_argument("--pressure", type=_positive, help="confining stress, Pa (default: the preset's)")
+    p.add_argument("--json", action="store_true", help="print the packing's figures as JSON (default: text)")
+    p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
+    _add_law_arguments(p, "hertz-mindlin")
     p.set_defaults(func=_cmd_pack)
 
     p = sub.add_parser("info", help="Table 1 quantities of a packing")
-    p.add_argument("packing")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--contact-tolerance", type=float, default=DEFAULT_CONTACT_TOLERANCE)
+    p.add_argument("packing", help="packing file: .npz, or YADE text .spheres/.txt/.dat")
+    p.add_argument("--json", action="store_true",
+                   help="print JSON (n_contact_pairs: contact pairs; n_contacts: Table 1's count, "
+                        "the sum over particles, 2 x pairs) (default: text)")
+    p.add_argument("--contact-tolerance", type=_non_negative, default=DEFAULT_CONTACT_TOLERANCE,
+                   help=tolerance_help)
     p.set_defaults(func=_cmd_info)
 
     p = sub.add_parser("moduli", help="stiffness tensor and initial moduli of a packing")
-    p.add_argument("packing")
-    p.add_argument("--method", default="uniform-strain", choices=("uniform-strain", "simulation", "both"))
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--contact-tolerance", type=float, default=DEFAULT_CONTACT_TOLERANCE)
+    p.add_argument("packing", help="packing file: .npz, or YADE text .spheres/.txt/.dat")
+    p.add_argument("--method", default="uniform-strain", choices=("uniform-strain", "simulation", "both"),
+                   help="uniform strain (Eq. 8), simulation (relaxed particles) or both (default: %(default)s)")
+    p.add_argument("--json", action="store_true", help="print JSON (default: a table)")
+    p.add_argument("--contact-tolerance", type=_non_negative, default=DEFAULT_CONTACT_TOLERANCE,
+                   help=tolerance_help)
     p.add_argument("--rolling", type=_non_negative, default=0.0, metavar="G_R",
                    help="rotational springs (Eqs. 5-6): rolling stiffness, N m/rad (2D: per metre); "
-                        "they act in the simulation method only")
+                        "they act in the simulation method only (default: %(default)s)")
     p.add_argument("--torsional", type=_non_negative, default=0.0, metavar="G_N",
-                   help="torsional stiffness of the rotational springs, N m/rad (3D)")
+                   help="torsional stiffness of the rotational springs, N m/rad; 3D and the simulation "
+                        "method only (default: %(default)s)")
     p.add_argument("--geometric", action="store_true",
                    help="simulation method: add the geometric stiffness of the contact forces "
-                        "(Kuhn & Chang 2006; off by default, as in the paper)")
-    _add_law_arguments(p)
+                        "(Kuhn & Chang 2006) (default: off, as in the paper)")
+    _add_law_arguments(p, "the packing file's, else hertz-mindlin")
     p.set_defaults(func=_cmd_moduli)
 
     p = sub.add_parser("run", help="run a loading path from a TOML configuration")
-    p.add_argument("config")
-    p.add_argument("--resume", action="store_true", help="continue from the last finished increment")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("config", help="TOML run configuration file")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from the last finished increment (default: start afresh)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace an existing run in the output folder (default: refuse to)")
+    p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("analyze", help="tables and stage analyses of a run folder")
-    p.add_argument("run_dir")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("run_dir", help="output folder of 'granmech run'")
+    p.add_argument("--json", action="store_true", help="print JSON (default: text)")
     p.set_defaults(func=_cmd_analyze)
 
     p = sub.add_parser("reproduce", help="the paper's whole study: packings A, B, C, bonded and frictional, both "
                        "methods; figures, tables and report.html")
-    p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--quick", action="store_true", help="coarser load increments (a few minutes)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--particles", type=int, help="testing aid: this many particles in every packing")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--out", required=True, help="output folder, created if missing (required)")
+    p.add_argument("--quick", action="store_true",
+                   help="coarser load increments, a few minutes (default: the paper's increments)")
+    p.add_argument("--seed", type=_seed, default=0,
+                   help=f"random seed, a whole number from 0 to {MAX_SEED} (default: %(default)s)")
+    p.add_argument("--particles", type=_integer(8),
+                   help="testing aid: this many particles in every packing, at least 8 (default: the presets')")
+    p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
     p.set_defaults(func=_cmd_reproduce)
 
     p = sub.add_parser("demo", help="built-in example (packing C, initial moduli by both methods)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("-o", "--output", help="where to write the packing")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--seed", type=_seed, default=0,
+                   help=f"random seed, a whole number from 0 to {MAX_SEED} (default: %(default)s)")
+    p.add_argument("-o", "--output", metavar="FILE.npz",
+                   help="where to write the packing (default: a new temporary folder)")
+    p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
     p.set_defaults(func=_cmd_demo)
     return parser
 
 
 def main(argv=None) -> int:
+    """Run the command line; returns the exit status (argparse's errors exit with 2)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -422,6 +684,10 @@ def main(argv=None) -> int:
     except GranmechError as exc:
         print(f"granmech: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except OSError as exc:  # a file the checks above could not foresee (full disk, ...)
+        where = f"{_shown(exc.filename)}: " if getattr(exc, "filename", None) else ""
+        print(f"granmech: error: {where}{_os_reason(exc)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("granmech: interrupted", file=sys.stderr)
         return 130

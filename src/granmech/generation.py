@@ -680,6 +680,28 @@ _KICK_BELOW = 3e-5
 _LAW_STEPS = 60000
 
 
+#: The neighbour lists of the FIRE relaxation reach 2.3 largest radii (contact plus
+#: skin); a periodic cell must be more than twice that across
+
+_MIN_CELL_IN_RADII = 2.0 * (2.0 + 0.3)
+
+
+def _check_cell_size(n: int, dim: int, radii: np.ndarray, side: float) -> None:
+    """Refuse, in metres of the real packing, a particle count too small for a cell.
+
+    ``side`` (m) is the edge of the initial cube.  The cell holds ``n`` particles, so
+    its edge grows as ``n^(1/d)``: the message gives the count that is enough.
+    """
+    needed = _MIN_CELL_IN_RADII * float(radii.max())
+    if side > needed:
+        return
+    n_min = int(math.ceil(n * (needed / side) ** dim)) + 1
+    raise GranmechError(
+        f"{n} particles are too few for a periodic cell: its side would be {side:.3g} m, and the "
+        f"particles of radius up to {radii.max():.3g} m need more than {needed:.3g} m (each must not meet "
+        f"its own periodic image); use at least {n_min} particles")
+
+
 def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, seed: int = 0,
                      initial_fraction: float | None = None, force_tolerance: float = 1e-9,
                      progress=None) -> ConfinementResult:
@@ -703,10 +725,29 @@ def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, 
     -------
     ConfinementResult
     """
+    try:
+        return _generate_packing(n, dim, radii, law, pressure, seed, initial_fraction, force_tolerance,
+                                 progress)
+    except GranmechError as exc:
+        # contact detection reports the cell in the reduced units of the relaxation
+        # (lengths in mean diameters): say it in metres, with the cause and the fix
+        if not str(exc).startswith("periodic cell too small"):
+            raise
+        rmax = float(np.max(radii))
+        raise GranmechError(
+            f"{n} particles are too few for a periodic cell: during the compression the cell became "
+            f"narrower than {_MIN_CELL_IN_RADII * rmax:.3g} m, where a particle of radius {rmax:.3g} m would "
+            "meet its own periodic image; use more particles") from None
+
+
+def _generate_packing(n, dim, radii, law, pressure, seed, initial_fraction, force_tolerance, progress):
+    """:func:`generate_packing` (whose errors about the cell are in reduced units)."""
     require(dim in (2, 3), f"dimension must be 2 or 3, got {dim}")
     require(math.isfinite(pressure) and pressure > 0, f"confining pressure must be positive (Pa), got {pressure}")
     radii = np.asarray(radii, dtype=float)
     require(radii.shape == (n,), "radii must have one entry per particle")
+    require(isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0,
+            f"seed must be a non-negative whole number, got {seed!r}")
     rng = np.random.default_rng(seed)
     radii = rng.permutation(radii)
     unit = 2.0 * radii.mean()
@@ -714,6 +755,7 @@ def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, 
     phi0 = initial_fraction or (0.88 if dim == 2 else 0.68)
     solid = np.sum(np.pi * r_red**2) if dim == 2 else np.sum(4.0 / 3.0 * np.pi * r_red**3)
     side = (solid / phi0) ** (1.0 / dim)
+    _check_cell_size(n, dim, radii, side * unit)
     cell = np.eye(dim) * side
     pos = rng.uniform(0.0, side, size=(n, dim))
     t0 = time.perf_counter()

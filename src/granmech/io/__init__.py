@@ -25,17 +25,37 @@ def _format(path: str):
 
 
 def read_packing(path: str):
-    """Read a packing file; returns a :class:`~granmech.io.native.PackingFile`."""
+    """Read a packing file; returns a :class:`~granmech.io.native.PackingFile`.
+
+    Raises
+    ------
+    GranmechError
+        For a missing or unreadable file, an unknown extension, or contents that are
+        not a valid packing (the message names the file and what is wrong with it).
+    """
     if not os.path.exists(path):
         raise GranmechError(f"no such file: {path}")
     if os.path.isdir(path):
         raise GranmechError(f"{path} is a directory, not a packing file")
+    if not os.path.isfile(path):  # a FIFO or a device would block or never end
+        raise GranmechError(f"{path} is not a regular file; give a packing file")
     return _format(path).read(path)
 
 
 def write_packing(path: str, packing, contacts=None, state=None, metadata=None) -> None:
-    """Write a packing (and, for ``.npz``, its contact state and metadata)."""
-    _format(path).write(path, packing, contacts=contacts, state=state, metadata=metadata)
+    """Write a packing (and, for ``.npz``, its contact state and metadata).
+
+    Raises
+    ------
+    GranmechError
+        For an unknown extension, a packing the format cannot hold, or a file that
+        cannot be written ("cannot write PATH: reason").
+    """
+    fmt = _format(path)
+    try:
+        fmt.write(path, packing, contacts=contacts, state=state, metadata=metadata)
+    except OSError as exc:
+        raise GranmechError(f"cannot write {path}: {exc.strerror or exc}") from None
 
 
 __all__ = ["read_packing", "write_packing", "FORMATS"]

@@ -23,7 +23,7 @@ HEADER = "##PERIODIC::"
 
 def read(path) -> PackingFile:
     try:
-        with open(path, "r", encoding="utf-8") as fh:
+        with open(path, "r", encoding="utf-8-sig") as fh:  # -sig: a leading BOM is not data
             lines = fh.read().splitlines()
     except (OSError, UnicodeDecodeError) as exc:
         raise GranmechError(f"cannot read {path}: {exc}") from None
@@ -67,14 +67,25 @@ def read(path) -> PackingFile:
     if not np.all(np.isfinite(data)):
         raise GranmechError(f"{path}: contains NaN or infinite values")
     pos, radii = data[:, :dim], data[:, dim]
-    if lengths is not None:
-        packing = Packing.create(pos, radii, np.diag(lengths), periodic=True)
-    else:
-        if np.any(radii <= 0):
-            raise GranmechError(f"{path}: radii must be positive")
-        lo = (pos - radii[:, None]).min(axis=0)
-        hi = (pos + radii[:, None]).max(axis=0)
-        packing = Packing.create(pos, radii, np.diag(hi - lo), periodic=False, origin=lo)
+    if np.any(radii <= 0):
+        k = int(np.argmin(radii))
+        raise GranmechError(f"{path}: radii must be positive (particle {k} has r = {radii[k]:g} m)")
+    try:
+        if lengths is not None:
+            packing = Packing.create(pos, radii, np.diag(lengths), periodic=True)
+        else:
+            with np.errstate(over="ignore", invalid="ignore"):
+                lo = (pos - radii[:, None]).min(axis=0)
+                hi = (pos + radii[:, None]).max(axis=0)
+                box = hi - lo
+            if not (np.all(np.isfinite(box)) and np.all(box > 0) and np.isfinite(np.prod(box))):
+                raise GranmechError(f"bounding box of the particles is not a finite volume: {box.tolist()} m")
+            packing = Packing.create(pos, radii, np.diag(box), periodic=False, origin=lo)
+    except GranmechError as exc:
+        raise GranmechError(f"{path}: {exc}") from None
+    if not np.all(np.isfinite(packing.positions)):
+        raise GranmechError(f"{path}: positions cannot be wrapped into the periodic cell (too far from it "
+                            "for floating point)")
     return PackingFile(packing, metadata={"source": "yade-text"})
 
 
