@@ -13,8 +13,15 @@ from .packing import Packing
 def packing_info(packing: Packing, contacts: ContactSet, state=None) -> dict:
     """Particle count, contacts, coordination number, area/volume, void ratio, rattlers.
 
-    ``n_contacts`` is counted as in Table 1: the sum over particles of their contact
-    counts (twice the number of contact pairs).  Rattlers -- particles with fewer than
+    Two counts of contacts, named alike in every output of granmech:
+
+    * ``n_contact_pairs`` -- **contact pairs**: the number of touching pairs (each
+      contact once);
+    * ``n_contacts`` -- **contact ends**, Table 1's count: the sum over particles of
+      their contact counts, ``2 x n_contact_pairs`` (the key keeps its old name for
+      compatibility).
+
+    The coordination number is ``n_contacts / n_particles``.  Rattlers -- particles with fewer than
     d+1 force-carrying contacts, recursively -- are counted by the contact forces of
     ``state`` if given, else by positive overlap.  They stay in every statistic; the
     coordination number of the others is reported beside.
