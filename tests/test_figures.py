@@ -265,14 +265,40 @@ def test_3d_single_method_run_four_stages_and_xz_plane(run3d):
 
 # ---------------------------------------------------------------- failures
 @pytest.mark.parametrize("analysed", [True, False], ids=["stages-json", "analyze-on-demand"])
-def test_missing_increment_file_is_a_clear_error(run2d, tmp_path, analysed):
+def test_missing_increment_file_is_recomputed_bit_for_bit(run2d, tmp_path, analysed):
+    """An increment file the run did not keep is recomputed from the checkpoint before
+    it (granmech.runs.materialize) and equals the original exactly."""
     src, _ = run2d
     run_dir = str(tmp_path / "copy")
     shutil.copytree(src, run_dir, ignore=shutil.ignore_patterns("figures"))
     if not analysed:
         os.remove(os.path.join(run_dir, "simulation", "stages.json"))
+    path = os.path.join(run_dir, "simulation", "increments", "00003.npz")  # stage 2
+    with np.load(path) as z:
+        original = {k: z[k] for k in z.files}
+    os.remove(path)
+    figures.plot_run(run_dir)
+    with np.load(path) as z:
+        assert sorted(z.files) == sorted(original)
+        for key, value in original.items():
+            assert np.array_equal(z[key], value), key
+
+
+def test_missing_increment_that_cannot_be_recomputed_is_a_clear_error(run2d, tmp_path):
+    """A history row that the recomputation does not reproduce (a tampered or foreign
+    run folder) stops the figures with one line naming the increment."""
+    src, _ = run2d
+    run_dir = str(tmp_path / "copy")
+    shutil.copytree(src, run_dir, ignore=shutil.ignore_patterns("figures"))
     os.remove(os.path.join(run_dir, "simulation", "increments", "00003.npz"))  # stage 2
-    with pytest.raises(GranmechError, match="00003.npz"):
+    hist = os.path.join(run_dir, "simulation", "history.csv")
+    with open(hist, newline="") as fh:
+        rows = list(csv.reader(fh))
+    column = rows[0].index("stress_yy")
+    rows[3][column] = repr(float(rows[3][column]) * (1 + 1e-12))  # increment 3
+    with open(hist, "w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    with pytest.raises(GranmechError, match="increment 3 recomputed"):
         figures.plot_run(run_dir)
     assert not os.path.exists(os.path.join(run_dir, "figures"))  # fails before drawing anything
 

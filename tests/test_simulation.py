@@ -186,7 +186,7 @@ def test_frictional_biaxial_path_stays_in_equilibrium_and_mobilises_friction():
         assert np.all(np.abs(sig[:, 0, 0] - 17.25e3) <= 1e-6 * largest)
         assert np.all(np.abs(sig[:, 0, 1]) <= 1e-6 * largest)
         ratio = np.array([r.stress_ratio for r in recs])
-        assert np.all(np.diff(ratio) > 0) and ratio[-1] >= 1.8
+        assert np.all(np.diff(ratio) > 0) and abs(ratio[-1] - 1.8) <= 1e-6 * 1.8  # landed on the limit
         out[method] = (ratio, np.array([r.strain[1, 1] for r in recs]), recs)
     ratio, strain, recs = out["simulation"]
     # friction is mobilised: the sliding fraction of the first increment is small, that

@@ -617,11 +617,11 @@ class _MethodRun:
         self._states: dict = {}
 
     def path(self, index: int) -> str:
-        path = os.path.join(self.dir, "increments", f"{index:05d}.npz")
-        if not os.path.exists(path):
-            raise GranmechError(f"{path} is missing: the figures need the stored increment {index} of "
-                                f"{self.method} (rerun the method, or granmech run --resume)")
-        return path
+        """The increment file of ``index`` (recomputed from its checkpoint if the run did
+        not keep it: :func:`granmech.runs.materialize`)."""
+        from .runs import materialize
+
+        return materialize(self.dir, index)
 
     def state(self, index: int):
         from .runs import load_state

@@ -15,19 +15,25 @@ Axial direction: y in 2D (d sigma_yy > 0, d sigma_xx = d sigma_xy = 0), z in 3D
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
 
-from .errors import require
+from .errors import RunError, require
 from .mechanics.kinematics import macro_basis, macro_coordinates
-from .mechanics.system import Control, Increment, IncrementSolver, SystemState
+from .mechanics.system import Control, Increment, IncrementSolver, SystemState, stress_ratio
 
 
 @dataclass(frozen=True)
 class CompressionPath:
     """Isotropic confinement to ``confinement`` then axial compression.
+
+    The fields are the keys of a run configuration's ``[loading]`` section: each
+    field's metadata declares its range (``"(0, 1]"``: open or closed ends; a closed
+    ``inf`` end admits ``inf``), unit and one-line description, and
+    :func:`granmech.config.check_path` checks them (from ``__post_init__``, so a path
+    built in Python is checked as a configuration file is).
 
     Parameters
     ----------
@@ -38,10 +44,12 @@ class CompressionPath:
     control : {'stress', 'strain'}
         Axial control during compression.
     increment : float
-        Nominal axial increment: Pa for stress control, strain (compression positive)
-        for strain control.
+        Nominal axial increment (keyword, required): Pa for stress control, at most
+        ``confinement``; strain (compression positive) for strain control, at most
+        1e-2.
     max_stress_ratio, max_axial_strain : float
-        Stop criteria (whichever first); ``inf`` disables one.
+        Stop criteria (whichever first); ``inf`` disables one (``max_increments``
+        always bounds the path).
     max_increments : int
     continue_post_peak : bool
         After a stress-controlled failure, continue under axial strain control.
@@ -49,32 +57,55 @@ class CompressionPath:
     min_fraction : float
         Smallest step as a fraction of the nominal one before relaxing or declaring
         failure.
+    confinement_steps : int
+    initial_fraction : float
+        First step of each phase as a fraction of the nominal one (it grows back to 1
+        after increments that converge in few iterations).
     max_relaxations : int
         How many times a path may pass a step that has no static solution nearby by
         a rearrangement of the network
         (:meth:`~granmech.mechanics.system.IncrementSolver.relax`) before it ends.
+    allow_large_increment : bool
+        Lift the upper limit of ``increment`` (the confinement, or a strain of 1e-2):
+        an increment that large is almost always a mistake of units.
     """
 
-    confinement: float
-    control: str = "stress"
-    increment: float = 0.0
-    max_stress_ratio: float = float("inf")
-    max_axial_strain: float = 0.05
-    max_increments: int = 2000
-    continue_post_peak: bool = False
-    post_peak_strain_increment: float = 1e-4
-    min_fraction: float = 1.0 / 64.0
-    confinement_steps: int = 4
-    initial_fraction: float = 1.0
-    max_relaxations: int = 1000
+    confinement: float = field(metadata={
+        "range": "(0, inf)", "unit": "Pa", "doc": "isotropic stress reached first, then held laterally"})
+    control: str = field(default="stress", metadata={
+        "choices": ("stress", "strain"), "doc": "axial control during compression"})
+    increment: float = field(kw_only=True, metadata={
+        "range": "(0, inf)", "unit": "Pa (stress control) or strain (strain control)",
+        "doc": "nominal axial increment: at most the confinement (stress control) or 1e-2 (strain control)"})
+    max_stress_ratio: float = field(default=float("inf"), metadata={
+        "range": "(1, inf]", "unit": "dimensionless", "doc": "stop at this stress ratio (inf: no limit)"})
+    max_axial_strain: float = field(default=0.05, metadata={
+        "range": "(0, inf]", "unit": "strain", "doc": "stop at this axial strain (inf: no limit)"})
+    max_increments: int = field(default=2000, metadata={
+        "range": "[1, inf)", "unit": "increments",
+        "doc": "stop (paused: a resume with a larger value carries on) after this many increments"})
+    continue_post_peak: bool = field(default=False, metadata={
+        "doc": "after a stress-controlled failure, continue under axial strain control"})
+    post_peak_strain_increment: float = field(default=1e-4, metadata={
+        "range": "(0, 1e-2]", "unit": "strain", "doc": "axial strain increment after the peak"})
+    min_fraction: float = field(default=1.0 / 64.0, metadata={
+        "range": "(0, 1]", "unit": "dimensionless",
+        "doc": "smallest step, as a fraction of the nominal one, before relaxing or declaring failure"})
+    confinement_steps: int = field(default=4, metadata={
+        "range": "[1, inf)", "unit": "increments", "doc": "stress-controlled increments of the isotropic ramp"})
+    initial_fraction: float = field(default=1.0, metadata={
+        "range": "(0, 1]", "unit": "dimensionless",
+        "doc": "first step of each phase as a fraction of the nominal one"})
+    max_relaxations: int = field(default=1000, metadata={
+        "range": "[0, inf)", "unit": "relaxations",
+        "doc": "rearrangements of the network a path may pass through before it ends"})
+    allow_large_increment: bool = field(default=False, metadata={
+        "doc": "lift the upper limit of increment (the confinement; a strain of 1e-2)"})
 
     def __post_init__(self):
-        require(self.control in ("stress", "strain"), f"loading.control must be 'stress' or 'strain', got {self.control!r}")
-        require(self.confinement > 0, f"loading.confinement must be a positive stress (Pa), got {self.confinement}")
-        require(self.increment > 0, f"loading.increment must be positive, got {self.increment}")
-        require(self.max_increments >= 1, "loading.max_increments must be at least 1")
-        require(0 < self.min_fraction <= 1, "loading.min_fraction must be in (0, 1]")
+        from .config import check_path  # (granmech.config imports this module)
 
+        check_path(self)
 
 @dataclass(frozen=True)
 class DriverState:
@@ -122,6 +153,75 @@ def _control(path: CompressionPath, ds: DriverState, ss: SystemState, tolerance:
     return Control.mixed(d, held, {axial: size})
 
 
+#: Relative distance to a stop criterion within which a path has landed on it: the
+#: last increment is sized so that the stress ratio or axial strain ends there.
+LANDING_TOLERANCE = 1e-6
+
+#: Most re-solves of the last increment to land it on a stop criterion.
+LANDING_TRIES = 16
+
+
+def _overshoot(path: CompressionPath, ss: SystemState) -> float:
+    """How far ``ss`` lies beyond the path's stop criteria (relative; < 0: before them)."""
+    ax = ss.packing.dim - 1
+    values = []
+    if np.isfinite(path.max_stress_ratio):
+        values.append((stress_ratio(ss.stress) - path.max_stress_ratio) / path.max_stress_ratio)
+    if np.isfinite(path.max_axial_strain):
+        values.append((ss.strain[ax, ax] - path.max_axial_strain) / path.max_axial_strain)
+    return max(values, default=-np.inf)
+
+
+def limit_reached(path: CompressionPath, ds: DriverState, ss: SystemState) -> str | None:
+    """The status of a path that has reached its stop criteria at ``ss``, else None.
+
+    Checked before every increment (not after it), so that a path stopped by its
+    criteria resumes (``--resume``) without an increment, and carries on from where
+    it stopped when a resume extends the criteria.
+    """
+    if ds.phase not in ("compression", "post-peak") or _overshoot(path, ss) < -LANDING_TOLERANCE:
+        return None
+    ax = ss.packing.dim - 1
+    ratio, strain = stress_ratio(ss.stress), ss.strain[ax, ax]
+    if np.isfinite(path.max_stress_ratio) and ratio >= path.max_stress_ratio * (1 - LANDING_TOLERANCE):
+        return f"reached stress ratio {ratio:.6g}"
+    return f"reached axial strain {strain:.6g}"
+
+
+def untrusted(ss: SystemState, rec: Increment, tolerance: float, cohesionless: bool) -> str | None:
+    """Why an accepted increment cannot be trusted, or None.
+
+    Every accepted increment must be in equilibrium to ``tolerance`` (that is what
+    ``converged`` means), with finite stress, strain, positions and contact forces and
+    a positive, finite stress ratio (the paths are compressions from an isotropic
+    confinement).  A cohesionless (frictional) law carries no tension: no contact force
+    and no principal stress may be tensile beyond the tolerance.
+    """
+    st = ss.contact_state
+    arrays = {"stress": ss.stress, "strain": ss.strain, "particle positions": ss.packing.positions,
+              "contact forces": st.normal_force, "tangential contact forces": st.tangential_force,
+              "particle rotations": ss.rotation}
+    for name, value in arrays.items():
+        if not np.all(np.isfinite(value)):
+            return f"non-finite {name}"
+    if not (rec.converged and rec.residual <= tolerance):
+        return f"accepted with a residual of {rec.residual:.3g}, above the tolerance {tolerance:.3g}"
+    ratio = stress_ratio(ss.stress)
+    if not (np.isfinite(ratio) and ratio > 0):
+        return f"stress ratio {ratio:.6g} outside the possible range (0, inf) of a compression"
+    scale = float(np.abs(ss.stress).max())
+    if cohesionless:
+        low = float(np.linalg.eigvalsh(0.5 * (ss.stress + ss.stress.T)).min())
+        if low < -max(tolerance, 1e-9) * scale:
+            return f"tensile principal stress {low:.6g} Pa in a cohesionless packing"
+        active = ~st.lost
+        if active.any():
+            fmax = float(np.abs(st.normal_force[active]).max())
+            if float(st.normal_force[active].min()) < -max(tolerance, 1e-9) * fmax:
+                return f"tensile contact force {float(st.normal_force[active].min()):.6g} N in a cohesionless law"
+    return None
+
+
 def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
              ds: DriverState | None = None,
              on_increment: Callable[[SystemState, Increment, DriverState], None] | None = None,
@@ -129,26 +229,52 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
     """Drive ``ss`` along ``path``; returns the final state, driver state and records.
 
     ``on_increment(state, record, driver_state)`` is called after every converged
-    increment (this is where a run writes it to disk).
+    increment (this is where a run writes it to disk).  The path ends (status set,
+    phase kept) when a stop criterion is reached -- the last increment sized to land
+    on it within :data:`LANDING_TOLERANCE` -- or after ``max_increments``; it ends with
+    phase ``"done"`` when the packing fails.  An accepted increment that cannot be
+    trusted (:func:`untrusted`) raises :class:`~granmech.errors.RunError`, after the
+    increments before it were handed to ``on_increment``.
     """
     ds = ds or DriverState(step_fraction=path.initial_fraction)
     records: list[Increment] = []
     d = ss.packing.dim
     ax = d - 1
+    cohesionless = np.isfinite(getattr(solver.law, "friction_coefficient", np.inf))
+
+    def accept(ss_new: SystemState, rec: Increment, ds_new: DriverState) -> None:
+        reason = untrusted(ss_new, rec, solver.tolerance, cohesionless)
+        if reason is not None:
+            raise RunError(f"increment {ds_new.index}: {reason}; the run stopped before it "
+                           f"({ds_new.index - 1} increments kept)")
+        records.append(rec)
+        if on_increment is not None:
+            on_increment(ss_new, rec, ds_new)
+
     while ds.phase != "done":
+        reached = limit_reached(path, ds, ss)
+        if reached is not None:
+            ds = replace(ds, status=reached)
+            break
         if ds.index >= path.max_increments:
             # paused, not done: a resume with a larger max_increments carries on
             ds = replace(ds, status=f"stopped: {path.max_increments} increments")
             break
         if ds.phase == "confinement":
-            if np.abs(ss.stress - path.confinement * np.eye(d)).max() <= 1e-6 * path.confinement:
+            off = np.abs(ss.stress - path.confinement * np.eye(d)).max()
+            if off <= 1e-6 * path.confinement:
                 ds = replace(ds, phase="compression", step_fraction=path.initial_fraction)
                 continue
             if ds.confinement_done >= path.confinement_steps:
+                if off > 1e-3 * path.confinement:
+                    raise RunError(f"the confinement ended {off:.4g} Pa away from the isotropic "
+                                   f"{path.confinement:.6g} Pa after {path.confinement_steps} steps")
                 ds = replace(ds, phase="compression", step_fraction=path.initial_fraction)
                 continue
         ctl = _control(path, ds, ss, solver.tolerance)
         nxt, rec = solver.step(ss, ctl)
+        if rec.converged and ds.phase != "confinement" and _overshoot(path, nxt) > LANDING_TOLERANCE:
+            nxt, rec = _land(solver, path, ds, ss, nxt, rec)
         if not rec.converged:
             if not rec.unstable and ds.step_fraction / 2 >= path.min_fraction:
                 ds = replace(ds, step_fraction=ds.step_fraction / 2)
@@ -159,12 +285,10 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
                 ds = replace(ds, relaxations=ds.relaxations + 1)
                 ss_relaxed, relax_records, ok = solver.relax(ss, ctl, progress=progress)
                 if ok:
-                    ss = ss_relaxed
                     for r in relax_records:
                         ds = replace(ds, index=ds.index + 1)
-                        records.append(r)
-                        if on_increment is not None:
-                            on_increment(ss, r, ds)
+                        accept(ss_relaxed, r, ds)
+                    ss = ss_relaxed
                     continue
                 rec = relax_records[-1]
                 if progress:
@@ -177,15 +301,13 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
             ds = replace(ds, phase="done", status=rec.message if ds.phase != "post-peak"
                          else f"post-peak: {rec.message}")
             break
-        ss = nxt
         ds = replace(ds, index=ds.index + 1)
         if ds.phase == "confinement":
             ds = replace(ds, confinement_done=ds.confinement_done + 1)
         elif rec.iterations <= solver.max_iterations // 3 and ds.step_fraction < 1.0:
             ds = replace(ds, step_fraction=min(1.0, ds.step_fraction * 2))
-        records.append(rec)
-        if on_increment is not None:
-            on_increment(ss, rec, ds)
+        accept(nxt, rec, ds)
+        ss = nxt
         if progress:
             done = 0.0
             if ds.phase in ("compression", "post-peak"):
@@ -196,9 +318,42 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
                 done = max(done, ds.index / path.max_increments)
             progress(f"{ds.phase} increment {ds.index}: stress ratio {rec.stress_ratio:.3f}, "
                      f"axial strain {rec.strain[ax, ax]:.4%}, {rec.iterations} iterations", min(done, 1.0))
-        if ds.phase in ("compression", "post-peak"):
-            if rec.stress_ratio >= path.max_stress_ratio:
-                ds = replace(ds, phase="done", status=f"reached stress ratio {rec.stress_ratio:.4g}")
-            elif rec.strain[ax, ax] >= path.max_axial_strain:
-                ds = replace(ds, phase="done", status=f"reached axial strain {rec.strain[ax, ax]:.4g}")
     return ss, ds, records
+
+
+def _land(solver: IncrementSolver, path: CompressionPath, ds: DriverState, ss: SystemState,
+          nxt: SystemState, rec: Increment) -> tuple[SystemState, Increment]:
+    """Re-solve an increment that passes a stop criterion so that it ends on it.
+
+    The overshoot g(s) of the increment's end state is a function of its size s (a
+    fraction of the step): g(0) < 0 at the start, g(s) > 0 at the full step.  Its root
+    is found by regula falsi (Illinois), each evaluation an increment from the same
+    start; under stress control the stress ratio is linear in s and the first
+    interpolation lands.  An evaluation that does not converge shrinks the bracket.
+    Returns the landed increment, or the smallest overshooting one found.
+    """
+    lo, g_lo = 0.0, _overshoot(path, ss)
+    hi, g_hi = ds.step_fraction, _overshoot(path, nxt)
+    best = (nxt, rec)
+    side = 0
+    for _ in range(LANDING_TRIES):
+        s = hi - g_hi * (hi - lo) / (g_hi - g_lo)
+        s = min(max(s, lo + 0.01 * (hi - lo)), hi - 0.01 * (hi - lo))
+        trial, trial_rec = solver.step(ss, _control(path, replace(ds, step_fraction=s), ss, solver.tolerance))
+        if not trial_rec.converged:
+            hi, g_hi = s, g_hi  # too large to solve: look below it
+            continue
+        g = _overshoot(path, trial)
+        if abs(g) <= LANDING_TOLERANCE:
+            return trial, trial_rec
+        if g > 0:
+            hi, g_hi, best = s, g, (trial, trial_rec)
+            if side == 1:
+                g_lo /= 2
+            side = 1
+        else:
+            lo, g_lo = s, g
+            if side == -1:
+                g_hi /= 2
+            side = -1
+    return best

@@ -412,7 +412,7 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
         def run_progress(message, fraction=None, _name=case.name):
             say(f"[{k + 1}/{len(cases)}] {_name}: {message}", frac + (fraction or 0.0) / len(cases))
 
-        statuses = run(config, progress=run_progress)
+        statuses = run(config, progress=run_progress, overwrite=True)
         analyze_run(run_dir)
         runs[case.name] = run_dir
         for method in ("simulation", "uniform-strain"):

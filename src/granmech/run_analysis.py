@@ -10,7 +10,8 @@ For every method folder of a run (see :mod:`granmech.runs`) this writes
   its first load increment; 3:
   the onset of dilation, where the compression-positive volumetric strain peaks; 2:
   the increment whose stress ratio is midway between stages 1 and 3; 4: the last
-  increment, failure or the end of the path) with, at each stage, the fabric tensor
+  increment, failure or the end of the path -- left out while the run is unfinished,
+  :func:`unfinished`) with, at each stage, the fabric tensor
   (Fig. 3b), the statistics of zeta (Eqs. 18-19, Fig. 5), of the particle rotations
   (Fig. 6), of Lambda (Eq. 22, Fig. 7) and of rho (Eq. 23, Figs. 9-10).
 
@@ -28,7 +29,7 @@ import numpy as np
 from .analysis import contact_force_ratio, fabric_tensor, stress_deviation, zeta
 from .errors import GranmechError
 from .mechanics.assembly import particle_stress
-from .runs import load_state
+from .runs import load_state, materialize, method_finished
 
 
 def _history(method_dir: str) -> list[dict]:
@@ -71,9 +72,15 @@ def contact_evolution(method_dir: str, rows: list[dict]) -> tuple[np.ndarray, np
 
     Lost: the fraction of the contacts carrying force in the first stored state that
     carry none at the increment (lost contacts that separate leave the contact list,
-    so this is counted by contact keys across the increment files).  Sliding: the
-    fraction of the contacts carrying force that slide.
+    so this is counted by contact keys).  Sliding: the fraction of the contacts
+    carrying force that slide.  Runs write both as history columns
+    (:func:`granmech.runs.contact_fractions`); runs of older versions, which kept
+    every increment file, are counted from the files.
     """
+    if rows and "lost_since_start" in rows[0]:
+        return (np.array([float(r["active_sliding_fraction"]) for r in rows]),
+                np.array([float(r["lost_since_start"]) for r in rows]))
+
     def active_keys(index: int):
         path = os.path.join(method_dir, "increments", f"{index:05d}.npz")
         with np.load(path, allow_pickle=False) as z:
@@ -166,6 +173,19 @@ def initial_moduli(run_dir: str) -> dict | None:
     return out
 
 
+def unfinished(run_dir: str) -> dict[str, str]:
+    """The methods of a run whose path has not ended, each with a one-line note."""
+    out = {}
+    for method in sorted(os.listdir(run_dir)):
+        mdir = os.path.join(run_dir, method)
+        if os.path.isdir(os.path.join(mdir, "increments")) and method_finished(mdir) is None:
+            rows = _history(mdir)
+            last = rows[-1]["increment"] if rows else 0
+            out[method] = (f"unfinished (stopped at increment {last}; resume it with granmech run CONFIG "
+                           "--resume): stage 4, the end of the path, is left out")
+    return out
+
+
 def analyze_run(run_dir: str) -> dict:
     """Write the tables and stage summaries of every method of a run (and its initial
     moduli, :func:`initial_moduli`); return the summaries by method."""
@@ -190,10 +210,11 @@ def analyze_run(run_dir: str) -> dict:
                 writer.writerow([r["increment"], r[f"strain_{axial}"], r["stress_ratio"], r["volumetric_strain"],
                                  repr(float(s_)), repr(float(l_))])
         stages = choose_stages(rows)
+        if method_finished(mdir) is None:
+            del stages[4]  # the last increment of an unfinished run is not the end of its path
         summary = {}
         for stage, index in stages.items():
-            path = os.path.join(mdir, "increments", f"{index:05d}.npz")
-            summary[str(stage)] = {"increment": index, **stage_summary(path, mu)}
+            summary[str(stage)] = {"increment": index, **stage_summary(materialize(mdir, index), mu)}
         with open(os.path.join(mdir, "stages.json"), "w", encoding="utf-8") as fh:
             json.dump(summary, fh, indent=1)
         result[method] = summary

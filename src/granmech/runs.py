@@ -1,47 +1,32 @@
 """Runs of a loading path from a TOML configuration, written increment by increment.
 
-Configuration (``granmech run CONFIG.toml``)::
+Configuration (``granmech run CONFIG.toml``): see :mod:`granmech.config` (every key
+with its type, range, unit and default) and ``examples/``.
 
-    [packing]
-    file = "A.npz"            # a packing file, or:
-    # preset = "A"            # generate a preset (Table 1) ...
-    # seed = 0                # ... with this seed
+Output folder:
 
-    [law]
-    name = "hertz-mindlin"    # or "bonded" (then kn, ks)
-    shear_modulus = 2.1e9     # Pa
-    poisson_ratio = 0.1
-    friction_angle = 15.0     # degrees
+* ``config.json`` -- the fully resolved configuration of the run (every default
+  written out), the reference a ``--resume`` is checked against;
+* per method ``<method>/history.csv`` -- one row per increment, appended and flushed
+  as each increment finishes;
+* ``<method>/increments/NNNNN.npz`` -- the full state (compressed), written atomically
+  and the commit point of an increment: the history row and the VTK frame of an
+  increment are repaired from it on resume.  Kept: the start (00000), the first
+  increment, every ``output.checkpoint_every``-th, the last of every session, and the
+  ones analyses materialised; any other increment is recomputed exactly from the
+  checkpoint before it (:func:`materialize`, the same code as ``--resume``, checked
+  against its history row).  The 100-sphere YADE triaxial test to 5 % wrote 246 MB
+  when every increment was kept;
+* ``<method>/segments.json`` -- the stop criteria in force from each increment on
+  (a resume may change them, and only them);
+* ``<method>/status.json`` -- written when the method's path has ended (a stop
+  criterion, failure, or an error); a method without it is unfinished;
+* with ``vtk = true``, the ParaView series of :mod:`granmech.io.vtk`.
 
-    [rotational]              # optional rotational springs (Eqs. 5-6), off by default
-    rolling = 0.0             # G_r, N m/rad (2D: per metre of thickness, N m/rad/m)
-    torsional = 0.0           # G_n, N m/rad (3D only)
-
-    [loading]
-    confinement = 17250.0     # Pa, isotropic stress reached first
-    control = "stress"        # axial control: "stress" (Pa) or "strain"
-    increment = 1000.0        # Pa, or strain for control = "strain"
-    max_stress_ratio = 5.0    # stop criteria (whichever first)
-    max_axial_strain = 0.05
-    max_increments = 2000
-    continue_post_peak = false
-
-    [solver]
-    methods = ["simulation", "uniform-strain"]
-    tolerance = 1e-6
-    max_iterations = 30
-
-    [output]
-    folder = "runs/A"         # relative to the configuration file
-    vtk = false
-
-Output folder: ``config.toml`` (a copy), and per method ``<method>/history.csv`` (one
-row per increment, appended and flushed as each increment finishes),
-``<method>/increments/NNNNN.npz`` (the full state, written atomically, so that a crash
-or Ctrl-C loses no finished increment), ``<method>/status.json`` at the end, and with
-``vtk = true`` the ParaView series of :mod:`granmech.io.vtk`.  ``--resume`` continues
-every method from its last increment file and gives the same result as an
-uninterrupted run.
+A run over an existing one is refused unless ``overwrite`` (``--overwrite``) replaces
+it or ``resume`` (``--resume``) continues it; ``--resume`` gives, after any
+interruption (Ctrl-C, a kill), the history and final state of an uninterrupted run,
+bit for bit.
 """
 
 from __future__ import annotations
@@ -56,7 +41,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 import numpy as np
 
 from .contacts import ContactSet, contact_geometry, detect_contacts
-from .errors import GranmechError, require
+from .errors import GranmechError, RunError, require
 from .laws import RotationalSprings, make_law
 from .laws.base import ContactState
 from .loading import CompressionPath, DriverState, run_path
@@ -181,7 +166,34 @@ def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
                      os.path.join(base, folder), vtk, raw, springs)
 
 
+# TEMPORARY until granmech.config lands
+STOP_KEYS = ("loading.max_stress_ratio", "loading.max_axial_strain", "loading.max_increments")
+
+
+def canonical(config):
+    return config.source
+
+
 # ---------------------------------------------------------------- state files
+#: Default spacing of the kept increment files (``output.checkpoint_every``).
+CHECKPOINT_EVERY = 25
+
+
+def _atomic_json(path: str, value) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as fh:
+        json.dump(value, fh, indent=1)
+    os.replace(tmp, path)
+
+
+def _read_json(path: str):
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except (OSError, ValueError) as exc:
+        raise GranmechError(f"cannot read {path}: {exc}") from None
+
+
 def _save_state(path: str, ss: SystemState, ds: DriverState, rec: Increment) -> None:
     pk, cs, st = ss.packing, ss.contacts, ss.contact_state
     arrays = dict(positions=pk.positions, radii=pk.radii, cell=pk.cell, origin=pk.origin,
@@ -203,13 +215,17 @@ def _save_state(path: str, ss: SystemState, ds: DriverState, rec: Increment) -> 
         arrays["increment_rotation"] = rec.rotation
     tmp = path + ".tmp"
     with open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)
+        np.savez_compressed(fh, **arrays)
     os.replace(tmp, path)
 
 
 def load_state(path: str) -> tuple[SystemState, DriverState]:
     """Rebuild the system and driver state from an increment file (contact order kept)."""
-    with np.load(path, allow_pickle=False) as z:
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise GranmechError(f"cannot read the increment file {path}: {exc}") from None
+    with z:
         pk = Packing.create(z["positions"], z["radii"], z["cell"], bool(z["periodic"]), z["origin"], wrap=False)
         i, j, shift = z["contact_i"], z["contact_j"], z["contact_shift"]
         branch, normal, overlap, arm_i, arm_j = contact_geometry(pk.positions, pk.radii, pk.cell, i, j, shift)
@@ -226,6 +242,13 @@ def load_state(path: str) -> tuple[SystemState, DriverState]:
     return ss, ds
 
 
+def _stored_row(path: str) -> dict:
+    """The history row an increment file records (as the writer wrote it)."""
+    with np.load(path, allow_pickle=False) as z:
+        ds = json.loads(str(z["driver"]))
+        return {"increment": ds["index"], "phase": ds["phase"], **json.loads(str(z["record"]))}
+
+
 def _record_row(rec: Increment) -> dict:
     d = rec.stress.shape[0]
     _, labels, n_sym = macro_basis(d)
@@ -240,7 +263,112 @@ def _record_row(rec: Increment) -> dict:
     return row
 
 
-# ---------------------------------------------------------------- runs
+def _active_keys(contacts: ContactSet, state: ContactState) -> set:
+    """The keys (i, j, shift) of the contacts that carry force."""
+    keys = np.concatenate([contacts.i[:, None], contacts.j[:, None], contacts.shift], axis=1)
+    return {tuple(k) for k in keys[~state.lost].tolist()}
+
+
+def contact_fractions(start: set, ss: SystemState) -> dict:
+    """The contact evolution of Fig. 3a at ``ss``, as history columns.
+
+    ``active_sliding_fraction``: the fraction of the force-carrying contacts that
+    slide; ``lost_since_start``: the fraction of the start's force-carrying contacts
+    (``start``, their keys) that carry none -- counted by keys, since a lost contact
+    that separates leaves the contact list.
+    """
+    st = ss.contact_state
+    active = ~st.lost
+    now = _active_keys(ss.contacts, st)
+    return {"active_sliding_fraction": float((st.sliding & active).sum()) / max(int(active.sum()), 1),
+            "lost_since_start": len(start - now) / max(len(start), 1)}
+
+
+# ---------------------------------------------------------------- run folders
+def _increment_path(mdir: str, index: int) -> str:
+    return os.path.join(mdir, "increments", f"{index:05d}.npz")
+
+
+def increment_files(mdir: str) -> list[int]:
+    """Indices of the increment files a method folder holds, ascending."""
+    inc_dir = os.path.join(mdir, "increments")
+    if not os.path.isdir(inc_dir):
+        return []
+    return sorted(int(f[:-4]) for f in os.listdir(inc_dir) if f.endswith(".npz") and f[:-4].isdigit())
+
+
+def is_checkpoint(index: int, every: int) -> bool:
+    """Whether an increment file is kept by the spacing rule (the start, the first
+    increment -- the field leaving the start -- and every ``every``-th)."""
+    return index <= 1 or index % every == 0
+
+
+def method_finished(mdir: str) -> dict | None:
+    """The ``status.json`` of a method whose path has ended, or None if unfinished."""
+    path = os.path.join(mdir, "status.json")
+    if not os.path.exists(path):
+        return None
+    status = _read_json(path)
+    files = increment_files(mdir)
+    return status if files and status.get("increments") == files[-1] else None
+
+
+def _holds_run(folder: str) -> bool:
+    if not os.path.isdir(folder):
+        return False
+    if os.path.exists(os.path.join(folder, "config.json")):
+        return True
+    return any(os.path.isdir(os.path.join(folder, m, "increments")) for m in METHODS)
+
+
+def _remove_run(folder: str) -> None:
+    """Delete what a run wrote into ``folder`` (and nothing else)."""
+    import shutil
+
+    for method in METHODS:
+        mdir = os.path.join(folder, method)
+        if os.path.isdir(mdir):
+            shutil.rmtree(mdir)
+    for name in ("config.json", "initial_moduli.json"):
+        path = os.path.join(folder, name)
+        if os.path.exists(path):
+            os.remove(path)
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in d.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out.update(_flatten(value, name + "."))
+        else:
+            out[name] = value
+    return out
+
+
+def _changed_keys(stored: dict, new: dict) -> list[str]:
+    a, b = _flatten(stored), _flatten(new)
+    return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+
+
+def _stop_criteria(path: CompressionPath) -> dict:
+    return {key.split(".")[1]: getattr(path, key.split(".")[1]) for key in STOP_KEYS}
+
+
+def _check_resume(config: RunConfig) -> None:
+    """Refuse a resume whose configuration differs from the run's beyond its stop criteria."""
+    stored_path = os.path.join(config.folder, "config.json")
+    if not os.path.exists(stored_path):
+        return
+    stored = _read_json(stored_path)
+    new = json.loads(json.dumps(canonical(config)))
+    changed = [k for k in _changed_keys(stored, new) if k not in STOP_KEYS]
+    if changed:
+        raise GranmechError(f"--resume: the configuration differs from the run in {config.folder} in "
+                            f"{', '.join(changed)}; only {', '.join(STOP_KEYS)} may change on resume "
+                            "(use --overwrite to start the run again)")
+
+
 def _initial(config: RunConfig, law, progress=None):
     if config.packing_file:
         from .io import read_packing
@@ -264,111 +392,249 @@ def _initial(config: RunConfig, law, progress=None):
 
 
 def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool = False) -> dict:
-    """Run every method of ``config``; returns {method: status}."""
+    """Run every method of ``config``; returns {method: status}.
+
+    Raises :class:`GranmechError` when ``config.folder`` holds a run and neither
+    ``resume`` nor ``overwrite`` is set, or when a resume changes more than the stop
+    criteria; :class:`~granmech.errors.RunError` when an increment cannot be trusted
+    (after writing the increments before it and the method's ``status.json``).
+    """
     from .mechanics.system import start_state
 
+    require(not (resume and overwrite), "--resume continues a run and --overwrite replaces it: give one")
     law = make_law(config.law_name, **config.law_parameters)
-    os.makedirs(config.folder, exist_ok=True)
-    with open(os.path.join(config.folder, "config.json"), "w", encoding="utf-8") as fh:
-        json.dump(config.source, fh, indent=1)
+    if _holds_run(config.folder):
+        if overwrite:
+            _remove_run(config.folder)
+        elif resume:
+            _check_resume(config)
+        else:
+            raise GranmechError(f"{os.path.normpath(config.folder)} holds a run already: add --resume to "
+                                "continue it, or --overwrite to replace it")
+    try:
+        os.makedirs(config.folder, exist_ok=True)
+        _atomic_json(os.path.join(config.folder, "config.json"), canonical(config))
+    except OSError as exc:
+        raise GranmechError(f"cannot write the run folder {config.folder}: {exc.strerror or exc}") from None
+    every = getattr(config, "checkpoint_every", CHECKPOINT_EVERY)
     initial = None
     statuses = {}
     for method in config.methods:
         mdir = os.path.join(config.folder, method)
-        inc_dir = os.path.join(mdir, "increments")
-        os.makedirs(inc_dir, exist_ok=True)
-        files = sorted(f for f in os.listdir(inc_dir) if f.endswith(".npz"))
-        hist = os.path.join(mdir, "history.csv")
+        os.makedirs(os.path.join(mdir, "increments"), exist_ok=True)
+        files = increment_files(mdir)
+        segments_file = os.path.join(mdir, "segments.json")
         status_file = os.path.join(mdir, "status.json")
-        if resume and files:
-            ss, ds = load_state(os.path.join(inc_dir, files[-1]))
-            _truncate_history(hist, ds.index)
-            if os.path.exists(status_file):  # a finished path (status.json is written at its end)
-                with open(status_file, encoding="utf-8") as fh:
-                    done = json.load(fh)
-                if done.get("phase") == "done" and done.get("increments") == ds.index:
-                    ds = replace(ds, phase="done", status=done["status"])
+        stop = _stop_criteria(config.path)
+        if files:
+            ss, ds = load_state(_increment_path(mdir, files[-1]))
+            segments = _read_json(segments_file) if os.path.exists(segments_file) else [{"start": 0, "stop": stop}]
+            if segments[-1]["stop"] != json.loads(json.dumps(stop)):
+                segments.append({"start": ds.index, "stop": stop})
         else:
-            for f in files:
-                os.remove(os.path.join(inc_dir, f))
-            for path in (hist, status_file):
-                if os.path.exists(path):
-                    os.remove(path)
             if initial is None:
                 initial = _initial(config, law, progress)
             ss, ds = start_state(*initial), None
-            _save_state(os.path.join(inc_dir, "00000.npz"), ss, DriverState(),
+            segments = [{"start": 0, "stop": stop}]
+            _save_state(_increment_path(mdir, 0), ss, DriverState(),
                         Increment(ss.stress, ss.strain, 0.0, float("nan"), 0.0, 0.0, 0, 0.0, True, "start"))
-        if ds is not None and ds.phase == "done":
+        _atomic_json(segments_file, segments)
+        if ds is not None and ds.phase == "done":  # failed: nothing to continue
             statuses[method] = ds.status
+            if not os.path.exists(status_file):
+                _atomic_json(status_file, {"status": ds.status, "increments": ds.index, "phase": ds.phase})
             continue
+        if os.path.exists(status_file):
+            os.remove(status_file)  # running again: unfinished until it ends
         solver = IncrementSolver(law, method, config.tolerance, config.max_iterations, rotational=config.rotational)
-        writer = _Writer(mdir, hist, config.vtk)
+        writer = _Writer(mdir, config.vtk, every)
         say = (lambda m, f=None, _meth=method: progress(f"[{_meth}] {m}", f)) if progress else None
-        ss, ds, _ = run_path(solver, ss, config.path, ds, on_increment=writer, progress=say)
-        writer.close()
-        status = {"status": ds.status, "increments": ds.index, "phase": ds.phase}
-        with open(status_file, "w", encoding="utf-8") as fh:
-            json.dump(status, fh, indent=1)
+        try:
+            ss, ds, _ = run_path(solver, ss, config.path, ds, on_increment=writer, progress=say)
+        except RunError as exc:
+            last = increment_files(mdir)[-1]
+            _atomic_json(status_file, {"status": f"error: {exc}", "increments": last, "phase": "error"})
+            raise RunError(f"{method}: {exc} ({os.path.normpath(mdir)})") from None
+        finally:
+            writer.close()
+        _atomic_json(status_file, {"status": ds.status, "increments": ds.index, "phase": ds.phase})
         statuses[method] = ds.status
     return statuses
 
 
-def _truncate_history(hist: str, index: int) -> None:
-    if not os.path.exists(hist):
-        return
-    with open(hist, newline="", encoding="utf-8") as fh:
-        rows = list(csv.reader(fh))
-    if not rows:
-        return
-    keep = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= index]
-    with open(hist, "w", newline="", encoding="utf-8") as fh:
-        csv.writer(fh).writerows(keep)
-
-
 class _Writer:
-    """Writes each finished increment: state file, history row, optional VTK."""
+    """Writes each finished increment: VTK frame, state file (the commit), history row.
 
-    def __init__(self, mdir: str, hist: str, vtk: bool):
+    On creation it repairs the method folder after an interruption at any moment:
+    history rows past the last increment file are dropped (a torn last line too), a
+    row the last file holds but the history lacks is appended, VTK frames past it are
+    removed, its missing frame is written, and the ``.pvd`` series rebuilt.
+    """
+
+    def __init__(self, mdir: str, vtk: bool, every: int):
         self.mdir = mdir
-        self.hist = hist
+        self.hist = os.path.join(mdir, "history.csv")
         self.vtk = vtk
+        self.every = every
         self.fh = None
         self.writer = None
-        vdir = os.path.join(mdir, "vtk")
-        self.series = sorted(int(f[10:15]) for f in os.listdir(vdir)
-                             if f.startswith("particles_") and f.endswith(".vtp")) if os.path.isdir(vdir) else []
+        self.previous = None  # the file this session wrote last (deleted if no checkpoint)
+        files = increment_files(mdir)
+        self.start = _active_keys(*_contacts_of(_increment_path(mdir, 0)))
+        last = files[-1]
+        if last > 0:
+            ss, ds = load_state(_increment_path(mdir, last))
+            row = {**_stored_row(_increment_path(mdir, last)), **contact_fractions(self.start, ss)}
+            self._repair_history(last, row)
+        if vtk:
+            self._repair_vtk(last)
 
+    # ------------------------------------------------------------ repair
+    def _repair_history(self, last: int, row: dict) -> None:
+        rows = []
+        if os.path.exists(self.hist):
+            with open(self.hist, newline="", encoding="utf-8") as fh:
+                rows = list(csv.reader(fh))
+        header = list(row)
+        body = [r for r in rows[1:] if len(r) == len(header) and r[0].isdigit() and int(r[0]) <= last]
+        if not body or int(body[-1][0]) < last:
+            body.append([_csv_text(row[k]) for k in header])
+        tmp = self.hist + ".tmp"
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            csv.writer(fh).writerows([header] + body)
+        os.replace(tmp, self.hist)
+
+    def _repair_vtk(self, last: int) -> None:
+        vdir = os.path.join(self.mdir, "vtk")
+        os.makedirs(vdir, exist_ok=True)
+        for name in os.listdir(vdir):
+            stem = name.rsplit(".", 1)[0]
+            if name.endswith(".tmp") or (stem[-5:].isdigit() and int(stem[-5:]) > last):
+                os.remove(os.path.join(vdir, name))
+        if last > 0 and not all(os.path.exists(os.path.join(vdir, f"{k}_{last:05d}.vtp"))
+                                for k in ("particles", "contacts")):
+            ss, _ = load_state(_increment_path(self.mdir, last))
+            with np.load(_increment_path(self.mdir, last), allow_pickle=False) as z:
+                disp = z["increment_displacement"] if "increment_displacement" in z.files else None
+            self._frame(ss, disp, last)
+        self._series()
+
+    # ------------------------------------------------------------ writing
     def __call__(self, ss: SystemState, rec: Increment, ds: DriverState) -> None:
-        _save_state(os.path.join(self.mdir, "increments", f"{ds.index:05d}.npz"), ss, ds, rec)
-        row = {"increment": ds.index, "phase": ds.phase, **_record_row(rec)}
+        if self.vtk:
+            self._frame(ss, rec.displacement, ds.index)
+        path = _increment_path(self.mdir, ds.index)
+        _save_state(path, ss, ds, rec)
+        if self.previous is not None and not is_checkpoint(self.previous[0], self.every):
+            os.remove(self.previous[1])
+        self.previous = (ds.index, path)
+        row = {"increment": ds.index, "phase": ds.phase, **_record_row(rec), **contact_fractions(self.start, ss)}
         if self.fh is None:
             new = not os.path.exists(self.hist) or os.path.getsize(self.hist) == 0
             self.fh = open(self.hist, "a", newline="", encoding="utf-8")
-            self.writer = csv.DictWriter(self.fh, fieldnames=list(row))
+            self.writer = csv.writer(self.fh)
             if new:
-                self.writer.writeheader()
-        self.writer.writerow(row)
+                self.writer.writerow(list(row))
+        self.writer.writerow([_csv_text(v) for v in row.values()])
         self.fh.flush()
         if self.vtk:
-            self._vtk(ss, rec, ds.index)
+            self._series()
 
-    def _vtk(self, ss, rec, index):
+    def _frame(self, ss: SystemState, displacement, index: int) -> None:
         from .io import vtk
 
         vdir = os.path.join(self.mdir, "vtk")
         os.makedirs(vdir, exist_ok=True)
         pk, cs, st = ss.packing, ss.contacts, ss.contact_state
         ps = particle_stress(cs, st.forces(cs.normal), pk.particle_volumes, pk.void_ratio)
-        disp = rec.displacement if rec.displacement is not None else np.zeros_like(pk.positions)
+        disp = displacement if displacement is not None else np.zeros_like(pk.positions)
         vtk.write_particles(os.path.join(vdir, f"particles_{index:05d}.vtp"), pk.positions, pk.radii, disp,
                             ss.rotation, ps)
         vtk.write_contacts(os.path.join(vdir, f"contacts_{index:05d}.vtp"), pk.positions, cs, st)
-        self.series.append(index)
+
+    def _series(self) -> None:
+        from .io import vtk
+
+        vdir = os.path.join(self.mdir, "vtk")
         for kind in ("particles", "contacts"):
-            vtk.write_series(os.path.join(vdir, f"{kind}.pvd"),
-                             [(f"{kind}_{k:05d}.vtp", k) for k in self.series])
+            frames = sorted(int(f[len(kind) + 1:-4]) for f in os.listdir(vdir)
+                            if f.startswith(kind + "_") and f.endswith(".vtp"))
+            vtk.write_series(os.path.join(vdir, f"{kind}.pvd"), [(f"{kind}_{k:05d}.vtp", k) for k in frames])
 
     def close(self):
         if self.fh is not None:
             self.fh.close()
+            self.fh = None
+
+
+def _csv_text(value) -> str:
+    """A history cell as ``csv.DictWriter`` writes it (``str``: floats round-trip)."""
+    return "" if value is None else str(value)
+
+
+def _contacts_of(path: str) -> tuple[ContactSet, ContactState]:
+    ss, _ = load_state(path)
+    return ss.contacts, ss.contact_state
+
+
+# ---------------------------------------------------------------- materialise
+def materialize(mdir: str, index: int) -> str:
+    """The increment file of ``index``, recomputed from the checkpoint before it if the
+    run did not keep it; returns its path.
+
+    The replay is the resume: the driver state and system state of the checkpoint,
+    the run's ``config.json`` and the stop criteria in force (``segments.json``), run
+    to ``index``.  The recomputed increment must equal its history row, bit for bit;
+    otherwise :class:`~granmech.errors.RunError`.  The file is then kept.
+    """
+    path = _increment_path(mdir, index)
+    if os.path.exists(path):
+        return path
+    files = [k for k in increment_files(mdir) if k < index]
+    require(bool(files), f"{mdir}: no increment file before {index} to recompute it from")
+    rows = {int(r["increment"]): r for r in _history_rows(mdir)}
+    require(index in rows, f"{mdir}: the run has no increment {index}")
+    run_dir, method = os.path.split(os.path.normpath(mdir))
+    solver, path_cfg = _solver_and_path(_read_json(os.path.join(run_dir, "config.json")), method)
+    segments = _read_json(os.path.join(mdir, "segments.json"))
+    start = files[-1]
+    stop = [s for s in segments if s["start"] <= start][-1]["stop"]
+    path_cfg = replace(path_cfg, **{**stop, "max_increments": index})
+    ss, ds = load_state(_increment_path(mdir, start))
+    found = {}
+
+    def keep(ss_k, rec, ds_k):
+        if ds_k.index == index:
+            found["state"] = (ss_k, rec, ds_k)
+
+    run_path(solver, ss, path_cfg, ds, on_increment=keep)
+    if "state" not in found:
+        raise RunError(f"{mdir}: recomputing increment {index} from {start} did not reach it")
+    ss_k, rec, ds_k = found["state"]
+    row = {"increment": str(ds_k.index), "phase": ds_k.phase,
+           **{k: _csv_text(v) for k, v in _record_row(rec).items()}}
+    stored = rows[index]
+    differ = [k for k, v in row.items() if stored.get(k) != v]
+    if differ:
+        raise RunError(f"{mdir}: increment {index} recomputed from {start} differs from its history row in "
+                       f"{', '.join(differ[:4])}; the run folder was changed or comes from another version")
+    _save_state(path, ss_k, ds_k, rec)
+    return path
+
+
+def _solver_and_path(stored: dict, method: str) -> tuple[IncrementSolver, CompressionPath]:
+    """The solver and path of a method from a run's ``config.json`` (no packing needed)."""
+    law_cfg = dict(stored.get("law", {}))
+    law = make_law(law_cfg.pop("name"), **law_cfg)
+    rot = stored.get("rotational", {})
+    springs = RotationalSprings(float(rot.get("torsional", 0.0)), float(rot.get("rolling", 0.0)))
+    solver_cfg = stored.get("solver", {})
+    solver = IncrementSolver(law, method, float(solver_cfg.get("tolerance", 1e-6)),
+                             int(solver_cfg.get("max_iterations", 30)), rotational=springs)
+    return solver, CompressionPath(**{k: (float(v) if v in ("inf", "-inf") else v)
+                                      for k, v in stored["loading"].items()})
+
+
+def _history_rows(mdir: str) -> list[dict]:
+    with open(os.path.join(mdir, "history.csv"), newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
