@@ -75,7 +75,7 @@ class CompressionPath:
     control: str = field(default="stress", metadata={
         "choices": ("stress", "strain"), "doc": "axial control during compression"})
     increment: float = field(kw_only=True, metadata={
-        "range": "(0, inf)", "unit": "Pa (stress control) or strain (strain control)",
+        "range": "(0, inf)", "unit": "Pa or strain, by control",
         "doc": "nominal axial increment: at most the confinement (stress control) or 1e-2 (strain control)"})
     max_stress_ratio: float = field(default=float("inf"), metadata={
         "range": "(1, inf]", "unit": "dimensionless", "doc": "stop at this stress ratio (inf: no limit)"})

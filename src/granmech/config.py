@@ -1,0 +1,642 @@
+"""The run configuration: one declared schema, one validator, one loader.
+
+A run is configured by a TOML file (``granmech run CONFIG.toml``) with the sections
+``[packing]``, ``[law]``, ``[rotational]``, ``[loading]``, ``[solver]`` and ``[output]``.
+Every key is declared once here as a :class:`Key` -- its type, its range (with open or
+closed ends), its unit, its default and a one-line description -- except the keys of
+``[loading]``, which are the fields of :class:`~granmech.loading.CompressionPath`
+(their metadata carries range, unit and description).  The loader, the error messages
+and the documentation (:func:`describe_schema`) all come from these declarations;
+:meth:`CompressionPath.__post_init__ <granmech.loading.CompressionPath>` calls the same
+validator (:func:`check_path`), so a path built in Python is checked as a file is.
+
+Every problem is a :class:`~granmech.errors.GranmechError` of one line that names the
+key, the allowed values (range and unit) and the value given::
+
+    config: loading.increment: must be a number in (0, 1e-2] (strain, with control =
+    "strain"), got 1725; allow_large_increment = true lifts the limit
+
+Rules between keys:
+
+* ``[packing]``: exactly one of ``file`` and ``preset``.
+* ``[law]``: the keys of the law ``name`` chooses, all of them, and no other.
+* ``loading.increment`` is a stress (Pa) at most the confinement for ``control =
+  "stress"``, a strain at most 1e-2 for ``control = "strain"``; ``allow_large_increment
+  = true`` lifts either upper limit.
+* ``loading.max_stress_ratio`` and ``loading.max_axial_strain`` may be ``inf`` (TOML
+  ``inf``): the criterion is off; ``max_increments`` always bounds a path.
+
+Integers must be TOML integers (``3``, not ``3.0``); numbers may be integers or floats;
+booleans are never numbers.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import math
+import numbers
+import os
+import re
+import tomllib
+from dataclasses import MISSING, dataclass, field, fields, replace
+
+from .errors import GranmechError
+from .laws import LAWS, RotationalSprings, make_law
+from .loading import CompressionPath
+from .mechanics.system import METHODS
+
+#: the keys a resumed run may change (its stop criteria); every other key of a resumed
+#: run's configuration must be the one it started with
+STOP_KEYS = ("loading.max_stress_ratio", "loading.max_axial_strain", "loading.max_increments")
+
+#: the value types of keys
+KINDS = ("number", "integer", "boolean", "choice", "path", "methods")
+
+
+class _Required:
+    """The default of a key that must be given."""
+
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+REQUIRED = _Required()
+
+
+@dataclass(frozen=True)
+class Interval:
+    """An interval of the real line, ``(low, high]`` and the like.
+
+    Parameters
+    ----------
+    low, high : float
+        The ends (``-inf``/``inf`` for none).
+    low_closed, high_closed : bool
+        Whether the end belongs to the interval; a closed infinite end admits ``inf``.
+    text : str
+        How it is written (as declared: ``"(0, 1e-2]"``).
+    """
+
+    low: float
+    high: float
+    low_closed: bool
+    high_closed: bool
+    text: str
+
+    @classmethod
+    def parse(cls, text: str) -> Interval:
+        """``"(0, 1e-2]"`` → Interval(0, 0.01, False, True)."""
+        m = re.fullmatch(r"\s*([\[(])\s*([^,\s]+)\s*,\s*([^,\s]+)\s*([\])])\s*", text)
+        if m is None:
+            raise ValueError(f"not an interval: {text!r}")
+        return cls(float(m.group(2)), float(m.group(3)), m.group(1) == "[", m.group(4) == "]", text.strip())
+
+    @classmethod
+    def up_to(cls, high: float) -> Interval:
+        """``(0, high]``."""
+        return cls(0.0, high, False, True, f"(0, {_number(high)}]")
+
+    def __contains__(self, x: float) -> bool:
+        above = x >= self.low if self.low_closed else x > self.low
+        below = x <= self.high if self.high_closed else x < self.high
+        return bool(above and below)
+
+    def __str__(self) -> str:
+        return self.text
+
+
+@dataclass(frozen=True)
+class Key:
+    """One configuration key.
+
+    Parameters
+    ----------
+    section, name : str
+        Where it is: ``[section]`` ``name = ...``.
+    kind : str
+        One of :data:`KINDS`: ``number`` (an integer or a float), ``integer`` (a TOML
+        integer), ``boolean``, ``choice`` (a string from ``choices``), ``path`` (a
+        non-empty string), ``methods`` (a list of distinct names from ``choices``, or
+        one name).
+    doc : str
+        What it is, one line.
+    default : object
+        Its value when absent; :data:`REQUIRED` when it must be given, ``None`` when it
+        is one of alternatives (``packing.file`` / ``packing.preset``).
+    range : Interval, optional
+        The values a number or integer may take.
+    unit : str
+        SI unit (or what it counts) of a number or integer.
+    choices : tuple of str
+        The values of a ``choice`` or ``methods`` key.
+    law : str, optional
+        For ``[law]`` keys: the law the parameter belongs to.
+    note : str
+        Appended to its error messages (what lifts a limit).
+    """
+
+    section: str
+    name: str
+    kind: str
+    doc: str
+    default: object = REQUIRED
+    range: Interval | None = None
+    unit: str = ""
+    choices: tuple = ()
+    law: str | None = None
+    note: str = ""
+
+    @property
+    def path(self) -> str:
+        """``section.name``."""
+        return f"{self.section}.{self.name}"
+
+
+def _key(section: str, name: str, kind: str, doc: str, default: object = REQUIRED, range: str | None = None,
+         unit: str = "", choices: tuple = (), law: str | None = None) -> Key:
+    return Key(section, name, kind, doc, default, Interval.parse(range) if range else None, unit, tuple(choices),
+               law)
+
+
+_BY_TYPE = {"float": "number", "int": "integer", "bool": "boolean", "str": "choice"}
+
+
+def _field_key(f) -> Key:
+    """The [loading] key of a CompressionPath field (from its metadata)."""
+    meta = f.metadata
+    type_name = getattr(f.type, "__name__", f.type)
+    default = REQUIRED if f.default is MISSING and f.default_factory is MISSING else f.default
+    return Key("loading", f.name, _BY_TYPE[type_name], meta["doc"], default,
+               Interval.parse(meta["range"]) if "range" in meta else None, meta.get("unit", ""),
+               tuple(meta.get("choices", ())))
+
+
+_LAW_UNIT = "N/m; 2D: N/m per metre of thickness"
+
+#: every key, by section and name, in the order of a configuration file
+SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for section, keys in {
+    "packing": (
+        _key("packing", "file", "path", "packing file (.npz, or YADE .spheres), relative to the configuration "
+             "file; or give preset", None),
+        _key("packing", "preset", "choice", "generate this packing of Table 1 instead of reading a file", None,
+             choices=("A", "B", "C")),
+        _key("packing", "seed", "integer", "random seed of a generated packing (NumPy default_rng)", 0,
+             "[0, inf)", "dimensionless"),
+    ),
+    "law": (
+        _key("law", "name", "choice", "contact law", choices=tuple(LAWS)),
+        _key("law", "kn", "number", "normal contact stiffness k_n (Table 2)", range="(0, inf)", unit=_LAW_UNIT,
+             law="bonded"),
+        _key("law", "ks", "number", "tangential contact stiffness k_s (Table 2)", range="(0, inf)", unit=_LAW_UNIT,
+             law="bonded"),
+        _key("law", "shear_modulus", "number", "particle shear modulus G", range="(0, inf)", unit="Pa",
+             law="hertz-mindlin"),
+        _key("law", "poisson_ratio", "number", "particle Poisson ratio nu", range="[0, 0.5)", unit="dimensionless",
+             law="hertz-mindlin"),
+        _key("law", "friction_angle", "number", "inter-particle friction angle phi_mu (0: frictionless)",
+             range="[0, 90)", unit="degrees", law="hertz-mindlin"),
+    ),
+    "rotational": (
+        _key("rotational", "rolling", "number", "rolling spring G_r of the contact couples (Eqs. 5-6); 0: off",
+             0.0, "[0, inf)", "N m/rad; 2D: N m/rad per metre of thickness"),
+        _key("rotational", "torsional", "number", "torsional spring G_n (3D only); 0: off", 0.0, "[0, inf)",
+             "N m/rad"),
+    ),
+    "loading": tuple(_field_key(f) for f in fields(CompressionPath)),
+    "solver": (
+        _key("solver", "methods", "methods", "the methods to run, in this order", ("simulation", "uniform-strain"),
+             choices=METHODS),
+        _key("solver", "tolerance", "number", "equilibrium tolerance: unbalanced force relative to the mean "
+             "contact force", 1e-6, "(0, 1)", "dimensionless"),
+        _key("solver", "max_iterations", "integer", "Newton iterations of an increment before its step is halved",
+             30, "[1, inf)", "iterations"),
+    ),
+    "output": (
+        _key("output", "folder", "path", "folder the run is written to, relative to the configuration file"),
+        _key("output", "vtk", "boolean", "also write the ParaView series (granmech.io.vtk)", False),
+    ),
+}.items()}
+
+#: the strain increments of control = "strain" (without allow_large_increment)
+STRAIN_INCREMENTS = Interval.parse("(0, 1e-2]")
+
+
+# ---------------------------------------------------------------- messages
+def _number(x: float) -> str:
+    return "inf" if x == math.inf else "-inf" if x == -math.inf else f"{x:.6g}"
+
+
+def _show(value: object, depth: int = 0) -> str:
+    """A value as TOML would write it, on one line and short."""
+    if depth > 2:
+        return "..."
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, str):
+        text = json.dumps(value)  # escapes every control character: one line
+    elif isinstance(value, numbers.Integral):
+        bits = abs(int(value)).bit_length()  # (str() refuses integers of more than 4300 digits)
+        text = str(int(value)) if bits <= 128 else f"an integer of about {int(bits * math.log10(2)) + 1} digits"
+    elif isinstance(value, float):
+        text = repr(value)
+    elif isinstance(value, (list, tuple)):
+        text = "[" + ", ".join(_show(v, depth + 1) for v in list(value)[:6]) + (", ...]" if len(value) > 6 else "]")
+    elif isinstance(value, dict):
+        items = list(value.items())[:6]
+        text = "{" + ", ".join(f"{_name(k)} = {_show(v, depth + 1)}" for k, v in items) + "}"
+    else:
+        iso = getattr(value, "isoformat", None)  # TOML dates and times
+        text = iso() if callable(iso) else "None" if value is None else f"<{type(value).__name__}>"
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _name(name: object) -> str:
+    """A key or section name, quoted where TOML would quote it."""
+    if isinstance(name, str) and re.fullmatch(r"[A-Za-z0-9_-]+", name):
+        return name
+    return _show(str(name))
+
+
+def _bad(where: str, problem: str, origin: str = "config: ") -> GranmechError:
+    return GranmechError(f"{origin}{where}: {problem}")
+
+
+def _close(name: object, candidates) -> str | None:
+    """The candidate ``name`` is most likely a misspelling of (case aside), or None."""
+    lower = {str(c).lower(): c for c in candidates}
+    text = str(name).strip().lower()
+    close = difflib.get_close_matches(text, list(lower), n=1, cutoff=0.6)
+    if not close and len(text) >= 3:  # an abbreviation: tol, max_iter
+        close = [c for c in lower if c.startswith(text)]
+    return lower[close[0]] if close else None
+
+
+def _suggest(name: object, candidates, quote=str) -> str:
+    close = _close(name, candidates)
+    return f"did you mean {quote(close)}?" if close else f"use one of {', '.join(map(quote, candidates))}"
+
+
+def _quoted(choices) -> str:
+    return ", ".join(json.dumps(c) for c in choices)
+
+
+def _expected(key: Key) -> str:
+    """What a key's value must be, as in its error messages."""
+    unit = f" ({key.unit})" if key.unit else ""
+    if key.kind == "number":
+        return f"a number in {key.range}{unit}"
+    if key.kind == "integer":
+        return f"an integer in {key.range}{unit}"
+    if key.kind == "boolean":
+        return "true or false"
+    if key.kind == "choice":
+        return f"one of {_quoted(key.choices)}"
+    if key.kind == "path":
+        return "a non-empty string (a path)"
+    return f"a list of distinct names from {_quoted(key.choices)}"
+
+
+# ---------------------------------------------------------------- the validator
+def check_value(key: Key, value: object, origin: str = "config: ") -> object:
+    """Check one value against its key; returns it normalised (floats for numbers).
+
+    Raises
+    ------
+    GranmechError
+        ``<origin><section.name>: must be <what>, got <value>``.
+    """
+    problem, hint = None, key.note
+    if key.kind == "number":
+        if isinstance(value, numbers.Real) and not isinstance(value, bool):
+            try:
+                x = float(value)
+            except OverflowError:
+                x = math.inf if value > 0 else -math.inf
+            if x in key.range:  # (NaN is in no interval)
+                return x
+        problem = "must be " + _expected(key)
+    elif key.kind == "integer":
+        if isinstance(value, numbers.Integral) and not isinstance(value, bool) and int(value) in key.range:
+            return int(value)
+        problem = "must be " + _expected(key)
+        if isinstance(value, float) and value.is_integer():
+            hint = f"write it without a decimal point: {int(value)}"
+    elif key.kind == "boolean":
+        if isinstance(value, bool):
+            return value
+        problem = "must be " + _expected(key)
+    elif key.kind == "choice":
+        if isinstance(value, str) and value in key.choices:
+            return value
+        problem = "must be " + _expected(key)
+        if isinstance(value, str) and _close(value, key.choices):
+            hint = _suggest(value, key.choices, json.dumps)
+    elif key.kind == "path":
+        if isinstance(value, str) and value and "\0" not in value:
+            return value
+        problem = "must be " + _expected(key)
+    elif key.kind == "methods":
+        names = [value] if isinstance(value, str) else value
+        if isinstance(names, (list, tuple)) and names and all(isinstance(n, str) and n in key.choices
+                                                               for n in names):
+            if len(set(names)) == len(names):
+                return tuple(names)
+            twice = next(n for n in names if names.count(n) > 1)
+            problem = f"must be {_expected(key)}: {json.dumps(twice)} is given twice"
+        else:
+            problem = "must be " + _expected(key)
+    else:  # pragma: no cover - a declaration error
+        raise AssertionError(f"unknown kind {key.kind!r} of {key.path}")
+    raise _bad(key.path, f"{problem}, got {_show(value)}" + (f"; {hint}" if hint else ""), origin)
+
+
+def _missing(key: Key, origin: str = "config: ") -> GranmechError:
+    return _bad(key.path, f"missing; give {_expected(key)}: {key.doc}", origin)
+
+
+def _increment_key(control: str, confinement: float, allow_large: bool) -> Key:
+    """loading.increment as the control makes it: its unit and upper limit."""
+    key = SCHEMA["loading"]["increment"]
+    unit = "strain" if control == "strain" else "Pa"
+    if allow_large:
+        return replace(key, unit=unit)
+    if control == "strain":
+        return replace(key, range=STRAIN_INCREMENTS,
+                       unit='strain, with control = "strain"', note="allow_large_increment = true lifts the limit")
+    return replace(key, range=Interval.up_to(confinement), unit='Pa, at most the confinement, with control = "stress"',
+                   note="allow_large_increment = true lifts the limit")
+
+
+def _check_loading(values: dict, origin: str) -> dict:
+    """Every [loading] key of a complete set of values, then the rules between them."""
+    keys = SCHEMA["loading"]
+    out = {name: check_value(key, values[name], origin) for name, key in keys.items() if name != "increment"}
+    key = _increment_key(out["control"], out["confinement"], out["allow_large_increment"])
+    out["increment"] = check_value(key, values["increment"], origin)
+    return {name: out[name] for name in keys}
+
+
+def check_path(path: CompressionPath) -> None:
+    """Check a loading path against the schema of ``[loading]`` (its fields' metadata).
+
+    Called by ``CompressionPath.__post_init__``; messages name ``loading.<field>``.
+
+    Raises
+    ------
+    GranmechError
+    """
+    _check_loading({f.name: getattr(path, f.name) for f in fields(path)}, origin="")
+
+
+def _table(raw: dict, section: str, origin: str) -> dict:
+    value = raw.get(section, {})
+    if not isinstance(value, dict):
+        raise _bad(section, f"must be a table ([{section}]), got {_show(value)}", origin)
+    for name in value:
+        if name not in SCHEMA[section]:
+            fix = _suggest(name, SCHEMA[section])
+            owners = [other for other, keys in SCHEMA.items() if name in keys]
+            if owners and not _close(name, SCHEMA[section]):
+                fix = f"{_name(name)} is a key of [{owners[0]}]"
+            raise _bad(f"{section}.{_name(name)}", f"unknown key in [{section}]; {fix}", origin)
+    return value
+
+
+def _resolve(table: dict, keys, origin: str) -> dict:
+    """Given values checked, absent ones defaulted (``REQUIRED`` ones refused)."""
+    out = {}
+    for key in keys:
+        if key.name in table:
+            out[key.name] = check_value(key, table[key.name], origin)
+        elif key.default is REQUIRED:
+            raise _missing(key, origin)
+        else:
+            out[key.name] = key.default
+    return out
+
+
+# ---------------------------------------------------------------- the configuration
+@dataclass(frozen=True)
+class RunConfig:
+    """A checked run configuration (see :func:`config_from_dict`).
+
+    Paths are resolved against the configuration file's folder; ``source`` is the
+    configuration as given (not compared: two files that resolve alike are equal).
+    """
+
+    packing_file: str | None
+    preset: str | None
+    seed: int
+    law_name: str
+    law_parameters: dict
+    path: CompressionPath
+    methods: tuple
+    tolerance: float
+    max_iterations: int
+    folder: str
+    vtk: bool
+    source: dict = field(default_factory=dict, compare=False)
+    rotational: RotationalSprings | None = None
+
+
+def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
+    """Check a configuration given as a dict of sections and resolve its defaults.
+
+    Parameters
+    ----------
+    raw : dict
+        ``{section: {key: value}}``, as :mod:`tomllib` reads a configuration file.
+    base : str
+        Folder that ``packing.file`` and ``output.folder`` are relative to.
+
+    Raises
+    ------
+    GranmechError
+        For the first problem found, one line naming the key (see the module docstring).
+    """
+    origin = "config: "
+    if not isinstance(raw, dict):
+        raise GranmechError(f"config: must be a table of sections ({', '.join(SCHEMA)}), got {_show(raw)}")
+    for section in raw:
+        if section not in SCHEMA:
+            owners = [s for s, keys in SCHEMA.items() if section in keys]
+            fix = f"a key of [{owners[0]}], not a section" if owners else _suggest(section, SCHEMA)
+            raise _bad(_name(section), f"unknown section; {fix}")
+    tables = {section: _table(raw, section, origin) for section in SCHEMA}
+
+    pack = tables["packing"]
+    if ("file" in pack) == ("preset" in pack):
+        raise _bad("packing", "give exactly one of packing.file (a packing file) or packing.preset "
+                   f"({_quoted(SCHEMA['packing']['preset'].choices)})")
+    packing = _resolve(pack, SCHEMA["packing"].values(), origin)
+    packing_file = None
+    if packing["file"] is not None:
+        packing_file = os.path.join(base, packing["file"])
+        if not os.path.isfile(packing_file):
+            reason = "is a directory, not a packing file" if os.path.isdir(packing_file) else "no such file"
+            raise _bad("packing.file", f"{reason}: {_show(packing_file)}")
+
+    law_table = tables["law"]
+    name = check_value(SCHEMA["law"]["name"], law_table["name"]) if "name" in law_table else None
+    if name is None:
+        raise _missing(SCHEMA["law"]["name"])
+    own = [k for k in SCHEMA["law"].values() if k.law == name]
+    for key_name in law_table:
+        key = SCHEMA["law"][key_name]
+        if key.law is not None and key.law != name:
+            raise _bad(key.path, f"not a parameter of the {name} law (its parameters: "
+                       f"{', '.join(k.name for k in own)})")
+    law_parameters = _resolve(law_table, own, origin)
+    try:
+        make_law(name, **law_parameters)
+    except GranmechError as exc:  # the law's own checks (the schema should have caught it)
+        raise _bad("law", str(exc)) from None
+
+    rotational = _resolve(tables["rotational"], SCHEMA["rotational"].values(), origin)
+    springs = RotationalSprings(rotational["torsional"], rotational["rolling"])
+
+    load_table = tables["loading"]
+    for key in SCHEMA["loading"].values():
+        if key.default is REQUIRED and key.name not in load_table:
+            raise _missing(key, origin)
+    values = {k.name: load_table.get(k.name, k.default) for k in SCHEMA["loading"].values()}
+    path = CompressionPath(**_check_loading(values, origin))
+
+    solver = _resolve(tables["solver"], SCHEMA["solver"].values(), origin)
+    output = _resolve(tables["output"], SCHEMA["output"].values(), origin)
+    return RunConfig(packing_file, packing["preset"], packing["seed"], name, law_parameters, path,
+                     tuple(solver["methods"]), solver["tolerance"], solver["max_iterations"],
+                     os.path.join(base, output["folder"]), output["vtk"], raw, springs)
+
+
+def _shown_path(path: str) -> str:
+    return path if path.isprintable() else _show(path)
+
+
+def load_config(path: str) -> RunConfig:
+    """Read and check a run configuration file (TOML, UTF-8).
+
+    Paths in it are relative to the file's folder.
+
+    Raises
+    ------
+    GranmechError
+        One line: a missing, unreadable or non-TOML file, or the first problem of its
+        content (see :func:`config_from_dict`).
+    """
+    path = os.fspath(path)
+    shown = _shown_path(path)
+    if not os.path.exists(path):
+        raise GranmechError(f"config: no such file: {shown}")
+    if os.path.isdir(path):
+        raise GranmechError(f"config: {shown} is a directory, not a configuration file")
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except OSError as exc:
+        raise GranmechError(f"config: cannot read {shown} ({exc.strerror or exc})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise GranmechError(f"config: {shown} is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset "
+                            f"{exc.start}); a TOML file is UTF-8") from None
+    try:
+        raw = tomllib.loads(text.removeprefix("\ufeff"))
+    except tomllib.TOMLDecodeError as exc:
+        raise GranmechError(f"config: {shown} is not valid TOML ({' '.join(str(exc).split())})") from None
+    except (ValueError, RecursionError) as exc:  # e.g. an integer of more than 4300 digits
+        raise GranmechError(f"config: {shown} cannot be read as TOML ({' '.join(str(exc).split())[:200]})") from None
+    return config_from_dict(raw, os.path.dirname(os.path.abspath(path)))
+
+
+# ---------------------------------------------------------------- output
+def canonical(config: RunConfig) -> dict:
+    """The fully resolved configuration, in the sections of the TOML file.
+
+    Every key has its value, defaults included; ``packing.file`` and ``output.folder``
+    are as given (relative to the configuration file).  JSON-able, except that a
+    disabled stop criterion is the float ``inf``, which :func:`json.dump` writes as
+    ``Infinity`` (and :func:`json.load` reads back).  ``config_from_dict(canonical(c),
+    base)`` equals ``c`` for the ``base`` ``c`` was read with.
+    """
+    src = config.source if isinstance(config.source, dict) else {}
+
+    def given(section: str, name: str, resolved):
+        table = src.get(section)
+        return table[name] if isinstance(table, dict) and isinstance(table.get(name), str) else resolved
+
+    if config.packing_file is not None:
+        packing = {"file": given("packing", "file", config.packing_file)}
+    else:
+        packing = {"preset": config.preset}
+    packing["seed"] = int(config.seed)
+    law = {"name": config.law_name}
+    law.update({k.name: float(config.law_parameters[k.name]) for k in SCHEMA["law"].values()
+                if k.law == config.law_name and k.name in config.law_parameters})
+    springs = config.rotational or RotationalSprings()
+    kinds = {k.name: k.kind for k in SCHEMA["loading"].values()}
+    convert = {"number": float, "integer": int, "boolean": bool, "choice": str}
+    loading = {name: convert[kind](getattr(config.path, name)) for name, kind in kinds.items()}
+    return {
+        "packing": packing,
+        "law": law,
+        "rotational": {"rolling": float(springs.rolling), "torsional": float(springs.torsional)},
+        "loading": loading,
+        "solver": {"methods": list(config.methods), "tolerance": float(config.tolerance),
+                   "max_iterations": int(config.max_iterations)},
+        "output": {"folder": given("output", "folder", config.folder), "vtk": bool(config.vtk)},
+    }
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def describe_schema() -> str:
+    """Every key as a row of a Markdown table: type, range, unit, default, description.
+
+    The rules between keys follow the table.
+    """
+    kind_names = {"number": "number", "integer": "integer", "boolean": "boolean", "choice": "string",
+                  "path": "string", "methods": "list of strings"}
+    rows = ["| key | type | range | unit | default | description |", "|---|---|---|---|---|---|"]
+    for keys in SCHEMA.values():
+        for key in keys.values():
+            if key.kind in ("choice", "methods"):
+                allowed = _quoted(key.choices)
+            elif key.range is not None:
+                allowed = str(key.range)
+            elif key.kind == "boolean":
+                allowed = "true, false"
+            else:
+                allowed = "non-empty"
+            if key.default is REQUIRED:
+                default = "required" + (f" ({key.law})" if key.law else "")
+            elif key.default is None:
+                default = "—"
+            elif isinstance(key.default, tuple):
+                default = _show(list(key.default))
+            else:
+                default = _show(key.default)
+            doc = (f"({key.law} law) " if key.law else "") + key.doc
+            rows.append("| " + " | ".join(_cell(c) for c in (
+                f"`{key.path}`", kind_names[key.kind], allowed, key.unit or "—", default, doc)) + " |")
+    rules = [
+        "",
+        "Rules between keys:",
+        "",
+        "- `[packing]`: exactly one of `file` and `preset`.",
+        "- `[law]`: the parameters of the law `name` chooses, all of them and no other.",
+        '- `loading.increment`: with `control = "stress"` a stress (Pa) at most `loading.confinement`; '
+        'with `control = "strain"` a strain at most 1e-2; `allow_large_increment = true` lifts either limit.',
+        "- `loading.max_stress_ratio`, `loading.max_axial_strain`: `inf` (TOML `inf`) turns the criterion "
+        "off; `loading.max_increments` always bounds a path.",
+        f"- A resumed run may change only {', '.join(f'`{k}`' for k in STOP_KEYS)}.",
+        "- Integers are TOML integers (`3`, not `3.0`); booleans are never numbers.",
+    ]
+    return "\n".join(rows + rules) + "\n"
+
+
+__all__ = ["RunConfig", "load_config", "config_from_dict", "canonical", "describe_schema", "check_path",
+           "check_value", "STOP_KEYS", "SCHEMA", "Key", "Interval", "REQUIRED", "STRAIN_INCREMENTS"]
