@@ -408,3 +408,114 @@ def test_cli_valid_small_file_works(capsys, tmp_path):
     rc, out, err = run_cli(capsys, "moduli", path, *BONDED)
     assert_one_line_error(rc, err)
     assert "singular" in err
+
+
+# ----------------------------------------------------------------------------- run, help, names
+def fake_runs(monkeypatch, tmp_path, behaviour):
+    """Replace granmech.runs by a stub: the CLI's part of `run` without a simulation."""
+    import sys
+    import types
+
+    calls = []
+    stub = types.ModuleType("granmech.runs")
+    stub.load_config = lambda path: types.SimpleNamespace(folder=str(tmp_path / "out"), path=path)
+
+    def run(config, resume=False, overwrite=False, progress=None):
+        calls.append({"resume": resume, "overwrite": overwrite})
+        return behaviour()
+
+    stub.run = run
+    monkeypatch.setitem(sys.modules, "granmech.runs", stub)
+    monkeypatch.setattr("granmech.runs", stub, raising=False)
+    config = tmp_path / "run.toml"
+    config.write_text('[packing]\npreset = "A"\n')
+    return calls, config
+
+
+@pytest.mark.parametrize("flags,expected", [([], (False, False)), (["--overwrite"], (False, True)),
+                                            (["--resume"], (True, False))])
+def test_cli_run_passes_resume_and_overwrite(capsys, monkeypatch, tmp_path, flags, expected):
+    calls, config = fake_runs(monkeypatch, tmp_path, lambda: {"simulation": "finished"})
+    rc, out, err = run_cli(capsys, "run", config, "--quiet", *flags)
+    assert rc == 0, err
+    assert (calls[0]["resume"], calls[0]["overwrite"]) == expected
+    assert "simulation: finished" in out
+
+
+def test_cli_run_resume_with_overwrite_is_refused(capsys, monkeypatch, tmp_path):
+    calls, config = fake_runs(monkeypatch, tmp_path, lambda: {})
+    rc, _, err = run_cli(capsys, "run", config, "--resume", "--overwrite")
+    assert_one_line_error(rc, err)
+    assert calls == []
+
+
+def test_cli_run_interrupted_says_how_to_resume(capsys, monkeypatch, tmp_path):
+    def interrupted():
+        raise KeyboardInterrupt
+
+    _, config = fake_runs(monkeypatch, tmp_path, interrupted)
+    rc, _, err = run_cli(capsys, "run", config, "--quiet")
+    assert rc == 130
+    assert err.strip() == (f'granmech: interrupted; the finished increments are saved: resume with '
+                           f'"granmech run {config} --resume"')
+
+
+@pytest.mark.parametrize("command", ["pack", "info", "moduli", "run", "analyze", "reproduce", "demo"])
+def test_cli_help_gives_defaults_and_units(capsys, command):
+    rc, out, _ = run_cli(capsys, command, "--help")
+    assert rc == 0
+    text = " ".join(out.split())
+    options = [line for line in out.splitlines() if line.strip().startswith("-") and "--help" not in line]
+    assert options
+    assert text.count("(default") + text.count("(required)") >= len(options) - text.count("show this help"), text
+    if command == "pack":
+        assert ".spheres" not in text and ".npz" in text
+        for unit in ("Pa", "particles, m", "N/m", "degrees"):
+            assert unit in text, unit
+    if command == "moduli":
+        assert "N m/rad" in text and "simulation method only" in text
+
+
+def test_cli_version_matches_the_package(capsys):
+    from importlib.metadata import version
+
+    rc, out, _ = run_cli(capsys, "--version")
+    assert rc == 0 and out.strip() == f"granmech {version('granmech')}"
+
+
+def test_cli_info_names_both_contact_counts(capsys, data_dir):
+    rc, out, _ = run_cli(capsys, "info", data_dir / YADE_FILES[0])
+    assert rc == 0
+    assert "contact pairs      297" in out
+    assert "contact ends       594" in out and "Table 1" in out
+    rc, out, _ = run_cli(capsys, "moduli", data_dir / YADE_FILES[0], *BONDED)
+    assert rc == 0 and "297 contact pairs" in out.splitlines()[0]
+
+
+def test_cli_paths_are_printed_normalised(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sub").mkdir()
+    path = tmp_path / "sub" / "p.spheres"
+    path.write_text("##PERIODIC:: 0.01 0.01 0.01\n0.002 0.002 0.002 0.001\n0.00398 0.002 0.002 0.001\n")
+    rc, out, _ = run_cli(capsys, "info", f"{tmp_path}/sub/./../sub/p.spheres")
+    assert rc == 0 and out.splitlines()[0] == "sub/p.spheres"
+
+
+def test_write_packing_reports_os_errors(tmp_path):
+    pk = Packing.create([[0.1, 0.1]], 0.01, np.eye(2))
+    with pytest.raises(GranmechError, match="cannot write .*: Not a directory"):
+        write_packing("/dev/null/p.npz", pk)
+    with pytest.raises(GranmechError, match="cannot write"):
+        write_packing(str(tmp_path / "missing" / "p.npz"), pk)
+
+
+def test_cli_demo_writes_to_a_new_temporary_folder_and_says_where(capsys, tmp_path, monkeypatch):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # mkdtemp creates its folder here
+    rc, out, err = run_cli(capsys, "demo", "--quiet")
+    assert rc == 0, err
+    folders = [p for p in tmp_path.iterdir() if p.name.startswith("granmech-demo-")]
+    assert len(folders) == 1 and (folders[0] / "demo-C.npz").exists()
+    assert out.splitlines()[-1] == f"the packing is in {folders[0] / 'demo-C.npz'}"
+    assert read_packing(str(folders[0] / "demo-C.npz")).packing.n_particles == 95

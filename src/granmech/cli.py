@@ -180,10 +180,10 @@ def _law_from_args(args, metadata: dict | None = None, preset=None):
     if other:
         flags = ", ".join(_flag(k) for k in other)
         verb = "belongs" if len(other) == 1 else "belong"
-        how = f"--law {name}" if args.law else f"the {name} law (the packing's, or the default)"
+        how = f"--law {name}" if args.law else f"the {name} law in use"
         owner = next(law for law, keys in LAW_FLAGS.items() if other[0] in keys)
         raise GranmechError(f"{flags} {verb} to the {owner} law and would do nothing with {how}; "
-                            f"drop them or give --law {owner}")
+                            f"drop {'it' if len(other) == 1 else 'them'} or give --law {owner}")
     names = {k: getattr(args, k) for k in LAW_FLAGS[name]}
     defaults = {}
     if preset is not None:
@@ -220,6 +220,8 @@ def _check_output_file(path: str, option: str = "-o") -> None:
     if os.path.isdir(path):
         raise GranmechError(f"{option} {shown}: is a folder; give a file name, e.g. {_shown(os.path.join(path, 'packing.npz'))}")
     folder = os.path.dirname(os.path.abspath(path))
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise GranmechError(f"{option} {shown}: {_shown(folder)} is a file, not a folder")
     if not os.path.isdir(folder):
         raise GranmechError(f"{option} {shown}: no such folder {_shown(folder)}; create it first")
     existed = os.path.exists(path)
@@ -444,6 +446,8 @@ def _cmd_demo(args) -> int:
     if args.output:
         out = args.output
         _check_output_file(out)
+        if os.path.splitext(out)[1].lower() != ".npz":
+            raise GranmechError(f"-o {_shown(out)}: the demo writes a granmech .npz packing; give a name ending .npz")
     else:
         out = os.path.join(tempfile.mkdtemp(prefix="granmech-demo-"), "demo-C.npz")
     print("granmech demo: packing C (Table 1) at 69 kPa with Hertz-Mindlin contacts")

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
 from ..errors import GranmechError
 from . import native, yade
 
@@ -39,7 +41,11 @@ def read_packing(path: str):
         raise GranmechError(f"{path} is a directory, not a packing file")
     if not os.path.isfile(path):  # a FIFO or a device would block or never end
         raise GranmechError(f"{path} is not a regular file; give a packing file")
-    return _format(path).read(path)
+    fmt = _format(path)
+    # the readers check every value for finiteness: overflow in a determinant of a
+    # garbled cell is an error they report, not a warning for the user's terminal
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        return fmt.read(path)
 
 
 def write_packing(path: str, packing, contacts=None, state=None, metadata=None) -> None:

@@ -124,13 +124,17 @@ def _read_archive(arc: _Archive, path):
     if "version" in arc:
         version = arc.raw("version")
         if version.dtype.kind not in "iu" or version.ndim != 0 or int(version) < 1:
-            raise GranmechError(f"{path}: garbled format version {version!r}")
+            raise GranmechError(f"{path}: garbled format version {str(version)[:40]!r} (expected a whole "
+                                f"number, {FORMAT_VERSION} for this granmech)")
         if int(version) > FORMAT_VERSION:
             raise GranmechError(f"{path}: format version {int(version)} is newer than this granmech reads "
                                 f"({FORMAT_VERSION}); update granmech")
     missing = [k for k in ("positions", "radii", "cell") if k not in arc]
     if missing:
         raise GranmechError(f"{path}: missing array(s) {', '.join(missing)}")
+    if arc.raw("positions").ndim != 2:
+        raise GranmechError(f"{path}: positions has shape {arc.raw('positions').shape}, expected (N, 2) or "
+                            "(N, 3)")
     positions = arc.array("positions", "f", (None, None), "particle centroids (m)")
     n, d = positions.shape
     if d not in (2, 3) or n < 1:

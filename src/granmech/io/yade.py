@@ -25,8 +25,11 @@ def read(path) -> PackingFile:
     try:
         with open(path, "r", encoding="utf-8-sig") as fh:  # -sig: a leading BOM is not data
             lines = fh.read().splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise GranmechError(f"cannot read {path}: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise GranmechError(f"{path} is not a UTF-8 text file (byte {exc.start} is {exc.object[exc.start]:#04x}); "
+                            "a YADE sphere list is text: x y z r per line") from None
+    except OSError as exc:
+        raise GranmechError(f"cannot read {path}: {exc.strerror or exc}") from None
     lengths = None
     rows = []
     for number, line in enumerate(lines, start=1):
