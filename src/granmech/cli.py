@@ -218,7 +218,8 @@ def _check_output_file(path: str, option: str = "-o") -> None:
     """
     shown = _shown(path)
     if os.path.isdir(path):
-        raise GranmechError(f"{option} {shown}: is a folder; give a file name, e.g. {_shown(os.path.join(path, 'packing.npz'))}")
+        example = _shown(os.path.join(path, "packing.npz"))
+        raise GranmechError(f"{option} {shown}: is a folder; give a file name, e.g. {example}")
     folder = os.path.dirname(os.path.abspath(path))
     if os.path.exists(folder) and not os.path.isdir(folder):
         raise GranmechError(f"{option} {shown}: {_shown(folder)} is a file, not a folder")
@@ -363,7 +364,8 @@ def _check_moduli_options(args, dim: int) -> None:
         idle = [f for f, on in (("--rolling", args.rolling > 0), ("--torsional", args.torsional > 0),
                                 ("--geometric", args.geometric)) if on]
         if idle:
-            raise GranmechError(f"{', '.join(idle)} {'acts' if len(idle) == 1 else 'act'} in the simulation method only (under uniform strain "
+            verb = "acts" if len(idle) == 1 else "act"
+            raise GranmechError(f"{', '.join(idle)} {verb} in the simulation method only (under uniform strain "
                                 "every particle rotates alike and the contact forces do not turn); add "
                                 "--method simulation or --method both")
     if dim == 2 and args.torsional > 0:

@@ -93,7 +93,8 @@ class _Archive:
         if value.dtype.kind not in kinds:
             raise GranmechError(f"{self.path}: {key} must hold {what}, not {value.dtype} values")
         if value.ndim != len(shape) or any(s is not None and s != v for s, v in zip(shape, value.shape)):
-            expected = "(" + ", ".join("any" if s is None else str(s) for s in shape) + (",)" if len(shape) == 1 else ")")
+            sizes = ", ".join("any" if s is None else str(s) for s in shape)
+            expected = f"({sizes},)" if len(shape) == 1 else f"({sizes})"
             raise GranmechError(f"{self.path}: {key} has shape {value.shape}, expected {expected}")
         if kind == "f":
             value = value.astype(float)
