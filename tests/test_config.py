@@ -174,6 +174,8 @@ BAD = [  # (patch of BASE, the key the message names, the unit it names or None)
     ({"output": Whole()}, "output.folder", None),
     ({"output": {"folder": "out", "vtk": "yes"}}, "output.vtk", None),
     ({"output": {"folder": "out", "dir": "x"}}, "output.dir", None),
+    ({"output": {"folder": "out", "checkpoint_every": 0}}, "output.checkpoint_every", "increments"),
+    ({"output": {"folder": "out", "checkpoint_every": 2.5}}, "output.checkpoint_every", "increments"),
     # sections
     ({"solvers": {}}, "solvers", None),
     ({"increment": 3}, "increment", None),
@@ -362,7 +364,7 @@ def test_defaults_resolve_as_declared():
             assert resolved[section][key.name] == expected, key.path
     assert config.path == CompressionPath(17250.0, increment=1000.0)
     assert config.seed == 0 and config.methods == ("simulation", "uniform-strain") and config.vtk is False
-    assert config.tolerance == 1e-6 and config.max_iterations == 30
+    assert config.tolerance == 1e-6 and config.max_iterations == 30 and config.checkpoint_every == 25
     assert config.rotational.rolling == 0.0 and config.rotational.torsional == 0.0
     assert config.path.max_stress_ratio == math.inf and config.path.max_axial_strain == 0.05
     assert set(resolved["loading"]) == set(SCHEMA["loading"])
@@ -396,7 +398,8 @@ def test_canonical_is_json_and_round_trips(tmp_path):
     config = config_from_dict(raw, str(tmp_path))
     data = canonical(config)
     assert list(data) == ["packing", "law", "rotational", "loading", "solver", "output"]
-    assert data["packing"] == {"file": "p.npz", "seed": 3} and data["output"] == {"folder": "run", "vtk": True}
+    assert data["packing"] == {"file": "p.npz", "seed": 3}
+    assert data["output"] == {"folder": "run", "vtk": True, "checkpoint_every": 25}
     assert data["loading"]["max_stress_ratio"] == 8.0 and isinstance(data["loading"]["max_stress_ratio"], float)
     text = json.dumps(data)
     assert "Infinity" in text

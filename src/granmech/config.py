@@ -215,6 +215,8 @@ SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for sect
     "output": (
         _key("output", "folder", "path", "folder the run is written to, relative to the configuration file"),
         _key("output", "vtk", "boolean", "also write the ParaView series (granmech.io.vtk)", False),
+        _key("output", "checkpoint_every", "integer", "keep every this-many-th increment file (the others are "
+             "recomputed from the checkpoint before them on demand)", 25, "[1, inf)", "increments"),
     ),
 }.items()}
 
@@ -421,8 +423,23 @@ def _resolve(table: dict, keys, origin: str) -> dict:
 class RunConfig:
     """A checked run configuration (see :func:`config_from_dict`).
 
-    Paths are resolved against the configuration file's folder; ``source`` is the
-    configuration as given (not compared: two files that resolve alike are equal).
+    Attributes
+    ----------
+    packing_file, preset, seed
+        ``[packing]``: the file (resolved against the configuration file's folder) or
+        the preset, and the seed.
+    law_name, law_parameters
+        ``[law]``: ``name`` and the law's parameters (floats, SI units).
+    path : CompressionPath
+        ``[loading]``.
+    methods, tolerance, max_iterations
+        ``[solver]``.
+    folder, vtk, checkpoint_every
+        ``[output]`` (``folder`` resolved against the configuration file's folder).
+    rotational : RotationalSprings
+        ``[rotational]``.
+    source : dict
+        The configuration as given (not compared: two that resolve alike are equal).
     """
 
     packing_file: str | None
@@ -438,6 +455,7 @@ class RunConfig:
     vtk: bool
     source: dict = field(default_factory=dict, compare=False)
     rotational: RotationalSprings | None = None
+    checkpoint_every: int = 25
 
 
 def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
@@ -507,7 +525,7 @@ def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
     output = _resolve(tables["output"], SCHEMA["output"].values(), origin)
     return RunConfig(packing_file, packing["preset"], packing["seed"], name, law_parameters, path,
                      tuple(solver["methods"]), solver["tolerance"], solver["max_iterations"],
-                     os.path.join(base, output["folder"]), output["vtk"], raw, springs)
+                     os.path.join(base, output["folder"]), output["vtk"], raw, springs, output["checkpoint_every"])
 
 
 def _shown_path(path: str) -> str:
@@ -585,7 +603,8 @@ def canonical(config: RunConfig) -> dict:
         "loading": loading,
         "solver": {"methods": list(config.methods), "tolerance": float(config.tolerance),
                    "max_iterations": int(config.max_iterations)},
-        "output": {"folder": given("output", "folder", config.folder), "vtk": bool(config.vtk)},
+        "output": {"folder": given("output", "folder", config.folder), "vtk": bool(config.vtk),
+                   "checkpoint_every": int(config.checkpoint_every)},
     }
 
 
