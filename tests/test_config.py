@@ -300,16 +300,24 @@ def test_unreadable_files_are_one_line_errors(tmp_path):
         load_config(cases["invalid"])
 
 
-@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root reads any file")
-def test_a_file_without_read_permission_is_a_one_line_error(tmp_path):
+def test_a_file_that_cannot_be_read_is_a_one_line_error(tmp_path, monkeypatch):
+    """An OSError on reading (no permission: root reads any file, so the error is
+    raised by a stand-in for open) is one line naming the file."""
+    import builtins
+
     path = tmp_path / "c.toml"
     path.write_text(REST, encoding="utf-8")
-    path.chmod(0)
-    try:
-        with pytest.raises(GranmechError, match="cannot read"):
-            load_config(str(path))
-    finally:
-        path.chmod(0o600)
+    real_open = builtins.open
+
+    def refusing(file, *args, **kwargs):
+        if str(file) == str(path):
+            raise PermissionError(13, "Permission denied", str(file))
+        return real_open(file, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", refusing)
+    with pytest.raises(GranmechError, match="cannot read") as info:
+        load_config(str(path))
+    assert len(str(info.value).splitlines()) == 1 and "Permission denied" in str(info.value)
 
 
 def test_a_byte_order_mark_is_accepted(tmp_path):

@@ -515,7 +515,7 @@ def _cmd_run(args) -> int:
 
 # ------------------------------------------------------------------ analyze
 def _cmd_analyze(args) -> int:
-    from .run_analysis import analyze_run
+    from .run_analysis import analyze_run, unfinished
 
     if not os.path.exists(args.run_dir):
         raise GranmechError(f"no such run folder: {_shown(args.run_dir)}")
@@ -523,11 +523,14 @@ def _cmd_analyze(args) -> int:
         raise GranmechError(f"{_shown(args.run_dir)} is a file, not a run folder (give the output folder "
                             "of 'granmech run')")
     result = analyze_run(args.run_dir)
+    notes = unfinished(args.run_dir)
     moduli_path = os.path.join(args.run_dir, "initial_moduli.json")
     if args.json:
-        print(json.dumps(result))
+        print(json.dumps({**result, "unfinished": notes} if notes else result))
         return 0
     for method, stages in result.items():
+        if method in notes:
+            print(f"{method}: {notes[method]}")
         print(f"{method}: stress_strain.csv and stages.json written")
         for stage, info in stages.items():
             zeta = info.get("zeta", {})

@@ -20,7 +20,7 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import RunError, require
+from .errors import RunError
 from .mechanics.kinematics import macro_basis, macro_coordinates
 from .mechanics.system import Control, Increment, IncrementSolver, SystemState, stress_ratio
 

@@ -33,13 +33,12 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import os
-import tomllib
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, replace
 
 import numpy as np
 
+from .config import STOP_KEYS, RunConfig, canonical, config_from_dict, load_config
 from .contacts import ContactSet, contact_geometry, detect_contacts
 from .errors import GranmechError, RunError, require
 from .laws import RotationalSprings, make_law
@@ -50,135 +49,12 @@ from .mechanics.kinematics import macro_basis
 from .mechanics.system import METHODS, Increment, IncrementSolver, SystemState
 from .packing import Packing
 
-_SECTIONS = {
-    "packing": {"file", "preset", "seed"},
-    "law": {"name", "kn", "ks", "shear_modulus", "poisson_ratio", "friction_angle"},
-    "rotational": {"rolling", "torsional"},
-    "loading": {f.name for f in fields(CompressionPath)},
-    "solver": {"methods", "tolerance", "max_iterations"},
-    "output": {"folder", "vtk"},
-}
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    packing_file: str | None
-    preset: str | None
-    seed: int
-    law_name: str
-    law_parameters: dict
-    path: CompressionPath
-    methods: tuple
-    tolerance: float
-    max_iterations: int
-    folder: str
-    vtk: bool
-    source: dict = field(default_factory=dict)
-    rotational: RotationalSprings | None = None
-
-
-def _bad(key: str, fix: str) -> GranmechError:
-    return GranmechError(f"config: {key}: {fix}")
-
-
-def load_config(path: str) -> RunConfig:
-    """Read and validate a run configuration; every problem names its key and the fix."""
-    if not os.path.exists(path):
-        raise GranmechError(f"no such file: {path}")
-    try:
-        with open(path, "rb") as fh:
-            raw = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise GranmechError(f"config: {path} is not valid TOML ({exc})") from None
-    base = os.path.dirname(os.path.abspath(path))
-    return config_from_dict(raw, base)
-
-
-def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
-    for section, value in raw.items():
-        if section not in _SECTIONS:
-            raise _bad(section, f"unknown section; use {', '.join(sorted(_SECTIONS))}")
-        if not isinstance(value, dict):
-            raise _bad(section, "must be a table ([section])")
-        for key in value:
-            if key not in _SECTIONS[section]:
-                raise _bad(f"{section}.{key}", f"unknown key; use one of {', '.join(sorted(_SECTIONS[section]))}")
-    pack = raw.get("packing", {})
-    if ("file" in pack) == ("preset" in pack):
-        raise _bad("packing", "give exactly one of packing.file or packing.preset")
-    pfile = os.path.join(base, pack["file"]) if "file" in pack else None
-    if pfile is not None and not os.path.exists(pfile):
-        raise _bad("packing.file", f"no such file {pfile}")
-    seed = pack.get("seed", 0)
-    if not isinstance(seed, int):
-        raise _bad("packing.seed", "must be an integer")
-    law = dict(raw.get("law", {}))
-    name = law.pop("name", None)
-    if name not in ("bonded", "hertz-mindlin"):
-        raise _bad("law.name", "must be \"bonded\" or \"hertz-mindlin\"")
-    try:
-        make_law(name, **law)
-    except GranmechError as exc:
-        raise _bad("law", str(exc)) from None
-    rot_raw = raw.get("rotational", {})
-    for key, value in rot_raw.items():
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
-            raise _bad(f"rotational.{key}", f"must be a non-negative number (N m/rad), got {value!r}")
-    springs = RotationalSprings(float(rot_raw.get("torsional", 0.0)), float(rot_raw.get("rolling", 0.0)))
-    loading = dict(raw.get("loading", {}))
-    if "confinement" not in loading:
-        raise _bad("loading.confinement", "missing: the isotropic stress (Pa) to reach first")
-    if "increment" not in loading:
-        raise _bad("loading.increment", "missing: the axial increment (Pa, or strain for control = \"strain\")")
-    for key, value in loading.items():
-        if key in ("control",):
-            continue
-        if key == "continue_post_peak":
-            if not isinstance(value, bool):
-                raise _bad(f"loading.{key}", "must be true or false")
-            continue
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(float(value)) and not math.isinf(float(value)):
-            raise _bad(f"loading.{key}", f"must be a number, got {value!r}")
-    try:
-        path = CompressionPath(**loading)
-    except GranmechError as exc:
-        raise _bad("loading", str(exc)) from None
-    solver = raw.get("solver", {})
-    methods = solver.get("methods", ["simulation", "uniform-strain"])
-    if isinstance(methods, str):
-        methods = [methods]
-    if not methods or any(m not in METHODS for m in methods):
-        raise _bad("solver.methods", f"must be a list drawn from {list(METHODS)}")
-    tol = solver.get("tolerance", 1e-6)
-    if not isinstance(tol, (int, float)) or not tol > 0:
-        raise _bad("solver.tolerance", "must be a positive number")
-    max_it = solver.get("max_iterations", 30)
-    if not isinstance(max_it, int) or max_it < 1:
-        raise _bad("solver.max_iterations", "must be a positive integer")
-    out = raw.get("output", {})
-    folder = out.get("folder")
-    if not isinstance(folder, str) or not folder:
-        raise _bad("output.folder", "missing: where to write the run")
-    vtk = out.get("vtk", False)
-    if not isinstance(vtk, bool):
-        raise _bad("output.vtk", "must be true or false")
-    return RunConfig(pfile, pack.get("preset"), seed, name, law, path, tuple(methods), float(tol), int(max_it),
-                     os.path.join(base, folder), vtk, raw, springs)
-
-
-# TEMPORARY until granmech.config lands
-STOP_KEYS = ("loading.max_stress_ratio", "loading.max_axial_strain", "loading.max_increments")
-
-
-def canonical(config):
-    return config.source
+# the configuration of a run is declared in granmech.config; re-exported here
+__all__ = ["RunConfig", "load_config", "config_from_dict", "run", "load_state", "materialize",
+           "method_finished", "increment_files", "contact_fractions"]
 
 
 # ---------------------------------------------------------------- state files
-#: Default spacing of the kept increment files (``output.checkpoint_every``).
-CHECKPOINT_EVERY = 25
-
-
 def _atomic_json(path: str, value) -> None:
     tmp = path + ".tmp"
     with open(tmp, "w", encoding="utf-8") as fh:
@@ -416,7 +292,7 @@ def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool 
         _atomic_json(os.path.join(config.folder, "config.json"), canonical(config))
     except OSError as exc:
         raise GranmechError(f"cannot write the run folder {config.folder}: {exc.strerror or exc}") from None
-    every = getattr(config, "checkpoint_every", CHECKPOINT_EVERY)
+    every = config.checkpoint_every
     initial = None
     statuses = {}
     for method in config.methods:

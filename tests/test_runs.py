@@ -1,0 +1,385 @@
+"""Run folders that cannot be corrupted (issue 11, part 3).
+
+Kills at random moments, resume, refusals of changed configurations and of runs over
+runs, stop criteria landed on exactly, guards that stop an untrustworthy run, and the
+disk a run keeps.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import generate, hm_law
+from granmech.errors import GranmechError, RunError
+from granmech.io import write_packing
+from granmech.runs import config_from_dict, increment_files, load_state, run
+
+HM = {"name": "hertz-mindlin", "shear_modulus": 2.1e9, "poisson_ratio": 0.1, "friction_angle": 15.0}
+
+
+def _toml(config: dict) -> str:
+    lines = []
+    for section, table in config.items():
+        lines.append(f"[{section}]")
+        for key, value in table.items():
+            lines.append(f"{key} = {json.dumps(value)}")
+    return "\n".join(lines) + "\n"
+
+
+@pytest.fixture(scope="module")
+def packing_file(tmp_path_factory) -> Path:
+    """80 Hertz-Mindlin disks at 17.25 kPa (the conftest packing), as a file."""
+    folder = tmp_path_factory.mktemp("packing")
+    res = generate(2, 80, hm_law(2), seed=1)
+    path = folder / "p.npz"
+    write_packing(str(path), res.packing, res.contacts, res.state)
+    return path
+
+
+def _raw(packing_file: Path, folder: str, **loading) -> dict:
+    return {"packing": {"file": str(packing_file)}, "law": dict(HM),
+            "loading": {"confinement": 17250.0, "increment": 250.0, "max_stress_ratio": 1.9,
+                        "max_increments": 200, **loading},
+            "solver": {"methods": ["simulation", "uniform-strain"]},
+            "output": {"folder": folder, "vtk": True, "checkpoint_every": 4}}
+
+
+def _rows(folder: Path, method: str) -> list[dict]:
+    with open(folder / method / "history.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _arrays(path: Path) -> dict:
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+# ---------------------------------------------------------------- kills
+def _cli(config: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "granmech.cli", "run", str(config), "--quiet", *extra],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=config.parent)
+
+
+def _vtk_frames(mdir: Path) -> dict[str, list[int]]:
+    out = {}
+    for kind in ("particles", "contacts"):
+        series = ET.parse(mdir / "vtk" / f"{kind}.pvd").getroot()
+        files = [d.attrib["file"] for d in series.iter("DataSet")]
+        assert all((mdir / "vtk" / f).exists() for f in files), "the series points at a missing frame"
+        on_disk = sorted(f for f in os.listdir(mdir / "vtk") if f.startswith(kind + "_"))
+        assert files == on_disk
+        out[kind] = [int(f[len(kind) + 1:-4]) for f in files]
+    return out
+
+
+def _written(folder: Path) -> int:
+    """Increments written so far, over both methods (history rows)."""
+    total = 0
+    for method in ("simulation", "uniform-strain"):
+        hist = folder / method / "history.csv"
+        if hist.exists():
+            total += max(hist.read_bytes().count(b"\n") - 1, 0)
+    return total
+
+
+def test_sigkill_at_random_moments_then_resume_is_bit_identical(tmp_path, packing_file):
+    """SIGKILLs at random moments of a run of both methods (VTK on) -- two while it
+    starts, twelve at random increments each a random 0-40 ms into the next one --
+    each followed by --resume: the history, the final state, the status and every VTK
+    frame are the uninterrupted run's, byte for byte; the series lists every increment."""
+    for name in ("full", "killed"):
+        (tmp_path / f"{name}.toml").write_text(_toml(_raw(packing_file, name)))
+    done = _cli(tmp_path / "full.toml")
+    assert done.wait(timeout=300) == 0, done.stderr.read().decode()
+    n_total = _written(tmp_path / "full")
+    rng = np.random.default_rng(11)
+    moments = [("start", float(rng.uniform(0.05, 0.8))) for _ in range(2)]
+    moments += [("increment", int(k)) for k in np.sort(rng.choice(np.arange(2, n_total - 1), 12, replace=False))]
+    kills = 0
+    for cycle, (kind, when) in enumerate(moments):
+        proc = _cli(tmp_path / "killed.toml", *(("--resume",) if cycle else ()))
+        if kind == "start":
+            time.sleep(when)
+        else:
+            while _written(tmp_path / "killed") < when and proc.poll() is None:
+                time.sleep(0.002)
+            time.sleep(float(rng.uniform(0.0, 0.04)))
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGKILL)
+            kills += 1
+        proc.wait()
+    assert kills >= 12, kills
+    assert _written(tmp_path / "killed") < n_total  # the last kill left it unfinished
+    last = _cli(tmp_path / "killed.toml", "--resume")
+    assert last.wait(timeout=300) == 0, last.stderr.read().decode()
+    # one more resume of the finished run changes nothing
+    again = _cli(tmp_path / "killed.toml", "--resume")
+    assert again.wait(timeout=300) == 0
+    for method in ("simulation", "uniform-strain"):
+        full, killed = tmp_path / "full" / method, tmp_path / "killed" / method
+        assert (full / "history.csv").read_bytes() == (killed / "history.csv").read_bytes()
+        assert json.loads((full / "status.json").read_text()) == json.loads((killed / "status.json").read_text())
+        last = increment_files(str(full))[-1]
+        assert increment_files(str(killed))[-1] == last
+        a, b = _arrays(full / "increments" / f"{last:05d}.npz"), _arrays(killed / "increments" / f"{last:05d}.npz")
+        assert sorted(a) == sorted(b) and all(np.array_equal(a[k], b[k]) for k in a)
+        frames = _vtk_frames(killed)
+        rows = [int(r["increment"]) for r in _rows(tmp_path / "killed", method)]
+        assert frames["particles"] == frames["contacts"] == rows == list(range(1, last + 1))
+        for name in os.listdir(full / "vtk"):
+            assert (full / "vtk" / name).read_bytes() == (killed / "vtk" / name).read_bytes(), name
+
+
+# ---------------------------------------------------------------- repairs
+def _short(packing_file: Path, folder: str, **loading) -> dict:
+    raw = _raw(packing_file, folder, **loading)
+    raw["solver"]["methods"] = ["simulation"]
+    return raw
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, packing_file):
+    """An uninterrupted 10-increment simulation run (VTK on, a checkpoint every 4)."""
+    base = tmp_path_factory.mktemp("reference")
+    run(config_from_dict(_short(packing_file, "ref", max_increments=10), str(base)))
+    return base / "ref" / "simulation"
+
+
+def _write_pvd_without(vdir: Path, index: int) -> None:
+    from granmech.io import vtk
+
+    for kind in ("particles", "contacts"):
+        frames = sorted(int(f[len(kind) + 1:-4]) for f in os.listdir(vdir) if f.startswith(kind + "_"))
+        vtk.write_series(str(vdir / f"{kind}.pvd"), [(f"{kind}_{k:05d}.vtp", k) for k in frames if k != index])
+
+
+@pytest.mark.parametrize("moment", ["frame-before-state", "state-before-row", "torn-row", "row-before-series"])
+def test_resume_repairs_an_interruption_at_every_point_of_an_increment(tmp_path, packing_file, reference, moment):
+    """A run stopped at increment 6 as a kill at each point of writing increment 6 or 7
+    would leave it (a VTK frame of 7 without its state; the state of 6 without its
+    history row; a torn row; the series not yet listing 6), then resumed to 10: the
+    history, the VTK files and the final state are the uninterrupted run's."""
+    raw = _short(packing_file, "run", max_increments=6)
+    run(config_from_dict(raw, str(tmp_path)))
+    mdir = tmp_path / "run" / "simulation"
+    (mdir / "status.json").unlink()  # killed before the end
+    hist = mdir / "history.csv"
+    lines = hist.read_bytes().splitlines(keepends=True)
+    if moment == "frame-before-state":
+        for kind in ("particles", "contacts"):
+            (mdir / "vtk" / f"{kind}_00007.vtp").write_text("<half a frame")
+    elif moment == "state-before-row":
+        hist.write_bytes(b"".join(lines[:-1]))
+        _write_pvd_without(mdir / "vtk", 6)
+    elif moment == "torn-row":
+        hist.write_bytes(b"".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 2])
+        _write_pvd_without(mdir / "vtk", 6)
+    else:
+        _write_pvd_without(mdir / "vtk", 6)
+    run(config_from_dict(_short(packing_file, "run", max_increments=10), str(tmp_path)), resume=True)
+    assert hist.read_bytes() == (reference / "history.csv").read_bytes()
+    assert sorted(os.listdir(mdir / "vtk")) == sorted(os.listdir(reference / "vtk"))
+    for name in os.listdir(reference / "vtk"):
+        assert (mdir / "vtk" / name).read_bytes() == (reference / "vtk" / name).read_bytes(), name
+    a, b = _arrays(mdir / "increments" / "00010.npz"), _arrays(reference / "increments" / "00010.npz")
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_a_finished_path_resumed_after_a_kill_before_its_status_adds_no_increment(tmp_path, packing_file):
+    """Killed between its last increment and status.json, a path that reached its stop
+    criterion resumes to the same last increment and status, however often."""
+    raw = _short(packing_file, "run")
+    raw["output"]["vtk"] = False
+    statuses = run(config_from_dict(raw, str(tmp_path)))
+    mdir = tmp_path / "run" / "simulation"
+    last = increment_files(str(mdir))[-1]
+    status = json.loads((mdir / "status.json").read_text())
+    for _ in range(3):
+        (mdir / "status.json").unlink()
+        assert run(config_from_dict(raw, str(tmp_path)), resume=True) == statuses
+        assert increment_files(str(mdir))[-1] == last
+        assert json.loads((mdir / "status.json").read_text()) == status
+    assert len(_rows(tmp_path / "run", "simulation")) == last
+
+
+# ---------------------------------------------------------------- refusals
+def test_a_run_over_a_run_is_refused_unless_overwrite(tmp_path, packing_file):
+    raw = _short(packing_file, "run", max_increments=3)
+    raw["output"]["vtk"] = False
+    run(config_from_dict(raw, str(tmp_path)))
+    before = (tmp_path / "run" / "simulation" / "history.csv").read_bytes()
+    with pytest.raises(GranmechError, match="holds a run already: add --resume to continue it, or --overwrite"):
+        run(config_from_dict(raw, str(tmp_path)))
+    assert (tmp_path / "run" / "simulation" / "history.csv").read_bytes() == before
+    (tmp_path / "run" / "notes.txt").write_text("mine")
+    raw2 = _short(packing_file, "run", max_increments=2)
+    raw2["output"]["vtk"] = False
+    run(config_from_dict(raw2, str(tmp_path)), overwrite=True)
+    assert len(_rows(tmp_path / "run", "simulation")) == 2
+    assert (tmp_path / "run" / "notes.txt").read_text() == "mine"  # only the run's own files go
+    with pytest.raises(GranmechError, match="give one"):
+        run(config_from_dict(raw2, str(tmp_path)), resume=True, overwrite=True)
+
+
+@pytest.mark.parametrize("change, keys", [
+    ({"law": {**HM, "friction_angle": 20.0}}, "law.friction_angle"),
+    ({"solver": {"methods": ["simulation", "uniform-strain"]}}, "solver.methods"),
+    ({"loading": {"confinement": 17250.0, "increment": 500.0, "max_increments": 4}}, "loading.increment"),
+    ({"output": {"folder": "run", "vtk": True, "checkpoint_every": 4}}, "output.vtk"),
+])
+def test_resume_with_a_changed_configuration_is_refused_naming_the_keys(tmp_path, packing_file, change, keys):
+    raw = _short(packing_file, "run", max_increments=3)
+    raw["output"]["vtk"] = False
+    run(config_from_dict(raw, str(tmp_path)))
+    stored = (tmp_path / "run" / "config.json").read_bytes()
+    changed = {**raw, **change}
+    with pytest.raises(GranmechError, match=f"differs from the run in .* in {keys}; only loading.max_stress_ratio"):
+        run(config_from_dict(changed, str(tmp_path)), resume=True)
+    assert (tmp_path / "run" / "config.json").read_bytes() == stored  # not overwritten
+
+
+def test_resume_may_extend_the_stop_criteria_and_records_them(tmp_path, packing_file):
+    """max_increments 3 -> 5: the path carries on from 3 to 5, segments.json says from
+    which increment each criterion held, and the result is the uninterrupted one."""
+    for folder, steps in (("a", [5]), ("b", [3, 5])):
+        for k, n in enumerate(steps):
+            raw = _short(packing_file, folder, max_increments=n)
+            raw["output"]["vtk"] = False
+            run(config_from_dict(raw, str(tmp_path)), resume=k > 0)
+    assert (tmp_path / "a" / "simulation" / "history.csv").read_bytes() == \
+        (tmp_path / "b" / "simulation" / "history.csv").read_bytes()
+    segments = json.loads((tmp_path / "b" / "simulation" / "segments.json").read_text())
+    assert [(s["start"], s["stop"]["max_increments"]) for s in segments] == [(0, 3), (3, 5)]
+    assert json.loads((tmp_path / "b" / "config.json").read_text())["loading"]["max_increments"] == 5
+
+
+# ---------------------------------------------------------------- stop criteria
+@pytest.mark.parametrize("loading, key, limit", [
+    ({"control": "stress", "increment": 700.0, "max_stress_ratio": 1.5}, "stress_ratio", 1.5),
+    ({"control": "strain", "increment": 4e-5, "max_stress_ratio": 1.5, "max_axial_strain": 1.0}, "stress_ratio", 1.5),
+    ({"control": "strain", "increment": 4e-5, "max_axial_strain": 3e-4}, "strain_yy", 3e-4),
+    ({"control": "stress", "increment": 700.0, "max_axial_strain": 4e-5}, "strain_yy", 4e-5),
+])
+def test_stop_criteria_land_exactly_and_both_methods_end_at_the_same_load(tmp_path, packing_file, loading, key,
+                                                                          limit):
+    """The last increment is sized to end on the criterion (to 1e-6 of it), by both
+    methods, which then end at the same value; no increment before it passes it."""
+    raw = _raw(packing_file, "run", **loading)
+    raw["loading"].pop("max_stress_ratio") if "max_stress_ratio" not in loading else None
+    raw["output"]["vtk"] = False
+    statuses = run(config_from_dict(raw, str(tmp_path)))
+    for method in ("simulation", "uniform-strain"):
+        values = np.array([float(r[key]) for r in _rows(tmp_path / "run", method)])
+        assert abs(values[-1] - limit) <= 1e-6 * limit, (method, values[-1])
+        assert np.all(values[:-1] < limit)
+        assert statuses[method].startswith("reached")
+
+
+# ---------------------------------------------------------------- guards
+def test_an_untrustworthy_increment_stops_the_run_with_exit_1(tmp_path, packing_file, capsys, monkeypatch):
+    """A non-finite stress from the solver at increment 3 ends the run: the increments
+    before it are kept, status.json says why, and the command exits 1 with one line."""
+    from dataclasses import replace
+
+    from granmech import cli
+    from granmech.mechanics.system import IncrementSolver
+
+    step = IncrementSolver.step
+    calls = []
+
+    def corrupting(self, ss, control, partial=False):
+        nxt, rec = step(self, ss, control, partial)
+        calls.append(1)
+        if len(calls) == 3 and rec.converged:
+            nxt = replace(nxt, stress=np.full_like(nxt.stress, np.nan))
+        return nxt, rec
+
+    monkeypatch.setattr(IncrementSolver, "step", corrupting)
+    raw = _short(packing_file, "run", max_increments=6)
+    raw["output"]["vtk"] = False
+    (tmp_path / "c.toml").write_text(_toml(raw))
+    assert cli.main(["run", str(tmp_path / "c.toml"), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "increment 3: non-finite stress" in err[0] and "Traceback" not in err[0]
+    mdir = tmp_path / "run" / "simulation"
+    assert increment_files(str(mdir))[-1] == 2
+    status = json.loads((mdir / "status.json").read_text())
+    assert status["phase"] == "error" and "non-finite stress" in status["status"]
+
+
+def test_untrusted_names_each_reason(packing_file):
+    from dataclasses import replace
+
+    from granmech.contacts import detect_contacts
+    from granmech.io import read_packing
+    from granmech.laws import HertzMindlin
+    from granmech.loading import untrusted
+    from granmech.mechanics.system import Increment, start_state
+
+    pf = read_packing(str(packing_file))
+    cs = detect_contacts(pf.packing)
+    ss = start_state(pf.packing, cs, HertzMindlin(2.1e9, 0.1, 15.0).initial_state(cs, pf.packing.radii))
+    rec = Increment(ss.stress, ss.strain, 0.0, 1.0, 0.0, 0.0, 3, 5e-7, True)
+    assert untrusted(ss, rec, 1e-6, True) is None
+    assert "residual of 2e-06" in untrusted(ss, replace(rec, residual=2e-6), 1e-6, True)
+    forces = ss.contact_state.normal_force.copy()
+    forces[0] = np.inf
+    bad = replace(ss, contact_state=replace(ss.contact_state, normal_force=forces))
+    assert untrusted(bad, rec, 1e-6, True) == "non-finite contact forces"
+    tension = replace(ss, stress=np.diag([17250.0, -10.0]))
+    assert "stress ratio" in untrusted(tension, rec, 1e-6, False)
+    sheared = replace(ss, stress=np.array([[17250.0, 20000.0], [20000.0, 17250.0]]))
+    assert "tensile principal stress" in untrusted(sheared, rec, 1e-6, True)
+    assert untrusted(sheared, rec, 1e-6, False) is None  # bonded contacts may carry tension
+    forces = ss.contact_state.normal_force.copy()
+    forces[0] = -0.5 * forces.max()
+    pulled = replace(ss, contact_state=replace(ss.contact_state, normal_force=forces))
+    assert "tensile contact force" in untrusted(pulled, rec, 1e-6, True)
+
+
+# ---------------------------------------------------------------- disk, analyses
+def test_checkpoints_are_kept_and_any_other_increment_is_recomputed_exactly(tmp_path, packing_file, reference):
+    """With a checkpoint every 4, the files kept are 0, 1, 4, 8 and the last (10); every
+    other increment recomputed from them equals the run that kept every file."""
+    from granmech.runs import materialize
+
+    assert increment_files(str(reference)) == [0, 1, 4, 8, 10]
+    raw = _short(packing_file, "all", max_increments=10)
+    raw["output"].update(vtk=False, checkpoint_every=1)
+    run(config_from_dict(raw, str(tmp_path)))
+    every = tmp_path / "all" / "simulation"
+    assert increment_files(str(every)) == list(range(11))
+    copy = tmp_path / "copy"
+    shutil.copytree(reference.parent, copy)
+    for index in (2, 3, 5, 6, 7, 9):
+        path = materialize(str(copy / "simulation"), index)
+        a, b = _arrays(Path(path)), _arrays(every / "increments" / f"{index:05d}.npz")
+        assert sorted(a) == sorted(b) and all(np.array_equal(a[k], b[k]) for k in a), index
+
+
+def test_analyze_of_an_unfinished_run_says_so_and_has_no_stage_4(tmp_path, packing_file, reference, capsys):
+    from granmech import cli
+    from granmech.run_analysis import analyze_run, unfinished
+
+    copy = tmp_path / "copy"
+    shutil.copytree(reference.parent, copy)
+    assert unfinished(str(copy)) == {}
+    assert "4" in analyze_run(str(copy))["simulation"]
+    (copy / "simulation" / "status.json").unlink()
+    assert set(analyze_run(str(copy))["simulation"]) == {"1", "2", "3"}
+    assert "stopped at increment 10" in unfinished(str(copy))["simulation"]
+    assert cli.main(["analyze", str(copy)]) == 0
+    out = capsys.readouterr().out
+    assert "simulation: unfinished (stopped at increment 10" in out and "stage 4" not in out.split("unfinished")[0]
