@@ -550,3 +550,14 @@ def test_random_bytes_raise_only_granmech_errors(tmp_path, data):
     path = tmp_path / "c.toml"
     path.write_bytes(data)
     _only_granmech_errors(lambda: load_config(str(path)), str(tmp_path))
+
+
+def test_the_configuration_page_is_the_declared_schema():
+    """docs/configuration.md ends with describe_schema(): the page cannot drift from
+    the declarations (regenerate it with the snippet in its first paragraph)."""
+    from pathlib import Path
+
+    from granmech.config import describe_schema
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "configuration.md").read_text(encoding="utf-8")
+    assert page.rstrip().endswith(describe_schema().rstrip())

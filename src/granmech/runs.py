@@ -38,7 +38,7 @@ from dataclasses import asdict, replace
 
 import numpy as np
 
-from .config import STOP_KEYS, RunConfig, canonical, config_from_dict, load_config
+from .config import STOP_KEYS, RunConfig, canonical, config_from_dict, load_config  # noqa: F401
 from .contacts import ContactSet, contact_geometry, detect_contacts
 from .errors import GranmechError, RunError, require
 from .laws import RotationalSprings, make_law
@@ -237,6 +237,10 @@ def _check_resume(config: RunConfig) -> None:
     if not os.path.exists(stored_path):
         return
     stored = _read_json(stored_path)
+    try:  # a run of an older version stored its configuration as written: resolve it
+        stored = json.loads(json.dumps(canonical(config_from_dict(stored, os.path.dirname(config.folder)))))
+    except (GranmechError, TypeError, AttributeError):
+        pass
     new = json.loads(json.dumps(canonical(config)))
     changed = [k for k in _changed_keys(stored, new) if k not in STOP_KEYS]
     if changed:
