@@ -201,10 +201,10 @@ def _remove_run(folder: str) -> None:
     """Delete what a run wrote into ``folder`` (and nothing else)."""
     import shutil
 
-    for method in METHODS:
-        mdir = os.path.join(folder, method)
-        if os.path.isdir(mdir):
-            shutil.rmtree(mdir)
+    for name in (*METHODS, "figures"):  # (figures: plot_run's default folder)
+        path = os.path.join(folder, name)
+        if os.path.isdir(path):
+            shutil.rmtree(path)
     for name in ("config.json", "initial_moduli.json"):
         path = os.path.join(folder, name)
         if os.path.exists(path):
@@ -319,10 +319,9 @@ def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool 
             _save_state(_increment_path(mdir, 0), ss, DriverState(),
                         Increment(ss.stress, ss.strain, 0.0, float("nan"), 0.0, 0.0, 0, 0.0, True, "start"))
         _atomic_json(segments_file, segments)
-        if ds is not None and ds.phase == "done":  # failed: nothing to continue
-            statuses[method] = ds.status
-            if not os.path.exists(status_file):
-                _atomic_json(status_file, {"status": ds.status, "increments": ds.index, "phase": ds.phase})
+        ended = method_finished(mdir)
+        if ended is not None and ended.get("phase") == "done":  # the packing failed: final
+            statuses[method] = ended["status"]
             continue
         if os.path.exists(status_file):
             os.remove(status_file)  # running again: unfinished until it ends
