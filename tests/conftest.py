@@ -44,6 +44,19 @@ def generate(dim: int, n: int, law, seed: int):
     return generate_packing(n, dim, radii_for(dim, n, seed), law, P2D if dim == 2 else P3D, seed=seed)
 
 
+def cli_result(capsys, *argv):
+    """``granmech.cli.main(argv)`` -> (exit status, stdout, stderr); argparse's
+    SystemExit counts as an exit status."""
+    from granmech.cli import main
+
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as exc:
+        rc = exc.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
 @pytest.fixture(scope="session")
 def data_dir() -> Path:
     # no skip: the data is part of the repository, and a missing file is a failure

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granmech.cli import main
+from conftest import cli_result
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "yade"
 YADE = str(DATA / "yade_N100_13digits.spheres")
@@ -179,12 +179,7 @@ def files(tmp_path_factory):
 
 
 def run_cli(capsys, argv):
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code
-    out, err = capsys.readouterr()
-    return rc, out, err
+    return cli_result(capsys, *argv)
 
 
 def expand(argv, files):

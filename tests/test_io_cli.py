@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from granmech.cli import main
+from conftest import cli_result
 from granmech.contacts import detect_contacts
 from granmech.errors import GranmechError
 from granmech.io import read_packing, write_packing
@@ -24,14 +24,7 @@ HM_ARGS = ["--law", "hertz-mindlin", "--shear-modulus", "29e9", "--poisson-ratio
            "--friction-angle", "15"]
 
 
-def run_cli(capsys, *argv):
-    """main(argv) -> (exit status, stdout, stderr); argparse's SystemExit is an exit status."""
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code
-    out, err = capsys.readouterr()
-    return rc, out, err
+run_cli = cli_result
 
 
 def assert_one_line_error(rc, err):
