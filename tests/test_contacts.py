@@ -237,3 +237,14 @@ def test_single_particle_touching_its_own_image_raises():
     pk = Packing.create([[0.5, 0.5]], 1.0, [1.5, 1.5])  # diameter 2 > cell 1.5
     with pytest.raises(GranmechError):
         detect_contacts(pk)
+
+
+def test_packing_refuses_radii_of_the_wrong_shape_and_positions_that_cannot_wrap():
+    from granmech.errors import GranmechError
+    from granmech.packing import Packing
+
+    with pytest.raises(GranmechError, match=r"radii must have shape \(3,\), got \(2,\)"):
+        Packing.create(np.zeros((3, 2)), [1.0, 1.0], [10.0, 10.0])
+    with pytest.raises(GranmechError, match="too far outside the periodic cell"):
+        Packing.create([[1e308, 0.0], [1.0, 1.0]], 0.1, [1e-10, 1e-10])
+    assert Packing.create(np.zeros((3, 2)), 0.5, [10.0, 10.0]).radii.tolist() == [0.5, 0.5, 0.5]

@@ -78,7 +78,9 @@ class Packing:
                 f"positions must have shape (N, 2) or (N, 3), got {positions.shape}")
         n, d = positions.shape
         require(n >= 1, "a packing needs at least one particle")
-        radii = np.broadcast_to(np.asarray(radii, dtype=float), (n,)).copy()
+        radii = np.asarray(radii, dtype=float)
+        require(radii.ndim == 0 or radii.shape == (n,), f"radii must have shape ({n},), got {radii.shape}")
+        radii = np.broadcast_to(radii, (n,)).copy()
         cell = np.asarray(cell, dtype=float)
         if cell.ndim == 1:
             require(cell.shape == (d,), f"cell lengths must have {d} entries, got {cell.shape}")
@@ -98,7 +100,10 @@ class Packing:
             shift = np.floor(frac)
             if np.any(shift != 0):
                 moved = np.any(shift != 0, axis=1)
-                positions[moved] -= shift[moved] @ cell.T
+                with np.errstate(over="ignore", invalid="ignore"):  # checked just below
+                    positions[moved] -= shift[moved] @ cell.T
+                require(np.all(np.isfinite(positions)),
+                        "positions lie too far outside the periodic cell to wrap into it")
         elif not periodic:
             tol = 1e-12
             outside = np.any((frac < -tol) | (frac > 1 + tol), axis=1)
