@@ -110,6 +110,8 @@ BAD = [  # (patch of BASE, the key the message names, the unit it names or None)
     ({"loading": {"control": 1}}, "loading.control", None),
     ({"loading": {"continue_post_peak": 1}}, "loading.continue_post_peak", None),
     ({"loading": {"continue_post_peak": "yes"}}, "loading.continue_post_peak", None),
+    ({"loading": {"control": "strain", "increment": 1e-4, "continue_post_peak": True}},
+     "loading.continue_post_peak", None),  # it would do nothing
     ({"loading": {"allow_large_increment": "true"}}, "loading.allow_large_increment", None),
     ({"loading": {"max_strain": 3}}, "loading.max_strain", None),
     ({"loading": 3}, "loading", None),
@@ -126,6 +128,9 @@ BAD = [  # (patch of BASE, the key the message names, the unit it names or None)
     ({"solver": {"tolerance": 1}}, "solver.tolerance", "dimensionless"),
     ({"solver": {"tolerance": -1e-6}}, "solver.tolerance", "dimensionless"),
     ({"solver": {"tolerance": "1e-6"}}, "solver.tolerance", "dimensionless"),
+    ({"solver": {"tolerance": 1e-300}}, "solver.tolerance", "dimensionless"),  # below round-off
+    ({"solver": {"tolerance": 9.9e-13}}, "solver.tolerance", "dimensionless"),
+    ({"solver": {"tolerance": 0.2}}, "solver.tolerance", "dimensionless"),
     ({"solver": {"max_iterations": True}}, "solver.max_iterations", "iterations"),
     ({"solver": {"max_iterations": 0}}, "solver.max_iterations", "iterations"),
     ({"solver": {"max_iterations": 2.5}}, "solver.max_iterations", "iterations"),
@@ -168,6 +173,8 @@ BAD = [  # (patch of BASE, the key the message names, the unit it names or None)
     ({"packing": {"seed": -1}}, "packing.seed", "dimensionless"),
     ({"packing": {"seed": True}}, "packing.seed", "dimensionless"),
     ({"packing": {"seed": 1.5}}, "packing.seed", "dimensionless"),
+    ({"packing": {"seed": 2**64}}, "packing.seed", "dimensionless"),  # the command line's bound
+    ({"packing": {"seed": 2**63}}, "packing.seed", "dimensionless"),
     # [output]
     ({"output": {"folder": ""}}, "output.folder", None),
     ({"output": {"folder": 3}}, "output.folder", None),
@@ -245,6 +252,34 @@ def test_integers_too_long_to_print_are_refused_in_one_line():
     message = _refusal(_patched({"loading": {"confinement": huge}}))
     assert message.startswith("config: loading.confinement:") and "about 5001 digits" in message
     assert "loading.max_increments" in _refusal(_patched({"loading": {"max_increments": -huge}}))
+
+
+def test_keys_that_would_do_nothing_are_refused(tmp_path):
+    """A seed with a packing file (nothing is generated), continue_post_peak under
+    strain control (the compression is strain controlled already)."""
+    (tmp_path / "p.npz").write_bytes(b"")
+    file_cfg = _patched({"packing": Whole({"file": "p.npz", "seed": 3})})
+    assert _refusal(file_cfg, str(tmp_path)) == ("config: packing.seed: only with packing.preset (a file is not "
+                                                 "generated); drop it")
+    message = _refusal(_patched({"loading": {"control": "strain", "increment": 1e-4, "continue_post_peak": True}}))
+    assert message.startswith("config: loading.continue_post_peak: only with control = \"stress\"")
+    with pytest.raises(GranmechError, match=r"^loading\.continue_post_peak: only with control"):
+        CompressionPath(17250.0, control="strain", increment=1e-4, continue_post_peak=True)
+    # what they are for is accepted, and so is one method given as a string
+    config = config_from_dict(_patched({"packing": {"seed": 2**63 - 1},
+                                        "loading": {"continue_post_peak": True},
+                                        "solver": {"methods": "simulation", "tolerance": 1e-12}}))
+    assert config.seed == 2**63 - 1 and config.path.continue_post_peak and config.methods == ("simulation",)
+    assert canonical(config)["packing"] == {"preset": "A", "seed": 2**63 - 1}
+    assert config_from_dict(canonical(config)) == config
+    assert config_from_dict(_patched({"solver": {"tolerance": 0.1}})).tolerance == 0.1
+
+
+def test_the_seed_bound_is_the_command_lines():
+    from granmech import cli, generation
+
+    assert cli.MAX_SEED == generation.MAX_SEED == SCHEMA["packing"]["seed"].range.high
+    assert "packing.seed" in _refusal(_patched({"packing": {"seed": generation.MAX_SEED + 1}}))
 
 
 def test_a_path_built_in_python_gets_the_same_checks():
@@ -398,15 +433,15 @@ def test_accepted_forms():
 def test_canonical_is_json_and_round_trips(tmp_path):
     pfile = tmp_path / "p.npz"
     pfile.write_bytes(b"")
-    raw = {"packing": {"file": "p.npz", "seed": 3}, "law": HERTZ, "rotational": {"rolling": 2.5},
+    raw = {"packing": {"file": "p.npz"}, "law": HERTZ, "rotational": {"rolling": 2.5},
            "loading": {"confinement": 69e3, "control": "strain", "increment": 2e-5, "max_axial_strain": math.inf,
-                       "max_stress_ratio": 8, "continue_post_peak": True},
+                       "max_stress_ratio": 8},
            "solver": {"methods": ["uniform-strain"], "tolerance": 1e-8, "max_iterations": 50},
            "output": {"folder": "run", "vtk": True}}
     config = config_from_dict(raw, str(tmp_path))
     data = canonical(config)
     assert list(data) == ["packing", "law", "rotational", "loading", "solver", "output"]
-    assert data["packing"] == {"file": "p.npz", "seed": 3}
+    assert data["packing"] == {"file": "p.npz"}  # (no seed: a file is not generated)
     assert data["output"] == {"folder": "run", "vtk": True, "checkpoint_every": 25}
     assert data["loading"]["max_stress_ratio"] == 8.0 and isinstance(data["loading"]["max_stress_ratio"], float)
     text = json.dumps(data)

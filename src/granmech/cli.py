@@ -21,12 +21,11 @@ import sys  # noqa: E402
 import time  # noqa: E402
 
 from .errors import GranmechError  # noqa: E402
+from .generation import MAX_SEED  # noqa: E402  (largest --seed, declared once: packing.seed has it too)
 
 LAW_CHOICES = ("bonded", "hertz-mindlin")
 #: the command-line flags of each law's parameters
 LAW_FLAGS = {"bonded": ("kn", "ks"), "hertz-mindlin": ("shear_modulus", "poisson_ratio", "friction_angle")}
-#: largest --seed: NumPy seeds are non-negative; 2^63 - 1 keeps it an int64 in every file
-MAX_SEED = 2**63 - 1
 #: what argparse counts as a negative number rather than an option: with an exponent,
 #: ``--kn -1.75e6`` is a value (argparse's own pattern has no exponent), as are -inf, -nan
 _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)

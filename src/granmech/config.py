@@ -18,7 +18,8 @@ key, the allowed values (range and unit) and the value given::
 
 Rules between keys:
 
-* ``[packing]``: exactly one of ``file`` and ``preset``.
+* ``[packing]``: exactly one of ``file`` and ``preset``; ``seed`` only with ``preset``.
+* ``loading.continue_post_peak = true`` only with ``control = "stress"``.
 * ``[law]``: the keys of the law ``name`` chooses, all of them, and no other.
 * ``loading.increment`` is a stress (Pa) at most the confinement for ``control =
   "stress"``, a strain at most 1e-2 for ``control = "strain"``; ``allow_large_increment
@@ -42,6 +43,7 @@ import tomllib
 from dataclasses import MISSING, dataclass, field, fields, replace
 
 from .errors import GranmechError
+from .generation import MAX_SEED
 from .laws import LAWS, RotationalSprings, make_law
 from .loading import CompressionPath
 from .mechanics.system import METHODS
@@ -173,6 +175,8 @@ def _field_key(f) -> Key:
 
 
 _LAW_UNIT = "N/m; 2D: N/m per metre of thickness"
+#: the seeds of a generated packing: the bound the command line's --seed has too
+_SEEDS = Interval(0, MAX_SEED, True, True, f"[0, {MAX_SEED}]")
 
 #: every key, by section and name, in the order of a configuration file
 SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for section, keys in {
@@ -181,8 +185,8 @@ SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for sect
              "file; or give preset", None),
         _key("packing", "preset", "choice", "generate this packing of Table 1 instead of reading a file", None,
              choices=("A", "B", "C")),
-        _key("packing", "seed", "integer", "random seed of a generated packing (NumPy default_rng)", 0,
-             "[0, inf)", "dimensionless"),
+        Key("packing", "seed", "integer", "random seed of a generated packing (NumPy default_rng); only with "
+            "preset", 0, _SEEDS, "dimensionless"),
     ),
     "law": (
         _key("law", "name", "choice", "contact law", choices=tuple(LAWS)),
@@ -208,7 +212,8 @@ SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for sect
         _key("solver", "methods", "methods", "the methods to run, in this order", ("simulation", "uniform-strain"),
              choices=METHODS),
         _key("solver", "tolerance", "number", "equilibrium tolerance: unbalanced force relative to the mean "
-             "contact force", 1e-6, "(0, 1)", "dimensionless"),
+             "contact force (at least 1e-12: the relative residual cannot go below round-off)", 1e-6,
+             "[1e-12, 1e-1]", "dimensionless"),
         _key("solver", "max_iterations", "integer", "Newton iterations of an increment before its step is halved",
              30, "[1, inf)", "iterations"),
     ),
@@ -376,6 +381,10 @@ def _check_loading(values: dict, origin: str) -> dict:
     out = {name: check_value(key, values[name], origin) for name, key in keys.items() if name != "increment"}
     key = _increment_key(out["control"], out["confinement"], out["allow_large_increment"])
     out["increment"] = check_value(key, values["increment"], origin)
+    if out["continue_post_peak"] and out["control"] == "strain":
+        raise _bad("loading.continue_post_peak", 'only with control = "stress" (under strain control the '
+                   "compression follows the post-peak response already); drop it, or set control = "
+                   '"stress"', origin)
     return {name: out[name] for name in keys}
 
 
@@ -487,6 +496,8 @@ def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
     if ("file" in pack) == ("preset" in pack):
         raise _bad("packing", "give exactly one of packing.file (a packing file) or packing.preset "
                    f"({_quoted(SCHEMA['packing']['preset'].choices)})")
+    if "file" in pack and "seed" in pack:
+        raise _bad("packing.seed", "only with packing.preset (a file is not generated); drop it")
     packing = _resolve(pack, SCHEMA["packing"].values(), origin)
     packing_file = None
     if packing["file"] is not None:
@@ -584,11 +595,10 @@ def canonical(config: RunConfig) -> dict:
         table = src.get(section)
         return table[name] if isinstance(table, dict) and isinstance(table.get(name), str) else resolved
 
-    if config.packing_file is not None:
+    if config.packing_file is not None:  # (a seed only with a preset: a file is not generated)
         packing = {"file": given("packing", "file", config.packing_file)}
     else:
-        packing = {"preset": config.preset}
-    packing["seed"] = int(config.seed)
+        packing = {"preset": config.preset, "seed": int(config.seed)}
     law = {"name": config.law_name}
     law.update({k.name: float(config.law_parameters[k.name]) for k in SCHEMA["law"].values()
                 if k.law == config.law_name and k.name in config.law_parameters})
@@ -645,7 +655,10 @@ def describe_schema() -> str:
         "",
         "Rules between keys:",
         "",
-        "- `[packing]`: exactly one of `file` and `preset`.",
+        "- `[packing]`: exactly one of `file` and `preset`; `seed` only with `preset` (a file is not "
+        "generated).",
+        '- `loading.continue_post_peak = true` only with `control = "stress"` (strain control follows the '
+        "post-peak response already).",
         "- `[law]`: the parameters of the law `name` chooses, all of them and no other.",
         '- `loading.increment`: with `control = "stress"` a stress (Pa) at most `loading.confinement`; '
         'with `control = "strain"` a strain at most 1e-2; `allow_large_increment = true` lifts either limit.',

@@ -45,6 +45,11 @@ from .mechanics.assembly import internal_forces, stress
 from .mechanics.kinematics import macro_basis, rotation_dofs, strain_tensor
 from .packing import Packing
 
+#: largest seed of a generated packing, declared once for the command line (--seed) and
+#: the run configuration (packing.seed): NumPy's ``default_rng`` takes any non-negative
+#: integer, and 2^63 - 1 keeps a seed an int64 in every file that records it
+MAX_SEED = 2**63 - 1
+
 # ------------------------------------------------------------------ radii
 def make_radii(n: int, dim: int, diameter: float, size_ratio: float = 1.0,
                small_fraction: float = 0.0, polydispersity: float = 0.0,
@@ -746,8 +751,8 @@ def _generate_packing(n, dim, radii, law, pressure, seed, initial_fraction, forc
     require(math.isfinite(pressure) and pressure > 0, f"confining pressure must be positive (Pa), got {pressure}")
     radii = np.asarray(radii, dtype=float)
     require(radii.shape == (n,), "radii must have one entry per particle")
-    require(isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0,
-            f"seed must be a non-negative whole number, got {seed!r}")
+    require(isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and 0 <= seed <= MAX_SEED,
+            f"seed must be a whole number from 0 to {MAX_SEED}, got {seed!r}")
     rng = np.random.default_rng(seed)
     radii = rng.permutation(radii)
     unit = 2.0 * radii.mean()
