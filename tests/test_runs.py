@@ -383,3 +383,134 @@ def test_analyze_of_an_unfinished_run_says_so_and_has_no_stage_4(tmp_path, packi
     assert cli.main(["analyze", str(copy)]) == 0
     out = capsys.readouterr().out
     assert "simulation: unfinished (stopped at increment 10" in out and "stage 4" not in out.split("unfinished")[0]
+
+
+# ---------------------------------------------------------------- user data, odd folders
+def test_overwrite_removes_only_what_the_run_wrote(tmp_path, packing_file):
+    raw = _short(packing_file, "run", max_increments=2)
+    run(config_from_dict(raw, str(tmp_path)))
+    mine = [tmp_path / "run" / "simulation" / "plot.png", tmp_path / "run" / "simulation" / "vtk" / "view.pvsm",
+            tmp_path / "run" / "figures" / "sketch.svg", tmp_path / "run" / "notes.txt"]
+    for path in mine:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("mine")
+    run(config_from_dict(raw, str(tmp_path)), overwrite=True)
+    assert all(path.read_text() == "mine" for path in mine)
+    assert increment_files(str(tmp_path / "run" / "simulation")) == [0, 1, 2]
+
+
+def test_a_method_folder_that_is_not_a_run_is_refused(tmp_path, packing_file):
+    """A method folder with someone else's history.csv, or a run whose increment files
+    were deleted, is never appended to: one line, the files untouched."""
+    raw = _short(packing_file, "run", max_increments=2)
+    foreign = tmp_path / "run" / "simulation" / "history.csv"
+    foreign.parent.mkdir(parents=True)
+    foreign.write_text("a,b\n1,2\n")
+    with pytest.raises(GranmechError, match="has a history but no increment files"):
+        run(config_from_dict(raw, str(tmp_path)), resume=True)
+    assert foreign.read_text() == "a,b\n1,2\n"
+    foreign.unlink()
+    (foreign.parent / "status.json").write_text("{}")
+    with pytest.raises(GranmechError, match=r"holds status.json of a run that is gone"):
+        run(config_from_dict(raw, str(tmp_path)))
+    (foreign.parent / "status.json").unlink()
+    (foreign.parent / "thesis.tex").write_text("mine")  # the user's files may stay beside a run
+    run(config_from_dict(raw, str(tmp_path)))
+    assert (foreign.parent / "thesis.tex").read_text() == "mine"
+    shutil.rmtree(tmp_path / "run" / "simulation" / "increments")
+    with pytest.raises(GranmechError, match="has a history but no increment files"):
+        run(config_from_dict(raw, str(tmp_path)), resume=True)
+
+
+def test_resume_compares_the_packing_by_content_not_by_its_path(tmp_path, packing_file):
+    """The same run folder and packing named by other paths (a configuration in another
+    folder, ./ prefixes) resumes; a packing whose content changed is refused."""
+    raw = _short(packing_file, "run", max_increments=2)
+    raw["output"]["vtk"] = False
+    run(config_from_dict(raw, str(tmp_path)))
+    (tmp_path / "sub").mkdir()
+    shutil.copy(packing_file, tmp_path / "p.npz")
+    other = {**raw, "packing": {"file": "../p.npz"}, "output": {**raw["output"], "folder": "./../run"}}
+    other["loading"] = {**raw["loading"], "max_increments": 3}
+    run(config_from_dict(other, str(tmp_path / "sub")), resume=True)
+    assert increment_files(str(tmp_path / "run" / "simulation"))[-1] == 3
+    with open(tmp_path / "p.npz", "ab") as fh:
+        fh.write(b"\0")
+    with pytest.raises(GranmechError, match="the packing is not the one the run .* started from"):
+        run(config_from_dict(other, str(tmp_path / "sub")), resume=True)
+
+
+def test_a_damaged_increment_file_is_one_line_without_numpy_advice(tmp_path, packing_file, capsys):
+    from granmech import cli
+
+    raw = _short(packing_file, "run", max_increments=3)
+    raw["output"]["vtk"] = False
+    (tmp_path / "c.toml").write_text(_toml(raw))
+    assert cli.main(["run", str(tmp_path / "c.toml"), "--quiet"]) == 0
+    (tmp_path / "run" / "simulation" / "increments" / "00003.npz").write_text("junk")
+    (tmp_path / "run" / "simulation" / "status.json").unlink()
+    capsys.readouterr()
+    assert cli.main(["run", str(tmp_path / "c.toml"), "--quiet", "--resume"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "00003.npz is damaged" in err and "pickle" not in err
+    (tmp_path / "run" / "simulation" / "increments" / "00003.npz").unlink()  # as the message says
+    assert cli.main(["run", str(tmp_path / "c.toml"), "--quiet", "--resume"]) == 0
+    assert increment_files(str(tmp_path / "run" / "simulation"))[-1] == 3
+
+
+@pytest.mark.parametrize("law, match", [
+    ({"name": "bonded", "kn": 1.75e3, "ks": 8.8e2}, "one increment strained the packing by"),
+    ({"name": "bonded", "kn": 5e-324, "ks": 5e-324}, "carries no compressive stress"),
+])
+def test_a_law_that_does_not_belong_to_the_packing_stops_the_run(tmp_path, packing_file, capsys, law, match):
+    """A law 1000x softer than the packing's stress asks for (confinement increments of
+    100 % strain), or one whose forces underflow to zero: exit 1, one line."""
+    from granmech import cli
+
+    raw = _short(packing_file, "run", max_increments=5)
+    raw["law"] = law
+    (tmp_path / "c.toml").write_text(_toml(raw))
+    assert cli.main(["run", str(tmp_path / "c.toml"), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and match in err[0], err
+
+
+def test_run_refuses_a_file_as_folder_and_torsion_of_disks(tmp_path, packing_file):
+    raw = _short(packing_file, "run", max_increments=2)
+    (tmp_path / "run").write_text("a file")
+    with pytest.raises(GranmechError, match="output.folder .*run is a file, not a folder"):
+        run(config_from_dict(raw, str(tmp_path)))
+    raw = _short(packing_file, "run2", max_increments=2)
+    raw["rotational"] = {"torsional": 1e-3}
+    with pytest.raises(GranmechError, match="disks have no torsion"):
+        run(config_from_dict(raw, str(tmp_path)))
+
+
+@pytest.mark.parametrize("damage, match", [
+    (lambda h: h.write_text(h.read_text() + "garbage\n"), "damaged at line 12"),
+    (lambda h: h.write_text(h.read_text()[:-20]), "damaged at line 11"),
+    (lambda h: h.write_text(h.read_text().splitlines()[0] + "\n"), "has no increment yet"),
+    (lambda h: h.write_text("a,b\n1,2\n"), "not a granmech history"),
+])
+def test_analyze_of_a_damaged_history_is_one_line(tmp_path, reference, damage, match):
+    from granmech.run_analysis import analyze_run
+
+    copy = tmp_path / "copy"
+    shutil.copytree(reference.parent, copy)
+    damage(copy / "simulation" / "history.csv")
+    with pytest.raises(GranmechError, match=match):
+        analyze_run(str(copy))
+
+
+def test_analyze_names_methods_that_are_missing(tmp_path, reference):
+    from granmech.run_analysis import unfinished
+
+    copy = tmp_path / "copy"
+    shutil.copytree(reference.parent, copy)
+    stored = json.loads((copy / "config.json").read_text())
+    stored["solver"]["methods"] = ["simulation", "uniform-strain"]
+    (copy / "config.json").write_text(json.dumps(stored))
+    assert "not started" in unfinished(str(copy))["uniform-strain"]
+    (copy / "config.json").write_text("{{{")
+    with pytest.raises(GranmechError, match="config.json is damaged"):
+        unfinished(str(copy))

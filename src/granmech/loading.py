@@ -160,6 +160,12 @@ LANDING_TOLERANCE = 1e-6
 #: Most re-solves of the last increment to land it on a stop criterion.
 LANDING_TRIES = 16
 
+#: Largest strain an increment may add (any component): the increments are
+#: small-strain (equilibrium on the start configuration, Eqs. 15-16), and a path's
+#: increments are 1e-5 to 1e-3; a larger one means a law far softer than the packing's
+#: stress asks for (a contact law that does not belong to the packing), not a result.
+MAX_INCREMENT_STRAIN = 2e-2
+
 
 def _overshoot(path: CompressionPath, ss: SystemState) -> float:
     """How far ``ss`` lies beyond the path's stop criteria (relative; < 0: before them)."""
@@ -188,14 +194,17 @@ def limit_reached(path: CompressionPath, ds: DriverState, ss: SystemState) -> st
     return f"reached axial strain {strain:.6g}"
 
 
-def untrusted(ss: SystemState, rec: Increment, tolerance: float, cohesionless: bool) -> str | None:
+def untrusted(ss: SystemState, rec: Increment, tolerance: float, cohesionless: bool,
+              start_strain: np.ndarray | None = None) -> str | None:
     """Why an accepted increment cannot be trusted, or None.
 
     Every accepted increment must be in equilibrium to ``tolerance`` (that is what
     ``converged`` means), with finite stress, strain, positions and contact forces and
     a positive, finite stress ratio (the paths are compressions from an isotropic
-    confinement).  A cohesionless (frictional) law carries no tension: no contact force
-    and no principal stress may be tensile beyond the tolerance.
+    confinement), and add at most :data:`MAX_INCREMENT_STRAIN` to the strain it
+    started from (``start_strain``).  A cohesionless (frictional) law carries no
+    tension: no contact force and no principal stress may be tensile beyond the
+    tolerance.
     """
     st = ss.contact_state
     arrays = {"stress": ss.stress, "strain": ss.strain, "particle positions": ss.packing.positions,
@@ -206,6 +215,12 @@ def untrusted(ss: SystemState, rec: Increment, tolerance: float, cohesionless: b
             return f"non-finite {name}"
     if not (rec.converged and rec.residual <= tolerance):
         return f"accepted with a residual of {rec.residual:.3g}, above the tolerance {tolerance:.3g}"
+    if start_strain is not None:
+        step = float(np.abs(ss.strain - start_strain).max())
+        if step > MAX_INCREMENT_STRAIN:
+            return (f"one increment strained the packing by {step:.3g} (more than {MAX_INCREMENT_STRAIN:g}): "
+                    "outside small-strain increments; is the contact law the packing's? (it is far softer "
+                    "than the stress asks for)")
     ratio = stress_ratio(ss.stress)
     if not (np.isfinite(ratio) and ratio > 0):
         return f"stress ratio {ratio:.6g} outside the possible range (0, inf) of a compression"
@@ -242,8 +257,14 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
     ax = d - 1
     cohesionless = np.isfinite(getattr(solver.law, "friction_coefficient", np.inf))
 
+    start = np.asarray(ss.stress)
+    mean = float(np.trace(start)) / d
+    if not (np.all(np.isfinite(start)) and mean > 1e-9 * path.confinement):
+        raise RunError(f"the start state carries no compressive stress under this contact law (mean stress "
+                       f"{mean:.3g} Pa): the particles do not overlap, or the law is not the packing's")
+
     def accept(ss_new: SystemState, rec: Increment, ds_new: DriverState) -> None:
-        reason = untrusted(ss_new, rec, solver.tolerance, cohesionless)
+        reason = untrusted(ss_new, rec, solver.tolerance, cohesionless, ss.strain)
         if reason is not None:
             raise RunError(f"increment {ds_new.index}: {reason}; the run stopped before it "
                            f"({ds_new.index - 1} increments kept)")
@@ -298,6 +319,8 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
                     progress(f"{rec.message}; continuing under axial strain control")
                 ds = replace(ds, phase="post-peak", step_fraction=1.0, status=rec.message)
                 continue
+            if not np.all(np.isfinite(ss.stress)) or not np.isfinite(stress_ratio(ss.stress)):
+                raise RunError(f"increment {ds.index + 1}: {rec.message}")
             ds = replace(ds, phase="done", status=rec.message if ds.phase != "post-peak"
                          else f"post-peak: {rec.message}")
             break

@@ -32,12 +32,64 @@ from .mechanics.assembly import particle_stress
 from .runs import load_state, materialize, method_finished
 
 
+#: History columns the analyses read (besides the stress and strain components)
+_HISTORY_COLUMNS = ("increment", "phase", "volumetric_strain", "stress_ratio")
+
+
 def _history(method_dir: str) -> list[dict]:
+    """The rows of ``<method>/history.csv``, checked: the columns the analyses read,
+    numbers where numbers belong, increments strictly increasing; a damaged or foreign
+    file is a one-line error."""
     path = os.path.join(method_dir, "history.csv")
+    shown = os.path.normpath(path)
     if not os.path.exists(path):
-        raise GranmechError(f"{method_dir}: no history.csv (is this a granmech run folder?)")
-    with open(path, newline="", encoding="utf-8") as fh:
-        return list(csv.DictReader(fh))
+        status = method_finished(method_dir)
+        if status is not None:
+            raise GranmechError(f"{os.path.normpath(method_dir)}: the run has no increment (its path ended at the "
+                                f"start: {status['status']})")
+        raise GranmechError(f"{os.path.normpath(method_dir)}: no history.csv (is this a granmech run folder?)")
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, [])
+            body = list(reader)
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise GranmechError(f"cannot read {shown}: {exc}") from None
+    missing = [c for c in (*_HISTORY_COLUMNS, "stress_xx", "strain_xx") if c not in header]
+    if missing:
+        raise GranmechError(f"{shown} is not a granmech history (no column {', '.join(missing)})")
+    numeric = [k for k, name in enumerate(header) if name not in ("phase", "message", "converged")]
+    rows, last = [], 0
+    for line, values in enumerate(body, start=2):
+        try:
+            ok = len(values) == len(header) and all(values[k] != "" for k in numeric)
+            [float(values[k]) for k in numeric] if ok else None
+            index = int(values[0]) if ok else None
+        except ValueError:
+            ok = False
+        if not ok or index <= last:
+            raise GranmechError(f"{shown} is damaged at line {line}: resume the run (granmech run CONFIG --resume) "
+                                "to repair it")
+        last = index
+        rows.append(dict(zip(header, values)))
+    if not rows:
+        raise GranmechError(f"{os.path.normpath(method_dir)}: the run has no increment yet")
+    return rows
+
+
+def _run_config(run_dir: str) -> dict:
+    """The run's ``config.json`` ({} if it has none), read with one-line errors."""
+    from .runs import _read_json
+
+    path = os.path.join(run_dir, "config.json")
+    return _read_json(path) if os.path.exists(path) else {}
+
+
+def _methods(run_dir: str) -> tuple[list[str], list[str]]:
+    """(method folders with increments, methods the configuration names that have none)."""
+    found = [m for m in sorted(os.listdir(run_dir)) if os.path.isdir(os.path.join(run_dir, m, "increments"))]
+    named = _run_config(run_dir).get("solver", {}).get("methods", [])
+    return found, [m for m in named if m not in found]
 
 
 def read_stress_strain(method_dir: str) -> dict[str, np.ndarray]:
@@ -135,11 +187,7 @@ def stage_summary(increment_file: str, friction_coefficient: float | None) -> di
 
 def run_friction_coefficient(run_dir: str) -> float | None:
     """tan(phi_mu) of a Hertz-Mindlin run, from its ``config.json``; None if bonded."""
-    path = os.path.join(run_dir, "config.json")
-    if not os.path.exists(path):
-        return None
-    with open(path, encoding="utf-8") as fh:
-        law = json.load(fh).get("law", {})
+    law = _run_config(run_dir).get("law", {})
     if law.get("name") == "hertz-mindlin":
         return float(np.tan(np.radians(float(law["friction_angle"]))))
     return None
@@ -153,14 +201,10 @@ def initial_moduli(run_dir: str) -> dict | None:
     from .mechanics.simulation import simulation_moduli
     from .mechanics.uniform_strain import uniform_strain_moduli
 
-    config_path = os.path.join(run_dir, "config.json")
     starts = [os.path.join(run_dir, m, "increments", "00000.npz") for m in sorted(os.listdir(run_dir))]
     starts = [p for p in starts if os.path.exists(p)]
-    if not starts or not os.path.exists(config_path):
-        return None
-    with open(config_path, encoding="utf-8") as fh:
-        law_cfg = dict(json.load(fh).get("law", {}))
-    if "name" not in law_cfg:
+    law_cfg = dict(_run_config(run_dir).get("law", {}))
+    if not starts or "name" not in law_cfg:
         return None
     law = make_law(law_cfg.pop("name"), **law_cfg)
     ss, _ = load_state(starts[0])
@@ -175,14 +219,18 @@ def initial_moduli(run_dir: str) -> dict | None:
 
 def unfinished(run_dir: str) -> dict[str, str]:
     """The methods of a run whose path has not ended, each with a one-line note."""
+    found, missing = _methods(run_dir)
     out = {}
-    for method in sorted(os.listdir(run_dir)):
+    for method in found:
         mdir = os.path.join(run_dir, method)
-        if os.path.isdir(os.path.join(mdir, "increments")) and method_finished(mdir) is None:
+        if method_finished(mdir) is None:
             rows = _history(mdir)
-            last = rows[-1]["increment"] if rows else 0
-            out[method] = (f"unfinished (stopped at increment {last}; resume it with granmech run CONFIG "
-                           "--resume): stage 4, the end of the path, is left out")
+            out[method] = (f"unfinished (stopped at increment {rows[-1]['increment']}; resume it with granmech "
+                           "run CONFIG --resume): stage 4, the end of the path, is left out")
+    for method in missing:
+        out[method] = ("its increments folder is missing (deleted?): run it again with --overwrite"
+                       if os.path.isdir(os.path.join(run_dir, method)) else
+                       "not started (the run stopped before it; resume it with granmech run CONFIG --resume)")
     return out
 
 
@@ -192,9 +240,10 @@ def analyze_run(run_dir: str) -> dict:
     if not os.path.isdir(run_dir):
         raise GranmechError(f"no such run folder: {run_dir}")
     mu = run_friction_coefficient(run_dir)
-    methods = [m for m in sorted(os.listdir(run_dir)) if os.path.isdir(os.path.join(run_dir, m, "increments"))]
+    methods, _ = _methods(run_dir)
     if not methods:
-        raise GranmechError(f"{run_dir}: no method folders with increments")
+        raise GranmechError(f"{os.path.normpath(run_dir)} is not a granmech run folder (no <method>/increments): "
+                            "give the output folder of granmech run")
     result = {}
     for method in methods:
         mdir = os.path.join(run_dir, method)

@@ -66,8 +66,11 @@ def _read_json(path: str):
     try:
         with open(path, encoding="utf-8") as fh:
             return json.load(fh)
-    except (OSError, ValueError) as exc:
-        raise GranmechError(f"cannot read {path}: {exc}") from None
+    except OSError as exc:
+        raise GranmechError(f"cannot read {os.path.normpath(path)}: {(exc.strerror or str(exc)).lower()}") from None
+    except ValueError:
+        raise GranmechError(f"{os.path.normpath(path)} is damaged (not valid JSON): it was not written by "
+                            "granmech, or changed since") from None
 
 
 def _save_state(path: str, ss: SystemState, ds: DriverState, rec: Increment) -> None:
@@ -98,23 +101,33 @@ def _save_state(path: str, ss: SystemState, ds: DriverState, rec: Increment) -> 
 def load_state(path: str) -> tuple[SystemState, DriverState]:
     """Rebuild the system and driver state from an increment file (contact order kept)."""
     try:
-        z = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
-        raise GranmechError(f"cannot read the increment file {path}: {exc}") from None
-    with z:
-        pk = Packing.create(z["positions"], z["radii"], z["cell"], bool(z["periodic"]), z["origin"], wrap=False)
-        i, j, shift = z["contact_i"], z["contact_j"], z["contact_shift"]
-        branch, normal, overlap, arm_i, arm_j = contact_geometry(pk.positions, pk.radii, pk.cell, i, j, shift)
-        cs = ContactSet(i, j, shift, branch, normal, overlap, arm_i, arm_j, pk.n_particles)
-        st = ContactState(z["normal_force"], z["tangential_force"], z["sliding"], z["lost"],
-                          z["moment"] if "moment" in z.files else None)
-        # (files of older versions hold the control increment in raw units instead of
-        # the load: they resume without a predictor for one increment)
-        predictor = (tuple(z["predictor_" + key] for key in ("q", "e", "load"))
-                     if "predictor_load" in z.files else None)
-        ss = SystemState(pk, cs, st, z["stress"], z["strain"], float(z["initial_volume"]), z["rotation"],
-                         predictor)
-        ds = DriverState(**json.loads(str(z["driver"])))
+        with np.load(path, allow_pickle=False) as z:
+            return _state_from(z)
+    except GranmechError:
+        raise
+    except OSError as exc:
+        raise GranmechError(f"cannot read the increment file {os.path.normpath(path)}: "
+                            f"{(exc.strerror or str(exc)).lower()}") from None
+    except Exception:  # noqa: BLE001 -- whatever a damaged archive raises, one line
+        raise GranmechError(f"{os.path.normpath(path)} is damaged (not a complete granmech increment file); "
+                            "delete it and resume (it is computed again from the checkpoint before it), "
+                            "or rerun with --overwrite") from None
+
+
+def _state_from(z) -> tuple[SystemState, DriverState]:
+    pk = Packing.create(z["positions"], z["radii"], z["cell"], bool(z["periodic"]), z["origin"], wrap=False)
+    i, j, shift = z["contact_i"], z["contact_j"], z["contact_shift"]
+    branch, normal, overlap, arm_i, arm_j = contact_geometry(pk.positions, pk.radii, pk.cell, i, j, shift)
+    cs = ContactSet(i, j, shift, branch, normal, overlap, arm_i, arm_j, pk.n_particles)
+    st = ContactState(z["normal_force"], z["tangential_force"], z["sliding"], z["lost"],
+                      z["moment"] if "moment" in z.files else None)
+    # (files of older versions hold the control increment in raw units instead of
+    # the load: they resume without a predictor for one increment)
+    predictor = (tuple(z["predictor_" + key] for key in ("q", "e", "load"))
+                 if "predictor_load" in z.files else None)
+    ss = SystemState(pk, cs, st, z["stress"], z["strain"], float(z["initial_volume"]), z["rotation"],
+                     predictor)
+    ds = DriverState(**json.loads(str(z["driver"])))
     return ss, ds
 
 
@@ -189,6 +202,23 @@ def method_finished(mdir: str) -> dict | None:
     return status if files and status.get("increments") == files[-1] else None
 
 
+#: What a run writes into a method folder (everything else there is the user's)
+_METHOD_FILES = ("history.csv", "status.json", "segments.json", "stress_strain.csv", "stages.json")
+
+
+def _ours(folder: str, name: str) -> bool:
+    """Whether ``folder/name`` is a file granmech writes (increments, VTK, figures)."""
+    stem = name[:-4] if name.endswith(".tmp") else name
+    kind = os.path.basename(folder)
+    if kind == "increments":
+        return stem.endswith(".npz") and stem[:-4].isdigit()
+    if kind == "vtk":
+        return stem.startswith(("particles", "contacts")) and stem.endswith((".vtp", ".pvd"))
+    if kind == "figures":
+        return stem.startswith("fig") and stem.endswith((".png", ".svg", ".csv"))
+    return stem in _METHOD_FILES
+
+
 def _holds_run(folder: str) -> bool:
     if not os.path.isdir(folder):
         return False
@@ -198,17 +228,54 @@ def _holds_run(folder: str) -> bool:
 
 
 def _remove_run(folder: str) -> None:
-    """Delete what a run wrote into ``folder`` (and nothing else)."""
-    import shutil
+    """Delete the files a run wrote into ``folder``, and nothing else (a folder is
+    removed once it is empty)."""
+    def clear(path: str) -> None:
+        if not os.path.isdir(path):
+            return
+        for name in os.listdir(path):
+            full = os.path.join(path, name)
+            if os.path.isdir(full) and name in ("increments", "vtk"):
+                clear(full)
+            elif os.path.isfile(full) and _ours(path, name):
+                os.remove(full)
+        if not os.listdir(path):
+            os.rmdir(path)
 
     for name in (*METHODS, "figures"):  # (figures: plot_run's default folder)
+        clear(os.path.join(folder, name))
+    for name in ("config.json", "run.json", "initial_moduli.json"):
         path = os.path.join(folder, name)
-        if os.path.isdir(path):
-            shutil.rmtree(path)
-    for name in ("config.json", "initial_moduli.json"):
-        path = os.path.join(folder, name)
-        if os.path.exists(path):
+        if os.path.isfile(path):
             os.remove(path)
+
+
+def _check_fresh(mdir: str) -> None:
+    """Refuse to start a method in a folder that holds the files of a run that is gone
+    (its increment files deleted) or files of its names that are not a run's; other
+    files (the user's) stay beside the run."""
+    if not os.path.isdir(mdir):
+        return
+    if os.path.exists(os.path.join(mdir, "history.csv")):
+        raise GranmechError(f"{os.path.normpath(mdir)} has a history but no increment files (00000.npz and "
+                            "the checkpoints were deleted): it cannot be resumed; use --overwrite to run it again")
+    vdir = os.path.join(mdir, "vtk")
+    found = [name for name in os.listdir(mdir) if os.path.isfile(os.path.join(mdir, name)) and _ours(mdir, name)]
+    found += [f"vtk/{name}" for name in (os.listdir(vdir) if os.path.isdir(vdir) else []) if _ours(vdir, name)]
+    if found:
+        raise GranmechError(f"{os.path.normpath(mdir)} holds {', '.join(sorted(found)[:3])}"
+                            f"{', ...' if len(found) > 3 else ''} of a run that is gone: use --overwrite, "
+                            "or choose another output.folder")
+
+
+def _packing_digest(config: RunConfig) -> str | None:
+    """SHA-256 of the packing file of a run (None for a generated preset)."""
+    import hashlib
+
+    if config.packing_file is None:
+        return None
+    with open(config.packing_file, "rb") as fh:
+        return hashlib.sha256(fh.read()).hexdigest()
 
 
 def _flatten(d: dict, prefix: str = "") -> dict:
@@ -231,18 +298,30 @@ def _stop_criteria(path: CompressionPath) -> dict:
     return {key.split(".")[1]: getattr(path, key.split(".")[1]) for key in STOP_KEYS}
 
 
+#: Keys a resume does not compare as written: the run folder is the one resumed, and
+#: the packing file is compared by its content (``run.json``), so that a run folder
+#: that moved, or a configuration that names the same files by other paths, resumes
+_PATH_KEYS = ("output.folder", "packing.file")
+
+
 def _check_resume(config: RunConfig) -> None:
     """Refuse a resume whose configuration differs from the run's beyond its stop criteria."""
     stored_path = os.path.join(config.folder, "config.json")
     if not os.path.exists(stored_path):
         return
+    run_info = os.path.join(config.folder, "run.json")
+    if os.path.exists(run_info):
+        digest = _read_json(run_info).get("packing_sha256")
+        if digest != _packing_digest(config):
+            raise GranmechError(f"--resume: the packing is not the one the run in {os.path.normpath(config.folder)} "
+                                "started from (its content differs); use --overwrite to start the run again")
     stored = _read_json(stored_path)
     try:  # a run of an older version stored its configuration as written: resolve it
         stored = json.loads(json.dumps(canonical(config_from_dict(stored, os.path.dirname(config.folder)))))
     except (GranmechError, TypeError, AttributeError):
         pass
     new = json.loads(json.dumps(canonical(config)))
-    changed = [k for k in _changed_keys(stored, new) if k not in STOP_KEYS]
+    changed = [k for k in _changed_keys(stored, new) if k not in STOP_KEYS + _PATH_KEYS]
     if changed:
         raise GranmechError(f"--resume: the configuration differs from the run in {config.folder} in "
                             f"{', '.join(changed)}; only {', '.join(STOP_KEYS)} may change on resume "
@@ -267,7 +346,10 @@ def _initial(config: RunConfig, law, progress=None):
     packing = Packing.create(packing.positions, packing.radii, packing.cell, packing.periodic, packing.origin,
                              wrap=True)
     contacts = detect_contacts(packing)
-    require(contacts.n_contacts > 0, "the packing has no contacts")
+    where = config.packing_file or f"preset {config.preset}"
+    require(contacts.n_contacts > 0, f"{where}: the packing has no contacts")
+    require(packing.dim == 3 or config.rotational is None or config.rotational.torsional == 0,
+            "rotational.torsional: disks have no torsion (2D packing): set it to 0 or leave it out")
     return packing, contacts, law.initial_state(contacts, packing.radii)
 
 
@@ -291,22 +373,35 @@ def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool 
         else:
             raise GranmechError(f"{os.path.normpath(config.folder)} holds a run already: add --resume to "
                                 "continue it, or --overwrite to replace it")
+    shown = os.path.normpath(config.folder)
+    if os.path.exists(config.folder) and not os.path.isdir(config.folder):
+        raise GranmechError(f"output.folder {shown} is a file, not a folder: choose another output.folder")
+    for method in config.methods:  # before anything is written
+        mdir = os.path.join(config.folder, method)
+        files = increment_files(mdir)
+        if not files:
+            _check_fresh(mdir)
+        elif files[0] != 0:
+            raise GranmechError(f"{os.path.normpath(mdir)}: the start state 00000.npz was deleted: the run cannot "
+                                "be resumed or analysed; use --overwrite to run it again")
     try:
         os.makedirs(config.folder, exist_ok=True)
         _atomic_json(os.path.join(config.folder, "config.json"), canonical(config))
+        _atomic_json(os.path.join(config.folder, "run.json"), {"packing_sha256": _packing_digest(config)})
     except OSError as exc:
-        raise GranmechError(f"cannot write the run folder {config.folder}: {exc.strerror or exc}") from None
+        raise GranmechError(f"cannot write the run folder {shown}: {(exc.strerror or str(exc)).lower()}") from None
     every = config.checkpoint_every
     initial = None
     statuses = {}
     for method in config.methods:
         mdir = os.path.join(config.folder, method)
-        os.makedirs(os.path.join(mdir, "increments"), exist_ok=True)
         files = increment_files(mdir)
         segments_file = os.path.join(mdir, "segments.json")
         status_file = os.path.join(mdir, "status.json")
         stop = _stop_criteria(config.path)
         if files:
+            # (history rows past the last file -- its later files deleted -- are dropped
+            # by the writer and computed again, identically)
             ss, ds = load_state(_increment_path(mdir, files[-1]))
             segments = _read_json(segments_file) if os.path.exists(segments_file) else [{"start": 0, "stop": stop}]
             if segments[-1]["stop"] != json.loads(json.dumps(stop)):
@@ -316,6 +411,7 @@ def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool 
                 initial = _initial(config, law, progress)
             ss, ds = start_state(*initial), None
             segments = [{"start": 0, "stop": stop}]
+            os.makedirs(os.path.join(mdir, "increments"), exist_ok=True)
             _save_state(_increment_path(mdir, 0), ss, DriverState(),
                         Increment(ss.stress, ss.strain, 0.0, float("nan"), 0.0, 0.0, 0, 0.0, True, "start"))
         _atomic_json(segments_file, segments)
