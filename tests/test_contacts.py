@@ -227,6 +227,24 @@ def test_cell_too_small_raises():
         detect_contacts(pk)
 
 
+def test_cell_too_small_is_its_own_error_with_the_numbers():
+    """Callers tell it by type (not by its text) and reword it with its numbers: the
+    command line names the file and, for a large --contact-tolerance, says to lower it."""
+    from granmech.errors import CellTooSmallError
+
+    pk = Packing.create([[0.0, 0.0], [1.5, 1.0]], 1.0, [3.9, 10.0])
+    with pytest.raises(CellTooSmallError) as info:
+        detect_contacts(pk)
+    assert info.value.face_height == pytest.approx(3.9) and info.value.cutoff == pytest.approx(2.0)
+    assert isinstance(info.value, GranmechError) and info.value.exit_code == 2
+    # a cell that the default tolerance fits, and a tolerance of 1e-2 does not
+    pk = Packing.create([[0.0, 0.0], [1.5, 1.0]], 1.0, [4.02, 10.0])
+    detect_contacts(pk)
+    with pytest.raises(CellTooSmallError) as info:
+        detect_contacts(pk, 1e-2)
+    assert info.value.cutoff == pytest.approx(2.02)
+
+
 def test_negative_tolerance_raises():
     pk = hexagonal(1.0, 4, 4)
     with pytest.raises(GranmechError):

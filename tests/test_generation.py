@@ -210,3 +210,75 @@ def test_preset_c_generation(preset_c):
     z_back = 2 * back.sum() / (~res.rattlers).sum()
     assert 5.5 < z_back < 7.0
     assert cs.overlap.max() < 1e-3 * 0.3e-3
+
+
+# ----------------------------------------------------------------------------- pressure vs stiffness
+@pytest.mark.parametrize("dim,law,pressure,words", [
+    (2, "bonded", 1e12, ["1e+12 Pa", "of their diameter", "kn = 1.75e+06 N/m per metre", "lower the pressure"]),
+    (3, "bonded", 1e12, ["1e+12 Pa", "kn = 1.75e+06 N/m", "stiffen the contacts"]),
+    (3, "hertz-mindlin", 1e10, ["E* = 3.625e+10 Pa", "lower the pressure"]),
+    (2, "hertz-mindlin", 1e12, ["more than a third", "lower the pressure"]),
+    (2, "bonded", 1e-30, ["only", "round-off", "raise the pressure"]),
+    (3, "hertz-mindlin", 1e-3, ["only", "round-off", "soften the contacts"]),
+    (2, "hertz-mindlin", 1.0, ["only", "round-off"]),
+])
+def test_implausible_pressures_are_refused_before_generating(monkeypatch, dim, law, pressure, words):
+    """Pressure against the contact stiffness, before any relaxation: 1e12 Pa is not
+    'too few particles', 1e-30 Pa not 40 s then 'try another seed'."""
+    import granmech.generation as gen
+
+    def no_relaxation(*args, **kwargs):
+        raise RuntimeError("the FIRE relaxation started before the pressure was checked")
+
+    monkeypatch.setattr(gen, "_fire_barostat", no_relaxation)
+    the_law = bonded_law() if law == "bonded" else hm_law(dim)
+    with pytest.raises(GranmechError) as info:
+        gen.generate_packing(40, dim, np.full(40, 0.3e-3 if dim == 3 else 6.35e-3), the_law, pressure)
+    for word in words:
+        assert word in str(info.value), str(info.value)
+
+
+def test_the_papers_presets_are_well_inside_the_plausible_overlaps():
+    """The overlap scale of every preset and law is 20x or more above the lower end and
+    9.5x or more below the upper end."""
+    from granmech.generation import OVERLAP_SCALE_RANGE, check_confinement, overlap_scale
+    from granmech.laws import make_law
+
+    low, high = OVERLAP_SCALE_RANGE
+    for name in "ABC":
+        pre = get_preset(name)
+        for law_name in ("bonded", "hertz-mindlin"):
+            law = make_law(law_name, **pre.law_parameters(law_name))
+            scale = overlap_scale(law, pre.pressure, pre.diameter, pre.dim)
+            assert 20 * low < scale < high / 9.5, (name, law_name)  # (the closest: A/B bonded, P/k_n = 0.99 %)
+            check_confinement(law, pre.pressure, pre.diameter, pre.dim)
+
+
+@pytest.mark.parametrize("fixture", ["gen2d_bonded", "gen3d_bonded", "gen2d_hm", "gen3d_hm"])
+def test_the_overlap_scale_estimates_the_mean_overlap(request, fixture):
+    from granmech.generation import overlap_scale
+
+    res = request.getfixturevalue(fixture)
+    law = bonded_law() if "bonded" in fixture else hm_law(res.packing.dim)
+    d = 2 * res.packing.radii.mean()
+    ov = res.contacts.overlap
+    measured = ov[ov > 0].mean() / d
+    estimate = overlap_scale(law, 17.25e3 if res.packing.dim == 2 else 69e3, d, res.packing.dim)
+    assert 1 / 1.3 < estimate / measured < 1.3, (estimate, measured)
+
+
+def test_a_cell_too_small_during_the_compression_is_said_in_metres(monkeypatch):
+    """generate_packing tells the contact detection's CellTooSmallError (in the reduced
+    units of the relaxation) by its type, and says it in metres with the fix."""
+    import granmech.generation as gen
+    from granmech.errors import CellTooSmallError
+
+    def shrunk(*args, **kwargs):
+        raise CellTooSmallError(1.9, 1.0)  # reduced units: mean diameters
+
+    monkeypatch.setattr(gen, "_fire_barostat", shrunk)
+    with pytest.raises(GranmechError) as info:
+        gen.generate_packing(40, 2, np.full(40, 6.35e-3), bonded_law(), P2D)
+    message = str(info.value)
+    assert message.startswith("40 particles are too few for a periodic cell: during the compression")
+    assert "0.0292 m" in message and "use more particles" in message and "1.9" not in message

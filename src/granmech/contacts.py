@@ -24,7 +24,7 @@ from itertools import product
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .errors import GranmechError, require
+from .errors import CellTooSmallError, require
 from .packing import Packing
 
 #: Default relative contact tolerance: particles whose gap is at most
@@ -251,7 +251,7 @@ def candidate_pairs(packing: Packing, cutoff: float):
 
     Raises
     ------
-    GranmechError
+    CellTooSmallError
         If a periodic cell is too small for the cutoff (a particle would touch its
         own image or one neighbour through two images).
     """
@@ -266,9 +266,7 @@ def _candidate_pairs(packing: Packing, cutoff: float, fast: bool):
     if packing.periodic:  # first: even a single particle may touch its own image
         heights = packing.face_heights()
         if np.any(heights <= 2.0 * cutoff):
-            raise GranmechError(
-                f"periodic cell too small: face height {heights.min():.4g} m is not more than twice "
-                f"the contact cutoff {cutoff:.4g} m; use a larger cell or fewer/smaller particles")
+            raise CellTooSmallError(float(heights.min()), cutoff)
     if packing.n_particles < 2:
         return (np.zeros(0, dtype=np.int64),) * 2 + (np.zeros((0, d), dtype=np.int64),)
     if not packing.periodic:

@@ -19,6 +19,26 @@ class GranmechError(ValueError):
     exit_code = 2
 
 
+class CellTooSmallError(GranmechError):
+    """A periodic cell too small for the contact cutoff: a particle would touch its own
+    periodic image (or one neighbour through two images).
+
+    Attributes
+    ----------
+    face_height : float
+        The smallest distance between opposite faces of the cell (m).
+    cutoff : float
+        The contact cutoff, twice the largest radius times (1 + contact tolerance) (m).
+    """
+
+    def __init__(self, face_height: float, cutoff: float, message: str | None = None):
+        self.face_height = float(face_height)
+        self.cutoff = float(cutoff)
+        super().__init__(message or (
+            f"periodic cell too small: face height {self.face_height:.4g} m is not more than twice the contact "
+            f"cutoff {self.cutoff:.4g} m; use a larger cell or fewer/smaller particles"))
+
+
 class RunError(GranmechError):
     """A computed state that cannot be trusted ended a run (exit status 1)."""
 

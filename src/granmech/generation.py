@@ -38,7 +38,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .contacts import ContactSet, candidate_pairs, contacts_from_pairs, detect_contacts
-from .errors import GranmechError, require
+from .errors import CellTooSmallError, GranmechError, require
 from .laws import effective_radius
 from .laws.base import ContactState
 from .mechanics.assembly import internal_forces, stress
@@ -685,6 +685,79 @@ _KICK_BELOW = 3e-5
 _LAW_STEPS = 60000
 
 
+# ------------------------------------------------------------------ pressure vs stiffness
+#: The plausible range of the overlap scale delta/d (see :func:`overlap_scale`) a
+#: confining pressure gives, checked before generating.
+#:
+#: * Upper, 0.1: an overlap of a tenth of the diameter is far outside the small-overlap
+#:   premise of both laws (Hertz needs delta << R; the bonded law's branch vectors are
+#:   taken as the radii sums).  The brief of this check suggested ~5 %; 10 % keeps the
+#:   paper's stiffest case -- packings A/B with the bonded law, P/k_n = 0.99 % (measured
+#:   mean overlap 0.80 % of the diameter) -- a factor 10 inside, not 5.
+#: * Lower, 1e-6: measured, generation fails below it (80 disks or 60 spheres, each
+#:   law: fine at delta/d = 3e-6, "could not bring the packing to equilibrium" after 6-60
+#:   s at 1e-6 and below): the overlaps are then within 1e-9 -- the force tolerance of
+#:   the equilibrium -- of the round-off of the positions (2.2e-16 times the cell side,
+#:   ~10 diameters), so the contact forces are numerically meaningless.  The paper's
+#:   softest cases sit 24x and 30x above it: packing C with the bonded law (P d/k_n =
+#:   2.4e-5) and A/B with Hertz-Mindlin (3.0e-5).
+#:
+#: The paper's presets against (low, high): A/B bonded 9.9e-3 (9900x, 10x), C bonded
+#: 2.4e-5 (24x, 4200x), A/B Hertz-Mindlin 3.0e-5 (30x, 3300x), C Hertz-Mindlin 1.5e-4
+#: (150x, 650x); the tests' packings are these parameters with other particle counts.
+OVERLAP_SCALE_RANGE = (1e-6, 0.1)
+
+
+def overlap_scale(law, pressure: float, diameter: float, dim: int) -> float:
+    """Rough mean overlap / diameter of contacts confined at ``pressure`` (Pa).
+
+    A contact carries about ``f = P d`` (2D, per unit thickness) or ``P d^2`` (3D):
+
+    * bonded: ``delta/d = P/k_n`` in 2D (k_n per unit thickness, Pa), ``P d/k_n`` in 3D;
+    * Hertz-Mindlin, 3D: ``(P/E*)^(2/3)`` with ``E* = G/(1-nu)``; 2D: the law's own
+      ``delta/d = -x ln x`` with ``x = P/(pi E*)`` (``inf`` past its branch point).
+
+    Within a factor 1.3 of the measured mean overlaps of the paper's presets (and
+    within 4 in 2D Hertz-Mindlin of the plain ``P/E*``).
+    """
+    if law.name == "bonded":
+        return float(pressure / law.kn * (1.0 if dim == 2 else diameter))
+    e_star = law.contact_modulus
+    if dim == 3:
+        return float((pressure / e_star) ** (2.0 / 3.0))
+    x = pressure / (math.pi * e_star)
+    return float(-x * math.log(x)) if x < 1.0 / math.e else math.inf
+
+
+def _law_text(law, dim: int) -> str:
+    if law.name == "bonded":
+        return f"kn = {law.kn:.4g} N/m" + (" per metre of thickness" if dim == 2 else "")
+    return f"G = {law.shear_modulus:.4g} Pa, nu = {law.poisson_ratio:g} (E* = {law.contact_modulus:.4g} Pa)"
+
+
+def check_confinement(law, pressure: float, diameter: float, dim: int, what: str = "a confining pressure of") -> None:
+    """Refuse a pressure that the contact stiffness makes implausible (see
+    :data:`OVERLAP_SCALE_RANGE`), in one line with the numbers and the fix.
+
+    Raises
+    ------
+    GranmechError
+    """
+    scale = overlap_scale(law, pressure, diameter, dim)
+    low, high = OVERLAP_SCALE_RANGE
+    if low <= scale <= high:
+        return
+    given = f"{what} {pressure:.4g} Pa"
+    amount = f"~{100 * scale:.3g} %" if math.isfinite(scale) else "more than a third"
+    if scale > high:
+        raise GranmechError(f"{given} would overlap the particles by {amount} of their diameter with "
+                            f"{_law_text(law, dim)} (at most {100 * high:g} % is plausible): lower the pressure "
+                            "or stiffen the contacts")
+    raise GranmechError(f"{given} would overlap the particles by only {scale:.2g} of their diameter with "
+                        f"{_law_text(law, dim)}: below {low:g} the contact forces are lost in the round-off of "
+                        "the positions; raise the pressure or soften the contacts")
+
+
 #: The neighbour lists of the FIRE relaxation reach 2.3 largest radii (contact plus
 #: skin); a periodic cell must be more than twice that across
 
@@ -733,11 +806,9 @@ def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, 
     try:
         return _generate_packing(n, dim, radii, law, pressure, seed, initial_fraction, force_tolerance,
                                  progress)
-    except GranmechError as exc:
+    except CellTooSmallError:
         # contact detection reports the cell in the reduced units of the relaxation
         # (lengths in mean diameters): say it in metres, with the cause and the fix
-        if not str(exc).startswith("periodic cell too small"):
-            raise
         rmax = float(np.max(radii))
         raise GranmechError(
             f"{n} particles are too few for a periodic cell: during the compression the cell became "
@@ -751,6 +822,7 @@ def _generate_packing(n, dim, radii, law, pressure, seed, initial_fraction, forc
     require(math.isfinite(pressure) and pressure > 0, f"confining pressure must be positive (Pa), got {pressure}")
     radii = np.asarray(radii, dtype=float)
     require(radii.shape == (n,), "radii must have one entry per particle")
+    check_confinement(law, pressure, 2.0 * float(np.mean(radii)), dim)
     require(isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and 0 <= seed <= MAX_SEED,
             f"seed must be a whole number from 0 to {MAX_SEED}, got {seed!r}")
     rng = np.random.default_rng(seed)
