@@ -30,6 +30,10 @@ OK_UNUSUAL = ("# written by hand\r\n##PERIODIC:: 0.01 0.01 0.01\r\n# x y z r clu
               "0.002 0.002 0.002 0.001 -1\r\n\r\n0.00398 0.002 0.002 0.001 -1\r\n")
 #: disks: two touching disks in a periodic square
 OK_2D = "##PERIODIC:: 0.01 0.01\n0.002 0.002 0.001\n0.00398 0.002 0.001\n"
+#: spheres of 2 mm in a 1 mm periodic cube: each touches its own image
+SMALL_CELL = "##PERIODIC:: 0.001 0.001 0.001\n0.0005 0.0005 0.0005 0.001\n0.0002 0.0005 0.0005 0.001\n"
+#: spheres of 2 mm in a 4.02 mm cube: enough for the default contact tolerance, not for 1e-2
+TIGHT_CELL = "##PERIODIC:: 0.00402 0.00402 0.00402\n0.001 0.001 0.001 0.001\n0.00299 0.001 0.001 0.001\n"
 BONDED = ["--law", "bonded", "--kn", "1.75e6", "--ks", "8.8e5"]
 HM = ["--shear-modulus", "29e9", "--poisson-ratio", "0.2", "--friction-angle", "15"]
 
@@ -97,6 +101,8 @@ def files(tmp_path_factory):
     text("far.spheres", "##PERIODIC:: 0.01 0.01 0.01\n0.001 0.001 0.001 0.001\n0.005 0.005 0.005 0.001\n")
     text("overlap.spheres", "##PERIODIC:: 0.01 0.01 0.01\n0.002 0.002 0.002 0.001\n0.0038 0.002 0.002 0.001\n")
     text("single.spheres", "##PERIODIC:: 0.01 0.01 0.01\n0.005 0.005 0.005 0.001\n")
+    text("small_cell.spheres", SMALL_CELL)
+    text("tight_cell.spheres", TIGHT_CELL)
     text("ok.xyz", OK)
     text("noext", OK)
     raw("binary.spheres", b"\x00\xff\xfe\x89PNG\r\n\x1a\n")
@@ -241,6 +247,11 @@ BAD = [
     ("info-nan-tolerance", ["info", "@ok.spheres", "--contact-tolerance", "nan"], 2),
     ("info-text-tolerance", ["info", "@ok.spheres", "--contact-tolerance", "big"], 2),
     ("info-huge-tolerance", ["info", "@ok.spheres", "--contact-tolerance", "10"], 2),
+    ("info-tolerance-above-range", ["info", "@ok.spheres", "--contact-tolerance", "0.011"], 2),
+    ("moduli-huge-tolerance", ["moduli", "@ok.spheres", *BONDED, "--contact-tolerance", "10"], 2),
+    ("info-small-cell", ["info", "@small_cell.spheres"], 2),
+    ("moduli-small-cell", ["moduli", "@small_cell.spheres", *BONDED], 2),
+    ("info-tight-cell-large-tolerance", ["info", "@tight_cell.spheres", "--contact-tolerance", "0.01"], 2),
     # info: bad .npz
     ("npz-random-bytes", ["info", "@random.npz"], 2),
     ("npz-empty-file", ["info", "@empty.npz"], 2),
@@ -295,6 +306,7 @@ BAD = [
     ("moduli-negative-kn", ["moduli", YADE, "--law", "bonded", "--kn", "-1.75e6", "--ks", "8.8e5"], 2),
     ("moduli-negative-kn-equals", ["moduli", YADE, "--law", "bonded", "--kn=-1e6", "--ks", "1e5"], 2),
     ("moduli-negative-ks", ["moduli", YADE, "--law", "bonded", "--kn", "1e6", "--ks", "-1"], 2),
+    ("moduli-zero-ks", ["moduli", YADE, "--law", "bonded", "--kn", "1e6", "--ks", "0"], 2),
     ("moduli-zero-kn", ["moduli", YADE, "--law", "bonded", "--kn", "0", "--ks", "1"], 2),
     ("moduli-nan-kn", ["moduli", YADE, "--law", "bonded", "--kn", "nan", "--ks", "1e5"], 2),
     ("moduli-inf-kn", ["moduli", YADE, "--law", "bonded", "--kn", "inf", "--ks", "1e5"], 2),
@@ -333,6 +345,22 @@ BAD = [
     ("pack-under-a-file", ["pack", "--preset", "A", "--quiet", "-o", "/dev/null/x.npz"], 2),
     ("pack-spheres-output", ["pack", "--preset", "A", "--quiet", "-o", "x.spheres"], 2),
     ("pack-no-extension", ["pack", "--preset", "A", "--quiet", "-o", "packing"], 2),
+    ("pack-dev-null", ["pack", "--preset", "A", "--quiet", "-o", "/dev/null"], 2),
+    ("pack-empty-output", ["pack", "--preset", "A", "--quiet", "-o", ""], 2),
+    ("pack-unknown-option-after", ["pack", "--preset", "A", "-o", "x.npz", "--frob"], 2),
+    ("pack-zero-ks", ["pack", "--preset", "A", "--law", "bonded", "--ks", "0", "--quiet", "-o", "x.npz"], 2),
+    ("pack-small-fraction-alone", ["pack", "--dim", "2", "--n", "20", "--diameter", "0.01", "--pressure", "1e4",
+                                   "--small-fraction", "0.5", *BONDED, "-o", "@dir", "sf.npz"], 2),
+    ("pack-preset-a-small-fraction", ["pack", "--preset", "A", "--small-fraction", "0.5", "-o", "x.npz"], 2),
+    ("pack-diameter-huge", ["pack", "--preset", "C", "--diameter", "1e300", "-o", "x.npz"], 2),
+    ("pack-diameter-tiny", ["pack", "--preset", "C", "--diameter", "1e-300", "-o", "x.npz"], 2),
+    ("pack-diameter-11m", ["pack", "--preset", "C", "--diameter", "11", "-o", "x.npz"], 2),
+    ("pack-pressure-vs-kn-high", ["pack", "--dim", "2", "--n", "60", "--diameter", "0.01", "--pressure", "1e12",
+                                  *BONDED, "--quiet", "-o", "x.npz"], 2),
+    ("pack-pressure-vs-kn-low", ["pack", "--dim", "2", "--n", "60", "--diameter", "0.01", "--pressure", "1e-30",
+                                 *BONDED, "--quiet", "-o", "x.npz"], 2),
+    ("pack-pressure-vs-hertz-high", ["pack", "--preset", "C", "--pressure", "1e12", "--quiet", "-o", "x.npz"], 2),
+    ("pack-pressure-vs-hertz-low", ["pack", "--preset", "B", "--pressure", "1", "--quiet", "-o", "x.npz"], 2),
     ("pack-seed-negative", ["pack", "--preset", "A", "--seed=-1", "-o", "x.npz"], 2),
     ("pack-seed-negative-space", ["pack", "--preset", "A", "--seed", "-1", "-o", "x.npz"], 2),
     ("pack-seed-huge", ["pack", "--preset", "A", "--seed", str(2**70), "-o", "x.npz"], 2),
@@ -372,6 +400,8 @@ BAD = [
     ("demo-missing-folder", ["demo", "-o", "missing_folder_xyz/demo.npz"], 2),
     ("demo-spheres", ["demo", "-o", "@dir", "demo.spheres"], 2),
     ("demo-seed-negative", ["demo", "--seed", "-3"], 2),
+    ("demo-empty-output", ["demo", "-o", ""], 2),
+    ("demo-no-extension", ["demo", "-o", "demo"], 2),
     # run
     ("run-directory", ["run", "@dir"], 2),
     ("run-missing", ["run", "/nonexistent/run.toml"], 2),
@@ -389,6 +419,7 @@ BAD = [
     ("reproduce-out-under-file", ["reproduce", "--out", "/dev/null/out", "--quick"], 2),
     ("reproduce-particles-few", ["reproduce", "--out", "@dir", "--particles", "3"], 2),
     ("reproduce-seed-negative", ["reproduce", "--out", "@dir", "--seed", "-2"], 2),
+    ("reproduce-empty-out", ["reproduce", "--out", "", "--quick"], 2),
 ]
 
 
@@ -444,6 +475,30 @@ def test_bad_invocation_is_one_error_line(capsys, files, tmp_path, monkeypatch, 
     (["pack", "--preset", "A", "-o", "/proc/x.npz"], ["cannot write /proc/x.npz"]),
     (["pack", "--preset", "A", "--seed=-1", "-o", "x.npz"], ["--seed", "0 to"]),
     (["run", "@dir"], ["folder", "TOML"]),
+    (["pack", "--preset", "A", "-o", ""], ["-o needs a file name"]),
+    (["reproduce", "--out", ""], ["--out needs a folder name"]),
+    (["pack", "--preset", "A", "-o", "xnoext"], ["-o must end in .npz", "xnoext"]),
+    (["pack", "--preset", "A", "-o", "/dev/null"], ["-o must end in .npz", "/dev/null"]),
+    (["info", "@ok.spheres", "--frob"], ["unrecognized arguments: --frob", "(see: granmech info --help)"]),
+    (["moduli", "@ok.spheres", "--frob", "1"], ["(see: granmech moduli --help)"]),
+    (["pack", "--preset", "A", "-o", "x.npz", "--frob"], ["(see: granmech pack --help)"]),
+    (["moduli", YADE, "--law", "bonded", "--kn", "1e6", "--ks", "0"], ["--ks", "positive", "N/m"]),
+    (["pack", "--preset", "A", "--law", "bonded", "--ks", "0", "-o", "x.npz"], ["--ks", "positive", "N/m"]),
+    (["pack", "--preset", "A", "--law", "bonded", "--kn", "-1", "-o", "x.npz"], ["--kn", "N/m"]),
+    (["pack", "--preset", "A", "--small-fraction", "0.5", "-o", "x.npz"], ["--small-fraction", "--size-ratio"]),
+    (["pack", "--preset", "C", "--diameter", "1e300", "-o", "x.npz"], ["--diameter", "[1e-09, 10]"]),
+    (["pack", "--dim", "2", "--n", "60", "--diameter", "0.01", "--pressure", "1e12", *BONDED, "-o", "x.npz"],
+     ["--pressure 1e+12 Pa", "of their diameter", "kn = 1.75e+06", "lower the pressure or stiffen the contacts"]),
+    (["pack", "--dim", "2", "--n", "60", "--diameter", "0.01", "--pressure", "1e-30", *BONDED, "-o", "x.npz"],
+     ["--pressure 1e-30 Pa", "round-off", "raise the pressure"]),
+    (["pack", "--preset", "C", "--pressure", "1e12", "-o", "x.npz"], ["E* = 3.625e+10 Pa", "lower the pressure"]),
+    (["pack", "--preset", "B", "--law", "bonded", "--kn", "1e12", "-o", "x.npz"],
+     ["preset B's pressure 1.725e+04 Pa", "soften the contacts"]),
+    (["moduli", "@ok.spheres", *BONDED, "--contact-tolerance", "10"], ["--contact-tolerance", "[0, 0.01]"]),
+    (["info", "@small_cell.spheres"], ["small_cell.spheres", "too small for its particles", "0.001 m"]),
+    (["moduli", "@small_cell.spheres", *BONDED], ["small_cell.spheres", "cell size"]),
+    (["info", "@tight_cell.spheres", "--contact-tolerance", "0.01"],
+     ["tight_cell.spheres", "lower --contact-tolerance"]),
 ])
 def test_error_messages_name_the_problem_and_the_fix(capsys, files, tmp_path, monkeypatch, argv, words):
     monkeypatch.chdir(tmp_path)

@@ -467,6 +467,86 @@ def test_cli_help_gives_defaults_and_units(capsys, command):
             assert unit in text, unit
     if command == "moduli":
         assert "N m/rad" in text and "simulation method only" in text
+    # each command's law defaults say where they come from for it: pack has no packing
+    # file, moduli no preset
+    if command == "pack":
+        assert "packing file's" not in text and "the preset's; required without --preset" in text
+        assert "[1e-09, 10]" in text  # --diameter, m
+    if command == "moduli":
+        assert "preset" not in text and "the packing file's, if it records one" in text
+    if command in ("info", "moduli"):
+        assert "in [0, 0.01]" in text  # --contact-tolerance
+
+
+def test_cli_pack_says_it_overwrote_an_existing_file(capsys, tmp_path):
+    out = tmp_path / "p.npz"
+    argv = ["pack", "--dim", "2", "--n", "40", "--diameter", "1e-2", "--pressure", "1e4", *BONDED, "--seed", "1",
+            "--quiet", "-o", out]
+    rc, stdout, err = run_cli(capsys, *argv)
+    assert rc == 0, err
+    assert stdout.splitlines()[0] == f"wrote {out}"
+    first = out.read_bytes()
+    rc, stdout, err = run_cli(capsys, *argv)
+    assert rc == 0, err
+    assert stdout.splitlines()[0] == f"overwrote {out}"
+    assert read_packing(str(out)).packing.n_particles == 40 and out.read_bytes() != b"" and len(first) > 0
+
+
+def test_cli_a_closed_stdout_ends_quietly(data_dir):
+    """``granmech info FILE | head -0``: the reader is gone before the output is
+    written; no 'Broken pipe' error (exit 2) and no message, exit 141 (128 + SIGPIPE)."""
+    import os
+    import subprocess
+    import sys
+
+    read, write_end = os.pipe()
+    os.close(read)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "granmech.cli", "info", str(data_dir / YADE_FILES[0])],
+                              stdout=write_end, stderr=subprocess.PIPE, timeout=120)
+    finally:
+        os.close(write_end)
+    assert proc.stderr == b"", proc.stderr
+    assert proc.returncode == 141
+
+
+def test_cli_broken_pipe_in_process(capsys, monkeypatch, data_dir):
+    import sys
+
+    class Closed:
+        def write(self, text):
+            raise BrokenPipeError(32, "Broken pipe")
+
+        def flush(self):
+            raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(sys, "stdout", Closed())
+    from granmech.cli import main
+
+    assert main(["info", str(data_dir / YADE_FILES[0])]) == 141
+    assert capsys.readouterr().err == ""
+
+
+def test_cli_shows_no_numpy_runtime_warnings(capsys, monkeypatch):
+    """A RuntimeWarning raised inside a command does not reach stderr (cli.main
+    filters them: the results are checked for finiteness instead)."""
+    import granmech.cli as cli
+
+    def noisy(args):
+        with np.errstate(all="warn"):
+            np.float64(1e308) * np.float64(10.0)
+            np.log(np.float64(-1.0))
+        print("done")
+        return 0
+
+    import warnings
+
+    monkeypatch.setattr(cli, "_cmd_info", noisy)
+    with warnings.catch_warnings(record=True) as shown:
+        warnings.simplefilter("always")  # (what a plain interpreter would print on stderr)
+        rc, out, err = run_cli(capsys, "info", "whatever.spheres")
+    assert rc == 0 and out == "done\n" and err == ""
+    assert not [w for w in shown if issubclass(w.category, RuntimeWarning)]
 
 
 def test_cli_version_matches_the_package(capsys):

@@ -41,6 +41,16 @@ class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, like every other granmech error
         self.exit(2, f"granmech: error: {message} (see: {self.prog} --help)\n")
 
+    def parse_args(self, args=None, namespace=None):
+        # argparse reports unknown options from the top parser ("see: granmech --help");
+        # the subcommand's parser names its own help ("see: granmech info --help")
+        namespace, extras = self.parse_known_args(args, namespace)
+        if extras:
+            commands = getattr(self, "commands", {})
+            owner = commands.get(getattr(namespace, "command", None), self)
+            owner.error(f"unrecognized arguments: {' '.join(extras)}")
+        return namespace
+
 
 def _progress(quiet: bool):
     """A progress reporter: a bar redrawn in place on a terminal, log lines otherwise."""
@@ -133,25 +143,35 @@ def _integer(minimum: int, maximum: int | None = None):
 
 _seed = _integer(0, MAX_SEED)
 
+#: --diameter range (m): from a nanometre to ten metres -- beyond either end the
+#: particle is not a grain (and 1e300 or 1e-300 overflow the volumes)
+MIN_DIAMETER, MAX_DIAMETER = 1e-9, 10.0
+#: largest --contact-tolerance, a fraction of the radii sum R_i + R_j: a gap of 1 % of
+#: it is visible to the eye; a file whose touching particles are farther apart than
+#: that is not a packing of touching particles (YADE text of 6 digits has gaps ~1e-6)
+MAX_CONTACT_TOLERANCE = 1e-2
+_contact_tolerance = _in_range(0.0, MAX_CONTACT_TOLERANCE, False, False)
 
-def _add_law_arguments(p: argparse.ArgumentParser, default_note: str) -> None:
+
+def _add_law_arguments(p: argparse.ArgumentParser, default_note: str, source: str) -> None:
+    """The law flags; ``source`` says where a parameter not given comes from (the
+    preset for ``pack``, the packing file's metadata for ``moduli``)."""
     p.add_argument("--law", choices=LAW_CHOICES, default=None,
                    help=f"contact law (default: {default_note})")
     p.add_argument("--kn", type=_finite, metavar="K_N",
-                   help="bonded law: normal stiffness, N/m (2D: N/m per metre of thickness, Pa) "
-                        "(default: the preset's or the packing file's)")
+                   help="bonded law: normal stiffness, positive, N/m (2D: N/m per metre of thickness, Pa) "
+                        f"(default: {source})")
     p.add_argument("--ks", type=_finite, metavar="K_S",
-                   help="bonded law: tangential stiffness, N/m (2D: N/m per metre, Pa) "
-                        "(default: the preset's or the packing file's)")
+                   help="bonded law: tangential stiffness, positive, N/m (2D: N/m per metre, Pa) "
+                        f"(default: {source})")
     p.add_argument("--shear-modulus", type=_finite, metavar="G",
-                   help="hertz-mindlin law: particle shear modulus G, Pa "
-                        "(default: the preset's or the packing file's)")
+                   help=f"hertz-mindlin law: particle shear modulus G, positive, Pa (default: {source})")
     p.add_argument("--poisson-ratio", type=_finite, metavar="NU",
                    help="hertz-mindlin law: particle Poisson ratio, dimensionless, in [0, 0.5) "
-                        "(default: the preset's or the packing file's)")
+                        f"(default: {source})")
     p.add_argument("--friction-angle", type=_finite, metavar="DEG",
                    help="hertz-mindlin law: inter-particle friction angle, degrees, in [0, 90); "
-                        "0 is frictionless (default: the preset's or the packing file's)")
+                        f"0 is frictionless (default: {source})")
 
 
 def _flag(key: str) -> str:
@@ -215,6 +235,8 @@ def _check_output_file(path: str, option: str = "-o") -> None:
     The file is opened for appending (created if missing, then removed again), which
     tests the folder, the permissions and the file system as the real write will.
     """
+    if not path:
+        raise GranmechError(f"{option} needs a file name, e.g. {option} packing.npz")
     shown = _shown(path)
     if os.path.isdir(path):
         example = _shown(os.path.join(path, "packing.npz"))
@@ -232,6 +254,20 @@ def _check_output_file(path: str, option: str = "-o") -> None:
             os.remove(path)
     except OSError as exc:
         raise GranmechError(f"cannot write {shown}: {_os_reason(exc)}") from None
+
+
+def _check_npz_output(path: str, option: str = "-o") -> None:
+    """An output packing file is granmech's .npz: its name must say so."""
+    if not path:
+        raise GranmechError(f"{option} needs a file name, e.g. {option} packing.npz")
+    ext = os.path.splitext(path)[1].lower()
+    if ext == ".npz":
+        return
+    if ext in (".spheres", ".txt", ".dat"):
+        raise GranmechError(f"{option} {_shown(path)}: generated packings have a sheared periodic cell (the "
+                            "whole stress tensor is brought to P I), which YADE text cannot hold; "
+                            "write .npz")
+    raise GranmechError(f"{option} must end in .npz (granmech's packing file), got {_shown(path)}")
 
 
 def _check_input_file(path: str, what: str) -> None:
@@ -256,11 +292,11 @@ def _cmd_pack(args) -> int:
     from .presets import get_preset
     from .report_info import packing_info
 
+    from .generation import check_confinement
+
+    _check_npz_output(args.output)
     _check_output_file(args.output)
-    if os.path.splitext(args.output)[1].lower() != ".npz":
-        raise GranmechError(f"-o {_shown(args.output)}: generated packings have a sheared periodic cell (the "
-                            "whole stress tensor is brought to P I), which YADE text cannot hold; "
-                            "write .npz")
+    existed = os.path.exists(args.output)
     if args.preset:
         pre = get_preset(args.preset)
         spec = {"dim": pre.dim, "n": pre.n_particles, "diameter": pre.diameter, "size_ratio": pre.size_ratio,
@@ -281,11 +317,18 @@ def _cmd_pack(args) -> int:
     if args.size_ratio is not None and args.size_ratio != 1.0 and args.small_fraction is None and frac == 0.0:
         raise GranmechError("--size-ratio does nothing without --small-fraction (the number fraction of "
                             "small particles, in [0, 1])")
+    if args.small_fraction is not None and args.small_fraction != 0.0 and args.size_ratio is None and ratio == 1.0:
+        raise GranmechError("--small-fraction does nothing without --size-ratio (the small/large diameter "
+                            "ratio, in (0, 1)): every particle would have the same size")
     law, law_meta = _law_from_args(args, preset=pre)
     import numpy as np
 
     radii = make_radii(n, dim, diameter, ratio, frac, args.polydispersity,
                        rng=None if args.polydispersity == 0 else np.random.default_rng(args.seed))
+    # the pressure against the contact stiffness, before any work (and the same check as
+    # generate_packing's, with the mean diameter)
+    check_confinement(law, pressure, 2.0 * float(np.mean(radii)), dim,
+                      what="--pressure" if args.pressure is not None else f"preset {pre.name}'s pressure")
     t0 = time.perf_counter()
     result = generate_packing(n, dim, radii, law, pressure, seed=args.seed, initial_fraction=phi0,
                               progress=_progress(args.quiet))
@@ -299,7 +342,7 @@ def _cmd_pack(args) -> int:
     if args.json:
         print(json.dumps(info))
     else:
-        print(f"wrote {_shown(args.output)}")
+        print(f"{'overwrote' if existed else 'wrote'} {_shown(args.output)}")
         _print_info(info)
         print(f"  unbalanced force   {info['max_unbalanced_force_ratio']:.2e} x mean contact force")
         print(f"  generation time    {info['generation_s']:.2f} s")
@@ -323,11 +366,26 @@ def _print_info(info: dict) -> None:
 
 # ------------------------------------------------------------------ info
 def _load(path: str, tolerance: float):
-    from .contacts import detect_contacts
+    from .contacts import DEFAULT_CONTACT_TOLERANCE, detect_contacts
+    from .errors import CellTooSmallError
     from .io import read_packing
 
     pf = read_packing(path)
-    contacts = detect_contacts(pf.packing, tolerance)
+    try:
+        contacts = detect_contacts(pf.packing, tolerance)
+    except CellTooSmallError as exc:
+        diameter = 2.0 * float(pf.packing.radii.max())
+        if tolerance != DEFAULT_CONTACT_TOLERANCE and exc.face_height > 2.0 * diameter * (
+                1.0 + DEFAULT_CONTACT_TOLERANCE):  # the default tolerance would do
+            raise GranmechError(
+                f"{_shown(path)}: with --contact-tolerance {tolerance:g} the contact cutoff {exc.cutoff:.4g} m is "
+                f"not less than half the periodic cell's face height {exc.face_height:.4g} m (a particle would "
+                f"touch its own periodic image); lower --contact-tolerance (default "
+                f"{DEFAULT_CONTACT_TOLERANCE:g})") from None
+        raise GranmechError(
+            f"{_shown(path)}: the periodic cell is too small for its particles: its face height "
+            f"{exc.face_height:.4g} m is not more than twice the largest diameter {diameter:.4g} m, so a particle "
+            "would touch its own periodic image; check the file's cell size and radii") from None
     return pf, contacts
 
 
@@ -444,11 +502,10 @@ def _cmd_demo(args) -> int:
     """Built-in example: packing C (Table 1) and its initial moduli by both methods (Table 3)."""
     import tempfile
 
-    if args.output:
+    if args.output is not None:
         out = args.output
+        _check_npz_output(out)
         _check_output_file(out)
-        if os.path.splitext(out)[1].lower() != ".npz":
-            raise GranmechError(f"-o {_shown(out)}: the demo writes a granmech .npz packing; give a name ending .npz")
     else:
         out = os.path.join(tempfile.mkdtemp(prefix="granmech-demo-"), "demo-C.npz")
     print("granmech demo: packing C (Table 1) at 69 kPa with Hertz-Mindlin contacts")
@@ -550,6 +607,8 @@ def _cmd_analyze(args) -> int:
 
 # ------------------------------------------------------------------ reproduce
 def _check_output_folder(path: str, option: str) -> None:
+    if not path:
+        raise GranmechError(f"{option} needs a folder name, e.g. {option} results")
     shown = _shown(path)
     if os.path.exists(path) and not os.path.isdir(path):
         raise GranmechError(f"{option} {shown}: is a file, not a folder; give a folder (it is created if missing)")
@@ -594,7 +653,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"granmech {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     tolerance_help = ("relative gap below which two particles touch: |l| <= (R_i + R_j)(1 + tol), "
-                      "dimensionless (default: %(default)g)")
+                      f"dimensionless, in [0, {MAX_CONTACT_TOLERANCE:g}] (default: %(default)g)")
 
     p = sub.add_parser("pack", help="generate a packing at an isotropic confining stress")
     p.add_argument("--preset", type=str.upper, choices=("A", "B", "C"),
@@ -606,17 +665,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dim", type=int, choices=(2, 3),
                    help="2 (disks) or 3 (spheres) (default: the preset's)")
     p.add_argument("--n", type=_integer(2), help="number of particles, at least 2 (default: the preset's)")
-    p.add_argument("--diameter", type=_positive, help="diameter of the (large) particles, m (default: the preset's)")
+    p.add_argument("--diameter", type=_in_range(MIN_DIAMETER, MAX_DIAMETER, False, False),
+                   help=f"diameter of the (large) particles, m, in [{MIN_DIAMETER:g}, {MAX_DIAMETER:g}] "
+                        "(default: the preset's)")
     p.add_argument("--size-ratio", type=_in_range(0, 1, True, False),
                    help="small/large diameter ratio of two sizes, in (0, 1] (default: the preset's, or 1)")
     p.add_argument("--small-fraction", type=_in_range(0, 1, False, False),
                    help="number fraction of small particles, in [0, 1] (default: the preset's, or 0)")
     p.add_argument("--polydispersity", type=_in_range(0, 0.5, False, True), default=0.0,
                    help="relative standard deviation of the diameters, in [0, 0.5) (default: %(default)s)")
-    p.add_argument("--pressure", type=_positive, help="confining stress, Pa (default: the preset's)")
+    p.add_argument("--pressure", type=_positive,
+                   help="confining stress, Pa; it must overlap the particles, with the law's stiffness, by "
+                        "between 1e-6 and 10 %% of their diameter (default: the preset's)")
     p.add_argument("--json", action="store_true", help="print the packing's figures as JSON (default: text)")
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
-    _add_law_arguments(p, "hertz-mindlin")
+    _add_law_arguments(p, "hertz-mindlin", "the preset's; required without --preset")
     p.set_defaults(func=_cmd_pack)
 
     p = sub.add_parser("info", help="Table 1 quantities of a packing")
@@ -624,7 +687,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true",
                    help="print JSON (n_contact_pairs: contact pairs; n_contacts: Table 1's count, "
                         "the sum over particles, 2 x pairs) (default: text)")
-    p.add_argument("--contact-tolerance", type=_non_negative, default=DEFAULT_CONTACT_TOLERANCE,
+    p.add_argument("--contact-tolerance", type=_contact_tolerance, default=DEFAULT_CONTACT_TOLERANCE,
                    help=tolerance_help)
     p.set_defaults(func=_cmd_info)
 
@@ -633,7 +696,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", default="uniform-strain", choices=("uniform-strain", "simulation", "both"),
                    help="uniform strain (Eq. 8), simulation (relaxed particles) or both (default: %(default)s)")
     p.add_argument("--json", action="store_true", help="print JSON (default: a table)")
-    p.add_argument("--contact-tolerance", type=_non_negative, default=DEFAULT_CONTACT_TOLERANCE,
+    p.add_argument("--contact-tolerance", type=_contact_tolerance, default=DEFAULT_CONTACT_TOLERANCE,
                    help=tolerance_help)
     p.add_argument("--rolling", type=_non_negative, default=0.0, metavar="G_R",
                    help="rotational springs (Eqs. 5-6): rolling stiffness, N m/rad (2D: per metre); "
@@ -644,7 +707,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--geometric", action="store_true",
                    help="simulation method: add the geometric stiffness of the contact forces "
                         "(Kuhn & Chang 2006) (default: off, as in the paper)")
-    _add_law_arguments(p, "the packing file's, else hertz-mindlin")
+    _add_law_arguments(p, "the packing file's, else hertz-mindlin", "the packing file's, if it records one")
     p.set_defaults(func=_cmd_moduli)
 
     p = sub.add_parser("run", help="run a loading path from a TOML configuration")
@@ -680,15 +743,42 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where to write the packing (default: a new temporary folder)")
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
     p.set_defaults(func=_cmd_demo)
+    parser.commands = dict(sub.choices)  # (for the help an unknown option points to)
     return parser
 
 
+def _stdout_to_devnull() -> None:
+    """After a broken pipe: point stdout at /dev/null, so that the interpreter's own
+    flush at exit finds nothing to fail on (the Python docs' note on SIGPIPE)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (AttributeError, OSError, ValueError):  # stdout is no file (captured, closed)
+        pass
+
+
 def main(argv=None) -> int:
-    """Run the command line; returns the exit status (argparse's errors exit with 2)."""
+    """Run the command line; returns the exit status (argparse's errors exit with 2).
+
+    numpy's RuntimeWarnings (overflow, invalid value, ...) are not shown: every result
+    a command prints is checked for finiteness and refused in one line when it is not,
+    and the inputs that made them (diameters of 1e300 m, ...) are refused up front; a
+    warning would only add lines of Python internals to stderr.  A closed stdout
+    (``granmech analyze RUN | head -1``) ends quietly with status 141 (128 + SIGPIPE).
+    """
+    import warnings
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            status = int(args.func(args) or 0)
+        sys.stdout.flush()  # (here, where a broken pipe is caught, not at exit)
+        return status
+    except BrokenPipeError:
+        _stdout_to_devnull()
+        return 141
     except GranmechError as exc:
         print(f"granmech: error: {exc}", file=sys.stderr)
         return exc.exit_code

@@ -19,6 +19,9 @@ from ..errors import require
 from .base import ContactState, split_approach
 
 
+_UNIT = "N/m; N/m per metre of thickness in 2D"
+
+
 @dataclass(frozen=True)
 class LinearBonded:
     """Linear bonded contact law.
@@ -28,7 +31,7 @@ class LinearBonded:
     kn : float
         Normal stiffness k_n (N/m in 3D; N/m per metre of thickness in 2D).
     ks : float
-        Tangential stiffness k_s (same units).
+        Tangential stiffness k_s (same units); both positive.
     """
 
     kn: float
@@ -37,10 +40,11 @@ class LinearBonded:
     friction_coefficient: float = float("inf")
 
     def __post_init__(self):
+        # both in (0, inf), as the run configuration declares them (law.kn, law.ks)
         require(np.isfinite(self.kn) and self.kn > 0,
-                f"bonded law: --kn must be a positive stiffness, got {self.kn}")
-        require(np.isfinite(self.ks) and self.ks >= 0,
-                f"bonded law: --ks must be a non-negative stiffness, got {self.ks}")
+                f"bonded law: --kn must be a positive stiffness ({_UNIT}), got {self.kn}")
+        require(np.isfinite(self.ks) and self.ks > 0,
+                f"bonded law: --ks must be a positive stiffness ({_UNIT}), got {self.ks}")
 
     def normal_force(self, overlap, r_eff, dim):
         return self.kn * np.asarray(overlap, dtype=float)
