@@ -514,3 +514,32 @@ def test_analyze_names_methods_that_are_missing(tmp_path, reference):
     (copy / "config.json").write_text("{{{")
     with pytest.raises(GranmechError, match="config.json is damaged"):
         unfinished(str(copy))
+
+
+def test_a_strain_limit_that_the_held_stresses_alone_pass_is_landed_on(gen2d_bonded):
+    """Bonded disks under stress control: the increment of size 0 after three of
+    1725 Pa, which only takes back the drift of the held lateral stress, strains the
+    packing axially too.  A max_axial_strain between the third increment's strain and
+    that one's is passed even by a zero axial increment: the landing goes below 0 (an
+    axial unloading of a few Pa) and ends on the limit to 1e-6, by both methods."""
+    from dataclasses import replace
+
+    from granmech.laws import LinearBonded
+    from granmech.loading import CompressionPath, _control, run_path
+    from granmech.mechanics.system import IncrementSolver, start_state
+
+    pk, cs, st = gen2d_bonded.packing, gen2d_bonded.contacts, gen2d_bonded.state
+    law = LinearBonded(1.75e6, 8.8e5)
+    for method in ("simulation", "uniform-strain"):
+        solver = IncrementSolver(law, method)
+        path = CompressionPath(17250.0, increment=1725.0, max_axial_strain=1.0, max_increments=3)
+        ss3, ds3, _ = run_path(solver, start_state(pk, cs, st), path)
+        zero, _ = solver.step(ss3, _control(path, replace(ds3, step_fraction=0.0), ss3, solver.tolerance))
+        drift = zero.strain[1, 1] - ss3.strain[1, 1]
+        assert drift > 1e-7 * ss3.strain[1, 1]  # the held stress's correction strains the packing
+        limit = ss3.strain[1, 1] + 0.5 * drift
+        _, ds, recs = run_path(solver, start_state(pk, cs, st), replace(path, max_axial_strain=limit,
+                                                                          max_increments=10))
+        assert ds.status.startswith("reached axial strain")
+        assert abs(recs[-1].strain[1, 1] - limit) <= 1e-6 * limit, (method, recs[-1].strain[1, 1], limit)
+        assert recs[-1].stress[1, 1] < recs[-2].stress[1, 1]  # landed by a small unloading

@@ -349,28 +349,45 @@ def _land(solver: IncrementSolver, path: CompressionPath, ds: DriverState, ss: S
     """Re-solve an increment that passes a stop criterion so that it ends on it.
 
     The overshoot g(s) of the increment's end state is a function of its size s (a
-    fraction of the step): g(0) < 0 at the start, g(s) > 0 at the full step.  Its root
-    is found by regula falsi (Illinois), each evaluation an increment from the same
-    start; under stress control the stress ratio is linear in s and the first
-    interpolation lands.  An evaluation that does not converge shrinks the bracket.
-    Returns the landed increment, or the smallest overshooting one found.
+    fraction of the step): g(s) > 0 at the full step.  Its root is found by regula
+    falsi (Illinois), each evaluation an increment from the same start; under stress
+    control the stress ratio is linear in s and the first interpolation lands.  The
+    lower end of the bracket is the increment of size 0, which is not the start state:
+    it takes back the drift of the held stresses (:func:`_control`), whose strain can
+    alone pass a strain limit -- then the bracket extends below 0 (an axial unloading
+    of a few Pa lands it).  An evaluation that does not converge shrinks the bracket.
+    Returns the landed increment, or the closest overshooting one found.
     """
-    lo, g_lo = 0.0, _overshoot(path, ss)
+    def overshoot(s: float):
+        trial = solver.step(ss, _control(path, replace(ds, step_fraction=s), ss, solver.tolerance))
+        return (_overshoot(path, trial[0]) if trial[1].converged else None), trial
+
     hi, g_hi = ds.step_fraction, _overshoot(path, nxt)
     best = (nxt, rec)
+    lo, (g_lo, low) = 0.0, overshoot(0.0)
+    for _ in range(4):  # the size-0 increment passes the limit too: go below 0
+        if g_lo is None or g_lo < 0:
+            break
+        if g_lo <= LANDING_TOLERANCE:
+            return low
+        best = low
+        hi, g_hi = lo, g_lo
+        lo = lo - ds.step_fraction * 0.01
+        g_lo, low = overshoot(lo)
+    if g_lo is None or g_lo > 0:
+        return best
     side = 0
     for _ in range(LANDING_TRIES):
         s = hi - g_hi * (hi - lo) / (g_hi - g_lo)
         s = min(max(s, lo + 0.01 * (hi - lo)), hi - 0.01 * (hi - lo))
-        trial, trial_rec = solver.step(ss, _control(path, replace(ds, step_fraction=s), ss, solver.tolerance))
-        if not trial_rec.converged:
-            hi, g_hi = s, g_hi  # too large to solve: look below it
+        g, trial = overshoot(s)
+        if g is None:
+            hi = s  # too large to solve: look below it
             continue
-        g = _overshoot(path, trial)
         if abs(g) <= LANDING_TOLERANCE:
-            return trial, trial_rec
+            return trial
         if g > 0:
-            hi, g_hi, best = s, g, (trial, trial_rec)
+            hi, g_hi, best = s, g, trial
             if side == 1:
                 g_lo /= 2
             side = 1

@@ -316,6 +316,8 @@ def _check_resume(config: RunConfig) -> None:
             raise GranmechError(f"--resume: the packing is not the one the run in {os.path.normpath(config.folder)} "
                                 "started from (its content differs); use --overwrite to start the run again")
     stored = _read_json(stored_path)
+    if "file" in stored.get("packing", {}):  # (older versions wrote a seed for files too)
+        stored["packing"].pop("seed", None)
     try:  # a run of an older version stored its configuration as written: resolve it
         stored = json.loads(json.dumps(canonical(config_from_dict(stored, os.path.dirname(config.folder)))))
     except (GranmechError, TypeError, AttributeError):
