@@ -129,7 +129,10 @@ def test_analyze_run_tables_and_stages(tmp_path):
         ratios = [float(r["stress_ratio"]) for r in rows]
         assert all(b > a for a, b in zip(ratios, ratios[1:]))
         stages = json.loads((mdir / "stages.json").read_text())
-        assert stages["1"]["increment"] == 1 and stages["4"]["increment"] == 6  # stage 1: first increment
+        # stage 1: the isotropic state (the start: no confinement was needed), its fields
+        # those of the first increment; bonded contacts never dilate: no stage 3
+        assert stages["1"]["increment"] == 0 and stages["1"]["field_increment"] == 1
+        assert stages["4"]["increment"] == 6 and "3" not in stages
         # bonded contacts never slide nor separate (Fig. 3a of a bonded run is flat at 0)
         assert all(float(r["sliding_fraction"]) == 0.0 == float(r["lost_fraction"]) for r in rows)
         for info in stages.values():
@@ -143,3 +146,7 @@ def test_analyze_run_tables_and_stages(tmp_path):
     sim = json.loads((tmp_path / "run" / "simulation" / "stages.json").read_text())
     assert us["4"]["zeta"]["std"] < 1e-6
     assert sim["4"]["zeta"]["std"] > 1.0
+    # the stages once for the run: both methods at the same stress ratios, to the increment
+    for stage in ("2", "4"):
+        assert us[stage]["target_stress_ratio"] == sim[stage]["target_stress_ratio"]
+        assert us[stage]["stress_ratio"] == pytest.approx(sim[stage]["stress_ratio"], rel=1e-6)

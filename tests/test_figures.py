@@ -1,7 +1,7 @@
 """The figures layer: every figure of a run folder, and the numbers behind each.
 
-Two tiny bonded runs are built once: 50 disks by both methods (6 increments, whose
-stages 3 and 4 fall on the same increment) and 30 spheres by the simulation alone,
+Two tiny bonded runs are built once: 50 disks by both methods (6 increments; bonded
+contacts never dilate, so there is no stage 3) and 30 spheres by the simulation alone,
 whose stages are rewritten to four distinct increments.  The CSV written beside each
 figure is checked against the run's own files and the analysis kernels.  Stage 1 is
 read from stages.json (the start state or the first increment, as
@@ -97,9 +97,10 @@ def run3d(tmp_path_factory):
     path = os.path.join(run_dir, "simulation", "stages.json")
     with open(path, encoding="utf-8") as fh:
         stages = json.load(fh)
-    assert stages["3"]["increment"] == stages["4"]["increment"] == 4  # no dilation in 4 bonded increments
-    for stage, index in (("2", 2), ("3", 3)):
-        stages[stage]["increment"] = index
+    assert "3" not in stages and stages["4"]["increment"] == 4  # bonded: no dilation, no stage 3
+    stages["2"] = {**stages["2"], "increment": 2, "field_increment": 2}
+    stages["3"] = {**stages["2"], "increment": 3, "field_increment": 3}
+    stages = dict(sorted(stages.items()))
     with open(path, "w", encoding="utf-8") as fh:
         json.dump(stages, fh)
     return run_dir, figures.plot_run(run_dir, os.path.join(run_dir, "plots"))
@@ -170,11 +171,12 @@ def test_fig3b_rose_of_the_active_normals_at_stages_1_and_4(run2d):
 
 
 def test_fig4_and_fig5_use_each_increments_own_field(run2d):
-    """Stage 1 (the start state) shows the first increment's field; stages 3 and 4 share
-    increment 6; zeta is that of analysis.zeta at the increment's start positions."""
+    """Stage 1 (the start state, isotropic) shows the first increment's field; a bonded
+    run has no stage 3 (it never dilates); zeta is that of analysis.zeta at the
+    increment's start positions."""
     run_dir, _ = run2d
     zetas = _by_stage(_read(os.path.join(run_dir, "figures", "fig5_zeta.csv")), "zeta_percent")
-    labels = {"stage 1 (increment 1)": 1, "stage 2 (increment 3)": 3, "stages 3, 4 (increment 6)": 6}
+    labels = {"stage 1 (increment 1)": 1, "stage 2 (increment 3)": 3, "stage 4 (increment 6)": 6}
     assert list(zetas) == list(labels)
     fig4 = _read(os.path.join(run_dir, "figures", "fig4_displacements.csv"))
     stages = _summary(run_dir)
@@ -192,7 +194,7 @@ def test_fig4_and_fig5_use_each_increments_own_field(run2d):
         np.testing.assert_allclose(fit, linear_fit(start, disp)[1], rtol=1e-9, atol=1e-15)
     # the same numbers as granmech analyze at the stages where it has them
     assert zetas["stage 2 (increment 3)"].std() == pytest.approx(stages["2"]["zeta"]["std"], rel=1e-9)
-    assert zetas["stages 3, 4 (increment 6)"].std() == pytest.approx(stages["4"]["zeta"]["std"], rel=1e-9)
+    assert zetas["stage 4 (increment 6)"].std() == pytest.approx(stages["4"]["zeta"]["std"], rel=1e-9)
     assert zetas["stage 2 (increment 3)"].std() > 1.0  # the simulation's field is not linear
 
 
@@ -208,8 +210,8 @@ def test_fig6_and_fig7_per_particle_values(run2d):
     for comp in ("xx", "yy", "xy"):
         values = _by_stage(rows, f"lambda_{comp}")
         assert list(values) == [f"stage 1 (increment {_stages(run_dir)['1']})", "stage 2 (increment 3)",
-                                "stages 3, 4 (increment 6)"]
-        for label, stage in (("stage 2 (increment 3)", "2"), ("stages 3, 4 (increment 6)", "4")):
+                                "stage 4 (increment 6)"]
+        for label, stage in (("stage 2 (increment 3)", "2"), ("stage 4 (increment 6)", "4")):
             assert values[label].std() == pytest.approx(stages[stage]["lambda"][comp]["std"], rel=1e-9)
             assert values[label].size == 50
 
@@ -220,7 +222,7 @@ def test_fig9_rho_of_both_methods_at_each_stage(run2d):
     us_stages = _stages(run_dir, "uniform-strain")
     for method, label, index in (("simulation", "stage 2 (increment 3)", 3),
                                  ("uniform-strain", "stage 2 (increment 3)", us_stages["2"]),
-                                 ("simulation", "stages 3, 4 (increment 6)", 6)):
+                                 ("simulation", "stage 4 (increment 6)", 6)):
         ss, _ = _increment(run_dir, method, index)
         st = ss.contact_state
         rho = contact_force_ratio(ss.contacts.normal, st.normal_force, st.tangential_force, None)  # bonded

@@ -613,7 +613,11 @@ class _MethodRun:
         self.dir = os.path.join(run_dir, method)
         self.table = read_stress_strain(self.dir)
         with open(os.path.join(self.dir, "stages.json"), encoding="utf-8") as fh:
-            self.stages = {int(k): int(v["increment"]) for k, v in json.load(fh).items()}
+            stages = json.load(fh)
+        self.stages = {int(k): int(v["increment"]) for k, v in stages.items()}
+        # the increment whose fields (displacements, rotation increments) a stage shows:
+        # stage 1's state is the isotropic one, its fields those leaving it
+        self.fields = {int(k): int(v.get("field_increment", v["increment"])) for k, v in stages.items()}
         self._states: dict = {}
 
     def path(self, index: int) -> str:
@@ -676,10 +680,8 @@ def _method_runs(run_dir: str) -> dict[str, _MethodRun]:
             raise GranmechError(f"{run_dir}: cannot analyze the run: {exc.filename} is missing") from None
     runs = {m: _MethodRun(run_dir, m) for m in methods}
     for mr in runs.values():  # every increment the figures read, before drawing any
-        for index in sorted(set(mr.stages.values())):
+        for index in sorted(set(mr.stages.values()) | set(mr.fields.values())):
             mr.path(index)
-            if index == 0 and mr.table["increment"][-1] >= 1:
-                mr.path(1)  # the field leaving the start state
     return runs
 
 
@@ -687,9 +689,9 @@ def _field_groups(mr: _MethodRun) -> list[tuple[str, dict]]:
     """(label, fields) of every stage's increment field, stages on the same increment merged."""
     fields, field_index = {}, {}
     for stage in sorted(mr.stages):
-        hit = mr.increment_field(mr.stages[stage])
+        hit = mr.increment_field(mr.fields[stage])
         if hit is None:
-            warnings.warn(f"{mr.dir}: no increment field at stage {stage} (increment {mr.stages[stage]}); "
+            warnings.warn(f"{mr.dir}: no increment field at stage {stage} (increment {mr.fields[stage]}); "
                           "left out of Figs. 4-6", stacklevel=3)
             continue
         field_index[stage], fields[hit[0]] = hit

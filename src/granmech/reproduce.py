@@ -57,7 +57,9 @@ class Case:
         return f"{self.preset}-{'bonded' if self.law == 'bonded' else 'frictional'}"
 
 
-CASES = tuple(Case(p, law) for p in ("A", "B", "C") for law in ("bonded", "hertz-mindlin"))
+#: The frictional case of a packing runs first: its stages (stress ratios read off its
+#: simulation curve) are those of the bonded case too (Fig. 10 compares them)
+CASES = tuple(Case(p, law) for p in ("A", "B", "C") for law in ("hertz-mindlin", "bonded"))
 
 
 def _loading(case: Case, pressure: float, quick: bool) -> dict:
@@ -240,34 +242,53 @@ def _std(stage: dict, key: str) -> float:
 
 
 def _stage_claims(st: dict, bonded: dict | None) -> list[dict]:
-    """Claims on the four stages of frictional packing A (Figs. 3b-10)."""
+    """Claims on the four stages of frictional packing A (Figs. 3b-10).  A claim on a
+    stage that a curve did not reach (stages.json leaves it out) is not tested."""
     out = []
-    f1, f4 = np.array(st["1"]["fabric"]), np.array(st["4"]["fabric"])
-    a1, a4 = f1[-1, -1] / f1[0, 0], f4[-1, -1] / f4[0, 0]
-    out.append(_claim("Contacts along the minor principal stress direction disappear with loading (Fig. 3b)",
-                      f"fabric F_axial/F_lateral {a1:.3f} at stage 1, {a4:.3f} at stage 4", a4 > a1))
-    z = [_std(st[k], "zeta") for k in ("2", "3", "4")]
-    out.append(_claim("The standard deviation of zeta increases as the loading progresses: uniform strain is a "
-                      "poor representation at high stress ratios (Fig. 5)",
-                      "std of zeta at stages 2, 3, 4: " + ", ".join(f"{v:.1f}" for v in z),
-                      bool(z[2] > z[0]) if np.all(np.isfinite(z)) else None))
+
+    def missing(stages: dict | None, *needed: str) -> str | None:
+        gone = [k for k in needed if stages is None or k not in stages]
+        return f"stage {', '.join(gone)} not reached by the run" if gone else None
+
+    text = "Contacts along the minor principal stress direction disappear with loading (Fig. 3b)"
+    if (why := missing(st, "1", "4")) is not None:
+        out.append(_claim(text, why, None))
+    else:
+        f1, f4 = np.array(st["1"]["fabric"]), np.array(st["4"]["fabric"])
+        a1, a4 = f1[-1, -1] / f1[0, 0], f4[-1, -1] / f4[0, 0]
+        out.append(_claim(text, f"fabric F_axial/F_lateral {a1:.3f} at stage 1, {a4:.3f} at stage 4", a4 > a1))
+    text = ("The standard deviation of zeta increases as the loading progresses: uniform strain is a poor "
+            "representation at high stress ratios (Fig. 5)")
+    z = [_std(st[k], "zeta") if k in st else math.nan for k in ("2", "3", "4")]
+    if (why := missing(st, "2", "3", "4")) is not None:
+        out.append(_claim(text, why, None))
+    else:
+        out.append(_claim(text, "std of zeta at stages 2, 3, 4: " + ", ".join(f"{v:.1f}" for v in z),
+                          bool(z[2] > z[0]) if np.all(np.isfinite(z)) else None))
     if bonded is not None:
-        zb = _std(bonded["4"], "zeta")
-        out.append(_claim("Bonded contacts: the displacement field is fairly linear at all stress levels "
-                          "(smaller zeta scatter than frictional)",
-                          f"std of zeta at stage 4: bonded {zb:.1f}, frictional {z[2]:.1f}",
-                          bool(zb < z[2]) if np.isfinite(zb) and np.isfinite(z[2]) else None))
-    r1, r4 = st["1"].get("rotation_increment", {}), st["4"].get("rotation_increment", {})
-    if r1 and r4:
+        text = ("Bonded contacts: the displacement field is fairly linear at all stress levels (smaller zeta "
+                "scatter than frictional)")
+        zb = _std(bonded["4"], "zeta") if "4" in bonded else math.nan
+        if (why := missing(bonded, "4") or missing(st, "4")) is not None:
+            out.append(_claim(text, why, None))
+        else:
+            out.append(_claim(text, f"std of zeta at stage 4: bonded {zb:.1f}, frictional {z[2]:.1f}",
+                              bool(zb < z[2]) if np.isfinite(zb) and np.isfinite(z[2]) else None))
+    r1, r4 = st.get("1", {}).get("rotation_increment", {}), st.get("4", {}).get("rotation_increment", {})
+    if r1.get("n") and r4.get("n"):
         small_mean = abs(r4["mean"]) <= 0.2 * r4["std"]
         out.append(_claim("The mean particle rotation is almost zero, its standard deviation grows with the stress "
                           "level (Fig. 6)",
                           f"stage 4: mean {r4['mean']:.2e} rad, std {r4['std']:.2e} rad; stage 1 std "
                           f"{r1['std']:.2e} rad", small_mean and r4["std"] > r1["std"]))
-    lam1 = max(_std(st["1"]["lambda"], k) for k in st["1"]["lambda"])
-    lam4 = max(_std(st["4"]["lambda"], k) for k in st["4"]["lambda"])
-    out.append(_claim("The stress field becomes increasingly heterogeneous with loading (spread of Lambda, Fig. 7)",
-                      f"largest std of Lambda_ij: {lam1:.3f} at stage 1, {lam4:.3f} at stage 4", lam4 > lam1))
+    text = "The stress field becomes increasingly heterogeneous with loading (spread of Lambda, Fig. 7)"
+    if (why := missing(st, "1", "4")) is not None:
+        out.append(_claim(text, why, None))
+    else:
+        lam1 = max(_std(st["1"]["lambda"], k) for k in st["1"]["lambda"])
+        lam4 = max(_std(st["4"]["lambda"], k) for k in st["4"]["lambda"])
+        out.append(_claim(text, f"largest std of Lambda_ij: {lam1:.3f} at stage 1, {lam4:.3f} at stage 4",
+                          lam4 > lam1))
     return out
 
 
@@ -413,7 +434,12 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
             say(f"[{k + 1}/{len(cases)}] {_name}: {message}", frac + (fraction or 0.0) / len(cases))
 
         statuses = run(config, progress=run_progress, overwrite=True)
-        analyze_run(run_dir)
+        friction_case = os.path.join(out, "runs", f"{case.preset}-frictional", "stages.json")
+        if case.law == "bonded" and os.path.exists(friction_case):
+            with open(friction_case, encoding="utf-8") as fh:
+                analyze_run(run_dir, ratios=json.load(fh)["stress_ratios"])
+        else:
+            analyze_run(run_dir)
         runs[case.name] = run_dir
         for method in ("simulation", "uniform-strain"):
             curve = _curve(run_dir, method)

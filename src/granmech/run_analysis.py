@@ -6,14 +6,14 @@ For every method folder of a run (see :mod:`granmech.runs`) this writes
   contacts sliding and lost per increment (Figs. 2, 3a; see :func:`contact_evolution`);
 * ``RUN_DIR/initial_moduli.json`` -- the moduli of the start state by both methods and
   their relative differences (Table 3);
-* ``stages.json`` -- the four loading stages of the paper (1: the isotropic state, at
-  its first load increment; 3:
-  the onset of dilation, where the compression-positive volumetric strain peaks; 2:
-  the increment whose stress ratio is midway between stages 1 and 3; 4: the last
-  increment, failure or the end of the path -- left out while the run is unfinished,
-  :func:`unfinished`) with, at each stage, the fabric tensor
-  (Fig. 3b), the statistics of zeta (Eqs. 18-19, Fig. 5), of the particle rotations
-  (Fig. 6), of Lambda (Eq. 22, Fig. 7) and of rho (Eq. 23, Figs. 9-10).
+* ``stages.json`` -- the four loading stages of the paper, defined once for the run
+  as stress ratios (``RUN_DIR/stages.json``: :func:`stage_ratios`, read off the
+  simulation's curve -- 1: the isotropic state; 3: the onset of dilation; 2: midway
+  between 1 and 3; 4: failure) and found on every method's curve at those ratios
+  (:func:`stage_increments`; stage 4 left out while the run is unfinished,
+  :func:`unfinished`), with, at each stage, the fabric tensor (Fig. 3b), the
+  statistics of zeta (Eqs. 18-19, Fig. 5), of the particle rotations (Fig. 6), of
+  Lambda (Eq. 22, Fig. 7) and of rho (Eq. 23, Figs. 9-10), rattlers left out.
 
 Figures are a later step (they need matplotlib); every number behind them is here.
 """
@@ -104,19 +104,72 @@ def read_stress_strain(method_dir: str) -> dict[str, np.ndarray]:
     return table
 
 
-def choose_stages(rows: list[dict]) -> dict[int, int]:
-    """Increment indices of the paper's stages 1-4 from a run's history rows."""
+#: Phases of a history that are deviatoric loading (the stages lie on them)
+_DEVIATORIC = ("compression", "post-peak")
+
+
+def stage_ratios(rows: list[dict], finished: bool = True) -> dict[int, float]:
+    """The paper's four stages as stress ratios, read off one stress-strain curve.
+
+    The paper marks its stages on the simulation's curve of Fig. 2a: "the initial
+    isotropic loading (stage 1), the stress ratio at dilation (stage 3), the stress
+    ratio intermediate between stage 1 and 3 (stage 2), and the stress ratio at failure
+    (stage 4)".  Read here, over the deviatoric rows of ``rows`` (a history):
+
+    * stage 1: 1, the isotropic state;
+    * stage 3: the stress ratio at the onset of dilation, the row where the
+      compression-positive volumetric strain peaks -- if the curve dilates after it
+      (a curve whose volume only decreases, as with bonded contacts, has no stage 3);
+    * stage 4: the stress ratio at failure, the largest of the path (a
+      stress-controlled path that fails ends there); none while ``finished`` is False;
+    * stage 2: midway between stages 1 and 3 (1 and 4 where there is no stage 3).
+
+    Returns {stage: stress ratio} for the stages the curve defines.
+    """
+    dev = [r for r in rows if r.get("phase", "compression") in _DEVIATORIC]
+    if not dev:
+        raise GranmechError("the run has no deviatoric increment: it has no stages")
+    ratio = np.array([float(r["stress_ratio"]) for r in dev])
+    ev = np.array([float(r["volumetric_strain"]) for r in dev])
+    out = {1: 1.0}
+    peak = int(np.argmax(ev))
+    if ev[peak] > ev[-1] and peak < len(ev) - 1:
+        out[3] = float(ratio[peak])
+    if finished:
+        out[4] = float(ratio.max())
+    top = out.get(3, out.get(4))
+    if top is not None:
+        out[2] = 0.5 * (1.0 + top)
+    return dict(sorted(out.items()))
+
+
+def stage_increments(rows: list[dict], ratios: dict[int, float]) -> dict[int, int]:
+    """The increments of one method's history at the stages' stress ratios.
+
+    Stage 1 is the isotropic state: the last increment of the confinement (0, the
+    start, when the packing was already at it).  Stage k > 1 is the first deviatoric
+    increment whose stress ratio reaches the stage's (``ratios[k]``, to 1e-9); a stage
+    the path never reaches is left out.  Both methods of a case, given the same
+    ``ratios``, thus have their stages at the same stress ratios, to the increment.
+    """
+    confinement = [int(r["increment"]) for r in rows if r.get("phase") == "confinement"]
+    out = {1: confinement[-1] if confinement else 0}
+    dev = [r for r in rows if r.get("phase", "compression") in _DEVIATORIC]
+    for stage, target in ratios.items():
+        if stage == 1:
+            continue
+        hit = [int(r["increment"]) for r in dev if float(r["stress_ratio"]) >= target * (1 - 1e-9)]
+        if hit:
+            out[stage] = hit[0]
+    return out
+
+
+def choose_stages(rows: list[dict], finished: bool = True) -> dict[int, int]:
+    """Increment indices of the paper's stages 1-4 from one run's history rows (the
+    stages read off its own curve: :func:`stage_ratios`, :func:`stage_increments`)."""
     if not rows:
         raise GranmechError("the run has no increment")
-    index = np.array([int(r["increment"]) for r in rows])
-    ratio = np.array([float(r["stress_ratio"]) for r in rows])
-    ev = np.array([float(r["volumetric_strain"]) for r in rows])
-    s3 = int(np.argmax(ev))  # onset of dilation: compression-positive e_v peaks
-    mid = 0.5 * (1.0 + ratio[s3])
-    s2 = int(np.argmin(np.abs(ratio[: s3 + 1] - mid)))
-    # stage 1, the isotropic state: its first load increment (the first history row),
-    # where the incremental fields (displacements, rotations) of Figs. 4-6 exist
-    return {1: int(index[0]), 2: int(index[s2]), 3: int(index[s3]), 4: int(index[-1])}
+    return stage_increments(rows, stage_ratios(rows, finished))
 
 
 def contact_evolution(method_dir: str, rows: list[dict]) -> tuple[np.ndarray, np.ndarray]:
@@ -160,28 +213,41 @@ def _stats(values: np.ndarray) -> dict:
             "min": float(values.min()), "max": float(values.max())}
 
 
-def stage_summary(increment_file: str, friction_coefficient: float | None) -> dict:
-    """Fabric, zeta, rotations, Lambda and rho at one stored increment."""
+def stage_summary(increment_file: str, friction_coefficient: float | None, field_file: str | None = None) -> dict:
+    """Fabric, zeta, rotations, Lambda and rho at one stored increment.
+
+    State quantities (fabric, Lambda, rho, accumulated rotation) are those of
+    ``increment_file``; the increment fields (zeta of its displacements, rotation
+    increments) those of ``field_file`` (default: the same increment).  Particle
+    statistics leave out the rattlers -- particles without a force-carrying contact,
+    whose particle stress is zero (Lambda = -sigma/sigma_mm) and whose motion is not
+    determined by the packing -- and count them (``rattlers``).
+    """
     ss, _ = load_state(increment_file)
     pk, cs, st = ss.packing, ss.contacts, ss.contact_state
     d = pk.dim
     active = ~st.lost
-    out: dict = {"stress": ss.stress.tolist(), "stress_ratio": float(ss.stress[d - 1, d - 1] / ss.stress[0, 0])}
+    carrying = np.zeros(pk.n_particles, dtype=bool)
+    carrying[cs.i[active]] = carrying[cs.j[active]] = True
+    out: dict = {"stress": ss.stress.tolist(), "stress_ratio": float(ss.stress[d - 1, d - 1] / ss.stress[0, 0]),
+                 "rattlers": int((~carrying).sum())}
     out["fabric"] = fabric_tensor(cs.normal[active]).tolist() if active.any() else None
     ps = particle_stress(cs, st.forces(cs.normal), pk.particle_volumes, pk.void_ratio)
-    lam = stress_deviation(ps, ss.stress)
+    lam = stress_deviation(ps, ss.stress)[carrying]
     out["lambda"] = {f"{'xyz'[a]}{'xyz'[b]}": _stats(lam[:, a, b]) for a in range(d) for b in range(a, d)}
     rho = contact_force_ratio(cs.normal, st.normal_force, st.tangential_force, friction_coefficient)
     out["rho"] = _stats(rho)
-    with np.load(increment_file, allow_pickle=False) as z:
+    field_file = field_file or increment_file
+    with np.load(field_file, allow_pickle=False) as z:
         disp = z["increment_displacement"] if "increment_displacement" in z else None
         rot = z["increment_rotation"] if "increment_rotation" in z else None
+        positions = z["positions"]
     if disp is not None and np.any(disp):
         # the increment's own displacements, at the positions it started from
-        out["zeta"] = _stats(zeta(pk.positions - disp, disp))
+        out["zeta"] = _stats(zeta(positions - disp, disp)[carrying])
     if rot is not None:
-        out["rotation_increment"] = _stats(rot[:, -1] if d == 2 else np.linalg.norm(rot, axis=1))
-    out["rotation_total"] = _stats(ss.rotation[:, -1] if d == 2 else np.linalg.norm(ss.rotation, axis=1))
+        out["rotation_increment"] = _stats((rot[:, -1] if d == 2 else np.linalg.norm(rot, axis=1))[carrying])
+    out["rotation_total"] = _stats((ss.rotation[:, -1] if d == 2 else np.linalg.norm(ss.rotation, axis=1))[carrying])
     return out
 
 
@@ -234,9 +300,15 @@ def unfinished(run_dir: str) -> dict[str, str]:
     return out
 
 
-def analyze_run(run_dir: str) -> dict:
+def analyze_run(run_dir: str, ratios: dict[int, float] | None = None) -> dict:
     """Write the tables and stage summaries of every method of a run (and its initial
-    moduli, :func:`initial_moduli`); return the summaries by method."""
+    moduli, :func:`initial_moduli`); return the summaries by method.
+
+    The stages are defined once for the run: ``ratios`` ({stage: stress ratio}, e.g.
+    those of the frictional case of the same packing, for its bonded comparison), or
+    read off the simulation's curve (:func:`stage_ratios`; the first method's where
+    there is no simulation).  Every method then has its stages at those stress ratios
+    (:func:`stage_increments`); ``RUN_DIR/stages.json`` records them."""
     if not os.path.isdir(run_dir):
         raise GranmechError(f"no such run folder: {run_dir}")
     mu = run_friction_coefficient(run_dir)
@@ -244,6 +316,19 @@ def analyze_run(run_dir: str) -> dict:
     if not methods:
         raise GranmechError(f"{os.path.normpath(run_dir)} is not a granmech run folder (no <method>/increments): "
                             "give the output folder of granmech run")
+    if ratios is None:
+        reference = "simulation" if "simulation" in methods else methods[0]
+        ref_dir = os.path.join(run_dir, reference)
+        ratios = stage_ratios(_history(ref_dir), method_finished(ref_dir) is not None)
+        source = f"read off the {reference} curve of this run"
+    else:
+        ratios = {int(k): float(v) for k, v in ratios.items()}
+        source = "given"
+    with open(os.path.join(run_dir, "stages.json"), "w", encoding="utf-8") as fh:
+        json.dump({"stress_ratios": {str(k): v for k, v in ratios.items()}, "source": source,
+                   "definition": "1: the isotropic state; 3: the stress ratio at the onset of dilation; 2: midway "
+                                 "between 1 and 3; 4: the stress ratio at failure (see run_analysis.stage_ratios)"},
+                  fh, indent=1)
     result = {}
     for method in methods:
         mdir = os.path.join(run_dir, method)
@@ -258,12 +343,17 @@ def analyze_run(run_dir: str) -> dict:
             for r, s_, l_ in zip(rows, sliding, lost):
                 writer.writerow([r["increment"], r[f"strain_{axial}"], r["stress_ratio"], r["volumetric_strain"],
                                  repr(float(s_)), repr(float(l_))])
-        stages = choose_stages(rows)
+        stages = stage_increments(rows, ratios)
         if method_finished(mdir) is None:
-            del stages[4]  # the last increment of an unfinished run is not the end of its path
+            stages.pop(4, None)  # the last increment of an unfinished run is not the end of its path
+        last = int(rows[-1]["increment"])
         summary = {}
         for stage, index in stages.items():
-            summary[str(stage)] = {"increment": index, **stage_summary(materialize(mdir, index), mu)}
+            # stage 1's state is the isotropic one; its fields those of the first deviatoric increment
+            field = index + 1 if stage == 1 and index < last else index
+            summary[str(stage)] = {"increment": index, "field_increment": field,
+                                   "target_stress_ratio": ratios[stage],
+                                   **stage_summary(materialize(mdir, index), mu, materialize(mdir, field))}
         with open(os.path.join(mdir, "stages.json"), "w", encoding="utf-8") as fh:
             json.dump(summary, fh, indent=1)
         result[method] = summary

@@ -244,7 +244,7 @@ def _remove_run(folder: str) -> None:
 
     for name in (*METHODS, "figures"):  # (figures: plot_run's default folder)
         clear(os.path.join(folder, name))
-    for name in ("config.json", "run.json", "initial_moduli.json"):
+    for name in ("config.json", "run.json", "initial_moduli.json", "stages.json"):
         path = os.path.join(folder, name)
         if os.path.isfile(path):
             os.remove(path)
