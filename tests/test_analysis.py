@@ -150,3 +150,64 @@ def test_analyze_run_tables_and_stages(tmp_path):
     for stage in ("2", "4"):
         assert us[stage]["target_stress_ratio"] == sim[stage]["target_stress_ratio"]
         assert us[stage]["stress_ratio"] == pytest.approx(sim[stage]["stress_ratio"], rel=1e-6)
+
+
+def _rows(ratios, ev, phases=None):
+    phases = phases or ["compression"] * len(ratios)
+    return [{"increment": str(k + 1), "phase": p, "stress_ratio": str(r), "volumetric_strain": str(e)}
+            for k, (r, e, p) in enumerate(zip(ratios, ev, phases))]
+
+
+def test_stage_ratios_are_read_off_the_curve_as_the_paper_marks_them():
+    """A curve that contracts to a volumetric-strain peak at ratio 2.5, dilates after it
+    and fails at 3.0: stage 3 at 2.5 (onset of dilation), stage 2 midway (1.75), stage 4
+    at failure (3.0); confinement rows are not deviatoric.  A curve that only contracts
+    (bonded) has no stage 3, and an unfinished one no stage 4."""
+    from granmech.run_analysis import stage_increments, stage_ratios
+
+    rows = _rows([1.0, 1.0, 1.5, 2.0, 2.5, 2.8, 3.0], [0.0, 1e-4, 2e-4, 3e-4, 4e-4, 3e-4, 1e-4],
+                 ["confinement", "confinement"] + ["compression"] * 5)
+    assert stage_ratios(rows) == {1: 1.0, 2: 1.75, 3: 2.5, 4: 3.0}
+    assert stage_ratios(rows, finished=False) == {1: 1.0, 2: 1.75, 3: 2.5}
+    assert stage_increments(rows, stage_ratios(rows)) == {1: 2, 2: 4, 3: 5, 4: 7}  # 1: end of confinement
+    bonded = _rows([1.2, 1.6, 2.0, 2.4, 2.8, 3.2, 3.6, 4.0], [1e-4 * k for k in range(1, 9)])
+    assert 3 not in stage_ratios(bonded) and stage_ratios(bonded)[4] == 4.0
+    # at the frictional case's stage ratios (Fig. 10), bonded stage 3 differs from stage 4
+    at = stage_increments(bonded, stage_ratios(rows))
+    assert at == {1: 0, 2: 3, 3: 5, 4: 6} and at[3] != at[4]
+    # a path that never reaches a stage's ratio has no such stage
+    assert 4 not in stage_increments(_rows([1.2, 1.8], [1e-4, 2e-4]), stage_ratios(rows))
+
+
+def test_stage_4_of_a_frictional_run_is_its_failure_increment_by_both_methods(tmp_path):
+    """A stress-controlled frictional run to failure: the simulation's stage 4 is its
+    last increment (failure), and the uniform strain model's stages lie at the same
+    stress ratios to the increment (its first increment at or above each)."""
+    import json
+
+    from granmech.io import write_packing
+    from granmech.laws import HertzMindlin
+    from granmech.run_analysis import analyze_run
+    from granmech.runs import config_from_dict, run
+
+    law = HertzMindlin(2.1e9, 0.1, 15.0)
+    res = generate_packing(60, 2, make_radii(60, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=6)
+    write_packing(str(tmp_path / "p.npz"), res.packing, res.contacts, res.state)
+    raw = {"packing": {"file": "p.npz"}, "law": {"name": "hertz-mindlin", "shear_modulus": 2.1e9,
+                                                 "poisson_ratio": 0.1, "friction_angle": 15.0},
+           "loading": {"confinement": 17250.0, "increment": 1725.0, "max_stress_ratio": 10.0,
+                       "max_relaxations": 0},
+           "solver": {"methods": ["simulation", "uniform-strain"]}, "output": {"folder": "run"}}
+    statuses = run(config_from_dict(raw, str(tmp_path)))
+    assert statuses["simulation"].startswith("failure at stress ratio")
+    result = analyze_run(str(tmp_path / "run"))
+    sim, us = result["simulation"], result["uniform-strain"]
+    with open(tmp_path / "run" / "simulation" / "history.csv") as fh:
+        last = int(fh.read().strip().splitlines()[-1].split(",")[0])
+    assert sim["4"]["increment"] == last
+    ratios = json.loads((tmp_path / "run" / "stages.json").read_text())["stress_ratios"]
+    for stage, info in us.items():
+        assert info["target_stress_ratio"] == ratios[stage] == sim[stage]["target_stress_ratio"]
+        if stage != "1":
+            step = 1725.0 / 17250.0  # one increment of the (stress-controlled) ratio
+            assert ratios[stage] * (1 - 1e-9) <= info["stress_ratio"] < ratios[stage] + step + 1e-9
