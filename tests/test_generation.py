@@ -282,3 +282,56 @@ def test_a_cell_too_small_during_the_compression_is_said_in_metres(monkeypatch):
     message = str(info.value)
     assert message.startswith("40 particles are too few for a periodic cell: during the compression")
     assert "0.0292 m" in message and "use more particles" in message and "1.9" not in message
+
+
+# ----------------------------------------------------------------------------- order of the presets
+def _preset_packing(name: str, law_name: str, seed: int = 0):
+    pre = get_preset(name)
+    law = make_law(law_name, **pre.law_parameters(law_name))
+    radii = make_radii(pre.n_particles, pre.dim, pre.diameter, pre.size_ratio, pre.small_fraction)
+    return generate_packing(pre.n_particles, pre.dim, radii, law, pre.pressure, seed=seed,
+                            initial_fraction=pre.initial_fraction)
+
+
+def _carrying_order(res):
+    from granmech.order import packing_order
+
+    cs = res.contacts
+    return packing_order(res.packing, cs.subset(res.state.normal_force > 0))
+
+
+#: The 2D order check: |psi_6| below 0.5 (k grains of random orientation give ~1/sqrt(k):
+#: 0.5 is four grains; one crystal is ~0.96) and no 5 deg bin of the normals (mod 60 deg)
+#: above a quarter of the contacts (one crystal: ~0.98; uniform normals: 1/12).
+PSI6_MAX, BIN_MAX = 0.5, 0.25
+
+
+def test_the_2d_order_check_fails_a_hexagonal_lattice():
+    from granmech.lattices import hexagonal
+    from granmech.order import packing_order
+
+    pk = hexagonal(6.35e-3, 8, 5)
+    out = packing_order(pk, detect_contacts(pk))
+    assert not (out["psi6"] < PSI6_MAX and out["max_normal_bin_fraction"] <= BIN_MAX)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 12: preset A (one-size disks) generates as a single "
+                   "hexagonal crystal (seed 0, bonded: |psi6| 0.96, 98 % of the normals in one 5 deg bin)")
+def test_preset_a_is_not_a_single_crystal():
+    out = _carrying_order(_preset_packing("A", "bonded"))
+    assert out["psi6"] < PSI6_MAX and out["max_normal_bin_fraction"] <= BIN_MAX
+
+
+def test_preset_b_is_disordered():
+    """Two sizes (ratio 1.4, half each): no crystal; |psi_6| within the random-bond
+    scale (4/sqrt(C): P = exp(-16) for random bonds)."""
+    out = _carrying_order(_preset_packing("B", "bonded"))
+    assert out["psi6"] < 4.0 * out["random_bond_scale"]
+    assert out["max_normal_bin_fraction"] <= BIN_MAX
+
+
+def test_preset_c_has_low_q6(preset_c):
+    """Spheres: Q6 far below FCC (0.575) and HCP (0.485); measured 0.11 (seed 0), a
+    jammed packing's short-range order above the 1/sqrt(C) of random bonds."""
+    _, _, res, _ = preset_c
+    assert _carrying_order(res)["q6"] < 0.25

@@ -14,9 +14,10 @@ confining stress -- and lets the area/volume, void ratio and coordination number
 out of the generation, reporting them beside Table 1:
 
 * **A** -- 276 one-size disks, d = 12.7 mm, 17.25 kPa.  Quenched from an overlapping
-  random state (initial solid fraction 1.2), which for one-size disks gives the
-  polycrystalline structure that Table 1's e = 0.117 implies (a random amorphous disk
-  packing has e ~ 0.19).
+  random state (initial solid fraction 1.2).  Table 1's e = 0.117 is denser than a
+  random one-size disk packing (e ~ 0.18-0.19); the quench gives it, but as one
+  hexagonal crystal with defects (|psi6| ~ 0.96, issue 12; docs/conventions.md,
+  "Packings A, B, C"), not the random packing the paper describes.
 * **B** -- 278 two-size disks: 12.7 mm and 12.7/1.4 = 9.07 mm, half of each by number
   (Table 1 gives only 12.7 mm; the ratio 1.4 is the usual choice that prevents
   crystallisation), 17.25 kPa.
