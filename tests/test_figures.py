@@ -250,8 +250,12 @@ def test_3d_single_method_run_four_stages_and_xz_plane(run3d):
                                                  "stage 2 (increment 2)", "stage 3 (increment 3)",
                                                  "stage 4 (increment 4)"]
     rot = _by_stage(_read(os.path.join(out, "fig6_rotations.csv")), "rotation_rad")
-    _, extra = _increment(run_dir, "simulation", 4)
-    np.testing.assert_allclose(rot[list(rot)[-1]], np.linalg.norm(extra["increment_rotation"], axis=1),
+    ss4, extra = _increment(run_dir, "simulation", 4)
+    from granmech.analysis import force_carrying
+
+    carrying = force_carrying(ss4.contacts.i, ss4.contacts.j, ss4.contact_state.lost, ss4.packing.n_particles)
+    assert 0 < (~carrying).sum() == _summary(run_dir)["4"]["rattlers"]  # this packing has rattlers: left out
+    np.testing.assert_allclose(rot[list(rot)[-1]], np.linalg.norm(extra["increment_rotation"][carrying], axis=1),
                                rtol=1e-12)
     assert list(_read(os.path.join(out, "fig4_displacements.csv"))[0])[2:] == [
         "x", "y", "z", "du_x", "du_y", "du_z", "fit_x", "fit_y", "fit_z"]
@@ -368,3 +372,43 @@ def test_friction_coefficient_from_the_run_configuration(tmp_path):
     assert run_friction_coefficient(str(tmp_path)) == pytest.approx(np.tan(np.radians(15.0)), rel=1e-14)
     (tmp_path / "config.json").write_text(json.dumps({"law": {"name": "bonded", "kn": KN, "ks": KS}}))
     assert run_friction_coefficient(str(tmp_path)) is None
+
+
+def test_fig3b_counts_fractions_of_the_first_stage_so_lost_contacts_show(tmp_path):
+    """Half the contacts lost, all of them along y: the second rose sums to 0.5 and has
+    nothing along y, instead of a rose renormalised to 1."""
+    rng = np.random.default_rng(3)
+    theta = rng.uniform(0, 2 * np.pi, 400)
+    normals = np.column_stack([np.cos(theta), np.sin(theta)])
+    along_x = np.abs(normals[:, 0]) >= np.abs(normals[:, 1])
+    kept = normals[along_x][: 200]
+    figures.fig3b_normals({"stage 1": normals[:400], "stage 4": kept}, str(tmp_path))
+    fractions = _by_stage(_read(tmp_path / "fig3b_normals.csv"), "fraction")
+    assert fractions["stage 1"].sum() == pytest.approx(1.0)
+    assert fractions["stage 4"].sum() == pytest.approx(len(kept) / 400)
+
+
+def test_contact_fractions_are_of_the_total_at_the_start(generated):
+    """Fig. 3a counts both sliding and lost contacts as fractions of the contacts that
+    carried force at the start (the paper's 'percentage of contacts'), not sliding of
+    those still active."""
+    from dataclasses import replace
+
+    from granmech.mechanics.system import start_state
+    from granmech.runs import _active_keys, contact_fractions
+
+    res, law = generated[(2, "hertz-mindlin")]
+    ss = start_state(res.packing, res.contacts, res.state)
+    start = _active_keys(ss.contacts, ss.contact_state)
+    st = ss.contact_state
+    c = len(st.lost)
+    lost = np.zeros(c, dtype=bool)
+    lost[: c // 2] = True
+    sliding = np.zeros(c, dtype=bool)
+    sliding[c // 2: c // 2 + c // 4] = True
+    later = replace(ss, contact_state=replace(st, lost=lost | st.lost, sliding=sliding))
+    out = contact_fractions(start, later)
+    n_start = len(start)
+    assert out["sliding_of_start"] == pytest.approx((sliding & ~(lost | st.lost)).sum() / n_start)
+    assert out["lost_since_start"] == pytest.approx(len(start - _active_keys(later.contacts, later.contact_state))
+                                                    / n_start)

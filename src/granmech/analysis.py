@@ -127,3 +127,29 @@ def polar_histogram(normals: np.ndarray, bins: int = 36) -> tuple[np.ndarray, np
     both = np.mod(np.concatenate([theta, theta + np.pi]), 2 * np.pi)
     counts, edges = np.histogram(both, bins=bins, range=(0.0, 2 * np.pi))
     return edges, counts / counts.sum()
+
+
+def force_carrying(i: np.ndarray, j: np.ndarray, lost: np.ndarray, n_particles: int) -> np.ndarray:
+    """Particles with at least one force-carrying contact.
+
+    The others (rattlers) carry no stress -- their particle stress is zero, so Lambda
+    (Eq. 22) is -sigma/sigma_mm there -- and their motion is not determined by the
+    packing; the particle statistics (zeta, rotations, Lambda) leave them out.
+
+    Parameters
+    ----------
+    i, j : ndarray of int, shape (C,)
+        The particles of each contact.
+    lost : ndarray of bool, shape (C,)
+        Contacts that carry no force.
+    n_particles : int
+
+    Returns
+    -------
+    ndarray of bool, shape (n_particles,)
+    """
+    out = np.zeros(n_particles, dtype=bool)
+    active = ~np.asarray(lost, dtype=bool)
+    out[np.asarray(i)[active]] = True
+    out[np.asarray(j)[active]] = True
+    return out

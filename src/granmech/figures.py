@@ -46,7 +46,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .analysis import contact_force_ratio, fabric_tensor, linear_fit, polar_histogram, stress_deviation, zeta
+from .analysis import (contact_force_ratio, fabric_tensor, force_carrying, linear_fit, polar_histogram,
+                       stress_deviation, zeta)
 from .errors import GranmechError, require
 from .run_analysis import analyze_run, read_stress_strain, run_friction_coefficient
 
@@ -258,7 +259,8 @@ def fig3a_contacts(curves: Mapping[str, Mapping], out_dir: str) -> list[str]:
     ----------
     curves : mapping method -> mapping
         Per method, arrays of shape (M,): ``increment``, ``stress_ratio`` (-),
-        ``sliding_fraction`` and ``lost_fraction`` (fractions of all contacts, -).
+        ``sliding_fraction`` and ``lost_fraction`` (fractions of the total: the
+        contacts carrying force at the start, -).
     out_dir : str
 
     Returns
@@ -280,7 +282,7 @@ def fig3a_contacts(curves: Mapping[str, Mapping], out_dir: str) -> list[str]:
     ax.set_ylim(0.0, max(5.0, 1.1 * max(100 * max(s.max(), c.max()) for _, _, s, c in data.values())))
     ax.grid(alpha=0.3)
     ax.legend(fontsize="small")
-    ax.set_title("Contacts sliding and lost")
+    ax.set_title("Contacts sliding and lost (% of the contacts at the start)")
     return _save(fig, out_dir, "fig3a_contacts", ["method", "increment", "stress_ratio", "sliding_percent",
                                                   "lost_percent"], rows)
 
@@ -290,9 +292,11 @@ def fig3b_normals(normals: Mapping[str, np.ndarray], out_dir: str, *, method: st
                   bins: int = 36) -> list[str]:
     """Fig. 3b: rose diagrams of the directions of active contact normals per stage.
 
-    Each contact counts at theta and theta + 180 deg (a normal is an axis), so the
-    fractions of a stage sum to 1.  The title gives the principal values of the
-    fabric tensor ``<n (x) n>`` (:func:`granmech.analysis.fabric_tensor`).
+    Each contact counts at theta and theta + 180 deg (a normal is an axis).  The
+    fractions are of the first stage's active contacts: they sum to 1 at the first
+    stage and to N_k / N_1 at stage k, so that contacts lost along a direction show as
+    a shorter rose there, not as a redistribution.  The title gives the principal
+    values of the fabric tensor ``<n (x) n>`` (:func:`granmech.analysis.fabric_tensor`).
 
     Parameters
     ----------
@@ -317,9 +321,11 @@ def fig3b_normals(normals: Mapping[str, np.ndarray], out_dir: str, *, method: st
     fig, axes = _figure(1, len(arrays), panel=(3.4, 3.4), polar=True,
                         margins=(0.7, 0.7, 0.4, 1.25 if dim == 2 else 1.5), gaps=(1.4, 0.0))
     rows = []
+    first = len(next(iter(arrays.values())))
     for ax, (label, n) in zip(axes[0], arrays.items()):
         a, b = _plane(n.shape[1])
         edges, fraction = polar_histogram(n[:, [a, b]], bins=bins)
+        fraction = fraction * len(n) / max(first, 1)  # of the first stage's contacts: losses show
         ax.bar(edges[:-1], fraction, width=np.diff(edges), align="edge", edgecolor="k", linewidth=0.4)
         principal = np.sort(np.linalg.eigvalsh(fabric_tensor(n)))[::-1]
         where = "" if n.shape[1] == 2 else "\n(x-z projection of the 3D normals)"
@@ -330,8 +336,8 @@ def fig3b_normals(normals: Mapping[str, np.ndarray], out_dir: str, *, method: st
         ax.set_rlabel_position(67.5)
         rows += [[label, np.degrees(lo), np.degrees(hi), f, len(n)]
                  for lo, hi, f in zip(edges[:-1], edges[1:], fraction)]
-    fig.suptitle(f"Contact normal distribution, active contacts ({method}); radius: fraction per "
-                 f"{360 / bins:g}° bin (-)", fontsize="medium")
+    fig.suptitle(f"Contact normal distribution, active contacts ({method}); radius: fraction of the "
+                 f"first stage's contacts per {360 / bins:g}° bin (-)", fontsize="medium")
     return _save(fig, out_dir, "fig3b_normals",
                  ["stage", "theta_low_deg", "theta_high_deg", "fraction", "active_contacts"], rows)
 
@@ -456,7 +462,11 @@ def fig6_rotations(rotations: Mapping[str, np.ndarray], out_dir: str, *, method:
               else r"rotation increment $\Delta\omega_z$ (rad, counter-clockwise +)")
     fig, axes = _figure(1, 1, panel=(5.5, 3.6), margins=(0.8, 0.25, 0.6, 0.4))
     _distributions(axes[0, 0], values, xlabel, bins, unit=" rad")
-    axes[0, 0].set_title(f"Distribution of particle rotation increments ({method})")
+    # the paper's "rotations omega" at a stage are read as the rotations of the stage's
+    # load increment: at stage 1 (the isotropic state) accumulated rotations are zero
+    # by definition, while the paper's Fig. 6 shows a spread there
+    axes[0, 0].set_title(f"Distribution of particle rotation increments at each stage's load step ({method})",
+                         fontsize="medium")
     return _save(fig, out_dir, "fig6_rotations", ["stage", "particle", "rotation_rad"],
                  _per_particle_rows({k: [v] for k, v in values.items()}))
 
@@ -646,12 +656,19 @@ class _MethodRun:
                 break
             with np.load(self.path(k), allow_pickle=False) as z:
                 if "increment_displacement" in z.files and np.any(z["increment_displacement"]):
-                    disp = z["increment_displacement"]
-                    rot = z["increment_rotation"] if "increment_rotation" in z.files else None
+                    keep = self.carrying(k)  # rattlers left out
+                    disp = z["increment_displacement"][keep]
+                    rot = z["increment_rotation"][keep] if "increment_rotation" in z.files else None
                     # the increment's displacements, at the positions it started from
-                    return k, {"positions": self.state(k).packing.positions - disp, "displacement": disp,
+                    return k, {"positions": self.state(k).packing.positions[keep] - disp, "displacement": disp,
                                "rotation": rot}
         return None
+
+    def carrying(self, index: int) -> np.ndarray:
+        """Particles with a force-carrying contact at ``index`` (the others, rattlers,
+        are left out of the particle statistics)."""
+        ss = self.state(index)
+        return force_carrying(ss.contacts.i, ss.contacts.j, ss.contact_state.lost, ss.packing.n_particles)
 
     def contacts(self, index: int) -> dict:
         ss = self.state(index)
@@ -664,7 +681,7 @@ class _MethodRun:
         ss = self.state(index)
         pk, cs, st = ss.packing, ss.contacts, ss.contact_state
         ps = particle_stress(cs, st.forces(cs.normal), pk.particle_volumes, pk.void_ratio)
-        return stress_deviation(ps, ss.stress)
+        return stress_deviation(ps, ss.stress)[self.carrying(index)]
 
 
 def _method_runs(run_dir: str) -> dict[str, _MethodRun]:

@@ -26,7 +26,7 @@ import os
 
 import numpy as np
 
-from .analysis import contact_force_ratio, fabric_tensor, stress_deviation, zeta
+from .analysis import contact_force_ratio, fabric_tensor, force_carrying, stress_deviation, zeta
 from .errors import GranmechError
 from .mechanics.assembly import particle_stress
 from .runs import load_state, materialize, method_finished
@@ -175,15 +175,15 @@ def choose_stages(rows: list[dict], finished: bool = True) -> dict[int, int]:
 def contact_evolution(method_dir: str, rows: list[dict]) -> tuple[np.ndarray, np.ndarray]:
     """Fractions of contacts sliding and lost at every increment (Fig. 3a).
 
-    Lost: the fraction of the contacts carrying force in the first stored state that
-    carry none at the increment (lost contacts that separate leave the contact list,
-    so this is counted by contact keys).  Sliding: the fraction of the contacts
-    carrying force that slide.  Runs write both as history columns
-    (:func:`granmech.runs.contact_fractions`); runs of older versions, which kept
-    every increment file, are counted from the files.
+    Both are fractions of the total, as the paper counts them: of the contacts
+    carrying force in the start state.  Lost: those that carry none at the increment
+    (lost contacts that separate leave the contact list, so this is counted by contact
+    keys).  Sliding: the contacts carrying force that slide.  Runs write both as
+    history columns (:func:`granmech.runs.contact_fractions`); runs of older versions,
+    which kept every increment file, are counted from the files.
     """
-    if rows and "lost_since_start" in rows[0]:
-        return (np.array([float(r["active_sliding_fraction"]) for r in rows]),
+    if rows and "sliding_of_start" in rows[0]:
+        return (np.array([float(r["sliding_of_start"]) for r in rows]),
                 np.array([float(r["lost_since_start"]) for r in rows]))
 
     def active_keys(index: int):
@@ -199,7 +199,7 @@ def contact_evolution(method_dir: str, rows: list[dict]) -> tuple[np.ndarray, np
     sliding, lost = [], []
     for r in rows:
         now, n_sliding = active_keys(int(r["increment"]))
-        sliding.append(n_sliding / max(len(now), 1))
+        sliding.append(n_sliding / max(len(first), 1))
         lost.append(len(first - now) / max(len(first), 1))
     return np.array(sliding, dtype=float), np.array(lost, dtype=float)
 
@@ -227,8 +227,7 @@ def stage_summary(increment_file: str, friction_coefficient: float | None, field
     pk, cs, st = ss.packing, ss.contacts, ss.contact_state
     d = pk.dim
     active = ~st.lost
-    carrying = np.zeros(pk.n_particles, dtype=bool)
-    carrying[cs.i[active]] = carrying[cs.j[active]] = True
+    carrying = force_carrying(cs.i, cs.j, st.lost, pk.n_particles)
     out: dict = {"stress": ss.stress.tolist(), "stress_ratio": float(ss.stress[d - 1, d - 1] / ss.stress[0, 0]),
                  "rattlers": int((~carrying).sum())}
     out["fabric"] = fabric_tensor(cs.normal[active]).tolist() if active.any() else None

@@ -161,16 +161,18 @@ def _active_keys(contacts: ContactSet, state: ContactState) -> set:
 def contact_fractions(start: set, ss: SystemState) -> dict:
     """The contact evolution of Fig. 3a at ``ss``, as history columns.
 
-    ``active_sliding_fraction``: the fraction of the force-carrying contacts that
-    slide; ``lost_since_start``: the fraction of the start's force-carrying contacts
-    (``start``, their keys) that carry none -- counted by keys, since a lost contact
-    that separates leaves the contact list.
+    Both are fractions of the total, the paper's "percentage of contacts": of the
+    start's force-carrying contacts (``start``, their keys).  ``sliding_of_start``:
+    the contacts that carry force and slide; ``lost_since_start``: the start's
+    contacts that carry none -- counted by keys, since a lost contact that separates
+    leaves the contact list.
     """
     st = ss.contact_state
     active = ~st.lost
     now = _active_keys(ss.contacts, st)
-    return {"active_sliding_fraction": float((st.sliding & active).sum()) / max(int(active.sum()), 1),
-            "lost_since_start": len(start - now) / max(len(start), 1)}
+    total = max(len(start), 1)
+    return {"sliding_of_start": float((st.sliding & active).sum()) / total,
+            "lost_since_start": len(start - now) / total}
 
 
 # ---------------------------------------------------------------- run folders
