@@ -544,3 +544,21 @@ def test_a_strain_limit_that_the_held_stresses_alone_pass_is_landed_on(gen2d_bon
         assert ds.status.startswith("reached axial strain")
         assert abs(recs[-1].strain[1, 1] - limit) <= 1e-6 * limit, (method, recs[-1].strain[1, 1], limit)
         assert recs[-1].stress[1, 1] < recs[-2].stress[1, 1]  # landed by a small unloading
+
+
+def test_the_readme_figures_of_a_triaxial_run_come_from_its_folder(reference):
+    """examples/summarize_triaxial.py (the README's figures of the YADE test) reads them
+    off a run folder: here the 10-increment reference run."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "summarize_triaxial.py"
+    spec = importlib.util.spec_from_file_location("summarize_triaxial", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = module.summary(str(reference), 17250.0)
+    rows = _rows(reference.parent, "simulation")
+    assert out["increments"] == len(rows) == 10
+    assert out["axial_strain_at_end"] == float(rows[-1]["strain_yy"])
+    assert out["stress_ratio_at_end"] == float(rows[-1]["stress_ratio"])
+    assert out["largest_residual"] <= 1e-6
+    assert out["largest_drift_of_held_stresses_Pa"] <= 1e-6 * 17250.0 * out["stress_ratio_at_end"]
