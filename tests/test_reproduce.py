@@ -8,6 +8,7 @@ number in the tables and the report is finite.
 from __future__ import annotations
 
 import csv
+import html
 import json
 import math
 import re
@@ -61,18 +62,54 @@ def test_tables_are_complete_and_finite(reproduced):
     assert [r[1] for r in c] == ["E_xx", "E_yy", "E_zz", "G_xy"] and all(r[2] and r[3] for r in c)
 
 
+VERDICTS = ("holds", "partly", "does not hold", "not tested")
+FIELDS = ("group", "key", "where", "quote", "packing", "measured", "rule", "verdict", "note")
+
+
 def test_report_holds_every_claim_and_no_undefined_number(reproduced):
     summary = json.loads((reproduced / "summary.json").read_text())
     report = (reproduced / "report.html").read_text()
-    assert len(summary["claims"]) >= 8
+    assert len(summary["claims"]) >= 26
     for claim in summary["claims"]:
-        assert claim["verdict"] in ("holds", "does not hold", "n/a")
-        assert claim["claim"].split(":")[0] in report
+        assert claim["verdict"] in VERDICTS
+        assert claim["quote"].strip() and claim["rule"].strip() and claim["where"].strip()
+        assert html.escape(claim["quote"].replace("$", "")) in report
+        assert html.escape(claim["rule"]) in report
+        if claim["verdict"] == "not tested":
+            assert claim["note"].strip(), claim["key"]  # every "not tested" says why
+        else:
+            assert claim["measured"].strip(), claim["key"]
+    assert sum(summary["verdict_counts"].values()) == len(summary["claims"])
     assert report.count("data:image/png;base64,") >= len(CASES) + 7  # Fig. 2 per case, Figs. 3-10 of A
     text = re.sub(r"<img[^>]*>", "", report)
     assert not re.search(r"\b(nan|inf)\b", text, flags=re.IGNORECASE)
     for run in summary["runs"]:
         assert run[3] >= 2 and math.isfinite(run[4]) and run[4] > 1.0
+
+
+def test_claims_csv_carries_the_same_fields(reproduced):
+    summary = json.loads((reproduced / "summary.json").read_text())
+    with open(reproduced / "claims.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert tuple(rows[0]) == FIELDS
+    assert [r["key"] for r in rows] == [c["key"] for c in summary["claims"]]
+    for row, claim in zip(rows, summary["claims"]):
+        assert all(row[f] == claim[f] for f in FIELDS)
+    # the paper's own tables and the K_s variation run are judged too
+    keys = {r["key"] for r in rows}
+    assert {"table1_contacts_consistent", "hertz_mindlin_ks_range", "bonded_ks_half_kn"} <= keys
+    assert next(r for r in rows if r["key"] == "ks_range_similar")["verdict"] != "not tested"
+    assert next(r for r in rows if r["key"] == "particle_stress_mean_equals_stress")["verdict"] == "holds"
+
+
+def test_report_quotes_the_papers_tables_and_names_its_limits(reproduced):
+    report = (reproduced / "report.html").read_text()
+    for rel in ("+6.8%", "-4.3%", "-4.2%", "+3.5%"):  # Table 3's (US - sim)/sim, packing C
+        assert rel in report
+    assert "5.49×10<sup>5</sup> kPa" in report and "1,414" in report and "5.83×10<sup>-9</sup>" in report
+    assert "Limits of this reproduction" in report and "docs/conventions.md, Packings" in report
+    assert "--particles 24" in report and "--quick" in report
+    assert "where it stopped and why" in report
 
 
 def test_strain_difference_of_known_curves():

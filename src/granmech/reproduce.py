@@ -33,16 +33,18 @@ import html
 import json
 import math
 import os
+import re
 import time
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .claims import PAPER as _PAPER
 from .errors import require
 
-#: the paper's Table 3 (packing C, frictional contacts), Pa
-PAPER_TABLE3 = {"E_xx": (5.49e8, 5.14e8), "E_yy": (5.39e8, 5.63e8), "E_zz": (5.21e8, 5.44e8),
-                "G_xy": (2.68e8, 2.59e8)}
+#: the paper's Table 3 (packing C, frictional contacts) in Pa: (uniform strain,
+#: simulation), from :data:`granmech.claims.PAPER` (printed in kPa)
+PAPER_TABLE3 = {k: (1e3 * us, 1e3 * sim) for k, (us, sim) in _PAPER["table3"].items()}
 
 
 @dataclass(frozen=True)
@@ -152,144 +154,226 @@ def strain_difference(ratio_a, strain_a, ratio_b, strain_b, low: float = 1.05):
 
 
 # ---------------------------------------------------------------- claims
-def _verdict(ok: bool | None) -> str:
-    return "n/a" if ok is None else ("holds" if ok else "does not hold")
+#: The claims table's groups, in the paper's order (keys of :data:`granmech.claims.ALL_CLAIMS`
+#: and :data:`granmech.claims.PAPER_CHECKS`; a key in none goes to the last group)
+CLAIM_GROUPS = (
+    ("Stress-strain curves and initial moduli (Figs. 2, 3a; Table 3)",
+     ("bonded_within_10pct", "frictional_low_high_A", "frictional_low_high_B", "frictional_low_high_C",
+      "table3_within_10pct", "table3_absolute", "sliding_at_ratio_1p5", "sliding_and_lost_increase")),
+    ("Packings and contact laws (Tables 1, 2)", ("coordination_number_A", "ks_range_similar")),
+    ("Fabric and displacement field (Figs. 3b-5)",
+     ("minor_direction_contacts_disappear", "stress_axis_material_axis", "fit_good_stage2_worse_3_4",
+      "zeta_std_increases", "zeta_mean_near_zero", "bonded_displacement_linear")),
+    ("Particle rotations (Fig. 6)",
+     ("rotation_mean_near_zero", "rotation_std_increases", "bonded_rotation_negligible")),
+    ("Stress in the packing (Eqs. 20-22, Fig. 7)",
+     ("particle_stress_mean_equals_stress", "lambda_spread_increases", "particle_shear_with_zero_mean",
+      "particle_shear_grows")),
+    ("Contact forces (Figs. 9, 10)",
+     ("rho_similar_more_scatter_in_simulation", "sliding_orientation_ranges", "bonded_rho_exceeds_one",
+      "bonded_rho_less_scatter")),
+    ("Other packings", ("other_packings_similar",)),
+    ("The paper's own tables (checked on the printed numbers, no run)",
+     ("table1_contacts_consistent", "hertz_mindlin_ks_range", "bonded_ks_half_kn")),
+)
+
+#: The fields of a claim record (claims.csv's columns, summary.json's keys)
+CLAIM_FIELDS = ("group", "key", "where", "quote", "packing", "measured", "rule", "verdict", "note")
+
+#: K_s/K_n of the extra bonded run of packing A (the paper: "Other values of K_s ranging
+#: from 0.5K_n to K_n [...] give similar results"); Table 2's own is 8.8/17.5 = 0.503
+KS_VARIATION = 1.0
 
 
-def _claim(claim: str, measured: str, ok: bool | None, note: str = "") -> dict:
-    return {"claim": claim, "measured": measured, "verdict": _verdict(ok), "note": note}
+def _group_of(key: str) -> str:
+    for title, keys in CLAIM_GROUPS:
+        if key in keys:
+            return title
+    return CLAIM_GROUPS[-1][0]
 
 
-def evaluate_claims(runs: dict, moduli: dict) -> list[dict]:
-    """The paper's claims, each with what we measured and a verdict.
+def _read_json_file(path: str):
+    with open(path, encoding="utf-8") as fh:
+        return json.load(fh)
 
-    ``runs`` maps case names to run folders; ``moduli`` case names to
-    ``{"uniform-strain": {...}, "simulation": {...}}``.
+
+def _stage_states(run_dir: str, method: str):
+    """(stage, SystemState) of every stage in ``<method>/stages.json`` (state of the
+    stage's increment, the file recomputed from its checkpoint if not kept)."""
+    from .runs import load_state, materialize
+
+    mdir = os.path.join(run_dir, method)
+    for stage, item in sorted(_stages(run_dir, method).items()):
+        ss, _ = load_state(materialize(mdir, int(item["increment"])))
+        yield stage, ss
+
+
+def _contact_data(ss, friction_coefficient) -> dict:
+    """Per contact at one state: rho (Eq. 23; NaN where lost), the normal's angle
+    atan2(n_y, n_x) (rad) and the sliding flags of the force-carrying contacts."""
+    from .analysis import contact_force_ratio
+
+    cs, st = ss.contacts, ss.contact_state
+    rho = contact_force_ratio(cs.normal, st.normal_force, st.tangential_force, friction_coefficient)
+    return {"rho": rho, "angle": np.arctan2(cs.normal[:, 1], cs.normal[:, 0]),
+            "sliding": np.asarray(st.sliding, dtype=bool) & ~np.asarray(st.lost, dtype=bool)}
+
+
+def _particle_stress_average(ss) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 21's volume-weighted mean of the particle stresses (Eq. 20) and Eq. 13's
+    stress of the same contact forces, at one state (Pa)."""
+    from .mechanics.assembly import particle_stress, stress
+
+    pk, cs, st = ss.packing, ss.contacts, ss.contact_state
+    forces = st.forces(cs.normal)
+    ps = particle_stress(cs, forces, pk.particle_volumes, pk.void_ratio)
+    weights = pk.particle_volumes * (1.0 + pk.void_ratio)
+    mean = np.einsum("n,nij->ij", weights, ps) / pk.volume
+    return mean, stress(cs.branch, forces, pk.volume)
+
+
+def _curve_difference(run_dir: str) -> dict:
+    us, sim = _curve(run_dir, "uniform-strain"), _curve(run_dir, "simulation")
+    levels, diff = strain_difference(us["stress_ratio"], us["axial_strain"], sim["stress_ratio"], sim["axial_strain"])
+    return {"stress_ratio": levels, "difference": diff}
+
+
+def collect_measurements(runs: dict, moduli: dict, infos: dict | None = None,
+                         ks_runs: dict | None = None) -> dict:
+    """The ``measurements`` dict of :func:`granmech.claims.evaluate` from the runs.
+
+    Parameters
+    ----------
+    runs : dict, case name -> run folder
+        Analysed runs (``stress_strain.csv`` and ``stages.json`` per method).
+    moduli : dict, case name -> {"uniform-strain": {...}, "simulation": {...}}
+        The initial moduli (Pa).
+    infos : dict, case name -> packing info, optional
+        :func:`granmech.report_info.packing_info` of each case's packing.
+    ks_runs : dict, K_s/K_n -> run folder of a bonded packing A, optional
+        For "other values of K_s"; Table 2's own ratio is the case "A-bonded".
     """
-    claims = []
-    # 1. bonded: the methods within 10 % at all levels of deviatoric stress
-    worst, where = 0.0, []
+    from .run_analysis import run_friction_coefficient
+
+    m: dict = {"curve_differences": {}, "curves": {}, "stages": {}, "moduli": dict(moduli),
+               "packing_info": dict(infos or {}), "particle_stress_average": {}, "contacts": {}}
     for name, run_dir in runs.items():
-        if not name.endswith("bonded"):
-            continue
-        us, sim = _curve(run_dir, "uniform-strain"), _curve(run_dir, "simulation")
-        _, diff = strain_difference(us["stress_ratio"], us["axial_strain"], sim["stress_ratio"], sim["axial_strain"])
-        if diff.size:
-            w = float(np.abs(diff).max())
-            where.append(f"{name[0]} {100 * w:.1f}%")
-            worst = max(worst, w)
-    claims.append(_claim("Bonded contacts: the two methods differ by less than 10% at all levels of deviatoric "
-                         "stress (axial strain at equal stress ratio)",
-                         f"largest difference {100 * worst:.1f}% ({', '.join(where)})" if where else "no bonded run",
-                         worst <= 0.10 if where else None,
-                         "the difference is the non-affine relaxation that uniform strain leaves out; ours rises "
-                         "as the coordination number per dimension Z/2d falls (Table 1); for the spheres an "
-                         "independent code agrees with us: YADE's relaxed moduli of its own Hertz-Mindlin packing "
-                         "(Z = 5.94) are 20-33% below the uniform-strain ones"))
-    # 2. Table 3: initial moduli of C within 10 %
-    c = moduli.get("C-frictional")
-    if c is not None:
-        diffs = {k: (c["uniform-strain"][k] - c["simulation"][k]) / c["simulation"][k] for k in PAPER_TABLE3}
-        w = max(abs(v) for v in diffs.values())
-        claims.append(_claim("Frictional packing C: the initial moduli of the two methods are within 10% "
-                             "(Table 3)", "; ".join(f"{k} {100 * v:+.1f}%" for k, v in diffs.items()), w <= 0.10,
-                             "paper: -6.4% to +7.3% (US - sim)/sim. With the same tangent stiffness the "
-                             "simulation (a Schur complement) can never be stiffer than uniform strain, so the "
-                             "paper's negative differences cannot come from one state; and YADE, an independent "
-                             "code, gives relaxed moduli 20-33% below the uniform-strain ones of its own "
-                             "100-sphere packing (tests/test_simulation.py), as we find here"))
-    # 3. frictional: close at low stress, deviating rapidly at higher stress
-    for name, run_dir in runs.items():
-        if not name.endswith("frictional"):
-            continue
-        us, sim = _curve(run_dir, "uniform-strain"), _curve(run_dir, "simulation")
-        levels, diff = strain_difference(us["stress_ratio"], us["axial_strain"], sim["stress_ratio"],
-                                         sim["axial_strain"])
-        if levels.size < 2:
-            claims.append(_claim(f"Frictional {name[0]}: methods close at low stress, deviating at high stress",
-                                 "too few common stress levels", None))
-            continue
-        low = float(np.abs(diff[levels <= min(1.3, levels.max())]).max())
-        high = float(np.abs(diff[-1]))
-        claims.append(_claim(f"Frictional {name[0]}: the methods match closely at low stress and deviate rapidly "
-                             "at higher stress levels",
-                             f"difference {100 * low:.1f}% up to stress ratio 1.3, {100 * high:.1f}% at "
-                             f"{levels[-1]:.2f} (the highest ratio both reach)", high > max(2 * low, 0.10)))
-    # 4. A frictional: at a stress ratio of about 1.5, sliding within 5 %, no contact lost
-    run_a = runs.get("A-frictional")
-    if run_a is not None:
-        sim = _curve(run_a, "simulation")
-        k = int(np.argmax(sim["stress_ratio"]))
-        r, s, lost = sim["stress_ratio"][:k + 1], sim["sliding_fraction"][:k + 1], sim["lost_fraction"][:k + 1]
-        if r.max() >= 1.5:
-            s15 = float(np.interp(1.5, np.maximum.accumulate(r), s))
-            l15 = float(np.interp(1.5, np.maximum.accumulate(r), lost))
-            claims.append(_claim("Frictional A at a stress ratio of about 1.5: sliding contacts within 5% of the "
-                                 "total, no contact lost (Fig. 3a)",
-                                 f"sliding {100 * s15:.1f}%, lost {100 * l15:.2f}%", s15 <= 0.05 and l15 <= 0.005))
-            claims.append(_claim("Frictional A: the percentages of sliding and of lost contacts increase with the "
-                                 "stress ratio (Fig. 3a)",
-                                 f"at the peak ratio {r[-1]:.2f}: sliding {100 * s[-1]:.1f}%, lost "
-                                 f"{100 * lost[-1]:.1f}%", s[-1] > s15 and lost[-1] > l15))
-        st = _stages(run_a, "simulation")
-        claims.extend(_stage_claims(st, _stages(runs["A-bonded"], "simulation") if "A-bonded" in runs else None))
-    return claims
+        methods = [x for x in ("simulation", "uniform-strain") if os.path.isdir(os.path.join(run_dir, x))]
+        m["curves"][name] = {x: _curve(run_dir, x) for x in methods}
+        m["stages"][name] = {x: _stages(run_dir, x) for x in methods}
+        if len(methods) == 2:
+            m["curve_differences"][name] = _curve_difference(run_dir)
+        mu = run_friction_coefficient(run_dir)
+        if mu is not None and name.startswith("A-"):
+            m["friction_coefficient"] = mu
+        m["contacts"][name] = {}
+        for method in methods:
+            per_stage, means, stresses = {}, [], []
+            for stage, ss in _stage_states(run_dir, method):
+                per_stage[stage] = _contact_data(ss, mu)
+                if method == "simulation":
+                    mean, sig = _particle_stress_average(ss)
+                    means.append(mean)
+                    stresses.append(sig)
+            m["contacts"][name][method] = per_stage
+            if method == "simulation" and means:
+                m["particle_stress_average"][name] = {"weighted_mean": means, "stress": stresses}
+    if ks_runs and "A-bonded" in m["curve_differences"]:
+        variation = {}
+        for ratio, run_dir in ks_runs.items():
+            d = _curve_difference(run_dir)["difference"]
+            if d.size:
+                variation[float(ratio)] = float(np.max(np.abs(d)))
+        d = m["curve_differences"]["A-bonded"]["difference"]
+        if variation and d.size:
+            # Table 2's 8.8/17.5 = 0.503, "0.5 K_n" in the text (claim bonded_ks_half_kn)
+            variation[0.5] = float(np.max(np.abs(d)))
+            m["ks_variation"] = variation
+    return m
 
 
-def _std(stage: dict, key: str) -> float:
-    item = stage.get(key) or {}
-    return float(item.get("std", math.nan))
+_MISSING_STAGE = re.compile(r"([ABC]-(?:bonded|frictional)).*?(simulation|uniform-strain).*?\[\\?'([1-4])\\?'\]")
 
 
-def _stage_claims(st: dict, bonded: dict | None) -> list[dict]:
-    """Claims on the four stages of frictional packing A (Figs. 3b-10).  A claim on a
-    stage that a curve did not reach (stages.json leaves it out) is not tested."""
-    out = []
+def _stage_reason(runs: dict, case: str, method: str, stage: str) -> str | None:
+    """Why stage ``stage`` of ``method`` in ``case`` is absent, in words (None if it is not)."""
+    from .runs import method_finished
 
-    def missing(stages: dict | None, *needed: str) -> str | None:
-        gone = [k for k in needed if stages is None or k not in stages]
-        return f"stage {', '.join(gone)} not reached by the run" if gone else None
+    run_dir = runs.get(case)
+    if run_dir is None:
+        return f"{case} was not run"
+    ratios = _read_json_file(os.path.join(run_dir, "stages.json"))["stress_ratios"]
+    reference = f"{case[0]}-frictional"
+    if stage not in ratios:
+        if stage == "3":
+            return (f"stage 3 (the onset of dilation) is not defined: the simulation curve of {reference} does "
+                    "not dilate (its volumetric strain does not peak before the end of the path)")
+        if stage == "4":
+            return f"stage 4 (failure) is not defined: the simulation of {reference} did not finish"
+        return f"stage {stage} is not defined for {case}"
+    if stage in _stages(run_dir, method):
+        return None
+    curve = _curve(run_dir, method)
+    top = float(curve["stress_ratio"].max())
+    status = method_finished(os.path.join(run_dir, method))
+    said = status["status"] if status else "unfinished"
+    if top < float(ratios[stage]) * (1 - 1e-9):
+        return (f"the {method} path of {case} ends at stress ratio {top:.2f} ({said}), below stage {stage}'s "
+                f"{float(ratios[stage]):.2f} (read off the simulation curve of {reference})")
+    if status is None:
+        return f"the {method} run of {case} is unfinished: its last increment is not stage {stage}"
+    return f"stage {stage} (stress ratio {float(ratios[stage]):.2f}) not found on the {method} curve of {case}"
 
-    text = "Contacts along the minor principal stress direction disappear with loading (Fig. 3b)"
-    if (why := missing(st, "1", "4")) is not None:
-        out.append(_claim(text, why, None))
-    else:
-        f1, f4 = np.array(st["1"]["fabric"]), np.array(st["4"]["fabric"])
-        a1, a4 = f1[-1, -1] / f1[0, 0], f4[-1, -1] / f4[0, 0]
-        out.append(_claim(text, f"fabric F_axial/F_lateral {a1:.3f} at stage 1, {a4:.3f} at stage 4", a4 > a1))
-    text = ("The standard deviation of zeta increases as the loading progresses: uniform strain is a poor "
-            "representation at high stress ratios (Fig. 5)")
-    z = [_std(st[k], "zeta") if k in st else math.nan for k in ("2", "3", "4")]
-    if (why := missing(st, "2", "3", "4")) is not None:
-        out.append(_claim(text, why, None))
-    else:
-        out.append(_claim(text, "std of zeta at stages 2, 3, 4: " + ", ".join(f"{v:.1f}" for v in z),
-                          bool(z[2] > z[0]) if np.all(np.isfinite(z)) else None))
-    if bonded is not None:
-        text = ("Bonded contacts: the displacement field is fairly linear at all stress levels (smaller zeta "
-                "scatter than frictional)")
-        zb = _std(bonded["4"], "zeta") if "4" in bonded else math.nan
-        if (why := missing(bonded, "4") or missing(st, "4")) is not None:
-            out.append(_claim(text, why, None))
-        else:
-            out.append(_claim(text, f"std of zeta at stage 4: bonded {zb:.1f}, frictional {z[2]:.1f}",
-                              bool(zb < z[2]) if np.isfinite(zb) and np.isfinite(z[2]) else None))
-    r1, r4 = st.get("1", {}).get("rotation_increment", {}), st.get("4", {}).get("rotation_increment", {})
-    if r1.get("n") and r4.get("n"):
-        small_mean = abs(r4["mean"]) <= 0.2 * r4["std"]
-        out.append(_claim("The mean particle rotation is almost zero, its standard deviation grows with the stress "
-                          "level (Fig. 6)",
-                          f"stage 4: mean {r4['mean']:.2e} rad, std {r4['std']:.2e} rad; stage 1 std "
-                          f"{r1['std']:.2e} rad", small_mean and r4["std"] > r1["std"]))
-    text = "The stress field becomes increasingly heterogeneous with loading (spread of Lambda, Fig. 7)"
-    if (why := missing(st, "1", "4")) is not None:
-        out.append(_claim(text, why, None))
-    else:
-        lam1 = max(_std(st["1"]["lambda"], k) for k in st["1"]["lambda"])
-        lam4 = max(_std(st["4"]["lambda"], k) for k in st["4"]["lambda"])
-        out.append(_claim(text, f"largest std of Lambda_ij: {lam1:.3f} at stage 1, {lam4:.3f} at stage 4",
-                          lam4 > lam1))
-    return out
+
+def _reason(note: str, runs: dict) -> str:
+    """A not-tested claim's note, with the missing stage explained where one is missing."""
+    hit = _MISSING_STAGE.search(note)
+    if hit:
+        why = _stage_reason(runs, *hit.groups())
+        if why:
+            return f"{why} [{note}]"
+    if "ks_variation" in note:
+        return f"no bonded run at another K_s/K_n [{note}]"
+    if "of A-frictional and of B- or C-frictional" in note:
+        for stage in ("1", "2", "3", "4"):
+            why = _stage_reason(runs, "A-frictional", "simulation", stage)
+            if why:
+                return f"the stage claims of A-frictional, the reference, are not tested: {why} [{note}]"
+    return note
+
+
+def _record(c, runs: dict, source: str) -> dict:
+    from .claims import NOT_TESTED
+
+    note = _reason(c.note, runs) if c.verdict == NOT_TESTED else c.note
+    short = c.quote if len(c.quote) <= 90 else c.quote[:87].rsplit(" ", 1)[0] + " ..."
+    return {"group": _group_of(c.key), "key": c.key, "where": c.where, "quote": c.quote, "packing": c.packing,
+            "measured": c.measured, "rule": c.rule, "verdict": c.verdict, "note": note, "source": source,
+            "claim": f"{short} ({c.packing})"}
+
+
+def evaluate_claims(runs: dict, moduli: dict, infos: dict | None = None, ks_runs: dict | None = None) -> list[dict]:
+    """Every checkable statement of the paper with what we measured and a verdict.
+
+    :func:`granmech.claims.evaluate` on :func:`collect_measurements` of the runs, then
+    :func:`granmech.claims.check_paper` (the paper's own tables); one record per claim
+    (:data:`CLAIM_FIELDS`, plus ``source`` -- "run" or "paper" -- and ``claim``, a
+    short title), ordered by :data:`CLAIM_GROUPS`.  A "not tested" claim's note says
+    why (a stage the runs did not reach is explained in words).
+    """
+    from . import claims as cl
+
+    records = [_record(c, runs, "run") for c in cl.evaluate(collect_measurements(runs, moduli, infos, ks_runs))]
+    records += [_record(c, runs, "paper") for c in cl.check_paper()]
+    order = [k for _, keys in CLAIM_GROUPS for k in keys]
+    return sorted(records, key=lambda r: order.index(r["key"]) if r["key"] in order else len(order))
+
+
+def verdict_counts(claims: list[dict]) -> dict[str, int]:
+    """{verdict: number of claims} over the four verdicts."""
+    from .claims import VERDICTS
+
+    return {v: sum(c["verdict"] == v for c in claims) for v in VERDICTS}
 
 
 # ---------------------------------------------------------------- tables
@@ -303,21 +387,37 @@ def _write_csv(path: str, header: list[str], rows: list[list]) -> None:
 TABLE1_KEYS = ("n_particles", "n_contacts", "coordination_number", "area_or_volume", "void_ratio")
 
 
-def _table1_rows(infos: dict) -> list[list]:
+def _diameters(preset: str) -> str:
     from .presets import get_preset
+
+    pre = get_preset(preset)
+    if pre.size_ratio and pre.size_ratio != 1.0:
+        return f"{pre.diameter:g} and {pre.diameter / pre.size_ratio:.3g}"
+    return f"{pre.diameter:g}"
+
+
+def _table1_rows(infos: dict) -> list[list]:
+    """Table 1: per packing the paper's row (claims.PAPER, as printed) and ours per case
+    (diameter in m; rattlers counted)."""
+    from .claims import PAPER
 
     rows = []
     for preset in ("A", "B", "C"):
-        paper = get_preset(preset).table1
-        rows.append([preset, "paper"] + [paper[k] for k in TABLE1_KEYS] + [""])
+        paper = PAPER["table1"][preset]
+        rows.append([preset, "paper", f"{paper['diameter']:g}"] + [paper[k] for k in TABLE1_KEYS] + [""])
         for name, info in infos.items():
             if name.startswith(preset + "-"):
-                rows.append([preset, "granmech " + name.split("-", 1)[1]] + [info[k] for k in TABLE1_KEYS]
-                            + [info["rattlers"]])
+                rows.append([preset, "granmech " + name.split("-", 1)[1], _diameters(preset)]
+                            + [info[k] for k in TABLE1_KEYS] + [info["rattlers"]])
     return rows
 
 
 def _table3_rows(moduli: dict) -> list[list]:
+    """Table 3 (Pa): per case and modulus the paper's values (packing C, frictional),
+    ours, and the relative differences (US - sim)/sim of both."""
+    from .claims import table3_relative_differences
+
+    paper_rel = table3_relative_differences()
     rows = []
     for name, m in moduli.items():
         for k in ("E_xx", "E_yy", "E_zz", "G_xy"):
@@ -325,7 +425,8 @@ def _table3_rows(moduli: dict) -> list[list]:
                 continue
             us, sim = m["uniform-strain"][k], m["simulation"][k]
             paper = PAPER_TABLE3.get(k) if name == "C-frictional" else None
-            rows.append([name, k, paper[0] if paper else "", paper[1] if paper else "", us, sim, (us - sim) / sim])
+            rows.append([name, k, paper[0] if paper else "", paper[1] if paper else "", us, sim, (us - sim) / sim,
+                         paper_rel[k] if paper else ""])
     return rows
 
 
@@ -343,6 +444,8 @@ _FIGURE_ORDER = [
     ("fig9_rho", "Fig. 10: contact force ratio rho, bonded A", "A-bonded"),
 ]
 
+_VERDICT_CLASS = {"holds": "v-holds", "partly": "v-partly", "does not hold": "v-fails", "not tested": "v-nt"}
+
 
 def _embed(png: str) -> str:
     with open(png, "rb") as fh:
@@ -350,35 +453,195 @@ def _embed(png: str) -> str:
     return f'<img alt="{html.escape(os.path.basename(png))}" src="data:image/png;base64,{data}">'
 
 
-def _html_table(header, rows, fmt=None) -> str:
-    def cell(v):
-        if isinstance(v, float):
-            return f"{v:.4g}"
-        return html.escape(str(v))
+def _cell(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return html.escape(str(v))
+
+
+def _html_table(header, rows, cls: str = "") -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
-    body = "".join("<tr>" + "".join(f"<td>{cell(v)}</td>" for v in r) + "</tr>" for r in rows)
-    return f"<table><tr>{head}</tr>{body}</table>"
+    body = "".join("<tr>" + "".join(f"<td>{_cell(v)}</td>" for v in r) + "</tr>" for r in rows)
+    return f"<table{f' class={cls!r}' if cls else ''}><tr>{head}</tr>{body}</table>"
+
+
+def _sci(x: float, unit: str = "") -> str:
+    """A number as the paper prints it: 5.49×10<sup>5</sup> (plain below 1e4 and above 1e-3)."""
+    if x == 0 or 1e-3 <= abs(x) < 1e4:
+        text = f"{x:.4g}"
+    else:
+        e = math.floor(math.log10(abs(x)))
+        text = f"{x / 10 ** e:.2f}×10<sup>{e}</sup>"
+    return text + (f" {unit}" if unit else "")
+
+
+def _table1_html(summary: dict) -> str:
+    from .claims import PAPER
+
+    head = ["packing", "source", "particle diameter (m)", "particles", "contacts N = Σ C_n",
+            "coordination number", "area (m²) / volume (m³)", "void ratio", "rattlers"]
+    rows = []
+    for r in summary["table1"]:
+        if r[1] == "paper":
+            p = PAPER["table1"][r[0]]
+            unit = "m²" if p["dim"] == 2 else "m³"
+            size = f"{1e3 * p['diameter']:g} mm ({p['n_particles']})"
+            cells = [r[0], "paper (as printed)", size, str(p["n_particles"]), f"{p['n_contacts']:,}",
+                     f"{p['coordination_number']:g}", _sci(p["area_or_volume"], unit), f"{p['void_ratio']:g}", ""]
+            rows.append("<tr class='paper'>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
+        else:
+            rows.append("<tr>" + "".join(f"<td>{_cell(v)}</td>" for v in r) + "</tr>")
+    return ("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>" + "".join(rows)
+            + "</table>")
+
+
+def _table3_html(summary: dict) -> str:
+    from .claims import PAPER
+
+    head = ["case", "modulus", "paper: uniform strain (kPa)", "paper: simulation (kPa)", "paper: (US - sim)/sim",
+            "granmech: uniform strain (kPa)", "granmech: simulation (kPa)", "granmech: (US - sim)/sim"]
+    rows = []
+    for r in summary["table3"]:
+        name, k, _, _, us, sim, rel, paper_rel = r
+        if paper_rel != "":
+            p_us, p_sim = PAPER["table3"][k]
+            paper = [_sci(p_us, "kPa"), _sci(p_sim, "kPa"), f"{100 * paper_rel:+.1f}%"]
+        else:
+            paper = ["", "", ""]
+        cells = [html.escape(name), k] + paper + [_sci(us / 1e3), _sci(sim / 1e3), f"{100 * rel:+.1f}%"]
+        rows.append(f"<tr{' class=paper' if paper_rel != '' else ''}>" + "".join(f"<td>{c}</td>" for c in cells)
+                    + "</tr>")
+    return ("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in head) + "</tr>" + "".join(rows)
+            + "</table>")
+
+
+def _claims_html(claims: list[dict]) -> str:
+    counts = verdict_counts(claims)
+    parts = ["<p class='counts'>" + " ".join(
+        f"<span class='{_VERDICT_CLASS[v]}'>{n} {html.escape(v)}</span>" for v, n in counts.items())
+        + f" &mdash; {len(claims)} statements in all.</p>",
+        ("<p>Each statement is the paper's own words; the rule says how we read it (thresholds in it), "
+        "<em>measured</em> the figures the verdict used. A statement the paper makes of several packings is "
+        "judged per packing. The paper's own tables (last group) are checked on the printed numbers.</p>")]
+    for title, _ in CLAIM_GROUPS:
+        rows = [c for c in claims if c["group"] == title]
+        if not rows:
+            continue
+        parts.append(f"<h3>{html.escape(title)}</h3><table class='claims'><tr><th class='verdict'>verdict</th>"
+                     "<th class='quote'>the paper says</th><th class='packing'>packing</th>"
+                     "<th class='measured'>measured</th><th class='rule'>rule</th></tr>")
+        for c in rows:
+            note = f"<div class='note'>{html.escape(c['note'])}</div>" if c["note"] else ""
+            parts.append(
+                f"<tr><td class='verdict {_VERDICT_CLASS[c['verdict']]}'>{html.escape(c['verdict'])}</td>"
+                f"<td class='quote'>&ldquo;{html.escape(c['quote'].replace('$', ''))}&rdquo;<div class='where'>"
+                f"{html.escape(c['where'])} &middot; <code>{html.escape(c['key'])}</code></div></td>"
+                f"<td class='packing'>{html.escape(c['packing'])}</td>"
+                f"<td class='measured'>{html.escape(c['measured']) or '&mdash;'}{note}</td>"
+                f"<td class='rule'>{html.escape(c['rule'])}</td></tr>")
+        parts.append("</table>")
+    return "".join(parts)
+
+
+def _stop_phrase(case: str, method: str, status: str, loading: dict) -> str:
+    """Where and why one method's run stopped, in plain words."""
+    if status.startswith("failure"):
+        return f"ran to failure: {status}"
+    if case.endswith("bonded"):
+        return f"{status} (the bonded loading ends at stress ratio {loading['max_stress_ratio']:g}, as in the paper)"
+    caps = (f"stress ratio {loading['max_stress_ratio']:g}, axial strain {100 * loading['max_axial_strain']:g}%, "
+            f"{loading['max_increments']} increments")
+    if method == "uniform-strain":
+        return f"did not fail within the loading's caps ({caps}): {status}"
+    return (f"stopped before failure at a cap of the loading ({caps}): {status}; its stage 4 is the largest stress "
+            "ratio reached, not failure")
+
+
+def _limits_html(summary: dict) -> str:
+    quick = summary["mode"] == "quick"
+    lim = summary["limits"]
+    sizes = ", ".join(f"{name} {info['n_particles']}" for name, info in summary["packings"].items())
+    given = (f"<code>--particles {summary['particles']}</code> replaced every preset's number (at least 40 "
+             "spheres in 3D, 8 disks in 2D)" if summary["particles"] is not None
+             else "the presets' numbers (Table 1; packing C with 95 spheres, see below)")
+    items = [
+        f"<li><b>Packing sizes</b>: {given}: {html.escape(sizes)} particles.</li>",
+        ("<li><b>Packings</b>: generated by granmech (random positions, FIRE relaxation with a barostat, Newton to "
+        "static equilibrium at the confining stress), not the paper's: see docs/conventions.md, Packings. "
+        "Their contacts, coordination numbers and void ratios differ from Table 1 (above); packing A comes out a "
+        "hexagonal crystal with defects, not the paper's random packing; Table 1 itself is not self-consistent "
+        "(claim table1_contacts_consistent).</li>"),
+        (f"<li><b>Increments</b>: {'<code>--quick</code>: coarse' if quick else 'the full study:'} bonded "
+        f"{lim['bonded_steps']} stress increments to the top stress ratio; frictional stress increments of "
+        f"{100 * lim['frictional_increment']:g}% of the confining stress until the packing fails (caps: stress "
+        f"ratio {lim['max_stress_ratio']:g}, axial strain {100 * lim['max_axial_strain']:g}%).</li>"),
+        ("<li><b>Solver</b>: our computer simulation is quasi-static and implicit: each stress increment is solved "
+        "to static equilibrium of every particle (Newton on the global stiffness, with sliding, contact loss and "
+        "new contacts iterated to convergence). The paper's simulation is also statical (after Serrano and "
+        "Rodriguez-Ortiz, Appendix I), but its iteration, tolerances and increment sizes are not given, so "
+        "curves near failure cannot be expected to match.</li>"),
+        ("<li><b>Stages 1-4</b> are read off our simulation curves (1: isotropic; 3: the onset of dilation; 2: "
+        "midway; 4: failure); a curve that does not dilate has no stage 3, one that does not fail no stage 4, "
+        "and the claims that need them are not tested.</li>"),
+        "<li>The 2D quantities are per unit thickness; rattlers are left out of the particle statistics.</li>",
+    ]
+    early = [f"{r[0]} ({r[1]}): {r[2]}" for r in summary["runs"]
+             if "frictional" in r[0] and r[1] == "simulation" and not str(r[2]).startswith("failure")]
+    if early:
+        items.append("<li><b>Frictional runs that stopped before failure</b> (at a cap of the loading, so their "
+                     "stage 4 is the largest stress ratio reached, not failure): " + html.escape("; ".join(early))
+                     + (". <code>--quick</code> caps the axial strain at "
+                        f"{100 * lim['max_axial_strain']:g}% to keep the study to a few minutes; the full study "
+                        "goes further." if quick else ".") + "</li>")
+    return "<h2>Limits of this reproduction</h2><ul>" + "".join(items) + "</ul>"
+
+
+def _runs_html(summary: dict) -> str:
+    rows = []
+    for r in summary["runs"]:
+        rows.append([r[0], r[1], r[7] if len(r) > 7 else r[2], r[3], r[4], r[5], r[6]])
+    return ("<h2>Runs: where each stopped and why</h2>" + _html_table(
+        ["case", "method", "where it stopped and why", "increments", "peak stress ratio", "final axial strain (%)",
+         "case time (s)"], rows))
+
+
+_STYLE = (
+    "body{font-family:sans-serif;max-width:1250px;margin:auto;padding:0 12px;line-height:1.35}"
+    "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 6px;font-size:90%;"
+    "vertical-align:top}th{background:#eee}img{max-width:100%}tr.paper td{background:#f4f4fb}"
+    "table.claims{width:100%;table-layout:fixed}table.claims td{font-size:85%}"
+    "th.verdict{width:8%}th.quote{width:30%}th.packing{width:9%}th.measured{width:30%}th.rule{width:23%}"
+    "td.measured,td.rule{word-wrap:break-word;overflow-wrap:anywhere}"
+    ".where{color:#555;font-size:90%;margin-top:3px}.note{color:#444;font-style:italic;margin-top:4px}"
+    "td.verdict{font-weight:bold;text-align:center}"
+    ".v-holds{background:#d4edda;color:#155724}.v-partly{background:#fff3cd;color:#7a5a00}"
+    ".v-fails{background:#f8d7da;color:#721c24}.v-nt{background:#e2e3e5;color:#383d41}"
+    "p.counts span{padding:2px 8px;border-radius:3px;margin-right:4px;font-weight:bold}")
 
 
 def write_report(out: str, summary: dict, figures: dict) -> str:
-    """``report.html`` in ``out``: tables, claims with verdicts, figures (embedded)."""
-    parts = [f"<h1>granmech: Chang &amp; Misra's study reproduced</h1>"
+    """``report.html`` in ``out``: tables, claims with verdicts, limits, runs, figures (embedded)."""
+    parts = [(f"<h1>granmech: Chang &amp; Misra's study reproduced</h1>"
              f"<p>{html.escape(summary['mode'])} run, {summary['seconds']:.0f} s, granmech "
              f"{html.escape(summary['version'])}, {html.escape(summary['date'])}. Stress and strain compression "
-             "positive; 2D quantities per unit thickness; SI units.</p>"]
-    parts.append("<h2>Table 1: packings</h2>" + _html_table(
-        ["packing", "source", "particles", "contacts (sum of C_n)", "Z", "area (m²) / volume (m³)", "void ratio",
-         "rattlers"], summary["table1"]))
-    parts.append("<p>Table 1's counts are not all consistent: sum C_n = N Z holds for A only; C has 95 spheres "
-                 "(490/5.16), not 25. See docs/conventions.md.</p>")
-    parts.append("<h2>Table 3: initial moduli (Pa)</h2>" + _html_table(
-        ["case", "modulus", "paper US", "paper sim", "granmech US", "granmech sim", "(US - sim)/sim"],
-        summary["table3"]))
-    parts.append("<h2>The paper's claims</h2>" + _html_table(
-        ["claim", "measured", "verdict", "note"],
-        [[c["claim"], c["measured"], c["verdict"], c["note"]] for c in summary["claims"]]))
-    parts.append("<h2>Runs</h2>" + _html_table(["case", "method", "status", "increments", "peak stress ratio",
-                                                "final axial strain (%)", "case time (s)"], summary["runs"]))
+             "positive; 2D quantities per unit thickness; SI units unless stated.</p>")]
+    parts.append("<h2>Table 1: packings</h2><p>The paper's rows as printed, ours beside them.</p>"
+                 + _table1_html(summary))
+    parts.append("<p>Table 1's counts are not all consistent: N = Σ C_n = (particles) × Z holds for A only "
+                 "(276 × 5.12 = 1,413); B has 278 × 5.17 = 1,437, not 2,094; C has 490 / 5.16 = 95 spheres, not "
+                 "25. Our packing C has 95 spheres. See docs/conventions.md.</p>")
+    parts.append("<h2>Table 3: initial moduli</h2><p>The paper's Table 3 (packing C, frictional; kPa, as printed) "
+                 "beside ours, and the initial moduli of every case.</p>" + _table3_html(summary))
+    rel = summary["table3_paper_relative"]
+    parts.append("<p>The paper's own (US - sim)/sim for packing C, from the printed values: "
+                 + ", ".join(f"{k} {100 * v:+.1f}%" for k, v in rel.items())
+                 + ". With one tangent stiffness the simulation's moduli (a Schur complement) are never stiffer "
+                 "than the uniform strain ones, so the paper's negative differences cannot come from one state; "
+                 "an independent code (YADE) gives relaxed moduli 20-33% below the uniform strain ones of its own "
+                 "Hertz-Mindlin packing (tests/test_simulation.py), as we find.</p>")
+    parts.append("<h2>The paper's statements</h2>" + _claims_html(summary["claims"]))
+    parts.append(_limits_html(summary))
+    parts.append(_runs_html(summary))
     parts.append("<h2>Figures</h2>")
     for base, title, case in _FIGURE_ORDER:
         cases = [case] if case else list(figures)
@@ -386,10 +649,8 @@ def write_report(out: str, summary: dict, figures: dict) -> str:
             png = figures.get(name, {}).get(base)
             if png:
                 parts.append(f"<h3>{html.escape(title)} ({html.escape(name)})</h3>{_embed(png)}")
-    style = ("body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse;margin:1em 0}"
-             "td,th{border:1px solid #bbb;padding:3px 6px;font-size:90%}img{max-width:100%}")
     doc = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>granmech reproduction</title>"
-           f"<style>{style}</style></head><body>{''.join(parts)}</body></html>")
+           f"<style>{_STYLE}</style></head><body>{''.join(parts)}</body></html>")
     path = os.path.join(out, "report.html")
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(doc)
@@ -397,77 +658,120 @@ def write_report(out: str, summary: dict, figures: dict) -> str:
 
 
 # ---------------------------------------------------------------- driver
+def _run_case(case_name: str, k: int, n: int, config_dict: dict, say, frac: float):
+    from .runs import config_from_dict, run
+
+    def run_progress(message, fraction=None):
+        say(f"[{k + 1}/{n}] {case_name}: {message}", frac + (fraction or 0.0) / n)
+
+    return run(config_from_dict(config_dict), progress=run_progress, overwrite=True)
+
+
+def _run_rows(case_name: str, run_dir: str, statuses: dict, loading: dict, seconds: float) -> list[list]:
+    rows = []
+    for method in ("simulation", "uniform-strain"):
+        curve = _curve(run_dir, method)
+        rows.append([case_name, method, statuses[method], len(curve["stress_ratio"]),
+                     float(curve["stress_ratio"].max()), float(100 * curve["axial_strain"][-1]), seconds,
+                     _stop_phrase(case_name, method, statuses[method], loading)])
+    return rows
+
+
 def reproduce(out: str, quick: bool = False, particles: int | None = None, seed: int = 0,
               cases=CASES, progress=None) -> dict:
-    """Run the whole study into ``out``; returns the summary (also ``summary.json``)."""
+    """Run the whole study into ``out``; returns the summary (also ``summary.json``).
+
+    Besides ``cases``, bonded packing A is run again with K_s = K_n
+    (:data:`KS_VARIATION`; ``runs/A-bonded-ks1``) for the paper's "other values of K_s"
+    (when A-bonded is among the cases)."""
     from . import __version__
     from .figures import plot_run
     from .io import write_packing
     from .run_analysis import analyze_run
-    from .runs import config_from_dict, run
 
     require(particles is None or particles >= 8, "--particles must be at least 8")
     say = progress or (lambda message, fraction=None: None)
     t0 = time.time()
     for sub in ("packings", "runs", "figures"):
         os.makedirs(os.path.join(out, sub), exist_ok=True)
-    infos, moduli, runs, figures, run_rows = {}, {}, {}, {}, []
+    infos, moduli, runs, figures, run_rows, ks_runs = {}, {}, {}, {}, [], {}
+    n = len(cases) + (1 if any(c.name == "A-bonded" for c in cases) else 0)
     for k, case in enumerate(cases):
-        frac = k / len(cases)
+        frac = k / n
         t_case = time.time()
-        say(f"[{k + 1}/{len(cases)}] {case.name}: generating the packing", frac)
+        say(f"[{k + 1}/{n}] {case.name}: generating the packing", frac)
         pre, law, pk, contacts, state, info = _generate(case, seed, particles)
         infos[case.name] = info
         pfile = os.path.join(out, "packings", f"{case.name}.npz")
         write_packing(pfile, pk, contacts, state, {"law": {"name": law.name, **pre.law_parameters(case.law)}})
         moduli[case.name] = _moduli(pk, contacts, state, law)
         run_dir = os.path.join(out, "runs", case.name)
-        config = config_from_dict({
-            "packing": {"file": os.path.abspath(pfile)},
-            "law": {"name": case.law, **pre.law_parameters(case.law)},
-            "loading": _loading(case, pre.pressure, quick),
-            "solver": {"methods": ["simulation", "uniform-strain"]},
-            "output": {"folder": os.path.abspath(run_dir)},
-        })
-
-        def run_progress(message, fraction=None, _name=case.name):
-            say(f"[{k + 1}/{len(cases)}] {_name}: {message}", frac + (fraction or 0.0) / len(cases))
-
-        statuses = run(config, progress=run_progress, overwrite=True)
+        loading = _loading(case, pre.pressure, quick)
+        config = {"packing": {"file": os.path.abspath(pfile)},
+                  "law": {"name": case.law, **pre.law_parameters(case.law)},
+                  "loading": loading,
+                  "solver": {"methods": ["simulation", "uniform-strain"]},
+                  "output": {"folder": os.path.abspath(run_dir)}}
+        statuses = _run_case(case.name, k, n, config, say, frac)
         friction_case = os.path.join(out, "runs", f"{case.preset}-frictional", "stages.json")
+        ratios = None
         if case.law == "bonded" and os.path.exists(friction_case):
-            with open(friction_case, encoding="utf-8") as fh:
-                analyze_run(run_dir, ratios=json.load(fh)["stress_ratios"])
-        else:
-            analyze_run(run_dir)
+            ratios = _read_json_file(friction_case)["stress_ratios"]
+        analyze_run(run_dir, ratios=ratios)
         runs[case.name] = run_dir
-        for method in ("simulation", "uniform-strain"):
-            curve = _curve(run_dir, method)
-            run_rows.append([case.name, method, statuses[method], len(curve["stress_ratio"]),
-                             float(curve["stress_ratio"].max()), float(100 * curve["axial_strain"][-1])])
-        run_rows[-1].append(time.time() - t_case)
-        run_rows[-2].append(time.time() - t_case)
+        run_rows += _run_rows(case.name, run_dir, statuses, loading, time.time() - t_case)
         written = plot_run(run_dir, os.path.join(out, "figures", case.name))
         figures[case.name] = {os.path.splitext(os.path.basename(f))[0]: f for f in written if f.endswith(".png")}
+        if case.name == "A-bonded":
+            # the same packing with K_s = K_n ("other values of K_s ranging from 0.5K_n to K_n")
+            t_case = time.time()
+            name = f"A-bonded-ks{KS_VARIATION:g}"
+            say(f"[{n}/{n}] {name}: the bonded packing A with K_s = {KS_VARIATION:g} K_n", (n - 1) / n)
+            law_ks = {**pre.law_parameters(case.law), "ks": KS_VARIATION * pre.law_parameters(case.law)["kn"]}
+            ks_dir = os.path.join(out, "runs", name)
+            config = {**config, "law": {"name": case.law, **law_ks}, "output": {"folder": os.path.abspath(ks_dir)}}
+            statuses = _run_case(name, n - 1, n, config, say, (n - 1) / n)
+            analyze_run(ks_dir, ratios=ratios)
+            ks_runs[KS_VARIATION] = ks_dir
+            run_rows += _run_rows(name, ks_dir, statuses, loading, time.time() - t_case)
     say("claims, tables and report", 1.0)
-    claims = evaluate_claims(runs, moduli)
+    claims = evaluate_claims(runs, moduli, infos, ks_runs)
     table1 = _table1_rows(infos)
     table3 = _table3_rows(moduli)
     _write_csv(os.path.join(out, "table1_packings.csv"),
-               ["packing", "source", *TABLE1_KEYS, "rattlers"], table1)
+               ["packing", "source", "diameter_m", *TABLE1_KEYS, "rattlers"], table1)
     _write_csv(os.path.join(out, "table3_moduli.csv"),
                ["case", "modulus", "paper_uniform_strain_Pa", "paper_simulation_Pa", "uniform_strain_Pa",
-                "simulation_Pa", "relative_difference"], table3)
-    _write_csv(os.path.join(out, "claims.csv"), ["claim", "measured", "verdict", "note"],
-               [[c["claim"], c["measured"], c["verdict"], c["note"]] for c in claims])
+                "simulation_Pa", "relative_difference", "paper_relative_difference"], table3)
+    _write_csv(os.path.join(out, "claims.csv"), list(CLAIM_FIELDS), [[c[f] for f in CLAIM_FIELDS] for c in claims])
+    from .claims import table3_relative_differences
+
+    probe = _loading(Case("A", "hertz-mindlin"), 1.0, quick)
+    limits = {"quick": quick, "particles": particles,
+              "bonded_steps": round(3.0 / _loading(Case("A", "bonded"), 1.0, quick)["increment"]),
+              "frictional_increment": probe["increment"], "max_stress_ratio": probe["max_stress_ratio"],
+              "max_axial_strain": probe["max_axial_strain"], "generation": "see docs/conventions.md, Packings"}
     summary = {"mode": "quick" if quick else "full", "seconds": time.time() - t0, "version": __version__,
                "date": time.strftime("%Y-%m-%d %H:%M:%S"), "particles": particles, "seed": seed,
-               "table1": table1, "table3": table3, "claims": claims, "runs": run_rows, "moduli": moduli,
-               "packings": infos}
+               "table1": table1, "table3": table3, "table3_paper_relative": table3_relative_differences(),
+               "claims": claims, "verdict_counts": verdict_counts(claims), "runs": run_rows, "limits": limits,
+               "moduli": moduli, "packings": infos}
     with open(os.path.join(out, "summary.json"), "w", encoding="utf-8") as fh:
         json.dump(summary, fh, indent=1, default=float)
     summary["report"] = write_report(out, summary, figures)
     return summary
 
 
-__all__ = ["CASES", "Case", "reproduce", "evaluate_claims", "strain_difference", "write_report", "PAPER_TABLE3"]
+__all__ = [
+    "CASES",
+    "CLAIM_FIELDS",
+    "CLAIM_GROUPS",
+    "PAPER_TABLE3",
+    "Case",
+    "collect_measurements",
+    "evaluate_claims",
+    "reproduce",
+    "strain_difference",
+    "verdict_counts",
+    "write_report",
+]
