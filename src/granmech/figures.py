@@ -230,16 +230,39 @@ def fig2_stress_strain(curves: Mapping[str, Mapping], out_dir: str, *, dim: int 
         ratio_ax.plot(100 * ea, ratio, label=method, **style)
         vol_ax.plot(100 * ea, 100 * ev, label=method, **style)
         rows += [[method, int(i), 100 * a, r, 100 * v] for i, a, r, v in zip(inc, ea, ratio, ev)]
+    primary = "simulation" if "simulation" in data else next(iter(data))
     if marks:
-        method = "simulation" if "simulation" in data else next(iter(data))
-        inc, ea, ratio, _ = data[method]
-        for label, index in marks.items():
+        inc, ea, ratio, _ = data[primary]
+        for n, (label, index) in enumerate(marks.items()):
             hit = np.flatnonzero(inc == index)
             if hit.size:
-                k = int(hit[0])
-                ratio_ax.plot(100 * ea[k], ratio[k], "k+", markersize=9)
-                ratio_ax.annotate(label, (100 * ea[k], ratio[k]), textcoords="offset points", xytext=(-5, 5),
-                                  ha="right")
+                point = (100 * ea[int(hit[0])], ratio[int(hit[0])])
+            elif index == 0:
+                point = (0.0, 1.0)  # the isotropic start, before the first increment
+            else:
+                continue
+            ratio_ax.plot(*point, "k+", markersize=9)
+            # labels alternate above-left and below-right, so that close stages stay legible
+            left = n % 2 == 0 and point[0] > 0  # (the isotropic start sits on the axis: label it inside)
+            ratio_ax.annotate(label, point, textcoords="offset points", ha="right" if left else "left",
+                              xytext=(-5, 6) if left else (6, -12 if n % 2 else 6))
+    # a curve that runs far past the primary one (the uniform strain model hardening
+    # without failure) would squeeze it against the axis: show the primary's range
+    # and say where the other ends
+    reach = 100 * float(np.max(data[primary][1]))
+    beyond = {m: (100 * float(np.max(ea)), float(ratio[np.argmax(ea)]))
+              for m, (_, ea, ratio, _) in data.items() if m != primary and 100 * float(np.max(ea)) > 3 * reach}
+    if beyond and reach > 0:
+        for ax, column, floor in ((ratio_ax, 2, 1.0), (vol_ax, 3, 0.0)):
+            shown = np.concatenate([(100.0 if column == 3 else 1.0) * c[column][100 * c[1] <= 1.3 * reach]
+                                    for c in data.values()] + [np.array([floor])])
+            low, high = float(shown.min()), float(shown.max())
+            pad = 0.08 * max(high - low, 1e-12)
+            ax.set_xlim(0.0, 1.3 * reach)
+            ax.set_ylim(low - pad, high + pad)
+        note = "; ".join(f"{m} continues to {e:.3g} % (stress ratio {r:.3g}): see the CSV"
+                         for m, (e, r) in beyond.items())
+        ratio_ax.text(0.02, 0.02, note, transform=ratio_ax.transAxes, fontsize="x-small", va="bottom")
     ratio_ax.set_xlabel(rf"axial strain $\varepsilon_{{{ax_lab}}}$ (%)")
     ratio_ax.set_ylabel(rf"stress ratio $\sigma_{{{ax_lab}}}/\sigma_{{{lat}}}$ (-)")
     vol_ax.set_xlabel(rf"axial strain $\varepsilon_{{{ax_lab}}}$ (%)")
