@@ -1368,7 +1368,12 @@ def _inputs(m: Mapping, key: str) -> dict:
             st, name = _stages_of(m, "A-bonded", method)
             means[method] = _stage_values(st, "rotation_increment", "mean", name)
             if increments is None:
-                idx = _stage_values(st, "increment", None, name)
+                # the rotations are those of the stage's field increment (stage 1: the first
+                # deviatoric one, its state the isotropic start), so is the strain increment
+                try:
+                    idx = _stage_values(st, "field_increment", None, name)
+                except Missing:
+                    idx = _stage_values(st, "increment", None, name)
                 increments = _strain_increments(_get(m, "curves", "A-bonded", method), idx)
         return {"mean_by_method": means, "strain_increment": increments}
     if key == "particle_stress_mean_equals_stress":

@@ -547,7 +547,7 @@ def _stop_phrase(case: str, method: str, status: str, loading: dict) -> str:
     """Where and why one method's run stopped, in plain words."""
     if status.startswith("failure"):
         return f"ran to failure: {status}"
-    if case.endswith("bonded"):
+    if "bonded" in case:
         return f"{status} (the bonded loading ends at stress ratio {loading['max_stress_ratio']:g}, as in the paper)"
     caps = (f"stress ratio {loading['max_stress_ratio']:g}, axial strain {100 * loading['max_axial_strain']:g}%, "
             f"{loading['max_increments']} increments")
