@@ -208,30 +208,14 @@ STATEMENTS: dict[str, _Statement] = {
         "holds if |(US - sim)/sim| <= 10 % for each of E_xx, E_yy, E_zz, G_xy; partly if for some; "
         "does not hold if for none",
         "C-frictional"),
-    "frictional_low_high_A": _Statement(
+    **{f"frictional_low_high_{packing}": _Statement(
         "For packings with frictional contacts, the stress-strain curves obtained from the two methods match "
         "closely at low stress levels. [...] However, at higher stress levels the stress-curves obtained from "
         "the two methods deviate rapidly.",
-        f"Fig. 2(a), {_S}",
+        f"Fig. 2({figure}), {_S}",
         "close: max |(US - sim)/sim| of the axial strain <= 10 % at stress ratios <= 1.5; deviate: max > 25 % "
         "above 1.5; holds if both, partly if one, does not hold if neither",
-        "A-frictional"),
-    "frictional_low_high_B": _Statement(
-        "For packings with frictional contacts, the stress-strain curves obtained from the two methods match "
-        "closely at low stress levels. [...] However, at higher stress levels the stress-curves obtained from "
-        "the two methods deviate rapidly.",
-        f"Fig. 2(a), {_S}",
-        "close: max |(US - sim)/sim| of the axial strain <= 10 % at stress ratios <= 1.5; deviate: max > 25 % "
-        "above 1.5; holds if both, partly if one, does not hold if neither",
-        "B-frictional"),
-    "frictional_low_high_C": _Statement(
-        "For packings with frictional contacts, the stress-strain curves obtained from the two methods match "
-        "closely at low stress levels. [...] However, at higher stress levels the stress-curves obtained from "
-        "the two methods deviate rapidly.",
-        f"Fig. 2(b), {_S}",
-        "close: max |(US - sim)/sim| of the axial strain <= 10 % at stress ratios <= 1.5; deviate: max > 25 % "
-        "above 1.5; holds if both, partly if one, does not hold if neither",
-        "C-frictional"),
+        f"{packing}-frictional") for packing, figure in (("A", "a"), ("B", "a"), ("C", "b"))},
     "sliding_at_ratio_1p5": _Statement(
         "For the stress ratio of about 1.5, the number of contacts sliding are within 5% of the total contacts "
         "while no contact has been lost.",
