@@ -121,3 +121,16 @@ def test_strain_difference_of_known_curves():
     levels, diff = strain_difference(ratio, 1.1 * strain, ratio, strain)
     assert levels.min() >= 1.05 and levels.max() == 3.0
     np.testing.assert_allclose(diff, 0.1, rtol=1e-12)
+
+
+def test_one_packing_per_letter_loaded_with_both_laws(reproduced):
+    """As in the paper's Table 1, the bonded and the frictional case of a packing start
+    from the same particles (positions, radii and cell identical), each with its law."""
+    import numpy as np
+
+    for preset in ("A", "B", "C"):
+        with np.load(reproduced / "packings" / f"{preset}-frictional.npz") as f, \
+                np.load(reproduced / "packings" / f"{preset}-bonded.npz") as b:
+            for key in ("positions", "radii", "cell"):
+                assert np.array_equal(f[key], b[key]), (preset, key)
+            assert not np.array_equal(f["normal_force"], b["normal_force"])  # each law's own forces

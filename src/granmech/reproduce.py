@@ -80,7 +80,11 @@ def _loading(case: Case, pressure: float, quick: bool) -> dict:
 
 
 # ---------------------------------------------------------------- packings
-def _generate(case: Case, seed: int, particles: int | None, progress=None):
+def _generate(case: Case, seed: int, particles: int | None, progress=None, geometry=None):
+    """The packing of a case: generated with the case's law at the preset's pressure,
+    or, given ``geometry`` ((packing, contacts) of the same letter), that packing with
+    the case's law -- one packing per letter, as in the paper's Table 1, loaded with
+    either law (the run's confinement brings it to the pressure under its own law)."""
     from .contacts import detect_contacts
     from .generation import generate_packing, make_radii
     from .laws import make_law
@@ -93,12 +97,15 @@ def _generate(case: Case, seed: int, particles: int | None, progress=None):
         # a periodic cell must be wider than two particle diameters: 40 spheres at least
         pre = replace(pre, n_particles=max(int(particles), 40 if pre.dim == 3 else 8))
     law = make_law(case.law, **pre.law_parameters(case.law))
-    radii = make_radii(pre.n_particles, pre.dim, pre.diameter, pre.size_ratio, pre.small_fraction)
-    res = generate_packing(pre.n_particles, pre.dim, radii, law, pre.pressure, seed=seed,
-                           initial_fraction=pre.initial_fraction)
-    pk = res.packing
-    pk = Packing.create(pk.positions, pk.radii, pk.cell, pk.periodic, pk.origin, wrap=True)
-    contacts = detect_contacts(pk)
+    if geometry is None:
+        radii = make_radii(pre.n_particles, pre.dim, pre.diameter, pre.size_ratio, pre.small_fraction)
+        res = generate_packing(pre.n_particles, pre.dim, radii, law, pre.pressure, seed=seed,
+                               initial_fraction=pre.initial_fraction)
+        pk = res.packing
+        pk = Packing.create(pk.positions, pk.radii, pk.cell, pk.periodic, pk.origin, wrap=True)
+        contacts = detect_contacts(pk)
+    else:
+        pk, contacts = geometry
     state = law.initial_state(contacts, pk.radii)
     return pre, law, pk, contacts, state, packing_info(pk, contacts, state)
 
@@ -696,11 +703,14 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
         os.makedirs(os.path.join(out, sub), exist_ok=True)
     infos, moduli, runs, figures, run_rows, ks_runs = {}, {}, {}, {}, [], {}
     n = len(cases) + (1 if any(c.name == "A-bonded" for c in cases) else 0)
+    geometries = {}  # one packing per letter: the first case of a letter generates it
     for k, case in enumerate(cases):
         frac = k / n
         t_case = time.time()
-        say(f"[{k + 1}/{n}] {case.name}: generating the packing", frac)
-        pre, law, pk, contacts, state, info = _generate(case, seed, particles)
+        say(f"[{k + 1}/{n}] {case.name}: " + ("the packing of " + case.preset if case.preset in geometries
+                                                else "generating the packing"), frac)
+        pre, law, pk, contacts, state, info = _generate(case, seed, particles, geometry=geometries.get(case.preset))
+        geometries.setdefault(case.preset, (pk, contacts))
         infos[case.name] = info
         pfile = os.path.join(out, "packings", f"{case.name}.npz")
         write_packing(pfile, pk, contacts, state, {"law": {"name": law.name, **pre.law_parameters(case.law)}})
