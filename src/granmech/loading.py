@@ -107,6 +107,7 @@ class CompressionPath:
 
         check_path(self)
 
+
 @dataclass(frozen=True)
 class DriverState:
     """Where the driver is on its path (saved with every increment, for resume)."""

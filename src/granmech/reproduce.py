@@ -128,8 +128,7 @@ def _curve(run_dir: str, method: str):
 
 
 def _stages(run_dir: str, method: str) -> dict:
-    with open(os.path.join(run_dir, method, "stages.json"), encoding="utf-8") as fh:
-        return json.load(fh)
+    return _read_json_file(os.path.join(run_dir, method, "stages.json"))
 
 
 def strain_difference(ratio_a, strain_a, ratio_b, strain_b, low: float = 1.05):
@@ -200,8 +199,10 @@ def _group_of(key: str) -> str:
 
 
 def _read_json_file(path: str):
-    with open(path, encoding="utf-8") as fh:
-        return json.load(fh)
+    """A JSON file of a run folder, with one-line errors (:func:`granmech.runs._read_json`)."""
+    from .runs import _read_json
+
+    return _read_json(path)
 
 
 def _stage_states(run_dir: str, method: str):
