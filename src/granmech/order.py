@@ -75,6 +75,13 @@ def local_psi6(contacts: ContactSet) -> np.ndarray:
     return np.divide(total, counts, out=np.zeros(n, dtype=complex), where=counts > 0)
 
 
+def _check_positions(positions, contacts: ContactSet, dim: int) -> None:
+    """The positions must be those of the contacts' particles, in ``dim`` dimensions."""
+    shape = np.shape(positions)
+    require(shape == (contacts.n_particles, dim),
+            f"positions must have shape ({contacts.n_particles}, {dim}) to match the {dim}D contacts, got {shape}")
+
+
 def psi6_global(positions: np.ndarray, contacts: ContactSet) -> float:
     """Global bond-orientational order ``|(1/N') sum_j psi_6,j|`` of a 2D packing.
 
@@ -98,9 +105,7 @@ def psi6_global(positions: np.ndarray, contacts: ContactSet) -> float:
     float
         In [0, 1]; NaN if there is no contact.
     """
-    positions = np.asarray(positions)
-    require(positions.shape == (contacts.n_particles, 2),
-            f"positions must have shape ({contacts.n_particles}, 2) to match the 2D contacts, got {positions.shape}")
+    _check_positions(positions, contacts, 2)
     psi = local_psi6(contacts)
     bonded = np.bincount(np.concatenate([contacts.i, contacts.j]), minlength=contacts.n_particles) > 0
     if not bonded.any():
@@ -129,9 +134,7 @@ def q6_global(positions: np.ndarray, contacts: ContactSet) -> float:
     float
         In [0, 1]; NaN if there is no contact.
     """
-    positions = np.asarray(positions)
-    require(positions.shape == (contacts.n_particles, 3),
-            f"positions must have shape ({contacts.n_particles}, 3) to match the 3D contacts, got {positions.shape}")
+    _check_positions(positions, contacts, 3)
     n = np.asarray(contacts.normal, dtype=float)
     if len(n) == 0:
         return math.nan
