@@ -58,10 +58,13 @@ class RotationalSprings:
 LAW_PARAMETERS = {
     "bonded": {"kn": ("--kn", "N/m; N/m per metre in 2D"), "ks": ("--ks", "N/m; N/m per metre in 2D")},
     "hertz-mindlin": {"shear_modulus": ("--shear-modulus", "Pa"), "poisson_ratio": ("--poisson-ratio", "-"),
-                      "friction_angle": ("--friction-angle", "degrees"), "c2": ("c2", "-")},
+                      "friction_angle": ("--friction-angle", "degrees"), "c2": ("c2", "-"),
+                      "tangential": ("--tangential", "mindlin-deresiewicz or no-slip")},
 }
 #: Parameters a law may be built without
-OPTIONAL_PARAMETERS = {"c2"}
+OPTIONAL_PARAMETERS = {"c2", "tangential"}
+#: Parameters that are words, not numbers
+WORD_PARAMETERS = {"tangential"}
 
 
 def _number(law: str, key: str, value) -> float:
@@ -103,7 +106,7 @@ def make_law(name: str, **params) -> ContactLaw:
     missing = [k for k in known if k not in given and k not in OPTIONAL_PARAMETERS]
     if missing:
         raise GranmechError(f"the {name} law needs " + ", ".join(f"{known[k][0]} ({known[k][1]})" for k in missing))
-    return LAWS[name](**{k: _number(name, k, v) for k, v in given.items()})
+    return LAWS[name](**{k: (str(v) if k in WORD_PARAMETERS else _number(name, k, v)) for k, v in given.items()})
 
 
 __all__ = ["ContactLaw", "ContactState", "HertzMindlin", "LinearBonded", "RotationalSprings",

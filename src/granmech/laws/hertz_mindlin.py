@@ -49,7 +49,8 @@ from scipy.special import lambertw
 
 from ..contacts import ContactSet
 from ..errors import require
-from .base import ContactState, coulomb_return, effective_radius, split_approach
+from . import kernels
+from .base import ContactState, effective_radius, split_approach
 
 
 def _small_root_of_x_log_x(y: np.ndarray) -> np.ndarray:
@@ -74,6 +75,12 @@ def _small_root_of_x_log_x(y: np.ndarray) -> np.ndarray:
     return x
 
 
+#: The tangential stiffness variants: the paper's Mindlin-Deresiewicz reduction
+#: (Eqs. 25, 29) and the no-slip Mindlin stiffness ``C2 k_n`` up to the Coulomb limit
+#: of explicit DEM codes (YADE's, LIGGGHTS' and LAMMPS' Hertz-Mindlin)
+TANGENTIAL_VARIANTS = ("mindlin-deresiewicz", "no-slip")
+
+
 @dataclass(frozen=True)
 class HertzMindlin:
     """Frictional Hertz-Mindlin law for disks (2D) and spheres (3D).
@@ -88,12 +95,16 @@ class HertzMindlin:
         Inter-particle friction angle phi_mu (degrees), in [0, 90).
     c2 : float, optional
         Ratio k_t/k_n at zero shear force; default Eq. 31, 2(1-nu)/(2-nu).
+    tangential : {'mindlin-deresiewicz', 'no-slip'}
+        The paper's reduction of k_t with f_s/(f_n tan phi) (Eqs. 25, 29), or
+        ``C2 k_n`` up to the Coulomb limit (explicit DEM codes).
     """
 
     shear_modulus: float
     poisson_ratio: float
     friction_angle: float
     c2: float | None = None
+    tangential: str = "mindlin-deresiewicz"
     name: str = "hertz-mindlin"
     #: last (state, contacts, k_t) of :meth:`_increment_shear_stiffness` (by identity)
     _kt_cache: tuple | None = field(default=None, init=False, repr=False, compare=False)
@@ -105,6 +116,8 @@ class HertzMindlin:
                 f"hertz-mindlin: --poisson-ratio must be in [0, 0.5), got {nu}")
         require(np.isfinite(phi) and 0.0 <= phi < 90.0,
                 f"hertz-mindlin: --friction-angle must be in [0, 90) degrees, got {phi}")
+        require(self.tangential in TANGENTIAL_VARIANTS,
+                f"hertz-mindlin: tangential must be one of {', '.join(TANGENTIAL_VARIANTS)}, got {self.tangential!r}")
         if self.c2 is not None:
             require(np.isfinite(self.c2) and self.c2 > 0, f"hertz-mindlin: c2 must be positive, got {self.c2}")
 
@@ -181,6 +194,8 @@ class HertzMindlin:
         mu = self.friction_coefficient
         if self.frictionless:  # at the Coulomb limit from the start (0/0 in the formula)
             return np.zeros_like(np.asarray(kn, dtype=float))
+        if self.tangential == "no-slip":
+            return self.stiffness_ratio * np.asarray(kn, dtype=float)
         p = 1.0 / 3.0 if dim == 3 else 0.5
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(fn > 0, fs / (fn * mu), 1.0) if mu > 0 else np.where(fs > 0, 1.0, 0.0)
@@ -201,19 +216,23 @@ class HertzMindlin:
         ``cap`` (C,), optional, replaces the Coulomb limit ``mu f_n`` by given values
         (N, or N/m in 2D): with the cap fixed, the increment is the minimum of a convex
         energy (see :meth:`increment_tangent`), which is how the solver iterates.
+        The compiled kernel :func:`granmech.laws.kernels.update_contacts` does the
+        work, contact by contact, as in the relaxation engine's step loop.
         """
-        d = contacts.dim
         r = effective_radius(radii[contacts.i], radii[contacts.j])
         dn, dt = split_approach(approach, contacts.normal)
-        fn = self.normal_force(contacts.overlap + dn, r, d)
-        lost = ~(fn > 0)
-        kt = self._increment_shear_stiffness(state, contacts, r)
-        trial = state.tangential_force + kt[:, None] * dt
-        limit = self.friction_coefficient * fn if cap is None else np.asarray(cap, dtype=float)
-        ft, sliding = coulomb_return(trial, limit, 1.0)
-        ft[lost] = 0.0
-        sliding &= ~lost
-        return ContactState(np.where(lost, 0.0, fn), ft, sliding, lost)
+        kind, params = self.kernel_parameters(contacts.dim)
+        fs0 = np.linalg.norm(state.tangential_force, axis=1)
+        caps = np.empty(0) if cap is None else np.ascontiguousarray(cap, dtype=float)
+        fn, ft, sliding, lost = kernels.update_contacts(
+            kind, params, np.ascontiguousarray(contacts.overlap, dtype=float), fs0,
+            np.ascontiguousarray(state.sliding), r, dn, np.ascontiguousarray(dt),
+            np.ascontiguousarray(state.tangential_force, dtype=float), caps)
+        return ContactState(fn, ft, sliding, lost)
+
+    def kernel_parameters(self, dim: int):
+        """``(kind, params)`` of this law for :mod:`granmech.laws.kernels`."""
+        return kernels.law_parameters(self, dim)
 
     def _increment_shear_stiffness(self, state, contacts, r):
         """k_t for an increment: Eq. 25/29 at the state of the start of the increment.

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..contacts import ContactSet
 from ..errors import require
+from . import kernels
 from .base import ContactState, split_approach
 
 
@@ -58,10 +59,19 @@ class LinearBonded:
                             state.sliding, state.lost)
 
     def update(self, state, contacts, radii, approach, cap=None) -> ContactState:
+        """Forces after the approach increment (the compiled kernel of both engines)."""
         dn, dt = split_approach(approach, contacts.normal)
-        fn = self.kn * (contacts.overlap + dn)
-        ft = state.tangential_force + self.ks * dt
-        return ContactState(fn, ft, np.zeros_like(state.sliding), np.zeros_like(state.lost))
+        kind, params = self.kernel_parameters(contacts.dim)
+        c = contacts.n_contacts
+        fn, ft, sliding, lost = kernels.update_contacts(
+            kind, params, np.ascontiguousarray(contacts.overlap, dtype=float), np.zeros(c),
+            np.zeros(c, dtype=bool), np.zeros(c), dn, np.ascontiguousarray(dt),
+            np.ascontiguousarray(state.tangential_force, dtype=float), np.empty(0))
+        return ContactState(fn, ft, sliding, lost)
+
+    def kernel_parameters(self, dim: int):
+        """``(kind, params)`` of this law for :mod:`granmech.laws.kernels`."""
+        return kernels.law_parameters(self, dim)
 
     def increment_tangent(self, state, contacts, radii, approach, cap=None):
         """Derivative of :meth:`update` w.r.t. the approach: constant K of Eq. 4."""
