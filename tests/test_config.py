@@ -427,7 +427,8 @@ def test_accepted_forms():
     config_from_dict(_patched({"loading": {"control": "strain", "increment": 1e-2}}))
     config_from_dict(_patched({"loading": {"control": "strain", "increment": 0.05, "allow_large_increment": True}}))
     config = config_from_dict(_patched({"law": Whole(HERTZ), "loading": {"max_relaxations": 0}}))
-    assert config.law_parameters == {k: v for k, v in HERTZ.items() if k != "name"}
+    assert config.law_parameters == {**{k: v for k, v in HERTZ.items() if k != "name"},
+                                     "tangential": "mindlin-deresiewicz"}
 
 
 def test_canonical_is_json_and_round_trips(tmp_path):

@@ -22,6 +22,8 @@ import time  # noqa: E402
 
 from .errors import GranmechError  # noqa: E402
 from .generation import MAX_SEED  # noqa: E402  (largest --seed, declared once: packing.seed has it too)
+from .laws.hertz_mindlin import TANGENTIAL_VARIANTS  # noqa: E402
+from .mechanics.engines import ENGINES  # noqa: E402
 
 LAW_CHOICES = ("bonded", "hertz-mindlin")
 #: the command-line flags of each law's parameters
@@ -547,6 +549,20 @@ def _check_config_file(path: str) -> None:
                             "configuration")
 
 
+def _with_overrides(config, args):
+    """The configuration with the command line's --engine and --tangential."""
+    import dataclasses
+
+    if args.engine is not None:
+        config = dataclasses.replace(config, engine=args.engine)
+    if args.tangential is not None:
+        if config.law_name != "hertz-mindlin":
+            raise GranmechError(f"--tangential is a parameter of the hertz-mindlin law; the configuration's law is "
+                                f"{config.law_name}")
+        config = dataclasses.replace(config, law_parameters={**config.law_parameters, "tangential": args.tangential})
+    return config
+
+
 def _cmd_run(args) -> int:
     if args.resume and args.overwrite:
         raise GranmechError("--resume and --overwrite exclude each other: --resume continues the run in the "
@@ -555,6 +571,7 @@ def _cmd_run(args) -> int:
     from .runs import load_config, run
 
     config = load_config(args.config)
+    config = _with_overrides(config, args)
     try:
         statuses = run(config, resume=args.resume, overwrite=args.overwrite, progress=_progress(args.quiet))
     except KeyboardInterrupt:
@@ -717,6 +734,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true",
                    help="replace an existing run in the output folder (default: refuse to)")
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
+    p.add_argument("--engine", choices=ENGINES, default=None,
+                   help="engine of the simulation method, overriding solver.engine of the configuration "
+                        "(default: the configuration's, else newton)")
+    p.add_argument("--tangential", choices=TANGENTIAL_VARIANTS, default=None,
+                   help="hertz-mindlin tangential stiffness, overriding law.tangential of the configuration "
+                        "(default: the configuration's, else mindlin-deresiewicz, the paper's)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("analyze", help="tables and stage analyses of a run folder")

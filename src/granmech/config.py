@@ -46,6 +46,8 @@ from .errors import GranmechError
 from .generation import MAX_SEED
 from .laws import LAWS, RotationalSprings, make_law
 from .loading import CompressionPath
+from .laws.hertz_mindlin import TANGENTIAL_VARIANTS
+from .mechanics.engines import ENGINES
 from .mechanics.system import METHODS
 
 #: the keys a resumed run may change (its stop criteria); every other key of a resumed
@@ -200,6 +202,9 @@ SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for sect
              law="hertz-mindlin"),
         _key("law", "friction_angle", "number", "inter-particle friction angle phi_mu (0: frictionless)",
              range="[0, 90)", unit="degrees", law="hertz-mindlin"),
+        _key("law", "tangential", "choice", "tangential stiffness: the paper's Mindlin-Deresiewicz reduction "
+             "(Eqs. 25, 29), or no-slip C2 k_n up to the Coulomb limit (as YADE, LIGGGHTS and LAMMPS)",
+             "mindlin-deresiewicz", choices=TANGENTIAL_VARIANTS, law="hertz-mindlin"),
     ),
     "rotational": (
         _key("rotational", "rolling", "number", "rolling spring G_r of the contact couples (Eqs. 5-6); 0: off",
@@ -216,6 +221,17 @@ SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for sect
              "[1e-12, 1e-1]", "dimensionless"),
         _key("solver", "max_iterations", "integer", "Newton iterations of an increment before its step is halved",
              30, "[1, inf)", "iterations"),
+        _key("solver", "engine", "choice", "engine of the simulation method: newton (exact equilibrium, the "
+             "reference) or relaxation (matrix-free damped dynamics, for long frictional paths on large "
+             "packings); the uniform strain model is solved exactly either way", "newton",
+             choices=ENGINES),
+        _key("solver", "tolerance_relaxation", "number", "relaxation engine: largest unbalanced-force ratio "
+             "(mean unbalanced force / mean contact force) and relative stress error of a recorded state",
+             1e-4, "[1e-8, 1e-1]", "dimensionless"),
+        _key("solver", "inertial_number", "number", "relaxation engine: inertial number of the loading",
+             1e-4, "[1e-7, 1e-1]", "dimensionless"),
+        _key("solver", "polish", "boolean", "relaxation engine: finish every recorded state by Newton to "
+             "solver.tolerance", False),
     ),
     "output": (
         _key("output", "folder", "path", "folder the run is written to, relative to the configuration file"),
@@ -441,7 +457,7 @@ class RunConfig:
         ``[law]``: ``name`` and the law's parameters (floats, SI units).
     path : CompressionPath
         ``[loading]``.
-    methods, tolerance, max_iterations
+    methods, tolerance, max_iterations, engine, tolerance_relaxation, inertial_number, polish
         ``[solver]``.
     folder, vtk, checkpoint_every
         ``[output]`` (``folder`` resolved against the configuration file's folder).
@@ -465,6 +481,10 @@ class RunConfig:
     source: dict = field(default_factory=dict, compare=False)
     rotational: RotationalSprings | None = None
     checkpoint_every: int = 25
+    engine: str = "newton"
+    tolerance_relaxation: float = 1e-4
+    inertial_number: float = 1e-4
+    polish: bool = False
 
 
 def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
@@ -536,7 +556,8 @@ def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
     output = _resolve(tables["output"], SCHEMA["output"].values(), origin)
     return RunConfig(packing_file, packing["preset"], packing["seed"], name, law_parameters, path,
                      tuple(solver["methods"]), solver["tolerance"], solver["max_iterations"],
-                     os.path.join(base, output["folder"]), output["vtk"], raw, springs, output["checkpoint_every"])
+                     os.path.join(base, output["folder"]), output["vtk"], raw, springs, output["checkpoint_every"],
+                     solver["engine"], solver["tolerance_relaxation"], solver["inertial_number"], solver["polish"])
 
 
 def _shown_path(path: str) -> str:
@@ -600,8 +621,8 @@ def canonical(config: RunConfig) -> dict:
     else:
         packing = {"preset": config.preset, "seed": int(config.seed)}
     law = {"name": config.law_name}
-    law.update({k.name: float(config.law_parameters[k.name]) for k in SCHEMA["law"].values()
-                if k.law == config.law_name and k.name in config.law_parameters})
+    law.update({k.name: (str if k.kind == "choice" else float)(config.law_parameters[k.name])
+                for k in SCHEMA["law"].values() if k.law == config.law_name and k.name in config.law_parameters})
     springs = config.rotational or RotationalSprings()
     kinds = {k.name: k.kind for k in SCHEMA["loading"].values()}
     convert = {"number": float, "integer": int, "boolean": bool, "choice": str}
@@ -612,7 +633,9 @@ def canonical(config: RunConfig) -> dict:
         "rotational": {"rolling": float(springs.rolling), "torsional": float(springs.torsional)},
         "loading": loading,
         "solver": {"methods": list(config.methods), "tolerance": float(config.tolerance),
-                   "max_iterations": int(config.max_iterations)},
+                   "max_iterations": int(config.max_iterations), "engine": str(config.engine),
+                   "tolerance_relaxation": float(config.tolerance_relaxation),
+                   "inertial_number": float(config.inertial_number), "polish": bool(config.polish)},
         "output": {"folder": given("output", "folder", config.folder), "vtk": bool(config.vtk),
                    "checkpoint_every": int(config.checkpoint_every)},
     }

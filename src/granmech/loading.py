@@ -168,6 +168,13 @@ LANDING_TRIES = 16
 MAX_INCREMENT_STRAIN = 2e-2
 
 
+def landing_tolerance(solver) -> float:
+    """How close to a stop criterion a solver's path lands: :data:`LANDING_TOLERANCE`,
+    or a relaxation engine's tolerance (its states meet their targets to it, not
+    closer)."""
+    return max(LANDING_TOLERANCE, float(getattr(solver, "landing_tolerance", 0.0)))
+
+
 def _overshoot(path: CompressionPath, ss: SystemState) -> float:
     """How far ``ss`` lies beyond the path's stop criteria (relative; < 0: before them)."""
     ax = ss.packing.dim - 1
@@ -179,18 +186,20 @@ def _overshoot(path: CompressionPath, ss: SystemState) -> float:
     return max(values, default=-np.inf)
 
 
-def limit_reached(path: CompressionPath, ds: DriverState, ss: SystemState) -> str | None:
+def limit_reached(path: CompressionPath, ds: DriverState, ss: SystemState,
+                  tolerance: float = LANDING_TOLERANCE) -> str | None:
     """The status of a path that has reached its stop criteria at ``ss``, else None.
 
     Checked before every increment (not after it), so that a path stopped by its
     criteria resumes (``--resume``) without an increment, and carries on from where
-    it stopped when a resume extends the criteria.
+    it stopped when a resume extends the criteria.  ``tolerance``: the relative
+    distance that counts as landed (:func:`landing_tolerance` of the solver).
     """
-    if ds.phase not in ("compression", "post-peak") or _overshoot(path, ss) < -LANDING_TOLERANCE:
+    if ds.phase not in ("compression", "post-peak") or _overshoot(path, ss) < -tolerance:
         return None
     ax = ss.packing.dim - 1
     ratio, strain = stress_ratio(ss.stress), ss.strain[ax, ax]
-    if np.isfinite(path.max_stress_ratio) and ratio >= path.max_stress_ratio * (1 - LANDING_TOLERANCE):
+    if np.isfinite(path.max_stress_ratio) and ratio >= path.max_stress_ratio * (1 - tolerance):
         return f"reached stress ratio {ratio:.6g}"
     return f"reached axial strain {strain:.6g}"
 
@@ -257,6 +266,7 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
     d = ss.packing.dim
     ax = d - 1
     cohesionless = np.isfinite(getattr(solver.law, "friction_coefficient", np.inf))
+    landing = landing_tolerance(solver)
 
     start = np.asarray(ss.stress)
     mean = float(np.trace(start)) / d
@@ -274,7 +284,7 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
             on_increment(ss_new, rec, ds_new)
 
     while ds.phase != "done":
-        reached = limit_reached(path, ds, ss)
+        reached = limit_reached(path, ds, ss, landing)
         if reached is not None:
             ds = replace(ds, status=reached)
             break
@@ -293,10 +303,10 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
                                    f"{path.confinement:.6g} Pa after {path.confinement_steps} steps")
                 ds = replace(ds, phase="compression", step_fraction=path.initial_fraction)
                 continue
-        ctl = _control(path, ds, ss, solver.tolerance)
+        ctl = _control(path, ds, ss, getattr(solver, "drift_tolerance", solver.tolerance))
         nxt, rec = solver.step(ss, ctl)
-        if rec.converged and ds.phase != "confinement" and _overshoot(path, nxt) > LANDING_TOLERANCE:
-            nxt, rec = _land(solver, path, ds, ss, nxt, rec)
+        if rec.converged and ds.phase != "confinement" and _overshoot(path, nxt) > landing:
+            nxt, rec = _land(solver, path, ds, ss, nxt, rec, landing)
         if not rec.converged:
             if not rec.unstable and ds.step_fraction / 2 >= path.min_fraction:
                 ds = replace(ds, step_fraction=ds.step_fraction / 2)
@@ -346,7 +356,7 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
 
 
 def _land(solver: IncrementSolver, path: CompressionPath, ds: DriverState, ss: SystemState,
-          nxt: SystemState, rec: Increment) -> tuple[SystemState, Increment]:
+          nxt: SystemState, rec: Increment, tolerance: float = LANDING_TOLERANCE) -> tuple[SystemState, Increment]:
     """Re-solve an increment that passes a stop criterion so that it ends on it.
 
     The overshoot g(s) of the increment's end state is a function of its size s (a
@@ -360,7 +370,8 @@ def _land(solver: IncrementSolver, path: CompressionPath, ds: DriverState, ss: S
     Returns the landed increment, or the closest overshooting one found.
     """
     def overshoot(s: float):
-        trial = solver.step(ss, _control(path, replace(ds, step_fraction=s), ss, solver.tolerance))
+        trial = solver.step(ss, _control(path, replace(ds, step_fraction=s), ss,
+                                         getattr(solver, "drift_tolerance", solver.tolerance)))
         return (_overshoot(path, trial[0]) if trial[1].converged else None), trial
 
     hi, g_hi = ds.step_fraction, _overshoot(path, nxt)
@@ -369,7 +380,7 @@ def _land(solver: IncrementSolver, path: CompressionPath, ds: DriverState, ss: S
     for _ in range(4):  # the size-0 increment passes the limit too: go below 0
         if g_lo is None or g_lo < 0:
             break
-        if g_lo <= LANDING_TOLERANCE:
+        if g_lo <= tolerance:
             return low
         best = low
         hi, g_hi = lo, g_lo
@@ -385,7 +396,7 @@ def _land(solver: IncrementSolver, path: CompressionPath, ds: DriverState, ss: S
         if g is None:
             hi = s  # too large to solve: look below it
             continue
-        if abs(g) <= LANDING_TOLERANCE:
+        if abs(g) <= tolerance:
             return trial
         if g > 0:
             hi, g_hi, best = s, g, trial

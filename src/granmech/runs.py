@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 from dataclasses import asdict, replace
 
@@ -46,7 +47,8 @@ from .laws.base import ContactState
 from .loading import CompressionPath, DriverState, run_path
 from .mechanics.assembly import particle_stress
 from .mechanics.kinematics import macro_basis
-from .mechanics.system import METHODS, Increment, IncrementSolver, SystemState
+from .mechanics.engines import make_solver
+from .mechanics.system import METHODS, Increment, SystemState
 from .packing import Packing
 
 # the configuration of a run is declared in granmech.config; re-exported here
@@ -149,6 +151,9 @@ def _record_row(rec: Increment) -> dict:
     row.update(volumetric_strain=rec.volumetric_strain, stress_ratio=rec.stress_ratio,
                sliding_fraction=rec.sliding_fraction, lost_fraction=rec.lost_fraction,
                iterations=rec.iterations, residual=rec.residual, converged=rec.converged, message=rec.message)
+    if not math.isnan(rec.unbalanced_ratio):  # a relaxation engine's record
+        row.update(unbalanced_ratio=rec.unbalanced_ratio, inertial_number=rec.inertial_number,
+                   polish_iterations=rec.polish_iterations)
     return row
 
 
@@ -425,7 +430,8 @@ def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool 
             continue
         if os.path.exists(status_file):
             os.remove(status_file)  # running again: unfinished until it ends
-        solver = IncrementSolver(law, method, config.tolerance, config.max_iterations, rotational=config.rotational)
+        solver = make_solver(law, method, config.engine, config.tolerance, config.max_iterations, config.rotational,
+                             config.tolerance_relaxation, config.inertial_number, config.polish)
         writer = _Writer(mdir, config.vtk, every)
         say = (lambda m, f=None, _meth=method: progress(f"[{_meth}] {m}", f)) if progress else None
         try:
@@ -601,15 +607,17 @@ def materialize(mdir: str, index: int) -> str:
     return path
 
 
-def _solver_and_path(stored: dict, method: str) -> tuple[IncrementSolver, CompressionPath]:
+def _solver_and_path(stored: dict, method: str):
     """The solver and path of a method from a run's ``config.json`` (no packing needed)."""
     law_cfg = dict(stored.get("law", {}))
     law = make_law(law_cfg.pop("name"), **law_cfg)
     rot = stored.get("rotational", {})
     springs = RotationalSprings(float(rot.get("torsional", 0.0)), float(rot.get("rolling", 0.0)))
     solver_cfg = stored.get("solver", {})
-    solver = IncrementSolver(law, method, float(solver_cfg.get("tolerance", 1e-6)),
-                             int(solver_cfg.get("max_iterations", 30)), rotational=springs)
+    solver = make_solver(law, method, str(solver_cfg.get("engine", "newton")), float(solver_cfg.get("tolerance", 1e-6)),
+                         int(solver_cfg.get("max_iterations", 30)), springs,
+                         float(solver_cfg.get("tolerance_relaxation", 1e-4)),
+                         float(solver_cfg.get("inertial_number", 1e-4)), bool(solver_cfg.get("polish", False)))
     return solver, CompressionPath(**{k: (float(v) if v in ("inf", "-inf") else v)
                                       for k, v in stored["loading"].items()})
 

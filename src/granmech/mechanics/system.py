@@ -192,6 +192,14 @@ class Increment:
         Particles solved for (the others are rattlers/floaters that follow the cell).
     unstable : bool
         Not converged because no equilibrium is near (see :meth:`IncrementSolver.step`).
+    unbalanced_ratio : float
+        Relaxation engine: mean unbalanced force over mean contact force of the
+        recorded state (nan for Newton, whose ``residual`` is the largest one).
+    inertial_number : float
+        Relaxation engine: the inertial number of the loading of the increment (nan
+        for Newton, whose increments are static).
+    polish_iterations : int
+        Newton iterations of the polish of a relaxed state (0: not polished).
     """
 
     stress: np.ndarray
@@ -208,6 +216,9 @@ class Increment:
     rotation: np.ndarray | None = None
     held: np.ndarray | None = None
     unstable: bool = False
+    unbalanced_ratio: float = float("nan")
+    inertial_number: float = float("nan")
+    polish_iterations: int = 0
 
 
 def _stress_tensor(coords: np.ndarray, dim: int) -> np.ndarray:

@@ -1,0 +1,39 @@
+"""The engines of the simulation method, and the one place a path's solver is built.
+
+* ``newton`` -- :class:`~granmech.mechanics.system.IncrementSolver`: every increment in
+  exact static equilibrium (Eqs. 32-33) with a sparse tangent; the paper's method and
+  the reference.
+* ``relaxation`` -- :class:`~granmech.mechanics.relaxation.RelaxationSolver`:
+  matrix-free damped dynamics with scaled masses to a relaxed state; for long
+  frictional paths on large packings.
+
+Both take the same :class:`~granmech.mechanics.system.Control`, laws (compiled
+kernels of :mod:`granmech.laws.kernels`), states and run format.  The uniform strain
+model has no engine to choose: it is solved exactly (Newton) either way.
+"""
+
+from __future__ import annotations
+
+from ..errors import require
+
+ENGINES = ("newton", "relaxation")
+
+
+def make_solver(law, method: str, engine: str = "newton", tolerance: float = 1e-6, max_iterations: int = 30,
+                rotational=None, tolerance_relaxation: float = 1e-4, inertial_number: float = 1e-4,
+                polish: bool = False):
+    """The increment solver of ``method`` on ``engine`` (see the module docstring).
+
+    ``tolerance`` and ``max_iterations`` are Newton's (and a polish's);
+    ``tolerance_relaxation``, ``inertial_number`` and ``polish`` the relaxation
+    engine's.
+    """
+    from .system import IncrementSolver
+
+    require(engine in ENGINES, f"unknown engine {engine!r}; use one of {', '.join(ENGINES)}")
+    if engine == "newton" or method == "uniform-strain":
+        return IncrementSolver(law, method, tolerance, max_iterations, rotational=rotational)
+    from .relaxation import RelaxationSolver
+
+    return RelaxationSolver(law, tolerance=tolerance_relaxation, inertial_number=inertial_number, polish=polish,
+                            newton_tolerance=tolerance, rotational=rotational)

@@ -1,0 +1,819 @@
+"""The relaxation engine: matrix-free quasi-static steps of the simulation method.
+
+Beside Newton (:class:`~granmech.mechanics.system.IncrementSolver`, the paper's static
+method and the exact reference), this engine follows long frictional paths on large
+packings.  It takes the same increments of a path (the driver of
+:mod:`granmech.loading` calls its :meth:`RelaxationSolver.step` as it calls Newton's),
+with the same :class:`~granmech.mechanics.system.Control`, the same contact laws
+(their compiled kernels, :mod:`granmech.laws.kernels`) and the same
+:class:`~granmech.mechanics.system.SystemState`; an increment ends in a *relaxed*
+state instead of an exact equilibrium.
+
+Scheme (one increment)
+----------------------
+* **Dynamics with scaled masses.**  Translations and rotations of every particle are
+  integrated by the central-difference (leapfrog) scheme with a unit time step; the
+  masses are scaled from the contact stiffnesses, ``m_i = mass_scale * sum_c (k_n +
+  k_t)`` over the particle's contacts (floored at the median particle's, so that a
+  rattler that meets a neighbour is stable), and ``I_i = 2 m_i R_i^2``.  Then
+  ``omega^2 <= 2 K_i / m_i = 2 / mass_scale``: the critical time step is fixed (a
+  density scaling), whatever the law and the pressure.
+* **Damping: Cundall's non-viscous local damping**, ``F - alpha |F| sign(v)`` per
+  degree of freedom (alpha = 0.5: on the YADE packing's triaxial test it relaxed in 0.8x the steps of 0.7, 0.6x those of 0.8).  It damps every mode in proportion to the force,
+  not the velocity, so it does not slow the slow collective modes of a granular
+  packing, it adds no viscous stress, and it needs no tuning to the mode frequencies
+  (FIRE, also matrix-free, restarts on every uphill step: with sliding contacts and a
+  moving cell the power test fires often and loses the inertia that makes it fast).
+* **Contacts**: a Verlet list with a skin of ``0.3 R_max`` (rebuilt when the largest
+  fluctuating displacement plus the affine change of the pair distances could have
+  used it up); a pair is in contact while it overlaps.  The tangential force is
+  carried objectively: each step it is projected onto the new tangent plane (the
+  contact frame rotates with the pair) and, in 3D, turned with the mean spin of the
+  two particles about the normal; the law's increment (Mindlin reduction, Coulomb
+  return) is the kernel the Newton engine uses.  Bonded contacts keep the list of the
+  start (no separation, no new contacts), as in Newton.
+* **The periodic cell as a controlled body.**  Every step the cell and the particle
+  centres follow a homogeneous strain increment ``x -> (I - de) x`` (compression
+  positive).  A strain-controlled component moves to its target at the loading rate;
+  a stress-controlled component is a servo: ``de = beta (sigma - target) / M``,
+  ``M`` the uniform-strain stiffness of the contact network (the immediate response
+  to an affine strain, an upper bound of the relaxed one, so the servo cannot
+  overshoot), clipped at the loading rate.  The skew components stay zero (no
+  rigid rotation of the cell).
+* **Loading rate from an inertial number**: ``I = edot d sqrt(rho / p)`` (``rho``
+  the scaled density, ``p`` the mean stress, d the mean diameter) is held at
+  ``inertial_number`` (default 1e-4) while the strain moves: on the YADE packing's triaxial test 1e-3 gave stress ratios 7-8 % below Newton's at 0.1 and 1 % axial strain, 1e-4 within 1 and 3 %.
+* **Quasi-static states only.**  An increment ends once the strain-controlled
+  components are at their targets, the stress-controlled ones within ``tolerance``
+  (relative to the largest stress) of theirs and the unbalanced-force ratio -- the
+  mean unbalanced force of the particles that carry contacts over the mean contact
+  force -- at most ``tolerance`` (default 1e-4).  The recorded state is that state;
+  velocities are dropped between increments (they are of the order of the
+  tolerance), so an increment depends on its start state alone and a resumed run is
+  bit-identical.
+* **Failure**: under stress control, an increment whose strain runs past
+  :data:`RUNAWAY_STRAIN` without reaching its targets has no quasi-static state near:
+  it is not converged, the driver halves it, and at the smallest step the path ends
+  "failure at stress ratio X", as with Newton.
+
+``polish = True`` hands every relaxed state to one Newton increment at the same
+stresses (tolerance 1e-6), so that the stage analyses use exact equilibria.
+
+Units: SI throughout; time is in units of the (unit) time step and masses are scaled,
+so velocities are displacements per step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numba import njit
+
+from ..contacts import candidate_pairs, contacts_from_pairs
+from ..contacts import _sorted_order  # the order of a ContactSet, as contacts_from_pairs sorts
+from ..errors import GranmechError, require
+from ..laws.base import ContactState
+from ..laws.kernels import update_contact
+from ..packing import Packing
+from .kinematics import macro_basis, rotation_dofs
+from .system import Control, Increment, SystemState, stress_ratio, stress_volume
+
+#: Largest strain (any component) an increment may take without reaching its targets:
+#: beyond it, the packing cannot carry the stress-controlled targets (failure)
+RUNAWAY_STRAIN = 1e-2
+
+#: Steps an increment may take before it is declared not converged
+MAX_STEPS = 2_000_000
+
+# status codes of the compiled loop
+_CONVERGED, _REBUILD, _BUDGET, _RUNAWAY = 0, 1, 2, 3
+
+
+# --------------------------------------------------------------------------- kernels
+@njit(cache=True, inline="always")
+def _arm_change(turn, n, arm, out, first):
+    """``out = (or +=) arm (Rot - I) n``: the change of the arm ``arm n`` of a particle
+    turned by ``Rot`` (``turn`` = Rot - I, d x d, exact: :func:`_turns`).
+
+    The relative displacement of the material contact points of j and i is ``dl -
+    a_j (Rot_j - I) n - a_i (Rot_i - I) n`` (the arms are ``a_i n`` and ``-a_j n``);
+    the approach is minus that, so both changes enter with +.
+    """
+    d = n.shape[0]
+    for a in range(d):
+        c = 0.0
+        for b in range(d):
+            c += turn[a, b] * n[b]
+        if first:
+            out[a] = arm * c
+        else:
+            out[a] += arm * c
+
+
+@njit(cache=True)
+def _turns(dtheta, out):
+    """``Rot(theta) - I`` of every particle's rotation increment (N, rot) -> (N, d, d).
+
+    Exact (Rodrigues), so that a rigid rotation of the packing moves the material
+    contact points with the pair and leaves no tangential approach.
+    """
+    n = dtheta.shape[0]
+    d = out.shape[1]
+    for i in range(n):
+        if d == 2:
+            t = dtheta[i, 0]
+            c, s = math.cos(t), math.sin(t)
+            out[i, 0, 0] = c - 1.0
+            out[i, 0, 1] = -s
+            out[i, 1, 0] = s
+            out[i, 1, 1] = c - 1.0
+            continue
+        t0, t1, t2 = dtheta[i, 0], dtheta[i, 1], dtheta[i, 2]
+        t = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+        if t < 1e-4:  # sin t / t and (1 - cos t) / t^2 by their series
+            a = 1.0 - t * t / 6.0 + t ** 4 / 120.0
+            b = 0.5 - t * t / 24.0 + t ** 4 / 720.0
+        else:
+            a = math.sin(t) / t
+            b = (1.0 - math.cos(t)) / (t * t)
+        # Rot - I = a K + b K^2, K the cross-product matrix of theta
+        k = ((0.0, -t2, t1), (t2, 0.0, -t0), (-t1, t0, 0.0))
+        for r in range(3):
+            for q in range(3):
+                kk = 0.0
+                for m in range(3):
+                    kk += k[r][m] * k[m][q]
+                out[i, r, q] = a * k[r][q] + b * kk
+
+
+@njit(cache=True, inline="always")
+def _carry_tangential(ft, l_old, n, theta_i, theta_j, out, n_old):
+    """Carry a tangential force onto the tangent plane of the new normal ``n``.
+
+    The contact frame turns with the pair: ``ft`` is rotated by the rotation that takes
+    the old normal (``l_old / |l_old|``, written to ``n_old``) to ``n`` (Rodrigues,
+    exact, about ``n_old x n``) and, in 3D, about ``n`` by the mean spin of the two
+    particles about it.  Rotations keep ``|ft|``, so a rigid rotation of the packing
+    changes no contact force.  Returns ``|ft|``.
+    """
+    d = n.shape[0]
+    ln = 0.0
+    for a in range(d):
+        ln += l_old[a] * l_old[a]
+    ln = math.sqrt(ln)
+    for a in range(d):
+        n_old[a] = l_old[a] / ln
+    fs = 0.0
+    for a in range(d):
+        fs += ft[a] * ft[a]
+    fs = math.sqrt(fs)
+    c = 0.0
+    for a in range(d):
+        c += n_old[a] * n[a]
+    if d == 2:
+        s = n_old[0] * n[1] - n_old[1] * n[0]
+        out[0] = c * ft[0] - s * ft[1]
+        out[1] = s * ft[0] + c * ft[1]
+    else:
+        k0 = n_old[1] * n[2] - n_old[2] * n[1]
+        k1 = n_old[2] * n[0] - n_old[0] * n[2]
+        k2 = n_old[0] * n[1] - n_old[1] * n[0]
+        kv = (k0 * ft[0] + k1 * ft[1] + k2 * ft[2]) / (1.0 + c)
+        v0 = c * ft[0] + (k1 * ft[2] - k2 * ft[1]) + kv * k0
+        v1 = c * ft[1] + (k2 * ft[0] - k0 * ft[2]) + kv * k1
+        v2 = c * ft[2] + (k0 * ft[1] - k1 * ft[0]) + kv * k2
+        phi = 0.5 * ((theta_i[0] + theta_j[0]) * n[0] + (theta_i[1] + theta_j[1]) * n[1]
+                     + (theta_i[2] + theta_j[2]) * n[2])
+        cp, sp = math.cos(phi), math.sin(phi)
+        out[0] = cp * v0 + sp * (n[1] * v2 - n[2] * v1)
+        out[1] = cp * v1 + sp * (n[2] * v0 - n[0] * v2)
+        out[2] = cp * v2 + sp * (n[0] * v1 - n[1] * v0)
+    # round-off: back onto the plane, the magnitude kept
+    proj = 0.0
+    for a in range(d):
+        proj += out[a] * n[a]
+    m = 0.0
+    for a in range(d):
+        out[a] -= proj * n[a]
+        m += out[a] * out[a]
+    m = math.sqrt(m)
+    scale = fs / m if m > 0.0 else 0.0
+    for a in range(d):
+        out[a] *= scale
+    return fs
+
+
+@njit(cache=True)
+def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, ft, fn, sliding,
+            dtheta, turn, force, torque, sig, work):
+    """Contact forces of every pair at the positions ``x``; updates the pair history.
+
+    ``fn`` holds the normal forces of the last evaluation (those of ``ov_old``),
+    which start each contact's increment.  Returns (sum |f|, active contacts).
+    """
+    n_part, d = x.shape
+    n_pairs = pi.shape[0]
+    force[:, :] = 0.0
+    torque[:, :] = 0.0
+    sig[:, :] = 0.0
+    l, nrm, dt, f0, fnew, n_old = work[0], work[1], work[2], work[3], work[4], work[5]
+    total = 0.0
+    n_active = 0
+    for c in range(n_pairs):
+        i, j = pi[c], pj[c]
+        dist2 = 0.0
+        for a in range(d):
+            s = 0.0
+            for b in range(d):
+                s += cell[a, b] * ps[c, b]
+            l[a] = x[j, a] - x[i, a] + s
+            dist2 += l[a] * l[a]
+        dist = math.sqrt(dist2)
+        ov = radii[i] + radii[j] - dist
+        if not bonded and ov <= 0.0:
+            if active[c]:
+                active[c] = False
+                fn[c] = 0.0
+                sliding[c] = False
+                for a in range(d):
+                    ft[c, a] = 0.0
+            for a in range(d):
+                l_old[c, a] = l[a]
+            ov_old[c] = ov
+            continue
+        for a in range(d):
+            nrm[a] = l[a] / dist
+        r = 2.0 * radii[i] * radii[j] / (radii[i] + radii[j])
+        ai = radii[i] - 0.5 * ov
+        aj = radii[j] - 0.5 * ov
+        if not active[c]:  # a new contact: its force from the overlap, no tangential force
+            for a in range(d):
+                f0[a] = 0.0
+                dt[a] = 0.0
+            f_n, slide, lost = update_contact(kind, p, 0.0, 0.0, False, r, ov, dt, f0, math.nan, fnew)
+        else:
+            fs0 = _carry_tangential(ft[c], l_old[c], nrm, dtheta[i], dtheta[j], f0, n_old)
+            # approach of the material contact points: their relative displacement,
+            # the arms turned with their particles to second order, with a minus sign
+            ai0 = radii[i] - 0.5 * ov_old[c]
+            aj0 = radii[j] - 0.5 * ov_old[c]
+            _arm_change(turn[i], n_old, ai0, dt, True)
+            _arm_change(turn[j], n_old, aj0, dt, False)
+            dn_dot = 0.0
+            for a in range(d):
+                dt[a] = -(l[a] - l_old[c, a]) + dt[a]
+                dn_dot += dt[a] * nrm[a]
+            for a in range(d):
+                dt[a] -= dn_dot * nrm[a]
+            f_n, slide, lost = update_contact(kind, p, fn[c], fs0, sliding[c], r, ov, dt, f0, math.nan, fnew)
+        fn[c] = f_n
+        sliding[c] = slide
+        active[c] = not lost
+        ov_old[c] = ov
+        for a in range(d):
+            l_old[c, a] = l[a]
+            ft[c, a] = fnew[a]
+        if lost:
+            continue
+        n_active += 1
+        fmag = 0.0
+        for a in range(d):
+            fa = f_n * nrm[a] + fnew[a]
+            fmag += fa * fa
+            force[j, a] += fa
+            force[i, a] -= fa
+            for b in range(d):
+                sig[a, b] += l[b] * fa
+        total += math.sqrt(fmag)
+        # torques: on i, (a_i n) x (-f); on j, (-a_j n) x f  (only f_t has a moment)
+        if d == 2:
+            m = nrm[0] * fnew[1] - nrm[1] * fnew[0]
+            torque[i, 0] -= ai * m
+            torque[j, 0] -= aj * m
+        else:
+            m0 = nrm[1] * fnew[2] - nrm[2] * fnew[1]
+            m1 = nrm[2] * fnew[0] - nrm[0] * fnew[2]
+            m2 = nrm[0] * fnew[1] - nrm[1] * fnew[0]
+            torque[i, 0] -= ai * m0
+            torque[i, 1] -= ai * m1
+            torque[i, 2] -= ai * m2
+            torque[j, 0] -= aj * m0
+            torque[j, 1] -= aj * m1
+            torque[j, 2] -= aj * m2
+    return total, n_active
+
+
+@njit(cache=True)
+def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, pj, ps, bonded, active,
+               ov_old, l_old, ft, fn, sliding, stress_ctl, targets, remaining, stiffness, rate, beta, damping,
+               tol, skin, max_steps, runaway, strain_acc, record_energy, energy, stress_scale):
+    """Steps until converged (0), the Verlet list needs a rebuild (1), the step
+    budget is spent (2) or the strain runs away (3).  Returns (status, steps,
+    unbalanced ratio, stress error, largest strain rate used, stress (d, d))."""
+    n_part, d = x.shape
+    rot = w.shape[1]
+    force = np.zeros((n_part, d))
+    torque = np.zeros((n_part, rot))
+    sig = np.zeros((d, d))
+    dtheta = np.zeros((n_part, rot))
+    turn = np.zeros((n_part, d, d))
+    work = np.zeros((6, d))
+    has_contact = np.zeros(n_part, dtype=np.bool_)
+    n_comp = stress_ctl.shape[0]
+    comp_a = np.empty(n_comp, dtype=np.int64)
+    comp_b = np.empty(n_comp, dtype=np.int64)
+    # macro components (Voigt order): the normal ones, then the shears
+    if d == 2:
+        comp_a[0], comp_b[0], comp_a[1], comp_b[1], comp_a[2], comp_b[2] = 0, 0, 1, 1, 0, 1
+    else:
+        comp_a[0], comp_b[0], comp_a[1], comp_b[1], comp_a[2], comp_b[2] = 0, 0, 1, 1, 2, 2
+        comp_a[3], comp_b[3], comp_a[4], comp_b[4], comp_a[5], comp_b[5] = 1, 2, 2, 0, 0, 1
+    de = np.zeros((d, d))
+    moved = 0.0
+    strained = 0.0
+    cutoff = 2.0 * radii.max() + skin
+    unbalanced = math.inf
+    s_err = math.inf
+    used_rate = 0.0
+    sig_out = np.zeros((d, d))
+    for step in range(max_steps):
+        if d == 2:
+            vol = abs(cell[0, 0] * cell[1, 1] - cell[0, 1] * cell[1, 0])
+        else:
+            vol = abs(cell[0, 0] * (cell[1, 1] * cell[2, 2] - cell[1, 2] * cell[2, 1])
+                      - cell[0, 1] * (cell[1, 0] * cell[2, 2] - cell[1, 2] * cell[2, 0])
+                      + cell[0, 2] * (cell[1, 0] * cell[2, 1] - cell[1, 1] * cell[2, 0]))
+        total, n_active = _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, ft, fn,
+                                  sliding, dtheta, turn, force, torque, sig, work)
+        for a in range(d):
+            for b in range(d):
+                sig_out[a, b] = 0.5 * (sig[a, b] + sig[b, a]) / vol
+        # unbalanced-force ratio over the particles that carry contacts
+        has_contact[:] = False
+        for c in range(pi.shape[0]):
+            if active[c]:
+                has_contact[pi[c]] = True
+                has_contact[pj[c]] = True
+        fsum = 0.0
+        held = 0
+        for i in range(n_part):
+            if has_contact[i]:
+                held += 1
+                s = 0.0
+                for a in range(d):
+                    s += force[i, a] * force[i, a]
+                fsum += math.sqrt(s)
+        mean_f = total / max(n_active, 1)
+        unbalanced = (fsum / max(held, 1)) / mean_f if mean_f > 0 else math.inf
+        s_err = 0.0
+        moving = False
+        for k in range(n_comp):
+            a, b = comp_a[k], comp_b[k]
+            if stress_ctl[k]:
+                s_err = max(s_err, abs(sig_out[a, b] - targets[k]) / stress_scale)
+            elif remaining[k] != 0.0:
+                moving = True
+        if record_energy:  # kinetic (velocities at the step: leapfrog's mean) and bond energy
+            e = 0.0
+            for i in range(n_part):
+                for a in range(d):
+                    vs = v[i, a] + 0.5 * force[i, a] / mass[i]
+                    e += 0.5 * mass[i] * vs * vs
+                for a in range(rot):
+                    ws = w[i, a] + 0.5 * torque[i, a] / inertia[i]
+                    e += 0.5 * inertia[i] * ws * ws
+            energy[step, 0] = e
+            u = 0.0
+            for c in range(pi.shape[0]):
+                u += 0.5 * fn[c] * fn[c] / p[0]
+                for a in range(d):
+                    u += 0.5 * ft[c, a] * ft[c, a] / p[1]
+            energy[step, 1] = u
+        # (stresses to a tenth of the tolerance: a servo that stops as soon as it is
+        # within it undershoots every increment alike, and the bias adds up along a path)
+        if not moving and unbalanced <= tol and s_err <= 0.1 * tol:
+            return _CONVERGED, step, unbalanced, s_err, used_rate, sig_out
+        # the cell: strain increment of this step (compression positive, tensor)
+        de[:, :] = 0.0
+        big = 0.0
+        for k in range(n_comp):
+            a, b = comp_a[k], comp_b[k]
+            if stress_ctl[k]:
+                if stiffness[k] > 0:
+                    e_k = beta * (targets[k] - sig_out[a, b]) / stiffness[k]
+                else:
+                    e_k = 0.0
+                e_k = min(max(e_k, -rate), rate)
+            else:
+                e_k = min(max(remaining[k], -rate), rate)
+                remaining[k] -= e_k
+            if a == b:
+                de[a, a] = e_k
+            else:  # engineering shear -> tensor
+                de[a, b] = 0.5 * e_k
+                de[b, a] = 0.5 * e_k
+            strain_acc[k] += e_k
+            used_rate = max(used_rate, abs(e_k))
+            big = max(big, abs(strain_acc[k]))
+        if big > runaway:
+            return _RUNAWAY, step, unbalanced, s_err, used_rate, sig_out
+        # particles: damped central differences
+        step_max = 0.0
+        for i in range(n_part):
+            vv = 0.0
+            for a in range(d):
+                f = force[i, a]
+                if v[i, a] > 0:
+                    f -= damping * abs(f)
+                elif v[i, a] < 0:
+                    f += damping * abs(f)
+                v[i, a] += f / mass[i]
+                vv += v[i, a] * v[i, a]
+            step_max = max(step_max, math.sqrt(vv))
+            for a in range(rot):
+                t = torque[i, a]
+                if w[i, a] > 0:
+                    t -= damping * abs(t)
+                elif w[i, a] < 0:
+                    t += damping * abs(t)
+                w[i, a] += t / inertia[i]
+                dtheta[i, a] = w[i, a]
+                theta[i, a] += w[i, a]
+        _turns(dtheta, turn)
+        # move: affine (I - de) about the origin, then the fluctuation
+        for i in range(n_part):
+            for a in range(d):
+                f0 = 0.0
+                for b in range(d):
+                    f0 += de[a, b] * (x[i, b] - origin[b])
+                x[i, a] -= f0
+            for a in range(d):
+                x[i, a] += v[i, a]
+        newcell = cell.copy()
+        for a in range(d):
+            for b in range(d):
+                s = 0.0
+                for k in range(d):
+                    s += de[a, k] * cell[k, b]
+                newcell[a, b] = cell[a, b] - s
+        cell[:, :] = newcell
+        moved += step_max
+        for a in range(d):
+            for b in range(d):
+                strained += abs(de[a, b])
+        if not bonded and 2.0 * moved + strained * cutoff * d > skin:
+            return _REBUILD, step + 1, unbalanced, s_err, used_rate, sig_out
+    return _BUDGET, max_steps, unbalanced, s_err, used_rate, sig_out
+
+
+# --------------------------------------------------------------------------- engine
+def _pair_keys(i, j, n):
+    return np.asarray(i, dtype=np.int64) * n + np.asarray(j, dtype=np.int64)
+
+
+@dataclass
+class RelaxationSolver:
+    """The relaxation engine, with the interface of Newton's increment solver.
+
+    Parameters
+    ----------
+    law : contact law
+        Any law of :mod:`granmech.laws` (its kernels, :mod:`granmech.laws.kernels`).
+    tolerance : float
+        Unbalanced-force ratio (mean unbalanced force / mean contact force) and
+        relative stress error of a recorded state (default 1e-4).
+    inertial_number : float
+        Inertial number held while the strain moves (default 1e-4).
+    damping : float
+        Cundall's local damping coefficient alpha, in [0, 1) (default 0.5).
+    mass_scale : float
+        Masses in units of the contact stiffness (default 1: omega dt <= 1.41).
+    polish : bool
+        Finish each recorded state by a Newton increment at the same stresses
+        (tolerance ``newton_tolerance``).
+    rotational : RotationalSprings, optional
+        Not supported by this engine (use Newton).
+    """
+
+    law: object
+    tolerance: float = 1e-4
+    inertial_number: float = 1e-4
+    damping: float = 0.5
+    mass_scale: float = 1.0
+    polish: bool = False
+    newton_tolerance: float = 1e-6
+    rotational: object = None
+    servo_gain: float = 0.5
+    method: str = "simulation"
+    engine: str = "relaxation"
+    #: a path lands on its stop criteria to this relative distance: its states meet
+    #: their stress targets to the tolerance, so a stress ratio to a few times it
+    @property
+    def landing_tolerance(self) -> float:
+        return self.newton_tolerance if self.polish else 10.0 * self.tolerance
+
+    #: held stresses are taken back to their absolute targets at every increment
+    #: (:func:`granmech.loading._control`), however small their drift
+    drift_tolerance: float = 0.0
+    #: the driver grows a halved step again after an increment of at most a third of
+    #: ``max_iterations`` iterations: a relaxation increment reports its steps, and
+    #: always lets the step grow
+    max_iterations: int = 3 * MAX_STEPS
+
+    def __post_init__(self):
+        require(0 < self.tolerance <= 1e-1, f"relaxation tolerance must be in (0, 0.1], got {self.tolerance}")
+        require(0 < self.inertial_number <= 1e-1,
+                f"relaxation inertial number must be in (0, 0.1], got {self.inertial_number}")
+        require(0 <= self.damping < 1, f"damping must be in [0, 1), got {self.damping}")
+        require(self.mass_scale >= 1, f"mass scale must be at least 1, got {self.mass_scale}")
+        if self.rotational is not None and getattr(self.rotational, "active", False):
+            raise GranmechError("the relaxation engine has no rotational springs (Eqs. 5-6); use "
+                                "engine = \"newton\"")
+        self._kind, self._params = self.law.kernel_parameters(2)
+        self._newton = None
+
+    @property
+    def bonded(self) -> bool:
+        return self.law.name == "bonded"
+
+    def free_vibration(self, ss: SystemState, velocities: np.ndarray, steps: int) -> np.ndarray:
+        """Kinetic and bond energy of ``steps`` undamped steps from ``velocities`` (bonded law).
+
+        The cell is held, there is no damping and no convergence test: a check of the
+        integrator (the total energy of a conservative system is constant to
+        O((omega dt)^2)).
+
+        Returns
+        -------
+        ndarray, shape (steps, 2)
+            Kinetic and potential energy (J, J/m in 2D) at every step.
+        """
+        require(self.bonded, "free_vibration needs the bonded law (its energy is the springs' energy)")
+        pk = ss.packing
+        d = pk.dim
+        _, _, n_sym = macro_basis(d)
+        kind, params = self.law.kernel_parameters(d)
+        cs = ss.contacts
+        i, j, shift, ft, fn, sliding, active, ov_old, l_old = self._pairs(
+            pk, (cs.i, cs.j, cs.shift), self._history_of(ss), 0.0)
+        mass, inertia = self._masses(pk, i, j, shift, fn, ft, active)
+        x = np.array(pk.positions, dtype=float)
+        v = np.array(velocities, dtype=float)
+        w = np.zeros((pk.n_particles, rotation_dofs(d)))
+        energy = np.zeros((steps, 2))
+        _integrate(kind, params, x, v, w, np.zeros_like(w), np.ascontiguousarray(pk.radii, dtype=float), mass,
+                   inertia, np.array(pk.cell, dtype=float), np.array(pk.origin, dtype=float), i, j, shift, True,
+                   active, ov_old, l_old, ft, fn, sliding, np.zeros(n_sym, dtype=bool), np.zeros(n_sym),
+                   np.zeros(n_sym), np.ones(n_sym), 0.0, 0.0, 0.0, -1.0, 1.0, steps, np.inf, np.zeros(n_sym),
+                   True, energy, 1.0)
+        return energy
+
+    # ------------------------------------------------------------------ setup
+    def _pairs(self, pk: Packing, ss_pairs, ss_state, cutoff):
+        """Verlet pairs of ``pk`` and their history from the contacts of a state."""
+        n = pk.n_particles
+        if self.bonded:
+            i, j, shift = ss_pairs
+        else:
+            i, j, shift = candidate_pairs(pk, cutoff)
+        i = np.ascontiguousarray(i, dtype=np.int64)
+        j = np.ascontiguousarray(j, dtype=np.int64)
+        shift = np.ascontiguousarray(shift, dtype=np.int64).reshape(len(i), pk.dim)
+        m = len(i)
+        d = pk.dim
+        ft = np.zeros((m, d))
+        fn = np.zeros(m)
+        sliding = np.zeros(m, dtype=bool)
+        active = np.zeros(m, dtype=bool)
+        ov_old = np.zeros(m)
+        l_old = np.zeros((m, d))
+        keys_old, (c_i, c_j, c_shift, c_ft, c_fn, c_sl, c_act, c_ov, c_l) = ss_state
+        if len(keys_old) and m:
+            keys = _pair_keys(i, j, n)
+            order = np.argsort(keys_old)
+            pos = np.searchsorted(keys_old, keys, sorter=order)
+            pos = np.minimum(pos, len(keys_old) - 1)
+            src = order[pos]
+            hit = keys_old[src] == keys
+            hit &= np.all(c_shift[src] == shift, axis=1)
+            k = np.flatnonzero(hit)
+            s = src[k]
+            ft[k], fn[k], sliding[k], active[k], ov_old[k], l_old[k] = c_ft[s], c_fn[s], c_sl[s], c_act[s], c_ov[s], c_l[s]
+        return i, j, shift, ft, fn, sliding, active, ov_old, l_old
+
+    def _history_of(self, ss: SystemState):
+        """The pair history of a state's contacts (those active, and the bonds)."""
+        cs, st = ss.contacts, ss.contact_state
+        keep = np.ones(cs.n_contacts, dtype=bool) if self.bonded else ~st.lost
+        n = cs.n_particles
+        keys = _pair_keys(cs.i[keep], cs.j[keep], n)
+        arrays = (cs.i[keep], cs.j[keep], cs.shift[keep], st.tangential_force[keep].astype(float),
+                  st.normal_force[keep].astype(float), st.sliding[keep].copy(), np.ones(int(keep.sum()), dtype=bool),
+                  cs.overlap[keep].astype(float), cs.branch[keep].astype(float))
+        return keys, arrays
+
+    def _masses(self, pk: Packing, i, j, shift, fn, ft, active):
+        """Scaled masses and inertias from the contact stiffnesses (see the module doc)."""
+        n, d = pk.n_particles, pk.dim
+        radii = pk.radii
+        stiff = np.zeros(n)
+        if len(i):
+            kn, kt = self.law.stiffness(ContactState(fn, ft, np.zeros(len(i), dtype=bool), ~active),
+                                        _Geometry(i, j, d, n), radii, consistent=False)
+            k = np.where(active, kn + kt, 0.0)
+            if self.bonded:
+                k = np.full(len(i), float(self.law.kn + self.law.ks))
+            stiff = np.bincount(i, k, minlength=n) + np.bincount(j, k, minlength=n)
+        carrying = stiff > 0
+        floor = float(np.median(stiff[carrying])) if carrying.any() else 1.0
+        if floor <= 0:
+            floor = 1.0
+        mass = self.mass_scale * np.maximum(stiff, floor)
+        inertia = 2.0 * mass * radii**2
+        return mass, inertia
+
+    # ------------------------------------------------------------------ step
+    def step(self, ss: SystemState, control: Control, partial: bool = False) -> tuple[SystemState, Increment]:
+        """One increment of the path: relax to the control's targets (see the module doc)."""
+        pk0, cs0 = ss.packing, ss.contacts
+        require(pk0.periodic, "the relaxation engine needs a periodic cell; a finite specimen is Newton's")
+        d = pk0.dim
+        kind, params = self.law.kernel_parameters(d)
+        ctl = control.for_method("simulation", d)
+        _, labels, n_sym = macro_basis(d)
+        stress_ctl = np.ascontiguousarray(ctl.stress_controlled[:n_sym])
+        from .kinematics import macro_coordinates
+
+        start_coords = macro_coordinates(ss.stress)[:n_sym]
+        targets = np.where(stress_ctl, start_coords + ctl.increment[:n_sym], 0.0)
+        remaining = np.where(stress_ctl, 0.0, ctl.increment[:n_sym]).astype(float)
+        radii = np.ascontiguousarray(pk0.radii, dtype=float)
+        x = np.array(pk0.positions, dtype=float)
+        cell = np.array(pk0.cell, dtype=float)
+        origin = np.array(pk0.origin, dtype=float)
+        rot = rotation_dofs(d)
+        v = np.zeros_like(x)
+        w = np.zeros((pk0.n_particles, rot))
+        theta = np.zeros((pk0.n_particles, rot))
+        strain_acc = np.zeros(n_sym)
+        skin = 0.3 * float(radii.max())
+        cutoff = 2.0 * float(radii.max()) + skin
+        history = self._history_of(ss)
+        pairs = self._pairs(pk0, (cs0.i, cs0.j, cs0.shift), history, cutoff)
+        i, j, shift, ft, fn, sliding, active, ov_old, l_old = pairs
+        mass, inertia = self._masses(pk0, i, j, shift, fn, ft, active)
+        stiffness = self._servo_stiffness(ss, n_sym)
+        # stress errors relative to the smallest stress-controlled normal target (the
+        # lateral confinement of a compression), else the largest stress
+        normal_targets = np.abs(targets[:d][stress_ctl[:d]])
+        normal_targets = normal_targets[normal_targets > 0]
+        stress_scale = float(normal_targets.min()) if normal_targets.size else max(float(np.abs(ss.stress).max()),
+                                                                                   1e-300)
+        mean_p = max(float(np.trace(ss.stress)) / d, 1e-300)
+        dmean = 2.0 * float(radii.mean())
+        # inertial number I = edot d sqrt(rho/p): rho = m / V_particle, per step
+        rho = float(np.mean(mass) / np.mean(pk0.particle_volumes))
+        rate = self.inertial_number / (dmean * math.sqrt(rho / mean_p))
+        steps = 0
+        status = _BUDGET
+        energy = np.zeros((0, 2))
+        t0 = time.perf_counter()
+        while steps < MAX_STEPS:
+            status, k, unbalanced, s_err, used, sig = _integrate(
+                kind, params, x, v, w, theta, radii, mass, inertia, cell, origin, i, j, shift, self.bonded, active,
+                ov_old, l_old, ft, fn, sliding, stress_ctl, targets, remaining, stiffness, rate, self.servo_gain,
+                self.damping, self.tolerance, skin, MAX_STEPS - steps, RUNAWAY_STRAIN, strain_acc, False, energy,
+                stress_scale)
+            steps += k
+            if status != _REBUILD:
+                break
+            pk = Packing.create(x, radii, cell, origin=origin, wrap=False)
+            keys = _pair_keys(i, j, pk0.n_particles)
+            hist = (keys, (i, j, shift, ft, fn, sliding, active, ov_old, l_old))
+            i, j, shift, ft, fn, sliding, active, ov_old, l_old = self._pairs(pk, None, hist, cutoff)
+            mass, inertia = self._masses(pk, i, j, shift, fn, ft, active)
+        elapsed = time.perf_counter() - t0
+        pk_new = Packing.create(x, radii, cell, origin=origin, wrap=False)
+        if status != _CONVERGED:
+            why = ("the strain ran past {:g} without reaching the targets: no quasi-static state near".format(
+                RUNAWAY_STRAIN) if status == _RUNAWAY else f"not relaxed within {MAX_STEPS} steps")
+            rec = Increment(ss.stress, ss.strain, 1.0 - pk0.volume / ss.initial_volume, stress_ratio(ss.stress),
+                            0.0, 0.0, steps, float(unbalanced), False,
+                            f"failure at stress ratio {stress_ratio(ss.stress):.4g}: {why}")
+            return ss, rec
+        nxt, rec = self._record(ss, pk_new, i, j, shift, ft, fn, sliding, active, theta, strain_acc, steps,
+                                float(unbalanced), float(s_err), labels, n_sym)
+        rec = replace(rec, inertial_number=float(used * dmean * math.sqrt(rho / mean_p)),
+                      unbalanced_ratio=float(unbalanced))
+        self.last_wall_s = elapsed
+        if self.polish:
+            polished, rec = self._polish(nxt, rec, ctl, targets, stress_ctl, n_sym)
+            return (ss if polished is None else polished), rec
+        return nxt, rec
+
+    def _servo_stiffness(self, ss: SystemState, n_sym: int) -> np.ndarray:
+        """Uniform-strain stiffness of each stress component to its own strain (Pa)."""
+        cs, st = ss.contacts, ss.contact_state
+        d = cs.dim
+        if cs.n_contacts == 0:
+            return np.ones(n_sym)
+        kn, kt = self.law.stiffness(st, cs, ss.packing.radii, consistent=False)
+        act = ~st.lost if not self.bonded else np.ones(cs.n_contacts, dtype=bool)
+        n, l = cs.normal[act], cs.branch[act]
+        kn, kt = kn[act], kt[act]
+        comps = [(0, 0), (1, 1)] + ([(0, 1)] if d == 2 else [(2, 2), (1, 2), (2, 0), (0, 1)])
+        out = np.empty(n_sym)
+        vol = stress_volume(ss.packing)
+        for k, (a, b) in enumerate(comps):
+            if a == b:
+                out[k] = np.sum(kn * l[:, a] ** 2 * n[:, a] ** 2 + kt * l[:, a] ** 2 * (1 - n[:, a] ** 2)) / vol
+            else:
+                out[k] = np.sum((kn + kt) * 0.25 * (l[:, a] ** 2 + l[:, b] ** 2)) / vol
+        return np.maximum(out, 1e-300)
+
+    def _record(self, ss, pk_new, i, j, shift, ft, fn, sliding, active, theta, strain_acc, steps, unbalanced,
+                s_err, labels, n_sym):
+        """The relaxed state as a SystemState and its Increment record."""
+        d = pk_new.dim
+        keep = np.ones(len(i), dtype=bool) if self.bonded else active
+        ii, jj, sh = i[keep], j[keep], shift[keep]
+        order = _sorted_order(ii, jj, sh, pk_new.n_particles)
+        if order is not None:
+            ii, jj, sh = ii[order], jj[order], sh[order]
+            sel = np.flatnonzero(keep)[order]
+        else:
+            sel = np.flatnonzero(keep)
+        cs = contacts_from_pairs(pk_new, ii, jj, sh, keep_all=True)
+        st = ContactState(fn[sel].copy(), ft[sel].copy(), sliding[sel].copy(), np.zeros(len(sel), dtype=bool))
+        from .assembly import stress as eq13
+
+        sig = eq13(cs.branch, st.forces(cs.normal), stress_volume(pk_new))
+        sig = 0.5 * (sig + sig.T)  # (a relaxed state's moments balance to the tolerance only)
+        eps = np.zeros((d, d))
+        comps = [(0, 0), (1, 1)] + ([(0, 1)] if d == 2 else [(2, 2), (1, 2), (2, 0), (0, 1)])
+        for k, (a, b) in enumerate(comps):
+            if a == b:
+                eps[a, a] = strain_acc[k]
+            else:
+                eps[a, b] = eps[b, a] = 0.5 * strain_acc[k]
+        nxt = SystemState(pk_new, cs, st, sig, ss.strain + eps, ss.initial_volume, ss.rotation + theta)
+        # fractions of the start's contacts that slide / were lost at the end
+        cs0 = ss.contacts
+        start_active = np.ones(cs0.n_contacts, dtype=bool) if self.bonded else ~ss.contact_state.lost
+        k0 = _pair_keys(cs0.i, cs0.j, cs0.n_particles)
+        k1 = _pair_keys(ii, jj, pk_new.n_particles)
+        n0 = int(start_active.sum())
+        present = np.isin(k0, k1) & start_active
+        sliding_keys = k1[st.sliding]
+        sliding_frac = float(np.isin(k0[start_active], sliding_keys).mean()) if n0 else 0.0
+        lost_frac = float(1.0 - present.sum() / n0) if n0 else 0.0
+        held = cs.contact_counts() > 0
+        rec = Increment(sig, nxt.strain, 1.0 - pk_new.volume / ss.initial_volume, stress_ratio(sig),
+                        sliding_frac, lost_frac, steps, max(unbalanced, s_err), True, "",
+                        pk_new.positions - ss.packing.positions, theta.copy(), held)
+        return nxt, rec
+
+    def _polish(self, nxt, rec, ctl, targets, stress_ctl, n_sym):
+        """One Newton increment from the relaxed state at the same stress targets."""
+        from .kinematics import macro_coordinates
+        from .system import IncrementSolver
+
+        if self._newton is None:
+            self._newton = IncrementSolver(self.law, "simulation", self.newton_tolerance)
+        d = nxt.packing.dim
+        coords = macro_coordinates(nxt.stress)
+        inc = np.zeros(d * d)
+        inc[:n_sym] = np.where(stress_ctl, targets - coords[:n_sym], 0.0)
+        mask = np.ones(d * d, dtype=bool)
+        mask[:n_sym] = stress_ctl
+        polished, prec = self._newton.step(nxt, Control(mask, inc))
+        if not prec.converged:
+            return None, replace(rec, converged=False, message=prec.message + " (polishing a relaxed state)")
+        rec = replace(rec, stress=prec.stress, strain=polished.strain, stress_ratio=prec.stress_ratio,
+                      volumetric_strain=prec.volumetric_strain, residual=prec.residual,
+                      displacement=polished.packing.positions - nxt.packing.positions + rec.displacement,
+                      rotation=rec.rotation + prec.rotation, polish_iterations=prec.iterations)
+        return polished, rec
+
+    def relax(self, ss: SystemState, control: Control, max_steps: int = 100, max_strain: float = 2e-3,
+              progress=None):
+        """No rearrangement stage: a relaxation increment that does not converge is a failure."""
+        _, rec = self.step(ss, control)
+        return ss, [rec], False
+
+
+@dataclass(frozen=True)
+class _Geometry:
+    """The part of a ContactSet the laws' stiffness needs (i, j, dim)."""
+
+    i: np.ndarray
+    j: np.ndarray
+    dim: int
+    n_particles: int
+
+    @property
+    def n_contacts(self) -> int:
+        return len(self.i)

@@ -1,0 +1,351 @@
+"""The relaxation engine beside Newton (issue 13): same laws, same paths, relaxed states."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numba import njit
+
+from granmech.contacts import ContactSet, detect_contacts
+from granmech.generation import generate_packing, make_radii
+from granmech.io import read_packing
+from granmech.laws import HertzMindlin, LinearBonded, kernels
+from granmech.laws.base import ContactState
+from granmech.loading import CompressionPath, run_path
+from granmech.mechanics import relaxation
+from granmech.mechanics.relaxation import RelaxationSolver
+from granmech.mechanics.system import Control, IncrementSolver, start_state
+
+from test_simulation import DATA
+
+BONDED = LinearBonded(1.75e6, 8.8e5)
+GLASS = HertzMindlin(29e9, 0.2, 15.0)
+
+
+@pytest.fixture(scope="module")
+def bonded_disks():
+    res = generate_packing(90, 2, make_radii(90, 2, 0.0127, 1 / 1.4, 0.5), BONDED, 17.25e3, seed=3)
+    return res.packing, res.contacts, res.state
+
+
+@pytest.fixture(scope="module")
+def yade_state():
+    pf = read_packing(str(DATA / "yade_N100_13digits.spheres"))
+    cs = detect_contacts(pf.packing)
+    return start_state(pf.packing, cs, GLASS.initial_state(cs, pf.packing.radii))
+
+
+@pytest.fixture(scope="module")
+def yade_confined(yade_state):
+    """The YADE packing relaxed to the isotropic 69 kPa, then 2e-4 of axial strain (tangential forces)."""
+    eng = RelaxationSolver(GLASS)
+    ss, ds, _ = run_path(eng, yade_state, CompressionPath(69e3, control="strain", increment=1e-4,
+                                                          max_axial_strain=2e-4))
+    assert ds.status.startswith("reached axial strain")
+    return ss
+
+
+# ----------------------------------------------------------------------------- the law
+@njit
+def _one_by_one(kind, p, overlap0, fs0, sliding0, r, dn, dt, ft0):
+    """The relaxation loop's call of the kernel, contact by contact."""
+    c, d = dt.shape
+    fn, ft = np.empty(c), np.empty((c, d))
+    sliding, lost = np.zeros(c, dtype=np.bool_), np.zeros(c, dtype=np.bool_)
+    for k in range(c):
+        fn0 = kernels.normal_force(kind, p, overlap0[k], r[k]) if kind != kernels.BONDED else 0.0
+        fn[k], sliding[k], lost[k] = relaxation.update_contact(kind, p, fn0, fs0[k], sliding0[k], r[k],
+                                                               overlap0[k] + dn[k], dt[k], ft0[k], np.nan, ft[k])
+    return fn, ft, sliding, lost
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("law", [GLASS, HertzMindlin(2.1e9, 0.1, 15.0, tangential="no-slip"), BONDED],
+                         ids=["mindlin", "no-slip", "bonded"])
+def test_both_engines_get_bit_identical_forces_from_one_state_and_approach(dim, law):
+    """Newton's law update (the laws' array method) and the relaxation engine's step
+    loop call one compiled kernel: from the same contact state and approach increment
+    the forces agree bit for bit -- sticking, sliding and separating contacts alike."""
+    assert relaxation.update_contact is kernels.update_contact
+    rng = np.random.default_rng(dim)
+    c = 400
+    radii = rng.uniform(2e-4, 4e-4, 2 * c)
+    i, j = np.arange(c), np.arange(c, 2 * c)
+    normal = rng.normal(size=(c, dim))
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    overlap = rng.uniform(0, 2e-6, c)
+    dist = radii[i] + radii[j] - overlap
+    cs = ContactSet(i, j, np.zeros((c, dim), dtype=np.int64), normal * dist[:, None], normal, overlap,
+                    radii[i] - overlap / 2, radii[j] - overlap / 2, 2 * c)
+    st0 = law.initial_state(cs, radii)
+    ft = rng.normal(size=(c, dim))
+    ft -= np.sum(ft * normal, axis=1)[:, None] * normal
+    ft *= (0.2 * st0.normal_force / np.linalg.norm(ft, axis=1))[:, None]
+    state = ContactState(st0.normal_force, ft, rng.random(c) < 0.2, np.zeros(c, dtype=bool))
+    approach = rng.normal(scale=1e-6, size=(c, dim))
+    newton = law.update(state, cs, radii, approach)
+    kind, p = law.kernel_parameters(dim)
+    dn = np.sum(approach * normal, axis=1)
+    dt = approach - dn[:, None] * normal
+    r = 2 * radii[i] * radii[j] / (radii[i] + radii[j])
+    fn, ft1, sliding, lost = _one_by_one(kind, p, overlap, np.linalg.norm(ft, axis=1), state.sliding, r, dn, dt, ft)
+    assert np.array_equal(newton.normal_force, fn) and np.array_equal(newton.tangential_force, ft1)
+    assert np.array_equal(newton.sliding, sliding) and np.array_equal(newton.lost, lost)
+    if law is not BONDED:  # the draw covers every branch of the law
+        assert newton.sliding.any() and (~newton.sliding & ~newton.lost).any() and newton.lost.any()
+
+
+def test_no_slip_variant_keeps_the_mindlin_stiffness_up_to_the_coulomb_limit():
+    """``tangential = "no-slip"``: k_t = C2 k_n whatever f_s/f_n (explicit DEM codes);
+    the paper's Eq. 29 reduces it, to zero at the Coulomb limit."""
+    no_slip = HertzMindlin(29e9, 0.2, 15.0, tangential="no-slip")
+    kn, fn = np.array([1e6, 1e6]), np.array([1.0, 1.0])
+    fs = np.array([0.0, 0.99 * GLASS.friction_coefficient])
+    assert np.allclose(no_slip.tangential_stiffness(kn, fn, fs, 3), GLASS.stiffness_ratio * kn, rtol=1e-15)
+    reduced = GLASS.tangential_stiffness(kn, fn, fs, 3)
+    assert reduced[0] == pytest.approx(GLASS.stiffness_ratio * 1e6) and reduced[1] < 0.25 * reduced[0]
+    with pytest.raises(Exception, match="tangential"):
+        HertzMindlin(29e9, 0.2, 15.0, tangential="slip")
+
+
+# ----------------------------------------------------------------------------- integrator
+def test_free_vibration_conserves_energy(bonded_disks):
+    """Damping off, cell held: the total energy of a bonded packing set vibrating stays
+    within 1e-4 of its vibration energy over 1e4 steps, and does not drift."""
+    pk, cs, st = bonded_disks
+    ss = start_state(pk, cs, st)
+    eng = RelaxationSolver(BONDED, damping=0.0, mass_scale=1e4)
+    rng = np.random.default_rng(0)
+    mass, _ = eng._masses(pk, cs.i, cs.j, cs.shift, st.normal_force, st.tangential_force,
+                          np.ones(cs.n_contacts, dtype=bool))
+    v = rng.normal(size=pk.positions.shape) * (1e-4 * float(np.mean(cs.overlap)) / 1e2)
+    energy = eng.free_vibration(ss, v, 10_000)
+    total = energy.sum(axis=1)
+    kinetic0 = energy[0, 0]
+    assert kinetic0 > 0 and energy[:, 0].min() < 0.5 * kinetic0  # it vibrates: energy goes back and forth
+    assert np.abs(total - total[0]).max() <= 1e-4 * kinetic0
+    slope = np.polyfit(np.arange(len(total)), total, 1)[0]
+    assert abs(slope) * len(total) <= 1e-5 * kinetic0
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_rigid_rotation_changes_no_contact_force(dim, bonded_disks, yade_confined):
+    """Objectivity: the packing and its cell turned rigidly by 60 degrees (in 600 steps,
+    each particle turning with it) keep every normal force and the magnitude of every
+    tangential force, and the tangential forces turn with the packing."""
+    if dim == 2:
+        law = HertzMindlin(2.1e9, 0.1, 15.0)
+        pk, cs, _ = bonded_disks
+        eng = RelaxationSolver(law)
+        ss = start_state(pk, cs, law.initial_state(cs, pk.radii))
+        ss, _ = eng.step(ss, Control.mixed(2, {"xx": 0.0, "xy": 0.0}, {"yy": 2e-4}))
+        axis = np.array([1.0])
+    else:
+        law, ss, eng = GLASS, yade_confined, RelaxationSolver(GLASS)
+        axis = np.array([1.0, 2.0, 2.0]) / 3.0
+    pk = ss.packing
+    i, j, shift, ft, fn, sliding, active, ov_old, l_old = eng._pairs(pk, None, eng._history_of(ss),
+                                                                     2.6 * pk.radii.max())
+    assert np.abs(ft[active]).max() > 1e-3 * fn[active].max()
+    fn0, ft0 = fn.copy(), ft.copy()
+    kind, p = law.kernel_parameters(dim)
+    steps, angle = 600, np.pi / 3
+    step_angle = angle / steps
+
+    def rotation(phi):
+        if dim == 2:
+            return np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
+        k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+        return np.eye(3) + np.sin(phi) * k + (1 - np.cos(phi)) * k @ k
+
+    n = pk.n_particles
+    rot = 1 if dim == 2 else 3
+    force, torque, sig = np.zeros((n, dim)), np.zeros((n, rot)), np.zeros((dim, dim))
+    dtheta = np.tile(axis * step_angle, (n, 1))
+    turn = np.zeros((n, dim, dim))
+    relaxation._turns(dtheta, turn)
+    work = np.zeros((6, dim))
+    for k in range(1, steps + 1):
+        q = rotation(k * step_angle)
+        x = pk.positions @ q.T
+        cell = q @ pk.cell
+        relaxation._forces(kind, p, x, pk.radii, cell, i, j, shift, False, active, ov_old, l_old, ft, fn, sliding,
+                           dtheta, turn, force, torque, sig, work)
+    q = rotation(angle)
+    on = active.copy()
+    assert np.allclose(fn[on], fn0[on], rtol=1e-9, atol=1e-12 * fn0.max())
+    mag0 = np.linalg.norm(ft0[on], axis=1)
+    assert np.allclose(np.linalg.norm(ft[on], axis=1), mag0, rtol=1e-8, atol=1e-12 * fn0.max())
+    assert np.abs(ft[on] - ft0[on] @ q.T).max() <= 1e-6 * mag0.max()
+
+
+# ----------------------------------------------------------------------------- paths
+def test_polished_state_is_in_newton_equilibrium(yade_confined):
+    """A relaxed state polished by Newton is in equilibrium to 1e-6 after at most 5
+    Newton iterations (the relaxed state is close to it)."""
+    eng = RelaxationSolver(GLASS, polish=True)
+    ctl = Control.mixed(3, {"xx": 0.0, "yy": 0.0, "yz": 0.0, "zx": 0.0, "xy": 0.0}, {"zz": 1e-4})
+    ss, rec = eng.step(yade_confined, ctl)
+    assert rec.converged and rec.residual <= 1e-6 and 1 <= rec.polish_iterations <= 5
+    assert rec.unbalanced_ratio <= 1e-4
+    held = yade_confined.stress  # the control holds the lateral and shear stresses of the start
+    assert np.abs(ss.stress[:2, :2] - held[:2, :2]).max() <= 1e-6 * ss.stress[2, 2]
+    assert np.abs(ss.stress[:2, 2] - held[:2, 2]).max() <= 1e-6 * ss.stress[2, 2]
+
+
+def test_bonded_biaxial_curve_equals_newton(bonded_disks):
+    """Bonded disks, stress-controlled biaxial compression to a ratio of 4: the relaxed
+    curve equals Newton's within 0.5 % of the axial strain at every stress level, with
+    the lateral stress held to 1e-4 and every state relaxed to 1e-4.
+
+    Newton with ``geometric=True``: the relaxation engine balances the forces on the
+    deformed configuration (it has no small-strain switch), so its reference is the
+    Newton increment that does too.  The paper's small-strain increments leave out the
+    geometric stiffness of the contact forces (overlap/length ~ 1 % for these bonds):
+    1.3 % less axial strain in the first increment."""
+    pk, cs, st = bonded_disks
+    path = CompressionPath(17.25e3, control="stress", increment=1725.0, max_stress_ratio=4.0)
+    curves = []
+    for solver in (IncrementSolver(BONDED, "simulation", geometric=True), RelaxationSolver(BONDED)):
+        _, ds, recs = run_path(solver, start_state(pk, cs, st), path)
+        assert ds.status.startswith("reached stress ratio")
+        assert recs[-1].stress_ratio == pytest.approx(4.0, rel=1e-3)
+        curves.append(np.array([[r.stress[1, 1], r.strain[1, 1]] for r in recs]))
+        if isinstance(solver, RelaxationSolver):
+            assert all(r.unbalanced_ratio <= 1e-4 for r in recs)
+            assert all(abs(r.stress[0, 0] - 17.25e3) <= 1e-4 * 17.25e3 for r in recs)
+    newton, relaxed = curves
+    assert len(newton) == len(relaxed)
+    assert np.allclose(relaxed[:, 0], newton[:, 0], rtol=1e-4)
+    loaded = newton[:, 1] > 0
+    assert np.all(np.abs(relaxed[loaded, 1] - newton[loaded, 1]) <= 5e-3 * newton[loaded, 1])
+
+
+def test_frictional_biaxial_follows_newton_and_fails_no_earlier():
+    """Frictional disks under stress control: the relaxed curve is Newton's within 2 %
+    of the axial strain up to a stress ratio of 1.9, and the path ends with 'failure at
+    stress ratio X' as Newton's does.  On this 40-disk packing Newton gives up at 2.59
+    ('no rearrangement found an equilibrium') where the relaxation goes on to 3.07
+    through states that Newton itself can polish (a path of equilibria Newton's
+    increments do not find); on preset A the two fail at 3.922 and 3.923
+    (benchmarks/engines.py)."""
+    law = HertzMindlin(2.1e9, 0.1, 15.0)
+    res = generate_packing(40, 2, make_radii(40, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=1)
+    path = CompressionPath(17.25e3, control="stress", increment=862.5, max_increments=300)
+    out = []
+    for solver in (IncrementSolver(law, "simulation"), RelaxationSolver(law)):
+        _, ds, recs = run_path(solver, start_state(res.packing, res.contacts, res.state), path)
+        assert ds.status.startswith("failure at stress ratio"), ds.status
+        peak = float(ds.status.split()[4].rstrip(":"))
+        assert peak == pytest.approx(max(r.stress_ratio for r in recs), rel=1e-3)
+        out.append((peak, {round(r.stress_ratio, 2): r.strain[1, 1] for r in recs}))
+    (peak_n, curve_n), (peak_r, curve_r) = out
+    assert peak_r >= peak_n
+    common = [k for k in set(curve_n) & set(curve_r) if 1.0 < k <= 1.9]
+    assert len(common) >= 15
+    for k in common:
+        assert abs(curve_r[k] - curve_n[k]) <= 0.02 * curve_n[k], k
+
+
+# ----------------------------------------------------------------------------- run format
+def test_relaxation_run_killed_and_resumed_is_bit_identical(tmp_path):
+    """``granmech run CONFIG --engine relaxation``: the history records every state's
+    unbalanced ratio (<= 1e-4) and inertial number; SIGKILLs at random increments, each
+    followed by --resume, give the uninterrupted run's history and final state byte for
+    byte (an increment depends on its start state alone)."""
+    import json
+    import signal
+    import time
+
+    from conftest import generate, hm_law
+    from granmech.io import write_packing
+    from granmech.runs import increment_files
+    from test_runs import _arrays, _cli, _raw, _rows, _toml, _written
+
+    res = generate(2, 80, hm_law(2), seed=1)
+    packing_file = tmp_path / "p.npz"
+    write_packing(str(packing_file), res.packing, res.contacts, res.state)
+    for name in ("full", "killed"):
+        raw = _raw(packing_file, name)
+        raw["solver"] = {"methods": ["simulation"]}
+        raw["output"]["vtk"] = False
+        (tmp_path / f"{name}.toml").write_text(_toml(raw))
+    done = _cli(tmp_path / "full.toml", "--engine", "relaxation")
+    assert done.wait(timeout=300) == 0, done.stderr.read().decode()
+    stored = json.loads((tmp_path / "full" / "config.json").read_text())
+    assert stored["solver"]["engine"] == "relaxation"
+    rows = _rows(tmp_path / "full", "simulation")
+    assert rows and all(float(r["unbalanced_ratio"]) <= 1e-4 for r in rows)
+    assert all(0 < float(r["inertial_number"]) <= 1e-4 * (1 + 1e-9) for r in rows)
+    n_total = _written(tmp_path / "full")
+    rng = np.random.default_rng(3)
+    for cycle, when in enumerate(np.sort(rng.choice(np.arange(2, n_total - 1), 4, replace=False))):
+        proc = _cli(tmp_path / "killed.toml", "--engine", "relaxation", *(("--resume",) if cycle else ()))
+        while _written(tmp_path / "killed") < when and proc.poll() is None:
+            time.sleep(0.002)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    last = _cli(tmp_path / "killed.toml", "--engine", "relaxation", "--resume")
+    assert last.wait(timeout=300) == 0, last.stderr.read().decode()
+    full, killed = tmp_path / "full" / "simulation", tmp_path / "killed" / "simulation"
+    assert (full / "history.csv").read_bytes() == (killed / "history.csv").read_bytes()
+    k = increment_files(str(full))[-1]
+    a, b = _arrays(full / "increments" / f"{k:05d}.npz"), _arrays(killed / "increments" / f"{k:05d}.npz")
+    assert sorted(a) == sorted(b) and all(np.array_equal(a[key], b[key]) for key in a)
+    # a resume on the other engine is a changed configuration: refused
+    other = _cli(tmp_path / "killed.toml", "--resume")
+    assert other.wait(timeout=60) != 0 and b"engine" in other.stderr.read()
+
+
+@pytest.mark.parametrize("section, key, value, match", [
+    ("solver", "engine", "explicit", "solver.engine"),
+    ("solver", "tolerance_relaxation", 0.5, "solver.tolerance_relaxation"),
+    ("solver", "inertial_number", 0.0, "solver.inertial_number"),
+    ("law", "tangential", "slip", "law.tangential"),
+])
+def test_bad_engine_settings_name_their_key(tmp_path, section, key, value, match):
+    from granmech.errors import GranmechError
+    from granmech.runs import config_from_dict
+
+    raw = {"packing": {"preset": "A"},
+           "law": {"name": "hertz-mindlin", "shear_modulus": 2.1e9, "poisson_ratio": 0.1, "friction_angle": 15.0},
+           "loading": {"confinement": 17250.0, "increment": 862.5}, "solver": {}, "output": {"folder": "out"}}
+    raw[section][key] = value
+    with pytest.raises(GranmechError, match=match.replace(".", r"\.")):
+        config_from_dict(raw, str(tmp_path))
+    raw[section].pop(key)
+    config = config_from_dict(raw, str(tmp_path))
+    assert config.engine == "newton" and config.law_parameters.get("tangential", "mindlin-deresiewicz") == \
+        "mindlin-deresiewicz"
+
+
+def test_yade_triaxial_follows_newton_to_one_percent(yade_state):
+    """The shared YADE packing, strain-controlled triaxial to 1 % (lateral 69 kPa): the
+    relaxed stress ratio is within 5 % of Newton's (means over +-0.05 % windows: single
+    points hit stick-slip dips) at 0.1 and 1 %, and the volumetric strain within 0.05 %
+    absolute; every state relaxed to 1e-4 with the lateral stress held to 1e-4.
+    Newton's curve is tests/data/yade_triaxial_newton.csv (its header says how to
+    regenerate it: about 2 minutes)."""
+    import csv
+    from pathlib import Path
+
+    with open(Path(__file__).parent / "data" / "yade_triaxial_newton.csv", newline="") as fh:
+        rows = list(csv.DictReader(line for line in fh if not line.startswith("#")))
+    newton = np.array([[float(r[k]) for k in ("strain_zz", "stress_ratio", "volumetric_strain")] for r in rows])
+    path = CompressionPath(69e3, control="strain", increment=2.5e-4, max_axial_strain=0.0105)
+    _, ds, recs = run_path(RelaxationSolver(GLASS), yade_state, path)
+    assert ds.status.startswith("reached axial strain")
+    relaxed = np.array([[r.strain[2, 2], r.stress_ratio, r.volumetric_strain] for r in recs])
+    for rec in recs[4:]:  # (after the confinement)
+        assert rec.unbalanced_ratio <= 1e-4
+        assert np.abs(rec.stress[:2, :2] - 69e3 * np.eye(2)).max() <= 1e-4 * 69e3
+    for strain in (1e-3, 1e-2):
+        means = []
+        for curve in (newton, relaxed):
+            near = np.abs(curve[:, 0] - strain) <= 5e-4
+            assert near.sum() >= 3
+            means.append(curve[near, 1:].mean(axis=0))
+        (ratio_n, ev_n), (ratio_r, ev_r) = means
+        assert abs(ratio_r - ratio_n) <= 0.05 * ratio_n, (strain, ratio_r, ratio_n)
+        assert abs(ev_r - ev_n) <= 5e-4, (strain, ev_r, ev_n)
