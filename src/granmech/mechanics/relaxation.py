@@ -94,9 +94,10 @@ _CONVERGED, _REBUILD, _BUDGET, _RUNAWAY = 0, 1, 2, 3
 
 # --------------------------------------------------------------------------- kernels
 @njit(cache=True, inline="always")
-def _arm_change(turn, n, arm, out, first):
-    """``out = (or +=) arm (Rot - I) n``: the change of the arm ``arm n`` of a particle
-    turned by ``Rot`` (``turn`` = Rot - I, d x d, exact: :func:`_turns`).
+def _arm_change(turn, k, n, arm, out, first):
+    """``out = (or +=) arm (Rot - I) n``: the change of the arm ``arm n`` of particle
+    ``k`` turned by ``Rot`` (``turn[k]`` = Rot - I, d x d, exact: :func:`_turns`).
+    (Arrays and indices, not views: a view per contact costs reference counting.)
 
     The relative displacement of the material contact points of j and i is ``dl -
     a_j (Rot_j - I) n - a_i (Rot_i - I) n`` (the arms are ``a_i n`` and ``-a_j n``);
@@ -106,7 +107,7 @@ def _arm_change(turn, n, arm, out, first):
     for a in range(d):
         c = 0.0
         for b in range(d):
-            c += turn[a, b] * n[b]
+            c += turn[k, a, b] * n[b]
         if first:
             out[a] = arm * c
         else:
@@ -125,7 +126,11 @@ def _turns(dtheta, out):
     for i in range(n):
         if d == 2:
             t = dtheta[i, 0]
-            c, s = math.cos(t), math.sin(t)
+            if abs(t) < 1e-3:
+                t2 = t * t
+                c, s = 1.0 - 0.5 * t2 + t2 * t2 / 24.0, t * (1.0 - t2 / 6.0 + t2 * t2 / 120.0)
+            else:
+                c, s = math.cos(t), math.sin(t)
             out[i, 0, 0] = c - 1.0
             out[i, 0, 1] = -s
             out[i, 1, 0] = s
@@ -150,8 +155,8 @@ def _turns(dtheta, out):
 
 
 @njit(cache=True, inline="always")
-def _carry_tangential(ft, l_old, n, theta_i, theta_j, out, n_old):
-    """Carry a tangential force onto the tangent plane of the new normal ``n``.
+def _carry_tangential(ft, l_old, c0, n, theta, i, j, out, n_old):
+    """Carry the tangential force ``ft[c0]`` onto the tangent plane of the new normal ``n``.
 
     The contact frame turns with the pair: ``ft`` is rotated by the rotation that takes
     the old normal (``l_old / |l_old|``, written to ``n_old``) to ``n`` (Rodrigues,
@@ -160,34 +165,43 @@ def _carry_tangential(ft, l_old, n, theta_i, theta_j, out, n_old):
     changes no contact force.  Returns ``|ft|``.
     """
     d = n.shape[0]
-    ln = 0.0
-    for a in range(d):
-        ln += l_old[a] * l_old[a]
-    ln = math.sqrt(ln)
-    for a in range(d):
-        n_old[a] = l_old[a] / ln
     fs = 0.0
     for a in range(d):
-        fs += ft[a] * ft[a]
+        fs += ft[c0, a] * ft[c0, a]
+    ln = 0.0
+    for a in range(d):
+        ln += l_old[c0, a] * l_old[c0, a]
+    inv = 1.0 / math.sqrt(ln)
+    for a in range(d):
+        n_old[a] = l_old[c0, a] * inv
+    if fs == 0.0:  # nothing to carry (a frictionless contact, or a new one)
+        for a in range(d):
+            out[a] = 0.0
+        return 0.0
     fs = math.sqrt(fs)
     c = 0.0
     for a in range(d):
         c += n_old[a] * n[a]
     if d == 2:
         s = n_old[0] * n[1] - n_old[1] * n[0]
-        out[0] = c * ft[0] - s * ft[1]
-        out[1] = s * ft[0] + c * ft[1]
+        out[0] = c * ft[c0, 0] - s * ft[c0, 1]
+        out[1] = s * ft[c0, 0] + c * ft[c0, 1]
     else:
         k0 = n_old[1] * n[2] - n_old[2] * n[1]
         k1 = n_old[2] * n[0] - n_old[0] * n[2]
         k2 = n_old[0] * n[1] - n_old[1] * n[0]
-        kv = (k0 * ft[0] + k1 * ft[1] + k2 * ft[2]) / (1.0 + c)
-        v0 = c * ft[0] + (k1 * ft[2] - k2 * ft[1]) + kv * k0
-        v1 = c * ft[1] + (k2 * ft[0] - k0 * ft[2]) + kv * k1
-        v2 = c * ft[2] + (k0 * ft[1] - k1 * ft[0]) + kv * k2
-        phi = 0.5 * ((theta_i[0] + theta_j[0]) * n[0] + (theta_i[1] + theta_j[1]) * n[1]
-                     + (theta_i[2] + theta_j[2]) * n[2])
-        cp, sp = math.cos(phi), math.sin(phi)
+        f0, f1, f2 = ft[c0, 0], ft[c0, 1], ft[c0, 2]
+        kv = (k0 * f0 + k1 * f1 + k2 * f2) / (1.0 + c)
+        v0 = c * f0 + (k1 * f2 - k2 * f1) + kv * k0
+        v1 = c * f1 + (k2 * f0 - k0 * f2) + kv * k1
+        v2 = c * f2 + (k0 * f1 - k1 * f0) + kv * k2
+        phi = 0.5 * ((theta[i, 0] + theta[j, 0]) * n[0] + (theta[i, 1] + theta[j, 1]) * n[1]
+                     + (theta[i, 2] + theta[j, 2]) * n[2])
+        if abs(phi) < 1e-3:  # a step's spin: the series, exact in double precision
+            p2 = phi * phi
+            cp, sp = 1.0 - 0.5 * p2 + p2 * p2 / 24.0, phi * (1.0 - p2 / 6.0 + p2 * p2 / 120.0)
+        else:
+            cp, sp = math.cos(phi), math.sin(phi)
         out[0] = cp * v0 + sp * (n[1] * v2 - n[2] * v1)
         out[1] = cp * v1 + sp * (n[2] * v0 - n[0] * v2)
         out[2] = cp * v2 + sp * (n[0] * v1 - n[1] * v0)
@@ -244,8 +258,9 @@ def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, 
                 l_old[c, a] = l[a]
             ov_old[c] = ov
             continue
+        inv_dist = 1.0 / dist
         for a in range(d):
-            nrm[a] = l[a] / dist
+            nrm[a] = l[a] * inv_dist
         r = 2.0 * radii[i] * radii[j] / (radii[i] + radii[j])
         ai = radii[i] - 0.5 * ov
         aj = radii[j] - 0.5 * ov
@@ -255,13 +270,13 @@ def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, 
                 dt[a] = 0.0
             f_n, slide, lost = update_contact(kind, p, 0.0, 0.0, False, r, ov, dt, f0, math.nan, fnew)
         else:
-            fs0 = _carry_tangential(ft[c], l_old[c], nrm, dtheta[i], dtheta[j], f0, n_old)
+            fs0 = _carry_tangential(ft, l_old, c, nrm, dtheta, i, j, f0, n_old)
             # approach of the material contact points: their relative displacement,
             # the arms turned with their particles to second order, with a minus sign
             ai0 = radii[i] - 0.5 * ov_old[c]
             aj0 = radii[j] - 0.5 * ov_old[c]
-            _arm_change(turn[i], n_old, ai0, dt, True)
-            _arm_change(turn[j], n_old, aj0, dt, False)
+            _arm_change(turn, i, n_old, ai0, dt, True)
+            _arm_change(turn, j, n_old, aj0, dt, False)
             dn_dot = 0.0
             for a in range(d):
                 dt[a] = -(l[a] - l_old[c, a]) + dt[a]
@@ -797,6 +812,112 @@ class RelaxationSolver:
                       displacement=polished.packing.positions - nxt.packing.positions + rec.displacement,
                       rotation=rec.rotation + prec.rotation, polish_iterations=prec.iterations)
         return polished, rec
+
+    def compact(self, packing: Packing, pressure: float, progress=None, chunk: int = 2000,
+                max_steps: int = 20_000_000) -> SystemState:
+        """Compress a loose periodic packing to the isotropic ``pressure`` (Pa) with this law.
+
+        The generation protocol of frictional packings (:func:`granmech.generation.
+        generate_packing`, ``protocol="frictional"``): the cell shrinks isotropically at
+        the loading rate of ``inertial_number`` (its shape held) until the mean stress
+        reaches ``pressure``, then every stress component is servo-controlled to
+        ``pressure I`` until the state is relaxed to ``tolerance``.  Masses are floored at
+        the stiffness of four contacts at that pressure, so that the first contacts of a
+        loose packing are integrated stably.  Friction acts throughout: particles that
+        touch cannot slide past each other freely, so one-size disks do not order into a
+        crystal as they do under frictionless compaction (docs/conventions.md).
+
+        Returns
+        -------
+        SystemState
+            The relaxed state (stress of Eq. 13, tangential forces carried).
+        """
+        require(packing.periodic, "compaction needs a periodic cell")
+        require(math.isfinite(pressure) and pressure > 0, f"pressure must be positive (Pa), got {pressure}")
+        d, n = packing.dim, packing.n_particles
+        _, _, n_sym = macro_basis(d)
+        kind, params = self.law.kernel_parameters(d)
+        radii = np.ascontiguousarray(packing.radii, dtype=float)
+        dmean = 2.0 * float(radii.mean())
+        fn_ref = pressure * dmean ** (d - 1)
+        k_ref = float(self.law.normal_stiffness(np.array([fn_ref]), np.array([0.5 * dmean]), d)[0])
+        kt_ratio = self.law.ks / self.law.kn if self.bonded else self.law.stiffness_ratio
+        floor = 4.0 * (1.0 + kt_ratio) * k_ref * self.mass_scale
+        rho = floor / float(np.mean(packing.particle_volumes))
+        rate = self.inertial_number / (dmean * math.sqrt(rho / pressure))
+        skin = 0.3 * float(radii.max())
+        cutoff = 2.0 * float(radii.max()) + skin
+        x = np.array(packing.positions, dtype=float)
+        cell = np.array(packing.cell, dtype=float)
+        origin = np.array(packing.origin, dtype=float)
+        rot = rotation_dofs(d)
+        v, w, theta = np.zeros_like(x), np.zeros((n, rot)), np.zeros((n, rot))
+        none = np.zeros(0, dtype=np.int64)
+        empty = (none, (none, none, np.zeros((0, d), dtype=np.int64), np.zeros((0, d)), np.zeros(0),
+                        np.zeros(0, dtype=bool), np.zeros(0, dtype=bool), np.zeros(0), np.zeros((0, d))))
+        pairs = self._pairs(packing, None, empty, cutoff)
+        strain_acc = np.zeros(n_sym)
+        energy = np.zeros((0, 2))
+        phase_one = True
+        stress_ctl = np.zeros(n_sym, dtype=bool)
+        targets = np.zeros(n_sym)
+        targets[:d] = pressure
+        stiffness = np.ones(n_sym)
+        steps = 0
+        status = _BUDGET
+        mean = 0.0
+        while steps < max_steps:
+            pk = Packing.create(x, radii, cell, origin=origin, wrap=False)
+            mass, inertia = self._masses(pk, *pairs[:3], pairs[4], pairs[3], pairs[6])
+            mass = np.maximum(mass, floor)
+            inertia = 2.0 * mass * radii**2
+            i, j, shift, ft, fn, sliding, active, ov_old, l_old = pairs
+            remaining = np.zeros(n_sym)
+            # a gas (mean stress below 1 % of the target) is compressed ten times faster
+            now = 10.0 * rate if phase_one and mean < 0.01 * pressure else rate
+            if phase_one:
+                remaining[:d] = now * chunk
+            status, k, unbalanced, s_err, _, sig = _integrate(
+                kind, params, x, v, w, theta, radii, mass, inertia, cell, origin, i, j, shift, self.bonded, active,
+                ov_old, l_old, ft, fn, sliding, stress_ctl, targets, remaining, stiffness, now, self.servo_gain,
+                self.damping, -1.0 if phase_one else self.tolerance, skin, chunk, math.inf, strain_acc, False,
+                energy, pressure)
+            steps += k
+            if status == _CONVERGED:
+                break
+            pk = Packing.create(x, radii, cell, origin=origin, wrap=False)
+            pairs = self._pairs(pk, None, (_pair_keys(i, j, n), pairs), cutoff)
+            mean = float(np.trace(sig)) / d
+            if progress is not None:
+                progress(f"compaction: step {steps}, mean stress {mean:.4g} Pa"
+                         + ("" if phase_one else f", unbalanced ratio {unbalanced:.2e}"))
+            if phase_one and mean >= pressure:
+                phase_one = False
+                stress_ctl[:] = True
+                stiffness = self._network_stiffness(pk, pairs, n_sym)
+        if status != _CONVERGED:
+            raise GranmechError(f"compaction to {pressure:.6g} Pa did not relax within {max_steps} steps")
+        pk = Packing.create(x, radii, cell, origin=origin, wrap=False)
+        cs0 = contacts_from_pairs(pk, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64),
+                                  np.zeros((0, d), dtype=np.int64), keep_all=True)
+        start = SystemState(pk, cs0, ContactState.zeros(0, d), np.zeros((d, d)), np.zeros((d, d)), pk.volume,
+                            np.zeros((n, rot)))
+        i, j, shift, ft, fn, sliding, active, _, _ = pairs
+        nxt, _ = self._record(start, pk, i, j, shift, ft, fn, sliding, active, theta, strain_acc, steps,
+                              float(unbalanced), float(s_err), None, n_sym)
+        return replace(nxt, strain=np.zeros((d, d)), rotation=np.zeros((n, rot)))
+
+    def _network_stiffness(self, pk: Packing, pairs, n_sym: int) -> np.ndarray:
+        """:meth:`_servo_stiffness` of the contacts of Verlet ``pairs`` on ``pk``."""
+        i, j, shift, ft, fn, sliding, active, _, _ = pairs
+        keep = np.flatnonzero(active)
+        cs = contacts_from_pairs(pk, i[keep], j[keep], shift[keep], keep_all=True)
+        order = _sorted_order(i[keep], j[keep], shift[keep], pk.n_particles)
+        sel = keep if order is None else keep[order]
+        st = ContactState(fn[sel], ft[sel], sliding[sel], np.zeros(len(sel), dtype=bool))
+        d = pk.dim
+        return self._servo_stiffness(SystemState(pk, cs, st, np.zeros((d, d)), np.zeros((d, d)), pk.volume,
+                                                 np.zeros((pk.n_particles, rotation_dofs(d)))), n_sym)
 
     def relax(self, ss: SystemState, control: Control, max_steps: int = 100, max_strain: float = 2e-3,
               progress=None):
