@@ -332,8 +332,12 @@ def _cmd_pack(args) -> int:
     check_confinement(law, pressure, 2.0 * float(np.mean(radii)), dim,
                       what="--pressure" if args.pressure is not None else f"preset {pre.name}'s pressure")
     t0 = time.perf_counter()
+    protocol = args.protocol or (pre.protocol if pre is not None else "frictionless")
+    if protocol == "frictional" and not (0 < getattr(law, "friction_coefficient", math.inf) < math.inf):
+        raise GranmechError("--protocol frictional compacts with friction: give a hertz-mindlin law with a "
+                            "friction angle (and load the packing with any law in a run)")
     result = generate_packing(n, dim, radii, law, pressure, seed=args.seed, initial_fraction=phi0,
-                              progress=_progress(args.quiet))
+                              progress=_progress(args.quiet), protocol=protocol)
     _end_progress(args.quiet)
     meta = {"preset": pre.name if pre else None, "seed": args.seed, "pressure": pressure, "law": law_meta,
             "generation_s": time.perf_counter() - t0}
@@ -514,7 +518,7 @@ def _cmd_demo(args) -> int:
     ns = argparse.Namespace(preset="C", seed=args.seed, output=out, json=False, quiet=args.quiet, n=None,
                             dim=None, diameter=None, pressure=None, size_ratio=None, small_fraction=None,
                             polydispersity=0.0, law=None, kn=None, ks=None, shear_modulus=None,
-                            poisson_ratio=None, friction_angle=None)
+                            poisson_ratio=None, friction_angle=None, protocol=None)
     _cmd_pack(ns)
     ns_m = argparse.Namespace(packing=out, contact_tolerance=1e-9, json=False, method="both",
                               law=None, kn=None, ks=None, shear_modulus=None, poisson_ratio=None,
@@ -677,6 +681,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the paper's packing A, B or C (Table 1; explicit options override it) (default: none)")
     p.add_argument("--seed", type=_seed, default=0,
                    help=f"random seed, a whole number from 0 to {MAX_SEED} (default: %(default)s)")
+    p.add_argument("--protocol", choices=("frictionless", "frictional"), default=None,
+                   help="frictionless FIRE compaction, or compaction with the law's friction (one-size disks "
+                        "come out random, not a crystal; needs a frictional law) (default: the preset's, "
+                        "else frictionless)")
     p.add_argument("-o", "--output", required=True, metavar="FILE.npz",
                    help="output packing file, granmech's .npz format (required)")
     p.add_argument("--dim", type=int, choices=(2, 3),

@@ -374,21 +374,25 @@ class ConfinementResult:
     info: dict = field(default_factory=dict)
 
 
-def find_rattlers(contacts: ContactSet, carrying: np.ndarray, dim: int) -> np.ndarray:
-    """Boolean mask of rattlers: fewer than d+1 force-carrying contacts, recursively.
+def find_rattlers(contacts: ContactSet, carrying: np.ndarray, dim: int, minimum: int | None = None) -> np.ndarray:
+    """Boolean mask of rattlers: fewer than ``minimum`` (default d+1, frictionless)
+    force-carrying contacts, recursively.
 
     Parameters
     ----------
     contacts : ContactSet
     carrying : ndarray of bool, shape (C,)
         Contacts that carry force.
+    minimum : int, optional
+        Contacts a particle needs to be held: d+1 without friction; 2 with friction
+        (two contacts whose forces lie inside their friction cones can balance).
     """
     n = contacts.n_particles
     rattler = np.zeros(n, dtype=bool)
     active = carrying.copy()
     while True:
         counts = contacts.contact_counts(active)
-        new = (counts < dim + 1) & ~rattler
+        new = (counts < (dim + 1 if minimum is None else minimum)) & ~rattler
         if not new.any():
             return rattler
         rattler |= new
@@ -780,10 +784,18 @@ def _check_cell_size(n: int, dim: int, radii: np.ndarray, side: float) -> None:
         f"its own periodic image); use at least {n_min} particles")
 
 
+#: The generation protocols: the frictionless FIRE compaction of the module docstring,
+#: and compaction with the law's own friction by the relaxation engine
+PROTOCOLS = ("frictionless", "frictional")
+
+
 def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, seed: int = 0,
                      initial_fraction: float | None = None, force_tolerance: float = 1e-9,
-                     progress=None) -> ConfinementResult:
+                     progress=None, protocol: str = "frictionless") -> ConfinementResult:
     """Random periodic packing compressed isotropically to ``pressure`` under ``law``.
+
+    ``protocol="frictional"`` (:func:`frictional_packing`) compacts with the law's
+    friction instead (one-size disks: a random packing, not a crystal).
 
     Parameters
     ----------
@@ -803,7 +815,10 @@ def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, 
     -------
     ConfinementResult
     """
+    require(protocol in PROTOCOLS, f"unknown generation protocol {protocol!r}; use one of {', '.join(PROTOCOLS)}")
     try:
+        if protocol == "frictional":
+            return frictional_packing(n, dim, radii, law, pressure, seed, force_tolerance, progress)
         return _generate_packing(n, dim, radii, law, pressure, seed, initial_fraction, force_tolerance,
                                  progress)
     except CellTooSmallError:
@@ -885,3 +900,102 @@ def _generate_packing(n, dim, radii, law, pressure, seed, initial_fraction, forc
     result.info.update({"fire_steps": steps, "fire_stage_steps": stage_steps, "kicked_particles": kicks,
                         "generation_s": time.perf_counter() - t0, "seed": seed})
     return result
+
+
+# ------------------------------------------------------------------ with friction
+def random_loose(n: int, dim: int, radii: np.ndarray, fraction: float, rng: np.random.Generator) -> Packing:
+    """Random sequential addition of non-overlapping particles in a periodic square/cube
+    at solid ``fraction`` (below the RSA jamming limit, 0.547 in 2D, 0.38 in 3D)."""
+    solid = np.sum(np.pi * radii**2) if dim == 2 else np.sum(4.0 / 3.0 * np.pi * radii**3)
+    side = (solid / fraction) ** (1.0 / dim)
+    _check_cell_size(n, dim, radii, side)
+    order = np.argsort(-radii, kind="stable")  # the large ones first
+    pos = np.zeros((n, dim))
+    placed = 0
+    for attempt in range(200 * n):
+        k = order[placed]
+        c = rng.uniform(0.0, side, dim)
+        if placed:
+            delta = pos[order[:placed]] - c
+            delta -= side * np.round(delta / side)
+            if np.any(np.einsum("ij,ij->i", delta, delta) < (radii[order[:placed]] + radii[k]) ** 2):
+                continue
+        pos[k] = c
+        placed += 1
+        if placed == n:
+            return Packing.create(pos, radii, np.eye(dim) * side)
+    raise GranmechError(f"could not place {n} particles at a solid fraction of {fraction}")
+
+
+def frictional_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, seed: int = 0,
+                       force_tolerance: float = 1e-9, progress=None) -> ConfinementResult:
+    """A packing compacted with the law's own friction to ``pressure``, in exact equilibrium.
+
+    Protocol: random sequential addition at a solid fraction of 0.4 (2D) or 0.3 (3D);
+    isotropic compaction and relaxation by the relaxation engine with the frictional
+    law (:meth:`~granmech.mechanics.relaxation.RelaxationSolver.compact`, inertial number
+    1e-3); then one Newton increment at ``pressure I`` brings the relaxed state to exact
+    static equilibrium (``force_tolerance``) with its tangential forces.  Friction keeps
+    touching particles from sliding into a lattice: 276 one-size disks at 15 degrees
+    come out random (|psi6| 0.02-0.34, no 5-degree normal bin above 21 %, seeds 0-5),
+    looser than a frictionless packing (e 0.23-0.26, Z 2.9-3.2).
+    """
+    from .mechanics.relaxation import RelaxationSolver
+    from .mechanics.system import Control, IncrementSolver
+
+    require(dim in (2, 3), f"dimension must be 2 or 3, got {dim}")
+    require(math.isfinite(pressure) and pressure > 0, f"confining pressure must be positive (Pa), got {pressure}")
+    radii = np.asarray(radii, dtype=float)
+    require(radii.shape == (n,), "radii must have one entry per particle")
+    friction = float(getattr(law, "friction_coefficient", math.inf))
+    require(math.isfinite(friction) and friction > 0,
+            f"the frictional protocol compacts with friction: the {law.name} law has none (use a "
+            "hertz-mindlin law with a friction angle, and load the packing with any law afterwards)")
+    check_confinement(law, pressure, 2.0 * float(np.mean(radii)), dim)
+    require(isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and 0 <= seed <= MAX_SEED,
+            f"seed must be a whole number from 0 to {MAX_SEED}, got {seed!r}")
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    loose = random_loose(n, dim, rng.permutation(radii), 0.4 if dim == 2 else 0.3, rng)
+    engine = RelaxationSolver(law, inertial_number=1e-3)
+    relaxed = engine.compact(loose, pressure, progress=progress)
+    _, labels, n_sym = macro_basis(dim)
+    target = pressure * np.eye(dim) - relaxed.stress
+    newton = IncrementSolver(law, "simulation", tolerance=force_tolerance)
+    d_stress = {lab: float(target[("xyz".index(lab[0]), "xyz".index(lab[1]))]) for lab in labels[:n_sym]}
+    ss, rec = newton.step(relaxed, Control.stress_path(dim, d_stress))
+    if not rec.converged:
+        raise GranmechError(f"the compacted packing could not be brought to exact equilibrium ({rec.message}); "
+                            "try another seed or more particles")
+    st = ss.contact_state
+    carrying = ~st.lost
+    rattlers = find_rattlers(ss.contacts, carrying, dim, minimum=2)
+    forces = np.linalg.norm(st.forces(ss.contacts.normal), axis=1)
+    mean_force = float(forces[carrying].mean()) if carrying.any() else 0.0
+    return ConfinementResult(ss.packing, ss.contacts, st, rattlers, ss.stress, float(rec.residual * mean_force),
+                             mean_force, rec.iterations,
+                             {"protocol": "frictional compaction", "generation_s": time.perf_counter() - t0,
+                              "seed": seed})
+
+
+def carry_state(law, contacts: ContactSet, radii: np.ndarray, result: ConfinementResult):
+    """The state of ``contacts`` (re-detected on the same particles, e.g. after wrapping
+    the positions into the cell) with the tangential forces and sliding flags of the
+    generated ``result``: the law's initial state (normal forces from the overlaps)
+    plus the history a frictional compaction left."""
+    state = law.initial_state(contacts, radii)
+    old = result.contacts
+    if old.n_contacts == 0 or not np.any(result.state.tangential_force):
+        return state
+    n = contacts.n_particles
+    key_old = old.i.astype(np.int64) * n + old.j
+    key_new = contacts.i.astype(np.int64) * n + contacts.j
+    order = np.argsort(key_old)
+    pos = np.minimum(np.searchsorted(key_old, key_new, sorter=order), len(key_old) - 1)
+    src = order[pos]
+    hit = key_old[src] == key_new
+    ft = state.tangential_force.copy()
+    sliding = state.sliding.copy()
+    ft[hit] = result.state.tangential_force[src[hit]]
+    sliding[hit] = result.state.sliding[src[hit]]
+    return ContactState(state.normal_force, ft, sliding, state.lost, state.moment)

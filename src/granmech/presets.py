@@ -14,10 +14,11 @@ confining stress -- and lets the area/volume, void ratio and coordination number
 out of the generation, reporting them beside Table 1:
 
 * **A** -- 276 one-size disks, d = 12.7 mm, 17.25 kPa.  Quenched from an overlapping
-  random state (initial solid fraction 1.2).  Table 1's e = 0.117 is denser than a
-  random one-size disk packing (e ~ 0.18-0.19); the quench gives it, but as one
-  hexagonal crystal with defects (|psi6| ~ 0.96, issue 12; docs/conventions.md,
-  "Packings A, B, C"), not the random packing the paper describes.
+  random state (initial solid fraction 1.2): e ~ 0.13, Z ~ 5.5, close to Table 1's
+  0.117 and 5.12, but one hexagonal crystal with defects (|psi6| ~ 0.96).  Generated
+  with ``protocol="frictional"`` (compaction with its 15-degree friction) it is random
+  (|psi6| 0.02-0.34, seeds 0-5) but loose (e ~ 0.25, Z ~ 3.0); the study keeps the
+  crystal until issue 12 decides (docs/conventions.md, "Packings A, B, C").
 * **B** -- 278 two-size disks: 12.7 mm and 12.7/1.4 = 9.07 mm, half of each by number
   (Table 1 gives only 12.7 mm; the ratio 1.4 is the usual choice that prevents
   crystallisation), 17.25 kPa.
@@ -52,6 +53,16 @@ class Preset:
     ks: float
     initial_fraction: float | None
     table1: dict
+    #: generation protocol (granmech.generation.PROTOCOLS): "frictional" compacts with
+    #: the preset's Hertz-Mindlin law (its friction), whatever law the packing is then
+    #: loaded with
+    protocol: str = "frictionless"
+
+    def geometry_law(self):
+        """The law the preset's packing is generated with under the frictional protocol."""
+        from .laws import make_law
+
+        return make_law("hertz-mindlin", **self.law_parameters("hertz-mindlin"))
 
     def law_parameters(self, law: str) -> dict:
         if law == "bonded":

@@ -22,16 +22,19 @@ def packing_info(packing: Packing, contacts: ContactSet, state=None) -> dict:
       compatibility).
 
     The coordination number is ``n_contacts / n_particles``.  Rattlers -- particles with fewer than
-    d+1 force-carrying contacts, recursively -- are counted by the contact forces of
-    ``state`` if given, else by positive overlap.  They stay in every statistic; the
-    coordination number of the others is reported beside.
+    d+1 force-carrying contacts, recursively (2 in a state held by friction: one that
+    carries tangential forces) -- are counted by the contact forces of ``state`` if
+    given, else by positive overlap.  They stay in every statistic; the coordination
+    number of the others is reported beside.
     """
     d = packing.dim
+    frictional = False
     if state is not None:
         carrying = (state.normal_force > 0) & ~state.lost
+        frictional = bool(np.any(state.tangential_force[carrying]))
     else:
         carrying = contacts.overlap > 0
-    rattler = find_rattlers(contacts, carrying, d)
+    rattler = find_rattlers(contacts, carrying, d, minimum=2 if frictional else None)
     backbone = ~(rattler[contacts.i] | rattler[contacts.j]) & carrying
     n_back = int((~rattler).sum())
     mean_stress = None

@@ -97,16 +97,25 @@ def _generate(case: Case, seed: int, particles: int | None, progress=None, geome
         # a periodic cell must be wider than two particle diameters: 40 spheres at least
         pre = replace(pre, n_particles=max(int(particles), 40 if pre.dim == 3 else 8))
     law = make_law(case.law, **pre.law_parameters(case.law))
+    res = None
     if geometry is None:
         radii = make_radii(pre.n_particles, pre.dim, pre.diameter, pre.size_ratio, pre.small_fraction)
-        res = generate_packing(pre.n_particles, pre.dim, radii, law, pre.pressure, seed=seed,
-                               initial_fraction=pre.initial_fraction)
+        maker = pre.geometry_law() if pre.protocol == "frictional" else law
+        res = generate_packing(pre.n_particles, pre.dim, radii, maker, pre.pressure, seed=seed,
+                               initial_fraction=pre.initial_fraction, protocol=pre.protocol)
         pk = res.packing
         pk = Packing.create(pk.positions, pk.radii, pk.cell, pk.periodic, pk.origin, wrap=True)
         contacts = detect_contacts(pk)
+        if maker != law:
+            res = None
     else:
         pk, contacts = geometry
-    state = law.initial_state(contacts, pk.radii)
+    if res is not None:  # the generated state, tangential forces included
+        from .generation import carry_state
+
+        state = carry_state(law, contacts, pk.radii, res)
+    else:
+        state = law.initial_state(contacts, pk.radii)
     return pre, law, pk, contacts, state, packing_info(pk, contacts, state)
 
 
@@ -592,6 +601,8 @@ def _limits_html(summary: dict) -> str:
         "midway; 4: failure); a curve that does not dilate has no stage 3, one that does not fail no stage 4, "
         "and the claims that need them are not tested.</li>"),
         "<li>The 2D quantities are per unit thickness; rattlers are left out of the particle statistics.</li>",
+        ("<li><b>Engine</b>: every simulation curve is Newton's (the paper's static method: each increment in "
+         "exact equilibrium); the relaxation engine (<code>--engine relaxation</code>) is not used here.</li>"),
     ]
     early = [f"{r[0]} ({r[1]}): {r[2]}" for r in summary["runs"]
              if "frictional" in r[0] and r[1] == "simulation" and not str(r[2]).startswith("failure")]

@@ -349,12 +349,17 @@ def _initial(config: RunConfig, law, progress=None):
 
         pre = get_preset(config.preset)
         radii = make_radii(pre.n_particles, pre.dim, pre.diameter, pre.size_ratio, pre.small_fraction)
-        res = generate_packing(pre.n_particles, pre.dim, radii, law, config.path.confinement, seed=config.seed,
-                               initial_fraction=pre.initial_fraction, progress=progress)
+        maker = pre.geometry_law() if pre.protocol == "frictional" else law
+        res = generate_packing(pre.n_particles, pre.dim, radii, maker, config.path.confinement, seed=config.seed,
+                               initial_fraction=pre.initial_fraction, progress=progress, protocol=pre.protocol)
         packing = res.packing
     packing = Packing.create(packing.positions, packing.radii, packing.cell, packing.periodic, packing.origin,
                              wrap=True)
     contacts = detect_contacts(packing)
+    if not config.packing_file and maker == law:  # the generated state, tangential forces included
+        from .generation import carry_state
+
+        return packing, contacts, carry_state(law, contacts, packing.radii, res)
     where = config.packing_file or f"preset {config.preset}"
     require(contacts.n_contacts > 0, f"{where}: the packing has no contacts")
     require(packing.dim == 3 or config.rotational is None or config.rotational.torsional == 0,
