@@ -16,16 +16,16 @@ from granmech.mechanics import relaxation
 from granmech.mechanics.relaxation import RelaxationSolver
 from granmech.mechanics.system import Control, IncrementSolver, start_state
 
-from test_simulation import DATA
+from test_simulation import DATA, bonded_2d  # noqa: F401  (a fixture)
 
 BONDED = LinearBonded(1.75e6, 8.8e5)
 GLASS = HertzMindlin(29e9, 0.2, 15.0)
 
 
 @pytest.fixture(scope="module")
-def bonded_disks():
-    res = generate_packing(90, 2, make_radii(90, 2, 0.0127, 1 / 1.4, 0.5), BONDED, 17.25e3, seed=3)
-    return res.packing, res.contacts, res.state
+def bonded_disks(bonded_2d):  # noqa: F811  (test_simulation's fixture, imported)
+    """90 bonded two-size disks at 17.25 kPa (test_simulation's packing)."""
+    return bonded_2d
 
 
 @pytest.fixture(scope="module")

@@ -161,12 +161,3 @@ def split_approach(approach: np.ndarray, normal: np.ndarray):
     """Normal part (C,) and tangential part (C, d) of approach increments."""
     dn = np.sum(approach * normal, axis=1)
     return dn, approach - dn[:, None] * normal
-
-
-def coulomb_return(ft_trial: np.ndarray, fn: np.ndarray, mu: float):
-    """Cap tangential forces at mu f_n (Coulomb); return (f_t, sliding)."""
-    mag = np.linalg.norm(ft_trial, axis=1)
-    cap = mu * np.maximum(fn, 0.0)
-    sliding = mag > cap
-    scale = np.where(sliding, np.divide(cap, mag, out=np.zeros_like(mag), where=mag > 0), 1.0)
-    return ft_trial * scale[:, None], sliding

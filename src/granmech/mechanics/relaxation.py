@@ -19,8 +19,9 @@ Scheme (one increment)
   ``omega^2 <= 2 K_i / m_i = 2 / mass_scale``: the critical time step is fixed (a
   density scaling), whatever the law and the pressure.
 * **Damping: Cundall's non-viscous local damping**, ``F - alpha |F| sign(v)`` per
-  degree of freedom (alpha = 0.5: on the YADE packing's triaxial test it relaxed in 0.8x the steps of 0.7, 0.6x those of 0.8).  It damps every mode in proportion to the force,
-  not the velocity, so it does not slow the slow collective modes of a granular
+  degree of freedom (alpha = 0.5: on the YADE packing's triaxial test it relaxed in
+  0.8x the steps of 0.7 and 0.6x those of 0.8).  It damps every mode in proportion to
+  the force, not the velocity, so it does not slow the slow collective modes of a granular
   packing, it adds no viscous stress, and it needs no tuning to the mode frequencies
   (FIRE, also matrix-free, restarts on every uphill step: with sliding contacts and a
   moving cell the power test fires often and loses the inertia that makes it fast).
@@ -42,10 +43,13 @@ Scheme (one increment)
   rigid rotation of the cell).
 * **Loading rate from an inertial number**: ``I = edot d sqrt(rho / p)`` (``rho``
   the scaled density, ``p`` the mean stress, d the mean diameter) is held at
-  ``inertial_number`` (default 1e-4) while the strain moves: on the YADE packing's triaxial test 1e-3 gave stress ratios 7-8 % below Newton's at 0.1 and 1 % axial strain, 1e-4 within 1 and 3 %.
+  ``inertial_number`` (default 1e-4) while the strain moves: on the YADE packing's
+  triaxial test 1e-3 gave stress ratios 7-9 % below Newton's at 0.1 and 1 % axial
+  strain, 1e-4 1.1 and 1.5 % below.
 * **Quasi-static states only.**  An increment ends once the strain-controlled
-  components are at their targets, the stress-controlled ones within ``tolerance``
-  (relative to the largest stress) of theirs and the unbalanced-force ratio -- the
+  components are at their targets, the stress-controlled ones within a tenth of
+  ``tolerance`` (relative to the smallest stress-controlled normal target, the lateral
+  confinement) of theirs and the unbalanced-force ratio -- the
   mean unbalanced force of the particles that carry contacts over the mean contact
   force -- at most ``tolerance`` (default 1e-4).  The recorded state is that state;
   velocities are dropped between increments (they are of the order of the
@@ -93,6 +97,16 @@ _CONVERGED, _REBUILD, _BUDGET, _RUNAWAY = 0, 1, 2, 3
 
 
 # --------------------------------------------------------------------------- kernels
+@njit(cache=True, inline="always")
+def _damped(f, v, damping):
+    """Cundall's non-viscous local damping of one degree of freedom: ``f - alpha |f| sign(v)``."""
+    if v > 0:
+        return f - damping * abs(f)
+    if v < 0:
+        return f + damping * abs(f)
+    return f
+
+
 @njit(cache=True, inline="always")
 def _arm_change(turn, k, n, arm, out, first):
     """``out = (or +=) arm (Rot - I) n``: the change of the arm ``arm n`` of particle
@@ -440,21 +454,11 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
         for i in range(n_part):
             vv = 0.0
             for a in range(d):
-                f = force[i, a]
-                if v[i, a] > 0:
-                    f -= damping * abs(f)
-                elif v[i, a] < 0:
-                    f += damping * abs(f)
-                v[i, a] += f / mass[i]
+                v[i, a] += _damped(force[i, a], v[i, a], damping) / mass[i]
                 vv += v[i, a] * v[i, a]
             step_max = max(step_max, math.sqrt(vv))
             for a in range(rot):
-                t = torque[i, a]
-                if w[i, a] > 0:
-                    t -= damping * abs(t)
-                elif w[i, a] < 0:
-                    t += damping * abs(t)
-                w[i, a] += t / inertia[i]
+                w[i, a] += _damped(torque[i, a], w[i, a], damping) / inertia[i]
                 dtheta[i, a] = w[i, a]
                 theta[i, a] += w[i, a]
         _turns(dtheta, turn)
@@ -616,7 +620,8 @@ class RelaxationSolver:
             hit &= np.all(c_shift[src] == shift, axis=1)
             k = np.flatnonzero(hit)
             s = src[k]
-            ft[k], fn[k], sliding[k], active[k], ov_old[k], l_old[k] = c_ft[s], c_fn[s], c_sl[s], c_act[s], c_ov[s], c_l[s]
+            ft[k], fn[k], sliding[k] = c_ft[s], c_fn[s], c_sl[s]
+            active[k], ov_old[k], l_old[k] = c_act[s], c_ov[s], c_l[s]
         return i, j, shift, ft, fn, sliding, active, ov_old, l_old
 
     def _history_of(self, ss: SystemState):
