@@ -293,6 +293,19 @@ def test_relaxation_run_killed_and_resumed_is_bit_identical(tmp_path):
     k = increment_files(str(full))[-1]
     a, b = _arrays(full / "increments" / f"{k:05d}.npz"), _arrays(killed / "increments" / f"{k:05d}.npz")
     assert sorted(a) == sorted(b) and all(np.array_equal(a[key], b[key]) for key in a)
+    # the analyses read a relaxation run as they read Newton's: stages at increments of
+    # the history, their stress ratios on the recorded curve
+    from granmech.run_analysis import analyze_run
+
+    stages = analyze_run(str(tmp_path / "full"))["simulation"]
+    by_increment = {int(r["increment"]): float(r["stress_ratio"]) for r in rows}
+    assert len(stages) >= 3
+    for stage in stages.values():
+        sig = np.array(stage["stress"])
+        if stage["increment"] == 0:
+            assert np.allclose(sig, 17250.0 * np.eye(2), rtol=1e-4)
+        else:
+            assert sig[1, 1] / sig[0, 0] == pytest.approx(by_increment[stage["increment"]], rel=1e-12)
     # a resume on the other engine is a changed configuration: refused
     other = _cli(tmp_path / "killed.toml", "--resume")
     assert other.wait(timeout=60) != 0 and b"engine" in other.stderr.read()
