@@ -186,7 +186,7 @@ def _factorization_time(ss, law):
     """Seconds of one factorization of the particle tangent of ``ss`` (the free dofs,
     stabilised, as an increment factorizes it; the best of 20, or of 5 above 2000
     unknowns) and the number of unknowns."""
-    from granmech.mechanics.system import _stabilised_free_block, free_particle_dofs
+    from granmech.mechanics.newton import _stabilised_free_block, free_particle_dofs
 
     pk, cs, st = ss.packing, ss.contacts, ss.contact_state
     kn, kt = law.stiffness(st, cs, pk.radii)

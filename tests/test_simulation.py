@@ -617,7 +617,7 @@ def test_line_search_finds_the_minimum_behind_a_closing_gap(monkeypatch):
     and ends at a point short of the kink instead."""
     import types
 
-    import granmech.mechanics.system as system
+    import granmech.mechanics.newton as newton
 
     kink, slope = 0.3, 1e6
 
@@ -640,6 +640,6 @@ def test_line_search_finds_the_minimum_behind_a_closing_gap(monkeypatch):
     t, evaluations = search()
     assert abs(derivative(t)) <= 0.25 and evaluations < 40
     assert kink < t < kink + 1.25 / slope
-    monkeypatch.setattr(system, "_LS_GUARD", 0.0)
+    monkeypatch.setattr(newton, "_LS_GUARD", 0.0)
     t_plain, evaluations_plain = search()
     assert evaluations_plain == 40 and abs(derivative(t_plain)) > 0.25
