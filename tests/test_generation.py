@@ -364,3 +364,30 @@ def test_preset_c_has_low_q6(preset_c):
     jammed packing's short-range order above the 1/sqrt(C) of random bonds."""
     _, _, res, _ = preset_c
     assert _carrying_order(res)["q6"] < 0.25
+
+
+def test_a_run_from_a_frictional_packing_file_keeps_its_tangential_forces(tmp_path, preset_a):
+    """``granmech pack --protocol frictional`` then a run on the file with the same law:
+    the run starts from the file's state, tangential forces included, so it starts in
+    equilibrium at the pressure (no confinement increment needed); with another law the
+    file's forces are not used."""
+    from granmech.io import write_packing
+    from granmech.runs import _initial, config_from_dict
+
+    pre = get_preset("A")
+    params = pre.law_parameters("hertz-mindlin")
+    path = tmp_path / "a.npz"
+    write_packing(str(path), preset_a.packing, preset_a.contacts, preset_a.state,
+                  {"law": {"name": "hertz-mindlin", "parameters": params}})
+    raw = {"packing": {"file": str(path)}, "law": {"name": "hertz-mindlin", **params},
+           "loading": {"confinement": 17250.0, "increment": 862.5}, "output": {"folder": "out"}}
+    pk, cs, st = _initial(config_from_dict(raw, str(tmp_path)), pre.geometry_law())
+    from granmech.mechanics.system import start_state
+
+    ss = start_state(pk, cs, st)
+    assert np.abs(ss.stress - 17250.0 * np.eye(2)).max() <= 1e-6 * 17250.0
+    assert np.linalg.norm(st.tangential_force, axis=1).max() > 0
+    other = dict(raw, law={"name": "hertz-mindlin", **params, "friction_angle": 20.0})
+    law20 = make_law("hertz-mindlin", **{**params, "friction_angle": 20.0})
+    _, _, st20 = _initial(config_from_dict(other, str(tmp_path)), law20)
+    assert not np.any(st20.tangential_force)

@@ -978,17 +978,26 @@ def frictional_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float
                               "seed": seed})
 
 
-def carry_state(law, contacts: ContactSet, radii: np.ndarray, result: ConfinementResult):
+def carry_state(law, contacts: ContactSet, radii: np.ndarray, result):
     """The state of ``contacts`` (re-detected on the same particles, e.g. after wrapping
-    the positions into the cell) with the tangential forces and sliding flags of the
-    generated ``result``: the law's initial state (normal forces from the overlaps)
-    plus the history a frictional compaction left."""
+    the positions into the cell) with the tangential forces and sliding flags of
+    ``result``: the law's initial state (normal forces from the overlaps) plus the
+    history a frictional compaction left.
+
+    ``result`` is a :class:`ConfinementResult`, or a ``(keys, state)`` pair of a
+    packing file (keys (C, 2 + d): i, j, shift); pairs are matched by (i, j), which a
+    periodic cell that passes the size check makes unique.
+    """
     state = law.initial_state(contacts, radii)
-    old = result.contacts
-    if old.n_contacts == 0 or not np.any(result.state.tangential_force):
+    if isinstance(result, ConfinementResult):
+        old_i, old_j, old_state = result.contacts.i, result.contacts.j, result.state
+    else:
+        keys, old_state = result
+        old_i, old_j = keys[:, 0], keys[:, 1]
+    if len(old_i) == 0 or not np.any(old_state.tangential_force):
         return state
     n = contacts.n_particles
-    key_old = old.i.astype(np.int64) * n + old.j
+    key_old = np.asarray(old_i, dtype=np.int64) * n + np.asarray(old_j, dtype=np.int64)
     key_new = contacts.i.astype(np.int64) * n + contacts.j
     order = np.argsort(key_old)
     pos = np.minimum(np.searchsorted(key_old, key_new, sorter=order), len(key_old) - 1)
@@ -996,6 +1005,6 @@ def carry_state(law, contacts: ContactSet, radii: np.ndarray, result: Confinemen
     hit = key_old[src] == key_new
     ft = state.tangential_force.copy()
     sliding = state.sliding.copy()
-    ft[hit] = result.state.tangential_force[src[hit]]
-    sliding[hit] = result.state.sliding[src[hit]]
+    ft[hit] = old_state.tangential_force[src[hit]]
+    sliding[hit] = old_state.sliding[src[hit]]
     return ContactState(state.normal_force, ft, sliding, state.lost, state.moment)

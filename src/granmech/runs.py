@@ -337,6 +337,21 @@ def _check_resume(config: RunConfig) -> None:
                             "(use --overwrite to start the run again)")
 
 
+def _same_law(pf, config: RunConfig) -> bool:
+    """Whether a packing file records the run's law (name and parameters)."""
+    stored = pf.metadata.get("law")
+    stored = dict(stored) if isinstance(stored, dict) else {}
+    if stored.pop("name", None) != config.law_name:
+        return False
+    if isinstance(stored.get("parameters"), dict):  # (granmech pack's form; reproduce writes them flat)
+        stored = stored["parameters"]
+    given = {k: v for k, v in config.law_parameters.items() if k != "tangential"}
+    try:
+        return all(math.isclose(float(stored[k]), float(v), rel_tol=1e-12) for k, v in given.items())
+    except (KeyError, TypeError, ValueError):
+        return False
+
+
 def _initial(config: RunConfig, law, progress=None):
     if config.packing_file:
         from .io import read_packing
@@ -356,10 +371,13 @@ def _initial(config: RunConfig, law, progress=None):
     packing = Packing.create(packing.positions, packing.radii, packing.cell, packing.periodic, packing.origin,
                              wrap=True)
     contacts = detect_contacts(packing)
-    if not config.packing_file and maker == law:  # the generated state, tangential forces included
-        from .generation import carry_state
+    from .generation import carry_state
 
+    if not config.packing_file and maker == law:  # the generated state, tangential forces included
         return packing, contacts, carry_state(law, contacts, packing.radii, res)
+    if config.packing_file and pf.state is not None and pf.contact_keys is not None and _same_law(pf, config):
+        # a file's tangential forces (a packing compacted with friction) belong to its law
+        return packing, contacts, carry_state(law, contacts, packing.radii, (pf.contact_keys, pf.state))
     where = config.packing_file or f"preset {config.preset}"
     require(contacts.n_contacts > 0, f"{where}: the packing has no contacts")
     require(packing.dim == 3 or config.rotational is None or config.rotational.torsional == 0,
