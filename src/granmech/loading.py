@@ -267,6 +267,7 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
     ax = d - 1
     cohesionless = np.isfinite(getattr(solver.law, "friction_coefficient", np.inf))
     landing = landing_tolerance(solver)
+    work = "steps" if getattr(solver, "engine", "newton") == "relaxation" else "iterations"
 
     start = np.asarray(ss.stress)
     mean = float(np.trace(start)) / d
@@ -351,7 +352,7 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
                     done = max(done, rec.strain[ax, ax] / path.max_axial_strain)
                 done = max(done, ds.index / path.max_increments)
             progress(f"{ds.phase} increment {ds.index}: stress ratio {rec.stress_ratio:.3f}, "
-                     f"axial strain {rec.strain[ax, ax]:.4%}, {rec.iterations} iterations", min(done, 1.0))
+                     f"axial strain {rec.strain[ax, ax]:.4%}, {rec.iterations} {work}", min(done, 1.0))
     return ss, ds, records
 
 
