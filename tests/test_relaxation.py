@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from numba import njit
@@ -362,3 +364,26 @@ def test_yade_triaxial_follows_newton_to_one_percent(yade_state):
         (ratio_n, ev_n), (ratio_r, ev_r) = means
         assert abs(ratio_r - ratio_n) <= 0.05 * ratio_n, (strain, ratio_r, ratio_n)
         assert abs(ev_r - ev_n) <= 5e-4, (strain, ev_r, ev_n)
+
+
+def test_reproduce_on_the_relaxation_engine_says_so(tmp_path):
+    """``reproduce --engine relaxation`` (bonded A and its K_s = K_n twin, 24 disks): every
+    simulation run is the relaxation engine's, every recorded state relaxed to 1e-4, the
+    bonded loading lands on its stress ratio of 4 (to 1e-3), and the report names the
+    engine."""
+    import csv
+
+    from granmech.reproduce import Case, reproduce
+
+    out = tmp_path / "study"
+    summary = reproduce(str(out), quick=True, particles=24, cases=(Case("A", "bonded"),), engine="relaxation")
+    assert summary["engine"] == "relaxation"
+    for name in ("A-bonded", "A-bonded-ks1"):
+        stored = json.loads((out / "runs" / name / "config.json").read_text())
+        assert stored["solver"]["engine"] == "relaxation"
+        with open(out / "runs" / name / "simulation" / "history.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        assert rows and all(float(r["unbalanced_ratio"]) <= 1e-4 for r in rows)
+        assert float(rows[-1]["stress_ratio"]) == pytest.approx(4.0, rel=1e-3)
+    report = (out / "report.html").read_text(encoding="utf-8")
+    assert "every simulation curve is the relaxation engine's" in report

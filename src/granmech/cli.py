@@ -646,7 +646,7 @@ def _cmd_reproduce(args) -> int:
 
     _check_output_folder(args.out, "--out")
     summary = reproduce(args.out, quick=args.quick, particles=args.particles, seed=args.seed,
-                        progress=_progress(args.quiet))
+                        progress=_progress(args.quiet), engine=args.engine)
     _end_progress(args.quiet)
     for claim in summary["claims"]:
         print(f"- {claim['verdict']:>13s}: {claim['claim']} -- measured: {claim['measured']}")
@@ -764,6 +764,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"random seed, a whole number from 0 to {MAX_SEED} (default: %(default)s)")
     p.add_argument("--particles", type=_integer(8),
                    help="testing aid: this many particles in every packing, at least 8 (default: the presets')")
+    p.add_argument("--engine", choices=ENGINES, default="newton",
+                   help="engine of every simulation run: newton (the paper's static method) or relaxation "
+                        "(default: %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
     p.set_defaults(func=_cmd_reproduce)
 

@@ -601,8 +601,12 @@ def _limits_html(summary: dict) -> str:
         "midway; 4: failure); a curve that does not dilate has no stage 3, one that does not fail no stage 4, "
         "and the claims that need them are not tested.</li>"),
         "<li>The 2D quantities are per unit thickness; rattlers are left out of the particle statistics.</li>",
-        ("<li><b>Engine</b>: every simulation curve is Newton's (the paper's static method: each increment in "
-         "exact equilibrium); the relaxation engine (<code>--engine relaxation</code>) is not used here.</li>"),
+        (("<li><b>Engine</b>: every simulation curve is Newton's (the paper's static method: each increment in "
+          "exact equilibrium); the relaxation engine (<code>--engine relaxation</code>) is not used here.</li>")
+         if summary.get("engine", "newton") == "newton" else
+         ("<li><b>Engine</b>: every simulation curve is the relaxation engine's (<code>--engine relaxation</code>:"
+          " matrix-free damped dynamics, each recorded state relaxed to an unbalanced-force ratio of 1e-4, "
+          "not in exact equilibrium); the uniform strain curves are exact.</li>")),
     ]
     early = [f"{r[0]} ({r[1]}): {r[2]}" for r in summary["runs"]
              if "frictional" in r[0] and r[1] == "simulation" and not str(r[2]).startswith("failure")]
@@ -697,8 +701,12 @@ def _run_rows(case_name: str, run_dir: str, statuses: dict, loading: dict, secon
 
 
 def reproduce(out: str, quick: bool = False, particles: int | None = None, seed: int = 0,
-              cases=CASES, progress=None) -> dict:
+              cases=CASES, progress=None, engine: str = "newton") -> dict:
     """Run the whole study into ``out``; returns the summary (also ``summary.json``).
+
+    ``engine``: of every case's simulation method (``"newton"``, the paper's static
+    method, or ``"relaxation"``; the uniform strain model is exact either way); the
+    report says which produced the curves.
 
     Besides ``cases``, bonded packing A is run again with K_s = K_n
     (:data:`KS_VARIATION`; ``runs/A-bonded-ks1``) for the paper's "other values of K_s"
@@ -709,6 +717,9 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
     from .run_analysis import analyze_run
 
     require(particles is None or particles >= 8, "--particles must be at least 8")
+    from .mechanics.engines import ENGINES
+
+    require(engine in ENGINES, f"unknown engine {engine!r}; use one of {', '.join(ENGINES)}")
     say = progress or (lambda message, fraction=None: None)
     t0 = time.time()
     for sub in ("packings", "runs", "figures"):
@@ -732,7 +743,7 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
         config = {"packing": {"file": os.path.abspath(pfile)},
                   "law": {"name": case.law, **pre.law_parameters(case.law)},
                   "loading": loading,
-                  "solver": {"methods": ["simulation", "uniform-strain"]},
+                  "solver": {"methods": ["simulation", "uniform-strain"], "engine": engine},
                   "output": {"folder": os.path.abspath(run_dir)}}
         statuses = _run_case(case.name, k, n, config, say, frac)
         friction_case = os.path.join(out, "runs", f"{case.preset}-frictional", "stages.json")
@@ -774,6 +785,7 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
               "frictional_increment": probe["increment"], "max_stress_ratio": probe["max_stress_ratio"],
               "max_axial_strain": probe["max_axial_strain"], "generation": "see docs/conventions.md, Packings"}
     summary = {"mode": "quick" if quick else "full", "seconds": time.time() - t0, "version": __version__,
+               "engine": engine,
                "date": time.strftime("%Y-%m-%d %H:%M:%S"), "particles": particles, "seed": seed,
                "table1": table1, "table3": table3, "table3_paper_relative": table3_relative_differences(),
                "claims": claims, "verdict_counts": verdict_counts(claims), "runs": run_rows, "limits": limits,
