@@ -551,7 +551,6 @@ class RelaxationSolver:
         if self.rotational is not None and getattr(self.rotational, "active", False):
             raise GranmechError("the relaxation engine has no rotational springs (Eqs. 5-6); use "
                                 "engine = \"newton\"")
-        self._kind, self._params = self.law.kernel_parameters(2)
         self._newton = None
 
     @property
