@@ -159,6 +159,25 @@ def _pair_key(i, j, n):
     return None
 
 
+def match_pairs(i_from, j_from, i_to, j_to, n: int) -> np.ndarray:
+    """For each pair (i_to, j_to), the index of the same (i, j) among (i_from, j_from), or -1.
+
+    Pairs are matched by (i, j) alone, which a periodic cell that passes the size check
+    makes unique (one image per pair); a caller that needs the same image compares the
+    shifts of the matches.
+    """
+    src = np.full(len(i_to), -1, dtype=np.int64)
+    if len(i_from) == 0 or len(i_to) == 0:
+        return src
+    key_from = np.asarray(i_from, dtype=np.int64) * n + np.asarray(j_from, dtype=np.int64)
+    key_to = np.asarray(i_to, dtype=np.int64) * n + np.asarray(j_to, dtype=np.int64)
+    order = np.argsort(key_from)
+    found = order[np.minimum(np.searchsorted(key_from, key_to, sorter=order), len(key_from) - 1)]
+    hit = key_from[found] == key_to
+    src[hit] = found[hit]
+    return src
+
+
 def _periodic_pairs_general(frac_pos, cell, cutoff, exact_cartesian=True):
     """Pairs within ``cutoff`` in a (sheared) periodic cell via ghost images.
 

@@ -37,12 +37,12 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .contacts import ContactSet, candidate_pairs, contacts_from_pairs, detect_contacts
+from .contacts import ContactSet, candidate_pairs, contacts_from_pairs, detect_contacts, match_pairs
 from .errors import CellTooSmallError, GranmechError, require
 from .laws import effective_radius
 from .laws.base import ContactState
 from .mechanics.assembly import internal_forces, stress
-from .mechanics.kinematics import macro_basis, rotation_dofs, strain_tensor
+from .mechanics.kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor
 from .packing import Packing
 
 #: largest seed of a generated packing, declared once for the command line (--seed) and
@@ -960,9 +960,8 @@ def frictional_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float
     engine = RelaxationSolver(law, inertial_number=1e-3)
     relaxed = engine.compact(loose, pressure, progress=progress)
     _, labels, n_sym = macro_basis(dim)
-    target = pressure * np.eye(dim) - relaxed.stress
     newton = IncrementSolver(law, "simulation", tolerance=force_tolerance)
-    d_stress = {lab: float(target[("xyz".index(lab[0]), "xyz".index(lab[1]))]) for lab in labels[:n_sym]}
+    d_stress = dict(zip(labels[:n_sym], macro_coordinates(pressure * np.eye(dim) - relaxed.stress)[:n_sym]))
     ss, rec = newton.step(relaxed, Control.stress_path(dim, d_stress))
     if not rec.converged:
         raise GranmechError(f"the compacted packing could not be brought to exact equilibrium ({rec.message}); "
@@ -996,13 +995,8 @@ def carry_state(law, contacts: ContactSet, radii: np.ndarray, result):
         old_i, old_j = keys[:, 0], keys[:, 1]
     if len(old_i) == 0 or not np.any(old_state.tangential_force):
         return state
-    n = contacts.n_particles
-    key_old = np.asarray(old_i, dtype=np.int64) * n + np.asarray(old_j, dtype=np.int64)
-    key_new = contacts.i.astype(np.int64) * n + contacts.j
-    order = np.argsort(key_old)
-    pos = np.minimum(np.searchsorted(key_old, key_new, sorter=order), len(key_old) - 1)
-    src = order[pos]
-    hit = key_old[src] == key_new
+    src = match_pairs(old_i, old_j, contacts.i, contacts.j, contacts.n_particles)
+    hit = src >= 0
     ft = state.tangential_force.copy()
     sliding = state.sliding.copy()
     ft[hit] = old_state.tangential_force[src[hit]]

@@ -27,6 +27,22 @@ def rotation_dofs(dim: int) -> int:
     return 1 if dim == 2 else 3
 
 
+def _voigt(dim: int):
+    """The (row, column) of the normal and of the shear components, in Voigt order."""
+    if dim == 2:
+        return [(0, 0), (1, 1)], [(0, 1)]
+    return [(0, 0), (1, 1), (2, 2)], [(1, 2), (2, 0), (0, 1)]
+
+
+@lru_cache(maxsize=None)
+def voigt_pairs(dim: int) -> np.ndarray:
+    """(row, column) of each symmetric component of :func:`macro_basis`, shape (n_sym, 2)."""
+    normal, shear = _voigt(dim)
+    pairs = np.array(normal + shear, dtype=np.int64)
+    pairs.setflags(write=False)
+    return pairs
+
+
 @lru_cache(maxsize=None)
 def macro_basis(dim: int) -> tuple[np.ndarray, tuple[str, ...], int]:
     """Basis tensors of the non-symmetric macroscopic strain.
@@ -42,10 +58,7 @@ def macro_basis(dim: int) -> tuple[np.ndarray, tuple[str, ...], int]:
         Number of symmetric components, d(d+1)/2.
     """
     axes = "xyz"[:dim]
-    if dim == 2:
-        normal, shear = [(0, 0), (1, 1)], [(0, 1)]
-    else:
-        normal, shear = [(0, 0), (1, 1), (2, 2)], [(1, 2), (2, 0), (0, 1)]
+    normal, shear = _voigt(dim)
     mats, labels = [], []
     for k, l in normal:
         t = np.zeros((dim, dim))

@@ -70,19 +70,19 @@ so velocities are displacements per step.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
 
-from ..contacts import candidate_pairs, contacts_from_pairs
+from ..contacts import candidate_pairs, contacts_from_pairs, match_pairs
 from ..contacts import _sorted_order  # the order of a ContactSet, as contacts_from_pairs sorts
 from ..errors import GranmechError, require
 from ..laws.base import ContactState
 from ..laws.kernels import update_contact
 from ..packing import Packing
-from .kinematics import macro_basis, rotation_dofs
+from .kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor, voigt_pairs
+from .assembly import stress
 from .system import Control, Increment, SystemState, stress_ratio, stress_volume
 
 #: Largest strain (any component) an increment may take without reaching its targets:
@@ -337,11 +337,14 @@ def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, 
 
 @njit(cache=True)
 def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, pj, ps, bonded, active,
-               ov_old, l_old, ft, fn, sliding, stress_ctl, targets, remaining, stiffness, rate, beta, damping,
+               ov_old, l_old, ft, fn, sliding, comps, stress_ctl, targets, remaining, stiffness, rate, beta, damping,
                tol, skin, max_steps, runaway, strain_acc, record_energy, energy, stress_scale):
     """Steps until converged (0), the Verlet list needs a rebuild (1), the step
     budget is spent (2) or the strain runs away (3).  Returns (status, steps,
-    unbalanced ratio, stress error, largest strain rate used, stress (d, d))."""
+    unbalanced ratio, stress error, largest strain rate used, stress (d, d)).
+
+    ``comps`` (n_sym, 2): the (row, column) of each controlled component
+    (:func:`~granmech.mechanics.kinematics.voigt_pairs`)."""
     n_part, d = x.shape
     rot = w.shape[1]
     force = np.zeros((n_part, d))
@@ -352,14 +355,6 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
     work = np.zeros((6, d))
     has_contact = np.zeros(n_part, dtype=np.bool_)
     n_comp = stress_ctl.shape[0]
-    comp_a = np.empty(n_comp, dtype=np.int64)
-    comp_b = np.empty(n_comp, dtype=np.int64)
-    # macro components (Voigt order): the normal ones, then the shears
-    if d == 2:
-        comp_a[0], comp_b[0], comp_a[1], comp_b[1], comp_a[2], comp_b[2] = 0, 0, 1, 1, 0, 1
-    else:
-        comp_a[0], comp_b[0], comp_a[1], comp_b[1], comp_a[2], comp_b[2] = 0, 0, 1, 1, 2, 2
-        comp_a[3], comp_b[3], comp_a[4], comp_b[4], comp_a[5], comp_b[5] = 1, 2, 2, 0, 0, 1
     de = np.zeros((d, d))
     moved = 0.0
     strained = 0.0
@@ -400,7 +395,7 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
         s_err = 0.0
         moving = False
         for k in range(n_comp):
-            a, b = comp_a[k], comp_b[k]
+            a, b = comps[k, 0], comps[k, 1]
             if stress_ctl[k]:
                 s_err = max(s_err, abs(sig_out[a, b] - targets[k]) / stress_scale)
             elif remaining[k] != 0.0:
@@ -429,7 +424,7 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
         de[:, :] = 0.0
         big = 0.0
         for k in range(n_comp):
-            a, b = comp_a[k], comp_b[k]
+            a, b = comps[k, 0], comps[k, 1]
             if stress_ctl[k]:
                 if stiffness[k] > 0:
                     e_k = beta * (targets[k] - sig_out[a, b]) / stiffness[k]
@@ -489,10 +484,6 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
 
 
 # --------------------------------------------------------------------------- engine
-def _pair_keys(i, j, n):
-    return np.asarray(i, dtype=np.int64) * n + np.asarray(j, dtype=np.int64)
-
-
 @dataclass
 class RelaxationSolver:
     """The relaxation engine, with the interface of Newton's increment solver.
@@ -584,15 +575,17 @@ class RelaxationSolver:
         energy = np.zeros((steps, 2))
         _integrate(kind, params, x, v, w, np.zeros_like(w), np.ascontiguousarray(pk.radii, dtype=float), mass,
                    inertia, np.array(pk.cell, dtype=float), np.array(pk.origin, dtype=float), i, j, shift, True,
-                   active, ov_old, l_old, ft, fn, sliding, np.zeros(n_sym, dtype=bool), np.zeros(n_sym),
-                   np.zeros(n_sym), np.ones(n_sym), 0.0, 0.0, 0.0, -1.0, 1.0, steps, np.inf, np.zeros(n_sym),
+                   active, ov_old, l_old, ft, fn, sliding, voigt_pairs(d), np.zeros(n_sym, dtype=bool),
+                   np.zeros(n_sym), np.zeros(n_sym), np.ones(n_sym), 0.0, 0.0, 0.0, -1.0, 1.0, steps, np.inf,
+                   np.zeros(n_sym),
                    True, energy, 1.0)
         return energy
 
     # ------------------------------------------------------------------ setup
-    def _pairs(self, pk: Packing, ss_pairs, ss_state, cutoff):
-        """Verlet pairs of ``pk`` and their history from the contacts of a state."""
-        n = pk.n_particles
+    def _pairs(self, pk: Packing, ss_pairs, history, cutoff):
+        """Verlet pairs of ``pk`` (the bonds ``ss_pairs`` of a bonded law) and their
+        history: the arrays of :meth:`_history_of` or of earlier pairs, matched by (i, j)
+        and the periodic image."""
         if self.bonded:
             i, j, shift = ss_pairs
         else:
@@ -608,31 +601,22 @@ class RelaxationSolver:
         active = np.zeros(m, dtype=bool)
         ov_old = np.zeros(m)
         l_old = np.zeros((m, d))
-        keys_old, (c_i, c_j, c_shift, c_ft, c_fn, c_sl, c_act, c_ov, c_l) = ss_state
-        if len(keys_old) and m:
-            keys = _pair_keys(i, j, n)
-            order = np.argsort(keys_old)
-            pos = np.searchsorted(keys_old, keys, sorter=order)
-            pos = np.minimum(pos, len(keys_old) - 1)
-            src = order[pos]
-            hit = keys_old[src] == keys
-            hit &= np.all(c_shift[src] == shift, axis=1)
-            k = np.flatnonzero(hit)
-            s = src[k]
-            ft[k], fn[k], sliding[k] = c_ft[s], c_fn[s], c_sl[s]
-            active[k], ov_old[k], l_old[k] = c_act[s], c_ov[s], c_l[s]
+        c_i, c_j, c_shift, c_ft, c_fn, c_sl, c_act, c_ov, c_l = history
+        src = match_pairs(c_i, c_j, i, j, pk.n_particles)
+        k = np.flatnonzero(src >= 0)
+        k = k[np.all(c_shift[src[k]] == shift[k], axis=1)]  # the same periodic image
+        s = src[k]
+        ft[k], fn[k], sliding[k] = c_ft[s], c_fn[s], c_sl[s]
+        active[k], ov_old[k], l_old[k] = c_act[s], c_ov[s], c_l[s]
         return i, j, shift, ft, fn, sliding, active, ov_old, l_old
 
     def _history_of(self, ss: SystemState):
         """The pair history of a state's contacts (those active, and the bonds)."""
         cs, st = ss.contacts, ss.contact_state
         keep = np.ones(cs.n_contacts, dtype=bool) if self.bonded else ~st.lost
-        n = cs.n_particles
-        keys = _pair_keys(cs.i[keep], cs.j[keep], n)
-        arrays = (cs.i[keep], cs.j[keep], cs.shift[keep], st.tangential_force[keep].astype(float),
-                  st.normal_force[keep].astype(float), st.sliding[keep].copy(), np.ones(int(keep.sum()), dtype=bool),
-                  cs.overlap[keep].astype(float), cs.branch[keep].astype(float))
-        return keys, arrays
+        return (cs.i[keep], cs.j[keep], cs.shift[keep], st.tangential_force[keep].astype(float),
+                st.normal_force[keep].astype(float), st.sliding[keep].copy(), np.ones(int(keep.sum()), dtype=bool),
+                cs.overlap[keep].astype(float), cs.branch[keep].astype(float))
 
     def _masses(self, pk: Packing, i, j, shift, fn, ft, active):
         """Scaled masses and inertias from the contact stiffnesses (see the module doc)."""
@@ -662,10 +646,8 @@ class RelaxationSolver:
         d = pk0.dim
         kind, params = self.law.kernel_parameters(d)
         ctl = control.for_method("simulation", d)
-        _, labels, n_sym = macro_basis(d)
+        _, _, n_sym = macro_basis(d)
         stress_ctl = np.ascontiguousarray(ctl.stress_controlled[:n_sym])
-        from .kinematics import macro_coordinates
-
         start_coords = macro_coordinates(ss.stress)[:n_sym]
         targets = np.where(stress_ctl, start_coords + ctl.increment[:n_sym], 0.0)
         remaining = np.where(stress_ctl, 0.0, ctl.increment[:n_sym]).astype(float)
@@ -699,22 +681,20 @@ class RelaxationSolver:
         steps = 0
         status = _BUDGET
         energy = np.zeros((0, 2))
-        t0 = time.perf_counter()
         while steps < MAX_STEPS:
             status, k, unbalanced, s_err, used, sig = _integrate(
                 kind, params, x, v, w, theta, radii, mass, inertia, cell, origin, i, j, shift, self.bonded, active,
-                ov_old, l_old, ft, fn, sliding, stress_ctl, targets, remaining, stiffness, rate, self.servo_gain,
+                ov_old, l_old, ft, fn, sliding, voigt_pairs(d), stress_ctl, targets, remaining, stiffness, rate,
+                self.servo_gain,
                 self.damping, self.tolerance, skin, MAX_STEPS - steps, RUNAWAY_STRAIN, strain_acc, False, energy,
                 stress_scale)
             steps += k
             if status != _REBUILD:
                 break
             pk = Packing.create(x, radii, cell, origin=origin, wrap=False)
-            keys = _pair_keys(i, j, pk0.n_particles)
-            hist = (keys, (i, j, shift, ft, fn, sliding, active, ov_old, l_old))
-            i, j, shift, ft, fn, sliding, active, ov_old, l_old = self._pairs(pk, None, hist, cutoff)
+            i, j, shift, ft, fn, sliding, active, ov_old, l_old = self._pairs(
+                pk, None, (i, j, shift, ft, fn, sliding, active, ov_old, l_old), cutoff)
             mass, inertia = self._masses(pk, i, j, shift, fn, ft, active)
-        elapsed = time.perf_counter() - t0
         pk_new = Packing.create(x, radii, cell, origin=origin, wrap=False)
         if status != _CONVERGED:
             why = ("the strain ran past {:g} without reaching the targets: no quasi-static state near".format(
@@ -724,10 +704,9 @@ class RelaxationSolver:
                             f"failure at stress ratio {stress_ratio(ss.stress):.4g}: {why}")
             return ss, rec
         nxt, rec = self._record(ss, pk_new, i, j, shift, ft, fn, sliding, active, theta, strain_acc, steps,
-                                float(unbalanced), float(s_err), labels, n_sym)
+                                float(unbalanced), float(s_err))
         rec = replace(rec, inertial_number=float(used * dmean * math.sqrt(rho / mean_p)),
                       unbalanced_ratio=float(unbalanced))
-        self.last_wall_s = elapsed
         if self.polish:
             polished, rec = self._polish(nxt, rec, ctl, targets, stress_ctl, n_sym)
             return (ss if polished is None else polished), rec
@@ -743,10 +722,9 @@ class RelaxationSolver:
         act = ~st.lost if not self.bonded else np.ones(cs.n_contacts, dtype=bool)
         n, l = cs.normal[act], cs.branch[act]
         kn, kt = kn[act], kt[act]
-        comps = [(0, 0), (1, 1)] + ([(0, 1)] if d == 2 else [(2, 2), (1, 2), (2, 0), (0, 1)])
         out = np.empty(n_sym)
         vol = stress_volume(ss.packing)
-        for k, (a, b) in enumerate(comps):
+        for k, (a, b) in enumerate(voigt_pairs(d)):
             if a == b:
                 out[k] = np.sum(kn * l[:, a] ** 2 * n[:, a] ** 2 + kt * l[:, a] ** 2 * (1 - n[:, a] ** 2)) / vol
             else:
@@ -754,7 +732,7 @@ class RelaxationSolver:
         return np.maximum(out, 1e-300)
 
     def _record(self, ss, pk_new, i, j, shift, ft, fn, sliding, active, theta, strain_acc, steps, unbalanced,
-                s_err, labels, n_sym):
+                s_err):
         """The relaxed state as a SystemState and its Increment record."""
         d = pk_new.dim
         keep = np.ones(len(i), dtype=bool) if self.bonded else active
@@ -767,27 +745,17 @@ class RelaxationSolver:
             sel = np.flatnonzero(keep)
         cs = contacts_from_pairs(pk_new, ii, jj, sh, keep_all=True)
         st = ContactState(fn[sel].copy(), ft[sel].copy(), sliding[sel].copy(), np.zeros(len(sel), dtype=bool))
-        from .assembly import stress as eq13
-
-        sig = eq13(cs.branch, st.forces(cs.normal), stress_volume(pk_new))
+        sig = stress(cs.branch, st.forces(cs.normal), stress_volume(pk_new))
         sig = 0.5 * (sig + sig.T)  # (a relaxed state's moments balance to the tolerance only)
-        eps = np.zeros((d, d))
-        comps = [(0, 0), (1, 1)] + ([(0, 1)] if d == 2 else [(2, 2), (1, 2), (2, 0), (0, 1)])
-        for k, (a, b) in enumerate(comps):
-            if a == b:
-                eps[a, a] = strain_acc[k]
-            else:
-                eps[a, b] = eps[b, a] = 0.5 * strain_acc[k]
+        eps = strain_tensor(np.concatenate([strain_acc, np.zeros(d * d - len(strain_acc))]), d)
         nxt = SystemState(pk_new, cs, st, sig, ss.strain + eps, ss.initial_volume, ss.rotation + theta)
         # fractions of the start's contacts that slide / were lost at the end
         cs0 = ss.contacts
         start_active = np.ones(cs0.n_contacts, dtype=bool) if self.bonded else ~ss.contact_state.lost
-        k0 = _pair_keys(cs0.i, cs0.j, cs0.n_particles)
-        k1 = _pair_keys(ii, jj, pk_new.n_particles)
+        at_end = match_pairs(ii, jj, cs0.i, cs0.j, cs0.n_particles)  # end index of each start contact
         n0 = int(start_active.sum())
-        present = np.isin(k0, k1) & start_active
-        sliding_keys = k1[st.sliding]
-        sliding_frac = float(np.isin(k0[start_active], sliding_keys).mean()) if n0 else 0.0
+        present = (at_end >= 0) & start_active
+        sliding_frac = float(st.sliding[at_end[present]].sum() / n0) if n0 else 0.0
         lost_frac = float(1.0 - present.sum() / n0) if n0 else 0.0
         held = cs.contact_counts() > 0
         rec = Increment(sig, nxt.strain, 1.0 - pk_new.volume / ss.initial_volume, stress_ratio(sig),
@@ -797,8 +765,7 @@ class RelaxationSolver:
 
     def _polish(self, nxt, rec, ctl, targets, stress_ctl, n_sym):
         """One Newton increment from the relaxed state at the same stress targets."""
-        from .kinematics import macro_coordinates
-        from .system import IncrementSolver
+        from .newton import IncrementSolver
 
         if self._newton is None:
             self._newton = IncrementSolver(self.law, "simulation", self.newton_tolerance)
@@ -857,8 +824,8 @@ class RelaxationSolver:
         rot = rotation_dofs(d)
         v, w, theta = np.zeros_like(x), np.zeros((n, rot)), np.zeros((n, rot))
         none = np.zeros(0, dtype=np.int64)
-        empty = (none, (none, none, np.zeros((0, d), dtype=np.int64), np.zeros((0, d)), np.zeros(0),
-                        np.zeros(0, dtype=bool), np.zeros(0, dtype=bool), np.zeros(0), np.zeros((0, d))))
+        empty = (none, none, np.zeros((0, d), dtype=np.int64), np.zeros((0, d)), np.zeros(0),
+                 np.zeros(0, dtype=bool), np.zeros(0, dtype=bool), np.zeros(0), np.zeros((0, d)))
         pairs = self._pairs(packing, None, empty, cutoff)
         strain_acc = np.zeros(n_sym)
         energy = np.zeros((0, 2))
@@ -883,14 +850,15 @@ class RelaxationSolver:
                 remaining[:d] = now * chunk
             status, k, unbalanced, s_err, _, sig = _integrate(
                 kind, params, x, v, w, theta, radii, mass, inertia, cell, origin, i, j, shift, self.bonded, active,
-                ov_old, l_old, ft, fn, sliding, stress_ctl, targets, remaining, stiffness, now, self.servo_gain,
+                ov_old, l_old, ft, fn, sliding, voigt_pairs(d), stress_ctl, targets, remaining, stiffness, now,
+                self.servo_gain,
                 self.damping, -1.0 if phase_one else self.tolerance, skin, chunk, math.inf, strain_acc, False,
                 energy, pressure)
             steps += k
             if status == _CONVERGED:
                 break
             pk = Packing.create(x, radii, cell, origin=origin, wrap=False)
-            pairs = self._pairs(pk, None, (_pair_keys(i, j, n), pairs), cutoff)
+            pairs = self._pairs(pk, None, pairs, cutoff)
             mean = float(np.trace(sig)) / d
             if progress is not None:
                 progress(f"compaction: step {steps}, mean stress {mean:.4g} Pa"
@@ -908,7 +876,7 @@ class RelaxationSolver:
                             np.zeros((n, rot)))
         i, j, shift, ft, fn, sliding, active, _, _ = pairs
         nxt, _ = self._record(start, pk, i, j, shift, ft, fn, sliding, active, theta, strain_acc, steps,
-                              float(unbalanced), float(s_err), None, n_sym)
+                              float(unbalanced), float(s_err))
         return replace(nxt, strain=np.zeros((d, d)), rotation=np.zeros((n, rot)))
 
     def _network_stiffness(self, pk: Packing, pairs, n_sym: int) -> np.ndarray:

@@ -32,7 +32,7 @@ from ..errors import require
 from ..laws.base import ContactState
 from ..packing import Packing
 from .assembly import stress
-from .kinematics import macro_basis, rotation_dofs
+from .kinematics import macro_basis, rotation_dofs, voigt_pairs
 
 METHODS = ("simulation", "uniform-strain")
 
@@ -194,10 +194,8 @@ class Increment:
 
 def _stress_tensor(coords: np.ndarray, dim: int) -> np.ndarray:
     """The symmetric stress tensor whose work-conjugate coordinates are ``coords``."""
-    _, labels, n_sym = macro_basis(dim)
     sig = np.zeros((dim, dim))
-    for k, lab in enumerate(labels[:n_sym]):
-        a, b = "xyz".index(lab[0]), "xyz".index(lab[1])
+    for k, (a, b) in enumerate(voigt_pairs(dim)):
         sig[a, b] = sig[b, a] = coords[k]
     return sig
 
