@@ -15,7 +15,8 @@ hypotheses").  Facts checked:
 (c) Hertz-Mindlin disks: the path runs to its stress ratio cap with sliding contacts,
     between uniform strain and the simulation up to a stress ratio 1.5;
 (d) ``[solver] methods`` takes the new names (and a run writes their folders), refuses
-    unknown ones and the relaxation engine with them in one line.
+    unknown ones in one line; ``engine = "relaxation"`` (the simulation method's engine)
+    leaves their paths as they are, bit for bit.
 """
 
 from __future__ import annotations
@@ -204,12 +205,17 @@ def test_config_takes_the_hypotheses_and_a_run_writes_their_folders(tmp_path, pa
         status = json.loads((tmp_path / "run" / method / "status.json").read_text())
         assert status["status"] == statuses[method]
     run(config, overwrite=True)  # the hypotheses' folders are the run's own
+    # the engine is the simulation method's: the hypotheses' paths do not change with it
+    relaxed = config_from_dict(_raw(packing_file, tmp_path / "relaxed", engine="relaxation"))
+    assert run(relaxed) == statuses
+    for method in config.methods:
+        assert ((tmp_path / "relaxed" / method / "history.csv").read_bytes()
+                == (tmp_path / "run" / method / "history.csv").read_bytes())
 
 
 @pytest.mark.parametrize("solver,words", [
     ({"methods": ["particle", "dem"]}, ["solver.methods", '"simulation"', '"uniform-strain"', '"particle"',
                                         '"pair"', '"dem"']),
-    ({"methods": ["simulation", "pair"], "engine": "relaxation"}, ["solver.engine", "pair", "newton"]),
 ])
 def test_config_refusals_are_one_line_naming_the_choices(tmp_path, packing_file, solver, words):
     raw = _raw(packing_file, tmp_path / "run")

@@ -48,7 +48,7 @@ from .laws import LAWS, RotationalSprings, make_law
 from .loading import CompressionPath
 from .laws.hertz_mindlin import TANGENTIAL_VARIANTS
 from .mechanics.engines import ENGINES
-from .mechanics.newton import LOCAL_METHODS, PATH_METHODS  # (loaded with .loading's system)
+from .mechanics.newton import PATH_METHODS  # (loaded with .loading's system)
 
 #: the keys a resumed run may change (its stop criteria); every other key of a resumed
 #: run's configuration must be the one it started with
@@ -215,7 +215,7 @@ SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for sect
     "loading": tuple(_field_key(f) for f in fields(CompressionPath)),
     "solver": (
         _key("solver", "methods", "methods", "the methods to run, in this order (particle, pair: the kinematic "
-             "hypotheses of docs/hypotheses.md, on the newton engine)", ("simulation", "uniform-strain"),
+             "hypotheses of docs/hypotheses.md)", ("simulation", "uniform-strain"),
              choices=PATH_METHODS),
         _key("solver", "tolerance", "number", "equilibrium tolerance: unbalanced force relative to the mean "
              "contact force (at least 1e-12: the relative residual cannot go below round-off)", 1e-6,
@@ -224,7 +224,7 @@ SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for sect
              30, "[1, inf)", "iterations"),
         _key("solver", "engine", "choice", "engine of the simulation method: newton (exact equilibrium, the "
              "reference) or relaxation (matrix-free damped dynamics, for long frictional paths on large "
-             "packings); the uniform strain model is solved exactly either way", "newton",
+             "packings); uniform strain, particle and pair are solved exactly either way", "newton",
              choices=ENGINES),
         _key("solver", "tolerance_relaxation", "number", "relaxation engine: largest unbalanced-force ratio "
              "(mean unbalanced force / mean contact force) and relative stress error of a recorded state",
@@ -554,11 +554,6 @@ def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
     path = CompressionPath(**_check_loading(values, origin))
 
     solver = _resolve(tables["solver"], SCHEMA["solver"].values(), origin)
-    local = [m for m in solver["methods"] if m in LOCAL_METHODS]
-    if local and solver["engine"] != "newton":
-        raise _bad("solver.engine", f"{json.dumps(solver['engine'])} cannot run {', '.join(local)}: the kinematic "
-                   "hypotheses are solved by Newton only; set engine = \"newton\" or run them in a run of their "
-                   "own", origin)
     output = _resolve(tables["output"], SCHEMA["output"].values(), origin)
     return RunConfig(packing_file, packing["preset"], packing["seed"], name, law_parameters, path,
                      tuple(solver["methods"]), solver["tolerance"], solver["max_iterations"],

@@ -8,8 +8,10 @@
   frictional paths on large packings.
 
 Both take the same :class:`~granmech.mechanics.system.Control`, laws (compiled
-kernels of :mod:`granmech.laws.kernels`), states and run format.  The uniform strain
-model has no engine to choose: it is solved exactly (Newton) either way.
+kernels of :mod:`granmech.laws.kernels`), states and run format.  The engine is that
+of the simulation method only: the uniform strain model and the kinematic hypotheses
+``particle`` and ``pair`` (docs/hypotheses.md) prescribe the particles' motion and are
+solved exactly by their Newton increment solver whichever engine a run names.
 """
 
 from __future__ import annotations
@@ -31,9 +33,7 @@ def make_solver(law, method: str, engine: str = "newton", tolerance: float = 1e-
     from .system import IncrementSolver
 
     require(engine in ENGINES, f"unknown engine {engine!r}; use one of {', '.join(ENGINES)}")
-    require(method in ("simulation", "uniform-strain") or engine == "newton",
-            f"the {method} hypothesis runs on the newton engine only (its fields need the assembled tangent)")
-    if engine == "newton" or method == "uniform-strain":
+    if engine == "newton" or method != "simulation":
         return IncrementSolver(law, method, tolerance, max_iterations, rotational=rotational)
     from .relaxation import RelaxationSolver
 
