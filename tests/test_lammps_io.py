@@ -303,22 +303,28 @@ def sheared(dim=3) -> Packing:
 @pytest.mark.parametrize("kind", ["generated", "restricted", "sheared", "orthogonal", "2d", "2d-sheared"])
 @pytest.mark.parametrize("ext", [".data", ".dump"])
 def test_write_read_round_trip(tmp_path, generated, kind, ext):
+    """A restricted cell is written as it is; a general one (a generated packing's) is
+    rotated into the restricted form in a data file, and kept in the general triclinic
+    form in a dump."""
     pk = {"generated": lambda: generated, "restricted": lambda: restricted(generated)[0],
           "sheared": sheared, "orthogonal": lambda: simple_cubic(1e-3, 3),
           "2d": lambda: read_packing(path("disks.data")).packing, "2d-sheared": lambda: sheared(2)}[kind]()
     file = str(tmp_path / ("p" + ext))
     write_packing(file, pk)
     back = read_packing(file).packing
+    general = not is_restricted(pk.cell)
+    expected = restricted(pk)[0] if general and ext == ".data" else pk
     assert back.dim == pk.dim and back.periodic
     np.testing.assert_array_equal(back.radii, pk.radii)
     scale = np.abs(pk.cell).max()
-    np.testing.assert_allclose(back.cell, pk.cell, rtol=0, atol=4 * np.finfo(float).eps * scale)
-    np.testing.assert_allclose(back.origin, pk.origin, rtol=0, atol=4 * np.finfo(float).eps * scale)
-    assert_same_positions(back, pk, rtol=1e-14)
+    np.testing.assert_allclose(back.cell, expected.cell, rtol=0, atol=4 * np.finfo(float).eps * scale)
+    np.testing.assert_allclose(back.origin, expected.origin, rtol=0, atol=4 * np.finfo(float).eps * scale)
+    assert_same_positions(back, expected, rtol=1e-14)
     text = Path(file).read_text()
-    general = not is_restricted(pk.cell)
-    assert ("avec" in text or "abc origin" in text) == general
-    assert ("xy xz yz" in text) == (not general and bool(np.any(np.triu(pk.cell, 1) != 0)))
+    general_form = "avec" in text or "abc origin" in text
+    assert general_form == (general and ext == ".dump")
+    assert ("ROTATED" in text) == (general and ext == ".data")
+    assert ("xy xz yz" in text) == (not general_form and bool(np.any(np.triu(expected.cell, 1) != 0)))
 
 
 def test_generated_cells_are_general_and_restricted_turns_them(generated):

@@ -258,18 +258,25 @@ def _check_output_file(path: str, option: str = "-o") -> None:
         raise GranmechError(f"cannot write {shown}: {_os_reason(exc)}") from None
 
 
-def _check_npz_output(path: str, option: str = "-o") -> None:
-    """An output packing file is granmech's .npz: its name must say so."""
+#: the packing files ``pack`` and ``demo`` write, with what each holds
+OUTPUT_FORMATS = {".npz": "granmech's packing file: particles, cell, contact state and metadata",
+                  ".data": "a LAMMPS data file, atom_style sphere: positions, diameters and the cell"}
+
+
+def _check_npz_output(path: str, option: str = "-o", accepted: tuple = tuple(OUTPUT_FORMATS)) -> None:
+    """An output packing file is granmech's .npz or (where ``accepted`` has it) a LAMMPS
+    .data file: its name must say which."""
     if not path:
         raise GranmechError(f"{option} needs a file name, e.g. {option} packing.npz")
     ext = os.path.splitext(path)[1].lower()
-    if ext == ".npz":
+    if ext in accepted:
         return
     if ext in (".spheres", ".txt", ".dat"):
         raise GranmechError(f"{option} {_shown(path)}: generated packings have a sheared periodic cell (the "
                             "whole stress tensor is brought to P I), which YADE text cannot hold; "
-                            "write .npz")
-    raise GranmechError(f"{option} must end in .npz (granmech's packing file), got {_shown(path)}")
+                            f"write {' or '.join(accepted)}")
+    kinds = " or ".join(f"{e} ({OUTPUT_FORMATS[e].split(':')[0]})" for e in accepted)
+    raise GranmechError(f"{option} must end in {kinds}, got {_shown(path)}")
 
 
 def _check_input_file(path: str, what: str) -> None:
@@ -343,6 +350,13 @@ def _cmd_pack(args) -> int:
     meta = {"preset": pre.name if pre else None, "seed": args.seed, "pressure": pressure, "law": law_meta,
             "generation_s": time.perf_counter() - t0}
     write_packing(args.output, result.packing, result.contacts, result.state, meta)
+    if os.path.splitext(args.output)[1].lower() == ".data":  # (on stderr: --json keeps stdout JSON)
+        from .io.lammps import is_restricted
+
+        turned = "" if is_restricted(result.packing.cell) else (
+            ", the packing rotated rigidly into LAMMPS's restricted triclinic form (the rotation is in its header)")
+        print(f"granmech: note: {_shown(args.output)} is a LAMMPS data file: positions, diameters and the cell"
+              f"{turned}; contact forces are kept only in .npz", file=sys.stderr)
     info = packing_info(result.packing, result.contacts, result.state)
     info.update({"max_unbalanced_force_ratio": result.max_unbalanced_force / result.mean_contact_force,
                  "stress": result.stress.tolist(), "generation_s": meta["generation_s"]})
@@ -534,7 +548,11 @@ def _cmd_demo(args) -> int:
 
     if args.output is not None:
         out = args.output
-        _check_npz_output(out)
+        if os.path.splitext(out)[1].lower() == ".data":
+            raise GranmechError(f"-o {_shown(out)}: the demo writes .npz, whose contact state and law its moduli "
+                                "step reads; for a LAMMPS data file of packing C run granmech pack --preset C "
+                                f"-o {_shown(out)}")
+        _check_npz_output(out, accepted=(".npz",))
         _check_output_file(out)
     else:
         out = os.path.join(tempfile.mkdtemp(prefix="granmech-demo-"), "demo-C.npz")
@@ -663,6 +681,21 @@ def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
     _check_output_folder(args.out, "--out")
+    if args.sizes is not None:
+        from .reproduce import parse_sizes, reproduce_sizes
+
+        if args.particles is not None:
+            raise GranmechError("--sizes and --particles exclude each other: --sizes names every size, e.g. "
+                                "--sizes paper,1000")
+        sizes = parse_sizes(args.sizes)
+        comparison = reproduce_sizes(args.out, sizes, quick=args.quick, seed=args.seed,
+                                     progress=_progress(args.quiet), engine=args.engine)
+        _end_progress(args.quiet)
+        for c in comparison["claims"]:
+            verdicts = ", ".join(f"{label} {c['verdicts'].get(label, '-')}" for label in comparison["sizes"])
+            print(f"{'≠' if c['changed'] else ' '} {c['key']} ({c['packing']}): {verdicts}")
+        print(f"report: {_shown(comparison['report'])} ({comparison['seconds']:.0f} s)")
+        return 0
     summary = reproduce(args.out, quick=args.quick, particles=args.particles, seed=args.seed,
                         progress=_progress(args.quiet), engine=args.engine)
     _end_progress(args.quiet)
@@ -724,8 +757,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="frictionless FIRE compaction, or compaction with the law's friction (one-size disks "
                         "come out random, not a crystal; needs a frictional law) (default: the preset's, "
                         "else frictionless)")
-    p.add_argument("-o", "--output", required=True, metavar="FILE.npz",
-                   help="output packing file, granmech's .npz format (required)")
+    p.add_argument("-o", "--output", required=True, metavar="FILE.npz|FILE.data",
+                   help="output packing file, by extension: .npz, granmech's format (particles, cell, contact "
+                        "state, law); or .data, a LAMMPS data file (atom_style sphere, units si: positions, "
+                        "diameters and the cell, a sheared cell rotated into LAMMPS's restricted triclinic form; "
+                        "no contact forces) (required)")
     p.add_argument("--dim", type=int, choices=(2, 3),
                    help="2 (disks) or 3 (spheres) (default: the preset's)")
     p.add_argument("--n", type=_integer(2), help="number of particles, at least 2 (default: the preset's)")
@@ -813,7 +849,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_seed, default=0,
                    help=f"random seed, a whole number from 0 to {MAX_SEED} (default: %(default)s)")
     p.add_argument("--particles", type=_integer(8),
-                   help="testing aid: this many particles in every packing, at least 8 (default: the presets')")
+                   help="this many particles in every packing, at least 8 (default: the presets'); e.g. 1000 for "
+                        "the claims at a representative size (about 30 minutes)")
+    p.add_argument("--sizes", metavar="LIST",
+                   help="the study at each size of a comma-separated list ('paper': the presets' numbers), e.g. "
+                        "paper,1000: one folder per size and a report.html of each claim's verdicts side by side")
     p.add_argument("--engine", choices=("auto", *ENGINES), default="auto",
                    help="engine of the simulation runs: auto (newton for the bonded cases, relaxation for the "
                         "frictional ones), or newton (the paper's static method) or relaxation for every case "
@@ -838,7 +878,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=_seed, default=0,
                    help=f"random seed, a whole number from 0 to {MAX_SEED} (default: %(default)s)")
     p.add_argument("-o", "--output", metavar="FILE.npz",
-                   help="where to write the packing (default: a new temporary folder)")
+                   help="where to write the packing, granmech's .npz (default: a new temporary folder)")
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
     p.set_defaults(func=_cmd_demo)
     parser.commands = dict(sub.choices)  # (for the help an unknown option points to)

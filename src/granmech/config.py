@@ -44,6 +44,7 @@ from dataclasses import MISSING, dataclass, field, fields, replace
 
 from .errors import GranmechError
 from .generation import MAX_SEED
+from .io import describe_extensions
 from .laws import LAWS, RotationalSprings, make_law
 from .loading import CompressionPath
 from .laws.hertz_mindlin import TANGENTIAL_VARIANTS
@@ -183,8 +184,8 @@ _SEEDS = Interval(0, MAX_SEED, True, True, f"[0, {MAX_SEED}]")
 #: every key, by section and name, in the order of a configuration file
 SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for section, keys in {
     "packing": (
-        _key("packing", "file", "path", "packing file (.npz, or YADE .spheres), relative to the configuration "
-             "file; or give preset", None),
+        _key("packing", "file", "path", f"packing file, by extension: {describe_extensions(last_frame=True)}; "
+             "relative to the configuration file; or give preset", None),
         _key("packing", "preset", "choice", "generate this packing of Table 1 instead of reading a file", None,
              choices=("A", "B", "C")),
         Key("packing", "seed", "integer", "random seed of a generated packing (NumPy default_rng); only with "

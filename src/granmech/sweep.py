@@ -44,6 +44,7 @@ from .config import _close, _show, _suggest  # (the run configuration's message 
 from .contacts import DEFAULT_CONTACT_TOLERANCE
 from .errors import GranmechError
 from .generation import MAX_SEED
+from .io import describe_extensions
 from .mechanics.hypotheses import METHODS, estimate_moduli
 from .mechanics.hypotheses import SPRING_METHODS as ACTING
 
@@ -102,8 +103,8 @@ _LAW_UNIT = "N/m; 2D: N/m per metre of thickness"
 BASE_KEYS: dict[str, Key] = {k.name: k for k in (
     _key("base", "preset", "choice", "start from the paper's packing A, B or C (Table 1); the keys given "
          "override it", None, choices=("A", "B", "C")),
-    _key("base", "packing", "path", "read this packing file (.npz, or YADE text) instead of generating one; "
-         "relative to the sweep file", None),
+    _key("base", "packing", "path", f"read this packing file (by extension: {describe_extensions(last_frame=True)}) "
+         "instead of generating one; relative to the sweep file", None),
     Key("base", "dim", "integer", "2 (disks) or 3 (spheres)", None, Interval.parse("[2, 3]"), "dimensions"),
     _key("base", "n", "integer", "number of particles", None, "[2, inf)", "particles"),
     Key("base", "diameter", "number", "diameter of the (large) particles", None, Interval(1e-9, 10.0, True, True,

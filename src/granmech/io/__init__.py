@@ -20,6 +20,28 @@ from . import lammps, native, yade
 FORMATS = {".npz": native, ".spheres": yade, ".txt": yade, ".dat": yade,
            ".dump": lammps.DUMP, ".lammpstrj": lammps.DUMP, ".data": lammps.DATA}
 
+#: what each format of :data:`FORMATS` is, in the words of the documentation
+FORMAT_NAMES = ((native, "granmech's own"), (yade, "YADE text"), (lammps.DUMP, "LAMMPS/LIGGGHTS dump"),
+                (lammps.DATA, "LAMMPS data file, atom_style sphere"))
+
+
+def describe_extensions(last_frame: bool = False) -> str:
+    """The accepted extensions, grouped by format, from :data:`FORMATS`.
+
+    ``".npz (granmech's own), .spheres/.txt/.dat (YADE text), .dump/.lammpstrj
+    (LAMMPS/LIGGGHTS dump), .data (LAMMPS data file, atom_style sphere)"``; with
+    ``last_frame``, the formats of several frames say that the last is read (where no
+    ``--frame`` can pick another).
+    """
+    groups = []
+    for fmt, name in FORMAT_NAMES:
+        extensions = [ext for ext, f in FORMATS.items() if f is fmt]
+        if extensions:
+            note = "; its last frame" if last_frame and getattr(fmt, "frames", False) else ""
+            groups.append(f"{'/'.join(extensions)} ({name}{note})")
+    unnamed = [ext for ext, f in FORMATS.items() if not any(f is fmt for fmt, _ in FORMAT_NAMES)]
+    return ", ".join(groups + unnamed)
+
 
 def _format(path: str):
     ext = os.path.splitext(str(path))[1].lower()
@@ -77,4 +99,4 @@ def write_packing(path: str, packing, contacts=None, state=None, metadata=None) 
         raise GranmechError(f"cannot write {path}: {exc.strerror or exc}") from None
 
 
-__all__ = ["read_packing", "write_packing", "FORMATS"]
+__all__ = ["read_packing", "write_packing", "FORMATS", "FORMAT_NAMES", "describe_extensions"]

@@ -57,7 +57,10 @@ Data files (``.data``)
 faces are periodic (the input script's ``boundary`` does): it is read as a **periodic**
 cell.  Image flags are ignored (a periodic packing is the same whichever image an atom is
 written in).  :func:`write_data` writes such a file, for LAMMPS to start from a granmech
-packing; see its notes on the cell.
+packing (``granmech pack -o FILE.data``): in LAMMPS's restricted triclinic form, which
+every LAMMPS and LIGGGHTS reads, a general cell rotated into it with the packing (the
+rotation in a header comment) and a periodic cell's tilts brought within LAMMPS's limits;
+see its notes on the cell.
 
 Units and dimension
 -------------------
@@ -210,20 +213,29 @@ def reduced_tilt(cell: np.ndarray) -> np.ndarray:
     return cell
 
 
+def _qr(cell: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``cell = Q R`` with R upper triangular, its diagonal positive (exact zeros below it)."""
+    q, r = np.linalg.qr(cell)
+    signs = np.sign(np.diag(r))
+    q, r = q * signs, (r.T * signs).T
+    return q, np.triu(r)
+
+
 def restricted(packing: Packing) -> tuple[Packing, np.ndarray]:
     """The packing rotated so that its cell is LAMMPS's restricted triclinic form.
 
-    For LIGGGHTS and LAMMPS before 2024, which read only restricted boxes.  The cell is
-    factored ``cell = Q R`` (QR, with R's diagonal made positive); the packing is turned
-    by ``Q^T`` about the origin, so its cell becomes ``R``.
+    For LIGGGHTS and LAMMPS before 2024, which read only restricted boxes (and what
+    :func:`write_data` writes by default).  The cell is factored ``cell = Q R`` (QR, with
+    R's diagonal made positive); the packing is turned by ``Q^T`` about the origin, so its
+    cell becomes ``R``.
 
     Returns
     -------
     packing : Packing
         The rotated packing (the same packing, seen in turned axes).
     rotation : ndarray, shape (d, d)
-        ``Q^T``: a tensor ``T`` of the original packing is ``rotation @ T @ rotation.T``
-        in the rotated one.
+        ``Q^T``: a position ``x`` of the original packing is ``rotation @ x`` in the
+        rotated one, a tensor ``T`` is ``rotation @ T @ rotation.T``.
 
     Raises
     ------
@@ -233,13 +245,44 @@ def restricted(packing: Packing) -> tuple[Packing, np.ndarray]:
     if np.linalg.det(packing.cell) <= 0:
         raise GranmechError("the cell's lattice vectors are left-handed (negative determinant); LAMMPS needs "
                             "a right-handed cell: swap two lattice vectors")
-    q, r = np.linalg.qr(packing.cell)
-    signs = np.sign(np.diag(r))
-    q, r = q * signs, (r.T * signs).T
+    q, _ = _qr(packing.cell)
     rotation = q.T
     turned = packing.rotated(rotation)
     cell = np.triu(rotation @ packing.cell)  # exact zeros below the diagonal
     return Packing.create(turned.positions, turned.radii, cell, turned.periodic, turned.origin), rotation
+
+
+def within_tilt_limits(packing: Packing) -> tuple[Packing, bool]:
+    """A periodic packing whose cell has LAMMPS's tilt limits: ``|xy| <= lx/2``,
+    ``|xz| <= lx/2``, ``|yz| <= ly/2`` in the restricted form.
+
+    LAMMPS (and LIGGGHTS) refuse a periodic box tilted more ("Triclinic box skew is too
+    large") unless the input script says ``box tilt large``; LAMMPS from 2023 on only
+    warns.  Its documentation ("Triclinic (non-orthogonal) simulation boxes") notes that
+    tilts differing by whole box lengths are the same periodic system: the cell is
+    replaced by the same lattice with its tilts brought within half (:func:`reduced_tilt`,
+    LAMMPS's own box flip), the positions wrapped into it.  A general cell is reduced as
+    its restricted form would be (``cell @ U`` with the same whole-number matrix ``U``).
+    A non-periodic box is returned as it is (LAMMPS enforces no limit there, and its box
+    is no lattice).
+
+    Returns
+    -------
+    packing : Packing
+        The same packing, in the reduced cell (or ``packing`` itself).
+    changed : bool
+        Whether the cell was changed.
+    """
+    if not packing.periodic:
+        return packing, False
+    if is_restricted(packing.cell):
+        cell = reduced_tilt(packing.cell)
+    else:
+        _, r = _qr(packing.cell)
+        cell = packing.cell @ np.rint(np.linalg.solve(r, reduced_tilt(r)))
+    if np.array_equal(cell, packing.cell):
+        return packing, False
+    return Packing.create(packing.positions, packing.radii, cell, True, packing.origin), True
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -815,32 +858,62 @@ def read_data(path, dimension: int | None = None) -> PackingFile:
 
 
 def write_data(path, packing: Packing, contacts=None, state=None, metadata=None,
-               density: float = DENSITY) -> None:
+               density: float = DENSITY, general: bool = False) -> None:
     """Write a packing as a LAMMPS ``atom_style sphere`` data file (``units si``).
 
     Atoms ``id type diameter density x y z`` with ids 1..N in the packing's order, type
-    1 and ``density`` (kg/m^3; LAMMPS takes it per area for 2D disks).  The cell:
+    1 and ``density`` (kg/m^3; LAMMPS takes it per area for 2D disks).  Every number is
+    written with the 17 significant digits that read back as the same float64
+    (``repr``).  The cell is written in LAMMPS's restricted triclinic form, which every
+    LAMMPS and LIGGGHTS reads: ``xlo xhi``, ``ylo yhi``, ``zlo zhi`` and, when sheared,
+    ``xy xz yz`` (``a`` along x, ``b`` in the xy plane, ``c`` with positive z):
 
-    * a restricted cell (:func:`is_restricted`: orthogonal, or sheared with ``a`` along
-      x and ``b`` in the xy plane) is written as ``xlo xhi`` ... and, when sheared, an
-      ``xy xz yz`` line: any LAMMPS or LIGGGHTS reads it;
-    * any other cell (granmech's generated packings have a general one) in the general
-      triclinic form ``avec``, ``bvec``, ``cvec``, ``abc origin``, which LAMMPS reads
-      from its 17 Apr 2024 release on, keeping granmech's axes.  For LIGGGHTS or an
-      older LAMMPS, write ``restricted(packing)[0]`` instead: the same packing in
-      turned axes.
+    * a cell already of that form (orthogonal, or sheared with ``a`` along x and ``b`` in
+      the xy plane) is written as it is;
+    * any other cell (granmech's generated packings have a general one: the barostat
+      shears it freely) is **rotated** into it with the packing, by :func:`restricted`:
+      the same packing up to a rigid rotation.  A header comment says so and gives the
+      rotation ``R`` (``x_file = R x``), to turn positions and tensors (stresses,
+      stiffness) back;
+    * a periodic cell tilted by more than LAMMPS's limits (``|xy|, |xz| > lx/2``,
+      ``|yz| > ly/2``, which LAMMPS before 2023 and LIGGGHTS refuse without ``box tilt
+      large``) is replaced by the same lattice with its tilts within the limits
+      (:func:`within_tilt_limits`); a header comment says so.
+
+    ``general=True`` keeps granmech's axes instead: a cell not of the restricted form is
+    written in the general triclinic form ``avec``, ``bvec``, ``cvec``, ``abc origin``,
+    which LAMMPS reads from its 17 Apr 2024 release on (and rotates itself).
 
     2D packings get ``z = 0`` and a z box from -0.5 to 0.5 (for LAMMPS ``dimension 2``;
-    a general triclinic 2D box must be so).  The file does not say whether the cell is periodic: the title line
-    does, for the input script's ``boundary`` command.  Contacts, contact forces and
-    metadata are not written (a data file cannot hold granular contact history).
+    a general triclinic 2D box must be so).  The file does not say whether the cell is
+    periodic: the title line does, for the input script's ``boundary`` command.
+    Contacts, contact forces and metadata are not written (a data file cannot hold
+    granular contact history: granmech's .npz keeps them).
+
+    Raises
+    ------
+    GranmechError
+        For a density that is not positive, or a left-handed cell (which no rotation
+        makes restricted).
     """
     if not (np.isfinite(density) and density > 0):
         raise GranmechError(f"density must be a positive number (kg/m^3), got {density!r}")
+    notes = []
+    packing, reduced = within_tilt_limits(packing)
+    if reduced:
+        notes.append("# the periodic cell was tilted beyond LAMMPS's limits (|xy|, |xz| <= lx/2, |yz| <= ly/2): "
+                     "it is written as the same lattice with smaller tilts\n")
+    if not general and not is_restricted(packing.cell):
+        packing, rotation = restricted(packing)
+        rows = " / ".join(" ".join(_num(v) for v in row) for row in rotation)
+        notes += ["# ROTATED: granmech's cell is general triclinic; the packing was rigidly rotated into LAMMPS's "
+                  "restricted form (a along x, b in the xy plane): the same packing in turned axes\n",
+                  f"# rotation x_file = R x_granmech, R by rows: {rows}\n"]
     origin, cell = _lammps_box(packing)
     kind = "periodic cell: boundary p p p" if packing.periodic else "non-periodic box: boundary f f f"
     head = [f"LAMMPS data file from granmech: {packing.dim}D, atom_style sphere, units si, {kind}\n", "\n",
-            f"{packing.n_particles} atoms\n", "1 atom types\n", "\n"]
+            *notes, "# positions, diameters and the cell only: contact forces are kept only in granmech's .npz\n",
+            "\n", f"{packing.n_particles} atoms\n", "1 atom types\n", "\n"]
     if is_restricted(cell):
         head += [f"{_num(origin[a])} {_num(origin[a] + cell[a, a])} {name}\n" for a, name in
                  enumerate(("xlo xhi", "ylo yhi", "zlo zhi"))]
@@ -862,4 +935,5 @@ DUMP = Format(read_dump, write_dump, frames=True)
 DATA = Format(read_data, write_data, frames=False)
 
 __all__ = ["read_dump", "write_dump", "read_data", "write_data", "restricted", "is_restricted", "reduced_tilt",
-           "box_from_bounds", "bounds_from_box", "Box", "DUMP", "DATA", "LENGTH_UNITS", "DENSITY"]
+           "within_tilt_limits", "box_from_bounds", "bounds_from_box", "Box", "DUMP", "DATA", "LENGTH_UNITS",
+           "DENSITY"]

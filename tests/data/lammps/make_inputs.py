@@ -28,12 +28,13 @@ sys.path.insert(0, str(TESTS))
 
 from conftest import generate, hm_law  # noqa: E402
 from granmech.io import read_packing, write_packing  # noqa: E402
+from granmech.io.lammps import write_data  # noqa: E402
 from granmech.io.lammps import restricted  # noqa: E402
 
 
 def main() -> None:
     res = generate(3, 120, hm_law(3), 7)
-    write_packing(str(HERE / "packing.data"), res.packing)
+    write_data(str(HERE / "packing.data"), res.packing, general=True)  # the general form, as committed
     turned, rotation = restricted(res.packing)
     write_packing(str(HERE / "restricted.data"), turned)
     np.savetxt(HERE / "restricted_rotation.txt", rotation, fmt="%.17g",
