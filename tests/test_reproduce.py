@@ -278,6 +278,58 @@ def test_the_sentences_name_the_closest_method_from_the_csv(reproduced):
         assert summary["hypotheses_verdicts"][name]["closest"] == best
 
 
+def _stress_strain(path):
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return [float(r["stress_ratio"]) for r in rows], [float(r["axial_strain"]) for r in rows]
+
+
+def test_the_kinematic_curves_of_packing_a_frictional_from_their_runs(reproduced):
+    """The particle and pair paths of packing A frictional run to 25 % past the
+    simulation's failure ratio; the report's strains at each stress ratio are those of
+    the runs' stress_strain.csv (interpolated on the rising branch, by hand here), and
+    its relative differences and closest methods follow from them."""
+    summary = json.loads((reproduced / "summary.json").read_text())
+    kin = summary["kinematic_curves"]
+    runs = reproduced / "runs"
+    curves = {m: _stress_strain(runs / "A-frictional" / m / "stress_strain.csv")
+              for m in ("simulation", "uniform-strain")}
+    curves.update({m: _stress_strain(runs / "A-frictional-hypotheses" / m / "stress_strain.csv")
+                   for m in ("particle", "pair")})
+    failure = max(curves["simulation"][0])
+    assert kin["failure"] == failure and kin["levels"][-1] == failure
+    assert kin["levels"][:-1] == pytest.approx([1.25 + 0.25 * k for k in range(len(kin["levels"]) - 1)])
+    top = math.ceil(1.25 * failure / 0.05) * 0.05
+    for m in ("particle", "pair"):
+        assert max(curves[m][0]) == pytest.approx(top, rel=1e-6)
+        assert kin["ends"][m]["status"] == f"reached stress ratio {top:g}"
+
+    def strain_at(ratio, strain, level):
+        peak = ratio.index(max(ratio))
+        for k in range(peak + 1):
+            low = max(ratio[:k]) if k else -math.inf
+            if ratio[k] >= level and ratio[k] > low:
+                if k == 0:
+                    return strain[0]
+                return strain[k - 1] + (level - low) * (strain[k] - strain[k - 1]) / (ratio[k] - low)
+        return None
+
+    for k, level in enumerate(kin["levels"]):
+        sim = strain_at(*curves["simulation"], level)
+        assert kin["strain"]["simulation"][k] == pytest.approx(sim, rel=1e-9)
+        gaps = {}
+        for m in ("uniform-strain", "particle", "pair"):
+            e = strain_at(*curves[m], level)
+            assert kin["strain"][m][k] == pytest.approx(e, rel=1e-9)
+            gaps[m] = (e - sim) / sim
+            assert kin["gap"][m][k] == pytest.approx(gaps[m], rel=1e-9, abs=1e-12)
+        assert kin["closest"][k] == min(gaps, key=lambda m: abs(gaps[m]))
+    report = (reproduced / "report.html").read_text()
+    assert "Stress-strain curves of the kinematic hypotheses (packing A frictional)" in report
+    for ext in (".png", ".svg", ".csv"):
+        assert (reproduced / "figures" / "beyond" / ("kinematic_curves" + ext)).stat().st_size > 0
+
+
 def test_a_method_that_raises_is_recorded_with_its_reason(monkeypatch):
     """A GranmechError (e.g. static with sliding contacts) is one method's record, not a
     failed study; the YADE packing is found as package data."""
@@ -306,3 +358,59 @@ def test_a_method_that_raises_is_recorded_with_its_reason(monkeypatch):
     assert all("moduli" in rec[m] for m in HYPOTHESES if m != "static")
     rows = [r for r in _hypotheses_rows({"YADE": rec}) if r[1] == "static"]
     assert rows == [["YADE", "static", "", "", "", rec["static"]["error"]]]
+
+
+# ----------------------------------------------------------------------------- --sizes
+def test_sizes_are_parsed_and_bad_lists_refused_in_one_line():
+    from granmech.errors import GranmechError
+    from granmech.reproduce import parse_sizes
+
+    assert parse_sizes("paper,1000") == [None, 1000]
+    assert parse_sizes(" 200 , Paper ") == [200, None]
+    for text, words in (("paper", "at least two"), ("paper,paper", "twice"), ("paper,7", "at least 8"),
+                        ("paper,1e3", "'1e3'"), ("paper,", "''")):
+        with pytest.raises(GranmechError) as info:
+            parse_sizes(text)
+        assert words in str(info.value) and len(str(info.value).splitlines()) == 1, (text, info.value)
+
+
+def test_the_sizes_report_puts_each_claims_verdicts_side_by_side(tmp_path, monkeypatch):
+    """reproduce_sizes runs the study once per size into its own folder (the particles
+    handed down as given) and tabulates each claim's verdict per size: a claim whose
+    verdicts differ, or that one size lacks, is marked changed; sizes.csv has one row
+    per claim and size."""
+    import granmech.reproduce as rp
+
+    verdicts = {None: {"a": "holds", "b": "partly"}, 1000: {"a": "holds", "b": "does not hold", "c": "holds"}}
+    calls = []
+
+    def fake(out, quick=False, particles=None, seed=0, progress=None, engine="auto"):
+        calls.append((out, particles, quick, seed, engine))
+        claims = [{"key": k, "packing": "A", "quote": f"claim {k}", "group": "g", "where": "p. 1", "verdict": v,
+                   "measured": f"{k} at {particles}", "rule": "r"} for k, v in verdicts[particles].items()]
+        return {"claims": claims, "verdict_counts": rp.verdict_counts(claims),
+                "packings": {"A-frictional": {"n_particles": particles or 276}}}
+
+    monkeypatch.setattr(rp, "reproduce", fake)
+    comparison = rp.reproduce_sizes(str(tmp_path), [None, 1000], quick=True, seed=3)
+    assert [c[:2] for c in calls] == [(str(tmp_path / "paper"), None), (str(tmp_path / "n1000"), 1000)]
+    assert all(c[2:] == (True, 3, "auto") for c in calls)
+    by_key = {c["key"]: c for c in comparison["claims"]}
+    assert [c["key"] for c in comparison["claims"]] == ["a", "b", "c"]
+    assert {k: c["changed"] for k, c in by_key.items()} == {"a": False, "b": True, "c": True}
+    assert by_key["b"]["verdicts"] == {"paper": "partly", "n1000": "does not hold"}
+    with open(tmp_path / "sizes.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 5 and {(r["key"], r["size"], r["verdict"]) for r in rows} >= {("c", "n1000", "holds")}
+    report = (tmp_path / "report.html").read_text()
+    assert "<b>2</b> of 3 statements change their verdict" in report
+    assert "href='paper/report.html'" in report and "href='n1000/report.html'" in report
+    assert json.loads((tmp_path / "sizes.json").read_text())["verdict_counts"]["n1000"]["does not hold"] == 1
+
+
+def test_sizes_and_particles_exclude_each_other(tmp_path, capsys):
+    assert main(["reproduce", "--sizes", "paper,1000", "--particles", "100", "--out", str(tmp_path / "o")]) != 0
+    err = capsys.readouterr().err
+    assert "--sizes and --particles exclude each other" in err and len(err.strip().splitlines()) == 1
+    assert main(["reproduce", "--sizes", "paper", "--out", str(tmp_path / "o")]) != 0
+    assert "at least two sizes" in capsys.readouterr().err

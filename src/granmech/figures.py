@@ -62,7 +62,7 @@ _STYLE = {"simulation": {"linestyle": "-", "marker": ""},
 _MARKERS = ("o", "s", "^", "D", "v", "x")
 
 __all__ = ["DPI", "fig2_stress_strain", "fig3a_contacts", "fig3b_normals", "fig4_displacements", "fig5_zeta",
-           "fig6_rotations", "fig7_lambda", "fig9_rho", "fig_hypotheses", "plot_run"]
+           "fig6_rotations", "fig7_lambda", "fig9_rho", "fig_hypotheses", "fig_kinematic_curves", "plot_run"]
 
 
 # ---------------------------------------------------------------- shared helpers
@@ -873,3 +873,83 @@ def fig_hypotheses(results: Mapping[str, Mapping[str, Mapping]], out_dir: str, *
     for ax in list(axes.flat)[len(names):]:
         ax.set_visible(False)
     return _save(fig, out_dir, name, ["packing", "method", "modulus", "relative_difference_percent"], rows)
+
+
+#: the kinematic hypotheses' curves of :func:`fig_kinematic_curves`: colour and style
+_KINEMATIC_STYLE = {"simulation": {"color": "k", "linestyle": "-", "linewidth": 2.0},
+                    "uniform-strain": {"color": "C0", "linestyle": "none", "marker": "o", "markerfacecolor": "none",
+                                       "markersize": 4},
+                    "particle": {"color": "C2", "linestyle": "--"},
+                    "pair": {"color": "C1", "linestyle": "-."}}
+
+
+def fig_kinematic_curves(curves: Mapping[str, Mapping], out_dir: str, *, dim: int = 2,
+                         name: str = "kinematic_curves") -> list[str]:
+    """Stress-strain curves of the kinematic hypotheses beside the simulation's.
+
+    Left: stress ratio against axial strain on a logarithmic strain axis (the
+    hypotheses' strains are a fraction of the simulation's), up to the largest stress
+    ratio of the hypotheses' runs without uniform strain (a curve that runs on is cut
+    there; the CSV has all of it).  Right: the relative
+    difference of each hypothesis' axial strain to the simulation's at the same stress
+    ratio, ``100 (eps - eps_sim) / eps_sim``, on the rising branches, up to the
+    simulation's largest stress ratio.
+
+    Parameters
+    ----------
+    curves : mapping method -> mapping
+        Per method, arrays of shape (M,): ``increment``, ``axial_strain``,
+        ``stress_ratio`` (strains as fractions, compression positive); must hold
+        ``simulation``.
+    out_dir : str
+    dim : {2, 3}
+        Names the axial direction in the labels.
+
+    Returns
+    -------
+    list of str
+        NAME.png, NAME.svg and NAME.csv (method, increment, axial_strain_percent, stress_ratio).
+    """
+    data = _curves(curves, ("increment", "axial_strain", "stress_ratio"), "kinematic curves")
+    require("simulation" in data, "the kinematic curves are drawn against the simulation's: it is missing")
+    ax_lab = _axial(dim)
+    fig, axes = _figure(1, 2, panel=(4.4, 3.2), margins=(0.9, 0.25, 0.6, 0.5))
+    curve_ax, gap_ax = axes[0]
+    _, e_sim, r_sim = data["simulation"]
+    reach = 100 * float(np.max(e_sim))
+    k_sim = int(np.argmax(r_sim)) + 1  # the rising branch
+    levels = np.linspace(1.0, float(r_sim[:k_sim].max()), 200)[1:]
+    sim_at = np.interp(levels, np.maximum.accumulate(r_sim[:k_sim]), e_sim[:k_sim])
+    top = max([float(np.max(c[2])) for m, c in data.items() if m not in ("simulation", "uniform-strain")]
+              + [float(np.max(r_sim))])
+    rows = []
+    for method, (inc, ea, ratio) in data.items():
+        style = _KINEMATIC_STYLE.get(method, {"linestyle": ":"})
+        shown = (ea > 0) & (ratio <= 1.02 * top)
+        curve_ax.plot(100 * ea[shown], ratio[shown], label=method, **style)
+        rows += [[method, int(i), 100 * a, r] for i, a, r in zip(inc, ea, ratio)]
+        if method == "simulation":
+            continue
+        k = int(np.argmax(ratio)) + 1
+        ok = levels <= float(ratio[:k].max())
+        here = np.interp(levels[ok], np.maximum.accumulate(ratio[:k]), ea[:k])
+        line = {key: v for key, v in style.items() if not key.startswith("marker")}
+        if line.get("linestyle") == "none":
+            line["linestyle"] = "-"
+        gap_ax.plot(levels[ok], 100 * (here - sim_at[ok]) / sim_at[ok], label=method, **line)
+    curve_ax.axhline(float(r_sim.max()), color="0.5", linewidth=0.7, linestyle=":")
+    curve_ax.text(0.02, float(r_sim.max()), f" simulation fails at {float(r_sim.max()):.3g}",
+                  transform=curve_ax.get_yaxis_transform(), va="bottom", fontsize=8, color="0.3")
+    curve_ax.set_xscale("log")
+    curve_ax.set_xlim(right=1.5 * reach)
+    curve_ax.set_ylim(1.0, 1.05 * top)
+    curve_ax.set_xlabel(rf"axial strain $\varepsilon_{{{ax_lab}}}$ (%)")
+    curve_ax.set_ylabel(r"stress ratio (-)")
+    gap_ax.axhline(0.0, color="k", linewidth=0.8)
+    gap_ax.set_xlabel("stress ratio (-)")
+    gap_ax.set_ylabel(r"$(\varepsilon - \varepsilon_{sim}) / \varepsilon_{sim}$ (%)")
+    for ax in (curve_ax, gap_ax):
+        ax.legend(fontsize="small")
+        ax.grid(alpha=0.3)
+    fig.suptitle("Kinematic hypotheses against the simulation (same packing, same loading)")
+    return _save(fig, out_dir, name, ["method", "increment", "axial_strain_percent", "stress_ratio"], rows)

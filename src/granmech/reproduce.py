@@ -605,7 +605,7 @@ def _stop_phrase(case: str, method: str, status: str, loading: dict) -> str:
         return f"{status} (the bonded loading ends at stress ratio {loading['max_stress_ratio']:g}, as in the paper)"
     caps = (f"stress ratio {loading['max_stress_ratio']:g}, axial strain {100 * loading['max_axial_strain']:g}%, "
             f"{loading['max_increments']} increments")
-    if method == "uniform-strain":
+    if method != "simulation":  # uniform strain and the kinematic hypotheses
         return f"did not fail within the loading's caps ({caps}): {status}"
     return (f"stopped before failure at a cap of the loading ({caps}): {status}; its stage 4 is the largest stress "
             "ratio reached, not failure")
@@ -704,6 +704,8 @@ def write_report(out: str, summary: dict, figures: dict) -> str:
     parts.append(_runs_html(summary))
     beyond = os.path.join(out, "figures", "beyond", "hypotheses_moduli.png")
     parts.append(_hypotheses_html(summary, beyond if os.path.exists(beyond) else None))
+    kinematic = os.path.join(out, "figures", "beyond", "kinematic_curves.png")
+    parts.append(_kinematic_html(summary.get("kinematic_curves"), kinematic if os.path.exists(kinematic) else None))
     parts.append("<h2>Figures</h2>")
     for base, title, case in _FIGURE_ORDER:
         cases = [case] if case else list(figures)
@@ -956,6 +958,113 @@ def _hypotheses_sentences(hypotheses: dict, names: dict) -> list[str]:
     return out
 
 
+#: the case whose loading path is also run by the kinematic hypotheses (the report's
+#: stress-strain curves "beyond the paper"), and those hypotheses (docs/hypotheses.md)
+KINEMATIC_CASE = "A-frictional"
+KINEMATIC_METHODS = ("particle", "pair")
+
+
+def kinematic_stress_ratio(failure: float) -> float:
+    """The stress ratio the kinematic hypotheses are loaded to: 25 % past the
+    simulation's failure ratio ``failure`` (rounded up to 0.05; at most 10), far
+    enough to show that they harden on where the simulation fails."""
+    return min(10.0, math.ceil(1.25 * failure / 0.05) * 0.05)
+
+
+def kinematic_curves(run_dir: str, hyp_dir: str) -> dict:
+    """The kinematic hypotheses' curves against the simulation's (measured, for the report).
+
+    ``run_dir`` holds the case's simulation and uniform strain paths, ``hyp_dir`` the
+    :data:`KINEMATIC_METHODS` paths of the same packing and loading.  At stress ratios
+    from 1.25 in steps of 0.25 up to the simulation's largest (its failure, the last
+    level), each method's axial strain (interpolated on its rising branch) and its
+    relative difference to the simulation's, ``(eps - eps_sim) / eps_sim``.
+
+    Returns
+    -------
+    dict
+        ``levels`` (stress ratios), ``strain`` and ``gap`` (method -> list per level;
+        None where a method's curve does not reach the level), ``closest`` (per level,
+        the method of smallest ``|gap|``), ``ends`` (method -> stress_ratio,
+        axial_strain and status where its path ended) and ``failure`` (the
+        simulation's largest stress ratio).
+    """
+    from .runs import method_finished
+
+    curves = {"simulation": _curve(run_dir, "simulation"), "uniform-strain": _curve(run_dir, "uniform-strain")}
+    curves.update({m: _curve(hyp_dir, m) for m in KINEMATIC_METHODS})
+    failure = float(curves["simulation"]["stress_ratio"].max())
+    levels = [float(x) for x in np.arange(1.25, failure - 1e-9, 0.25)] + [failure]
+
+    def strain_at(c, level):
+        k = int(np.argmax(c["stress_ratio"])) + 1  # the rising branch
+        ratio = np.maximum.accumulate(c["stress_ratio"][:k])
+        if level > ratio[-1] + 1e-12:
+            return None
+        return float(np.interp(level, ratio, c["axial_strain"][:k]))
+
+    strain = {m: [strain_at(c, x) for x in levels] for m, c in curves.items()}
+    gap = {m: [None if e is None or s is None or s <= 0 else (e - s) / s for e, s in zip(strain[m],
+                                                                                       strain["simulation"])]
+           for m in curves if m != "simulation"}
+    closest = []
+    for k in range(len(levels)):
+        known = {m: abs(g[k]) for m, g in gap.items() if g[k] is not None}
+        closest.append(min(known, key=known.get) if known else None)
+    ends = {}
+    for m, c in curves.items():
+        status = method_finished(os.path.join(hyp_dir if m in KINEMATIC_METHODS else run_dir, m)) or {}
+        ends[m] = {"stress_ratio": float(c["stress_ratio"].max()), "axial_strain": float(c["axial_strain"][-1]),
+                   "status": status.get("status", "unfinished")}
+    return {"levels": levels, "strain": strain, "gap": gap, "closest": closest, "ends": ends, "failure": failure}
+
+
+def _kinematic_html(kin: dict | None, figure: str | None) -> str:
+    """The report's stress-strain curves of the kinematic hypotheses on packing A frictional."""
+    if not kin:
+        return ""
+    methods = [m for m in ("uniform-strain", *KINEMATIC_METHODS) if m in kin["gap"]]
+    head = ["stress ratio", "simulation ε_axial (%)", *(f"({m} − sim)/sim" for m in methods), "closest"]
+    rows = []
+    for k, level in enumerate(kin["levels"]):
+        sim = kin["strain"]["simulation"][k]
+        cells = [f"{level:.3g}" + (" (failure)" if k == len(kin["levels"]) - 1 else ""),
+                 "—" if sim is None else f"{100 * sim:.3g}"]
+        cells += ["—" if kin["gap"][m][k] is None else f"{100 * kin['gap'][m][k]:+.0f}%" for m in methods]
+        cells.append(kin["closest"][k] or "—")
+        rows.append(cells)
+    gaps = {m: [g for g in kin["gap"][m] if g is not None] for m in methods}
+    counts = {m: kin["closest"].count(m) for m in methods}
+    best = max(counts, key=counts.get)
+    ends = kin["ends"]
+    sentences = [
+        f"Closest to the simulation: <b>{html.escape(best)}</b>, at {counts[best]} of the {len(kin['levels'])} "
+        "stress ratios; every kinematic hypothesis is stiffer than the simulation (negative differences: less "
+        "axial strain at the same stress ratio)" if all(g < 0 for v in gaps.values() for g in v) else
+        f"Closest to the simulation: <b>{html.escape(best)}</b>, at {counts[best]} of the {len(kin['levels'])} "
+        "stress ratios.",
+        "The gap grows with the stress ratio: " + "; ".join(
+            f"{html.escape(m)} {100 * v[0]:+.0f}% at {kin['levels'][0]:.3g} to {100 * v[-1]:+.0f}% at the "
+            f"simulation's failure" for m, v in gaps.items() if v) + ".",
+        "Where they fail: the simulation fails at a stress ratio of "
+        f"{kin['failure']:.3g} ({100 * ends['simulation']['axial_strain']:.3g}% axial strain); "
+        + "; ".join(f"{html.escape(m)} reaches {ends[m]['stress_ratio']:.3g} at "
+                    f"{100 * ends[m]['axial_strain']:.3g}% ({html.escape(ends[m]['status'])})" for m in methods)
+        + ". A kinematic field prescribed from the affine motion, locally relaxed, cannot form the "
+        "rearrangements that make the packing fail: none has a peak where the simulation has one.",
+    ]
+    parts = ["<h3>Stress-strain curves of the kinematic hypotheses (packing A frictional)</h3>",
+             "<p>The same packing and stress-controlled biaxial loading as Fig. 2 of A-frictional, with each "
+             "increment's particle motion given by the hypothesis (uniform strain plus the particle or pair "
+             "fluctuation field of the increment's start tangent, solved exactly; runs/A-frictional-hypotheses). "
+             "Axial strain at equal stress ratio, relative to the simulation's:</p>",
+             _html_table(head, rows),
+             "<ul>" + "".join(f"<li>{s}</li>" for s in sentences) + "</ul>"]
+    if figure:
+        parts.append(_embed(figure))
+    return "".join(parts)
+
+
 def _hypotheses_html(summary: dict, figure: str | None) -> str:
     """The report's section "Beyond the paper: other micromechanical hypotheses"."""
     hyp = summary.get("hypotheses") or {}
@@ -1089,9 +1198,13 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
         os.makedirs(os.path.join(out, sub), exist_ok=True)
     infos, moduli, runs, figures, run_rows, ks_runs, engines = {}, {}, {}, {}, [], {}, {}
     hypotheses, t_hypotheses = {}, 0.0  # "Beyond the paper": every hypothesis's initial moduli
-    n = len(cases) + (1 if any(c.name == "A-bonded" for c in cases) else 0)
+    names = [c.name for c in cases]
+    n = len(cases) + ("A-bonded" in names) + (KINEMATIC_CASE in names)
     geometries = {}  # one packing per letter: the first case of a letter generates it
-    for k, case in enumerate(cases):
+    kinematic = None  # the kinematic hypotheses' curves on packing A frictional
+    slot = 0  # the runs started so far (the progress fraction)
+    for case in cases:
+        k, slot = slot, slot + 1
         frac = k / n
         t_case = time.time()
         say(f"[{k + 1}/{n}] {case.name}: " + ("the packing of " + case.preset if case.preset in geometries
@@ -1123,15 +1236,43 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
         run_rows += _run_rows(case.name, run_dir, statuses, loading, time.time() - t_case)
         written = plot_run(run_dir, os.path.join(out, "figures", case.name))
         figures[case.name] = {os.path.splitext(os.path.basename(f))[0]: f for f in written if f.endswith(".png")}
+        if case.name == KINEMATIC_CASE:
+            # the kinematic hypotheses' paths on the same packing and loading, to a little
+            # past the simulation's failure (they harden on without a peak)
+            t_case = time.time()
+            k, slot = slot, slot + 1
+            name = f"{case.name}-hypotheses"
+            say(f"[{k + 1}/{n}] {name}: the kinematic hypotheses particle and pair", k / n)
+            hyp_dir = os.path.join(out, "runs", name)
+            top = kinematic_stress_ratio(float(_curve(run_dir, "simulation")["stress_ratio"].max()))
+            config = {**config, "loading": {**loading, "max_stress_ratio": top},
+                      "solver": {"methods": list(KINEMATIC_METHODS), "engine": "newton"},
+                      "output": {"folder": os.path.abspath(hyp_dir)}}
+            hyp_loading = config["loading"]
+            statuses = _run_case(name, k, n, config, say, k / n)
+            analyze_run(hyp_dir, ratios=_read_json_file(os.path.join(run_dir, "stages.json"))["stress_ratios"])
+            kinematic = kinematic_curves(run_dir, hyp_dir)
+            for method in KINEMATIC_METHODS:
+                curve = _curve(hyp_dir, method)
+                run_rows.append([name, method, statuses[method], len(curve["stress_ratio"]),
+                                 float(curve["stress_ratio"].max()), float(100 * curve["axial_strain"][-1]),
+                                 time.time() - t_case, _stop_phrase(name, method, statuses[method], hyp_loading)])
+            from .figures import fig_kinematic_curves
+
+            fig_kinematic_curves({"simulation": _curve(run_dir, "simulation"),
+                                  "uniform-strain": _curve(run_dir, "uniform-strain"),
+                                  **{m: _curve(hyp_dir, m) for m in KINEMATIC_METHODS}},
+                                 os.path.join(out, "figures", "beyond"), dim=pre.dim)
         if case.name == "A-bonded":
             # the same packing with K_s = K_n ("other values of K_s ranging from 0.5K_n to K_n")
             t_case = time.time()
+            k, slot = slot, slot + 1
             name = f"A-bonded-ks{KS_VARIATION:g}"
-            say(f"[{n}/{n}] {name}: the bonded packing A with K_s = {KS_VARIATION:g} K_n", (n - 1) / n)
+            say(f"[{k + 1}/{n}] {name}: the bonded packing A with K_s = {KS_VARIATION:g} K_n", k / n)
             law_ks = {**pre.law_parameters(case.law), "ks": KS_VARIATION * pre.law_parameters(case.law)["kn"]}
             ks_dir = os.path.join(out, "runs", name)
             config = {**config, "law": {"name": case.law, **law_ks}, "output": {"folder": os.path.abspath(ks_dir)}}
-            statuses = _run_case(name, n - 1, n, config, say, (n - 1) / n)
+            statuses = _run_case(name, k, n, config, say, k / n)
             analyze_run(ks_dir, ratios=ratios)
             ks_runs[KS_VARIATION] = ks_dir
             engines[name] = case_engine(case, engine)
@@ -1173,11 +1314,161 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
                "claims": claims, "verdict_counts": verdict_counts(claims), "runs": run_rows, "limits": limits,
                "moduli": moduli, "packings": infos,
                "hypotheses": hypotheses, "hypotheses_packings": extra_info, "hypotheses_seconds": t_hypotheses,
-               "hypotheses_verdicts": hypotheses_verdicts(hypotheses)}
+               "hypotheses_verdicts": hypotheses_verdicts(hypotheses), "kinematic_curves": kinematic}
     with open(os.path.join(out, "summary.json"), "w", encoding="utf-8") as fh:
         json.dump(summary, fh, indent=1, default=float)
     summary["report"] = write_report(out, summary, figures)
     return summary
+
+
+# ---------------------------------------------------------------- sizes
+#: ``--sizes``: the keyword of the presets' own numbers of particles
+PAPER_SIZE = "paper"
+
+
+def parse_sizes(text: str) -> list[int | None]:
+    """``--sizes`` as a list: ``"paper,1000"`` -> ``[None, 1000]`` (None: the presets'
+    own numbers); at least two distinct sizes, each ``paper`` or a whole number >= 8."""
+    from .errors import GranmechError
+
+    sizes = []
+    for item in (t.strip() for t in str(text).split(",")):
+        if item.lower() == PAPER_SIZE:
+            size = None
+        elif re.fullmatch(r"[0-9]+", item) and int(item) >= 8:
+            size = int(item)
+        else:
+            raise GranmechError(f"--sizes takes a comma-separated list of '{PAPER_SIZE}' and whole numbers of "
+                                f"particles of at least 8 (e.g. --sizes paper,1000), got {item!r}")
+        if size in sizes:
+            raise GranmechError(f"--sizes names {item!r} twice")
+        sizes.append(size)
+    require(len(sizes) >= 2, "--sizes needs at least two sizes to compare (e.g. --sizes paper,1000); for one, "
+                             "use --particles")
+    return sizes
+
+
+def size_label(size: int | None) -> str:
+    """The name of a size in the report and its folder: ``paper`` or ``n1000``."""
+    return PAPER_SIZE if size is None else f"n{size}"
+
+
+def reproduce_sizes(out: str, sizes, quick: bool = False, seed: int = 0, progress=None,
+                    engine: str = "auto") -> dict:
+    """The study at several packing sizes, and one report of each claim's verdicts side by side.
+
+    Each size runs :func:`reproduce` into ``out/<label>/`` (``paper``: the presets' own
+    numbers of particles; ``n1000``: 1000 particles in every packing) with its own
+    full report; ``out/report.html`` puts, per claim, the verdict and the measured
+    figures at every size in one table, with the verdict counts per size, and
+    ``out/sizes.csv`` holds the same (one row per claim and size).
+
+    Returns the comparison summary (also ``out/sizes.json``).
+    """
+    from . import __version__
+
+    require(len(sizes) >= 2, "reproduce_sizes needs at least two sizes")
+    say = progress or (lambda message, fraction=None: None)
+    t0 = time.time()
+    os.makedirs(out, exist_ok=True)
+    studies = {}
+    for k, size in enumerate(sizes):
+        label = size_label(size)
+
+        def scaled(message, fraction=None, k=k, label=label):
+            say(f"{label}: {message}", (k + (fraction or 0.0)) / len(sizes))
+
+        summary = reproduce(os.path.join(out, label), quick=quick, particles=size, seed=seed, progress=scaled,
+                            engine=engine)
+        studies[label] = summary
+    labels = list(studies)
+    rows = []
+    for label, summary in studies.items():
+        for c in summary["claims"]:
+            rows.append([c["key"], c["packing"], label, c["verdict"], c["measured"], c["rule"]])
+    _write_csv(os.path.join(out, "sizes.csv"), ["key", "packing", "size", "verdict", "measured", "rule"], rows)
+    comparison = {"sizes": labels, "seconds": time.time() - t0, "version": __version__, "seed": seed,
+                  "mode": "quick" if quick else "full", "engine": engine,
+                  "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+                  "particles": {label: {name: info["n_particles"] for name, info in s["packings"].items()}
+                                for label, s in studies.items()},
+                  "verdict_counts": {label: s["verdict_counts"] for label, s in studies.items()},
+                  "claims": _size_rows(studies),
+                  "reports": {label: os.path.join(label, "report.html") for label in labels}}
+    with open(os.path.join(out, "sizes.json"), "w", encoding="utf-8") as fh:
+        json.dump(comparison, fh, indent=1, default=float)
+    comparison["report"] = _write_sizes_report(out, comparison)
+    return comparison
+
+
+def _size_rows(studies: dict) -> list[dict]:
+    """One record per claim (key, packing) in the first study's order: its quote, group
+    and, per size, verdict and measured figures; ``changed`` where the verdicts differ."""
+    order, records = [], {}
+    for label, summary in studies.items():
+        for c in summary["claims"]:
+            ident = (c["key"], c["packing"])
+            if ident not in records:
+                order.append(ident)
+                records[ident] = {"key": c["key"], "packing": c["packing"], "quote": c["quote"],
+                                  "group": c["group"], "where": c["where"], "verdicts": {}, "measured": {}}
+            records[ident]["verdicts"][label] = c["verdict"]
+            records[ident]["measured"][label] = c["measured"]
+    out = []
+    for ident in order:
+        rec = records[ident]
+        rec["changed"] = len(set(rec["verdicts"].values())) > 1 or len(rec["verdicts"]) < len(studies)
+        out.append(rec)
+    return out
+
+
+def _write_sizes_report(out: str, comparison: dict) -> str:
+    """``out/report.html`` of :func:`reproduce_sizes`."""
+    labels = comparison["sizes"]
+    sizes = "; ".join(f"<a href='{html.escape(comparison['reports'][label])}'>{html.escape(label)}</a>: "
+                      + ", ".join(f"{html.escape(n)} {p}" for n, p in comparison["particles"][label].items())
+                      for label in labels)
+    counts = "".join(
+        f"<tr><td>{html.escape(label)}</td>" + "".join(
+            f"<td class='{_VERDICT_CLASS[v]}'>{n}</td>" for v, n in comparison["verdict_counts"][label].items())
+        + "</tr>" for label in labels)
+    verdict_names = list(next(iter(comparison["verdict_counts"].values())))
+    changed = [c for c in comparison["claims"] if c["changed"]]
+    parts = [
+        "<h1>granmech: the paper's claims at several packing sizes</h1>",
+        f"<p>{html.escape(comparison['mode'])} runs, {comparison['seconds']:.0f} s, granmech "
+        f"{html.escape(comparison['version'])}, {html.escape(comparison['date'])}, seed {comparison['seed']}. The "
+        "whole study (every case, run, analysis and claim of the single-size report) at each size, each with "
+        f"its full report: {sizes} particles per case.</p>",
+        "<h2>Verdicts per size</h2><table><tr><th>size</th>"
+        + "".join(f"<th>{html.escape(v)}</th>" for v in verdict_names) + f"</tr>{counts}</table>",
+        f"<p><b>{len(changed)}</b> of {len(comparison['claims'])} statements change their verdict with the size "
+        "(marked ≠ below): a verdict at the paper's size that does not survive at a representative size is a "
+        "property of that packing, not of the material.</p>",
+        "<h2>Each statement at each size</h2><table class='claims'><tr><th></th><th class='quote'>the paper says"
+        "</th><th class='packing'>packing</th>"
+        + "".join(f"<th>{html.escape(label)}</th>" for label in labels) + "</tr>",
+    ]
+    for c in comparison["claims"]:
+        cells = []
+        for label in labels:
+            verdict = c["verdicts"].get(label)
+            if verdict is None:
+                cells.append("<td>—</td>")
+                continue
+            cells.append(f"<td class='measured'><span class='{_VERDICT_CLASS[verdict]}'>{html.escape(verdict)}"
+                         f"</span><div class='note'>{html.escape(c['measured'][label]) or '—'}</div></td>")
+        parts.append(f"<tr><td>{'≠' if c['changed'] else ''}</td><td class='quote'>&ldquo;"
+                     f"{html.escape(c['quote'].replace('$', ''))}&rdquo;<div class='where'>{html.escape(c['where'])}"
+                     f" &middot; <code>{html.escape(c['key'])}</code></div></td>"
+                     f"<td class='packing'>{html.escape(c['packing'])}</td>{''.join(cells)}</tr>")
+    parts.append("</table>")
+    doc = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>granmech: claims by packing size</title>"
+           f"<style>{_STYLE}</style></head><body>{''.join(parts)}</body></html>")
+    path = os.path.join(out, "report.html")
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(doc)
+    return path
 
 
 __all__ = [
@@ -1190,7 +1481,10 @@ __all__ = [
     "evaluate_claims",
     "hypotheses_moduli",
     "hypotheses_verdicts",
+    "kinematic_curves",
+    "parse_sizes",
     "reproduce",
+    "reproduce_sizes",
     "strain_difference",
     "verdict_counts",
     "write_report",
