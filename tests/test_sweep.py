@@ -24,7 +24,7 @@ import pytest
 from conftest import cli_result
 from granmech import sweep as sweep_module
 from granmech.errors import GranmechError
-from granmech.sweep import (SerialBackend, describe_sweep_schema, fit_power_law, load_sweep, lost_result,
+from granmech.sweep import (DaskBackend, SerialBackend, describe_sweep_schema, fit_power_law, load_sweep, lost_result,
                             mean_ci95, run_case, run_sweep, summarize)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -136,6 +136,16 @@ def test_a_scheduler_address_gives_the_same_rows(tmp_path, capsys):
         cluster.close()
     assert rc == 0, err
     _assert_rows_are_the_serial_ones(path)
+
+
+def test_spawned_workers_give_the_same_rows(tmp_path):
+    """Workers started by ``spawn`` (Dask's default, and the only start method on macOS
+    and Windows) import granmech afresh and run a task from its pickle alone: same rows
+    as the cases run one by one here."""
+    sweep = load_sweep(_write(tmp_path, _grid(seeds="[0]")))
+    outcome = run_sweep(sweep, DaskBackend(workers=2, start_method="spawn"))
+    assert (outcome.computed, outcome.failed) == (2, 0)
+    _assert_rows_are_the_serial_ones(tmp_path / "sweep.toml")
 
 
 # ---------------------------------------------------------------- resume
@@ -385,4 +395,5 @@ def test_an_interrupted_sweep_says_how_to_resume(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(sweep_module, "run_sweep", interrupted)
     rc, _, err = cli_result(capsys, "sweep", path, "--quiet")
     assert rc == 130
-    assert err.strip() == f'granmech: interrupted; the finished cases are saved: resume with "granmech sweep {path} --resume"'
+    assert err.strip() == ('granmech: interrupted; the finished cases are saved: resume with '
+                           f'"granmech sweep {path} --resume"')
