@@ -713,9 +713,13 @@ def write_report(out: str, summary: dict, figures: dict) -> str:
             png = figures.get(name, {}).get(base)
             if png:
                 parts.append(f"<h3>{html.escape(title)} ({html.escape(name)})</h3>{_embed(png)}")
-    doc = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>granmech reproduction</title>"
+    return _write_html(os.path.join(out, "report.html"), "granmech reproduction", parts)
+
+
+def _write_html(path: str, title: str, parts: list[str]) -> str:
+    """One self-contained HTML page (the report's style) of ``parts``; returns ``path``."""
+    doc = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
            f"<style>{_STYLE}</style></head><body>{''.join(parts)}</body></html>")
-    path = os.path.join(out, "report.html")
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(doc)
     return path
@@ -1463,12 +1467,7 @@ def _write_sizes_report(out: str, comparison: dict) -> str:
                      f" &middot; <code>{html.escape(c['key'])}</code></div></td>"
                      f"<td class='packing'>{html.escape(c['packing'])}</td>{''.join(cells)}</tr>")
     parts.append("</table>")
-    doc = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>granmech: claims by packing size</title>"
-           f"<style>{_STYLE}</style></head><body>{''.join(parts)}</body></html>")
-    path = os.path.join(out, "report.html")
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write(doc)
-    return path
+    return _write_html(os.path.join(out, "report.html"), "granmech: claims by packing size", parts)
 
 
 __all__ = [
