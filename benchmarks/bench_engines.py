@@ -268,7 +268,7 @@ def updates(args):
                 kind, p, x, v, w, th, radii, mass, inertia, pk.cell.copy(), pk.origin.copy(), i, j, shift, False,
                 active, ov_old, l_old, ft, fn, sliding, voigt_pairs(3), np.zeros(ns, dtype=bool), np.zeros(ns),
                 np.zeros(ns), np.ones(ns), 0.0, 0.5, 0.5, -1.0, skin, reps, 1e-2, np.zeros(ns), False,
-                np.zeros((0, 2)), 1.0)
+                np.zeros((0, 2)), 1.0, relaxation.SERVO_FOLLOW)
             return max(out[1], 1)
 
         steps()

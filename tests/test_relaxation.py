@@ -261,6 +261,7 @@ def test_relaxation_run_killed_and_resumed_is_bit_identical(tmp_path):
 
     from conftest import generate, hm_law
     from granmech.io import write_packing
+    from granmech.mechanics.engines import INERTIAL_NUMBER
     from granmech.runs import increment_files
     from test_runs import _arrays, _cli, _raw, _rows, _toml, _written
 
@@ -278,7 +279,9 @@ def test_relaxation_run_killed_and_resumed_is_bit_identical(tmp_path):
     assert stored["solver"]["engine"] == "relaxation"
     rows = _rows(tmp_path / "full", "simulation")
     assert rows and all(float(r["unbalanced_ratio"]) <= 1e-4 for r in rows)
-    assert all(0 < float(r["inertial_number"]) <= 1e-4 * (1 + 1e-9) for r in rows)
+    bound = stored["solver"]["inertial_number"]  # the default, written out
+    assert bound == INERTIAL_NUMBER
+    assert all(0 < float(r["inertial_number"]) <= bound * (1 + 1e-9) for r in rows)
     n_total = _written(tmp_path / "full")
     rng = np.random.default_rng(3)
     for cycle, when in enumerate(np.sort(rng.choice(np.arange(2, n_total - 1), 4, replace=False))):

@@ -48,7 +48,7 @@ from .io import describe_extensions
 from .laws import LAWS, RotationalSprings, make_law
 from .loading import CompressionPath
 from .laws.hertz_mindlin import TANGENTIAL_VARIANTS
-from .mechanics.engines import ENGINES
+from .mechanics.engines import ENGINES, INERTIAL_NUMBER
 from .mechanics.newton import PATH_METHODS  # (loaded with .loading's system)
 
 #: the keys a resumed run may change (its stop criteria); every other key of a resumed
@@ -231,7 +231,7 @@ SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for sect
              "(mean unbalanced force / mean contact force) and relative stress error of a recorded state",
              1e-4, "[1e-8, 1e-1]", "dimensionless"),
         _key("solver", "inertial_number", "number", "relaxation engine: inertial number of the loading",
-             1e-4, "[1e-7, 1e-1]", "dimensionless"),
+             INERTIAL_NUMBER, "[1e-7, 1e-1]", "dimensionless"),
         _key("solver", "polish", "boolean", "relaxation engine: finish every recorded state by Newton to "
              "solver.tolerance", False),
     ),
@@ -485,7 +485,7 @@ class RunConfig:
     checkpoint_every: int = 25
     engine: str = "newton"
     tolerance_relaxation: float = 1e-4
-    inertial_number: float = 1e-4
+    inertial_number: float = INERTIAL_NUMBER
     polish: bool = False
 
 

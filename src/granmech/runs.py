@@ -641,6 +641,7 @@ def _solver_and_path(stored: dict, method: str):
     solver = make_solver(law, method, str(solver_cfg.get("engine", "newton")), float(solver_cfg.get("tolerance", 1e-6)),
                          int(solver_cfg.get("max_iterations", 30)), springs,
                          float(solver_cfg.get("tolerance_relaxation", 1e-4)),
+                         # (a run folder written before the key existed ran at 1e-4)
                          float(solver_cfg.get("inertial_number", 1e-4)), bool(solver_cfg.get("polish", False)))
     return solver, CompressionPath(**{k: (float(v) if v in ("inf", "-inf") else v)
                                       for k, v in stored["loading"].items()})

@@ -20,9 +20,13 @@ from ..errors import require
 
 ENGINES = ("newton", "relaxation")
 
+#: The relaxation engine's default inertial number of the loading (its accuracy and most
+#: of its steps: :mod:`granmech.mechanics.relaxation`, "Loading rate")
+INERTIAL_NUMBER = 1.5e-4
+
 
 def make_solver(law, method: str, engine: str = "newton", tolerance: float = 1e-6, max_iterations: int = 30,
-                rotational=None, tolerance_relaxation: float = 1e-4, inertial_number: float = 1e-4,
+                rotational=None, tolerance_relaxation: float = 1e-4, inertial_number: float = INERTIAL_NUMBER,
                 polish: bool = False):
     """The increment solver of ``method`` on ``engine`` (see the module docstring).
 

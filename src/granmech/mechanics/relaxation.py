@@ -15,9 +15,17 @@ Scheme (one increment)
   integrated by the central-difference (leapfrog) scheme with a unit time step; the
   masses are scaled from the contact stiffnesses, ``m_i = mass_scale * sum_c (k_n +
   k_t)`` over the particle's contacts (floored at the median particle's, so that a
-  rattler that meets a neighbour is stable), and ``I_i = 2 m_i R_i^2``.  Then
-  ``omega^2 <= 2 K_i / m_i = 2 / mass_scale``: the critical time step is fixed (a
-  density scaling), whatever the law and the pressure.
+  rattler that meets a neighbour is stable), and ``I_i = m_i R_i^2``
+  (:data:`ROTATIONAL_INERTIA`).  Then ``omega^2 <= 2 K_i / m_i = 2 / mass_scale``: the
+  critical time step is fixed (a density scaling), whatever the law and the pressure.
+  Rotations are no slower than the translations: the row sums of their stiffness (each
+  contact couples a spin to the two spins and the two translations through ``k_t``, arms
+  ``~R``) bound their ``omega^2`` by ``4 sum k_t / sum (k_n + k_t) <= 2`` for ``k_t <=
+  k_n``.  (``2 m_i R_i^2`` before: rotations slower than they need be, and the loading
+  lags the quasi-static path by the slow modes -- the rolling of the particles is one: on
+  the YADE triaxial test ``m_i R_i^2`` put the stress ratio at 0.1 % 0.2 % closer to
+  Newton's, in 3 % fewer steps.)  :meth:`RelaxationSolver.compact` keeps ``2 m_i R_i^2``
+  (the generated packings are unchanged).
 * **Damping: Cundall's non-viscous local damping**, ``F - alpha |F| sign(v)`` per
   degree of freedom (alpha = 0.5: on the YADE packing's triaxial test it relaxed in
   0.8x the steps of 0.7 and 0.6x those of 0.8).  It damps every mode in proportion to
@@ -39,13 +47,30 @@ Scheme (one increment)
   a stress-controlled component is a servo: ``de = beta (sigma - target) / M``,
   ``M`` the uniform-strain stiffness of the contact network (the immediate response
   to an affine strain, an upper bound of the relaxed one, so the servo cannot
-  overshoot), clipped at the loading rate.  The skew components stay zero (no
-  rigid rotation of the cell).
+  overshoot), clipped at the loading rate -- or, while a strain-controlled component
+  moves, at :data:`SERVO_FOLLOW` (4) times it: the servo then follows the response
+  (the lateral strain of a dilating packing moves faster than the axial one), it is not
+  the loading.  Clipped at the loading rate, the lateral stresses of the YADE triaxial
+  test ran up to 23 % above the confinement during an increment (the servo asked for up
+  to 74 times the rate), a stress path that is not the test's; the recorded states came
+  out too soft (stress ratio 2.343 at 1 % for Newton's 2.387, volumetric strain -0.394 %
+  for -0.373 %).  Followed, it asks for at most 3 times the rate (2.361 and -0.370 %).  The skew components
+  stay zero (no rigid rotation of the cell).
 * **Loading rate from an inertial number**: ``I = edot d sqrt(rho / p)`` (``rho``
   the scaled density, ``p`` the mean stress, d the mean diameter) is held at
-  ``inertial_number`` (default 1e-4) while the strain moves: on the YADE packing's
-  triaxial test 1e-3 gave stress ratios 7-9 % below Newton's at 0.1 and 1 % axial
-  strain, 1e-4 1.1 and 1.5 % below.
+  ``inertial_number`` (default 1.5e-4) while the strain moves (a servo that follows
+  it may move faster; the ``inertial_number`` recorded is the loading's).  The
+  recorded states lag the quasi-static path in proportion to ``I``, whatever the
+  damping (alpha 0.2-0.7 alike), and the lag is made where the packing hardens: on the
+  path of ``tests/test_relaxation.py`` (YADE triaxial, increments of 2.5e-4) the stress
+  ratio about 0.1 % axial strain was 1.2, 2.3, 3.4 and 8.8 % below Newton's at ``I`` =
+  1, 2, 3 and 10e-4 with the former inertia; now 1.3 % at 1.5e-4 (and 1.0 % at 1e-4).
+  So the loading rate is the engine's accuracy, and most of its steps: an increment of
+  1e-3 takes ~2,000 steps of loading and ~250 of relaxation.  Tried and dropped: a rate
+  raised where the measured tangent stiffness of the increment falls (up to 10x) took
+  half the steps but put the stress ratio at 0.1 % 7 % below Newton's (the packing
+  hardens by sliding from the first 1e-4 of strain on); FIRE, or another damping, in the
+  relaxation after the loading saved at most 1 % of the steps.
 * **Quasi-static states only.**  An increment ends once the strain-controlled
   components are at their targets, the stress-controlled ones within a tenth of
   ``tolerance`` (relative to the smallest stress-controlled normal target, the lateral
@@ -81,6 +106,7 @@ from ..errors import GranmechError, require
 from ..laws.base import ContactState
 from ..laws.kernels import update_contact, update_contact3
 from ..packing import Packing
+from .engines import INERTIAL_NUMBER
 from .kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor, voigt_pairs
 from .assembly import stress
 from .system import Control, Increment, SystemState, stress_ratio, stress_volume
@@ -91,6 +117,13 @@ RUNAWAY_STRAIN = 1e-2
 
 #: Steps an increment may take before it is declared not converged
 MAX_STEPS = 2_000_000
+
+#: Rotational inertia in units of ``m_i R_i^2`` (see the module doc)
+ROTATIONAL_INERTIA = 1.0
+
+#: While a strain-controlled component moves, a stress-controlled one may move up to this
+#: many times the loading rate (it follows the response: see the module doc)
+SERVO_FOLLOW = 4.0
 
 # status codes of the compiled loop
 _CONVERGED, _REBUILD, _BUDGET, _RUNAWAY = 0, 1, 2, 3
@@ -523,10 +556,14 @@ def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, 
 @njit(cache=True)
 def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, pj, ps, bonded, active,
                ov_old, l_old, ft, fn, sliding, comps, stress_ctl, targets, remaining, stiffness, rate, beta, damping,
-               tol, skin, max_steps, runaway, strain_acc, record_energy, energy, stress_scale):
+               tol, skin, max_steps, runaway, strain_acc, record_energy, energy, stress_scale, follow):
     """Steps until converged (0), the Verlet list needs a rebuild (1), the step
     budget is spent (2) or the strain runs away (3).  Returns (status, steps,
-    unbalanced ratio, stress error, largest strain rate used, stress (d, d)).
+    unbalanced ratio, stress error, largest loading rate used, stress (d, d)).
+
+    A stress-controlled component moves at most ``rate`` per step, or ``follow * rate``
+    while a strain-controlled one moves; the loading rate reported is that of the
+    strain-controlled components, or of the servo where none moves.
 
     ``comps`` (n_sym, 2): the (row, column) of each controlled component
     (:func:`~granmech.mechanics.kinematics.voigt_pairs`)."""
@@ -609,9 +646,11 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
         # within it undershoots every increment alike, and the bias adds up along a path)
         if not moving and unbalanced <= tol and s_err <= 0.1 * tol:
             return _CONVERGED, step, unbalanced, s_err, used_rate, sig_out
-        # the cell: strain increment of this step (compression positive, tensor)
+        # the cell: strain increment of this step (compression positive, tensor); a servo
+        # follows a moving strain up to SERVO_FOLLOW times its rate, else it is the loading
         de[:, :] = 0.0
         big = 0.0
+        limit = follow * rate if moving else rate
         for k in range(n_comp):
             a, b = comps[k, 0], comps[k, 1]
             if stress_ctl[k]:
@@ -619,17 +658,19 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
                     e_k = beta * (targets[k] - sig_out[a, b]) / stiffness[k]
                 else:
                     e_k = 0.0
-                e_k = min(max(e_k, -rate), rate)
+                e_k = min(max(e_k, -limit), limit)
+                if not moving:  # the servo is the loading
+                    used_rate = max(used_rate, abs(e_k))
             else:
                 e_k = min(max(remaining[k], -rate), rate)
                 remaining[k] -= e_k
+                used_rate = max(used_rate, abs(e_k))
             if a == b:
                 de[a, a] = e_k
             else:  # engineering shear -> tensor
                 de[a, b] = 0.5 * e_k
                 de[b, a] = 0.5 * e_k
             strain_acc[k] += e_k
-            used_rate = max(used_rate, abs(e_k))
             big = max(big, abs(strain_acc[k]))
         if big > runaway:
             return _RUNAWAY, step, unbalanced, s_err, used_rate, sig_out
@@ -685,7 +726,7 @@ class RelaxationSolver:
         Unbalanced-force ratio (mean unbalanced force / mean contact force) and
         relative stress error of a recorded state (default 1e-4).
     inertial_number : float
-        Inertial number held while the strain moves (default 1e-4).
+        Inertial number held while the strain moves (default 1.5e-4).
     damping : float
         Cundall's local damping coefficient alpha, in [0, 1) (default 0.5).
     mass_scale : float
@@ -699,7 +740,7 @@ class RelaxationSolver:
 
     law: object
     tolerance: float = 1e-4
-    inertial_number: float = 1e-4
+    inertial_number: float = INERTIAL_NUMBER
     damping: float = 0.5
     mass_scale: float = 1.0
     polish: bool = False
@@ -767,7 +808,7 @@ class RelaxationSolver:
                    active, ov_old, l_old, ft, fn, sliding, voigt_pairs(d), np.zeros(n_sym, dtype=bool),
                    np.zeros(n_sym), np.zeros(n_sym), np.ones(n_sym), 0.0, 0.0, 0.0, -1.0, 1.0, steps, np.inf,
                    np.zeros(n_sym),
-                   True, energy, 1.0)
+                   True, energy, 1.0, SERVO_FOLLOW)
         return energy
 
     # ------------------------------------------------------------------ setup
@@ -824,7 +865,7 @@ class RelaxationSolver:
         if floor <= 0:
             floor = 1.0
         mass = self.mass_scale * np.maximum(stiff, floor)
-        inertia = 2.0 * mass * radii**2
+        inertia = ROTATIONAL_INERTIA * mass * radii**2
         return mass, inertia
 
     # ------------------------------------------------------------------ step
@@ -876,7 +917,7 @@ class RelaxationSolver:
                 ov_old, l_old, ft, fn, sliding, voigt_pairs(d), stress_ctl, targets, remaining, stiffness, rate,
                 self.servo_gain,
                 self.damping, self.tolerance, skin, MAX_STEPS - steps, RUNAWAY_STRAIN, strain_acc, False, energy,
-                stress_scale)
+                stress_scale, SERVO_FOLLOW)
             steps += k
             if status != _REBUILD:
                 break
@@ -1042,7 +1083,7 @@ class RelaxationSolver:
                 ov_old, l_old, ft, fn, sliding, voigt_pairs(d), stress_ctl, targets, remaining, stiffness, now,
                 self.servo_gain,
                 self.damping, -1.0 if phase_one else self.tolerance, skin, chunk, math.inf, strain_acc, False,
-                energy, pressure)
+                energy, pressure, SERVO_FOLLOW)
             steps += k
             if status == _CONVERGED:
                 break
