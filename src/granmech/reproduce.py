@@ -71,6 +71,9 @@ CASES = tuple(Case(p, law) for p in ("A", "B", "C") for law in ("hertz-mindlin",
 #: axial strain caps of the frictional cases, by engine: (quick, full)
 STRAIN_CAPS = {"newton": (0.003, 0.01), "relaxation": (0.02, 0.05)}
 
+#: smallest fraction of a load step of the frictional cases on the relaxation engine
+RELAXATION_MIN_FRACTION = 1.0 / 8.0
+
 
 def _loading(case: Case, pressure: float, quick: bool, engine: str = "newton") -> dict:
     """The loading section of a case's run configuration (``engine``: the case's)."""
@@ -85,8 +88,14 @@ def _loading(case: Case, pressure: float, quick: bool, engine: str = "newton") -
     # events: 5 %, 2 % quick); the increment is about the paper's resolution of Fig. 2
     frac = 0.1 if quick else 0.05
     cap = STRAIN_CAPS[engine][0 if quick else 1]
-    return {"confinement": pressure, "control": "stress", "increment": frac * pressure,
-            "max_stress_ratio": 10.0, "max_axial_strain": cap, "max_increments": 1500}
+    loading = {"confinement": pressure, "control": "stress", "increment": frac * pressure,
+               "max_stress_ratio": 10.0, "max_axial_strain": cap, "max_increments": 1500}
+    if engine == "relaxation":
+        # the failure ratio to 1/8 of the load step: each try of a step the packing cannot
+        # carry runs its strain to 1 % (relaxation.RUNAWAY_STRAIN) before it is halved,
+        # minutes at 1000 particles, and the default 1/64 tries it seven times
+        loading["min_fraction"] = RELAXATION_MIN_FRACTION
+    return loading
 
 
 # ---------------------------------------------------------------- packings
@@ -1229,6 +1238,10 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
                   "loading": loading,
                   "solver": {"methods": ["simulation", "uniform-strain"], "engine": case_engine(case, engine)},
                   "output": {"folder": os.path.abspath(run_dir)}}
+        if case_engine(case, engine) == "relaxation":
+            # every increment kept: the stage analyses would otherwise recompute a stage's
+            # increment from the checkpoint before it, up to 24 relaxed increments
+            config["output"]["checkpoint_every"] = 1
         statuses = _run_case(case.name, k, n, config, say, frac)
         friction_case = os.path.join(out, "runs", f"{case.preset}-frictional", "stages.json")
         ratios = None
