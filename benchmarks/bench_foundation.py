@@ -1,9 +1,11 @@
 """Speed of granmech's foundation kernels against the issue's targets.
 
-    python benchmarks/bench_foundation.py                 # full sizes (~2-3 min)
+    python benchmarks/bench_foundation.py                 # full sizes (~2-3 min + the 8000-sphere generation, > 25 min)
+    python benchmarks/bench_foundation.py --glass-n 0     # full sizes without the glass beads
     python benchmarks/bench_foundation.py --quick         # 1/10 sizes, small generation (~15 s)
     python benchmarks/bench_foundation.py --only detect --repeat 5
     python benchmarks/bench_foundation.py --only generate --profile
+    python benchmarks/bench_foundation.py --only generate --glass-n 1000   # smaller glass-bead case
 
 Cases (see benchmarks/README.md):
 
@@ -16,8 +18,10 @@ Cases (see benchmarks/README.md):
   positions at solid fraction 0.8).  Target 2 s.  Baseline: a plain
   ``scipy.spatial.cKDTree(...).query_pairs`` on the same points.
 * ``generate`` -- ``generation.generate_packing`` with preset A's parameters and the
-  Hertz-Mindlin law, as ``granmech pack --preset A`` does.  Target 10 s.  Baseline: none
-  (``--profile`` prints where the time goes).
+  Hertz-Mindlin law, as ``granmech pack --preset A`` does.  Target 10 s.  Then
+  ``generate 3D glass beads``: ``--glass-n`` (default 8000) one-size glass spheres of
+  0.6 mm (G = 29 GPa, nu = 0.2) at 69 kPa, seed 0.  Target 30 s.  Baseline: none
+  (``--profile`` prints where the time goes, for both).
 
 Times are the best of ``--repeat`` runs (wall clock); the CPU column is the process CPU
 time of that best run.  This is not part of the test suite.
@@ -32,6 +36,7 @@ import os
 import resource
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -232,8 +237,19 @@ def preset_a_inputs(n=None):
     return pre, law, n, radii
 
 
-def run_generation(n=None, seed=0, law=None, progress=None):
-    pre, law0, n, radii = preset_a_inputs(n)
+def glass_inputs(n=8000):
+    """One-size glass beads (0.6 mm; preset C's Hertz-Mindlin parameters) at 69 kPa."""
+    pre = get_preset("C")
+    law = make_law("hertz-mindlin", **pre.law_parameters("hertz-mindlin"))
+    return replace(pre, n_particles=n, initial_fraction=None), law, n, make_radii(n, 3, pre.diameter)
+
+
+#: the generation cases: name -> inputs(n) -> (preset, law, n, radii)
+GENERATION_CASES = {"preset A": preset_a_inputs, "3D glass beads": glass_inputs}
+
+
+def run_generation(n=None, seed=0, law=None, progress=None, case="preset A"):
+    pre, law0, n, radii = GENERATION_CASES[case](n)
     return generate_packing(n, pre.dim, radii, law or law0, pre.pressure, seed=seed,
                             initial_fraction=pre.initial_fraction, progress=progress)
 
@@ -252,23 +268,39 @@ def bench_generate(repeat, target, n=None, profile=False):
         profile_generation(n)
 
 
+def bench_glass(repeat, target, n=8000, profile=False):
+    """``generate 3D glass beads``: n one-size 0.6 mm glass spheres at 69 kPa, seed 0."""
+    print(f"(c) generation, 3D glass beads ({n} spheres of 0.6 mm, hertz-mindlin G = 29 GPa, 69 kPa, seed 0)")
+    t, cpu, res = best_of(lambda: run_generation(n, case="3D glass beads"), repeat)
+    stages = res.info["fire_stage_steps"]
+    note = (f"FIRE steps {res.info['fire_steps']} = {'+'.join(map(str, stages))}; Newton "
+            f"{res.iterations} it; {res.contacts.n_contacts} contacts; "
+            f"{1e3 * t / max(res.info['fire_steps'], 1):.2f} ms/FIRE step overall")
+    record("generate 3D glass beads", str(n), t, cpu, target, None, note)
+    if profile:
+        profile_generation(n, case="3D glass beads")
+
+
 #: generation.py functions timed by --profile (those that exist are wrapped)
 _PROFILED = ("_fire_barostat", "_confine", "_pair_forces", "candidate_pairs", "assemble",
-             "detect_contacts", "_settle_rattlers")
+             "detect_contacts", "_settle_rattlers", "_equilibrium", "_newton_step")
+#: SciPy's sparse solvers, as generation.py calls them (``spla.splu`` factorizes
+#: Newton's tangent)
+_PROFILED_SPLA = ("spsolve", "splu")
 
 
-def profile_generation(n=None):
+def profile_generation(n=None, case="preset A"):
     """One instrumented generation: time per FIRE stage and per confinement attempt.
 
     Wraps module-level functions of ``granmech.generation`` (and SciPy's ``spsolve``
-    and the law class's ``normal_force``) for the duration of the run; nothing in
-    generation.py changes, and the law object is the real one (generation may
-    dispatch on its type).
+    and ``splu`` and the law class's ``normal_force``) for the duration of the run;
+    nothing in generation.py changes, and the law object is the real one (generation
+    may dispatch on its type).
     """
     clock, log = {}, []
     originals = {name: _wrap(generation, name, clock, log if name in ("_fire_barostat", "_confine") else None)
                  for name in _PROFILED if callable(getattr(generation, name, None))}
-    sp_orig = _wrap(generation.spla, "spsolve", clock)
+    sp_originals = {name: _wrap(generation.spla, name, clock) for name in _PROFILED_SPLA}
     newton = []
 
     def progress(msg):
@@ -282,17 +314,18 @@ def profile_generation(n=None):
             if newton:
                 newton[-1] = it + 1
 
-    pre, law, n, _ = preset_a_inputs(n)
+    pre, law, n, _ = GENERATION_CASES[case](n)
     law_cls = type(law)
     law_orig = law_cls.__dict__.get("normal_force")
     _wrap(law_cls, "normal_force", clock)
     t0 = time.perf_counter()
     try:
-        res = run_generation(n, law=law, progress=progress)
+        res = run_generation(n, law=law, progress=progress, case=case)
     finally:
         for name, fn in originals.items():
             setattr(generation, name, fn)
-        generation.spla.spsolve = sp_orig
+        for name, fn in sp_originals.items():
+            setattr(generation.spla, name, fn)
         if law_orig is not None:
             law_cls.normal_force = law_orig
         else:  # inherited: drop the wrapper
@@ -300,8 +333,8 @@ def profile_generation(n=None):
     total = time.perf_counter() - t0
     stages = res.info["fire_stage_steps"]
     labels = ["FIRE harmonic p=1e-2", "FIRE harmonic p=1e-3", "FIRE harmonic p=1e-4"] + \
-             [f"FIRE law ftol=1e-{4 + k}" for k in range(max(len(stages) - 3, 0))]
-    print(f"\n  profile of generate preset A (n={n}), instrumented run {total:.2f} s:")
+             [f"FIRE law ftol={ftol:.3g}" for ftol in generation._NEWTON_TRIES]
+    print(f"\n  profile of generate {case} (n={n}), instrumented run {total:.2f} s:")
     print(f"    {'stage':<28s} {'steps':>7s} {'time (s)':>9s} {'ms/step':>8s}")
     fire = [e for e in log if e[0] == "_fire_barostat"]
     conf = [e for e in log if e[0] == "_confine"]
@@ -315,8 +348,8 @@ def profile_generation(n=None):
             print(f"    {'  confine (Newton) ' + ('FAILED' if error else 'converged'):<28s} {its:5d} it {dtc:9.2f}"
                   + (f"  ({error})" if error else ""))
     print("    where the time goes (inclusive, s):")
-    for key in ("_pair_forces", "normal_force", "candidate_pairs", "assemble", "spsolve",
-                "detect_contacts", "_settle_rattlers"):
+    for key in ("_pair_forces", "normal_force", "candidate_pairs", "assemble", "spsolve", "splu",
+                "_newton_step", "_equilibrium", "detect_contacts", "_settle_rattlers"):
         if key in clock:
             label = f"{law_cls.__name__}.normal_force" if key == "normal_force" else key
             print(f"      {label:<26s} {clock[key]:8.2f}  ({clock.get(key + ' calls', 0)} calls)")
@@ -332,6 +365,8 @@ def main(argv=None):
                    help="comma-separated subset of: tensor, detect, generate")
     p.add_argument("--repeat", type=int, default=None, help="runs per case (best is kept); default 5/3/1")
     p.add_argument("--profile", action="store_true", help="instrumented generation: time per stage")
+    p.add_argument("--glass-n", type=int, default=None,
+                   help="spheres of the 'generate 3D glass beads' case (default 8000; --quick 200; 0 skips it)")
     p.add_argument("--no-check", action="store_true", help="skip the einsum cross-check of C_ijkl")
     args = p.parse_args(argv)
     only = {s.strip() for s in args.only.split(",") if s.strip()}
@@ -352,11 +387,14 @@ def main(argv=None):
     if "generate" in only:
         bench_generate(args.repeat or 1, None if quick else 10.0, n=64 if quick else None,
                        profile=args.profile)
+        glass_n = args.glass_n if args.glass_n is not None else (200 if quick else 8000)
+        if glass_n:
+            bench_glass(args.repeat or 1, None if quick else 30.0, n=glass_n, profile=args.profile)
     print_table()
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
     print(f"\npeak memory (max RSS): {peak:.0f} MB")
     if args.quick:
-        print("(--quick: 1/10 sizes and a 64-disk generation; no targets apply)")
+        print("(--quick: 1/10 sizes, a 64-disk and a 200-sphere generation; no targets apply)")
     failed = [r for r in ROWS if r["target"] is not None and r["time"] > r["target"]]
     return 1 if failed else 0
 

@@ -424,3 +424,168 @@ def test_a_run_from_a_frictional_packing_file_keeps_its_tangential_forces(tmp_pa
     law20 = make_law("hertz-mindlin", **{**params, "friction_angle": 20.0})
     _, _, st20 = _initial(config_from_dict(other, str(tmp_path)), law20)
     assert not np.any(st20.tangential_force)
+
+
+# ----------------------------------------------------------------------------- the compiled FIRE step
+def _numpy_fire_pairs(cols, i, j, image_col, rsum, pair_force, harmonic, n):
+    """One step's pair work as the FIRE relaxation did it in NumPy before it was compiled
+    (gathers, ufuncs, np.bincount): net forces (with d*d zeros for the cell), the
+    virial sum_c (f/|l|) l (x) l, the force-carrying pairs, branch vectors, f/|l| l."""
+    d, n_pairs = cols.shape[0], len(i)
+    delta = cols.take(j, axis=1)
+    delta -= cols.take(i, axis=1)
+    delta += cols.take(image_col, axis=1)
+    dist = delta[0] * delta[0]
+    for a in range(1, d):
+        dist += delta[a] * delta[a]
+    np.sqrt(dist, out=dist)
+    ov = rsum - dist
+    if harmonic:
+        coef = np.maximum(ov, 0.0)
+        n_on = int(np.count_nonzero(coef))
+    else:
+        on = ov > 0
+        n_on = int(np.count_nonzero(on))
+        coef = pair_force(np.maximum(ov, 1e-300))
+        coef *= on
+    coef /= dist
+    weights = np.empty(2 * d * n_pairs)
+    fvec = weights[:d * n_pairs].reshape(d, n_pairs)
+    np.multiply(delta, coef, out=fvec)
+    np.negative(weights[:d * n_pairs], out=weights[d * n_pairs:])
+    rows = (np.arange(d) * n)[:, None]
+    scatter = np.concatenate([(rows + j).ravel(), (rows + i).ravel()])
+    state_f = np.bincount(scatter, weights, minlength=n * d + d * d)
+    return state_f, fvec @ delta.T, n_on, delta, fvec, scatter, weights
+
+
+def _fire_state(dim, law_name, seed=0):
+    """A dense random state in the reduced units of the relaxation (a sheared periodic
+    cell, overlaps up to a large fraction of a diameter) and its neighbour list."""
+    from granmech.contacts import candidate_pairs
+    from granmech.generation import _HARMONIC, _image_table, _ReducedForce
+    from granmech.packing import Packing
+
+    rng = np.random.default_rng(seed)
+    n = 70
+    radii = rng.uniform(0.8, 1.2, n) * (D2D if dim == 2 else D3D) / 2  # SI
+    unit = 2.0 * radii.mean()
+    r_red = radii / unit
+    solid = np.sum(np.pi * r_red**2) if dim == 2 else np.sum(4.0 / 3.0 * np.pi * r_red**3)
+    side = (solid / (0.9 if dim == 2 else 0.7)) ** (1.0 / dim)
+    strain = rng.uniform(-0.02, 0.02, (dim, dim))
+    cell = side * (np.eye(dim) + strain + strain.T)
+    pk = Packing.create(rng.uniform(0.0, side, (n, dim)), r_red, cell)
+    rmax = r_red.max()
+    i, j, shift = candidate_pairs(pk, 2 * rmax + 0.3 * rmax)
+    images, image_of = _image_table(shift)
+    ref_images, ref_of = np.unique(shift, axis=0, return_inverse=True)
+    np.testing.assert_array_equal(images, ref_images)
+    np.testing.assert_array_equal(image_of, ref_of.ravel())
+    cols = np.concatenate([pk.positions.T, cell, cell @ images.T.astype(float)], axis=1)
+    if law_name is None:
+        force = _HARMONIC
+    else:
+        law = bonded_law() if law_name == "bonded" else hm_law(dim)
+        pressure = P2D if dim == 2 else P3D
+        k_ref = float(law.normal_stiffness(np.array([pressure * unit ** (dim - 1)]), np.full(1, unit / 2), dim)[0])
+        force = _ReducedForce(law, radii, unit, k_ref * unit, dim)
+    return n, cols, i, j, n + dim + image_of, r_red[i] + r_red[j], force
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("law_name", [None, "bonded", "hertz-mindlin"])
+def test_the_compiled_fire_step_is_the_numpy_step_bit_for_bit(dim, law_name):
+    """generation_kernels (the pair work of a FIRE step, compiled) gives exactly the
+    numbers of the NumPy step it replaced: net forces, virial, branch vectors, forces,
+    count of loaded pairs -- for the harmonic repulsion and the laws the kernels
+    evaluate (linear; Hertz in 3D) and the one NumPy evaluates on their overlaps (Hertz
+    in 2D), so that generated packings stay bit for bit what they were."""
+    from granmech import generation_kernels as kernels
+
+    n, cols, i, j, image_col, rsum, force = _fire_state(dim, law_name)
+    kind, scale, pre = force.compiled(i, j)
+    expected_kind = {None: kernels.HARMONIC, "bonded": kernels.LINEAR,
+                     "hertz-mindlin": kernels.SPHERE_HERTZ if dim == 3 else -1}[law_name]
+    assert kind == expected_kind
+    ref_f, ref_vir, ref_on, ref_delta, ref_fvec, scatter, weights = _numpy_fire_pairs(
+        cols, i, j, image_col, rsum, force.pairs(i, j), force.kind == "harmonic", n)
+    n_pairs = len(i)
+    assert 0 < ref_on < n_pairs  # loaded and separated pairs
+    delta, fvec = np.empty((dim, n_pairs)), np.empty((dim, n_pairs))
+    dist, ov = np.empty(n_pairs), np.empty(n_pairs)
+    state_f = np.full(n * dim + dim * dim, np.nan)  # (the kernel zeroes it)
+    if kind >= 0:
+        n_on = kernels.pair_step(cols, i, j, image_col, rsum, kind, scale, pre, np.empty(n_pairs), delta, dist,
+                                 ov, fvec, state_f, n)
+    else:
+        kernels.pair_geometry(cols, i, j, image_col, rsum, delta, dist, ov)
+        coef = np.array(force.pairs(i, j)(np.maximum(ov, 1e-300)), dtype=float)
+        n_on = kernels.pair_forces(kind, 0.0, pre, coef, ov, dist, delta, fvec, i, j, state_f, n)
+    assert n_on == ref_on
+    np.testing.assert_array_equal(delta, ref_delta)
+    np.testing.assert_array_equal(fvec, ref_fvec)
+    np.testing.assert_array_equal(state_f, ref_f)
+    np.testing.assert_array_equal(fvec @ delta.T, ref_vir)
+    # the comparison sees the order of the sums: the i side added first differs
+    other = np.zeros_like(ref_f)
+    half = len(weights) // 2
+    np.add.at(other, scatter[half:], weights[half:])
+    np.add.at(other, scatter[:half], weights[:half])
+    assert not np.array_equal(other, ref_f)
+    np.testing.assert_allclose(other, ref_f, rtol=0, atol=1e-12 * np.abs(ref_f).max())
+
+
+def test_the_compiled_fire_updates_are_the_numpy_updates_bit_for_bit():
+    """The FIRE velocity and position updates of generation_kernels against their NumPy
+    formulation: a restart (x -= dt/2 v, v = 0) and the kick (v += dt f), the mixing
+    (v = (1 - alpha) v + alpha |v|/|f| f) and the move (x += dt v), and the largest
+    displacement since the last rebuild."""
+    from granmech import generation_kernels as kernels
+
+    rng = np.random.default_rng(5)
+    n, d = 50, 3
+    nd = n * d
+    cols = rng.normal(size=(d, n + d + 4))
+    state_v = rng.normal(size=nd + d * d)
+    state_f = rng.normal(size=nd + d * d)
+    ref_x = cols[:, :n] + rng.normal(scale=1e-3, size=(d, n))
+    assert kernels.largest_change(cols, ref_x, n) == np.abs(cols[:, :n] - ref_x).max()
+    dt, alpha = 0.0731, 0.093
+    for restart in (False, True):
+        c_ref, v_ref = cols.copy(), state_v.copy()
+        xt, v = c_ref[:, :n], v_ref[:nd].reshape(d, n)
+        if restart:
+            xt -= (0.5 * dt) * v
+            v_ref[:] = 0.0
+        v_ref += dt * state_f
+        c, sv = cols.copy(), state_v.copy()
+        kernels.kick(c, sv, state_f, dt, 0.5 * dt, restart, n)
+        np.testing.assert_array_equal(c, c_ref)
+        np.testing.assert_array_equal(sv, v_ref)
+        vnorm, fnorm = math.sqrt(float(np.vdot(v_ref, v_ref))), 1.7
+        for mixing in (False, True):
+            c2_ref, v2_ref = c_ref.copy(), v_ref.copy()
+            if mixing:
+                v2_ref *= 1 - alpha
+                v2_ref += (alpha * vnorm / fnorm) * state_f
+            c2_ref[:, :n] += dt * v2_ref[:nd].reshape(d, n)
+            c2, sv2 = c.copy(), sv.copy()
+            kernels.mix_and_move(c2, sv2, state_f, 1 - alpha, alpha * vnorm / fnorm, mixing, dt, n)
+            np.testing.assert_array_equal(c2, c2_ref)
+            np.testing.assert_array_equal(sv2, v2_ref)
+
+
+def test_the_image_table_is_numpys_unique_of_the_rows():
+    from granmech.generation import _image_table
+
+    rng = np.random.default_rng(1)
+    for d in (2, 3):
+        for low, high in ((0, 0), (-1, 1), (-2, 1), (0, 3)):
+            for n_rows in (0, 1, 7, 400):
+                shift = rng.integers(low, high + 1, size=(n_rows, d))
+                images, image_of = _image_table(shift)
+                ref_images, ref_of = np.unique(shift, axis=0, return_inverse=True)
+                np.testing.assert_array_equal(images, ref_images)
+                np.testing.assert_array_equal(image_of, ref_of.ravel())
+                assert images.dtype == ref_images.dtype and images.shape == ref_images.shape

@@ -24,7 +24,9 @@ Protocol (frictionless, as YADE's compaction of the reference data):
    pushed out sideways and FIRE goes on.
 
 The result is bitwise reproducible for a given seed (a NumPy ``default_rng``; no
-threading in the kernels).
+threading in the kernels) and number of BLAS threads: OpenBLAS splits a dot product of
+more than 10,000 entries (the FIRE force norms of more than ~3300 spheres or 5000 disks)
+between its threads, which sums it in another order (the ``granmech`` command runs one).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from . import generation_kernels as _kernels
 from .contacts import ContactSet, candidate_pairs, contacts_from_pairs, detect_contacts, match_pairs
 from .errors import CellTooSmallError, GranmechError, require
 from .laws import effective_radius
@@ -170,6 +173,21 @@ class _ReducedForce:
             return disk
         return lambda ov: self._generic(r_eff, ov)
 
+    def compiled(self, i, j):
+        """``(kind, scale, pre)`` of :func:`generation_kernels.pair_forces` for the pairs
+        ``(i, j)``: the same numbers as :meth:`pairs`, or ``kind = -1`` for a law the
+        kernels do not evaluate (the 2D Hertz-Mindlin law, whose logarithms NumPy takes,
+        and a generic law: :meth:`pairs` gives their forces)."""
+        none = np.zeros(0)
+        if self.kind == "harmonic":
+            return _kernels.HARMONIC, 0.0, none
+        if self.kind == "linear":
+            return _kernels.LINEAR, float(self.scale), none
+        if self.kind == "sphere-hertz":
+            r_eff = effective_radius(self.radii[i], self.radii[j])
+            return _kernels.SPHERE_HERTZ, 0.0, np.ascontiguousarray(self.scale * np.sqrt(0.5 * r_eff), dtype=float)
+        return -1, 0.0, none
+
     def _generic(self, r_eff, ov):
         return self.law.normal_force(ov * self.unit, r_eff, self.dim) / self.f_unit
 
@@ -194,6 +212,37 @@ def _det(m, d):
             + m[2] * (m[3] * m[7] - m[4] * m[6]))
 
 
+def _image_table(shift):
+    """``np.unique(shift, axis=0, return_inverse=True)`` for the integer image shifts of a
+    neighbour list (N, d): the distinct rows in lexicographic order and the row of each.
+
+    One integer key per row, ordered like the rows (mixed radix over the range of each
+    component), counted with ``np.bincount``: the same arrays as ``np.unique``, whose
+    sort of rows as records took 60 ms of every rebuild of an 8000-sphere list.
+    """
+    shift = np.asarray(shift)
+    n_rows, d = shift.shape
+    if n_rows == 0:
+        return np.zeros((0, d), dtype=shift.dtype), np.zeros(0, dtype=np.intp)
+    low = shift.min(axis=0)
+    span = shift.max(axis=0) - low + 1
+    radix = np.ones(d, dtype=np.int64)  # the weight of each component in the key
+    for a in range(d - 2, -1, -1):
+        radix[a] = radix[a + 1] * span[a + 1]
+    size = int(radix[0] * span[0])
+    if size > 1 << 20:  # (never for the shifts of a neighbour list: entries -2..2)
+        images, image_of = np.unique(shift, axis=0, return_inverse=True)
+        return images, image_of.ravel()
+    key = _kernels.image_keys(shift, low, radix)
+    present = np.bincount(key, minlength=size) > 0
+    codes = np.flatnonzero(present)
+    image_of = (np.cumsum(present) - 1)[key].astype(np.intp)
+    images = np.empty((len(codes), d), dtype=shift.dtype)
+    for a in range(d):
+        images[:, a] = codes // radix[a] % span[a] + low[a]
+    return images, image_of
+
+
 def _fire_barostat(pos, radii, cell, p_target, ftol, max_steps, progress=None,
                    normal_force=_HARMONIC, stol=1e-3, resume=None):
     """FIRE 2.0 relaxation of positions and cell shape at isotropic stress ``p_target``.
@@ -205,11 +254,16 @@ def _fire_barostat(pos, radii, cell, p_target, ftol, max_steps, progress=None,
     :class:`_ReducedForce`, harmonic by default).
 
     The pairs of a neighbour list keep the periodic image they had at its rebuild
-    (their centres move less than the skin between rebuilds), so a step is a few
-    gathers and one ``bincount`` for the net forces, with no matrix inverse: the
+    (their centres move less than the skin between rebuilds), so a step is one pass
+    over the pairs and one scatter of the net forces, with no matrix inverse: the
     coordinates, the cell vectors and the image offsets are the columns of one (d, M)
     array that each step's stretch maps at once.  Particle and cell dofs share one
-    state vector; the d x d algebra is done on Python floats.
+    state vector; the d x d algebra is done on Python floats.  The pair work and the
+    velocity and position updates are compiled (:mod:`granmech.generation_kernels`),
+    with the floating-point operations of the NumPy formulation they replaced in the
+    same order (the net forces summed as ``np.bincount`` sums them), so the relaxation
+    is bit for bit what it was; the reductions that go to BLAS (the virial, the dot
+    products, the cell map) are still NumPy calls.
 
     ``resume`` (a dict, filled on return) carries the velocities and the FIRE
     parameters over to a next call that continues from the returned state.
@@ -246,18 +300,20 @@ def _fire_barostat(pos, radii, cell, p_target, ftol, max_steps, progress=None,
         dt_max = resume.get("dt_max", dt_max)
         if "v" in resume:
             state_v, dt, alpha, since_neg = resume["v"].copy(), resume["dt"], resume["alpha"], resume["since_neg"]
-    v = state_v[:nd].reshape(d, n)
     if max_steps <= 0:
         return np.array(pos, dtype=float), cell, np.full((d, d), np.nan), 0
     max_move = 0.4 * skin
     moved = math.inf  # bound on the largest displacement since the last rebuild
     strained = 0.0  # bound on the cell change since the last rebuild, / (d |cell|)
     vnorm = 0.0
+    cols = ref_x = ref_cell = None  # (set by the rebuild of step 0)
+    ref_size = 1.0
+    state_f = np.zeros(nd + dd)  # net forces (d, N), then the cell's generalised forces
     for step in range(max_steps):
         if moved > max_move or d * strained > 0.019:
             rebuild = moved == math.inf
             if not rebuild:
-                moved = float(np.abs(xt - ref_x).max())
+                moved = float(_kernels.largest_change(cols, ref_x, n))  # np.abs(xt - ref_x).max()
                 change = float(np.abs(cols[:, n:n + d] - ref_cell).max())
                 strained = change / (d * ref_size)
                 rebuild = moved > max_move or change > 0.02 * ref_size
@@ -266,40 +322,31 @@ def _fire_barostat(pos, radii, cell, p_target, ftol, max_steps, progress=None,
                 pk = Packing.create(xt.T, radii, cell)
                 i, j, shift = candidate_pairs(pk, 2 * rmax + skin)
                 n_pairs = len(i)
-                images, image_of = np.unique(shift, axis=0, return_inverse=True)
-                image_col = n + d + image_of.ravel()
+                images, image_of = _image_table(shift)
+                image_col = n + d + image_of
                 cols = np.concatenate([pk.positions.T, cell, cell @ images.T.astype(float)], axis=1)
                 xt = cols[:, :n]
                 rsum = radii[i] + radii[j]
-                pair_force = normal_force.pairs(i, j)
-                rows = (np.arange(d) * n)[:, None]
-                scatter = np.concatenate([(rows + j).ravel(), (rows + i).ravel()])
-                weights = np.empty(2 * d * n_pairs)
-                fvec = weights[:d * n_pairs].reshape(d, n_pairs)  # on j
+                kind, scale, pre = normal_force.compiled(i, j)
+                if kind < 0:
+                    pair_force = normal_force.pairs(i, j)
+                delta = np.empty((d, n_pairs))  # branch vectors
+                fvec = np.empty((d, n_pairs))  # force / |l| times l, on j
+                dist = np.empty(n_pairs)
+                ov = np.empty(n_pairs)
+                coef = np.empty(n_pairs)  # force / |l|
                 ref_x, ref_cell = xt.copy(), cell.copy()
                 ref_size = float(np.abs(cell).max())
                 vol = abs(float(np.linalg.det(cell)))
                 moved, strained = 0.0, 0.0
-        delta = cols.take(j, axis=1)
-        delta -= cols.take(i, axis=1)
-        delta += cols.take(image_col, axis=1)
-        dist = delta[0] * delta[0]
-        for a in range(1, d):
-            dist += delta[a] * delta[a]
-        np.sqrt(dist, out=dist)
-        ov = rsum - dist
-        if harmonic:
-            coef = np.maximum(ov, 0.0)
-            n_on = int(np.count_nonzero(coef))
+        # the pair work (compiled; the net forces summed in the order of np.bincount)
+        if kind >= 0:
+            n_on = _kernels.pair_step(cols, i, j, image_col, rsum, kind, scale, pre, coef, delta, dist, ov,
+                                      fvec, state_f, n)
         else:
-            on = ov > 0
-            n_on = int(np.count_nonzero(on))
-            coef = pair_force(np.maximum(ov, 1e-300))
-            coef *= on
-        coef /= dist
-        np.multiply(delta, coef, out=fvec)
-        np.negative(weights[:d * n_pairs], out=weights[d * n_pairs:])
-        state_f = np.bincount(scatter, weights, minlength=nd + dd)
+            _kernels.pair_geometry(cols, i, j, image_col, rsum, delta, dist, ov)
+            coef = np.array(pair_force(np.maximum(ov, 1e-300)), dtype=float)  # (a copy: overwritten)
+            n_on = _kernels.pair_forces(kind, 0.0, pre, coef, ov, dist, delta, fvec, i, j, state_f, n)
         force = state_f[:nd]
         vir = (fvec @ delta.T).ravel().tolist()  # sum_c (f/|l|) l (x) l
         h = 0.5 / vol
@@ -331,16 +378,14 @@ def _fire_barostat(pos, radii, cell, p_target, ftol, max_steps, progress=None,
             since_neg = 0
             dt = max(dt * f_dec, dt_min)
             alpha = alpha0
-            xt -= (0.5 * dt) * v
             moved += 0.5 * dt * vnorm
-            state_v[:] = 0.0
-        state_v += dt * state_f
+        # (restart: x -= dt/2 v, v = 0); v += dt f
+        _kernels.kick(cols, state_v, state_f, dt, 0.5 * dt, power <= 0, n)
         vnorm = math.sqrt(float(np.vdot(state_v, state_v)))
         fnorm = math.sqrt(ff + g * g * sum(s * s for s in s_err))
-        if fnorm > 0:
-            state_v *= 1 - alpha
-            state_v += (alpha * vnorm / fnorm) * state_f
-        xt += dt * v
+        # (fnorm > 0: v = (1 - alpha) v + alpha |v| / |f| f); x += dt v
+        _kernels.mix_and_move(cols, state_v, state_f, 1 - alpha, alpha * vnorm / fnorm if fnorm > 0 else 0.0,
+                              fnorm > 0, dt, n)
         moved += dt * vnorm  # |v|_inf <= |state_v|_2 <= vnorm
         c = dt / sq
         stretch = [min(max(c * w, -0.01), 0.01) for w in state_v[nd:].tolist()]
@@ -629,7 +674,8 @@ def _settle_rattlers(pk: Packing, law, rattler: np.ndarray, progress=None) -> Pa
         push = np.zeros_like(pos)
         w = (0.55 * (cs.overlap + 2e-9 * (pk.radii[cs.i] + pk.radii[cs.j])))[:, None] * cs.normal
         for a in range(d):
-            push[:, a] += np.bincount(cs.j, w[:, a], minlength=len(pos)) - np.bincount(cs.i, w[:, a], minlength=len(pos))
+            push[:, a] += (np.bincount(cs.j, w[:, a], minlength=len(pos))
+                           - np.bincount(cs.i, w[:, a], minlength=len(pos)))
         pos[rattler] += push[rattler]
     return pk.with_positions(pos)
 
