@@ -680,6 +680,7 @@ _STYLE = (
     "vertical-align:top}th{background:#eee}img{max-width:100%}tr.paper td{background:#f4f4fb}"
     "table.claims{width:100%;table-layout:fixed}table.claims td{font-size:85%}"
     "th.verdict{width:8%}th.quote{width:30%}th.packing{width:9%}th.measured{width:30%}th.rule{width:23%}"
+    "th.changed{width:2em}td.changed{text-align:center;font-weight:bold}"
     "td.measured,td.rule{word-wrap:break-word;overflow-wrap:anywhere}"
     ".where{color:#555;font-size:90%;margin-top:3px}.note{color:#444;font-style:italic;margin-top:4px}"
     "td.verdict{font-weight:bold;text-align:center}"
@@ -1460,9 +1461,10 @@ def _write_sizes_report(out: str, comparison: dict) -> str:
         "<h2>Verdicts per size</h2><table><tr><th>size</th>"
         + "".join(f"<th>{html.escape(v)}</th>" for v in verdict_names) + f"</tr>{counts}</table>",
         f"<p><b>{len(changed)}</b> of {len(comparison['claims'])} statements change their verdict with the size "
-        "(marked ≠ below): a verdict at the paper's size that does not survive at a representative size is a "
-        "property of that packing, not of the material.</p>",
-        "<h2>Each statement at each size</h2><table class='claims'><tr><th></th><th class='quote'>the paper says"
+        "(marked ≠ below): a verdict at the paper's size that does not survive at a representative size is more "
+        "likely a property of that packing than of the material.</p>",
+        "<h2>Each statement at each size</h2><table class='claims'><tr><th class='changed'></th><th class='quote'>"
+        "the paper says"
         "</th><th class='packing'>packing</th>"
         + "".join(f"<th>{html.escape(label)}</th>" for label in labels) + "</tr>",
     ]
@@ -1475,7 +1477,7 @@ def _write_sizes_report(out: str, comparison: dict) -> str:
                 continue
             cells.append(f"<td class='measured'><span class='{_VERDICT_CLASS[verdict]}'>{html.escape(verdict)}"
                          f"</span><div class='note'>{html.escape(c['measured'][label]) or '—'}</div></td>")
-        parts.append(f"<tr><td>{'≠' if c['changed'] else ''}</td><td class='quote'>&ldquo;"
+        parts.append(f"<tr><td class='changed'>{'≠' if c['changed'] else ''}</td><td class='quote'>&ldquo;"
                      f"{html.escape(c['quote'].replace('$', ''))}&rdquo;<div class='where'>{html.escape(c['where'])}"
                      f" &middot; <code>{html.escape(c['key'])}</code></div></td>"
                      f"<td class='packing'>{html.escape(c['packing'])}</td>{''.join(cells)}</tr>")
