@@ -414,3 +414,4 @@ def test_sizes_and_particles_exclude_each_other(tmp_path, capsys):
     assert "--sizes and --particles exclude each other" in err and len(err.strip().splitlines()) == 1
     assert main(["reproduce", "--sizes", "paper", "--out", str(tmp_path / "o")]) != 0
     assert "at least two sizes" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()  # refused before anything is written

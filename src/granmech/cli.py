@@ -680,14 +680,15 @@ def _check_output_folder(path: str, option: str) -> None:
 def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
-    _check_output_folder(args.out, "--out")
-    if args.sizes is not None:
+    if args.sizes is not None:  # (checked before the output folder is made)
         from .reproduce import parse_sizes, reproduce_sizes
 
         if args.particles is not None:
             raise GranmechError("--sizes and --particles exclude each other: --sizes names every size, e.g. "
                                 "--sizes paper,1000")
         sizes = parse_sizes(args.sizes)
+    _check_output_folder(args.out, "--out")
+    if args.sizes is not None:
         comparison = reproduce_sizes(args.out, sizes, quick=args.quick, seed=args.seed,
                                      progress=_progress(args.quiet), engine=args.engine)
         _end_progress(args.quiet)
