@@ -24,9 +24,12 @@ Output folder::
     DIR/figures/<case>/        every figure as PNG and SVG with the CSV behind it
     DIR/figures/beyond/        the hypotheses' moduli relative to the simulation's
 
-``--quick`` takes coarser load increments (the same packings); ``particles`` (a
-testing aid) replaces the number of particles of every preset (at least 40 spheres,
-so that the periodic cell is wider than two diameters).
+``--quick`` takes coarser load increments (the same packings); ``particles``
+(``--particles 1000``: the claims at a representative size, about 18 minutes here)
+replaces the number of particles of every preset (at least 40 spheres, so that the
+periodic cell is wider than two diameters); :func:`reproduce_sizes` (``--sizes
+paper,1000``) runs the study at several sizes and puts each claim's verdicts side by
+side (``DIR/report.html``, ``sizes.csv``, ``sizes.json``; one folder per size).
 """
 
 from __future__ import annotations
