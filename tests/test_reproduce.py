@@ -415,3 +415,23 @@ def test_sizes_and_particles_exclude_each_other(tmp_path, capsys):
     assert main(["reproduce", "--sizes", "paper", "--out", str(tmp_path / "o")]) != 0
     assert "at least two sizes" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()  # refused before anything is written
+
+
+def test_the_kinematic_section_does_not_call_a_capped_simulation_a_failure():
+    """A simulation stopped by a strain cap did not fail: the section says so, and its
+    last level is the simulation's largest stress ratio, not its failure."""
+    from granmech.reproduce import _kinematic_html
+
+    kin = {"levels": [1.25, 1.4], "strain": {"simulation": [1e-4, 3e-4]},
+           "gap": {"uniform-strain": [-0.4, -0.5], "particle": [-0.3, -0.45], "pair": [-0.2, -0.4]},
+           "closest": ["pair", "pair"], "failure": 1.4,
+           "ends": {"simulation": {"stress_ratio": 1.4, "axial_strain": 5e-4, "status": "reached axial strain 0.05"},
+                    **{m: {"stress_ratio": 1.75, "axial_strain": 2e-4, "status": "reached stress ratio 1.75"}
+                       for m in ("uniform-strain", "particle", "pair")}}}
+    text = _kinematic_html(kin, None)
+    assert "1.4 (largest)" in text and "(failure)" not in text
+    assert "the simulation did not fail (reached axial strain 0.05)" in text
+    assert "fails at" not in text and "none has a peak" not in text
+    kin["ends"]["simulation"]["status"] = "failure at stress ratio 1.4: the strain ran past 0.01"
+    text = _kinematic_html(kin, None)
+    assert "1.4 (failure)" in text and "the simulation fails at a stress ratio of 1.4" in text

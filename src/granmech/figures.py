@@ -884,7 +884,7 @@ _KINEMATIC_STYLE = {"simulation": {"color": "k", "linestyle": "-", "linewidth": 
 
 
 def fig_kinematic_curves(curves: Mapping[str, Mapping], out_dir: str, *, dim: int = 2,
-                         name: str = "kinematic_curves") -> list[str]:
+                         failed: bool = True, name: str = "kinematic_curves") -> list[str]:
     """Stress-strain curves of the kinematic hypotheses beside the simulation's.
 
     Left: stress ratio against axial strain on a logarithmic strain axis (the
@@ -904,6 +904,9 @@ def fig_kinematic_curves(curves: Mapping[str, Mapping], out_dir: str, *, dim: in
     out_dir : str
     dim : {2, 3}
         Names the axial direction in the labels.
+    failed : bool
+        Whether the simulation's path ended in failure (its largest stress ratio is
+        labelled "fails at"; else "largest").
 
     Returns
     -------
@@ -938,7 +941,8 @@ def fig_kinematic_curves(curves: Mapping[str, Mapping], out_dir: str, *, dim: in
             line["linestyle"] = "-"
         gap_ax.plot(levels[ok], 100 * (here - sim_at[ok]) / sim_at[ok], label=method, **line)
     curve_ax.axhline(float(r_sim.max()), color="0.5", linewidth=0.7, linestyle=":")
-    curve_ax.text(0.02, float(r_sim.max()), f" simulation fails at {float(r_sim.max()):.3g}",
+    label = f" simulation {'fails at' if failed else 'largest'} {float(r_sim.max()):.3g}"
+    curve_ax.text(0.02, float(r_sim.max()), label,
                   transform=curve_ax.get_yaxis_transform(), va="bottom", fontsize=8, color="0.3")
     curve_ax.set_xscale("log")
     curve_ax.set_xlim(right=1.5 * reach)

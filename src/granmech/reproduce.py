@@ -1041,11 +1041,13 @@ def _kinematic_html(kin: dict | None, figure: str | None) -> str:
     if not kin:
         return ""
     methods = [m for m in ("uniform-strain", *KINEMATIC_METHODS) if m in kin["gap"]]
+    failed = kin["ends"]["simulation"]["status"].startswith("failure")
+    top_word = "failure" if failed else "largest"  # (a simulation stopped by a cap did not fail)
     head = ["stress ratio", "simulation ε_axial (%)", *(f"({m} − sim)/sim" for m in methods), "closest"]
     rows = []
     for k, level in enumerate(kin["levels"]):
         sim = kin["strain"]["simulation"][k]
-        cells = [f"{level:.3g}" + (" (failure)" if k == len(kin["levels"]) - 1 else ""),
+        cells = [f"{level:.3g}" + (f" ({top_word})" if k == len(kin["levels"]) - 1 else ""),
                  "—" if sim is None else f"{100 * sim:.3g}"]
         cells += ["—" if kin["gap"][m][k] is None else f"{100 * kin['gap'][m][k]:+.0f}%" for m in methods]
         cells.append(kin["closest"][k] or "—")
@@ -1062,13 +1064,16 @@ def _kinematic_html(kin: dict | None, figure: str | None) -> str:
         "stress ratios.",
         "The gap grows with the stress ratio: " + "; ".join(
             f"{html.escape(m)} {100 * v[0]:+.0f}% at {kin['levels'][0]:.3g} to {100 * v[-1]:+.0f}% at the "
-            f"simulation's failure" for m, v in gaps.items() if v) + ".",
-        "Where they fail: the simulation fails at a stress ratio of "
-        f"{kin['failure']:.3g} ({100 * ends['simulation']['axial_strain']:.3g}% axial strain); "
+            f"simulation's {top_word} stress ratio" for m, v in gaps.items() if v) + ".",
+        ("Where they fail: the simulation fails at a stress ratio of " if failed else
+         f"Where they fail: the simulation did not fail ({html.escape(ends['simulation']['status'])}); its largest "
+         "stress ratio is ")
+        + f"{kin['failure']:.3g} ({100 * ends['simulation']['axial_strain']:.3g}% axial strain); "
         + "; ".join(f"{html.escape(m)} reaches {ends[m]['stress_ratio']:.3g} at "
                     f"{100 * ends[m]['axial_strain']:.3g}% ({html.escape(ends[m]['status'])})" for m in methods)
-        + ". A kinematic field prescribed from the affine motion, locally relaxed, cannot form the "
-        "rearrangements that make the packing fail: none has a peak where the simulation has one.",
+        + (". A kinematic field prescribed from the affine motion, locally relaxed, cannot form the "
+           "rearrangements that make the packing fail: none has a peak where the simulation has one." if failed
+           else "."),
     ]
     parts = ["<h3>Stress-strain curves of the kinematic hypotheses (packing A frictional)</h3>",
              "<p>The same packing and stress-controlled biaxial loading as Fig. 2 of A-frictional, with each "
@@ -1283,7 +1288,8 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
             fig_kinematic_curves({"simulation": _curve(run_dir, "simulation"),
                                   "uniform-strain": _curve(run_dir, "uniform-strain"),
                                   **{m: _curve(hyp_dir, m) for m in KINEMATIC_METHODS}},
-                                 os.path.join(out, "figures", "beyond"), dim=pre.dim)
+                                 os.path.join(out, "figures", "beyond"), dim=pre.dim,
+                                 failed=kinematic["ends"]["simulation"]["status"].startswith("failure"))
         if case.name == "A-bonded":
             # the same packing with K_s = K_n ("other values of K_s ranging from 0.5K_n to K_n")
             t_case = time.time()
