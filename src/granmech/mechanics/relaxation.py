@@ -141,6 +141,17 @@ def _damped(f, v, damping):
 
 
 @njit(cache=True, inline="always")
+def _separate(c, active, fn, sliding, ft):
+    """Contact ``c`` has separated: inactive, no force, no history (if it was active)."""
+    if active[c]:
+        active[c] = False
+        fn[c] = 0.0
+        sliding[c] = False
+        for a in range(ft.shape[1]):
+            ft[c, a] = 0.0
+
+
+@njit(cache=True, inline="always")
 def _arm_change(turn, k, n, arm, out, first):
     """``out = (or +=) arm (Rot - I) n``: the change of the arm ``arm n`` of particle
     ``k`` turned by ``Rot`` (``turn[k]`` = Rot - I, d x d, exact: :func:`_turns`).
@@ -304,24 +315,12 @@ def _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old,
         ri, rj = radii[i], radii[j]
         rsum = ri + rj
         if not bonded and dist2 > rsum * rsum * (1.0 + 1e-12):  # apart
-            if active[c]:
-                active[c] = False
-                fn[c] = 0.0
-                sliding[c] = False
-                ft[c, 0] = 0.0
-                ft[c, 1] = 0.0
-                ft[c, 2] = 0.0
+            _separate(c, active, fn, sliding, ft)
             continue
         dist = math.sqrt(dist2)
         ov = rsum - dist
         if not bonded and ov <= 0.0:
-            if active[c]:
-                active[c] = False
-                fn[c] = 0.0
-                sliding[c] = False
-                ft[c, 0] = 0.0
-                ft[c, 1] = 0.0
-                ft[c, 2] = 0.0
+            _separate(c, active, fn, sliding, ft)
             l_old[c, 0] = l0
             l_old[c, 1] = l1
             l_old[c, 2] = l2
@@ -480,12 +479,7 @@ def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, 
         dist = math.sqrt(dist2)
         ov = radii[i] + radii[j] - dist
         if not bonded and ov <= 0.0:
-            if active[c]:
-                active[c] = False
-                fn[c] = 0.0
-                sliding[c] = False
-                for a in range(d):
-                    ft[c, a] = 0.0
+            _separate(c, active, fn, sliding, ft)
             for a in range(d):
                 l_old[c, a] = l[a]
             ov_old[c] = ov
