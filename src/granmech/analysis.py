@@ -7,6 +7,8 @@
 * :func:`contact_force_ratio` -- rho of Eq. 23 with the sign convention of Fig. 8.
 * :func:`fabric_tensor`, :func:`polar_histogram` -- contact-normal distributions
   (Fig. 3b).
+* :func:`rising_branch` -- a stress-strain curve up to its peak, on a non-decreasing
+  stress ratio (what curves are compared on at equal stress ratios).
 """
 
 from __future__ import annotations
@@ -14,6 +16,26 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import require
+
+
+def rising_branch(stress_ratio, *columns):
+    """A curve up to its largest stress ratio, with the running maximum of the ratio.
+
+    Parameters
+    ----------
+    stress_ratio : array_like, shape (M,)
+    *columns : array_like, shape (M,)
+        Other columns of the same curve (strains, fractions).
+
+    Returns
+    -------
+    tuple of ndarray, each shape (k,)
+        ``np.maximum.accumulate`` of the ratio up to its first peak (non-decreasing,
+        an abscissa for ``np.interp``), then each column up to the same row.
+    """
+    r = np.asarray(stress_ratio, dtype=float)
+    k = int(np.argmax(r)) + 1
+    return (np.maximum.accumulate(r[:k]),) + tuple(np.asarray(c, dtype=float)[:k] for c in columns)
 
 
 def linear_fit(positions: np.ndarray, displacement: np.ndarray):

@@ -72,6 +72,8 @@ from functools import partial
 
 import numpy as np
 
+from .analysis import rising_branch
+
 HOLDS, PARTLY, FAILS, NOT_TESTED = "holds", "partly", "does not hold", "not tested"
 VERDICTS = (HOLDS, PARTLY, FAILS, NOT_TESTED)
 
@@ -591,12 +593,6 @@ def _binned_median(values: np.ndarray, bins: np.ndarray, n_bins: int) -> np.ndar
 
 
 # ---------------------------------------------------------------- helpers on curves
-def _rising_branch(stress_ratio, *columns):
-    r = np.asarray(stress_ratio, dtype=float)
-    k = int(np.argmax(r)) + 1
-    return (np.maximum.accumulate(r[:k]),) + tuple(np.asarray(c, dtype=float)[:k] for c in columns)
-
-
 def _stage_labels(n: int) -> list[str]:
     return [str(k + 1) for k in range(n)]
 
@@ -675,7 +671,7 @@ def sliding_at_ratio_1p5(stress_ratio: Sequence[float], sliding_fraction: Sequen
     stress_ratio, sliding_fraction, lost_fraction : (I,)
         The simulation's columns per increment (fractions of the contacts).
     """
-    r, s, lost = _rising_branch(stress_ratio, sliding_fraction, lost_fraction)
+    r, s, lost = rising_branch(stress_ratio, sliding_fraction, lost_fraction)
     if r.max() < ratio:
         return not_tested("sliding_at_ratio_1p5", f"the run peaks at stress ratio {r.max():.2f} < {ratio:g}")
     s15, l15 = float(np.interp(ratio, r, s)), float(np.interp(ratio, r, lost))
@@ -690,7 +686,7 @@ def sliding_and_lost_increase(stress_ratio: Sequence[float], sliding_fraction: S
     The fractions are interpolated at ``n_points`` stress ratios from ``start`` to the peak
     of the rising branch.
     """
-    r, s, lost = _rising_branch(stress_ratio, sliding_fraction, lost_fraction)
+    r, s, lost = rising_branch(stress_ratio, sliding_fraction, lost_fraction)
     if r.max() <= start:
         return not_tested("sliding_and_lost_increase", f"the run peaks at stress ratio {r.max():.2f} <= {start:g}")
     at = np.linspace(start, r.max(), n_points)

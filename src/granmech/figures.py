@@ -48,7 +48,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from .analysis import (contact_force_ratio, fabric_tensor, force_carrying, linear_fit, polar_histogram,
-                       stress_deviation, zeta)
+                       rising_branch, stress_deviation, zeta)
 from .errors import GranmechError, require
 from .run_analysis import analyze_run, read_stress_strain, run_friction_coefficient
 
@@ -920,9 +920,9 @@ def fig_kinematic_curves(curves: Mapping[str, Mapping], out_dir: str, *, dim: in
     curve_ax, gap_ax = axes[0]
     _, e_sim, r_sim = data["simulation"]
     reach = 100 * float(np.max(e_sim))
-    k_sim = int(np.argmax(r_sim)) + 1  # the rising branch
-    levels = np.linspace(1.0, float(r_sim[:k_sim].max()), 200)[1:]
-    sim_at = np.interp(levels, np.maximum.accumulate(r_sim[:k_sim]), e_sim[:k_sim])
+    r_rise, e_rise = rising_branch(r_sim, e_sim)
+    levels = np.linspace(1.0, float(r_rise[-1]), 200)[1:]
+    sim_at = np.interp(levels, r_rise, e_rise)
     top = max([float(np.max(c[2])) for m, c in data.items() if m not in ("simulation", "uniform-strain")]
               + [float(np.max(r_sim))])
     rows = []
@@ -933,9 +933,9 @@ def fig_kinematic_curves(curves: Mapping[str, Mapping], out_dir: str, *, dim: in
         rows += [[method, int(i), 100 * a, r] for i, a, r in zip(inc, ea, ratio)]
         if method == "simulation":
             continue
-        k = int(np.argmax(ratio)) + 1
-        ok = levels <= float(ratio[:k].max())
-        here = np.interp(levels[ok], np.maximum.accumulate(ratio[:k]), ea[:k])
+        r_rise, e_rise = rising_branch(ratio, ea)
+        ok = levels <= r_rise[-1]
+        here = np.interp(levels[ok], r_rise, e_rise)
         line = {key: v for key, v in style.items() if not key.startswith("marker")}
         if line.get("linestyle") == "none":
             line["linestyle"] = "-"

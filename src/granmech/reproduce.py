@@ -46,6 +46,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .analysis import rising_branch
 from .claims import PAPER as _PAPER
 from .errors import require
 
@@ -178,17 +179,15 @@ def strain_difference(ratio_a, strain_a, ratio_b, strain_b, low: float = 1.05):
     levels, difference : ndarray
         The stress ratios and ``(strain_a - strain_b) / strain_b`` at them.
     """
-    ra, ea, rb, eb = (np.asarray(x, dtype=float) for x in (ratio_a, strain_a, ratio_b, strain_b))
-    top = min(np.maximum.accumulate(ra).max(), np.maximum.accumulate(rb).max())
-    # the monotone (pre-peak) branches
-    ka = int(np.argmax(ra)) + 1
-    kb = int(np.argmax(rb)) + 1
-    ra, ea, rb, eb = ra[:ka], ea[:ka], rb[:kb], eb[:kb]
-    levels = rb[(rb >= low) & (rb <= top)]
+    # the monotone (pre-peak) branches; the levels are b's own ratios there
+    ra, ea = rising_branch(ratio_a, strain_a)
+    rb, eb, levels = rising_branch(ratio_b, strain_b, ratio_b)
+    top = min(ra[-1], rb[-1])
+    levels = levels[(levels >= low) & (levels <= top)]
     if levels.size == 0:
         return levels, levels
-    ia = np.interp(levels, np.maximum.accumulate(ra), ea)
-    ib = np.interp(levels, np.maximum.accumulate(rb), eb)
+    ia = np.interp(levels, ra, ea)
+    ib = np.interp(levels, rb, eb)
     with np.errstate(divide="ignore", invalid="ignore"):
         diff = (ia - ib) / ib
     ok = np.isfinite(diff)
@@ -581,6 +580,13 @@ def _table3_html(summary: dict) -> str:
             + "</table>")
 
 
+def _quote_cells(c: dict) -> str:
+    """A claim's quote (with where and key) and packing cells of the claims tables."""
+    return (f"<td class='quote'>&ldquo;{html.escape(c['quote'].replace('$', ''))}&rdquo;<div class='where'>"
+            f"{html.escape(c['where'])} &middot; <code>{html.escape(c['key'])}</code></div></td>"
+            f"<td class='packing'>{html.escape(c['packing'])}</td>")
+
+
 def _claims_html(claims: list[dict]) -> str:
     counts = verdict_counts(claims)
     parts = ["<p class='counts'>" + " ".join(
@@ -600,9 +606,7 @@ def _claims_html(claims: list[dict]) -> str:
             note = f"<div class='note'>{html.escape(c['note'])}</div>" if c["note"] else ""
             parts.append(
                 f"<tr><td class='verdict {_VERDICT_CLASS[c['verdict']]}'>{html.escape(c['verdict'])}</td>"
-                f"<td class='quote'>&ldquo;{html.escape(c['quote'].replace('$', ''))}&rdquo;<div class='where'>"
-                f"{html.escape(c['where'])} &middot; <code>{html.escape(c['key'])}</code></div></td>"
-                f"<td class='packing'>{html.escape(c['packing'])}</td>"
+                f"{_quote_cells(c)}"
                 f"<td class='measured'>{html.escape(c['measured']) or '&mdash;'}{note}</td>"
                 f"<td class='rule'>{html.escape(c['rule'])}</td></tr>")
         parts.append("</table>")
@@ -988,11 +992,12 @@ def kinematic_stress_ratio(failure: float) -> float:
     return min(10.0, math.ceil(1.25 * failure / 0.05) * 0.05)
 
 
-def kinematic_curves(run_dir: str, hyp_dir: str) -> dict:
+def kinematic_curves(curves: dict, statuses: dict) -> dict:
     """The kinematic hypotheses' curves against the simulation's (measured, for the report).
 
-    ``run_dir`` holds the case's simulation and uniform strain paths, ``hyp_dir`` the
-    :data:`KINEMATIC_METHODS` paths of the same packing and loading.  At stress ratios
+    ``curves`` maps ``simulation``, ``uniform-strain`` and :data:`KINEMATIC_METHODS` to
+    their stress-strain tables (:func:`_curve`) on the same packing and loading, and
+    ``statuses`` each method to the status its path ended with.  At stress ratios
     from 1.25 in steps of 0.25 up to the simulation's largest (its failure, the last
     level), each method's axial strain (interpolated on its rising branch) and its
     relative difference to the simulation's, ``(eps - eps_sim) / eps_sim``.
@@ -1006,19 +1011,12 @@ def kinematic_curves(run_dir: str, hyp_dir: str) -> dict:
         axial_strain and status where its path ended) and ``failure`` (the
         simulation's largest stress ratio).
     """
-    from .runs import method_finished
-
-    curves = {"simulation": _curve(run_dir, "simulation"), "uniform-strain": _curve(run_dir, "uniform-strain")}
-    curves.update({m: _curve(hyp_dir, m) for m in KINEMATIC_METHODS})
     failure = float(curves["simulation"]["stress_ratio"].max())
     levels = [float(x) for x in np.arange(1.25, failure - 1e-9, 0.25)] + [failure]
 
     def strain_at(c, level):
-        k = int(np.argmax(c["stress_ratio"])) + 1  # the rising branch
-        ratio = np.maximum.accumulate(c["stress_ratio"][:k])
-        if level > ratio[-1] + 1e-12:
-            return None
-        return float(np.interp(level, ratio, c["axial_strain"][:k]))
+        ratio, strain = rising_branch(c["stress_ratio"], c["axial_strain"])
+        return None if level > ratio[-1] + 1e-12 else float(np.interp(level, ratio, strain))
 
     strain = {m: [strain_at(c, x) for x in levels] for m, c in curves.items()}
     gap = {m: [None if e is None or s is None or s <= 0 else (e - s) / s for e, s in zip(strain[m],
@@ -1028,11 +1026,8 @@ def kinematic_curves(run_dir: str, hyp_dir: str) -> dict:
     for k in range(len(levels)):
         known = {m: abs(g[k]) for m, g in gap.items() if g[k] is not None}
         closest.append(min(known, key=known.get) if known else None)
-    ends = {}
-    for m, c in curves.items():
-        status = method_finished(os.path.join(hyp_dir if m in KINEMATIC_METHODS else run_dir, m)) or {}
-        ends[m] = {"stress_ratio": float(c["stress_ratio"].max()), "axial_strain": float(c["axial_strain"][-1]),
-                   "status": status.get("status", "unfinished")}
+    ends = {m: {"stress_ratio": float(c["stress_ratio"].max()), "axial_strain": float(c["axial_strain"][-1]),
+                "status": statuses[m]} for m, c in curves.items()}
     return {"levels": levels, "strain": strain, "gap": gap, "closest": closest, "ends": ends, "failure": failure}
 
 
@@ -1147,9 +1142,10 @@ def _run_case(case_name: str, k: int, n: int, config_dict: dict, say, frac: floa
     return run(config_from_dict(config_dict), progress=run_progress, overwrite=True)
 
 
-def _run_rows(case_name: str, run_dir: str, statuses: dict, loading: dict, seconds: float) -> list[list]:
+def _run_rows(case_name: str, run_dir: str, statuses: dict, loading: dict, seconds: float,
+              methods=("simulation", "uniform-strain")) -> list[list]:
     rows = []
-    for method in ("simulation", "uniform-strain"):
+    for method in methods:
         curve = _curve(run_dir, method)
         rows.append([case_name, method, statuses[method], len(curve["stress_ratio"]),
                      float(curve["stress_ratio"].max()), float(100 * curve["axial_strain"][-1]), seconds,
@@ -1270,26 +1266,21 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
             name = f"{case.name}-hypotheses"
             say(f"[{k + 1}/{n}] {name}: the kinematic hypotheses particle and pair", k / n)
             hyp_dir = os.path.join(out, "runs", name)
-            top = kinematic_stress_ratio(float(_curve(run_dir, "simulation")["stress_ratio"].max()))
+            curves = {m: _curve(run_dir, m) for m in ("simulation", "uniform-strain")}
+            top = kinematic_stress_ratio(float(curves["simulation"]["stress_ratio"].max()))
             config = {**config, "loading": {**loading, "max_stress_ratio": top},
                       "solver": {"methods": list(KINEMATIC_METHODS), "engine": "newton"},
                       "output": {"folder": os.path.abspath(hyp_dir)}}
-            hyp_loading = config["loading"]
-            statuses = _run_case(name, k, n, config, say, k / n)
+            hyp_statuses = _run_case(name, k, n, config, say, k / n)
             analyze_run(hyp_dir, ratios=_read_json_file(os.path.join(run_dir, "stages.json"))["stress_ratios"])
-            kinematic = kinematic_curves(run_dir, hyp_dir)
-            for method in KINEMATIC_METHODS:
-                curve = _curve(hyp_dir, method)
-                run_rows.append([name, method, statuses[method], len(curve["stress_ratio"]),
-                                 float(curve["stress_ratio"].max()), float(100 * curve["axial_strain"][-1]),
-                                 time.time() - t_case, _stop_phrase(name, method, statuses[method], hyp_loading)])
+            run_rows += _run_rows(name, hyp_dir, hyp_statuses, config["loading"], time.time() - t_case,
+                                  KINEMATIC_METHODS)
+            curves.update({m: _curve(hyp_dir, m) for m in KINEMATIC_METHODS})
+            kinematic = kinematic_curves(curves, {**statuses, **hyp_statuses})
             from .figures import fig_kinematic_curves
 
-            fig_kinematic_curves({"simulation": _curve(run_dir, "simulation"),
-                                  "uniform-strain": _curve(run_dir, "uniform-strain"),
-                                  **{m: _curve(hyp_dir, m) for m in KINEMATIC_METHODS}},
-                                 os.path.join(out, "figures", "beyond"), dim=pre.dim,
-                                 failed=kinematic["ends"]["simulation"]["status"].startswith("failure"))
+            fig_kinematic_curves(curves, os.path.join(out, "figures", "beyond"), dim=pre.dim,
+                                 failed=statuses["simulation"].startswith("failure"))
         if case.name == "A-bonded":
             # the same packing with K_s = K_n ("other values of K_s ranging from 0.5K_n to K_n")
             t_case = time.time()
@@ -1486,10 +1477,8 @@ def _write_sizes_report(out: str, comparison: dict) -> str:
                 continue
             cells.append(f"<td class='measured'><span class='{_VERDICT_CLASS[verdict]}'>{html.escape(verdict)}"
                          f"</span><div class='note'>{html.escape(c['measured'][label]) or '—'}</div></td>")
-        parts.append(f"<tr><td class='changed'>{'≠' if c['changed'] else ''}</td><td class='quote'>&ldquo;"
-                     f"{html.escape(c['quote'].replace('$', ''))}&rdquo;<div class='where'>{html.escape(c['where'])}"
-                     f" &middot; <code>{html.escape(c['key'])}</code></div></td>"
-                     f"<td class='packing'>{html.escape(c['packing'])}</td>{''.join(cells)}</tr>")
+        parts.append(f"<tr><td class='changed'>{'≠' if c['changed'] else ''}</td>{_quote_cells(c)}"
+                     f"{''.join(cells)}</tr>")
     parts.append("</table>")
     return _write_html(os.path.join(out, "report.html"), "granmech: claims by packing size", parts)
 
