@@ -56,7 +56,7 @@ def _one_by_one(kind, p, overlap0, fs0, sliding0, r, dn, dt, ft0):
     sliding, lost = np.zeros(c, dtype=np.bool_), np.zeros(c, dtype=np.bool_)
     for k in range(c):
         fn0 = kernels.normal_force(kind, p, overlap0[k], r[k]) if kind != kernels.BONDED else 0.0
-        fn[k], sliding[k], lost[k] = relaxation.update_contact(kind, p, fn0, fs0[k], sliding0[k], r[k],
+        fn[k], sliding[k], lost[k] = relaxation.update_contact(kind, p, overlap0[k], fn0, fs0[k], sliding0[k], r[k],
                                                                overlap0[k] + dn[k], dt[k], ft0[k], np.nan, ft[k])
     return fn, ft, sliding, lost
 
@@ -95,6 +95,51 @@ def test_both_engines_get_bit_identical_forces_from_one_state_and_approach(dim, 
     assert np.array_equal(newton.sliding, sliding) and np.array_equal(newton.lost, lost)
     if law is not BONDED:  # the draw covers every branch of the law
         assert newton.sliding.any() and (~newton.sliding & ~newton.lost).any() and newton.lost.any()
+
+
+@njit
+def _cube_roots(x):
+    out = np.empty_like(x)
+    for k in range(x.shape[0]):
+        out[k] = kernels.cbrt(x[k])
+    return out
+
+
+def test_the_kernels_cube_root_is_within_3_ulp_and_exact_on_cubes():
+    """kernels.cbrt (the Mindlin reduction's cube root, Eq. 29) against NumPy's: within
+    3 units in the last place over 400 decades, exact on the cubes of 1..9999, and
+    NumPy's own value at 0, outside [1e-200, 1e200], inf and nan."""
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.random(200_000), 10.0 ** rng.uniform(-200, 200, 200_000), [1.0, 0.125, 1e-17]])
+    got, ref = _cube_roots(x), np.cbrt(x)
+    assert (np.abs(got - ref) / np.spacing(ref)).max() <= 3.0
+    assert np.mean(got == ref) > 0.3  # most are the correctly rounded root
+    cubes = np.arange(1.0, 10000.0)
+    assert np.array_equal(_cube_roots(cubes**3), cubes)
+    edge = np.array([0.0, 1e-250, 1e250, np.inf, np.nan])
+    assert np.array_equal(_cube_roots(edge), np.cbrt(edge), equal_nan=True)
+
+
+@njit
+def _start_stiffness(kind, p, overlap, r):
+    out = np.empty_like(overlap)
+    for k in range(overlap.shape[0]):
+        out[k] = kernels.start_normal_stiffness(kind, p, overlap[k], kernels.normal_force(kind, p, overlap[k], r[k]),
+                                                r[k])
+    return out
+
+
+def test_start_stiffness_in_the_overlap_is_eq_28():
+    """The kernels' start stiffness of a sphere contact, E* sqrt(2 r delta), is Eq. 28's
+    C1 f_n^(1/3) of the same contact (to round-off), and zero for no overlap."""
+    rng = np.random.default_rng(4)
+    r = rng.uniform(1e-4, 1e-3, 1000)
+    overlap = np.concatenate([rng.uniform(0, 1e-5, 998), [0.0, -1e-7]])
+    kind, p = GLASS.kernel_parameters(3)
+    fn = GLASS.normal_force(np.maximum(overlap, 0), r, 3)
+    np.testing.assert_allclose(_start_stiffness(kind, p, overlap, r), GLASS.normal_stiffness(fn, r, 3),
+                               rtol=1e-14, atol=0)
+    assert np.all(_start_stiffness(kind, p, overlap, r)[-2:] == 0.0)
 
 
 def test_no_slip_variant_keeps_the_mindlin_stiffness_up_to_the_coulomb_limit():

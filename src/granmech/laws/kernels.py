@@ -17,7 +17,14 @@ A law is handed to the kernels as ``(kind, params)``: an integer and a float64 a
   Mindlin-Deresiewicz reduction), 0.0 for the paper's Eqs. 25/29.
 
 Formulas: see :mod:`granmech.laws.hertz_mindlin` (Eqs. 24-31) and
-:mod:`granmech.laws.linear`.
+:mod:`granmech.laws.linear`.  Two forms differ from the laws' array methods in the last
+bits only (both engines call these kernels for their forces, so they agree bit for bit):
+the start stiffness of a sphere contact is Eq. 28 written in its overlap,
+``E* sqrt(2 r delta)`` (:func:`start_normal_stiffness`), and the cube root of the
+Mindlin reduction is :func:`cbrt` (within 3 ulp): numba's ``np.cbrt`` is an opaque
+libm call, and the two were a third of the relaxation engine's force loop (the YADE
+packing's triaxial test to 5 %: 55-60 us a step before, 41-48 us after, with the
+projection dropped from the tangential carry).
 """
 
 from __future__ import annotations
@@ -25,11 +32,50 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 BONDED, HM_SPHERE, HM_DISK = 0, 1, 2
 
 _INV_E = 1.0 / math.e
+
+
+@intrinsic
+def _bits(typingctx, x):
+    """The IEEE-754 bits of a float64 as an int64 (a bit cast, no conversion)."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+    return types.int64(types.float64), codegen
+
+
+@intrinsic
+def _from_bits(typingctx, i):
+    """The float64 whose IEEE-754 bits are the int64 ``i``."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+    return types.float64(types.int64), codegen
+
+
+@njit(cache=True, inline="always")
+def cbrt(x):
+    """Cube root of a float, within 3 ulp of the correctly rounded one (exact on cubes).
+
+    The Mindlin reduction of Eq. 29 takes a cube root per sticking contact and step;
+    numba's ``np.cbrt`` is an opaque libm call (two of them were a third of the
+    relaxation engine's force loop).  Here: the exponent divided by 3 on the bits
+    (a first guess within 3.5 %), two Halley steps (cubic convergence: 4e-5, 1e-13) and
+    a Newton step.  Outside [1e-200, 1e200] (never a Mindlin ratio in practice) and for
+    0, inf and nan it is ``np.cbrt``.
+    """
+    if not (1e-200 <= x <= 1e200):
+        return np.cbrt(x)
+    y = _from_bits(_bits(x) // 3 + 0x2A9F7893782DA1CE)
+    y3 = y * y * y
+    y = y * (y3 + 2.0 * x) / (2.0 * y3 + x)
+    y3 = y * y * y
+    y = y * (y3 + 2.0 * x) / (2.0 * y3 + x)
+    return y - (y * y * y - x) / (3.0 * y * y)
 
 
 @njit(cache=True, inline="always")
@@ -76,6 +122,21 @@ def normal_stiffness(kind, p, fn, r):
 
 
 @njit(cache=True, inline="always")
+def start_normal_stiffness(kind, p, overlap0, fn0, r):
+    """k_n at the start of an increment, from its overlap ``overlap0`` and force ``fn0``.
+
+    Spheres: Eq. 28 written in the overlap, ``C1 f_n^(1/3) = E* sqrt(2 r delta)``
+    (with ``f_n = (4/3) E* sqrt(r/2) delta^(3/2)``, Eq. 27: the same stiffness, a square
+    root instead of a cube root).  Disks and bonds: :func:`normal_stiffness` of ``fn0``.
+    """
+    if kind == HM_SPHERE:
+        if not (fn0 > 0.0):
+            return 0.0
+        return p[0] * math.sqrt(2.0 * r * max(overlap0, 0.0))
+    return normal_stiffness(kind, p, fn0, r)
+
+
+@njit(cache=True, inline="always")
 def shear_stiffness(kind, p, kn, fn, fs, sliding):
     """k_t of an increment from its start: Eq. 25/29 (or C2 k_n, no-slip; k_s for bonds)."""
     if kind == BONDED:
@@ -89,16 +150,18 @@ def shear_stiffness(kind, p, kn, fn, fs, sliding):
         return p[3] * kn
     ratio = fs / (fn * mu) if fn > 0.0 else 1.0
     ratio = min(max(ratio, 0.0), 1.0)
-    reduction = np.cbrt(1.0 - ratio) if kind == HM_SPHERE else math.sqrt(1.0 - ratio)
+    reduction = cbrt(1.0 - ratio) if kind == HM_SPHERE else math.sqrt(1.0 - ratio)
     return p[3] * kn * reduction
 
 
 @njit(cache=True, inline="always")
-def update_contact(kind, p, fn0, fs0, sliding0, r, overlap, dt, ft0, cap, out_ft):
+def update_contact(kind, p, overlap0, fn0, fs0, sliding0, r, overlap, dt, ft0, cap, out_ft):
     """One contact's law update after an approach increment.
 
     Parameters
     ----------
+    overlap0 : float
+        Overlap at the start of the increment (m), that of ``fn0``.
     fn0 : float
         Normal force at the start of the increment, ``normal_force(overlap0)``
         (the tangential stiffness of the increment is taken there).
@@ -126,8 +189,8 @@ def update_contact(kind, p, fn0, fs0, sliding0, r, overlap, dt, ft0, cap, out_ft
     """
     d = dt.shape[0]
     if d == 3:  # the scalar form the relaxation engine's 3D loop calls (same operations)
-        fn, f0, f1, f2, sliding, lost = update_contact3(kind, p, fn0, fs0, sliding0, r, overlap, dt[0], dt[1],
-                                                        dt[2], ft0[0], ft0[1], ft0[2], cap)
+        fn, f0, f1, f2, sliding, lost = update_contact3(kind, p, overlap0, fn0, fs0, sliding0, r, overlap, dt[0],
+                                                        dt[1], dt[2], ft0[0], ft0[1], ft0[2], cap)
         out_ft[0] = f0
         out_ft[1] = f1
         out_ft[2] = f2
@@ -137,7 +200,7 @@ def update_contact(kind, p, fn0, fs0, sliding0, r, overlap, dt, ft0, cap, out_ft
         for a in range(d):
             out_ft[a] = ft0[a] + p[1] * dt[a]
         return fn, False, False
-    kn0 = normal_stiffness(kind, p, fn0, r)
+    kn0 = start_normal_stiffness(kind, p, overlap0, fn0, r)
     kt = shear_stiffness(kind, p, kn0, fn0, fs0, sliding0)
     mag2 = 0.0
     for a in range(d):
@@ -160,7 +223,7 @@ def update_contact(kind, p, fn0, fs0, sliding0, r, overlap, dt, ft0, cap, out_ft
 
 
 @njit(cache=True, inline="always")
-def update_contact3(kind, p, fn0, fs0, sliding0, r, overlap, dt0, dt1, dt2, f0, f1, f2, cap):
+def update_contact3(kind, p, overlap0, fn0, fs0, sliding0, r, overlap, dt0, dt1, dt2, f0, f1, f2, cap):
     """:func:`update_contact` in 3D on scalars: the approach ``(dt0, dt1, dt2)`` and the
     start force ``(f0, f1, f2)``; returns ``(fn, ft0, ft1, ft2, sliding, lost)``.
 
@@ -171,7 +234,7 @@ def update_contact3(kind, p, fn0, fs0, sliding0, r, overlap, dt0, dt1, dt2, f0, 
     fn = normal_force(kind, p, overlap, r)
     if kind == BONDED:
         return fn, f0 + p[1] * dt0, f1 + p[1] * dt1, f2 + p[1] * dt2, False, False
-    kn0 = normal_stiffness(kind, p, fn0, r)
+    kn0 = start_normal_stiffness(kind, p, overlap0, fn0, r)
     kt = shear_stiffness(kind, p, kn0, fn0, fs0, sliding0)
     o0 = f0 + kt * dt0
     o1 = f1 + kt * dt1
@@ -203,8 +266,8 @@ def update_contacts(kind, p, overlap0, fs0, sliding0, r, dn, dt, ft0, cap):
     for k in range(c):
         lim = cap[k] if has_cap else math.nan
         fn0 = normal_force(kind, p, overlap0[k], r[k]) if kind != BONDED else 0.0
-        f, s, lo = update_contact(kind, p, fn0, fs0[k], sliding0[k], r[k], overlap0[k] + dn[k], dt[k], ft0[k],
-                                  lim, ft[k])
+        f, s, lo = update_contact(kind, p, overlap0[k], fn0, fs0[k], sliding0[k], r[k], overlap0[k] + dn[k], dt[k],
+                                  ft0[k], lim, ft[k])
         fn[k] = f
         sliding[k] = s
         lost[k] = lo

@@ -38,8 +38,9 @@ Scheme (one increment)
   used it up); a pair is in contact while it overlaps.  The tangential force is
   carried objectively: each step it is projected onto the new tangent plane (the
   contact frame rotates with the pair) and, in 3D, turned with the mean spin of the
-  two particles about the normal; the law's increment (Mindlin reduction, Coulomb
-  return) is the kernel the Newton engine uses.  Bonded contacts keep the list of the
+  two particles about the normal (exact rotations: no projection back onto the plane);
+  the law's increment (Mindlin reduction, Coulomb return) is the kernel the Newton
+  engine uses.  Bonded contacts keep the list of the
   start (no separation, no new contacts), as in Newton.
 * **The periodic cell as a controlled body.**  Every step the cell and the particle
   centres follow a homogeneous strain increment ``x -> (I - de) x`` (compression
@@ -196,20 +197,23 @@ def _turns(dtheta, out):
             continue
         t0, t1, t2 = dtheta[i, 0], dtheta[i, 1], dtheta[i, 2]
         t = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+        tt = t * t
         if t < 1e-4:  # sin t / t and (1 - cos t) / t^2 by their series
-            a = 1.0 - t * t / 6.0 + t ** 4 / 120.0
-            b = 0.5 - t * t / 24.0 + t ** 4 / 720.0
+            a = 1.0 - tt / 6.0 + tt * tt / 120.0
+            b = 0.5 - tt / 24.0 + tt * tt / 720.0
         else:
             a = math.sin(t) / t
-            b = (1.0 - math.cos(t)) / (t * t)
-        # Rot - I = a K + b K^2, K the cross-product matrix of theta
-        k = ((0.0, -t2, t1), (t2, 0.0, -t0), (-t1, t0, 0.0))
-        for r in range(3):
-            for q in range(3):
-                kk = 0.0
-                for m in range(3):
-                    kk += k[r][m] * k[m][q]
-                out[i, r, q] = a * k[r][q] + b * kk
+            b = (1.0 - math.cos(t)) / tt
+        # Rot - I = a K + b K^2, K the cross-product matrix of theta, K^2 = theta theta^T - t^2 I
+        out[i, 0, 0] = b * (t0 * t0 - tt)
+        out[i, 0, 1] = -a * t2 + b * (t0 * t1)
+        out[i, 0, 2] = a * t1 + b * (t0 * t2)
+        out[i, 1, 0] = a * t2 + b * (t1 * t0)
+        out[i, 1, 1] = b * (t1 * t1 - tt)
+        out[i, 1, 2] = -a * t0 + b * (t1 * t2)
+        out[i, 2, 0] = -a * t1 + b * (t2 * t0)
+        out[i, 2, 1] = a * t0 + b * (t2 * t1)
+        out[i, 2, 2] = b * (t2 * t2 - tt)
 
 
 @njit(cache=True, inline="always")
@@ -220,7 +224,10 @@ def _carry_tangential(ft, l_old, c0, n, theta, i, j, out, n_old):
     the old normal (``l_old / |l_old|``, written to ``n_old``) to ``n`` (Rodrigues,
     exact, about ``n_old x n``) and, in 3D, about ``n`` by the mean spin of the two
     particles about it.  Rotations keep ``|ft|``, so a rigid rotation of the packing
-    changes no contact force.  Returns ``|ft|``.
+    changes no contact force.  (The rotated force is not projected back onto the plane
+    nor rescaled: both rotations are exact for unit normals, so the round-off of a step
+    is ~1e-16 of ``|ft|``, and the approach added to it is on the new plane; the
+    projection cost a square root and a division per contact and step.)  Returns ``|ft|``.
     """
     d = n.shape[0]
     fs = 0.0
@@ -263,18 +270,6 @@ def _carry_tangential(ft, l_old, c0, n, theta, i, j, out, n_old):
         out[0] = cp * v0 + sp * (n[1] * v2 - n[2] * v1)
         out[1] = cp * v1 + sp * (n[2] * v0 - n[0] * v2)
         out[2] = cp * v2 + sp * (n[0] * v1 - n[1] * v0)
-    # round-off: back onto the plane, the magnitude kept
-    proj = 0.0
-    for a in range(d):
-        proj += out[a] * n[a]
-    m = 0.0
-    for a in range(d):
-        out[a] -= proj * n[a]
-        m += out[a] * out[a]
-    m = math.sqrt(m)
-    scale = fs / m if m > 0.0 else 0.0
-    for a in range(d):
-        out[a] *= scale
     return fs
 
 
@@ -334,7 +329,7 @@ def _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old,
         ai = ri - 0.5 * ov
         aj = rj - 0.5 * ov
         if not active[c]:  # a new contact: its force from the overlap, no tangential force
-            f_n, t0, t1, t2, slide, lost = update_contact3(kind, p, 0.0, 0.0, False, r, ov, 0.0, 0.0, 0.0,
+            f_n, t0, t1, t2, slide, lost = update_contact3(kind, p, 0.0, 0.0, 0.0, False, r, ov, 0.0, 0.0, 0.0,
                                                            0.0, 0.0, 0.0, math.nan)
         else:
             # the tangential force carried with the pair (_carry_tangential)
@@ -369,18 +364,6 @@ def _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old,
                 u0 = cp * v0 + sp * (n1 * v2 - n2 * v1)
                 u1 = cp * v1 + sp * (n2 * v0 - n0 * v2)
                 u2 = cp * v2 + sp * (n0 * v1 - n1 * v0)
-                proj = ((0.0 + u0 * n0) + u1 * n1) + u2 * n2
-                u0 -= proj * n0
-                mm = 0.0 + u0 * u0
-                u1 -= proj * n1
-                mm += u1 * u1
-                u2 -= proj * n2
-                mm += u2 * u2
-                mm = math.sqrt(mm)
-                scale = fs0 / mm if mm > 0.0 else 0.0
-                u0 *= scale
-                u1 *= scale
-                u2 *= scale
             # approach of the material contact points (_arm_change)
             ai0 = ri - 0.5 * ov_old[c]
             aj0 = rj - 0.5 * ov_old[c]
@@ -397,8 +380,8 @@ def _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old,
             w0 -= dn_dot * n0
             w1 -= dn_dot * n1
             w2 -= dn_dot * n2
-            f_n, t0, t1, t2, slide, lost = update_contact3(kind, p, fn[c], fs0, sliding[c], r, ov, w0, w1, w2,
-                                                           u0, u1, u2, math.nan)
+            f_n, t0, t1, t2, slide, lost = update_contact3(kind, p, ov_old[c], fn[c], fs0, sliding[c], r, ov, w0,
+                                                           w1, w2, u0, u1, u2, math.nan)
         fn[c] = f_n
         sliding[c] = slide
         active[c] = not lost
@@ -494,7 +477,7 @@ def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, 
             for a in range(d):
                 f0[a] = 0.0
                 dt[a] = 0.0
-            f_n, slide, lost = update_contact(kind, p, 0.0, 0.0, False, r, ov, dt, f0, math.nan, fnew)
+            f_n, slide, lost = update_contact(kind, p, 0.0, 0.0, 0.0, False, r, ov, dt, f0, math.nan, fnew)
         else:
             fs0 = _carry_tangential(ft, l_old, c, nrm, dtheta, i, j, f0, n_old)
             # approach of the material contact points: their relative displacement,
@@ -509,7 +492,8 @@ def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, 
                 dn_dot += dt[a] * nrm[a]
             for a in range(d):
                 dt[a] -= dn_dot * nrm[a]
-            f_n, slide, lost = update_contact(kind, p, fn[c], fs0, sliding[c], r, ov, dt, f0, math.nan, fnew)
+            f_n, slide, lost = update_contact(kind, p, ov_old[c], fn[c], fs0, sliding[c], r, ov, dt, f0, math.nan,
+                                              fnew)
         fn[c] = f_n
         sliding[c] = slide
         active[c] = not lost
@@ -579,6 +563,9 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
     s_err = math.inf
     used_rate = 0.0
     sig_out = np.zeros((d, d))
+    newcell = np.empty((d, d))
+    inv_mass = 1.0 / mass
+    inv_inertia = 1.0 / inertia
     for step in range(max_steps):
         if d == 2:
             vol = abs(cell[0, 0] * cell[1, 1] - cell[0, 1] * cell[1, 0])
@@ -673,11 +660,11 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
         for i in range(n_part):
             vv = 0.0
             for a in range(d):
-                v[i, a] += _damped(force[i, a], v[i, a], damping) / mass[i]
+                v[i, a] += _damped(force[i, a], v[i, a], damping) * inv_mass[i]
                 vv += v[i, a] * v[i, a]
             step_max = max(step_max, math.sqrt(vv))
             for a in range(rot):
-                w[i, a] += _damped(torque[i, a], w[i, a], damping) / inertia[i]
+                w[i, a] += _damped(torque[i, a], w[i, a], damping) * inv_inertia[i]
                 dtheta[i, a] = w[i, a]
                 theta[i, a] += w[i, a]
         _turns(dtheta, turn)
@@ -690,7 +677,6 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
                 x[i, a] -= f0
             for a in range(d):
                 x[i, a] += v[i, a]
-        newcell = cell.copy()
         for a in range(d):
             for b in range(d):
                 s = 0.0
