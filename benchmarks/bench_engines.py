@@ -29,7 +29,8 @@ preset-a  preset A (276 Hertz-Mindlin disks) biaxial under stress control to fai
           both engines: failure ratios and the curves.
 large     a generated ``--n``-sphere glass-bead packing at 69 kPa (``--n 8000``: 2x2x2 copies
           of the 1000-sphere one), triaxial to ``--strain`` within ``--budget`` CPU seconds
-          (how far it gets otherwise).
+          (how far it gets otherwise); baseline: how far Newton gets on the same path in the
+          relaxation engine's time, at most ``--newton-budget`` CPU seconds.
 huge      100,000 spheres (5x5x4 copies of the 1000-sphere packing): the isotropic 69 kPa
           relaxed (one stress-controlled increment), then axial strain in increments of
           1e-3 to 1 % within ``--budget``; time per step, steps, peak memory, and the time to
@@ -317,13 +318,17 @@ class _Budget(Exception):
     pass
 
 
-def _triaxial(ss, strain, budget, label):
+def _triaxial(ss, strain, budget, label, progress=False):
     """Relaxation triaxial (69 kPa lateral, increments of 1e-3) to ``strain`` within ``budget`` CPU s."""
     path = CompressionPath(69e3, control="strain", increment=1e-3, max_axial_strain=strain, max_increments=10**5)
     recs, t0 = [], _cpu()
 
     def stop(s, r, d):
         recs.append(r)
+        if progress:
+            print(f"  {label}: axial strain {r.strain[-1, -1]:.3%}, {r.iterations} steps, {_cpu() - t0:.0f} s CPU, "
+                  f"ratio {r.stress_ratio:.3f}, peak memory "
+                  f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB", flush=True)
         if _cpu() - t0 > budget:
             raise _Budget
 
@@ -345,21 +350,50 @@ def _triaxial(ss, strain, budget, label):
     return recs, el
 
 
+def _newton_reach(ss, strain, budget, label):
+    """How far Newton gets on the triaxial path of :func:`_triaxial` within ``budget`` CPU s."""
+    recs, t0 = [], _cpu()
+
+    def stop(s, r, d):
+        recs.append(r)
+        if _cpu() - t0 > budget:
+            raise _Budget
+
+    path = CompressionPath(69e3, control="strain", increment=2e-5, initial_fraction=0.05, min_fraction=0.01,
+                           max_axial_strain=strain, max_increments=10**5)
+    try:
+        _, ds, _ = run_path(IncrementSolver(GLASS, "simulation"), ss, path, on_increment=stop)
+        status = ds.status
+    except _Budget:
+        status = "budget spent"
+    reach = max((r.strain[-1, -1] for r in recs), default=0.0)
+    print(f"{label} newton: {ss.packing.n_particles} spheres: {status}, {_cpu() - t0:.1f} s CPU, axial strain "
+          f"{reach:.4%} ({len(recs)} increments)", flush=True)
+
+
 def large(args):
-    _triaxial(glass_packing(args.n), args.strain, args.budget, "large")
+    ss = glass_packing(args.n)
+    _, el = _triaxial(ss, args.strain, args.budget, "large")
+    _newton_reach(ss, args.strain, min(el, args.newton_budget), "large")
 
 
 def huge(args):
     ss = glass_packing(100000)
     eng = RelaxationSolver(GLASS)
     from granmech.mechanics.system import Control
+    small = glass_packing(1000)  # compile first (numba: ~40 s on a busy machine), then time
+    _triaxial(small, 2e-4, args.budget, "huge warm-up (1000 spheres)")
     t = _cpu()
     iso, rec = eng.step(ss, Control.mixed(3, {"xx": 0.0, "yy": 0.0, "zz": 0.0, "yz": 0.0, "zx": 0.0, "xy": 0.0}, {}))
     el = _cpu() - t
-    print(f"huge: 100000 spheres ({ss.contacts.n_contacts} contacts): isotropic 69 kPa relaxed in {rec.iterations} "
+    print(f"huge: peak memory {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB; "
+          f"100000 spheres ({ss.contacts.n_contacts} contacts): isotropic 69 kPa relaxed in {rec.iterations} "
           f"steps, {el:.1f} s CPU ({el / max(rec.iterations, 1) * 1e3:.1f} ms/step), unbalanced ratio "
           f"{rec.unbalanced_ratio:.2e}")
-    _triaxial(iso, 0.01, args.budget, "huge")
+    recs, el_tri = _triaxial(iso, 0.01, args.budget, "huge", progress=True)
+    print(f"huge: isotropic confinement and {max((r.strain[-1, -1] for r in recs), default=0.0):.3%} of axial "
+          f"strain in {el + el_tri:.0f} s CPU, peak memory "
+          f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
 
 
 def main():
@@ -377,7 +411,9 @@ def main():
         for case in ("updates", "yade"):
             cases[case](args)
         for n, budget in ((1000, 10 * args.budget), (8000, args.budget)):
-            _triaxial(glass_packing(n), args.strain, budget, "large")
+            ss = glass_packing(n)
+            _, el = _triaxial(ss, args.strain, budget, "large")
+            _newton_reach(ss, args.strain, min(el, args.newton_budget), "large")
         huge(args)
     else:
         for case in args.cases.split(","):

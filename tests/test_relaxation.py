@@ -268,6 +268,45 @@ def test_bonded_biaxial_curve_equals_newton(bonded_disks):
     assert np.all(np.abs(relaxed[loaded, 1] - newton[loaded, 1]) <= 5e-3 * newton[loaded, 1])
 
 
+def test_an_increment_on_a_morton_renumbered_copy_is_the_same_increment(bonded_disks, yade_confined):
+    """Large packings run each increment on a copy renumbered along a Morton curve
+    (``spatial_order_from``): the renumbering is undone exactly.  Bonded disks (a linear
+    system: round-off stays round-off) give the same state to 1e-9, in the packing's
+    numbering, with the same contacts; the YADE packing (frictional) a state within the
+    relaxation tolerance (its stick-slip amplifies the round-off of another summation
+    order) with the same load-carrying contacts (those of round-off overlap come and go)."""
+    from granmech.mechanics.relaxation import _morton_order
+
+    pk, cs, st = bonded_disks
+    for law, ss, control, tol in (
+            (BONDED, start_state(pk, cs, st), Control.mixed(2, {"xx": 0.0, "xy": 0.0}, {"yy": 5e-4}), 1e-9),
+            (GLASS, yade_confined, Control.mixed(3, {"xx": 0.0, "yy": 0.0, "yz": 0.0, "zx": 0.0, "xy": 0.0},
+                                                 {"zz": 5e-4}), 3e-3)):
+        perm = _morton_order(ss.packing)
+        assert not np.array_equal(perm, np.arange(len(perm)))  # a renumbering indeed
+        plain, rec_a = RelaxationSolver(law, spatial_order_from=10**9).step(ss, control)
+        ordered, rec_b = RelaxationSolver(law, spatial_order_from=0).step(ss, control)
+        assert rec_a.converged and rec_b.converged
+        assert np.abs(plain.stress - ordered.stress).max() <= tol * np.abs(plain.stress).max()
+        radius = float(ss.packing.radii.min())
+        assert np.abs(plain.packing.positions - ordered.packing.positions).max() <= tol * radius
+        assert np.abs(rec_a.displacement - rec_b.displacement).max() <= tol * radius
+        a, b = plain.contacts, ordered.contacts
+        if law is BONDED:
+            assert np.array_equal(a.i, b.i) and np.array_equal(a.j, b.j) and np.array_equal(a.shift, b.shift)
+            scale = float(np.abs(plain.contact_state.normal_force).max())
+            for name in ("normal_force", "tangential_force"):
+                assert (np.abs(getattr(plain.contact_state, name) - getattr(ordered.contact_state, name)).max()
+                        <= tol * scale)
+        else:  # the same contacts carry the load (more than 1 % of the mean normal force)
+            keys = []
+            for state, c in ((plain, a), (ordered, b)):
+                f = state.contact_state.normal_force
+                strong = f > 0.01 * f.mean()
+                keys.append(set(zip(c.i[strong].tolist(), c.j[strong].tolist())))
+            assert len(keys[0] ^ keys[1]) <= 0.01 * len(keys[0])
+
+
 def test_frictional_biaxial_follows_newton_and_fails_no_earlier():
     """Frictional disks under stress control: the relaxed curve is Newton's within 2 %
     of the axial strain up to a stress ratio of 1.9, and the path ends with 'failure at

@@ -42,6 +42,10 @@ Scheme (one increment)
   the law's increment (Mindlin reduction, Coulomb return) is the kernel the Newton
   engine uses.  Bonded contacts keep the list of the
   start (no separation, no new contacts), as in Newton.
+* **Memory order**: a packing of at least :data:`SPATIAL_ORDER_FROM` (2000)
+  particles runs each increment on a copy renumbered along a Morton curve of the cell
+  (neighbours near in memory; the force loop of 1e5 spheres 1.1-1.3x faster), the
+  numbering undone in the recorded state.
 * **The periodic cell as a controlled body.**  Every step the cell and the particle
   centres follow a homogeneous strain increment ``x -> (I - de) x`` (compression
   positive).  A strain-controlled component moves to its target at the loading rate;
@@ -125,6 +129,10 @@ ROTATIONAL_INERTIA = 1.0
 #: While a strain-controlled component moves, a stress-controlled one may move up to this
 #: many times the loading rate (it follows the response: see the module doc)
 SERVO_FOLLOW = 4.0
+
+#: Packings of at least this many particles run each increment on a copy renumbered
+#: along a Morton (Z-order) curve of the cell (see :func:`_morton_order`)
+SPATIAL_ORDER_FROM = 2000
 
 # status codes of the compiled loop
 _CONVERGED, _REBUILD, _BUDGET, _RUNAWAY = 0, 1, 2, 3
@@ -693,6 +701,42 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
     return _BUDGET, max_steps, unbalanced, s_err, used_rate, sig_out
 
 
+# --------------------------------------------------------------------------- ordering
+def _morton_order(pk: Packing, bits: int = 10) -> np.ndarray:
+    """Particles sorted along a Morton (Z-order) curve of their cell coordinates.
+
+    The force loop gathers the two particles of each pair: in the order of a generated
+    packing (random) the neighbours of a particle are anywhere in memory, and beyond the
+    second-level cache (~2000 spheres) every pair waits for main memory.  Renumbered
+    along the curve, neighbours are near in memory (the cell's 2^bits grid per axis).
+
+    Returns
+    -------
+    ndarray of int, shape (N,)
+        ``perm``: new particle k is old particle ``perm[k]``.
+    """
+    frac = pk.fractional_positions
+    frac = frac - np.floor(frac)
+    q = np.minimum((frac * (1 << bits)).astype(np.int64), (1 << bits) - 1)
+    d = pk.dim
+    key = np.zeros(pk.n_particles, dtype=np.int64)
+    for b in range(bits):
+        for a in range(d):
+            key |= ((q[:, a] >> b) & 1) << (b * d + a)
+    return np.argsort(key, kind="stable")
+
+
+def _renumber(index, i, j, shift, *vectors):
+    """Pairs ``(i, j, shift)`` with particle ``k`` renumbered ``index[k]``, turned so that
+    ``i < j`` as the candidate pairs are: a turned pair's ``shift`` and ``vectors`` (branch
+    vectors, tangential forces: quantities from i to j, or on j) change sign."""
+    ni, nj = index[i], index[j]
+    turn = ni > nj
+    out = [np.where(turn, nj, ni), np.where(turn, ni, nj), np.where(turn[:, None], -shift, shift)]
+    out += [np.where(turn[:, None], -v, v) for v in vectors]
+    return out
+
+
 # --------------------------------------------------------------------------- engine
 @dataclass
 class RelaxationSolver:
@@ -727,6 +771,8 @@ class RelaxationSolver:
     newton_tolerance: float = 1e-6
     rotational: object = None
     servo_gain: float = 0.5
+    #: packings of at least this many particles run on a Morton-ordered copy
+    spatial_order_from: int = SPATIAL_ORDER_FROM
     method: str = "simulation"
     engine: str = "relaxation"
     #: a path lands on its stop criteria to this relative distance: its states meet
@@ -861,10 +907,24 @@ class RelaxationSolver:
         start_coords = macro_coordinates(ss.stress)[:n_sym]
         targets = np.where(stress_ctl, start_coords + ctl.increment[:n_sym], 0.0)
         remaining = np.where(stress_ctl, 0.0, ctl.increment[:n_sym]).astype(float)
-        radii = np.ascontiguousarray(pk0.radii, dtype=float)
-        x = np.array(pk0.positions, dtype=float)
         cell = np.array(pk0.cell, dtype=float)
         origin = np.array(pk0.origin, dtype=float)
+        history = self._history_of(ss)
+        bonds = (cs0.i, cs0.j, cs0.shift)
+        # large packings: the increment runs on a copy renumbered along a Morton curve
+        perm = _morton_order(pk0) if pk0.n_particles >= self.spatial_order_from else None
+        if perm is None:
+            pk_run = pk0
+        else:
+            new_of_old = np.empty_like(perm)
+            new_of_old[perm] = np.arange(len(perm))
+            h_i, h_j, h_shift, h_ft, h_l = _renumber(new_of_old, history[0], history[1], history[2], history[3],
+                                                     history[8])
+            history = (h_i, h_j, h_shift, h_ft) + tuple(history[4:8]) + (h_l,)
+            bonds = tuple(_renumber(new_of_old, *bonds))
+            pk_run = Packing.create(pk0.positions[perm], pk0.radii[perm], cell, origin=origin, wrap=False)
+        radii = np.ascontiguousarray(pk_run.radii, dtype=float)
+        x = np.array(pk_run.positions, dtype=float)
         rot = rotation_dofs(d)
         v = np.zeros_like(x)
         w = np.zeros((pk0.n_particles, rot))
@@ -872,10 +932,9 @@ class RelaxationSolver:
         strain_acc = np.zeros(n_sym)
         skin = 0.3 * float(radii.max())
         cutoff = 2.0 * float(radii.max()) + skin
-        history = self._history_of(ss)
-        pairs = self._pairs(pk0, (cs0.i, cs0.j, cs0.shift), history, cutoff)
+        pairs = self._pairs(pk_run, bonds, history, cutoff)
         i, j, shift, ft, fn, sliding, active, ov_old, l_old = pairs
-        mass, inertia = self._masses(pk0, i, j, shift, fn, ft, active)
+        mass, inertia = self._masses(pk_run, i, j, shift, fn, ft, active)
         stiffness = self._servo_stiffness(ss, n_sym)
         # stress errors relative to the smallest stress-controlled normal target (the
         # lateral confinement of a compression), else the largest stress
@@ -905,6 +964,12 @@ class RelaxationSolver:
             i, j, shift, ft, fn, sliding, active, ov_old, l_old = self._pairs(
                 pk, None, (i, j, shift, ft, fn, sliding, active, ov_old, l_old), cutoff)
             mass, inertia = self._masses(pk, i, j, shift, fn, ft, active)
+        if perm is not None:  # back to the packing's numbering
+            x_run, theta_run = x, theta
+            x, theta = np.empty_like(x_run), np.empty_like(theta_run)
+            x[perm], theta[perm] = x_run, theta_run
+            radii = np.ascontiguousarray(pk0.radii, dtype=float)
+            i, j, shift, ft, l_old = _renumber(perm, i, j, shift, ft, l_old)
         pk_new = Packing.create(x, radii, cell, origin=origin, wrap=False)
         if status != _CONVERGED:
             why = ("the strain ran past {:g} without reaching the targets: no quasi-static state near".format(
