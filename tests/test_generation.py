@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import D2D, D3D, KN, KS, P2D, P3D, bonded_law, generate, hm_law, radii_for
+from conftest import D2D, D3D, KN, KS, P2D, P3D, bonded_law, generate, hm_law
 from granmech.contacts import detect_contacts
 from granmech.errors import GranmechError
 from granmech.generation import find_rattlers, generate_packing, make_radii
@@ -589,3 +589,118 @@ def test_the_image_table_is_numpys_unique_of_the_rows():
                 np.testing.assert_array_equal(images, ref_images)
                 np.testing.assert_array_equal(image_of, ref_of.ravel())
                 assert images.dtype == ref_images.dtype and images.shape == ref_images.shape
+
+
+# ----------------------------------------------------------------------------- the Newton solve of large packings
+def _newton_system_of(res, law, pressure):
+    """The Newton system (matrix, rhs, nq, free) at a generated packing's equilibrium."""
+    from granmech.generation import _equilibrium, _newton_system
+
+    eq = _equilibrium(res.packing, law, pressure, res.rattlers.copy())
+    mat, _, free, nq = _newton_system(eq, pressure)
+    return eq, mat, nq, free
+
+
+@pytest.mark.parametrize("fixture", ["gen2d_bonded", "gen3d_hm"])
+def test_the_dissection_orders_every_particle_once_and_separates(request, fixture):
+    """Nested dissection of a packing's contact graph: every particle in one node, and
+    every contact between a node and one of its ancestors (a separator of the subtree
+    it lies in), never between two subtrees -- what makes the multifrontal elimination
+    exact."""
+    import scipy.sparse as sp
+
+    from granmech.generation import _dissection
+
+    res = request.getfixturevalue(fixture)
+    law = bonded_law() if "bonded" in fixture else hm_law(res.packing.dim)
+    _, mat, nq, free = _newton_system_of(res, law, P2D if res.packing.dim == 2 else P3D)
+    d = res.packing.dim
+    coo = sp.coo_matrix(mat[:nq, :nq])
+    m = nq // d
+    graph = sp.csr_matrix((np.ones(coo.nnz), (coo.row // d, coo.col // d)), shape=(m, m))
+    nodes, parent = _dissection(res.packing.fractional_positions[free[1:]], np.linalg.norm(res.packing.cell, axis=0),
+                                graph, 4)
+    assert len(nodes) > 7 and (parent == -1).sum() == 1 and parent[-1] == -1
+    np.testing.assert_array_equal(np.sort(np.concatenate(nodes)), np.arange(m))
+    assert np.all(parent[:-1] > np.arange(len(nodes) - 1))  # postorder: children first
+    node_of = np.empty(m, dtype=int)
+    for k, verts in enumerate(nodes):
+        node_of[verts] = k
+
+    def ancestors(k):
+        out = {k}
+        while parent[k] >= 0:
+            k = parent[k]
+            out.add(k)
+        return out
+
+    for p, q in zip(coo.row // d, coo.col // d):
+        a, b = node_of[p], node_of[q]
+        assert a in ancestors(b) or b in ancestors(a)
+
+
+@pytest.mark.parametrize("fixture", ["gen2d_hm", "gen3d_bonded", "gen3d_hm"])
+@pytest.mark.parametrize("shift", [0.0, 0.3])
+def test_the_schur_complement_solve_is_the_direct_solve(monkeypatch, request, fixture, shift):
+    """The Newton system solved by the Schur complement on the strain unknowns, with the
+    particle block factorized along a nested dissection (leaves of 4 particles here:
+    several levels of fronts), equals a dense LU solve of the whole system to 1e-10
+    (relative); also with the particle block shifted to be indefinite (some fronts then
+    eliminated by LU), and the same numbers when solved again."""
+    import granmech.generation as gen
+
+    monkeypatch.setattr(gen, "_DISSECTION_LEAF", 4)
+    res = request.getfixturevalue(fixture)
+    d = res.packing.dim
+    law = bonded_law() if "bonded" in fixture else hm_law(d)
+    eq, mat, nq, free = _newton_system_of(res, law, P2D if d == 2 else P3D)
+    mat = mat.tolil()
+    if shift:  # an indefinite particle block: down by 30% of its mean diagonal
+        mean = mat.diagonal()[:nq].mean()
+        for k in range(nq):
+            mat[k, k] -= shift * mean
+    mat = mat.tocsr()
+    rhs = np.random.default_rng(3).normal(size=mat.shape[0]) * np.abs(mat).sum(axis=1).A1.mean()
+    info = {}
+    sol = gen._solve_by_dissection(mat, rhs, nq, res.packing.fractional_positions[free[1:]], res.packing.cell, info)
+    dense = np.linalg.solve(mat.toarray(), rhs)
+    assert np.abs(sol - dense).max() <= 1e-10 * np.abs(dense).max()
+    assert info["fronts"] > 7 and info["definite"] == (shift == 0.0) and info["backward_error"] < 1e-15
+    if shift:
+        assert info["indefinite_fronts"] >= 1
+        assert np.linalg.eigvalsh(mat.toarray()[:nq, :nq]).min() < 0
+    again = gen._solve_newton(mat, rhs, nq, eq.packing, free, method="dissection")
+    np.testing.assert_array_equal(again, sol)
+    direct = gen._solve_newton(mat, rhs, nq, eq.packing, free, method="splu")
+    assert np.abs(direct - dense).max() <= 1e-10 * np.abs(dense).max()
+
+
+def test_generation_by_dissection_is_in_exact_equilibrium_and_reproducible(monkeypatch):
+    """A generation whose every Newton system is solved by the dissection (as above
+    6000 unknowns: here 60 spheres, leaves of 8 particles): the confinement converges
+    to an exact equilibrium (unbalanced force <= 1e-9 of the mean contact force, the
+    stress P I to 1e-9), bit for bit the same packing when run again, and the packing
+    the whole-system SuperLU solve gives to round-off."""
+    import granmech.generation as gen
+
+    law = hm_law(3)
+    reference = generate(3, 60, law, seed=1)
+    monkeypatch.setattr(gen, "_DISSECTION_SIZE", 0)
+    monkeypatch.setattr(gen, "_DISSECTION_LEAF", 8)
+    calls = []
+    solve = gen._solve_by_dissection
+    monkeypatch.setattr(gen, "_solve_by_dissection", lambda *a, **k: calls.append(1) or solve(*a, **k))
+    res = generate(3, 60, law, seed=1)
+    assert len(calls) >= res.iterations - 1 > 0
+    assert res.max_unbalanced_force <= 1e-9 * res.mean_contact_force
+    np.testing.assert_allclose(res.stress, P3D * np.eye(3), rtol=0, atol=1e-9 * P3D)
+    cs, st = res.contacts, res.state
+    force, _ = particle_loads(cs, st.forces(cs.normal))
+    assert np.abs(force[~res.rattlers]).max() <= 1e-9 * res.mean_contact_force
+    again = generate(3, 60, law, seed=1)
+    np.testing.assert_array_equal(again.packing.positions, res.packing.positions)
+    np.testing.assert_array_equal(again.packing.cell, res.packing.cell)
+    # the same equilibrium as the SuperLU path, to round-off of the positions
+    np.testing.assert_array_equal(reference.rattlers, res.rattlers)
+    np.testing.assert_allclose(res.packing.positions, reference.packing.positions, rtol=0,
+                               atol=1e-9 * 2 * res.packing.radii.mean())
