@@ -30,7 +30,8 @@ preset-a  preset A (276 Hertz-Mindlin disks) biaxial under stress control to fai
 large     a generated ``--n``-sphere glass-bead packing at 69 kPa (``--n 8000``: 2x2x2 copies
           of the 1000-sphere one), triaxial to ``--strain`` within ``--budget`` CPU seconds
           (how far it gets otherwise); baseline: how far Newton gets on the same path in the
-          relaxation engine's time, at most ``--newton-budget`` CPU seconds.
+          relaxation engine's time, at most ``--newton-budget`` CPU seconds (0: not run; the
+          budget is checked between Newton increments).
 huge      100,000 spheres (5x5x4 copies of the 1000-sphere packing): the isotropic 69 kPa
           relaxed (one stress-controlled increment), then axial strain in increments of
           1e-3 to 1 % within ``--budget``; time per step, steps, peak memory, and the time to
@@ -40,6 +41,7 @@ huge      100,000 spheres (5x5x4 copies of the 1000-sphere packing): the isotrop
 from __future__ import annotations
 
 import argparse
+import math
 import resource
 import time
 from pathlib import Path
@@ -352,6 +354,8 @@ def _triaxial(ss, strain, budget, label, progress=False):
 
 def _newton_reach(ss, strain, budget, label):
     """How far Newton gets on the triaxial path of :func:`_triaxial` within ``budget`` CPU s."""
+    if budget <= 0:
+        return
     recs, t0 = [], _cpu()
 
     def stop(s, r, d):
@@ -371,9 +375,15 @@ def _newton_reach(ss, strain, budget, label):
           f"{reach:.4%} ({len(recs)} increments)", flush=True)
 
 
+def _warm_up():
+    """Compile the relaxation engine's loops (numba: ~40 s on a busy machine) before timing."""
+    _triaxial(glass_packing(1000), 2e-4, math.inf, "warm-up (1000 spheres)")
+
+
 def large(args):
     ss = glass_packing(args.n)
-    _, el = _triaxial(ss, args.strain, args.budget, "large")
+    _warm_up()
+    _, el = _triaxial(ss, args.strain, args.budget, "large", progress=True)
     _newton_reach(ss, args.strain, min(el, args.newton_budget), "large")
 
 
@@ -381,8 +391,7 @@ def huge(args):
     ss = glass_packing(100000)
     eng = RelaxationSolver(GLASS)
     from granmech.mechanics.system import Control
-    small = glass_packing(1000)  # compile first (numba: ~40 s on a busy machine), then time
-    _triaxial(small, 2e-4, args.budget, "huge warm-up (1000 spheres)")
+    _warm_up()
     t = _cpu()
     iso, rec = eng.step(ss, Control.mixed(3, {"xx": 0.0, "yy": 0.0, "zz": 0.0, "yz": 0.0, "zx": 0.0, "xy": 0.0}, {}))
     el = _cpu() - t

@@ -609,7 +609,7 @@ def test_the_dissection_orders_every_particle_once_and_separates(request, fixtur
     exact."""
     import scipy.sparse as sp
 
-    from granmech.generation import _dissection
+    from granmech.mechanics.dissection import nested_dissection as _dissection
 
     res = request.getfixturevalue(fixture)
     law = bonded_law() if "bonded" in fixture else hm_law(res.packing.dim)

@@ -52,14 +52,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from numba import njit
-from scipy.linalg import blas, lapack
 
 from . import generation_kernels as _kernels
 from .contacts import ContactSet, candidate_pairs, contacts_from_pairs, detect_contacts, match_pairs
 from .errors import CellTooSmallError, GranmechError, require
 from .laws import effective_radius
 from .laws.base import ContactState
+from .mechanics import dissection as _dissect
 from .mechanics.assembly import internal_forces, stress
 from .mechanics.kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor
 from .packing import Packing
@@ -595,7 +594,8 @@ def _newton_system(eq: _Equilibrium, pressure: float):
 #: the whole system, fast there (1000 spheres, 2931 unknowns: 0.28 s, against 0.09 s by
 #: dissection), which keeps the packings of up to ~2000 spheres bit for bit what they were
 _DISSECTION_SIZE = 6000
-#: Most particles in a leaf of the nested dissection (:func:`_dissection`): 32, 64 and
+#: Most particles in a leaf of the nested dissection
+#: (:func:`granmech.mechanics.dissection.nested_dissection`): 32, 64 and
 #: 128 factorize an 8000-sphere system in 1.6, 1.5 and 2.1 s
 _DISSECTION_LEAF = 64
 
@@ -622,7 +622,8 @@ def _solve_newton(mat: sp.spmatrix, rhs: np.ndarray, nq: int, pk: Packing, free:
 def _solve_by_dissection(mat: sp.spmatrix, rhs: np.ndarray, nq: int, frac: np.ndarray, cell: np.ndarray,
                          info: dict | None = None) -> np.ndarray:
     """Solve the Newton system by a Schur complement on the strain unknowns, with the
-    particle block factorized by nested dissection (:class:`_Multifrontal`).
+    particle block factorized by nested dissection
+    (:class:`granmech.mechanics.dissection.Multifrontal`).
 
     With ``A`` the particle block (``nq`` translations), ``B`` its coupling to the
     ``n_sym`` strain unknowns and ``C`` theirs: ``X = A^-1 [r_u, B]`` (one
@@ -664,8 +665,8 @@ def _solve_by_dissection(mat: sp.spmatrix, rhs: np.ndarray, nq: int, frac: np.nd
     c = csr[nq:, nq:].toarray()
     c = 0.5 * (c + c.T)
     try:
-        factor = _factorize_particles(a, frac, cell, d)
-    except _SingularFront:
+        factor = _dissect.factorize_by_dissection(a, frac, cell, d, _DISSECTION_LEAF)
+    except _dissect.SingularFront:
         return np.full(len(rhs), np.nan)
     x_b = factor.solve(b)
     schur = c - b.T @ x_b
@@ -699,232 +700,6 @@ def _solve_by_dissection(mat: sp.spmatrix, rhs: np.ndarray, nq: int, frac: np.nd
                     largest_front=factor.largest, backward_error=backward,
                     residual=float(np.linalg.norm(res) / max(float(np.linalg.norm(rhs)), 1e-300)))
     return sol
-
-
-def _factorize_particles(a: sp.csr_matrix, frac: np.ndarray, cell: np.ndarray, d: int) -> _Multifrontal:
-    """:class:`_Multifrontal` factorization of a symmetric particle block ``a`` (``d``
-    unknowns a particle, in particle order) in the order of :func:`_dissection`."""
-    coo = a.tocoo()
-    m = a.shape[0] // d
-    graph = sp.csr_matrix((np.ones(coo.nnz), (coo.row // d, coo.col // d)), shape=(m, m))
-    nodes, parent = _dissection(frac, np.linalg.norm(cell, axis=0), graph, _DISSECTION_LEAF)
-    order = np.concatenate(nodes) if nodes else np.zeros(0, dtype=np.int64)
-    perm = (order[:, None] * d + np.arange(d)).ravel()
-    return _Multifrontal(a, perm, np.array([d * len(v) for v in nodes], dtype=np.int64), parent)
-
-
-def _dissection(frac: np.ndarray, lengths: np.ndarray, graph: sp.csr_matrix, leaf: int):
-    """Nested dissection of the contact graph of particles in a periodic cell, by planes.
-
-    A part (at first the whole cell, periodic along every axis) is cut across the axis
-    that gives the smallest separator area: a periodic axis by two planes, half a cell
-    apart (a torus takes two cuts to fall apart; the halves are no longer periodic
-    along it), any other at the median coordinate.  The separator is the particles on
-    one side (the side with fewer) that touch the other; the two sides, less the
-    separator, are cut in turn, down to ``leaf`` particles.  Eliminated leaves first
-    and separators last, the factor of a 3D packing fills in as ``n^(4/3)``.
-
-    Parameters
-    ----------
-    frac : ndarray, shape (m, d)
-        Fractional coordinates (any real values: taken modulo 1).
-    lengths : ndarray, shape (d,)
-        Lengths of the lattice vectors (m), to weigh the axes.
-    graph : scipy.sparse.csr_matrix, shape (m, m)
-        Symmetric adjacency (the pattern of the matrix, by particle).
-    leaf : int
-
-    Returns
-    -------
-    nodes : list of ndarray of int
-        The particles of each node (a separator or a leaf) in postorder: every node
-        after its children.
-    parent : ndarray of int, shape (len(nodes),)
-        The parent node, -1 for the root.
-    """
-    m, d = frac.shape
-    nodes: list[np.ndarray] = []
-    parent: list[int] = []
-
-    def cut(verts, coords, periodic):
-        k = len(verts)
-        kids = []
-        sep = verts
-        if k > leaf:
-            span = np.where(periodic, 1.0, coords.max(axis=0) - coords.min(axis=0)) * lengths
-            area = [(2.0 if periodic[a] else 1.0) * float(np.prod(np.delete(span, a))) for a in range(d)]
-            axis = min(range(d), key=lambda a: (area[a], -span[a]))
-            x = coords[:, axis]
-            left = x < (0.5 if periodic[axis] else np.median(x))
-            sub = graph[verts][:, verts].tocoo()
-            across = left[sub.row] & ~left[sub.col]
-            on_left, on_right = np.unique(sub.row[across]), np.unique(sub.col[across])
-            in_sep = np.zeros(k, dtype=bool)
-            in_sep[on_left if len(on_left) <= len(on_right) else on_right] = True
-            sides = [side for side in (left & ~in_sep, ~left & ~in_sep) if side.any()]
-            if all(side.sum() < k for side in sides):  # (else: no cut; a leaf)
-                new = coords.copy()
-                if periodic[axis]:
-                    new[~left, axis] -= 0.5
-                now = tuple(p and a != axis for a, p in enumerate(periodic))
-                kids = [cut(verts[side], new[side], now) for side in sides]
-                sep = verts[in_sep]
-        nodes.append(sep)
-        parent.append(-1)
-        for kid in kids:
-            parent[kid] = len(nodes) - 1
-        return len(nodes) - 1
-
-    if m:
-        cut(np.arange(m), np.asarray(frac, dtype=float) % 1.0, (True,) * d)
-    return nodes, np.array(parent, dtype=np.int64)
-
-
-class _SingularFront(ArithmeticError):
-    """A front of :class:`_Multifrontal` is exactly singular."""
-
-
-@njit(cache=True)
-def _extend_add(f11, n11, f21, n21, f22, n22, u, nu, p1, p2):  # pragma: no cover - compiled
-    """Add the lower triangle of a child's update ``u`` (nu x nu) to its parent's front.
-
-    Every array is the flat column-major storage of a matrix with the given number of
-    rows (leading dimension).  The child's unknowns ``k < len(p1)`` are the parent's
-    separator unknowns ``p1[k]``, the others its boundary unknowns ``p2[k - len(p1)]``
-    (both increasing, so lower entries go to lower entries).
-    """
-    ns = p1.shape[0]
-    for j in range(ns):
-        col, pj = j * nu, p1[j]
-        for i in range(j, ns):
-            f11[pj * n11 + p1[i]] += u[col + i]
-        for i in range(ns, nu):
-            f21[pj * n21 + p2[i - ns]] += u[col + i]
-    for j in range(ns, nu):
-        col, pj = j * nu, p2[j - ns]
-        for i in range(j, nu):
-            f22[pj * n22 + p2[i - ns]] += u[col + i]
-
-
-class _Multifrontal:
-    """Multifrontal factorization of a sparse symmetric matrix along a dissection tree,
-    with dense LAPACK/BLAS kernels on the fronts; ``solve(b)``.
-
-    Each node (a separator or a leaf, unknowns ``lo:hi`` of the elimination order)
-    has a dense front over its own unknowns and its boundary: the later unknowns its
-    own rows reach, or its children's boundaries reach.  Children's updates are added
-    in, the node's unknowns are eliminated -- Cholesky ``F11 = L L^T``,
-    ``V = F21 L^-T``, update ``F22 - V V^T`` (dpotrf, dtrsm, dsyrk; lower triangles
-    only) -- and the update goes to the parent.  A front whose ``F11`` is not positive
-    definite (an indefinite matrix: a Newton iterate off a stable equilibrium) is
-    eliminated by LU with partial pivoting instead; by Sylvester's law of inertia the
-    matrix is positive definite exactly when every front is.
-
-    Parameters
-    ----------
-    matrix : sparse matrix, shape (n, n)
-        Symmetric: its lower triangle in the new order is read.
-    perm : ndarray of int, shape (n,)
-        The elimination order: new unknown ``k`` is old unknown ``perm[k]``.
-    sizes : ndarray of int
-        Unknowns of each node, in postorder (``perm`` is their concatenation).
-    parent : ndarray of int
-        Parent node of each node, -1 for a root.
-
-    Attributes
-    ----------
-    indefinite : int
-        Fronts eliminated by LU.
-    largest : int
-        Largest front (unknowns).
-    """
-
-    def __init__(self, matrix, perm, sizes, parent):
-        low = sp.tril(sp.csr_matrix(matrix)[perm][:, perm], format="csc")
-        low.sort_indices()
-        self.perm = perm
-        self.n = len(perm)
-        bounds = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-        children = [[] for _ in sizes]
-        for kid, p in enumerate(parent):
-            if p >= 0:
-                children[p].append(kid)
-        self.nodes = []
-        self.indefinite = 0
-        self.largest = 0
-        pending = {}  # node -> (its boundary, its update: F-ordered, lower triangle)
-        for k in range(len(sizes)):
-            lo, hi = int(bounds[k]), int(bounds[k + 1])
-            s = hi - lo
-            start, stop = low.indptr[lo], low.indptr[hi]
-            rows = low.indices[start:stop].astype(np.int64)
-            vals = low.data[start:stop]
-            cols = np.repeat(np.arange(s), np.diff(low.indptr[lo:hi + 1]))
-            reach = [rows[rows >= hi]] + [pending[kid][0][pending[kid][0] >= hi] for kid in children[k]]
-            bnd = np.unique(np.concatenate(reach))
-            nb = len(bnd)
-            self.largest = max(self.largest, s + nb)
-            f11 = np.zeros((s, s), order="F")
-            f21 = np.zeros((nb, s), order="F")
-            f22 = np.zeros((nb, nb), order="F")
-            own = rows < hi
-            f11[rows[own] - lo, cols[own]] = vals[own]
-            f21[np.searchsorted(bnd, rows[~own]), cols[~own]] = vals[~own]
-            for kid in children[k]:
-                kid_bnd, u = pending.pop(kid)
-                if not len(kid_bnd):
-                    continue
-                ns = int(np.searchsorted(kid_bnd, hi))
-                _extend_add(f11.ravel(order="F"), s, f21.ravel(order="F"), nb, f22.ravel(order="F"), nb,
-                            u.ravel(order="F"), len(kid_bnd), kid_bnd[:ns] - lo,
-                            np.searchsorted(bnd, kid_bnd[ns:]).astype(np.int64))
-            node = None
-            if s:
-                chol, info = lapack.dpotrf(f11, lower=1, clean=1)
-                if info == 0:
-                    v = blas.dtrsm(1.0, chol, f21, side=1, lower=1, trans_a=1) if nb else f21
-                    u = blas.dsyrk(-1.0, v, beta=1.0, c=f22, trans=0, lower=1, overwrite_c=1) if nb else f22
-                    node = (True, lo, hi, bnd, chol, v, None)
-            if node is None and s:
-                self.indefinite += 1
-                full = np.tril(f11) + np.tril(f11, -1).T
-                lu, piv, info = lapack.dgetrf(full, overwrite_a=1)
-                if info != 0:
-                    raise _SingularFront(f"singular front ({s} unknowns)")
-                g = lapack.dgetrs(lu, piv, np.asfortranarray(f21.T))[0] if nb else f21.T
-                u = np.asfortranarray(f22 - f21 @ g) if nb else f22
-                node = (False, lo, hi, bnd, (lu, piv), f21, g)
-            if node is None:  # an empty separator: the update passes through
-                node, u = (True, lo, hi, bnd, None, None, None), f22
-            self.nodes.append(node)
-            if parent[k] >= 0:
-                pending[k] = (bnd, u)
-
-    def solve(self, b: np.ndarray) -> np.ndarray:
-        """``x`` with ``matrix @ x = b``; ``b`` of shape (n,) or (n, k)."""
-        b = np.asarray(b, dtype=np.float64)
-        y = np.array(b[self.perm][:, None] if b.ndim == 1 else b[self.perm], order="F")
-        for chol, lo, hi, bnd, factor, off, _ in self.nodes:  # forward: L z = b
-            if hi == lo:
-                continue
-            if chol:
-                z = blas.dtrsm(1.0, factor, y[lo:hi], lower=1)
-            else:
-                z = lapack.dgetrs(factor[0], factor[1], y[lo:hi])[0]
-            y[lo:hi] = z
-            if len(bnd):
-                y[bnd] -= off @ z
-        for chol, lo, hi, bnd, factor, off, g in reversed(self.nodes):  # backward
-            if hi == lo:
-                continue
-            if chol:
-                t = y[lo:hi] - off.T @ y[bnd] if len(bnd) else y[lo:hi]
-                y[lo:hi] = blas.dtrsm(1.0, factor, t, lower=1, trans_a=1)
-            elif len(bnd):
-                y[lo:hi] -= g @ y[bnd]
-        x = np.empty_like(y)
-        x[self.perm] = y
-        return x.reshape(b.shape)
 
 
 def _newton_step(eq: _Equilibrium, pressure: float):
