@@ -69,19 +69,27 @@ def _cpu():
     return time.process_time()
 
 
+#: generate the large packings instead of tiling copies of the 1000-sphere one (--generate)
+GENERATE = False
+
+
 def glass_packing(n):
     """The generated ``n``-sphere glass-bead packing at 69 kPa (seed 0) as a start state;
-    8000, 10000 and 100000 are periodic copies of the 1000-sphere one (:func:`tiled`)."""
+    8000, 10000 and 100000 are periodic copies of the 1000-sphere one (:func:`tiled`:
+    a benchmark of cost, whose copies move alike) unless ``--generate``."""
     copies = {8000: (2, 2, 2), 10000: (2, 5, 1), 100000: (5, 5, 4)}
     if n in _PACKINGS:
         return _PACKINGS[n]
-    if n in copies:
+    if n in copies and not GENERATE:
         base = glass_packing(1000)
         ss = tiled(base, copies[n])
     else:
         t = _cpu()
         res = generate_packing(n, 3, make_radii(n, 3, 0.6e-3), GLASS, 69e3, seed=0)
-        print(f"  (generated {n} spheres in {_cpu() - t:.1f} s)")
+        wall = res.info.get("generation_s", float("nan"))
+        print(f"  (generated {n} spheres in {_cpu() - t:.1f} s CPU, {wall:.1f} s wall; "
+              f"{res.info.get('fire_steps', 0)} FIRE steps, {res.iterations} Newton iterations of the last try)",
+              flush=True)
         ss = start_state(res.packing, res.contacts, res.state)
     _PACKINGS[n] = ss
     return ss
@@ -260,7 +268,6 @@ def updates(args):
                 relaxation._forces(*call)
             return reps
 
-        t_force = _best(forces, args.repeat)
         # whole steps: the cell held, no convergence test (the state of the pairs above)
         mass, inertia = eng._masses(pk, i, j, shift, fn, ft, active)
         v, w, th = np.zeros_like(x), np.zeros((n, 3)), np.zeros((n, 3))
@@ -276,6 +283,9 @@ def updates(args):
 
         steps()
         t_step = _best(steps, args.repeat)
+        # the force evaluation alone, after those steps (tangential forces carried: the
+        # generated packing has none, and a static one skips their carry)
+        t_force = _best(forces, args.repeat)
         n_step = int(active.sum())
         # the reference loop on the same pairs, from the same positions
         ftp = np.zeros((len(i), 3))
@@ -414,7 +424,11 @@ def main():
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--budget", type=float, default=600.0, help="CPU seconds for large / huge")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--generate", action="store_true",
+                    help="generate the 8000/10000/100000-sphere packings (else periodic copies of the 1000 one)")
     args = ap.parse_args()
+    global GENERATE
+    GENERATE = args.generate
     cases = {"yade": yade, "updates": updates, "preset-a": preset_a, "large": large, "huge": huge}
     if args.cases == "all":  # every case but preset-a: 1000 spheres to --strain, 8000 within --budget
         for case in ("updates", "yade"):
