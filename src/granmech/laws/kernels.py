@@ -59,7 +59,7 @@ def _from_bits(typingctx, i):
 
 @njit(cache=True, inline="always")
 def cbrt(x):
-    """Cube root of a float, within 3 ulp of the correctly rounded one (exact on cubes).
+    """Cube root of a float, within 3 ulp of NumPy's (exact on cubes; tested).
 
     The Mindlin reduction of Eq. 29 takes a cube root per sticking contact and step;
     numba's ``np.cbrt`` is an opaque libm call (two of them were a third of the

@@ -36,9 +36,10 @@ Scheme (one increment)
 * **Contacts**: a Verlet list with a skin of ``0.3 R_max`` (rebuilt when the largest
   fluctuating displacement plus the affine change of the pair distances could have
   used it up); a pair is in contact while it overlaps.  The tangential force is
-  carried objectively: each step it is projected onto the new tangent plane (the
-  contact frame rotates with the pair) and, in 3D, turned with the mean spin of the
-  two particles about the normal (exact rotations: no projection back onto the plane);
+  carried objectively: each step it is turned onto the new tangent plane by the
+  rotation that takes the old normal to the new one (the contact frame rotates with
+  the pair) and, in 3D, with the mean spin of the two particles about the normal
+  (exact rotations: no projection back onto the plane);
   the law's increment (Mindlin reduction, Coulomb return) is the kernel the Newton
   engine uses.  Bonded contacts keep the list of the
   start (no separation, no new contacts), as in Newton.
@@ -706,9 +707,11 @@ def _morton_order(pk: Packing, bits: int = 10) -> np.ndarray:
     """Particles sorted along a Morton (Z-order) curve of their cell coordinates.
 
     The force loop gathers the two particles of each pair: in the order of a generated
-    packing (random) the neighbours of a particle are anywhere in memory, and beyond the
-    second-level cache (~2000 spheres) every pair waits for main memory.  Renumbered
+    packing (random) the neighbours of a particle are anywhere in memory.  Renumbered
     along the curve, neighbours are near in memory (the cell's 2^bits grid per axis).
+    Measured: the force evaluation of 1e5 spheres 1.1-1.3x faster; of 1e4 (whose
+    particle arrays fit the last-level cache) no difference measurable; below
+    :data:`SPATIAL_ORDER_FROM` the packing's own order is kept (its results unchanged).
 
     Returns
     -------
