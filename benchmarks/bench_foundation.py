@@ -1,6 +1,6 @@
 """Speed of granmech's foundation kernels against the issue's targets.
 
-    python benchmarks/bench_foundation.py                 # full sizes (~2-3 min + the 8000-sphere generation, > 25 min)
+    python benchmarks/bench_foundation.py                 # full sizes (~2-3 min + the 8000-sphere generation, ~3.5 min)
     python benchmarks/bench_foundation.py --glass-n 0     # full sizes without the glass beads
     python benchmarks/bench_foundation.py --quick         # 1/10 sizes, small generation (~15 s)
     python benchmarks/bench_foundation.py --only detect --repeat 5
