@@ -251,14 +251,14 @@ def updates(args):
         n = pk.n_particles
         skin = 0.3 * float(pk.radii.max())
         pairs = eng._pairs(pk, None, eng._history_of(ss), 2.0 * pk.radii.max() + skin)
-        i, j, shift, ft, fn, sliding, active, ov_old, l_old = pairs
+        i, j, shift, ft, fn, sliding, active, ov_old, l_old, trial, kt = pairs
         kind, p = GLASS.kernel_parameters(3)
         force, torque, sig = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((3, 3))
         dtheta, turn, work = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((6, 3))
         x = pk.positions.copy()
         radii = np.ascontiguousarray(pk.radii)
         call = (kind, p, x, radii, pk.cell.copy(), i, j, shift, False, active, ov_old, l_old, ft, fn, sliding,
-                dtheta, turn, force, torque, sig, work)
+                dtheta, turn, force, torque, sig, work, trial, kt, False)
         relaxation._forces(*call)
         n_c = int(active.sum())
         reps = max(3, int(3e6 / len(i)))
@@ -278,7 +278,8 @@ def updates(args):
                 kind, p, x, v, w, th, radii, mass, inertia, pk.cell.copy(), pk.origin.copy(), i, j, shift, False,
                 active, ov_old, l_old, ft, fn, sliding, voigt_pairs(3), np.zeros(ns, dtype=bool), np.zeros(ns),
                 np.zeros(ns), np.ones(ns), 0.0, 0.5, 0.5, -1.0, skin, reps, 1e-2, np.zeros(ns), False,
-                np.zeros((0, 2)), 1.0, relaxation.SERVO_FOLLOW)
+                np.zeros((0, 2)), 1.0, relaxation.SERVO_FOLLOW, trial, kt, False,
+                np.array([np.inf, 0.0, 0.0, 0.0]))
             return max(out[1], 1)
 
         steps()

@@ -214,6 +214,32 @@ def test_yade_clump_column_and_comments(tmp_path):
     np.testing.assert_allclose(cs.branch[0], [-0.2, 0, 0], atol=1e-15)
 
 
+def test_yade_bench_state_file_is_periodic_in_its_hsize_cell(tmp_path, data_dir):
+    """A YADE script's state file with the cell as a comment (``# hSize`` and Cell.hSize
+    row-major, as shared/yade-bench's iso_N*.txt): periodic in that cell (it was read as a
+    finite box, a specimen of other contacts); the YADE 100-sphere packing written that way
+    has the contacts of its ##PERIODIC file, and a sheared hSize is the cell's columns."""
+    ref = read_packing(str(data_dir / "yade_N100_13digits.spheres")).packing
+    h = np.diag(np.diag(ref.cell))
+    lines = ["# YADE 2023.02a isotropic periodic packing, N=100 equal spheres",
+             "# hSize (row-major, columns = cell base vectors) " + " ".join(f"{v:.13e}" for v in h.ravel()),
+             "# coordination Z=2C/N 5.9400"]
+    lines += [" ".join(f"{v:.13e}" for v in (*x, r)) for x, r in zip(ref.positions, ref.radii)]
+    path = tmp_path / "iso_N100.txt"
+    path.write_text("\n".join(lines) + "\n")
+    pk = read_packing(str(path)).packing
+    assert pk.periodic and pk.dim == 3
+    np.testing.assert_array_equal(pk.cell, ref.cell)
+    assert detect_contacts(pk).n_contacts == detect_contacts(ref).n_contacts == 297
+    sheared = h.copy()
+    sheared[0, 1] = 1e-4  # x component of the second base vector
+    path.write_text("\n".join([lines[0], "# hSize " + " ".join(f"{v:.13e}" for v in sheared.ravel())] + lines[3:]))
+    np.testing.assert_allclose(read_packing(str(path)).packing.cell[:, 1], sheared[:, 1], rtol=1e-12)
+    path.write_text("# hSize 1 0 0 0 1 0\n0 0 0 0.1\n")
+    with pytest.raises(GranmechError, match="9 finite numbers"):
+        read_packing(str(path))
+
+
 def test_yade_without_header_is_a_box(tmp_path):
     path = tmp_path / "box.txt"
     path.write_text("0 0 1\n3 0 1\n")  # two disks, x y r

@@ -191,8 +191,8 @@ def test_rigid_rotation_changes_no_contact_force(dim, bonded_disks, yade_confine
         law, ss, eng = GLASS, yade_confined, RelaxationSolver(GLASS)
         axis = np.array([1.0, 2.0, 2.0]) / 3.0
     pk = ss.packing
-    i, j, shift, ft, fn, sliding, active, ov_old, l_old = eng._pairs(pk, None, eng._history_of(ss),
-                                                                     2.6 * pk.radii.max())
+    i, j, shift, ft, fn, sliding, active, ov_old, l_old, trial, kt = eng._pairs(pk, None, eng._history_of(ss),
+                                                                                2.6 * pk.radii.max())
     assert np.abs(ft[active]).max() > 1e-3 * fn[active].max()
     fn0, ft0 = fn.copy(), ft.copy()
     kind, p = law.kernel_parameters(dim)
@@ -217,7 +217,7 @@ def test_rigid_rotation_changes_no_contact_force(dim, bonded_disks, yade_confine
         x = pk.positions @ q.T
         cell = q @ pk.cell
         relaxation._forces(kind, p, x, pk.radii, cell, i, j, shift, False, active, ov_old, l_old, ft, fn, sliding,
-                           dtheta, turn, force, torque, sig, work)
+                           dtheta, turn, force, torque, sig, work, trial, kt, False)
     q = rotation(angle)
     on = active.copy()
     assert np.allclose(fn[on], fn0[on], rtol=1e-9, atol=1e-12 * fn0.max())
@@ -475,3 +475,52 @@ def test_reproduce_on_the_relaxation_engine_says_so(tmp_path):
     report = (out / "report.html").read_text(encoding="utf-8")
     assert "Engine of the simulation curves</b>: A-bonded, A-bonded-ks1: the relaxation engine" in report
     assert summary["engines"] == {"A-bonded": "relaxation", "A-bonded-ks1": "relaxation"}
+
+
+def test_a_hexagonal_lattice_slides_where_statics_says_in_both_engines():
+    """A hand-checkable case that must slip: a compressed hexagonal lattice of equal disks
+    (32 disks, 96 contacts), axial strain control with the lateral stress held.  By
+    symmetry every particle is a centre of inversion, the field is affine, and the
+    contacts along the lateral axis (0 deg) carry no tangential force: they never slide.
+    The inclined contacts (60, 120 deg) load alike until Coulomb's limit, then all of
+    them slide at once: both engines mark exactly those, from the same increment on,
+    with mobilisation 1 (to 1e-9), and the stress ratio of a sliding state is the
+    statics of the lattice, (3/2 N1 + (sqrt 3/2) mu N1) / (N0 + N1/2 - (sqrt 3/2) mu N1)
+    from the normal forces N0 (0 deg) and N1 (inclined)."""
+    from granmech.lattices import hexagonal
+    from granmech.packing import Packing
+
+    law = HertzMindlin(2.1e9, 0.1, 15.0, tangential="no-slip")
+    mu = np.tan(np.radians(15.0))
+    lattice = hexagonal(0.005, 4, 4)
+    pk = Packing.create(lattice.positions * (1 - 1e-4), lattice.radii, lattice.cell * (1 - 1e-4))
+    cs = detect_contacts(pk)
+    ss = start_state(pk, cs, law.initial_state(cs, pk.radii))
+    p0 = float(np.trace(ss.stress)) / 2
+    path = CompressionPath(p0, control="strain", increment=2e-5, max_axial_strain=2e-4, confinement_steps=1)
+    onsets = []
+    for solver in (IncrementSolver(law, "simulation"), RelaxationSolver(law)):
+        states = []
+        _, ds, _ = run_path(solver, ss, path, on_increment=lambda s, rec, d: states.append((s, rec)))
+        assert ds.status.startswith("reached axial strain"), ds.status
+        onset = None
+        for k, (s, rec) in enumerate(states):
+            c, st = s.contacts, s.contact_state
+            assert not st.lost.any() and c.n_contacts == 96
+            flat = np.abs(c.normal[:, 1]) < 0.1
+            assert flat.sum() == 32
+            assert not st.sliding[flat].any()
+            assert np.abs(st.tangential_force[flat]).max() <= 1e-9 * st.normal_force.max()
+            m = np.linalg.norm(st.tangential_force, axis=1) / (mu * st.normal_force)
+            if st.sliding.any():
+                assert st.sliding[~flat].all()  # all the inclined ones at once
+                np.testing.assert_allclose(m[~flat], 1.0, rtol=1e-9)
+                onset = k if onset is None else onset
+                n0, n1 = st.normal_force[flat].mean(), st.normal_force[~flat].mean()
+                statics = (1.5 * n1 + 0.5 * np.sqrt(3) * mu * n1) / (n0 + 0.5 * n1 - 0.5 * np.sqrt(3) * mu * n1)
+                assert rec.stress_ratio == pytest.approx(statics, rel=1e-3)
+            else:
+                assert onset is None and m[~flat].max() < 1.0
+        assert onset is not None and onset < len(states) - 3  # several sliding states
+        onsets.append(onset)
+    assert onsets[0] == onsets[1]

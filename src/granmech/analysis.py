@@ -122,6 +122,47 @@ def contact_force_ratio(normal: np.ndarray, normal_force: np.ndarray, tangential
         return np.where(fn > 0, fs / denom, np.nan)
 
 
+#: Mobilisation at or above which a contact counts as on the Coulomb cone in the
+#: explicit DEM codes' statistics (YADE's triaxial curves: |f_t| >= 0.999 f_n tan phi)
+AT_CONE = 0.999
+
+#: Bins of the mobilisation histogram on [0, 1] (the last one holds 1)
+MOBILISATION_BINS = 10
+
+
+def mobilisation(normal_force: np.ndarray, tangential_force: np.ndarray, friction_coefficient: float) -> np.ndarray:
+    """``|f_t| / (mu f_n)`` of every contact (docs/conventions.md, "Contact states").
+
+    1 on the Coulomb cone, 0 without tangential force; |rho| of Eq. 23 (rho keeps
+    the sign of Fig. 8 in 2D).  Contacts without a normal force give NaN.
+
+    Returns
+    -------
+    ndarray, shape (C,)
+    """
+    fn = np.asarray(normal_force, dtype=float)
+    fs = np.linalg.norm(np.asarray(tangential_force, dtype=float).reshape(len(fn), -1), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(fn > 0, fs / (fn * friction_coefficient), np.nan)
+
+
+def contact_states(normal_force: np.ndarray, tangential_force: np.ndarray, sliding: np.ndarray,
+                   friction_coefficient: float) -> dict:
+    """The contact states of one state: of its contacts with a normal force, the
+    fraction that slid in the increment that made it (``sliding``: the law's flag),
+    the fraction on the cone (:data:`AT_CONE`, the DEM codes' count) and the
+    mobilisation histogram (:data:`MOBILISATION_BINS` bins on [0, 1], fractions)."""
+    m = mobilisation(normal_force, tangential_force, friction_coefficient)
+    on = np.isfinite(m)
+    n = int(on.sum())
+    if n == 0:
+        return {"sliding": 0.0, "at_cone": 0.0, "mobilisation": [0.0] * MOBILISATION_BINS}
+    counts, _ = np.histogram(np.minimum(m[on], 1.0), bins=MOBILISATION_BINS, range=(0.0, 1.0))
+    return {"sliding": float(np.asarray(sliding, dtype=bool)[on].sum()) / n,
+            "at_cone": float((m[on] >= AT_CONE).sum()) / n,
+            "mobilisation": (counts / n).tolist()}
+
+
 def fabric_tensor(normals: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     """Fabric tensor ``<n (x) n>`` of contact normals (optionally weighted), (d, d)."""
     normals = np.asarray(normals, dtype=float)

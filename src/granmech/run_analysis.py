@@ -26,7 +26,7 @@ import os
 
 import numpy as np
 
-from .analysis import contact_force_ratio, fabric_tensor, force_carrying, stress_deviation, zeta
+from .analysis import contact_force_ratio, contact_states, fabric_tensor, force_carrying, stress_deviation, zeta
 from .errors import GranmechError
 from .mechanics.assembly import particle_stress
 from .runs import load_state, materialize, method_finished
@@ -214,9 +214,11 @@ def _stats(values: np.ndarray) -> dict:
 
 
 def stage_summary(increment_file: str, friction_coefficient: float | None, field_file: str | None = None) -> dict:
-    """Fabric, zeta, rotations, Lambda and rho at one stored increment.
+    """Fabric, zeta, rotations, Lambda, rho and the contact states at one stored increment.
 
-    State quantities (fabric, Lambda, rho, accumulated rotation) are those of
+    State quantities (fabric, Lambda, rho, the contact states of a frictional law --
+    sliding, on the cone, mobilisation histogram: :func:`granmech.analysis.
+    contact_states` -- and the accumulated rotation) are those of
     ``increment_file``; the increment fields (zeta of its displacements, rotation
     increments) those of ``field_file`` (default: the same increment).  Particle
     statistics leave out the rattlers -- particles without a force-carrying contact,
@@ -236,6 +238,9 @@ def stage_summary(increment_file: str, friction_coefficient: float | None, field
     out["lambda"] = {f"{'xyz'[a]}{'xyz'[b]}": _stats(lam[:, a, b]) for a in range(d) for b in range(a, d)}
     rho = contact_force_ratio(cs.normal, st.normal_force, st.tangential_force, friction_coefficient)
     out["rho"] = _stats(rho)
+    if friction_coefficient is not None and friction_coefficient > 0:  # sliding, at the cone, mobilisation
+        out["contact_states"] = contact_states(st.normal_force, st.tangential_force, st.sliding,
+                                               friction_coefficient)
     field_file = field_file or increment_file
     with np.load(field_file, allow_pickle=False) as z:
         disp = z["increment_displacement"] if "increment_displacement" in z else None

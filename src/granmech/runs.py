@@ -39,6 +39,7 @@ from dataclasses import asdict, replace
 
 import numpy as np
 
+from .analysis import contact_states
 from .config import STOP_KEYS, RunConfig, canonical, config_from_dict, load_config  # noqa: F401
 from .contacts import ContactSet, contact_geometry, detect_contacts
 from .errors import GranmechError, RunError, require
@@ -150,7 +151,7 @@ def _record_row(rec: Increment) -> dict:
         row[f"stress_{lab}"] = float(rec.stress[a, b])
         row[f"strain_{lab}"] = float(rec.strain[a, b])
     row.update(volumetric_strain=rec.volumetric_strain, stress_ratio=rec.stress_ratio,
-               sliding_fraction=rec.sliding_fraction, lost_fraction=rec.lost_fraction,
+               sliding_fraction=rec.sliding_fraction, lost_fraction=rec.lost_fraction, new_fraction=rec.new_fraction,
                iterations=rec.iterations, residual=rec.residual, converged=rec.converged, message=rec.message)
     if not math.isnan(rec.unbalanced_ratio):  # a relaxation engine's record
         row.update(unbalanced_ratio=rec.unbalanced_ratio, inertial_number=rec.inertial_number,
@@ -164,21 +165,28 @@ def _active_keys(contacts: ContactSet, state: ContactState) -> set:
     return {tuple(k) for k in keys[~state.lost].tolist()}
 
 
-def contact_fractions(start: set, ss: SystemState) -> dict:
-    """The contact evolution of Fig. 3a at ``ss``, as history columns.
+def contact_fractions(start: set, ss: SystemState, friction_coefficient: float | None = None) -> dict:
+    """The contact evolution of Fig. 3a at ``ss``, and its contact states, as history columns.
 
-    Both are fractions of the total, the paper's "percentage of contacts": of the
-    start's force-carrying contacts (``start``, their keys).  ``sliding_of_start``:
-    the contacts that carry force and slide; ``lost_since_start``: the start's
+    ``sliding_of_start`` and ``lost_since_start`` are fractions of the total, the
+    paper's "percentage of contacts": of the start's force-carrying contacts
+    (``start``, their keys): the contacts that carry force and slide; the start's
     contacts that carry none -- counted by keys, since a lost contact that separates
-    leaves the contact list.
+    leaves the contact list.  With a friction coefficient (frictional laws) also the
+    state's ``at_cone_fraction`` and ``mobilisation_0`` ... ``mobilisation_9``
+    (:func:`granmech.analysis.contact_states`, of its contacts with a normal force).
     """
     st = ss.contact_state
     active = ~st.lost
     now = _active_keys(ss.contacts, st)
     total = max(len(start), 1)
-    return {"sliding_of_start": float((st.sliding & active).sum()) / total,
-            "lost_since_start": len(start - now) / total}
+    out = {"sliding_of_start": float((st.sliding & active).sum()) / total,
+           "lost_since_start": len(start - now) / total}
+    if friction_coefficient is not None and np.isfinite(friction_coefficient) and friction_coefficient > 0:
+        states = contact_states(st.normal_force, st.tangential_force, st.sliding, friction_coefficient)
+        out["at_cone_fraction"] = states["at_cone"]
+        out.update({f"mobilisation_{k}": v for k, v in enumerate(states["mobilisation"])})
+    return out
 
 
 # ---------------------------------------------------------------- run folders
@@ -456,7 +464,7 @@ def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool 
             os.remove(status_file)  # running again: unfinished until it ends
         solver = make_solver(law, method, config.engine, config.tolerance, config.max_iterations, config.rotational,
                              config.tolerance_relaxation, config.inertial_number, config.polish)
-        writer = _Writer(mdir, config.vtk, every)
+        writer = _Writer(mdir, config.vtk, every, getattr(law, "friction_coefficient", None))
         say = (lambda m, f=None, _meth=method: progress(f"[{_meth}] {m}", f)) if progress else None
         try:
             ss, ds, _ = run_path(solver, ss, config.path, ds, on_increment=writer, progress=say)
@@ -480,8 +488,9 @@ class _Writer:
     removed, its missing frame is written, and the ``.pvd`` series rebuilt.
     """
 
-    def __init__(self, mdir: str, vtk: bool, every: int):
+    def __init__(self, mdir: str, vtk: bool, every: int, friction_coefficient: float | None = None):
         self.mdir = mdir
+        self.mu = friction_coefficient
         self.hist = os.path.join(mdir, "history.csv")
         self.vtk = vtk
         self.every = every
@@ -493,7 +502,7 @@ class _Writer:
         last = files[-1]
         if last > 0:
             ss, ds = load_state(_increment_path(mdir, last))
-            row = {**_stored_row(_increment_path(mdir, last)), **contact_fractions(self.start, ss)}
+            row = {**_stored_row(_increment_path(mdir, last)), **contact_fractions(self.start, ss, self.mu)}
             self._repair_history(last, row)
         if vtk:
             self._repair_vtk(last)
@@ -537,7 +546,8 @@ class _Writer:
         if self.previous is not None and not is_checkpoint(self.previous[0], self.every):
             os.remove(self.previous[1])
         self.previous = (ds.index, path)
-        row = {"increment": ds.index, "phase": ds.phase, **_record_row(rec), **contact_fractions(self.start, ss)}
+        row = {"increment": ds.index, "phase": ds.phase, **_record_row(rec),
+               **contact_fractions(self.start, ss, self.mu)}
         if self.fh is None:
             new = not os.path.exists(self.hist) or os.path.getsize(self.hist) == 0
             self.fh = open(self.hist, "a", newline="", encoding="utf-8")

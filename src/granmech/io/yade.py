@@ -7,6 +7,9 @@ origin.  2D (granmech's analogue for disks): ``x y r`` and ``##PERIODIC:: Lx Ly`
 The dimension comes from the header when there is one (2 or 3 lengths), otherwise
 from the number of columns: 3 -> disks, 4 or 5 -> spheres.  A file without header is
 a non-periodic specimen whose box is the bounding box of the particles.
+The state files of YADE scripts that write the cell as a comment (``# hSize`` and the 9
+entries of YADE's ``Cell.hSize`` row-major, its columns the cell's base vectors, as the
+reference scripts of ``shared/yade-bench`` do) are periodic in that cell.
 Other lines starting with ``#`` are comments.
 """
 
@@ -19,6 +22,8 @@ from ..packing import Packing
 from .native import PackingFile
 
 HEADER = "##PERIODIC::"
+#: a comment line holding YADE's Cell.hSize (row-major 3x3, columns = base vectors)
+HSIZE = "# hSize"
 
 
 def read(path) -> PackingFile:
@@ -31,6 +36,7 @@ def read(path) -> PackingFile:
     except OSError as exc:
         raise GranmechError(f"cannot read {path}: {exc.strerror or exc}") from None
     lengths = None
+    hsize = None
     rows = []
     for number, line in enumerate(lines, start=1):
         text = line.strip()
@@ -44,6 +50,20 @@ def read(path) -> PackingFile:
             if lengths.size not in (2, 3) or not np.all(np.isfinite(lengths)) or np.any(lengths <= 0):
                 raise GranmechError(f"{path}:{number}: {HEADER} needs 2 or 3 positive lengths, got {text!r}")
             continue
+        if text.startswith(HSIZE):
+            values = []
+            for v in text[len(HSIZE):].split():
+                try:
+                    values.append(float(v))
+                except ValueError:
+                    continue  # words of the comment (e.g. "(row-major, columns = cell base vectors)")
+            if len(values) != 9 or not np.all(np.isfinite(values)):
+                raise GranmechError(f"{path}:{number}: the hSize line needs 9 finite numbers (YADE's Cell.hSize, "
+                                    f"row-major), got {len(values)}")
+            hsize = np.array(values).reshape(3, 3)
+            if not abs(np.linalg.det(hsize)) > 0:
+                raise GranmechError(f"{path}:{number}: the cell hSize is singular (no volume)")
+            continue
         if text.startswith("#"):
             continue
         try:
@@ -56,7 +76,11 @@ def read(path) -> PackingFile:
     if len(widths) != 1:
         raise GranmechError(f"{path}: lines have different numbers of columns {sorted(widths)}")
     width = widths.pop()
-    if lengths is not None:
+    if lengths is not None and hsize is not None:
+        raise GranmechError(f"{path}: both a {HEADER} header and an hSize line: which cell is it?")
+    if hsize is not None:
+        dim = 3
+    elif lengths is not None:
         dim = lengths.size
     elif width == 3:
         dim = 2
@@ -74,7 +98,9 @@ def read(path) -> PackingFile:
         k = int(np.argmin(radii))
         raise GranmechError(f"{path}: radii must be positive (particle {k} has r = {radii[k]:g} m)")
     try:
-        if lengths is not None:
+        if hsize is not None:
+            packing = Packing.create(pos, radii, hsize, periodic=True)
+        elif lengths is not None:
             packing = Packing.create(pos, radii, np.diag(lengths), periodic=True)
         else:
             with np.errstate(over="ignore", invalid="ignore"):

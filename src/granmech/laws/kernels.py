@@ -196,20 +196,46 @@ def update_contact(kind, p, overlap0, fn0, fs0, sliding0, r, overlap, dt, ft0, c
         out_ft[2] = f2
         return fn, sliding, lost
     fn = normal_force(kind, p, overlap, r)
-    if kind == BONDED:
-        for a in range(d):
-            out_ft[a] = ft0[a] + p[1] * dt[a]
-        return fn, False, False
-    kn0 = start_normal_stiffness(kind, p, overlap0, fn0, r)
-    kt = shear_stiffness(kind, p, kn0, fn0, fs0, sliding0)
-    mag2 = 0.0
+    kt = increment_shear_stiffness(kind, p, overlap0, fn0, fs0, sliding0, r)
     for a in range(d):
         out_ft[a] = ft0[a] + kt * dt[a]
-        mag2 += out_ft[a] * out_ft[a]
+    return coulomb_return(kind, p, fn, out_ft, cap)
+
+
+@njit(cache=True, inline="always")
+def increment_shear_stiffness(kind, p, overlap0, fn0, fs0, sliding0, r):
+    """k_t of an increment, from the state at its start (N/m; N/m per m in 2D).
+
+    Eq. 25/29 at the start's forces (or ``C2 k_n``, no-slip; ``k_s`` for bonds), held
+    through the increment: the trial tangential force of an increment is the start's
+    plus ``k_t`` times the tangential approach since its start (:func:`update_contact`).
+    A contact without a normal force at the start (a new one) gets 0.
+    """
+    if kind == BONDED:
+        return p[1]
+    kn0 = start_normal_stiffness(kind, p, overlap0, fn0, r)
+    return shear_stiffness(kind, p, kn0, fn0, fs0, sliding0)
+
+
+@njit(cache=True, inline="always")
+def coulomb_return(kind, p, fn, ft, cap):
+    """The force of a contact from its trial tangential force ``ft`` (d,), in place.
+
+    Coulomb's return: a trial beyond the limit ``mu f_n`` (or ``cap``, unless nan) is
+    scaled back onto it, and the contact *slides* (it slipped in the increment: its
+    plastic tangential displacement grew).  ``fn <= 0``: lost (no force).  Bonds keep
+    the trial.  Returns ``(fn, sliding, lost)``.
+    """
+    d = ft.shape[0]
+    if kind == BONDED:
+        return fn, False, False
+    mag2 = 0.0
+    for a in range(d):
+        mag2 += ft[a] * ft[a]
     lost = not (fn > 0.0)
     if lost:
         for a in range(d):
-            out_ft[a] = 0.0
+            ft[a] = 0.0
         return 0.0, False, True
     limit = p[2] * fn if math.isnan(cap) else cap
     limit = max(limit, 0.0)
@@ -218,7 +244,7 @@ def update_contact(kind, p, overlap0, fn0, fs0, sliding0, r, overlap, dt, ft0, c
     if sliding:
         scale = limit / mag if mag > 0.0 else 0.0
         for a in range(d):
-            out_ft[a] *= scale
+            ft[a] *= scale
     return fn, sliding, False
 
 
@@ -232,13 +258,16 @@ def update_contact3(kind, p, overlap0, fn0, fs0, sliding0, r, overlap, dt0, dt1,
     vectors in registers, and the laws' array methods agree bit for bit.
     """
     fn = normal_force(kind, p, overlap, r)
+    kt = increment_shear_stiffness(kind, p, overlap0, fn0, fs0, sliding0, r)
+    return coulomb_return3(kind, p, fn, f0 + kt * dt0, f1 + kt * dt1, f2 + kt * dt2, cap)
+
+
+@njit(cache=True, inline="always")
+def coulomb_return3(kind, p, fn, o0, o1, o2, cap):
+    """:func:`coulomb_return` in 3D on scalars: the trial ``(o0, o1, o2)``; returns
+    ``(fn, ft0, ft1, ft2, sliding, lost)``."""
     if kind == BONDED:
-        return fn, f0 + p[1] * dt0, f1 + p[1] * dt1, f2 + p[1] * dt2, False, False
-    kn0 = start_normal_stiffness(kind, p, overlap0, fn0, r)
-    kt = shear_stiffness(kind, p, kn0, fn0, fs0, sliding0)
-    o0 = f0 + kt * dt0
-    o1 = f1 + kt * dt1
-    o2 = f2 + kt * dt2
+        return fn, o0, o1, o2, False, False
     mag2 = 0.0 + o0 * o0
     mag2 += o1 * o1
     mag2 += o2 * o2
@@ -251,6 +280,17 @@ def update_contact3(kind, p, overlap0, fn0, fs0, sliding0, r, overlap, dt0, dt1,
         scale = limit / mag if mag > 0.0 else 0.0
         return fn, o0 * scale, o1 * scale, o2 * scale, True, False
     return fn, o0, o1, o2, False, False
+
+
+@njit(cache=True)
+def increment_shear_stiffnesses(kind, p, overlap0, fs0, sliding0, r):
+    """:func:`increment_shear_stiffness` over arrays (C,), ``f_n`` of the start from its
+    overlap (as :func:`update_contacts` takes it)."""
+    out = np.empty(overlap0.shape[0])
+    for k in range(overlap0.shape[0]):
+        fn0 = normal_force(kind, p, overlap0[k], r[k]) if kind != BONDED else 0.0
+        out[k] = increment_shear_stiffness(kind, p, overlap0[k], fn0, fs0[k], sliding0[k], r[k])
+    return out
 
 
 @njit(cache=True)

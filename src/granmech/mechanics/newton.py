@@ -74,7 +74,8 @@ from .kinematics import (macro_basis, macro_coordinates, macro_operator, particl
                          rotation_dofs, strain_tensor)
 from .solvers import NotPositiveDefinite, Singular, factorize, factorize_general
 from .system import (NEAR_GAP, Control, Increment, SystemState, _particle_blocks, _stress_tensor,  # noqa: F401
-                     boundary_areas, fitted_strain, free_particle_dofs, held_particles, local_mechanism_stabiliser,
+                     boundary_areas, fitted_strain, free_particle_dofs, held_particles, increment_contact_fractions,
+                     local_mechanism_stabiliser,
                      rigid_body_gauge, stress_ratio, stress_volume, METHODS)
 
 #: The kinematic hypotheses a path takes besides the paper's two methods: uniform
@@ -427,8 +428,7 @@ class IncrementSolver:
         if partial and not converged:
             if not fresh:
                 cur = evaluate(q, e, free_q)
-            nxt, rec = self._advance(ss, cur.state, q.reshape(n, nd), e, held, it, cur.residual, cur.config,
-                                     origin.contacts.n_contacts)
+            nxt, rec = self._advance(ss, cur.state, q.reshape(n, nd), e, held, it, cur.residual, cur.config)
             return nxt, replace(rec, converged=False, message="rearrangement step")
         if not converged:
             return origin, self._failed(origin, it, cur.residual, f"no equilibrium after {self.max_iterations} iterations")
@@ -438,8 +438,7 @@ class IncrementSolver:
         if newly_lost > self.max_lost_per_increment and not partial:
             return origin, self._failed(origin, it, cur.residual, f"the contact network jumped ({100 * newly_lost:.1f}% "
                                     "of the contacts lost in one increment)")
-        nxt, rec = self._advance(ss, new, q.reshape(n, nd), e, held, it, cur.residual, cur.config,
-                                 origin.contacts.n_contacts)
+        nxt, rec = self._advance(ss, new, q.reshape(n, nd), e, held, it, cur.residual, cur.config)
         return replace(nxt, predictor=(q, e, load)), rec
 
     def _exact_newton(self, evaluate, st0, cs, radii, vol, cur, q, e, free_q, free_e, damping,
@@ -673,12 +672,11 @@ class IncrementSolver:
         return pk_new, refresh_geometry(pk_new, cs), dw, eps_sym
 
     def _advance(self, ss: SystemState, new: ContactState, q: np.ndarray, e: np.ndarray,
-                 held: np.ndarray, iterations: int, residual: float, config=None, counted: int | None = None):
-        """The state at the end of an increment and its record.  The fractions sliding
-        and lost are of the first ``counted`` contacts (those of the start state, not
-        the near pairs an increment adds)."""
+                 held: np.ndarray, iterations: int, residual: float, config=None):
+        """The state at the end of an increment and its record (the fractions sliding,
+        lost and new: :func:`~granmech.mechanics.system.increment_contact_fractions`, of
+        the start's force-carrying contacts; the near pairs an increment adds carry none)."""
         pk, cs = ss.packing, ss.contacts
-        counted = cs.n_contacts if counted is None else counted
         pk_new, cs_new, dw, eps_sym = config if config is not None else self._configure(ss, q, e)
         displacement = pk_new.positions - pk.positions
         st_new = new.rotated_to(cs_new.normal)
@@ -692,10 +690,9 @@ class IncrementSolver:
             cs_new, st_new = self._update_contact_set(pk_new, cs_new, st_new)
         nxt = SystemState(pk_new, cs_new, st_new, sig, ss.strain + eps_sym, ss.initial_volume,
                           ss.rotation + dw)
-        rec = Increment(sig, nxt.strain, 1.0 - pk_new.volume / ss.initial_volume, stress_ratio(sig),
-                        float(new.sliding[:counted].mean()) if counted else 0.0,
-                        float(new.lost[:counted].mean()) if counted else 0.0,
-                        iterations, residual, True, "", displacement, dw, held)
+        sliding, lost, new_contacts = increment_contact_fractions(cs, ss.contact_state, cs_new, st_new)
+        rec = Increment(sig, nxt.strain, 1.0 - pk_new.volume / ss.initial_volume, stress_ratio(sig), sliding, lost,
+                        iterations, residual, True, "", displacement, dw, held, new_fraction=new_contacts)
         return nxt, rec
 
     def _with_near_pairs(self, ss: SystemState) -> SystemState:

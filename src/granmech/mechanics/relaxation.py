@@ -40,9 +40,37 @@ Scheme (one increment)
   rotation that takes the old normal to the new one (the contact frame rotates with
   the pair) and, in 3D, with the mean spin of the two particles about the normal
   (exact rotations: no projection back onto the plane);
-  the law's increment (Mindlin reduction, Coulomb return) is the kernel the Newton
-  engine uses.  Bonded contacts keep the list of the
-  start (no separation, no new contacts), as in Newton.
+  Bonded contacts keep the list of the start (no separation, no new contacts), as in
+  Newton.
+* **The contact law's increment is Newton's** (:func:`~granmech.laws.kernels.
+  update_contact`, the same kernels): a contact's *trial* tangential force is its force
+  at the start of the increment plus ``k_t`` (of the start state: Eq. 25/29, held) times
+  the tangential approach since the start, carried with the pair like a force; every
+  step its force is the Coulomb return of that trial at the present ``mu f_n``
+  (:func:`~granmech.laws.kernels.coulomb_return`), and it *slides* when the trial is
+  beyond the cone -- it slipped in the increment.  So a recorded state solves the
+  equations of Newton's increment, whatever path the damped dynamics took to it.  A
+  contact that is new in the increment (or separated within it) carries no tangential
+  force until the next one starts, as in Newton (its ``k_t`` at zero force is zero).
+  Why (measured on YADE's packing, no-slip, increments of 5e-4, I = 1.5e-4): with the
+  law integrated step by step, as explicit DEM codes do, 40-46 % of the contacts were
+  on the Coulomb cone at the end of an increment's loading -- Newton's 39-43 %, YADE's
+  41 % -- and 0-18 % after the relaxation at fixed strain that makes the state
+  quasi-static: the dynamic loading slips the contacts past the quasi-static path (by
+  the lag of the inertial number), and the relaxation gives that slip back
+  elastically, taking them off the cone.  The states' stresses were right (1.3 %);
+  their sliding fractions 10-100x low.
+  While a strain moves, the increment of the law spans :data:`COMMIT_STRAIN` of it:
+  then the present state starts the next span (trial = force, ``k_t`` anew), and the
+  last span takes the rest of the loading (at least :data:`COMMIT_STRAIN`) and the
+  relaxation.  One span for a whole increment of 5e-4 let the contacts flow back and
+  forth within all the slip of the increment without resistance (the trial stays
+  beyond the cone), and near the peak the packing crept without end (unbalanced ratio
+  1.5e-3 after 2e6 steps); spans of 5e-5 -- Newton's own increments on that path --
+  keep 38-43 % on the cone after the relaxation, converged in 2,000-7,000 steps an
+  increment.  (The Verlet list's rebuild carries trials and ``k_t`` with the pairs.)
+  :meth:`RelaxationSolver.compact` integrates the law step by step (``rate_form``): its
+  path is not an increment of Newton's, and its packings are unchanged.
 * **Memory order**: a packing of at least :data:`SPATIAL_ORDER_FROM` (2000)
   particles runs each increment on a copy renumbered along a Morton curve of the cell
   (neighbours near in memory; the force loop of 1e5 spheres 1.1-1.3x faster), the
@@ -110,12 +138,13 @@ from ..contacts import candidate_pairs, contacts_from_pairs, match_pairs
 from ..contacts import _sorted_order  # the order of a ContactSet, as contacts_from_pairs sorts
 from ..errors import GranmechError, require
 from ..laws.base import ContactState
-from ..laws.kernels import update_contact, update_contact3
+from ..laws.kernels import (coulomb_return, coulomb_return3, increment_shear_stiffness,
+                             increment_shear_stiffnesses, normal_force, update_contact, update_contact3)
 from ..packing import Packing
 from .engines import INERTIAL_NUMBER
 from .kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor, voigt_pairs
 from .assembly import stress
-from .system import Control, Increment, SystemState, stress_ratio, stress_volume
+from .system import Control, Increment, SystemState, increment_contact_fractions, stress_ratio, stress_volume
 
 #: Largest strain (any component) an increment may take without reaching its targets:
 #: beyond it, the packing cannot carry the stress-controlled targets (failure)
@@ -130,6 +159,15 @@ ROTATIONAL_INERTIA = 1.0
 #: While a strain-controlled component moves, a stress-controlled one may move up to this
 #: many times the loading rate (it follows the response: see the module doc)
 SERVO_FOLLOW = 4.0
+
+#: Largest strain (any component, summed over the steps) one span of the contact law's
+#: increment takes: the trial tangential forces then start again from the present
+#: state (see the module doc)
+COMMIT_STRAIN = 5e-5
+
+#: Steps of the relaxation at the end of a moving strain after which the present state
+#: starts a new span of the contact law's increment (the packing creeps: module doc)
+STALL_STEPS = 50_000
 
 #: Packings of at least this many particles run each increment on a copy renumbered
 #: along a Morton (Z-order) curve of the cell (see :func:`_morton_order`)
@@ -151,14 +189,17 @@ def _damped(f, v, damping):
 
 
 @njit(cache=True, inline="always")
-def _separate(c, active, fn, sliding, ft):
-    """Contact ``c`` has separated: inactive, no force, no history (if it was active)."""
+def _separate(c, active, fn, sliding, ft, trial, kt):
+    """Contact ``c`` has separated: inactive, no force, no history (if it was active);
+    should it close again within the increment, it is a new contact (``kt`` 0)."""
     if active[c]:
         active[c] = False
         fn[c] = 0.0
         sliding[c] = False
+        kt[c] = 0.0
         for a in range(ft.shape[1]):
             ft[c, a] = 0.0
+            trial[c, a] = 0.0
 
 
 @njit(cache=True, inline="always")
@@ -284,7 +325,7 @@ def _carry_tangential(ft, l_old, c0, n, theta, i, j, out, n_old):
 
 @njit(cache=True)
 def _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, ft, fn, sliding,
-             dtheta, turn, force, torque, sig, has_contact):
+             dtheta, turn, force, torque, sig, has_contact, trial, kt_inc, rate_form):
     """:func:`_forces` in 3D, a contact's vectors in scalars (registers), the same
     floating-point operations in the same order (bit-identical results); also marks
     ``has_contact`` (the particles of the active contacts).
@@ -319,12 +360,12 @@ def _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old,
         ri, rj = radii[i], radii[j]
         rsum = ri + rj
         if not bonded and dist2 > rsum * rsum * (1.0 + 1e-12):  # apart
-            _separate(c, active, fn, sliding, ft)
+            _separate(c, active, fn, sliding, ft, trial, kt_inc)
             continue
         dist = math.sqrt(dist2)
         ov = rsum - dist
         if not bonded and ov <= 0.0:
-            _separate(c, active, fn, sliding, ft)
+            _separate(c, active, fn, sliding, ft, trial, kt_inc)
             l_old[c, 0] = l0
             l_old[c, 1] = l1
             l_old[c, 2] = l2
@@ -340,10 +381,17 @@ def _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old,
         if not active[c]:  # a new contact: its force from the overlap, no tangential force
             f_n, t0, t1, t2, slide, lost = update_contact3(kind, p, 0.0, 0.0, 0.0, False, r, ov, 0.0, 0.0, 0.0,
                                                            0.0, 0.0, 0.0, math.nan)
+            trial[c, 0] = t0
+            trial[c, 1] = t1
+            trial[c, 2] = t2
         else:
-            # the tangential force carried with the pair (_carry_tangential)
+            # the trial tangential force (the force itself in rate form) carried with the
+            # pair (_carry_tangential)
             e0, e1, e2 = l_old[c, 0], l_old[c, 1], l_old[c, 2]
-            g0, g1, g2 = ft[c, 0], ft[c, 1], ft[c, 2]
+            if rate_form:
+                g0, g1, g2 = ft[c, 0], ft[c, 1], ft[c, 2]
+            else:
+                g0, g1, g2 = trial[c, 0], trial[c, 1], trial[c, 2]
             fs = ((0.0 + g0 * g0) + g1 * g1) + g2 * g2
             ln = ((0.0 + e0 * e0) + e1 * e1) + e2 * e2
             inv = 1.0 / math.sqrt(ln)
@@ -389,8 +437,15 @@ def _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old,
             w0 -= dn_dot * n0
             w1 -= dn_dot * n1
             w2 -= dn_dot * n2
-            f_n, t0, t1, t2, slide, lost = update_contact3(kind, p, ov_old[c], fn[c], fs0, sliding[c], r, ov, w0,
-                                                           w1, w2, u0, u1, u2, math.nan)
+            f_n = normal_force(kind, p, ov, r)
+            kt = increment_shear_stiffness(kind, p, ov_old[c], fn[c], fs0, sliding[c], r) if rate_form else kt_inc[c]
+            o0 = u0 + kt * w0
+            o1 = u1 + kt * w1
+            o2 = u2 + kt * w2
+            trial[c, 0] = o0
+            trial[c, 1] = o1
+            trial[c, 2] = o2
+            f_n, t0, t1, t2, slide, lost = coulomb_return3(kind, p, f_n, o0, o1, o2, math.nan)
         fn[c] = f_n
         sliding[c] = slide
         active[c] = not lost
@@ -442,7 +497,7 @@ def _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old,
 
 @njit(cache=True)
 def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, ft, fn, sliding,
-            dtheta, turn, force, torque, sig, work):
+            dtheta, turn, force, torque, sig, work, trial, kt_inc, rate_form):
     """Contact forces of every pair at the positions ``x``; updates the pair history.
 
     ``fn`` holds the normal forces of the last evaluation (those of ``ov_old``),
@@ -451,7 +506,7 @@ def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, 
     n_part, d = x.shape
     if d == 3:
         return _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, ft, fn, sliding,
-                        dtheta, turn, force, torque, sig, np.zeros(n_part, dtype=np.bool_))
+                        dtheta, turn, force, torque, sig, np.zeros(n_part, dtype=np.bool_), trial, kt_inc, rate_form)
     n_pairs = pi.shape[0]
     force[:, :] = 0.0
     torque[:, :] = 0.0
@@ -471,7 +526,7 @@ def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, 
         dist = math.sqrt(dist2)
         ov = radii[i] + radii[j] - dist
         if not bonded and ov <= 0.0:
-            _separate(c, active, fn, sliding, ft)
+            _separate(c, active, fn, sliding, ft, trial, kt_inc)
             for a in range(d):
                 l_old[c, a] = l[a]
             ov_old[c] = ov
@@ -487,8 +542,10 @@ def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, 
                 f0[a] = 0.0
                 dt[a] = 0.0
             f_n, slide, lost = update_contact(kind, p, 0.0, 0.0, 0.0, False, r, ov, dt, f0, math.nan, fnew)
+            for a in range(d):
+                trial[c, a] = fnew[a]
         else:
-            fs0 = _carry_tangential(ft, l_old, c, nrm, dtheta, i, j, f0, n_old)
+            fs0 = _carry_tangential(ft if rate_form else trial, l_old, c, nrm, dtheta, i, j, f0, n_old)
             # approach of the material contact points: their relative displacement,
             # the arms turned with their particles to second order, with a minus sign
             ai0 = radii[i] - 0.5 * ov_old[c]
@@ -501,8 +558,12 @@ def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, 
                 dn_dot += dt[a] * nrm[a]
             for a in range(d):
                 dt[a] -= dn_dot * nrm[a]
-            f_n, slide, lost = update_contact(kind, p, ov_old[c], fn[c], fs0, sliding[c], r, ov, dt, f0, math.nan,
-                                              fnew)
+            f_n = normal_force(kind, p, ov, r)
+            kt = increment_shear_stiffness(kind, p, ov_old[c], fn[c], fs0, sliding[c], r) if rate_form else kt_inc[c]
+            for a in range(d):
+                fnew[a] = f0[a] + kt * dt[a]
+                trial[c, a] = fnew[a]
+            f_n, slide, lost = coulomb_return(kind, p, f_n, fnew, math.nan)
         fn[c] = f_n
         sliding[c] = slide
         active[c] = not lost
@@ -543,7 +604,8 @@ def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, 
 @njit(cache=True)
 def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, pj, ps, bonded, active,
                ov_old, l_old, ft, fn, sliding, comps, stress_ctl, targets, remaining, stiffness, rate, beta, damping,
-               tol, skin, max_steps, runaway, strain_acc, record_energy, energy, stress_scale, follow):
+               tol, skin, max_steps, runaway, strain_acc, record_energy, energy, stress_scale, follow, trial, kt_inc,
+               rate_form, commit):
     """Steps until converged (0), the Verlet list needs a rebuild (1), the step
     budget is spent (2) or the strain runs away (3).  Returns (status, steps,
     unbalanced ratio, stress error, largest loading rate used, stress (d, d)).
@@ -564,6 +626,10 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
     work = np.zeros((6, d))
     has_contact = np.zeros(n_part, dtype=np.bool_)
     n_comp = stress_ctl.shape[0]
+    strain_ctl = False  # some component under strain control (the loading is a moving strain)
+    for k in range(n_comp):
+        if not stress_ctl[k]:
+            strain_ctl = True
     de = np.zeros((d, d))
     moved = 0.0
     strained = 0.0
@@ -584,10 +650,11 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
                       + cell[0, 2] * (cell[1, 0] * cell[2, 1] - cell[1, 1] * cell[2, 0]))
         if d == 3:
             total, n_active = _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, ft, fn,
-                                       sliding, dtheta, turn, force, torque, sig, has_contact)
+                                       sliding, dtheta, turn, force, torque, sig, has_contact, trial, kt_inc,
+                                       rate_form)
         else:
             total, n_active = _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, ft,
-                                      fn, sliding, dtheta, turn, force, torque, sig, work)
+                                      fn, sliding, dtheta, turn, force, torque, sig, work, trial, kt_inc, rate_form)
             has_contact[:] = False
             for c in range(pi.shape[0]):
                 if active[c]:
@@ -664,6 +731,38 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
             big = max(big, abs(strain_acc[k]))
         if big > runaway:
             return _RUNAWAY, step, unbalanced, s_err, used_rate, sig_out
+        # the law's increment spans commit[0] of the strain moved: then the present state
+        # starts the next span -- while a strain-controlled component moves, unless less
+        # than that is left to move (the last span takes the rest of the loading and the
+        # relaxation at its end); under stress control alone, whenever the servo has moved
+        # that much; in the relaxation after a moving strain, when the servo has moved
+        # that much since the loading ended or STALL_STEPS have passed (the packing
+        # creeps: see the module doc).  commit[1] carries the strain moved since the last
+        # start, commit[2] the steps, commit[3] whether the loading moves, across calls
+        if not rate_form:
+            step_strain = 0.0
+            for a in range(d):
+                for b in range(d):
+                    step_strain = max(step_strain, abs(de[a, b]))
+            commit[1] += step_strain
+            commit[2] += 1.0
+            if moving:
+                left = 0.0
+                for k in range(n_comp):
+                    if not stress_ctl[k]:
+                        left = max(left, abs(remaining[k]))
+                start = commit[1] >= commit[0] and left >= commit[0]
+                commit[3] = 1.0
+            elif strain_ctl:
+                if commit[3] != 0.0:  # the loading has just ended: count the relaxation from here
+                    commit[1] = commit[2] = commit[3] = 0.0
+                start = commit[1] >= commit[0] or commit[2] >= STALL_STEPS
+            else:
+                start = commit[1] >= commit[0]
+            if start:
+                _commit(kind, p, pi, pj, radii, active, ov_old, fn, ft, sliding, trial, kt_inc)
+                commit[1] = 0.0
+                commit[2] = 0.0
         # particles: damped central differences
         step_max = 0.0
         for i in range(n_part):
@@ -700,6 +799,23 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
         if not bonded and 2.0 * moved + strained * cutoff * d > skin:
             return _REBUILD, step + 1, unbalanced, s_err, used_rate, sig_out
     return _BUDGET, max_steps, unbalanced, s_err, used_rate, sig_out
+
+
+@njit(cache=True)
+def _commit(kind, p, pi, pj, radii, active, ov_old, fn, ft, sliding, trial, kt_inc):
+    """Start a new span of the law's increment at the present state (see the module doc):
+    the trial tangential force of every active pair is its force, and its tangential
+    stiffness is the increment's from this state (as Newton's next increment starts)."""
+    for c in range(pi.shape[0]):
+        if not active[c]:
+            continue
+        i, j = pi[c], pj[c]
+        fs = 0.0
+        for a in range(ft.shape[1]):
+            trial[c, a] = ft[c, a]
+            fs += ft[c, a] * ft[c, a]
+        r = 2.0 * radii[i] * radii[j] / (radii[i] + radii[j])
+        kt_inc[c] = increment_shear_stiffness(kind, p, ov_old[c], fn[c], math.sqrt(fs), sliding[c], r)
 
 
 # --------------------------------------------------------------------------- ordering
@@ -774,6 +890,12 @@ class RelaxationSolver:
     newton_tolerance: float = 1e-6
     rotational: object = None
     servo_gain: float = 0.5
+    #: strain spanned by one increment of the contact law (:data:`COMMIT_STRAIN`)
+    commit_strain: float = COMMIT_STRAIN
+    #: ``"increment"``: the contact law's increment is Newton's (the engine's states);
+    #: ``"step"``: the law integrated step by step, as explicit DEM codes do -- kept to
+    #: measure what that does to the contact states (benchmarks/bench_contact_states.py)
+    contact_law: str = "increment"
     #: packings of at least this many particles run on a Morton-ordered copy
     spatial_order_from: int = SPATIAL_ORDER_FROM
     method: str = "simulation"
@@ -798,6 +920,9 @@ class RelaxationSolver:
                 f"relaxation inertial number must be in (0, 0.1], got {self.inertial_number}")
         require(0 <= self.damping < 1, f"damping must be in [0, 1), got {self.damping}")
         require(self.mass_scale >= 1, f"mass scale must be at least 1, got {self.mass_scale}")
+        require(self.contact_law in ("increment", "step"),
+                f"contact_law must be 'increment' or 'step', got {self.contact_law!r}")
+        require(self.commit_strain > 0, f"commit strain must be positive, got {self.commit_strain}")
         if self.rotational is not None and getattr(self.rotational, "active", False):
             raise GranmechError("the relaxation engine has no rotational springs (Eqs. 5-6); use "
                                 "engine = \"newton\"")
@@ -825,7 +950,7 @@ class RelaxationSolver:
         _, _, n_sym = macro_basis(d)
         kind, params = self.law.kernel_parameters(d)
         cs = ss.contacts
-        i, j, shift, ft, fn, sliding, active, ov_old, l_old = self._pairs(
+        i, j, shift, ft, fn, sliding, active, ov_old, l_old, trial, kt = self._pairs(
             pk, (cs.i, cs.j, cs.shift), self._history_of(ss), 0.0)
         mass, inertia = self._masses(pk, i, j, shift, fn, ft, active)
         x = np.array(pk.positions, dtype=float)
@@ -836,8 +961,7 @@ class RelaxationSolver:
                    inertia, np.array(pk.cell, dtype=float), np.array(pk.origin, dtype=float), i, j, shift, True,
                    active, ov_old, l_old, ft, fn, sliding, voigt_pairs(d), np.zeros(n_sym, dtype=bool),
                    np.zeros(n_sym), np.zeros(n_sym), np.ones(n_sym), 0.0, 0.0, 0.0, -1.0, 1.0, steps, np.inf,
-                   np.zeros(n_sym),
-                   True, energy, 1.0, SERVO_FOLLOW)
+                   np.zeros(n_sym), True, energy, 1.0, SERVO_FOLLOW, trial, kt, False, np.array([np.inf, 0.0, 0.0, 0.0]))
         return energy
 
     # ------------------------------------------------------------------ setup
@@ -860,22 +984,35 @@ class RelaxationSolver:
         active = np.zeros(m, dtype=bool)
         ov_old = np.zeros(m)
         l_old = np.zeros((m, d))
-        c_i, c_j, c_shift, c_ft, c_fn, c_sl, c_act, c_ov, c_l = history
+        trial = np.zeros((m, d))
+        kt = np.zeros(m)
+        c_i, c_j, c_shift, c_ft, c_fn, c_sl, c_act, c_ov, c_l, c_trial, c_kt = history
         src = match_pairs(c_i, c_j, i, j, pk.n_particles)
         k = np.flatnonzero(src >= 0)
         k = k[np.all(c_shift[src[k]] == shift[k], axis=1)]  # the same periodic image
         s = src[k]
         ft[k], fn[k], sliding[k] = c_ft[s], c_fn[s], c_sl[s]
         active[k], ov_old[k], l_old[k] = c_act[s], c_ov[s], c_l[s]
-        return i, j, shift, ft, fn, sliding, active, ov_old, l_old
+        trial[k], kt[k] = c_trial[s], c_kt[s]
+        return i, j, shift, ft, fn, sliding, active, ov_old, l_old, trial, kt
 
     def _history_of(self, ss: SystemState):
-        """The pair history of a state's contacts (those active, and the bonds)."""
+        """The pair history of a state's contacts (those active, and the bonds), with the
+        start of an increment: the trial tangential force (the start's force) and the
+        increment's tangential stiffness (:func:`~granmech.laws.kernels.
+        increment_shear_stiffness`, from the start state, as Newton's increment takes it)."""
         cs, st = ss.contacts, ss.contact_state
         keep = np.ones(cs.n_contacts, dtype=bool) if self.bonded else ~st.lost
-        return (cs.i[keep], cs.j[keep], cs.shift[keep], st.tangential_force[keep].astype(float),
-                st.normal_force[keep].astype(float), st.sliding[keep].copy(), np.ones(int(keep.sum()), dtype=bool),
-                cs.overlap[keep].astype(float), cs.branch[keep].astype(float))
+        ft = st.tangential_force[keep].astype(float)
+        overlap = cs.overlap[keep].astype(float)
+        kind, params = self.law.kernel_parameters(cs.dim)
+        radii = ss.packing.radii
+        ri, rj = radii[cs.i[keep]], radii[cs.j[keep]]
+        sliding = np.ascontiguousarray(st.sliding[keep])
+        kt = increment_shear_stiffnesses(kind, params, overlap, np.linalg.norm(ft, axis=1), sliding,
+                                         2.0 * ri * rj / (ri + rj))
+        return (cs.i[keep], cs.j[keep], cs.shift[keep], ft, st.normal_force[keep].astype(float), sliding.copy(),
+                np.ones(int(keep.sum()), dtype=bool), overlap, cs.branch[keep].astype(float), ft.copy(), kt)
 
     def _masses(self, pk: Packing, i, j, shift, fn, ft, active):
         """Scaled masses and inertias from the contact stiffnesses (see the module doc)."""
@@ -921,9 +1058,9 @@ class RelaxationSolver:
         else:
             new_of_old = np.empty_like(perm)
             new_of_old[perm] = np.arange(len(perm))
-            h_i, h_j, h_shift, h_ft, h_l = _renumber(new_of_old, history[0], history[1], history[2], history[3],
-                                                     history[8])
-            history = (h_i, h_j, h_shift, h_ft) + tuple(history[4:8]) + (h_l,)
+            h_i, h_j, h_shift, h_ft, h_l, h_trial = _renumber(new_of_old, history[0], history[1], history[2],
+                                                              history[3], history[8], history[9])
+            history = (h_i, h_j, h_shift, h_ft) + tuple(history[4:8]) + (h_l, h_trial, history[10])
             bonds = tuple(_renumber(new_of_old, *bonds))
             pk_run = Packing.create(pk0.positions[perm], pk0.radii[perm], cell, origin=origin, wrap=False)
         radii = np.ascontiguousarray(pk_run.radii, dtype=float)
@@ -936,7 +1073,7 @@ class RelaxationSolver:
         skin = 0.3 * float(radii.max())
         cutoff = 2.0 * float(radii.max()) + skin
         pairs = self._pairs(pk_run, bonds, history, cutoff)
-        i, j, shift, ft, fn, sliding, active, ov_old, l_old = pairs
+        i, j, shift, ft, fn, sliding, active, ov_old, l_old, trial, kt = pairs
         mass, inertia = self._masses(pk_run, i, j, shift, fn, ft, active)
         stiffness = self._servo_stiffness(ss, n_sym)
         # stress errors relative to the smallest stress-controlled normal target (the
@@ -953,19 +1090,20 @@ class RelaxationSolver:
         steps = 0
         status = _BUDGET
         energy = np.zeros((0, 2))
+        commit = np.array([self.commit_strain, 0.0, 0.0, 0.0])
         while steps < MAX_STEPS:
             status, k, unbalanced, s_err, used, sig = _integrate(
                 kind, params, x, v, w, theta, radii, mass, inertia, cell, origin, i, j, shift, self.bonded, active,
                 ov_old, l_old, ft, fn, sliding, voigt_pairs(d), stress_ctl, targets, remaining, stiffness, rate,
                 self.servo_gain,
                 self.damping, self.tolerance, skin, MAX_STEPS - steps, RUNAWAY_STRAIN, strain_acc, False, energy,
-                stress_scale, SERVO_FOLLOW)
+                stress_scale, SERVO_FOLLOW, trial, kt, self.contact_law == "step", commit)
             steps += k
             if status != _REBUILD:
                 break
             pk = Packing.create(x, radii, cell, origin=origin, wrap=False)
-            i, j, shift, ft, fn, sliding, active, ov_old, l_old = self._pairs(
-                pk, None, (i, j, shift, ft, fn, sliding, active, ov_old, l_old), cutoff)
+            i, j, shift, ft, fn, sliding, active, ov_old, l_old, trial, kt = self._pairs(
+                pk, None, (i, j, shift, ft, fn, sliding, active, ov_old, l_old, trial, kt), cutoff)
             mass, inertia = self._masses(pk, i, j, shift, fn, ft, active)
         if perm is not None:  # back to the packing's numbering
             x_run, theta_run = x, theta
@@ -1027,18 +1165,11 @@ class RelaxationSolver:
         sig = 0.5 * (sig + sig.T)  # (a relaxed state's moments balance to the tolerance only)
         eps = strain_tensor(np.concatenate([strain_acc, np.zeros(d * d - len(strain_acc))]), d)
         nxt = SystemState(pk_new, cs, st, sig, ss.strain + eps, ss.initial_volume, ss.rotation + theta)
-        # fractions of the start's contacts that slide / were lost at the end
-        cs0 = ss.contacts
-        start_active = np.ones(cs0.n_contacts, dtype=bool) if self.bonded else ~ss.contact_state.lost
-        at_end = match_pairs(ii, jj, cs0.i, cs0.j, cs0.n_particles)  # end index of each start contact
-        n0 = int(start_active.sum())
-        present = (at_end >= 0) & start_active
-        sliding_frac = float(st.sliding[at_end[present]].sum() / n0) if n0 else 0.0
-        lost_frac = float(1.0 - present.sum() / n0) if n0 else 0.0
+        sliding, lost, new = increment_contact_fractions(ss.contacts, ss.contact_state, cs, st)
         held = cs.contact_counts() > 0
         rec = Increment(sig, nxt.strain, 1.0 - pk_new.volume / ss.initial_volume, stress_ratio(sig),
-                        sliding_frac, lost_frac, steps, max(unbalanced, s_err), True, "",
-                        pk_new.positions - ss.packing.positions, theta.copy(), held)
+                        sliding, lost, steps, max(unbalanced, s_err), True, "",
+                        pk_new.positions - ss.packing.positions, theta.copy(), held, new_fraction=new)
         return nxt, rec
 
     def _polish(self, nxt, rec, ctl, targets, stress_ctl, n_sym):
@@ -1103,7 +1234,8 @@ class RelaxationSolver:
         v, w, theta = np.zeros_like(x), np.zeros((n, rot)), np.zeros((n, rot))
         none = np.zeros(0, dtype=np.int64)
         empty = (none, none, np.zeros((0, d), dtype=np.int64), np.zeros((0, d)), np.zeros(0),
-                 np.zeros(0, dtype=bool), np.zeros(0, dtype=bool), np.zeros(0), np.zeros((0, d)))
+                 np.zeros(0, dtype=bool), np.zeros(0, dtype=bool), np.zeros(0), np.zeros((0, d)), np.zeros((0, d)),
+                 np.zeros(0))
         pairs = self._pairs(packing, None, empty, cutoff)
         strain_acc = np.zeros(n_sym)
         energy = np.zeros((0, 2))
@@ -1120,7 +1252,7 @@ class RelaxationSolver:
             mass, inertia = self._masses(pk, *pairs[:3], pairs[4], pairs[3], pairs[6])
             mass = np.maximum(mass, floor)
             inertia = 2.0 * mass * radii**2
-            i, j, shift, ft, fn, sliding, active, ov_old, l_old = pairs
+            i, j, shift, ft, fn, sliding, active, ov_old, l_old, trial, kt = pairs
             remaining = np.zeros(n_sym)
             # a gas (mean stress below 1 % of the target) is compressed ten times faster
             now = 10.0 * rate if phase_one and mean < 0.01 * pressure else rate
@@ -1131,7 +1263,7 @@ class RelaxationSolver:
                 ov_old, l_old, ft, fn, sliding, voigt_pairs(d), stress_ctl, targets, remaining, stiffness, now,
                 self.servo_gain,
                 self.damping, -1.0 if phase_one else self.tolerance, skin, chunk, math.inf, strain_acc, False,
-                energy, pressure, SERVO_FOLLOW)
+                energy, pressure, SERVO_FOLLOW, trial, kt, True, np.array([np.inf, 0.0, 0.0, 0.0]))
             steps += k
             if status == _CONVERGED:
                 break
@@ -1152,14 +1284,14 @@ class RelaxationSolver:
                                   np.zeros((0, d), dtype=np.int64), keep_all=True)
         start = SystemState(pk, cs0, ContactState.zeros(0, d), np.zeros((d, d)), np.zeros((d, d)), pk.volume,
                             np.zeros((n, rot)))
-        i, j, shift, ft, fn, sliding, active, _, _ = pairs
+        i, j, shift, ft, fn, sliding, active = pairs[:7]
         nxt, _ = self._record(start, pk, i, j, shift, ft, fn, sliding, active, theta, strain_acc, steps,
                               float(unbalanced), float(s_err))
         return replace(nxt, strain=np.zeros((d, d)), rotation=np.zeros((n, rot)))
 
     def _network_stiffness(self, pk: Packing, pairs, n_sym: int) -> np.ndarray:
         """:meth:`_servo_stiffness` of the contacts of Verlet ``pairs`` on ``pk``."""
-        i, j, shift, ft, fn, sliding, active, _, _ = pairs
+        i, j, shift, ft, fn, sliding, active = pairs[:7]
         keep = np.flatnonzero(active)
         cs = contacts_from_pairs(pk, i[keep], j[keep], shift[keep], keep_all=True)
         order = _sorted_order(i[keep], j[keep], shift[keep], pk.n_particles)

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ..contacts import ContactSet
+from ..contacts import ContactSet, match_pairs
 from ..errors import require
 from ..laws.base import ContactState
 from ..packing import Packing
@@ -149,7 +149,9 @@ class Increment:
     stress_ratio : float
         sigma_axial/sigma_lateral: yy/xx in 2D, zz/xx in 3D.
     sliding_fraction, lost_fraction : float
-        Of the contacts at the start of the increment.
+        Of the force-carrying contacts at the start of the increment: those that slid
+        in it, those that carry no force at its end (:func:`increment_contact_fractions`;
+        docs/conventions.md, "Contact states").
     iterations : int
     residual : float
         Largest of the relative unbalanced force, moment and stress.
@@ -190,6 +192,48 @@ class Increment:
     unbalanced_ratio: float = float("nan")
     inertial_number: float = float("nan")
     polish_iterations: int = 0
+    #: contacts that carry force at the end and did not at the start, over the start's
+    #: force-carrying contacts (:func:`increment_contact_fractions`)
+    new_fraction: float = 0.0
+
+
+def increment_contact_fractions(start: ContactSet, start_state: ContactState, end: ContactSet,
+                                end_state: ContactState) -> tuple[float, float, float]:
+    """Sliding, lost and new contacts of an increment, both engines' one definition.
+
+    Fractions of the contacts that carry force at the start of the increment (``n0``):
+    *sliding* -- those that carry force at its end and slid in it (their plastic
+    tangential displacement grew: the law's sliding flag, Coulomb's return of the
+    increment's trial force); *lost* -- those that carry none at its end (or left the
+    contact list); *new* -- contacts that carry force at its end and did not at its
+    start, over the same ``n0``.  Contacts are matched by their particles and periodic
+    image.  (docs/conventions.md, "Contact states".)
+
+    Returns
+    -------
+    (sliding, lost, new) : floats in [0, 1] (new may exceed 1); zeros when ``n0`` is 0.
+    """
+    a0, a1 = ~np.asarray(start_state.lost, dtype=bool), ~np.asarray(end_state.lost, dtype=bool)
+    n0 = int(a0.sum())
+    if n0 == 0:
+        return 0.0, 0.0, 0.0
+
+    def matched(frm: ContactSet, to: ContactSet) -> np.ndarray:
+        """Index into ``frm`` of each contact of ``to`` (-1: none with its pair and image)."""
+        k = match_pairs(frm.i, frm.j, to.i, to.j, to.n_particles)
+        found = k >= 0
+        found[found] = np.all(frm.shift[k[found]] == to.shift[found], axis=1)
+        return np.where(found, k, -1)
+
+    at_end = matched(end, start)
+    carried = (at_end >= 0) & a0
+    carried[carried] = a1[at_end[carried]]
+    sliding = int(np.asarray(end_state.sliding, dtype=bool)[at_end[carried]].sum())
+    at_start = matched(start, end)
+    before = (at_start >= 0)
+    before[before] = a0[at_start[before]]
+    new = int((a1 & ~before).sum())
+    return sliding / n0, 1.0 - int(carried.sum()) / n0, new / n0
 
 
 def _stress_tensor(coords: np.ndarray, dim: int) -> np.ndarray:
