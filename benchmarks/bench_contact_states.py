@@ -39,6 +39,9 @@ from granmech.mechanics.system import IncrementSolver, start_state
 DATA = Path(__file__).resolve().parents[1] / "data" / "yade" / "yade_N100_13digits.spheres"
 LAW = HertzMindlin(29e9, 0.2, 15.0, tangential="no-slip")
 MU = math.tan(math.radians(15.0))
+#: the early path: before the first rearrangements of the network (stick-slip events),
+#: where Newton's and the relaxation engine's states are one path
+EARLY = 2e-3
 
 
 def _stats(ss, rec) -> dict:
@@ -46,7 +49,8 @@ def _stats(ss, rec) -> dict:
     states = contact_states(st.normal_force, st.tangential_force, st.sliding, MU)
     return {"strain": float(rec.strain[2, 2]), "ratio": float(rec.stress_ratio), "sliding": rec.sliding_fraction,
             "lost": rec.lost_fraction, "new": rec.new_fraction, "at_cone": states["at_cone"],
-            "hist": np.array(states["mobilisation"]), "steps": rec.iterations}
+            "hist": np.array(states["mobilisation"]), "steps": rec.iterations,
+            "n": int((st.normal_force > 0).sum())}
 
 
 def newton_path(strain: float, increment: float):
@@ -81,6 +85,22 @@ def replay(start, strains, solver, increment):
         out.append(_stats(nxt, rec))
         ss, previous = nxt, float(nxt.strain[2, 2])
     return out, time.process_time() - t
+
+
+def histogram_noise(newton, draws: int = 200, seed: int = 0) -> float:
+    """The L1 distance between two histograms of the same states drawn from the same
+    distribution (Newton's, with its count of contacts): the sampling noise that a
+    histogram of this packing carries (mean over states and draws)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for n in newton:
+        n.setdefault("n", newton[0].get("n", 280))  # (a cache of an earlier version: about the start's)
+        p = np.clip(n["hist"], 0, None)
+        p = p / p.sum()
+        a = rng.multinomial(n["n"], p, size=draws) / n["n"]
+        b = rng.multinomial(n["n"], p, size=draws) / n["n"]
+        out.append(np.abs(a - b).sum(axis=1).mean())
+    return float(np.mean(out))
 
 
 def compare(newton, relaxed) -> dict:
@@ -133,6 +153,8 @@ def main():
     ap.add_argument("--strain", type=float, default=0.01)
     ap.add_argument("--increment", type=float, default=5e-5, help="Newton's nominal axial increment")
     ap.add_argument("--inertial", default="1.5e-4,5e-4,1.5e-3")
+    ap.add_argument("--step-inertial", default="1.5e-4",
+                    help="inertial numbers of the step-by-step law (the explicit DEM codes' integration)")
     ap.add_argument("--diagnose", action="store_true", help="also the split at the end of the loading (step law)")
     ap.add_argument("--cache", help="keep Newton's path in this file (pickle) and read it from there next time")
     args = ap.parse_args()
@@ -146,19 +168,24 @@ def main():
                 pickle.dump((start, rows, t_newton, status), fh)
     newton = [r for r, _ in rows]
     strains = [s for _, s in rows]
-    print(f"Newton: {len(newton)} increments to {strains[-1]:.4%} ({status}), {t_newton:.1f} s CPU")
+    print(f"Newton: {len(newton)} increments to {strains[-1]:.4%} ({status}), {t_newton:.1f} s CPU; "
+          f"histogram sampling noise (L1 of two draws of its contacts): {histogram_noise(newton):.3f}")
     if args.diagnose:
         log = diagnose(start, 3e-3, 5e-4, 1.5e-4)
         print("step-by-step law, increments of 5e-4, I = 1.5e-4: on the cone (>= 0.999, >= 0.99)")
         for what, a, b in log:
             print(f"  {what:8s} {a:6.3f} {b:6.3f}")
+    early = np.array(strains) <= EARLY
+    print(f"Differences at every recorded state (mean / max over the {len(strains)} states); 'to {EARLY:.1%}': "
+          f"mean over the {int(early.sum())} states before the first rearrangements (the paths are one there)")
     print("| contact law | I | CPU s | steps | sliding: mean / max |diff| | lost: mean / max | "
-          "histogram L1: mean / max | on cone: mean / max | stress ratio: mean / max rel. |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for law in ("increment", "step"):
-        for inertial in [float(x) for x in args.inertial.split(",")]:
-            if law == "step" and inertial != float(args.inertial.split(",")[0]):
-                continue
+          "histogram L1: mean / max | on cone: mean / max | stress ratio: mean / max rel. | "
+          f"to {EARLY:.1%}: sliding / L1 / stress ratio |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    runs = [("increment", float(x)) for x in args.inertial.split(",")]
+    runs += [("step", float(x)) for x in args.step_inertial.split(",")]
+    for law, inertial in runs:
+        if True:
             eng = RelaxationSolver(LAW, inertial_number=inertial, contact_law=law)
             relaxed, t = replay(start, strains, eng, args.increment)
             d = compare(newton, relaxed)
@@ -169,7 +196,9 @@ def main():
                 return f"{f * d[k].mean():.2f} / {f * d[k].max():.2f}"
 
             print(f"| {law} | {inertial:g} | {t:.1f} | {steps} | {cell('sliding')} pt | {cell('lost')} pt | "
-                  f"{cell('hist', False)} | {cell('at_cone')} pt | {cell('ratio')} % |")
+                  f"{cell('hist', False)} | {cell('at_cone')} pt | {cell('ratio')} % | "
+                  f"{100 * d['sliding'][early].mean():.2f} pt / {d['hist'][early].mean():.3f} / "
+                  f"{100 * d['ratio'][early].mean():.3f} % |")
     print("\nNewton / relaxation (increment law, first I) at some strains: sliding, on cone, stress ratio")
     eng = RelaxationSolver(LAW, inertial_number=float(args.inertial.split(",")[0]))
     relaxed, _ = replay(start, strains, eng, args.increment)

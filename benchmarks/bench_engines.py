@@ -132,7 +132,7 @@ def yade(args):
     cs = detect_contacts(pf.packing)
     ss = start_state(pf.packing, cs, GLASS.initial_state(cs, pf.packing.radii))
     path = CompressionPath(69e3, control="strain", increment=1e-3, max_axial_strain=args.strain, max_increments=10**5)
-    eng = RelaxationSolver(GLASS)
+    eng = RelaxationSolver(GLASS, **({} if args.inertial is None else {"inertial_number": args.inertial}))
     run_path(eng, ss, CompressionPath(69e3, control="strain", increment=1e-3, max_axial_strain=1e-3))  # compile
     t = _cpu()
     _, ds, recs = run_path(eng, ss, path)
@@ -279,7 +279,7 @@ def updates(args):
                 active, ov_old, l_old, ft, fn, sliding, voigt_pairs(3), np.zeros(ns, dtype=bool), np.zeros(ns),
                 np.zeros(ns), np.ones(ns), 0.0, 0.5, 0.5, -1.0, skin, reps, 1e-2, np.zeros(ns), False,
                 np.zeros((0, 2)), 1.0, relaxation.SERVO_FOLLOW, trial, kt, False,
-                np.array([np.inf, 0.0, 0.0, 0.0]))
+                np.array([np.inf, 0.0, 0.0, 0.0, np.inf, 1.0]))
             return max(out[1], 1)
 
         steps()
@@ -425,6 +425,8 @@ def main():
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--budget", type=float, default=600.0, help="CPU seconds for large / huge")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--inertial", type=float, help="the relaxation engine's inertial number of the yade case "
+                    "(default: the engine's)")
     ap.add_argument("--generate", action="store_true",
                     help="generate the 8000/10000/100000-sphere packings (else periodic copies of the 1000 one)")
     args = ap.parse_args()

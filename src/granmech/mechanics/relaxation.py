@@ -68,7 +68,21 @@ Scheme (one increment)
   beyond the cone), and near the peak the packing crept without end (unbalanced ratio
   1.5e-3 after 2e6 steps); spans of 5e-5 -- Newton's own increments on that path --
   keep 38-43 % on the cone after the relaxation, converged in 2,000-7,000 steps an
-  increment.  (The Verlet list's rebuild carries trials and ``k_t`` with the pairs.)
+  increment.  Under stress control alone a span is :data:`COMMIT_STRAIN` of the
+  servo's motion.  Creep can still start within one span near a peak (on Newton's own
+  increments of YADE's path it did once, at 0.90 %: 2e6 steps without converging): the
+  particles drift along directions of sliding contacts where the forces are nearly
+  balanced, which Cundall's damping (proportional to the force) does not slow.  So a
+  relaxation after a moving strain that has not converged after :data:`STALL_STEPS`
+  steps gets a viscous part, :data:`STALL_VISCOUS` of the velocities taken each step (the
+  path to the equilibrium changes, not its equations), and only where that has not
+  converged after as many again, or the servo has moved :data:`STALL_STRAIN` spans since
+  the loading ended, does a new span start.  Measured (YADE's 1000-sphere packing, 5e-4
+  increments, on the cone against YADE's 5/s curve from 0.1 to 5 %): a new span at the
+  stall put 15 of 99 states 5-13 points low (their contacts came off the cone in the
+  relaxation as with the step-by-step law: 19-28 % for YADE's 31-36 %), the viscous part
+  none (mean 1.2, largest 4.6 points), in the same steps.
+  (The Verlet list's rebuild carries trials and ``k_t`` with the pairs.)
   :meth:`RelaxationSolver.compact` integrates the law step by step (``rate_form``): its
   path is not an increment of Newton's, and its packings are unchanged.
 * **Memory order**: a packing of at least :data:`SPATIAL_ORDER_FROM` (2000)
@@ -165,9 +179,14 @@ SERVO_FOLLOW = 4.0
 #: state (see the module doc)
 COMMIT_STRAIN = 5e-5
 
-#: Steps of the relaxation at the end of a moving strain after which the present state
-#: starts a new span of the contact law's increment (the packing creeps: module doc)
-STALL_STEPS = 50_000
+#: Steps of the relaxation at the end of a moving strain, or strain moved by the servo
+#: there (in units of the span), after which the present state starts a new span of the
+#: contact law's increment (the packing creeps: module doc)
+STALL_STEPS = 20_000
+STALL_STRAIN = 5.0
+#: the viscous damping (fraction of the velocities taken each step) of a relaxation that
+#: has crept for STALL_STEPS, before a new span is started after as many again
+STALL_VISCOUS = 0.02
 
 #: Packings of at least this many particles run each increment on a copy renumbered
 #: along a Morton (Z-order) curve of the cell (see :func:`_morton_order`)
@@ -736,9 +755,10 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
         # than that is left to move (the last span takes the rest of the loading and the
         # relaxation at its end); under stress control alone, whenever the servo has moved
         # that much; in the relaxation after a moving strain, when the servo has moved
-        # that much since the loading ended or STALL_STEPS have passed (the packing
-        # creeps: see the module doc).  commit[1] carries the strain moved since the last
-        # start, commit[2] the steps, commit[3] whether the loading moves, across calls
+        # STALL_STRAIN times that much since the loading ended or STALL_STEPS have passed
+        # (the packing creeps: see the module doc).  commit[1] carries the strain moved since the last
+        # start, commit[2] the steps, commit[3] whether the loading moves, across calls;
+        # commit[4] is the solver's stall_steps
         if not rate_form:
             step_strain = 0.0
             for a in range(d):
@@ -756,23 +776,29 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
             elif strain_ctl:
                 if commit[3] != 0.0:  # the loading has just ended: count the relaxation from here
                     commit[1] = commit[2] = commit[3] = 0.0
-                start = commit[1] >= commit[0] or commit[2] >= STALL_STEPS
+                if commit[2] >= commit[4] and commit[5] == 1.0:  # it creeps: damp the drift first
+                    commit[5] = 1.0 - STALL_VISCOUS
+                    commit[2] = 0.0
+                start = commit[1] >= STALL_STRAIN * commit[0] or commit[2] >= commit[4]
             else:
                 start = commit[1] >= commit[0]
             if start:
                 _commit(kind, p, pi, pj, radii, active, ov_old, fn, ft, sliding, trial, kt_inc)
                 commit[1] = 0.0
                 commit[2] = 0.0
-        # particles: damped central differences
+                commit[5] = 1.0
+        # particles: damped central differences (and, in a relaxation that creeps, a
+        # viscous part: commit[5] the factor kept of the velocities each step)
+        keep = commit[5]
         step_max = 0.0
         for i in range(n_part):
             vv = 0.0
             for a in range(d):
-                v[i, a] += _damped(force[i, a], v[i, a], damping) * inv_mass[i]
+                v[i, a] = keep * v[i, a] + _damped(force[i, a], v[i, a], damping) * inv_mass[i]
                 vv += v[i, a] * v[i, a]
             step_max = max(step_max, math.sqrt(vv))
             for a in range(rot):
-                w[i, a] += _damped(torque[i, a], w[i, a], damping) * inv_inertia[i]
+                w[i, a] = keep * w[i, a] + _damped(torque[i, a], w[i, a], damping) * inv_inertia[i]
                 dtheta[i, a] = w[i, a]
                 theta[i, a] += w[i, a]
         _turns(dtheta, turn)
@@ -896,6 +922,8 @@ class RelaxationSolver:
     #: ``"step"``: the law integrated step by step, as explicit DEM codes do -- kept to
     #: measure what that does to the contact states (benchmarks/bench_contact_states.py)
     contact_law: str = "increment"
+    #: steps of a relaxation after which a new span starts (:data:`STALL_STEPS`)
+    stall_steps: int = STALL_STEPS
     #: packings of at least this many particles run on a Morton-ordered copy
     spatial_order_from: int = SPATIAL_ORDER_FROM
     method: str = "simulation"
@@ -961,7 +989,7 @@ class RelaxationSolver:
                    inertia, np.array(pk.cell, dtype=float), np.array(pk.origin, dtype=float), i, j, shift, True,
                    active, ov_old, l_old, ft, fn, sliding, voigt_pairs(d), np.zeros(n_sym, dtype=bool),
                    np.zeros(n_sym), np.zeros(n_sym), np.ones(n_sym), 0.0, 0.0, 0.0, -1.0, 1.0, steps, np.inf,
-                   np.zeros(n_sym), True, energy, 1.0, SERVO_FOLLOW, trial, kt, False, np.array([np.inf, 0.0, 0.0, 0.0]))
+                   np.zeros(n_sym), True, energy, 1.0, SERVO_FOLLOW, trial, kt, False, np.array([np.inf, 0.0, 0.0, 0.0, np.inf, 1.0]))
         return energy
 
     # ------------------------------------------------------------------ setup
@@ -1090,7 +1118,7 @@ class RelaxationSolver:
         steps = 0
         status = _BUDGET
         energy = np.zeros((0, 2))
-        commit = np.array([self.commit_strain, 0.0, 0.0, 0.0])
+        commit = np.array([self.commit_strain, 0.0, 0.0, 0.0, float(self.stall_steps), 1.0])
         while steps < MAX_STEPS:
             status, k, unbalanced, s_err, used, sig = _integrate(
                 kind, params, x, v, w, theta, radii, mass, inertia, cell, origin, i, j, shift, self.bonded, active,
@@ -1263,7 +1291,7 @@ class RelaxationSolver:
                 ov_old, l_old, ft, fn, sliding, voigt_pairs(d), stress_ctl, targets, remaining, stiffness, now,
                 self.servo_gain,
                 self.damping, -1.0 if phase_one else self.tolerance, skin, chunk, math.inf, strain_acc, False,
-                energy, pressure, SERVO_FOLLOW, trial, kt, True, np.array([np.inf, 0.0, 0.0, 0.0]))
+                energy, pressure, SERVO_FOLLOW, trial, kt, True, np.array([np.inf, 0.0, 0.0, 0.0, np.inf, 1.0]))
             steps += k
             if status == _CONVERGED:
                 break
