@@ -580,7 +580,11 @@ class IncrementSolver:
         residual = rec.residual if rec is not None else np.inf
         if not ok:
             return start, [self._failed(start, steps, residual, f"no rearrangement found an equilibrium: {message}")], False
+        # (the contact fractions of the whole rearrangement, from its start: one definition)
+        sliding, lost, new = increment_contact_fractions(start.contacts, start.contact_state, ss.contacts,
+                                                         ss.contact_state)
         summary = replace(_state_record(ss, steps, residual, True, f"rearrangement ({steps} steps)"),
+                          sliding_fraction=sliding, lost_fraction=lost, new_fraction=new,
                           displacement=ss.packing.positions - start.packing.positions,
                           rotation=ss.rotation - start.rotation, held=np.ones(ss.packing.n_particles, dtype=bool))
         return ss, [summary], True

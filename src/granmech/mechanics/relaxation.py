@@ -72,16 +72,19 @@ Scheme (one increment)
   servo's motion.  Creep can still start within one span near a peak (on Newton's own
   increments of YADE's path it did once, at 0.90 %: 2e6 steps without converging): the
   particles drift along directions of sliding contacts where the forces are nearly
-  balanced, which Cundall's damping (proportional to the force) does not slow.  So a
-  relaxation after a moving strain that has not converged after :data:`STALL_STEPS`
-  steps gets a viscous part, :data:`STALL_VISCOUS` of the velocities taken each step (the
-  path to the equilibrium changes, not its equations), and only where that has not
-  converged after as many again, or the servo has moved :data:`STALL_STRAIN` spans since
-  the loading ended, does a new span start.  Measured (YADE's 1000-sphere packing, 5e-4
-  increments, on the cone against YADE's 5/s curve from 0.1 to 5 %): a new span at the
-  stall put 15 of 99 states 5-13 points low (their contacts came off the cone in the
-  relaxation as with the step-by-step law: 19-28 % for YADE's 31-36 %), the viscous part
-  none (mean 1.2, largest 4.6 points), in the same steps.
+  balanced, which Cundall's damping (proportional to the force) does not slow, and a
+  sliding contact that the drift reverses does not resist it (its trial stays beyond the
+  cone).  So after :data:`VISCOUS_AFTER` steps of a relaxation after a moving strain its
+  damping gets a viscous part, :data:`STALL_VISCOUS` of the velocities taken each step
+  (the path to the equilibrium changes, not its equations), and only where that has not
+  converged after :data:`STALL_STEPS` more steps, or the servo has moved
+  :data:`STALL_STRAIN` spans since the loading ended, does a new span start.  Measured:
+  a new span at a stall of 2e4 steps put 15 of 99 states of YADE's 1000-sphere test 5-13
+  points below YADE's fraction on the cone (their contacts came off it in the relaxation
+  as with the step-by-step law: 19-28 % for YADE's 31-36 %), the viscous part after 2e4
+  steps none (mean 1.2, largest 4.6 points); after 2e3 steps the YADE 100-sphere test to
+  5 % takes 169k steps where after 2e4 it took 268k (viscous parts of 1 % and 5 %: 160k and
+  172k steps; from the first step of the relaxation, 197k).
   (The Verlet list's rebuild carries trials and ``k_t`` with the pairs.)
   :meth:`RelaxationSolver.compact` integrates the law step by step (``rate_form``): its
   path is not an increment of Newton's, and its packings are unchanged.
@@ -118,7 +121,12 @@ Scheme (one increment)
   raised where the measured tangent stiffness of the increment falls (up to 10x) took
   half the steps but put the stress ratio at 0.1 % 7 % below Newton's (the packing
   hardens by sliding from the first 1e-4 of strain on); FIRE, or another damping, in the
-  relaxation after the loading saved at most 1 % of the steps.
+  relaxation after the loading saved at most 1 % of the steps.  (Those figures are of
+  the law integrated step by step.  With the contact law's increment, below, the states
+  no longer lag in proportion to ``I``: on Newton's own increments of the YADE path
+  the stress ratio before the first rearrangement is 0.06, 0.07 and 0.07 % from
+  Newton's at ``I`` = 1.5e-4, 5e-4 and 1.5e-3, the sliding fraction 0.5-0.8 points:
+  benchmarks/README.md, "Contact states".  The default is kept.)
 * **Quasi-static states only.**  An increment ends once the strain-controlled
   components are at their targets, the stress-controlled ones within a tenth of
   ``tolerance`` (relative to the smallest stress-controlled normal target, the lateral
@@ -179,14 +187,15 @@ SERVO_FOLLOW = 4.0
 #: state (see the module doc)
 COMMIT_STRAIN = 5e-5
 
-#: Steps of the relaxation at the end of a moving strain, or strain moved by the servo
-#: there (in units of the span), after which the present state starts a new span of the
-#: contact law's increment (the packing creeps: module doc)
+#: Steps of the relaxation at the end of a moving strain after which the damping gets a
+#: viscous part, STALL_VISCOUS of the velocities taken each step (module doc)
+VISCOUS_AFTER = 2_000
+STALL_VISCOUS = 0.02
+#: Steps after those, or strain moved by the servo since the loading ended (in units of
+#: the span), after which the present state starts a new span of the contact law's
+#: increment (the packing creeps: module doc)
 STALL_STEPS = 20_000
 STALL_STRAIN = 5.0
-#: the viscous damping (fraction of the velocities taken each step) of a relaxation that
-#: has crept for STALL_STEPS, before a new span is started after as many again
-STALL_VISCOUS = 0.02
 
 #: Packings of at least this many particles run each increment on a copy renumbered
 #: along a Morton (Z-order) curve of the cell (see :func:`_morton_order`)
@@ -754,11 +763,12 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
         # starts the next span -- while a strain-controlled component moves, unless less
         # than that is left to move (the last span takes the rest of the loading and the
         # relaxation at its end); under stress control alone, whenever the servo has moved
-        # that much; in the relaxation after a moving strain, when the servo has moved
-        # STALL_STRAIN times that much since the loading ended or STALL_STEPS have passed
-        # (the packing creeps: see the module doc).  commit[1] carries the strain moved since the last
-        # start, commit[2] the steps, commit[3] whether the loading moves, across calls;
-        # commit[4] is the solver's stall_steps
+        # that much; in the relaxation after a moving strain (viscous after commit[4]
+        # steps), when the servo has moved STALL_STRAIN times that much since the loading
+        # ended or STALL_STEPS more steps have passed (the packing creeps: module doc).
+        # commit[1] carries the strain moved since the last start, commit[2] the steps,
+        # commit[3] whether the loading moves, across calls; commit[4] is the solver's
+        # viscous_after, commit[5] the factor kept of the velocities
         if not rate_form:
             step_strain = 0.0
             for a in range(d):
@@ -776,10 +786,9 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
             elif strain_ctl:
                 if commit[3] != 0.0:  # the loading has just ended: count the relaxation from here
                     commit[1] = commit[2] = commit[3] = 0.0
-                if commit[2] >= commit[4] and commit[5] == 1.0:  # it creeps: damp the drift first
+                if commit[2] >= commit[4] and commit[5] == 1.0:  # damp the drift (see the module doc)
                     commit[5] = 1.0 - STALL_VISCOUS
-                    commit[2] = 0.0
-                start = commit[1] >= STALL_STRAIN * commit[0] or commit[2] >= commit[4]
+                start = commit[1] >= STALL_STRAIN * commit[0] or commit[2] >= commit[4] + STALL_STEPS
             else:
                 start = commit[1] >= commit[0]
             if start:
@@ -905,6 +914,16 @@ class RelaxationSolver:
         (tolerance ``newton_tolerance``).
     rotational : RotationalSprings, optional
         Not supported by this engine (use Newton).
+    commit_strain : float
+        Strain one span of the contact law's increment takes (default
+        :data:`COMMIT_STRAIN`, 5e-5; see the module doc).
+    viscous_after : int
+        Steps of a relaxation after a moving strain before its damping gets a viscous
+        part (default :data:`VISCOUS_AFTER`).
+    contact_law : {"increment", "step"}
+        ``"increment"`` (default): the contact law's increment is Newton's; ``"step"``: the
+        law integrated step by step as explicit DEM codes do (contacts come off the cone
+        in the relaxation; kept to measure it: benchmarks/bench_contact_states.py).
     """
 
     law: object
@@ -922,8 +941,8 @@ class RelaxationSolver:
     #: ``"step"``: the law integrated step by step, as explicit DEM codes do -- kept to
     #: measure what that does to the contact states (benchmarks/bench_contact_states.py)
     contact_law: str = "increment"
-    #: steps of a relaxation after which a new span starts (:data:`STALL_STEPS`)
-    stall_steps: int = STALL_STEPS
+    #: steps of a relaxation after which its damping gets a viscous part (:data:`VISCOUS_AFTER`)
+    viscous_after: int = VISCOUS_AFTER
     #: packings of at least this many particles run on a Morton-ordered copy
     spatial_order_from: int = SPATIAL_ORDER_FROM
     method: str = "simulation"
@@ -989,7 +1008,8 @@ class RelaxationSolver:
                    inertia, np.array(pk.cell, dtype=float), np.array(pk.origin, dtype=float), i, j, shift, True,
                    active, ov_old, l_old, ft, fn, sliding, voigt_pairs(d), np.zeros(n_sym, dtype=bool),
                    np.zeros(n_sym), np.zeros(n_sym), np.ones(n_sym), 0.0, 0.0, 0.0, -1.0, 1.0, steps, np.inf,
-                   np.zeros(n_sym), True, energy, 1.0, SERVO_FOLLOW, trial, kt, False, np.array([np.inf, 0.0, 0.0, 0.0, np.inf, 1.0]))
+                   np.zeros(n_sym), True, energy, 1.0, SERVO_FOLLOW, trial, kt, False,
+                   np.array([np.inf, 0.0, 0.0, 0.0, np.inf, 1.0]))
         return energy
 
     # ------------------------------------------------------------------ setup
@@ -1118,7 +1138,7 @@ class RelaxationSolver:
         steps = 0
         status = _BUDGET
         energy = np.zeros((0, 2))
-        commit = np.array([self.commit_strain, 0.0, 0.0, 0.0, float(self.stall_steps), 1.0])
+        commit = np.array([self.commit_strain, 0.0, 0.0, 0.0, float(self.viscous_after), 1.0])
         while steps < MAX_STEPS:
             status, k, unbalanced, s_err, used, sig = _integrate(
                 kind, params, x, v, w, theta, radii, mass, inertia, cell, origin, i, j, shift, self.bonded, active,
