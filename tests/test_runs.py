@@ -214,6 +214,25 @@ def test_a_finished_path_resumed_after_a_kill_before_its_status_adds_no_incremen
     assert len(_rows(tmp_path / "run", "simulation")) == last
 
 
+def test_resume_of_a_history_with_other_columns_is_refused_and_keeps_it(tmp_path, packing_file):
+    """A history.csv of other columns (a run of an earlier version, before the contact-state
+    columns, or a file edited by hand) is neither appended to nor rewritten by --resume: a
+    one-line refusal that says to --overwrite, the file byte for byte as it was."""
+    raw = _short(packing_file, "run", max_increments=3)
+    raw["output"]["vtk"] = False
+    run(config_from_dict(raw, str(tmp_path)))
+    hist = tmp_path / "run" / "simulation" / "history.csv"
+    with open(hist, newline="") as fh:
+        table = list(csv.reader(fh))
+    drop = table[0].index("new_fraction")  # as an earlier version wrote it
+    hist.write_text("".join(",".join(r[:drop] + r[drop + 1:]) + "\n" for r in table))
+    before = hist.read_bytes()
+    raw["loading"]["max_increments"] = 5
+    with pytest.raises(RunError, match="other columns than this version writes.*--overwrite"):
+        run(config_from_dict(raw, str(tmp_path)), resume=True)
+    assert hist.read_bytes() == before
+
+
 # ---------------------------------------------------------------- refusals
 def test_a_run_over_a_run_is_refused_unless_overwrite(tmp_path, packing_file):
     raw = _short(packing_file, "run", max_increments=3)
