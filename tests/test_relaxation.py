@@ -49,26 +49,19 @@ def yade_confined(yade_state):
 
 # ----------------------------------------------------------------------------- the law
 @njit
-def _one_by_one(kind, p, overlap0, fs0, sliding0, r, dn, dt, ft0):
-    """The relaxation loop's call of the kernel, contact by contact."""
+def _one_by_one(kind, p, overlap0, fs0, sliding0, r, dn, dt, ft0, pieces=False):
+    """The kernel's update, contact by contact; with ``pieces`` as the relaxation loop
+    composes it: the span's k_t from its start, the trial carried, Coulomb's return."""
     c, d = dt.shape
     fn, ft = np.empty(c), np.empty((c, d))
     sliding, lost = np.zeros(c, dtype=np.bool_), np.zeros(c, dtype=np.bool_)
     for k in range(c):
         fn0 = kernels.normal_force(kind, p, overlap0[k], r[k]) if kind != kernels.BONDED else 0.0
-        fn[k], sliding[k], lost[k] = relaxation.update_contact(kind, p, overlap0[k], fn0, fs0[k], sliding0[k], r[k],
-                                                               overlap0[k] + dn[k], dt[k], ft0[k], np.nan, ft[k])
-    return fn, ft, sliding, lost
-
-
-@njit
-def _in_pieces(kind, p, overlap0, fs0, sliding0, r, dn, dt, ft0):
-    """The relaxation loop's law: the span's k_t from its start, the trial carried, Coulomb's return."""
-    c, d = dt.shape
-    fn, ft = np.empty(c), np.empty((c, d))
-    sliding, lost = np.zeros(c, dtype=np.bool_), np.zeros(c, dtype=np.bool_)
-    for k in range(c):
-        fn0 = kernels.normal_force(kind, p, overlap0[k], r[k]) if kind != kernels.BONDED else 0.0
+        if not pieces:
+            fn[k], sliding[k], lost[k] = relaxation.update_contact(kind, p, overlap0[k], fn0, fs0[k], sliding0[k],
+                                                                   r[k], overlap0[k] + dn[k], dt[k], ft0[k], np.nan,
+                                                                   ft[k])
+            continue
         kt = kernels.increment_shear_stiffness(kind, p, overlap0[k], fn0, fs0[k], sliding0[k], r[k])
         for a in range(d):
             ft[k, a] = ft0[k, a] + kt * dt[k, a]
@@ -110,7 +103,7 @@ def test_both_engines_get_bit_identical_forces_from_one_state_and_approach(dim, 
     assert np.array_equal(newton.normal_force, fn) and np.array_equal(newton.tangential_force, ft1)
     assert np.array_equal(newton.sliding, sliding) and np.array_equal(newton.lost, lost)
     # the relaxation loop composes the same pieces (k_t of the span, trial, return): same bits
-    pieces = _in_pieces(kind, p, overlap, np.linalg.norm(ft, axis=1), state.sliding, r, dn, dt, ft)
+    pieces = _one_by_one(kind, p, overlap, np.linalg.norm(ft, axis=1), state.sliding, r, dn, dt, ft, True)
     for got, want in zip(pieces, (fn, ft1, sliding, lost)):
         assert np.array_equal(got, want)
     if law is not BONDED:  # the draw covers every branch of the law
