@@ -514,9 +514,8 @@ class _Writer:
             with open(self.hist, newline="", encoding="utf-8") as fh:
                 rows = list(csv.reader(fh))
         header = list(row)
-        if rows and rows[0] and rows[0][0] == "increment" and rows[0] != header:
-            raise RunError(f"{os.path.normpath(self.hist)} has other columns than this version writes "
-                           "(written by another version, or edited): run again with --overwrite")
+        if rows and rows[0] and rows[0][0] == "increment":
+            self._check_header(rows[0], header)
         body = [r for r in rows[1:] if len(r) == len(header) and r[0].isdigit() and int(r[0]) <= last]
         if not body or int(body[-1][0]) < last:
             body.append([_csv_text(row[k]) for k in header])
@@ -524,6 +523,13 @@ class _Writer:
         with open(tmp, "w", newline="", encoding="utf-8") as fh:
             csv.writer(fh).writerows([header] + body)
         os.replace(tmp, self.hist)
+
+    def _check_header(self, found: list, header: list) -> None:
+        """A history of other columns (another version's, or edited) is neither appended
+        to nor rewritten."""
+        if found != header:
+            raise RunError(f"{os.path.normpath(self.hist)} has other columns than this version writes "
+                           "(written by another version, or edited): run again with --overwrite")
 
     def _repair_vtk(self, last: int) -> None:
         vdir = os.path.join(self.mdir, "vtk")
@@ -553,12 +559,9 @@ class _Writer:
                **contact_fractions(self.start, ss, self.mu)}
         if self.fh is None:
             new = not os.path.exists(self.hist) or os.path.getsize(self.hist) == 0
-            if not new:  # a history of other columns (another version, or edited) is not appended to
+            if not new:
                 with open(self.hist, newline="", encoding="utf-8") as fh:
-                    header = next(csv.reader(fh), [])
-                if header != list(row):
-                    raise RunError(f"{os.path.normpath(self.hist)} has other columns than this version writes "
-                                   "(written by another version, or edited): run again with --overwrite")
+                    self._check_header(next(csv.reader(fh), []), list(row))
             self.fh = open(self.hist, "a", newline="", encoding="utf-8")
             self.writer = csv.writer(self.fh)
             if new:
