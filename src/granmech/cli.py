@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import os
 
-# One BLAS thread unless the user chose otherwise: the increments of a simulation are
-# many small factorizations, which OpenBLAS's threads slow down by 2x on a 2-core
-# machine (measured on the YADE triaxial test); set before numpy loads.
+# One BLAS thread from the start: the increments of a simulation are many small
+# factorizations, which OpenBLAS's threads slow down by 2x on a 2-core machine
+# (measured on the YADE triaxial test); set before numpy loads, so that OpenBLAS does
+# not start threads it would not use.  The results do not depend on it: the library
+# computes them with one BLAS thread whatever this says (granmech.threads).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402

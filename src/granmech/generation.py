@@ -62,6 +62,7 @@ from .mechanics import dissection as _dissect
 from .mechanics.assembly import internal_forces, stress
 from .mechanics.kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor
 from .packing import Packing
+from .threads import one_blas_thread
 
 #: largest seed of a generated packing, declared once for the command line (--seed) and
 #: the run configuration (packing.seed): NumPy's ``default_rng`` takes any non-negative
@@ -717,6 +718,7 @@ def _newton_step(eq: _Equilibrium, pressure: float):
     return du, strain_tensor(e, d)
 
 
+@one_blas_thread()
 def confine(packing: Packing, law, pressure: float, force_tolerance: float = 1e-9,
             max_iterations: int = 200, progress=None) -> ConfinementResult:
     """Bring a periodic packing to equilibrium at isotropic stress ``pressure`` (Pa).
@@ -980,6 +982,7 @@ def _check_cell_size(n: int, dim: int, radii: np.ndarray, side: float) -> None:
 PROTOCOLS = ("frictionless", "frictional")
 
 
+@one_blas_thread()
 def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, seed: int = 0,
                      initial_fraction: float | None = None, force_tolerance: float = 1e-9,
                      progress=None, protocol: str = "frictionless") -> ConfinementResult:

@@ -23,6 +23,7 @@ import numpy as np
 from .errors import RunError
 from .mechanics.kinematics import macro_basis, macro_coordinates
 from .mechanics.system import Control, Increment, IncrementSolver, SystemState, stress_ratio
+from .threads import one_blas_thread
 
 
 @dataclass(frozen=True)
@@ -247,6 +248,7 @@ def untrusted(ss: SystemState, rec: Increment, tolerance: float, cohesionless: b
     return None
 
 
+@one_blas_thread()
 def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
              ds: DriverState | None = None,
              on_increment: Callable[[SystemState, Increment, DriverState], None] | None = None,

@@ -35,6 +35,7 @@ from ..contacts import ContactSet
 from ..errors import GranmechError
 from ..laws.base import ContactState
 from ..packing import Packing
+from ..threads import one_blas_thread
 from .local_fluctuations import pair_moduli, particle_moduli
 from .simulation import simulation_moduli
 from .static_hypothesis import static_moduli
@@ -96,6 +97,7 @@ def method_names(text: str) -> tuple[str, ...]:
     return tuple(names)
 
 
+@one_blas_thread()
 def estimate_moduli(packing: Packing, contacts: ContactSet, state: ContactState, law, method: str,
                     rotational=None, backend: str | None = None, geometric: bool = False) -> ModuliResult:
     """Moduli of a packing by one of the hypotheses of :data:`METHODS`.

@@ -72,6 +72,7 @@ from ..packing import Packing
 from .assembly import assemble, free_block, internal_forces, macro_stiffness, stiffness_tensor, stress
 from .kinematics import (macro_basis, macro_coordinates, macro_operator, particle_operators,
                          rotation_dofs, strain_tensor)
+from ..threads import one_blas_thread
 from .solvers import NotPositiveDefinite, Singular, factorize, factorize_general
 from .system import (NEAR_GAP, Control, Increment, SystemState, _particle_blocks, _stress_tensor,  # noqa: F401
                      boundary_areas, fitted_strain, free_particle_dofs, held_particles, increment_contact_fractions,
@@ -177,6 +178,7 @@ class IncrementSolver:
         kn, kt = self.law.stiffness(state, contacts, radii, consistent=consistent)
         return kn, kt, contact_stiffness_matrices(kn, kt, contacts.normal)
 
+    @one_blas_thread()
     def step(self, ss: SystemState, control: Control, partial: bool = False) -> tuple[SystemState, Increment]:
         """One increment: iterate to equilibrium, then update coordinates and contacts.
 
@@ -533,6 +535,7 @@ class IncrementSolver:
             t = min(max(t, t_lo + _LS_GUARD * width), t_hi - _LS_GUARD * width)
         return (t_lo, q_lo, e_lo, False, trial_lo) if t_lo > 0 else None
 
+    @one_blas_thread()
     def relax(self, ss: SystemState, control: Control, max_steps: int = 100, max_strain: float = 2e-3,
               progress=None) -> tuple[SystemState, list[Increment], bool]:
         """Pass an instability: rearrange the network at the load of ``control``.
@@ -869,6 +872,7 @@ def _offset(q, e, free_q, free_e, dq, de, t):
 
 
 # --------------------------------------------------------------------------- moduli
+@one_blas_thread()
 def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_state: ContactState, law,
                             backend: str | None = None, rotational=None, geometric: bool = False) -> np.ndarray:
     """V C_relaxed on the symmetric components: K_ee - K_eq K_qq^-1 K_qe (Schur complement).

@@ -163,6 +163,7 @@ from ..laws.base import ContactState
 from ..laws.kernels import (coulomb_return, coulomb_return3, increment_shear_stiffness,
                              increment_shear_stiffnesses, normal_force, update_contact, update_contact3)
 from ..packing import Packing
+from ..threads import one_blas_thread
 from .engines import INERTIAL_NUMBER
 from .kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor, voigt_pairs
 from .assembly import stress
@@ -1083,6 +1084,7 @@ class RelaxationSolver:
         return mass, inertia
 
     # ------------------------------------------------------------------ step
+    @one_blas_thread()
     def step(self, ss: SystemState, control: Control, partial: bool = False) -> tuple[SystemState, Increment]:
         """One increment of the path: relax to the control's targets (see the module doc)."""
         pk0, cs0 = ss.packing, ss.contacts

@@ -1,0 +1,129 @@
+"""One BLAS thread for every computation whose result granmech records.
+
+OpenBLAS splits a dense factorization over its threads, and the split changes the
+order of the sums: with two threads instead of one the banded Cholesky and LU of the
+Newton tangents (:class:`granmech.mechanics.solvers._Band`: LAPACK ``dpbtrf`` and
+``dgbtrf``), the dense ones (``cho_factor``) and the fronts of the nested-dissection
+factorization of large packings (:mod:`granmech.mechanics.dissection`) differ in their
+last bits.  A frictional path amplifies them: measured on preset A (Hertz-Mindlin,
+15 stress increments from 17.25 kPa), stress_yy differed by up to 4 % and strain_xx by
+28 % between one and two threads; on 80 disks, 8 increments, by round-off (1e-14 to
+1e-16, stress_xy 7e-5).  So every entry point that computes a recorded result --
+:func:`granmech.runs.run` and the replay :func:`granmech.runs.materialize`,
+:func:`granmech.loading.run_path`, the increment solvers' ``step`` and ``relax``,
+:func:`granmech.generation.generate_packing` and ``confine``, the moduli estimates --
+runs under :class:`one_blas_thread`, whatever ``OPENBLAS_NUM_THREADS`` says: a run
+from Python is bit for bit the run of the command line.  One thread is also the
+faster on these many small factorizations (2x to 12x on a 2-core machine).
+
+:func:`environment` is what a replay needs to match (the BLAS thread count and the
+versions of the libraries), written with each run (``segments.json``).
+
+``threadpoolctl`` is imported on first use (not with granmech).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+
+#: The BLAS threads every pinned computation runs with
+BLAS_THREADS = 1
+
+_lock = threading.Lock()
+_depth = 0  # pinned computations in progress (any thread: the BLAS setting is per process)
+_limiter = None  # threadpoolctl's limiter of the outermost one: restores the thread counts
+_controller = None
+
+
+def _blas():
+    """threadpoolctl's controller of the BLAS libraries loaded (numpy's and SciPy's)."""
+    global _controller
+    if _controller is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+        except ImportError:  # pragma: no cover - a declared dependency
+            from .errors import GranmechError
+
+            raise GranmechError("threadpoolctl is not installed (granmech needs it to compute with one BLAS "
+                                "thread): pip install threadpoolctl") from None
+        import numpy  # noqa: F401  (loads numpy's BLAS)
+        import scipy.linalg  # noqa: F401  (and SciPy's)
+
+        _controller = ThreadpoolController().select(user_api="blas")
+    return _controller
+
+
+class one_blas_thread(contextlib.ContextDecorator):
+    """Context manager and decorator: the BLAS libraries run :data:`BLAS_THREADS`
+    thread(s) inside, and get their thread counts back at the end of the outermost one.
+
+    Nested or concurrent uses (threads of one process share the BLAS setting) cost a
+    lock and a counter; the outermost about 20 us.  ``with one_blas_thread(): ...`` or
+    ``@one_blas_thread()``.
+    """
+
+    def __enter__(self):
+        global _depth, _limiter
+        with _lock:
+            if _depth == 0:
+                _limiter = _blas().limit(limits=BLAS_THREADS)
+            _depth += 1
+        return self
+
+    def __exit__(self, *exc):
+        global _depth, _limiter
+        with _lock:
+            _depth -= 1
+            if _depth == 0:
+                limiter, _limiter = _limiter, None
+                limiter.restore_original_limits()
+        return False
+
+
+def blas_threads() -> int:
+    """The BLAS threads in effect now (the largest count of the libraries loaded)."""
+    return max((lib.num_threads for lib in _blas().lib_controllers), default=1)
+
+
+def _version(name: str) -> str | None:
+    from importlib import metadata
+
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def environment() -> dict:
+    """What a replay must match to give a run's results bit for bit: ``blas_threads``
+    (in effect now: called inside :class:`one_blas_thread`, :data:`BLAS_THREADS`),
+    ``blas`` (the BLAS libraries, e.g. ``"openblas 0.3.30"``) and ``versions`` of
+    granmech, Python and the numerical libraries."""
+    import platform
+
+    from . import __version__
+
+    versions = {"granmech": __version__, "python": platform.python_version()}
+    for name in ("numpy", "scipy", "numba", "cholespy"):
+        versions[name] = _version(name)
+    libs = sorted({f"{lib.internal_api} {lib.version}" for lib in _blas().lib_controllers})
+    return {"blas_threads": blas_threads(), "blas": libs, "versions": versions}
+
+
+def environment_differences(recorded: dict | None, current: dict) -> list[str]:
+    """What differs between a recorded :func:`environment` and ``current``, in words
+    (e.g. ``"2 BLAS threads (now 1)"``, ``"numpy 1.26.4 (now 2.1.0)"``); empty when
+    nothing does or nothing was recorded (a run folder of an earlier version)."""
+    if not isinstance(recorded, dict):
+        return []
+    out = []
+    if "blas_threads" in recorded and recorded["blas_threads"] != current.get("blas_threads"):
+        out.append(f"{recorded['blas_threads']} BLAS threads (now {current.get('blas_threads')})")
+    if "blas" in recorded and recorded["blas"] != current.get("blas"):
+        out.append(f"BLAS {', '.join(recorded['blas'] or ['none'])} (now {', '.join(current.get('blas') or ['none'])})")
+    now = current.get("versions", {})
+    for name, version in (recorded.get("versions") or {}).items():
+        if version != now.get(name):
+            out.append(f"{name} {version} (now {now.get(name)})")
+    return out
