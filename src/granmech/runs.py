@@ -18,7 +18,10 @@ Output folder:
   against its history row).  The 100-sphere YADE triaxial test to 5 % wrote 246 MB
   when every increment was kept;
 * ``<method>/segments.json`` -- the stop criteria in force from each increment on
-  (a resume may change them, and only them);
+  (a resume may change them, and only them), and the ``environment`` that computed
+  the increments from there (:func:`granmech.threads.environment`: the BLAS thread
+  count and the library versions; a session in another starts a segment): what a
+  replay must match.  Folders of earlier versions have no ``environment``;
 * ``<method>/status.json`` -- written when the method's path has ended (a stop
   criterion, failure, or an error); a method without it is unfinished;
 * with ``vtk = true``, the ParaView series of :mod:`granmech.io.vtk`.
@@ -52,6 +55,7 @@ from .mechanics.engines import make_solver
 from .mechanics.newton import PATH_METHODS as METHODS  # (every method's folder)
 from .mechanics.system import Increment, SystemState
 from .packing import Packing
+from .threads import environment, environment_differences, one_blas_thread
 
 # the configuration of a run is declared in granmech.config; re-exported here
 __all__ = ["RunConfig", "load_config", "config_from_dict", "run", "load_state", "materialize",
@@ -394,6 +398,7 @@ def _initial(config: RunConfig, law, progress=None):
     return packing, contacts, law.initial_state(contacts, packing.radii)
 
 
+@one_blas_thread()
 def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool = False) -> dict:
     """Run every method of ``config``; returns {method: status}.
 
@@ -433,6 +438,7 @@ def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool 
         raise GranmechError(f"cannot write the run folder {shown}: {(exc.strerror or str(exc)).lower()}") from None
     every = config.checkpoint_every
     initial = None
+    env = environment()
     statuses = {}
     for method in config.methods:
         mdir = os.path.join(config.folder, method)
@@ -445,13 +451,14 @@ def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool 
             # by the writer and computed again, identically)
             ss, ds = load_state(_increment_path(mdir, files[-1]))
             segments = _read_json(segments_file) if os.path.exists(segments_file) else [{"start": 0, "stop": stop}]
-            if segments[-1]["stop"] != json.loads(json.dumps(stop)):
-                segments.append({"start": ds.index, "stop": stop})
+            last = segments[-1]
+            if last["stop"] != json.loads(json.dumps(stop)) or last.get("environment") != env:
+                segments.append({"start": ds.index, "stop": stop, "environment": env})
         else:
             if initial is None:
                 initial = _initial(config, law, progress)
             ss, ds = start_state(*initial), None
-            segments = [{"start": 0, "stop": stop}]
+            segments = [{"start": 0, "stop": stop, "environment": env}]
             os.makedirs(os.path.join(mdir, "increments"), exist_ok=True)
             _save_state(_increment_path(mdir, 0), ss, DriverState(),
                         Increment(ss.stress, ss.strain, 0.0, float("nan"), 0.0, 0.0, 0, 0.0, True, "start"))
@@ -609,6 +616,7 @@ def _contacts_of(path: str) -> tuple[ContactSet, ContactState]:
 
 
 # ---------------------------------------------------------------- materialise
+@one_blas_thread()
 def materialize(mdir: str, index: int) -> str:
     """The increment file of ``index``, recomputed from the checkpoint before it if the
     run did not keep it; returns its path.
@@ -616,7 +624,9 @@ def materialize(mdir: str, index: int) -> str:
     The replay is the resume: the driver state and system state of the checkpoint,
     the run's ``config.json`` and the stop criteria in force (``segments.json``), run
     to ``index``.  The recomputed increment must equal its history row, bit for bit;
-    otherwise :class:`~granmech.errors.RunError`.  The file is then kept.
+    otherwise :class:`~granmech.errors.RunError`, which names what differs between the
+    environment the segment records and this one (BLAS threads, versions), if
+    anything does.  The file is then kept.
     """
     path = _increment_path(mdir, index)
     if os.path.exists(path):
@@ -629,7 +639,8 @@ def materialize(mdir: str, index: int) -> str:
     solver, path_cfg = _solver_and_path(_read_json(os.path.join(run_dir, "config.json")), method)
     segments = _read_json(os.path.join(mdir, "segments.json"))
     start = files[-1]
-    stop = [s for s in segments if s["start"] <= start][-1]["stop"]
+    segment = [s for s in segments if s["start"] <= start][-1]
+    stop = segment["stop"]
     path_cfg = replace(path_cfg, **{**stop, "max_increments": index})
     ss, ds = load_state(_increment_path(mdir, start))
     found = {}
@@ -647,8 +658,17 @@ def materialize(mdir: str, index: int) -> str:
     stored = rows[index]
     differ = [k for k, v in row.items() if stored.get(k) != v]
     if differ:
-        raise RunError(f"{mdir}: increment {index} recomputed from {start} differs from its history row in "
-                       f"{', '.join(differ[:4])}; the run folder was changed or comes from another version")
+        head = (f"{mdir}: increment {index} recomputed from {start} differs from its history row in "
+                f"{', '.join(differ[:4])}{', ...' if len(differ) > 4 else ''}")
+        if "environment" not in segment:
+            raise RunError(f"{head}; the run folder was changed or comes from another version (it records "
+                           "no environment to compare)")
+        changed = environment_differences(segment["environment"], environment())
+        if changed:
+            raise RunError(f"{head}: the run computed it with {'; '.join(changed)}, and a replay is bit for bit "
+                           "only in the run's environment")
+        raise RunError(f"{head}, in the environment the run records (BLAS threads, versions): the run folder "
+                       "was changed, or granmech's code was")
     _save_state(path, ss_k, ds_k, rec)
     return path
 
