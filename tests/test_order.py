@@ -107,3 +107,15 @@ def test_packing_order_keys_and_dimension_checks():
         psi6_global(pk3.positions, detect_contacts(pk3))
     with pytest.raises(GranmechError):
         q6_global(pk.positions, cs)
+
+
+def test_crystalline_flag_marks_lattices_and_spares_random_bonds():
+    """A crystal is flagged partly crystalline (the report's warning), random bonds are not."""
+    from granmech.order import crystalline_flag
+
+    for pk in (hexagonal(1.0, 6, 4), face_centred_cubic(1.0, 3)):
+        flag = crystalline_flag(packing_order(pk, detect_contacts(pk)))
+        assert flag is not None and flag.startswith("partly crystalline")
+    for dim in (2, 3):
+        pk, cs = _random_overlapping(dim, 400, dim)
+        assert crystalline_flag(packing_order(pk, cs)) is None

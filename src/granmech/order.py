@@ -206,3 +206,22 @@ def packing_order(packing, contacts: ContactSet) -> dict:
     else:
         out["q6"] = q6_global(packing.positions, contacts)
     return out
+
+
+#: |psi6| above which a disk packing is flagged partly crystalline: half a single
+#: triangular crystal's 1 (random packings of the preset A: 0.07-0.33 over seeds 0-5)
+PSI6_CRYSTALLINE = 0.5
+#: Q6 above which a sphere packing is flagged partly crystalline: half of FCC's 0.575
+#: (random packings of the preset C: well below; C seed 3 of an audit: 0.409)
+Q6_CRYSTALLINE = 0.5 * 0.575
+
+
+def crystalline_flag(order: dict) -> str | None:
+    """A one-line flag if :func:`packing_order`'s measures say the packing is partly
+    crystalline (:data:`PSI6_CRYSTALLINE`, :data:`Q6_CRYSTALLINE`), else None."""
+    if "psi6" in order and order["psi6"] >= PSI6_CRYSTALLINE:
+        return f"partly crystalline: |psi6| {order['psi6']:.3f} >= {PSI6_CRYSTALLINE:g} (one crystal: 1)"
+    if "q6" in order and order["q6"] >= Q6_CRYSTALLINE:
+        return f"partly crystalline: Q6 {order['q6']:.3f} >= {Q6_CRYSTALLINE:.3g} (FCC 0.575)"
+    return None
+
