@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+
 import numpy as np
 import pytest
 
@@ -161,17 +163,20 @@ def _rows(ratios, ev, phases=None):
 def test_stage_ratios_are_read_off_the_curve_as_the_paper_marks_them():
     """A curve that contracts to a volumetric-strain peak at ratio 2.5, dilates after it
     and fails at 3.0: stage 3 at 2.5 (onset of dilation), stage 2 midway (1.75), stage 4
-    at failure (3.0); confinement rows are not deviatoric.  A curve that only contracts
-    (bonded) has no stage 3, and an unfinished one no stage 4."""
-    from granmech.run_analysis import stage_increments, stage_ratios
+    at 0.95 of failure (2.85, on the rising branch); confinement rows are not
+    deviatoric.  A curve that only contracts (bonded) has no stage 3, and an unfinished
+    one no stage 4."""
+    from granmech.run_analysis import STAGE4_FRACTION, stage_increments, stage_ratios
+
+    assert STAGE4_FRACTION == 0.95
 
     rows = _rows([1.0, 1.0, 1.5, 2.0, 2.5, 2.8, 3.0], [0.0, 1e-4, 2e-4, 3e-4, 4e-4, 3e-4, 1e-4],
                  ["confinement", "confinement"] + ["compression"] * 5)
-    assert stage_ratios(rows) == {1: 1.0, 2: 1.75, 3: 2.5, 4: 3.0}
+    assert stage_ratios(rows) == pytest.approx({1: 1.0, 2: 1.75, 3: 2.5, 4: 2.85})
     assert stage_ratios(rows, finished=False) == {1: 1.0, 2: 1.75, 3: 2.5}
     assert stage_increments(rows, stage_ratios(rows)) == {1: 2, 2: 4, 3: 5, 4: 7}  # 1: end of confinement
     bonded = _rows([1.2, 1.6, 2.0, 2.4, 2.8, 3.2, 3.6, 4.0], [1e-4 * k for k in range(1, 9)])
-    assert 3 not in stage_ratios(bonded) and stage_ratios(bonded)[4] == 4.0
+    assert 3 not in stage_ratios(bonded) and stage_ratios(bonded)[4] == pytest.approx(3.8)
     # at the frictional case's stage ratios (Fig. 10), bonded stage 3 differs from stage 4
     at = stage_increments(bonded, stage_ratios(rows))
     assert at == {1: 0, 2: 3, 3: 5, 4: 6} and at[3] != at[4]
@@ -179,10 +184,12 @@ def test_stage_ratios_are_read_off_the_curve_as_the_paper_marks_them():
     assert 4 not in stage_increments(_rows([1.2, 1.8], [1e-4, 2e-4]), stage_ratios(rows))
 
 
-def test_stage_4_of_a_frictional_run_is_its_failure_increment_by_both_methods(tmp_path):
+def test_stage_4_of_a_frictional_run_is_below_its_failure_by_both_methods(tmp_path):
     """A stress-controlled frictional run to failure: the simulation's stage 4 is its
-    last increment (failure), and the uniform strain model's stages lie at the same
-    stress ratios to the increment (its first increment at or above each)."""
+    first increment at 0.95 of the failure ratio, not the failure increment, and the
+    uniform strain model's stages lie at the same stress ratios to the increment (its
+    first increment at or above each); every stage's fields are those of one probe
+    increment of a quarter of the load step from the stage's state."""
     import json
 
     from granmech.io import write_packing
@@ -204,7 +211,17 @@ def test_stage_4_of_a_frictional_run_is_its_failure_increment_by_both_methods(tm
     sim, us = result["simulation"], result["uniform-strain"]
     with open(tmp_path / "run" / "simulation" / "history.csv") as fh:
         last = int(fh.read().strip().splitlines()[-1].split(",")[0])
-    assert sim["4"]["increment"] == last
+    with open(tmp_path / "run" / "simulation" / "history.csv") as fh:
+        peak = max(float(r["stress_ratio"]) for r in csv.DictReader(fh))
+    assert sim["4"]["increment"] < last
+    assert sim["4"]["target_stress_ratio"] == pytest.approx(0.95 * peak, rel=1e-12)
+    for method, stages in result.items():
+        for stage, info in stages.items():  # the probe: a quarter of the load step from the stage's state
+            assert info["probe_fraction"] == 0.25
+            with np.load(tmp_path / "run" / method / info["probe"]) as z:
+                added = z["stress"] - np.array(info["stress"])
+            assert added[1, 1] == pytest.approx(0.25 * 1725.0, rel=1e-3), (method, stage)
+            assert abs(added[0, 0]) < 1e-3 * 1725.0  # the lateral stress held
     ratios = json.loads((tmp_path / "run" / "stages.json").read_text())["stress_ratios"]
     for stage, info in us.items():
         assert info["target_stress_ratio"] == ratios[stage] == sim[stage]["target_stress_ratio"]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from granmech import claims
-from granmech.claims import FAILS, HOLDS, NOT_TESTED, PARTLY
+from granmech.claims import FAILS, HOLDS, NOT_TESTED, PARTLY, UNDETERMINED
 
 # ---------------------------------------------------------------- generic rules
 
@@ -159,14 +159,23 @@ def test_claim_rejects_unknown_verdict():
 
 
 def test_zeta_claims_on_the_audit_numbers():
+    """A trend is judged as a trend against its noise: the audit's 3 -> 4 fall does not
+    undo a rise whose slope clears its interval, and the same numbers with ten times the
+    error are undetermined, not a verdict either way."""
     z = [11.9, 18.6, 46.6, 36.0]
-    assert claims.zeta_std_increases(z).verdict == PARTLY
-    c = claims.fit_good_stage2_worse_3_4(z)
-    assert c.verdict == PARTLY and "not increasing" in c.measured
-    assert claims.fit_good_stage2_worse_3_4([5.0, 10.0, 30.0, 60.0]).verdict == HOLDS
-    assert claims.fit_good_stage2_worse_3_4([5.0, 40.0, 30.0, 20.0]).verdict == FAILS
-    assert claims.zeta_mean_near_zero([1.0, -3.0, 2.0, 4.0]).verdict == HOLDS
-    assert claims.zeta_mean_near_zero([1.0, -3.0, 12.0, 4.0]).verdict == PARTLY
+    assert claims.zeta_std_increases(z, [1.0, 1.5, 3.0, 3.0]).verdict == HOLDS
+    assert claims.zeta_std_increases(z, [10.0, 15.0, 30.0, 30.0]).verdict == UNDETERMINED
+    assert claims.zeta_std_increases(z[::-1], [1.0, 1.5, 3.0, 3.0]).verdict == FAILS
+    # "good at stage 2" is anchored to the bonded field (no number in the paper)
+    c = claims.fit_good_stage2_worse_3_4(z, [1.0, 1.5, 3.0, 3.0], bonded_stage2=12.0, bonded_stage2_se=1.0)
+    assert c.verdict == PARTLY and "bonded" in c.measured  # 18.6 +- 1.5 is above the bonded 12 +- 1
+    assert claims.fit_good_stage2_worse_3_4([5.0, 10.0, 30.0, 60.0], [1, 1, 1, 1], 11.0, 1.0).verdict == HOLDS
+    assert claims.fit_good_stage2_worse_3_4([5.0, 40.0, 30.0, 20.0], [1, 1, 1, 1], 11.0, 1.0).verdict == FAILS
+    # without the bonded anchor "good" is not decided
+    assert claims.fit_good_stage2_worse_3_4([5.0, 10.0, 30.0, 60.0], [1, 1, 1, 1]).verdict == UNDETERMINED
+    assert claims.zeta_mean_near_zero([1.0, -3.0, 2.0, 4.0], mean_se=[1, 1, 1, 1]).verdict == HOLDS
+    assert claims.zeta_mean_near_zero([1.0, -3.0, 14.0, 4.0], mean_se=[1, 1, 1, 1]).verdict == PARTLY
+    assert claims.zeta_mean_near_zero([1.0, -3.0, 9.0, 4.0], mean_se=[1, 1, 2, 1]).verdict == UNDETERMINED
 
 
 def test_frictional_low_high_31_9_percent_is_not_close():
@@ -179,12 +188,23 @@ def test_frictional_low_high_31_9_percent_is_not_close():
 
 def test_lambda_claim_on_the_audit_numbers():
     std = {"xx": [0.234, 0.2, 0.1, 0.083], "xy": [0.116, 0.11, 0.105, 0.100], "yy": [0.199, 0.2, 0.25, 0.296]}
-    assert claims.lambda_spread_increases(std).verdict in (PARTLY, FAILS)
-    assert claims.particle_shear_grows(std["xy"]).verdict == FAILS
+    se = {c: [0.01] * 4 for c in std}
+    # xx falls, xy is flat, yy rises; the norm 0.348 -> 0.338 moves inside its noise
+    assert claims.lambda_spread_increases(std, se).verdict == UNDETERMINED
+    falling = {c: [2 * v[0], v[1], v[2], v[0] / 2] for c, v in std.items()}
+    assert claims.lambda_spread_increases(falling, se).verdict == FAILS
+    rising = {"xx": [0.2, 0.2, 0.25, 0.3], "xy": [0.1, 0.1, 0.15, 0.2], "yy": [0.2, 0.3, 0.4, 0.5]}
+    assert claims.lambda_spread_increases(rising, se).verdict == HOLDS
+    assert claims.lambda_spread_increases(rising, {c: [0.2] * 4 for c in std}).verdict == UNDETERMINED
+    # the magnitude of the particle shear stress itself (Pa): stage 1 against stage 4
+    assert claims.particle_shear_grows([7.0e3, 8e3, 9e3, 1.4e4], [800.0] * 4).verdict == HOLDS
+    assert claims.particle_shear_grows([7.0e3, 8e3, 9e3, 7.5e3], [800.0] * 4).verdict == UNDETERMINED
+    assert claims.particle_shear_grows([7.0e3, 8e3, 9e3, 3e3], [800.0] * 4).verdict == FAILS
 
 
 def test_bonded_within_10pct_all_packings():
     assert claims.bonded_within_10pct({"A": [0.02, -0.05], "B": [0.08]}).verdict == HOLDS
+    assert "isotropic state" in claims.STATEMENTS["bonded_within_10pct"].rule
     c = claims.bonded_within_10pct({"A": [0.02], "B": [0.08, 0.22]})
     assert c.verdict == PARTLY and "22.0%" in c.measured
 
@@ -201,10 +221,13 @@ def test_table3_claims():
     assert claims.table3_within_10pct(far, sim).verdict == PARTLY
 
 
-def test_coordination_number_A():
-    assert claims.coordination_number_A(5.12).verdict == HOLDS
-    assert claims.coordination_number_A(4.9).verdict == PARTLY  # within 5 % of Table 1's 5.12
-    assert claims.coordination_number_A(4.0).verdict == FAILS
+def test_coordination_number_A_is_a_packing_difference():
+    """The paper's Z of its packing A describes the packing, not a behaviour: reported as
+    our packing's difference, never as a verdict on the paper."""
+    for z in (5.12, 4.0):
+        c = claims.coordination_number_A(z)
+        assert c.verdict == claims.PACKING_DIFFERENCE and f"{z - 5.12:+.2f}" in c.measured
+    assert claims.PACKING_DIFFERENCE not in claims.CLAIM_VERDICTS
 
 
 def _fabric(angle_deg: float, anisotropy: float) -> np.ndarray:
@@ -215,17 +238,34 @@ def _fabric(angle_deg: float, anisotropy: float) -> np.ndarray:
 
 def test_stress_axis_material_axis():
     aligned = [_fabric(0, 0.001), _fabric(3, 0.1), _fabric(0, 0.2), _fabric(-5, 0.3)]
-    assert claims.stress_axis_material_axis(aligned).verdict == HOLDS
+    tight = [(0.0, 40.0), (1.0, 6.0), (0.0, 3.0), (2.0, 8.0)]  # stage 1 isotropic: its axis anywhere
+    assert claims.stress_axis_material_axis(aligned, angle_ci95=tight).verdict == HOLDS
     tilted = aligned[:3] + [_fabric(30, 0.3)]
-    assert claims.stress_axis_material_axis(tilted).verdict == PARTLY
-    assert claims.minor_direction_contacts_disappear(aligned).verdict == HOLDS
-    assert claims.minor_direction_contacts_disappear(aligned[::-1]).verdict == FAILS
+    assert claims.stress_axis_material_axis(tilted, angle_ci95=tight[:3] + [(25.0, 35.0)]).verdict == PARTLY
+    # an interval that straddles 10 deg: the fabric is as isotropic as its noise
+    noisy = tight[:3] + [(1.0, 31.0)]
+    assert claims.stress_axis_material_axis(aligned, angle_ci95=noisy).verdict == UNDETERMINED
+    assert claims.minor_direction_contacts_disappear(aligned, [0.01] * 4).verdict == HOLDS
+    assert claims.minor_direction_contacts_disappear(aligned[::-1], [0.01] * 4).verdict == FAILS
+    assert claims.minor_direction_contacts_disappear(aligned, [0.5] * 4).verdict == UNDETERMINED
+
+
+def test_combine_measured():
+    assert claims.combine_measured([True, True]) == HOLDS
+    assert claims.combine_measured([True, None]) == UNDETERMINED
+    assert claims.combine_measured([True, False, None]) == PARTLY
+    assert claims.combine_measured([False, None]) == FAILS
+    assert claims.combine_measured([None]) == UNDETERMINED
 
 
 def test_rotation_claims():
     assert claims.rotation_mean_near_zero([0.0, 1e-6, -1e-6, 0.0], [1e-5, 2e-5, 3e-5, 4e-5]).verdict == HOLDS
     assert claims.rotation_mean_near_zero([0.0, 1e-5, 0.0, 0.0], [1e-5, 2e-5, 3e-5, 4e-5]).verdict == PARTLY
-    assert claims.rotation_std_increases([1.0, 2.0, 1.5, 3.0]).verdict == PARTLY
+    # a mean whose interval straddles the limit is not "almost zero" for certain
+    assert claims.rotation_mean_near_zero([0.0, 3e-6, 0.0, 0.0], [1e-5, 2e-5, 3e-5, 4e-5],
+                                          mean_se=[1e-7, 1e-6, 1e-7, 1e-7]).verdict == UNDETERMINED
+    assert claims.rotation_std_increases([1.0, 2.0, 1.5, 3.0], [0.1] * 4).verdict == HOLDS  # stage 4 vs 1
+    assert claims.rotation_std_increases([1.0, 2.0, 1.5, 1.2], [0.1] * 4).verdict == UNDETERMINED
     ok = claims.bonded_rotation_negligible({"simulation": [1e-8, 1e-8], "uniform-strain": [0.0, 0.0]}, [1e-4, 1e-4])
     assert ok.verdict == HOLDS
     one = claims.bonded_rotation_negligible({"simulation": [1e-8, 1e-8]}, [1e-4, 1e-4])
@@ -236,9 +276,11 @@ def test_rotation_claims():
 
 
 def test_bonded_displacement_linear():
-    assert claims.bonded_displacement_linear([5, 6, 7, 8], [10, 20, 40, 60]).verdict == HOLDS
-    assert claims.bonded_displacement_linear([5, 30, 35, 40], [10, 40, 50, 60]).verdict == PARTLY
-    assert claims.bonded_displacement_linear([5, 30, 70, 80], [10, 40, 50, 60]).verdict == FAILS
+    e = [1.0] * 4
+    assert claims.bonded_displacement_linear([5, 5.5, 5, 6], [10, 20, 40, 60], e, e).verdict == HOLDS
+    assert claims.bonded_displacement_linear([5, 30, 35, 40], [10, 40, 50, 60], e, e).verdict == PARTLY  # rises
+    assert claims.bonded_displacement_linear([5, 30, 70, 80], [10, 40, 50, 60], e, e).verdict == FAILS
+    assert claims.bonded_displacement_linear([5, 5, 5, 5], [10, 20, 6, 6], e, e).verdict == UNDETERMINED
 
 
 def test_particle_stress_claims():
@@ -247,6 +289,8 @@ def test_particle_stress_claims():
     assert claims.particle_stress_mean_equals_stress([sig + 1e-6], [sig]).verdict == FAILS
     c = claims.particle_shear_with_zero_mean([0.0, 1e-3], [4.0, 5.0], [0.08, 0.1])
     assert c.verdict == HOLDS
+    assert claims.particle_shear_with_zero_mean([0.0, 1e-3], [4.0, 5.0], [0.08, 0.06],
+                                                lambda_xy_se=[0.005, 0.01]).verdict == UNDETERMINED
     assert claims.particle_shear_with_zero_mean([0.0, 0.5], [4.0, 5.0], [0.08, 0.1]).verdict == PARTLY
     assert claims.particle_shear_with_zero_mean([0.0, 0.0], [4.0, 5.0], [0.0, 0.0]).verdict == PARTLY
 
@@ -258,6 +302,10 @@ def test_rho_claims():
     noisy = trend + rng.normal(0, 0.2, angle.size)
     c = claims.rho_similar_more_scatter_in_simulation([trend], [noisy], [angle], [angle])
     assert c.verdict == HOLDS
+    # a scatter difference inside the bootstrap noise of 600 contacts decides nothing
+    slightly = trend + rng.normal(0, 0.2, angle.size)
+    c = claims.rho_similar_more_scatter_in_simulation([noisy], [slightly * 1.01 - 0.01 * trend], [angle], [angle])
+    assert c.verdict == UNDETERMINED
     assert claims.rho_similar_more_scatter_in_simulation([noisy], [trend], [angle], [angle]).verdict == PARTLY
     assert claims.rho_similar_more_scatter_in_simulation([trend], [-trend + 0.0 * noisy], [angle],
                                                          [angle]).verdict == FAILS
@@ -299,13 +347,17 @@ def test_sliding_curve_claims():
     ratio = np.linspace(1.0, 3.0, 41)
     sliding = 0.02 * (ratio - 1.0) ** 2
     lost = np.where(ratio > 1.6, 0.01 * (ratio - 1.6), 0.0)
-    assert claims.sliding_at_ratio_1p5(ratio, sliding, lost).verdict == HOLDS
-    assert claims.sliding_at_ratio_1p5(ratio, sliding + 0.05, lost).verdict == PARTLY
+    assert claims.sliding_at_ratio_1p5(ratio, sliding, lost, n_contacts=500).verdict == HOLDS
+    assert claims.sliding_at_ratio_1p5(ratio, sliding + 0.1, lost, n_contacts=500).verdict == PARTLY
+    # 4.5 % of 100 contacts: the binomial interval straddles 5 %
+    assert claims.sliding_at_ratio_1p5(ratio, sliding + 0.04, lost, n_contacts=100).verdict == UNDETERMINED
     assert claims.sliding_at_ratio_1p5(ratio[:5], sliding[:5], lost[:5]).verdict == NOT_TESTED
-    # lost stays 0 between 1.5 and 1.6: the first sampled step (1.5 -> 1.875) still rises
     assert claims.sliding_and_lost_increase(ratio, sliding, lost).verdict == HOLDS
-    late = np.where(ratio > 2.5, 0.01, 0.0)
-    assert claims.sliding_and_lost_increase(ratio, sliding, late).verdict == PARTLY
+    rng = np.random.default_rng(1)
+    flat = 0.1 + rng.normal(0, 0.01, ratio.size)  # noise about a constant: no trend either way
+    assert claims.sliding_and_lost_increase(ratio, flat, lost).verdict == UNDETERMINED
+    falling = 0.3 - 0.1 * ratio
+    assert claims.sliding_and_lost_increase(ratio, falling, lost).verdict == PARTLY
 
 
 # ---------------------------------------------------------------- evaluate on stage summaries
@@ -336,23 +388,23 @@ def _stages(zeta_std, lam):
 def test_evaluate_reads_stage_summaries():
     lam = {"xx": [0.234, 0.2, 0.1, 0.083], "xy": [0.116, 0.11, 0.105, 0.100], "yy": [0.199, 0.2, 0.25, 0.296]}
     frictional = _stages([11.9, 18.6, 46.6, 36.0], lam)
-    bonded = _stages([3.0, 4.0, 5.0, 6.0], lam)
+    bonded = _stages([4.0, 4.0, 4.0, 4.0], lam)
     curve = {"increment": np.arange(1, 50), "axial_strain": 1e-4 * np.arange(1, 50)}
     m = {"stages": {"A-frictional": {"simulation": frictional}, "B-frictional": {"simulation": frictional},
                     "A-bonded": {"simulation": bonded, "uniform-strain": bonded}},
          "curves": {"A-bonded": {"simulation": curve, "uniform-strain": curve}},
          "packing_info": {"A-bonded": {"coordination_number": 4.3}}}
     by_key = {c.key: c for c in claims.evaluate(m)}
-    assert by_key["zeta_std_increases"].verdict == PARTLY
-    assert by_key["fit_good_stage2_worse_3_4"].verdict == PARTLY
+    assert by_key["zeta_std_increases"].verdict == HOLDS  # no errors in these stages: points
+    assert by_key["fit_good_stage2_worse_3_4"].verdict == PARTLY  # 18.6 above the bonded 4.0
     assert by_key["lambda_spread_increases"].verdict in (PARTLY, FAILS)
-    assert by_key["particle_shear_grows"].verdict == FAILS
+    assert by_key["particle_shear_grows"].verdict == NOT_TESTED  # no particle_shear_xy in these stages
     assert by_key["minor_direction_contacts_disappear"].verdict == HOLDS
     assert by_key["stress_axis_material_axis"].verdict == HOLDS
     assert by_key["bonded_displacement_linear"].verdict == HOLDS
     assert by_key["bonded_rotation_negligible"].verdict == HOLDS  # 1e-9 rad against 5e-6 of 1e-4
     assert by_key["bonded_rho_exceeds_one"].verdict == HOLDS
-    assert by_key["coordination_number_A"].verdict == FAILS
+    assert by_key["coordination_number_A"].verdict == claims.PACKING_DIFFERENCE
     assert by_key["other_packings_similar"].verdict == HOLDS
     assert by_key["zeta_mean_near_zero"].verdict == HOLDS
     assert by_key["rotation_mean_near_zero"].verdict == HOLDS

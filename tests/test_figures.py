@@ -170,40 +170,47 @@ def test_fig3b_rose_of_the_active_normals_at_stages_1_and_4(run2d):
         np.testing.assert_allclose(fractions[label][:18], fractions[label][18:])  # each normal is an axis
 
 
-def test_fig4_and_fig5_use_each_increments_own_field(run2d):
-    """Stage 1 (the start state, isotropic) shows the first increment's field; a bonded
-    run has no stage 3 (it never dilates); zeta is that of analysis.zeta at the
-    increment's start positions."""
+def _probe(run_dir: str, method: str, stage: str):
+    """The fields of a stage's probe increment (run_analysis.probe_field)."""
+    path = os.path.join(run_dir, method, _summary(run_dir, method)[stage]["probe"])
+    with np.load(path) as z:
+        return {k: z[k] for k in ("positions", "increment_displacement", "increment_rotation") if k in z.files}
+
+
+def test_fig4_and_fig5_show_each_stages_probe_field(run2d):
+    """Every stage's fields are its probe increment's (a quarter of the load step from the
+    stage's state; stage 1 from the isotropic start); a bonded run has no stage 3 (it
+    never dilates); zeta is that of analysis.zeta at the probe's start positions."""
     run_dir, _ = run2d
     zetas = _by_stage(_read(os.path.join(run_dir, "figures", "fig5_zeta.csv")), "zeta_percent")
-    labels = {"stage 1 (increment 1)": 1, "stage 2 (increment 3)": 3, "stage 4 (increment 6)": 6}
-    assert list(zetas) == list(labels)
+    at = _stages(run_dir)
+    labels = {f"stage {k} (probe from increment {at[k]})": k for k in ("1", "2", "4")}
+    assert list(zetas) == list(labels) and at["2"] == 3 and at["4"] == 6
     fig4 = _read(os.path.join(run_dir, "figures", "fig4_displacements.csv"))
     stages = _summary(run_dir)
-    for label, index in labels.items():
-        ss, extra = _increment(run_dir, "simulation", index)
-        disp = extra["increment_displacement"]
-        start = ss.packing.positions - disp
+    for label, stage in labels.items():
+        probe = _probe(run_dir, "simulation", stage)
+        disp = probe["increment_displacement"]
+        start = probe["positions"] - disp
         direct = zeta(start, disp)
-        assert zetas[label].mean() == pytest.approx(direct.mean(), rel=1e-9, abs=1e-12)
         np.testing.assert_allclose(zetas[label], direct, rtol=1e-12, atol=1e-12)
         mine = [r for r in fig4 if r["stage"] == label]
         got = np.array([[float(r[k]) for k in ("du_x", "du_y")] for r in mine])
         fit = np.array([[float(r[k]) for k in ("fit_x", "fit_y")] for r in mine])
         np.testing.assert_allclose(got, disp, rtol=1e-12)
         np.testing.assert_allclose(fit, linear_fit(start, disp)[1], rtol=1e-9, atol=1e-15)
-    # the same numbers as granmech analyze at the stages where it has them
-    assert zetas["stage 2 (increment 3)"].std() == pytest.approx(stages["2"]["zeta"]["std"], rel=1e-9)
-    assert zetas["stage 4 (increment 6)"].std() == pytest.approx(stages["4"]["zeta"]["std"], rel=1e-9)
-    assert zetas["stage 2 (increment 3)"].std() > 1.0  # the simulation's field is not linear
+        # the same numbers as granmech analyze
+        assert zetas[label].std() == pytest.approx(stages[stage]["zeta"]["std"], rel=1e-9)
+    assert zetas[f"stage 2 (probe from increment {at['2']})"].std() > 1.0  # the simulation's field is not linear
 
 
 def test_fig6_and_fig7_per_particle_values(run2d):
     run_dir, _ = run2d
     rot = _by_stage(_read(os.path.join(run_dir, "figures", "fig6_rotations.csv")), "rotation_rad")
-    _, extra = _increment(run_dir, "simulation", 3)
-    np.testing.assert_allclose(rot["stage 2 (increment 3)"], extra["increment_rotation"][:, 0], rtol=1e-12)
-    assert rot["stage 2 (increment 3)"].min() < 0 < rot["stage 2 (increment 3)"].max()  # 2D: signed
+    probe = _probe(run_dir, "simulation", "2")
+    np.testing.assert_allclose(rot["stage 2 (probe from increment 3)"], probe["increment_rotation"][:, 0],
+                               rtol=1e-12)
+    assert rot["stage 2 (probe from increment 3)"].min() < 0 < rot["stage 2 (probe from increment 3)"].max()
     rows = _read(os.path.join(run_dir, "figures", "fig7_lambda.csv"))
     assert list(rows[0]) == ["stage", "particle", "lambda_xx", "lambda_yy", "lambda_xy"]
     stages = _summary(run_dir)
@@ -242,20 +249,21 @@ def test_3d_single_method_run_four_stages_and_xz_plane(run3d):
     assert {r["method"] for r in _read(os.path.join(out, "fig2_stress_strain.csv"))} == {"simulation"}
     assert {r["method"] for r in _read(os.path.join(out, "fig9_rho.csv"))} == {"simulation"}
     zetas = _by_stage(_read(os.path.join(out, "fig5_zeta.csv")), "zeta_percent")
-    assert list(zetas) == ["stage 1 (increment 1)", "stage 2 (increment 2)", "stage 3 (increment 3)",
-                           "stage 4 (increment 4)"]
+    at = _stages(run_dir)
+    assert list(zetas) == [f"stage {k} (probe from increment {at[k]})" for k in ("1", "2", "3", "4")]
     lam = _read(os.path.join(out, "fig7_lambda.csv"))
     assert list(lam[0]) == ["stage", "particle", "lambda_xx", "lambda_zz", "lambda_xz"]
     assert list(_by_stage(lam, "lambda_zz")) == [f"stage 1 (increment {_stages(run_dir)['1']})",
                                                  "stage 2 (increment 2)", "stage 3 (increment 3)",
                                                  "stage 4 (increment 4)"]
     rot = _by_stage(_read(os.path.join(out, "fig6_rotations.csv")), "rotation_rad")
-    ss4, extra = _increment(run_dir, "simulation", 4)
+    ss4, _ = _increment(run_dir, "simulation", at["4"])
     from granmech.analysis import force_carrying
 
     carrying = force_carrying(ss4.contacts.i, ss4.contacts.j, ss4.contact_state.lost, ss4.packing.n_particles)
     assert 0 < (~carrying).sum() == _summary(run_dir)["4"]["rattlers"]  # this packing has rattlers: left out
-    np.testing.assert_allclose(rot[list(rot)[-1]], np.linalg.norm(extra["increment_rotation"][carrying], axis=1),
+    probe = _probe(run_dir, "simulation", "4")
+    np.testing.assert_allclose(rot[list(rot)[-1]], np.linalg.norm(probe["increment_rotation"][carrying], axis=1),
                                rtol=1e-12)
     assert list(_read(os.path.join(out, "fig4_displacements.csv"))[0])[2:] == [
         "x", "y", "z", "du_x", "du_y", "du_z", "fit_x", "fit_y", "fit_z"]

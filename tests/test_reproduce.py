@@ -52,6 +52,16 @@ def test_tables_are_complete_and_finite(reproduced):
         table1 = list(csv.reader(fh))[1:]
     assert {r[0] for r in table1} == {"A", "B", "C"}
     assert len(table1) == 3 + len(CASES)  # the paper's row and one per case
+    # B's two sizes: 12.7 mm and 12.7/1.4 = 9.07 mm (the size ratio multiplies)
+    assert {r[2] for r in table1 if r[0] == "B" and r[1] != "paper"} == {"0.0127 and 0.00907"}
+    # the bonded rows are the isotropic state the bonded tests start from: the preset's
+    # confining stress (17.25 kPa for A and B, 69 kPa for C), not the geometry before the
+    # bonded confinement
+    from granmech.presets import get_preset
+
+    for r in table1:
+        if r[1] == "granmech bonded":
+            assert float(r[-1]) == pytest.approx(get_preset(r[0]).pressure, rel=0.01), r  # (was 52 Pa for A)
     with open(reproduced / "table3_moduli.csv", newline="") as fh:
         table3 = list(csv.reader(fh))[1:]
     assert {r[0] for r in table3} == {c.name for c in CASES}
@@ -62,7 +72,7 @@ def test_tables_are_complete_and_finite(reproduced):
     assert [r[1] for r in c] == ["E_xx", "E_yy", "E_zz", "G_xy"] and all(r[2] and r[3] for r in c)
 
 
-VERDICTS = ("holds", "partly", "does not hold", "not tested")
+VERDICTS = ("holds", "partly", "does not hold", "undetermined", "not tested", "packing difference")
 FIELDS = ("group", "key", "where", "quote", "packing", "measured", "rule", "verdict", "note")
 
 
@@ -91,10 +101,12 @@ def test_claims_csv_carries_the_same_fields(reproduced):
     summary = json.loads((reproduced / "summary.json").read_text())
     with open(reproduced / "claims.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert tuple(rows[0]) == FIELDS
+    assert tuple(rows[0]) == FIELDS + ("figure", "threshold")
     assert [r["key"] for r in rows] == [c["key"] for c in summary["claims"]]
     for row, claim in zip(rows, summary["claims"]):
         assert all(row[f] == claim[f] for f in FIELDS)
+        for f in ("figure", "threshold"):  # the deciding figure, as a number (nan where none)
+            assert float(row[f]) == claim[f] or (math.isnan(float(row[f])) and math.isnan(claim[f]))
     # the paper's own tables and the K_s variation run are judged too
     keys = {r["key"] for r in rows}
     assert {"table1_contacts_consistent", "hertz_mindlin_ks_range", "bonded_ks_half_kn"} <= keys

@@ -150,15 +150,16 @@ def contact_states(normal_force: np.ndarray, tangential_force: np.ndarray, slidi
                    friction_coefficient: float) -> dict:
     """The contact states of one state: of its contacts with a normal force, the
     fraction that slid in the increment that made it (``sliding``: the law's flag),
+    their number ``n``,
     the fraction on the cone (:data:`AT_CONE`, the DEM codes' count) and the
     mobilisation histogram (:data:`MOBILISATION_BINS` bins on [0, 1], fractions)."""
     m = mobilisation(normal_force, tangential_force, friction_coefficient)
     on = np.isfinite(m)
     n = int(on.sum())
     if n == 0:
-        return {"sliding": 0.0, "at_cone": 0.0, "mobilisation": [0.0] * MOBILISATION_BINS}
+        return {"n": 0, "sliding": 0.0, "at_cone": 0.0, "mobilisation": [0.0] * MOBILISATION_BINS}
     counts, _ = np.histogram(np.minimum(m[on], 1.0), bins=MOBILISATION_BINS, range=(0.0, 1.0))
-    return {"sliding": float(np.asarray(sliding, dtype=bool)[on].sum()) / n,
+    return {"n": n, "sliding": float(np.asarray(sliding, dtype=bool)[on].sum()) / n,
             "at_cone": float((m[on] >= AT_CONE).sum()) / n,
             "mobilisation": (counts / n).tolist()}
 

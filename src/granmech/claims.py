@@ -73,9 +73,18 @@ from functools import partial
 import numpy as np
 
 from .analysis import rising_branch
+from .uncertainty import ABOVE, BELOW, Z95, bootstrap, compare, fraction_error, slope_fit, trend
+from .uncertainty import UNDETERMINED as UNDETERMINED_OUTCOME
 
 HOLDS, PARTLY, FAILS, NOT_TESTED = "holds", "partly", "does not hold", "not tested"
-VERDICTS = (HOLDS, PARTLY, FAILS, NOT_TESTED)
+#: the difference a verdict rests on lies inside its noise (bootstrap or binomial
+#: errors, :mod:`granmech.uncertainty`): a win for neither side
+UNDETERMINED = "undetermined"
+#: the paper describes its packing, not a behaviour: ours is compared, not judged
+PACKING_DIFFERENCE = "packing difference"
+VERDICTS = (HOLDS, PARTLY, FAILS, UNDETERMINED, NOT_TESTED, PACKING_DIFFERENCE)
+#: the verdicts of statements about behaviour (counted in the report's totals)
+CLAIM_VERDICTS = (HOLDS, PARTLY, FAILS, UNDETERMINED, NOT_TESTED)
 
 #: "close": |relative difference| at most this (the paper's own "within 10%")
 CLOSE = 0.10
@@ -168,6 +177,13 @@ class Claim:
         Which packing / case ("A-frictional", ..., or "all").
     note : str
         Anything a reader needs beside the verdict (why not tested, caveats).
+    figure : float
+        The deciding figure: the one number the verdict turns on (NaN where there is
+        none), compared over seeds by the ensemble (:mod:`granmech.ensemble`).
+    threshold : float
+        Where the deciding figure flips the verdict (NaN: none).
+    holds_above : bool
+        True if the statement holds on the side above ``threshold``, False below.
     """
 
     key: str
@@ -178,6 +194,9 @@ class Claim:
     measured: str
     packing: str
     note: str = ""
+    figure: float = math.nan
+    threshold: float = math.nan
+    holds_above: bool = True
 
     def __post_init__(self):
         if self.verdict not in VERDICTS:
@@ -199,8 +218,10 @@ STATEMENTS: dict[str, _Statement] = {
         "For packings with bonded contacts, the difference of the results from the micro-structural continuum and "
         "the computer simulation methods is within 10% at all levels of deviatoric stress.",
         f"Fig. 2(a, b), {_S}",
-        "holds if |(US - sim)/sim| of the axial strain at equal stress ratio is <= 10 % at every common stress "
-        "level of every bonded packing; partly if so for some packings only; does not hold if for none",
+        "holds if |(US - sim)/sim| of the axial strain (from the isotropic state both methods start the "
+        "deviatoric loading from: the confinement is not deviatoric stress) at equal stress ratio is <= 10 % (the "
+        "paper's number) at every common stress level of every bonded packing; partly if so for some packings "
+        "only; does not hold if for none",
         "A-, B-, C-bonded"),
     "table3_within_10pct": _Statement(
         "For example, the initial [...] moduli for the 3-d packing computed under the initial confining "
@@ -215,61 +236,74 @@ STATEMENTS: dict[str, _Statement] = {
         "closely at low stress levels. [...] However, at higher stress levels the stress-curves obtained from "
         "the two methods deviate rapidly.",
         f"Fig. 2({figure}), {_S}",
-        "close: max |(US - sim)/sim| of the axial strain <= 10 % at stress ratios <= 1.5; deviate: max > 25 % "
-        "above 1.5; holds if both, partly if one, does not hold if neither",
+        "axial strain from the isotropic state; close: max |(US - sim)/sim| <= 10 % (the paper's 'within 10%' "
+        "of the same section) at stress ratios <= 1.5 (its 'stress ratio ~ 1.5'); deviate: max > 25 % above 1.5 "
+        "(our reading of 'rapidly': more than twice 'close'); holds if both, partly if one, does not hold if "
+        "neither",
         f"{packing}-frictional") for packing, figure in (("A", "a"), ("B", "a"), ("C", "b"))},
     "sliding_at_ratio_1p5": _Statement(
         "For the stress ratio of about 1.5, the number of contacts sliding are within 5% of the total contacts "
         "while no contact has been lost.",
         f"Fig. 3(a), {_S}",
-        "at stress ratio 1.5 (interpolated on the rising branch of the simulation): sliding fraction <= 5 % and "
-        "lost fraction = 0; holds if both, partly if one, does not hold if neither",
+        "at stress ratio 1.5 (interpolated on the rising branch of the simulation): sliding fraction <= 5 % (the "
+        "paper's numbers) beyond its binomial 95 % interval over the contacts (straddling 5 %: undetermined) and "
+        "lost fraction = 0 (a count); holds if both, partly if one, does not hold if neither",
         "A-frictional"),
     "sliding_and_lost_increase": _Statement(
         "As the stress ratio increases, the percentages of both contacts sliding and contacts lost increase.",
         f"Fig. 3(a), {_S}",
-        "the sliding and the lost fractions sampled at 5 stress ratios from 1.5 to the peak are each strictly "
-        "increasing; holds if both, partly if both at least end higher than they start, does not hold otherwise",
+        "the least-squares slope of each fraction against the stress ratio, over the increments of the rising "
+        "branch from 1.5 to the peak, is positive beyond its 95 % interval (a trend, not strict monotonicity of "
+        "noisy points); holds if both, partly if one rises and the other falls, undetermined if a slope lies "
+        "inside its noise",
         "A-frictional"),
     "minor_direction_contacts_disappear": _Statement(
         "With the increase of the deviatoric loading, the contacts along the minor principal direction "
         "continually disappear.",
         f"Fig. 3(b), {_S}",
-        "the fabric ratio F_axial / mean F_lateral strictly increases over stages 1-4 (continually); partly if "
-        "stage 4 exceeds stage 1 without being monotone",
+        "the fabric ratio F_axial / mean F_lateral rises over stages 1-4: its least-squares slope against the "
+        "stage positive beyond its 95 % interval (bootstrap errors over the contacts); falling: does not hold; "
+        "inside the noise: undetermined",
         "A-frictional"),
     "zeta_std_increases": _Statement(
         "As the loading progresses, the distribution in Fig. 5 indicates an increase of standard deviation of "
         "coefficient ζ",
         "Fig. 5, section 'Displacement Field in Packing'",
-        "the std of zeta (Eq. 18) strictly increases over stages 1-4; partly if stage 4 exceeds stage 1 "
-        "without being monotone",
+        "the std of zeta (Eq. 18) rises over stages 1-4: its least-squares slope against the stage positive "
+        "beyond its 95 % interval (bootstrap errors over the particles); falling: does not hold; inside the "
+        "noise: undetermined",
         "A-frictional"),
     "bonded_displacement_linear": _Statement(
         "In contrast, the displacement field obtained for the packings with bonded contacts is found to be "
         "fairly linear at all stress levels (Sharma 1989).",
         "section 'Displacement Field in Packing'",
-        f"holds if the bonded std of zeta is <= {FIT_GOOD_ZETA_STD:g} at every stage; partly if not but it is "
-        "below the frictional std of zeta at every stage; does not hold otherwise",
+        "'in contrast' to the frictional field: the bonded std of zeta does not rise over stages 1-4 (its slope "
+        "not positive beyond its 95 % interval) and is below the frictional one at stages 3 and 4 beyond the "
+        "noise (the paper gives no number for 'fairly linear'); holds if both, partly if one, undetermined where "
+        "a comparison lies inside its noise",
         "A-bonded"),
     "rotation_mean_near_zero": _Statement(
         "From Fig. 6 it can be seen that the mean particle rotation is almost zero at the all stages of loading.",
         "Fig. 6, section 'Particle Rotations'",
-        "|mean| <= 0.2 std of the incremental particle rotations at each stage 1-4; holds if at all, partly if "
-        "at some, does not hold if at none",
+        "|mean| <= 0.2 std of the incremental particle rotations (a fifth of the width of Fig. 6's histogram: "
+        "our reading, no number in the paper) at each stage 1-4, the 95 % interval of the mean below the limit "
+        "(above: does not; straddling: undetermined); holds if at all, partly if at some, does not hold if at none",
         "A-frictional"),
     "rotation_std_increases": _Statement(
         "However, from Fig. 6 it is seen that the standard deviation of the particle rotations increases "
         "slightly with stress level.",
         "Fig. 6, section 'Particle Rotations'",
-        "the std of the incremental particle rotations strictly increases over stages 1-4; partly if stage 4 "
-        "exceeds stage 1 without being monotone",
+        "the std of the incremental particle rotations (each stage's probe increment) is larger at stage 4 than "
+        "at stage 1 (the stages of Fig. 6) beyond the 95 % interval of the difference (bootstrap over the "
+        "particles); inside it: undetermined",
         "A-frictional"),
     "lambda_spread_increases": _Statement(
         "As expected, the stress field becomes increasingly heterogeneous with loading.",
         "Fig. 7, section 'Stress in Packing'",
-        "holds if the std of every component of Lambda (Eq. 22) is larger at stage 4 than at stage 1; partly if "
-        "only the norm of the std tensor (off-diagonal counted twice) is; does not hold if the norm is not",
+        "holds if the std of every component of Lambda (Eq. 22) is larger at stage 4 than at stage 1 (the stages "
+        "of Fig. 7) beyond the 95 % interval of the difference (bootstrap over the particles); partly if only "
+        "the norm of the std tensor (off-diagonal counted twice) is; does not hold if the norm falls beyond its "
+        "noise; undetermined otherwise",
         "A-frictional"),
     # ------------------------------------------------------ statements new to the report
     "table3_absolute": _Statement(
@@ -281,30 +315,34 @@ STATEMENTS: dict[str, _Statement] = {
     "coordination_number_A": _Statement(
         "The coordination number of the packing A is 5.1.",
         "section 'Particle Rotations' (and Table 1)",
-        "holds if the coordination number of packing A is within 0.05 of 5.1 (the printed precision); partly if "
-        "within 5 % of Table 1's 5.12; does not hold otherwise",
+        "not judged: the paper describes its packing; ours is reported beside it as a packing difference "
+        "(coordination number over all particles, Table 1's count)",
         "A"),
     "stress_axis_material_axis": _Statement(
         "This result is expected, because the stress axis coincides with the material axis, as can be seen "
         "from the contact normal distribution shown in Fig. 3.",
         "Fig. 3(b), section 'Particle Rotations'",
-        "at every stage 1-4 the fabric tensor has a principal axis within 10 deg of the load axis (stages with a "
-        "fabric anisotropy (F_max - F_min)/(F_max + F_min) below 0.02 pass as isotropic); holds if at all, "
-        "partly if at some, does not hold if at none",
+        "at every loaded stage 2-4 the fabric tensor has a principal axis within 10 deg of the load axis: the "
+        "bootstrap 95 % interval of that angle over the contacts below 10 deg (above: does not; straddling: "
+        "undetermined, a fabric as isotropic as its noise); 10 deg is our reading, the paper gives no number; "
+        "holds if at all, partly if at some, does not hold if at none",
         "A-frictional"),
     "fit_good_stage2_worse_3_4": _Statement(
         "While in stage 2 [see Figs. 4(a) and (b)] the least-squares approximation agrees quite well with the "
         "displacement field from computer simulation, the agreement increasingly deteriorates for stages 3 "
         "and 4.",
         "Fig. 4, section 'Displacement Field in Packing'",
-        f"good: std of zeta at stage 2 <= {FIT_GOOD_ZETA_STD:g}; increasingly worse: std(2) < std(3) < std(4); "
-        "holds if both, partly if one, does not hold if neither",
+        "good: the std of zeta at stage 2 not above the bonded packing's at stage 2 beyond the noise (the paper "
+        "gives no number for 'quite well'; its anchor is the bonded field, 'fairly linear at all stress levels'); "
+        "increasingly worse: the slope of std zeta over stages 2, 3, 4 positive beyond its 95 % interval; holds "
+        "if both, partly if one, undetermined where a part lies inside its noise",
         "A-frictional"),
     "zeta_mean_near_zero": _Statement(
         "ζ over all the particles is expected to be close to zero.",
         "Eqs. 18-19, section 'Displacement Field in Packing'",
-        "|mean zeta| <= 10 (zeta is in % of Delta U: a tenth of the spread of |Delta u|) at each stage 1-4; "
-        "holds if at all, partly if at some, does not hold if at none",
+        "|mean zeta| <= 10 (zeta is in % of Delta U: a tenth of the spread of |Delta u|; the paper gives no "
+        "number) at each stage 1-4, the 95 % interval of the mean below 10 (above: does not; straddling: "
+        "undetermined); holds if at all, partly if at some, does not hold if at none",
         "A-frictional"),
     "bonded_rotation_negligible": _Statement(
         "For packing A with bonded contacts under the same loading condition, the mean particle rotation is "
@@ -325,22 +363,27 @@ STATEMENTS: dict[str, _Statement] = {
         "Another interesting observation from this result is the presence of shear stresses at particles even "
         "though the mean shear stress is zero.",
         "Fig. 7, section 'Stress in Packing'",
-        "mean shear zero: |sigma_xy| <= 0.01 |sigma_mm|; shear at particles present: std Lambda_xy >= 0.05; "
-        "at every stage; holds if both, partly if one, does not hold if neither",
+        "mean shear zero: |sigma_xy| <= 0.01 |sigma_mm|; shear at particles present: std Lambda_xy >= 0.05 (our "
+        "reading: a spread of 5 % of sigma_mm, visible on Fig. 7's axes) beyond its 95 % interval; at every "
+        "stage; holds if both, partly if one, does not hold if neither",
         "A-frictional"),
     "particle_shear_grows": _Statement(
         "Moreover, the magnitude of particle shear stresses increases with the loading.",
         "Fig. 7, section 'Stress in Packing'",
-        "the std of Lambda_xy (the normalized particle shear stress plotted in Fig. 7) strictly increases over "
-        "stages 1-4; partly if stage 4 exceeds stage 1 without being monotone",
+        "the std over the particles of their shear stress sigma^n_xy (Eq. 20, Pa: the magnitude the text speaks "
+        "of) is larger at stage 4 than at stage 1 (the stages of Fig. 7) beyond the 95 % interval of the "
+        "difference (bootstrap over the particles); inside it: undetermined",
         "A-frictional"),
     "rho_similar_more_scatter_in_simulation": _Statement(
         "The general trend of dis- [...] tribution of ρ is similar for both methods; however, large scatter is "
         "observed in the computer simulation method.",
         "Fig. 9, section 'Contact Forces'",
-        "similar: the median rho in 12 orientation bins of 15 deg differs between methods by at most half the "
-        "larger RMS of the two trends; more scatter: the interquartile range of rho about its own trend larger in "
-        "the simulation; at each stage given; holds if both at every stage, partly if one, does not hold if neither",
+        "at the stages where the contacts carry shear (2-4: at the isotropic stage 1 every rho is 0): similar: "
+        "the median rho in 12 orientation bins of 15 deg differs between methods by at most half the larger RMS "
+        "of the two trends (our reading, no number in the paper); more scatter: the interquartile range of rho "
+        "about its own trend larger in the simulation beyond the 95 % interval of the difference (bootstrap over "
+        "the contacts); holds if both at every stage, partly if one, undetermined where the scatter difference "
+        "lies inside its noise",
         "A-frictional"),
     "sliding_orientation_ranges": _Statement(
         "The results show the presence of distinct ranges of orientations along which the contacts are sliding.",
@@ -359,15 +402,17 @@ STATEMENTS: dict[str, _Statement] = {
         "that of the frictional contacts as shown in Fig. 10 for the stage 3 of the stress-strain curve.",
         "Fig. 10, section 'Contact Forces'",
         "holds if the interquartile range of bonded rho (f_s/f_n) at stage 3 is below that of frictional rho "
-        "(f_s/(f_n tan phi)) and below that of the frictional f_s/f_n; partly if only the first; does not hold "
-        "otherwise",
+        "(f_s/(f_n tan phi)) and below that of the frictional f_s/f_n, each beyond the 95 % interval of the "
+        "difference (bootstrap over the contacts); partly if only the first; undetermined if the first lies "
+        "inside its noise; does not hold otherwise",
         "A-bonded vs A-frictional, stage 3"),
     "other_packings_similar": _Statement(
         "The subsequent results are discussed for packing A only; however, similar behavior was found for the "
         "other packings as well.",
         "section 'Variation of Micro-mechanical Quantities in Packing'",
         "the stage claims (fabric, zeta std, Lambda spread; rotation std in 2-d) judged for B and C get the "
-        "verdict they get for A: holds if all agree, partly if at least half do, does not hold otherwise",
+        "verdict they get for A, compared where both are decided (not 'undetermined'): holds if all agree, partly "
+        "if at least half do, does not hold otherwise",
         "B-, C-frictional vs A-frictional"),
     "ks_range_similar": _Statement(
         "Other values of K_s ranging from $0.5K_n$ to K_n have been used and found to give similar results.",
@@ -397,9 +442,12 @@ STATEMENTS: dict[str, _Statement] = {
 }
 
 
-def _claim(key: str, verdict: str, measured: str, note: str = "") -> Claim:
+def _claim(key: str, verdict: str, measured: str, note: str = "", decide: tuple | None = None) -> Claim:
+    """The Claim of ``key``; ``decide``: (figure, threshold, holds_above), the deciding figure."""
     s = STATEMENTS[key]
-    return Claim(key, s.quote, s.where, s.rule, verdict, measured, s.packing, note)
+    figure, threshold, holds_above = decide if decide is not None else (math.nan, math.nan, True)
+    return Claim(key, s.quote, s.where, s.rule, verdict, measured, s.packing, note, float(figure), float(threshold),
+                 bool(holds_above))
 
 
 def not_tested(key: str, reason: str) -> Claim:
@@ -425,6 +473,62 @@ def combine(flags: Sequence[bool]) -> str:
     if not flags:
         raise ValueError("combine needs at least one flag")
     return HOLDS if all(flags) else (PARTLY if any(flags) else FAILS)
+
+
+def combine_measured(flags: Sequence[bool | None]) -> str:
+    """The verdict of parts each decided beyond its noise (True/False) or not (None).
+
+    holds if every part holds; partly if some hold and some do not; does not hold if
+    none holds and at least one is decided against; undetermined if the decided parts
+    all hold but some part is inside its noise (or none is decided).
+    """
+    flags = list(flags)
+    if not flags:
+        raise ValueError("combine_measured needs at least one flag")
+    decided = [bool(f) for f in flags if f is not None]
+    if any(decided) and not all(decided):
+        return PARTLY
+    if decided and not any(decided):
+        return FAILS
+    return HOLDS if len(decided) == len(flags) else UNDETERMINED
+
+
+def _flag(outcome: str, want: str = ABOVE) -> bool | None:
+    """True if ``outcome`` (:mod:`granmech.uncertainty`) is ``want``, None if
+    undetermined, False if the opposite."""
+    return None if outcome == UNDETERMINED_OUTCOME else outcome == want
+
+
+def _pm(value: float, half: float, digits: int = 3) -> str:
+    return f"{value:.{digits}g} ± {half:.{digits - 1}g}" if half > 0 else f"{value:.{digits}g}"
+
+
+def _ses(ses, n: int) -> list:
+    return [None] * n if ses is None else list(ses)
+
+
+def rising(values: Sequence[float], ses: Sequence[float] | None = None, labels: Sequence[str] | None = None,
+           what: str = "") -> tuple[bool | None, str]:
+    """Does a statistic rise over the stages beyond its noise?  The least-squares slope
+    against the stage index with its 95 % interval (:func:`granmech.uncertainty.trend`).
+
+    Returns (True rising / False falling / None inside the noise, measured text)."""
+    v = _finite(values)
+    labels = [str(k + 1) for k in range(v.size)] if labels is None else [str(x) for x in labels]
+    e = _ses(ses, v.size)
+    outcome, slope, half = trend(v, e)
+    pts = "; ".join(f"{lab}: {_pm(x, Z95 * (se or 0.0))}" for lab, x, se in zip(labels, v, e))
+    word = {ABOVE: "rising", BELOW: "falling"}.get(outcome, "no trend beyond the noise")
+    return _flag(outcome), f"{what}{pts}; slope per stage {_pm(slope, half)} ({word})"
+
+
+def above(a: float, se_a: float | None, b: float, se_b: float | None, names: tuple[str, str] = ("a", "b"),
+          ) -> tuple[bool | None, str]:
+    """Is ``a`` above ``b`` beyond the noise (:func:`granmech.uncertainty.compare`)?"""
+    outcome, d, half = compare(a, se_a, b, se_b)
+    word = {ABOVE: ">", BELOW: "<"}.get(outcome, "~")
+    return _flag(outcome), (f"{names[0]} {_pm(float(a), Z95 * (se_a or 0.0))} {word} {names[1]} "
+                            f"{_pm(float(b), Z95 * (se_b or 0.0))}")
 
 
 def both(first: str, second: str) -> str:
@@ -613,7 +717,8 @@ def bonded_within_10pct(differences: Mapping[str, Sequence[float]]) -> Claim:
     verdict = combine([w <= CLOSE for w in worst.values()])
     return _claim("bonded_within_10pct", verdict,
                   "largest |diff|: " + ", ".join(f"{p} {100 * w:.1f}%" for p, w in worst.items()),
-                  "the difference is the non-affine relaxation that uniform strain leaves out")
+                  "the difference is the non-affine relaxation that uniform strain leaves out",
+                  (max(worst.values()), CLOSE, False))
 
 
 def _relative(us: Mapping[str, float], sim: Mapping[str, float]) -> dict[str, float]:
@@ -636,7 +741,8 @@ def table3_within_10pct(us: Mapping[str, float], sim: Mapping[str, float]) -> Cl
                   "(US - sim)/sim: " + ", ".join(f"{k} {100 * v:+.1f}%" for k, v in rel.items()),
                   "paper (from the printed Table 3): " + ", ".join(f"{k} {100 * v:+.1f}%" for k, v in paper.items())
                   + "; with one tangent stiffness the simulation (a Schur complement) is never stiffer than "
-                  "uniform strain, so the paper's negative differences cannot come from one state")
+                  "uniform strain, so the paper's negative differences cannot come from one state",
+                  decide=(max(abs(v) for v in rel.values()), CLOSE, False))
 
 
 def frictional_low_high(packing: str, stress_ratio: Sequence[float], difference: Sequence[float],
@@ -659,47 +765,59 @@ def frictional_low_high(packing: str, stress_ratio: Sequence[float], difference:
         have = _fmt(r[[0, -1]]) if r.size else "none"
         return not_tested(key, f"needs stress levels both <= and > {low_ratio:g} (have {have})")
     verdict, text = close_then_deviate(low, high)
-    return _claim(key, verdict, text + f"; highest common ratio {r.max():.2f}")
+    return _claim(key, verdict, text + f"; highest common ratio {r.max():.2f}",
+                  decide=(float(np.max(np.abs(low))), CLOSE, False))
 
 
 def sliding_at_ratio_1p5(stress_ratio: Sequence[float], sliding_fraction: Sequence[float],
-                         lost_fraction: Sequence[float], ratio: float = 1.5) -> Claim:
+                         lost_fraction: Sequence[float], ratio: float = 1.5, n_contacts: int | None = None) -> Claim:
     """Frictional A at a stress ratio of about 1.5: sliding <= 5 %, none lost (Fig. 3a).
 
     Parameters
     ----------
     stress_ratio, sliding_fraction, lost_fraction : (I,)
         The simulation's columns per increment (fractions of the contacts).
+    n_contacts : int, optional
+        The number of contacts the fractions are of: the sliding fraction's binomial
+        error (:func:`granmech.uncertainty.fraction_error`); without it the fraction
+        is compared as a point.
     """
     r, s, lost = rising_branch(stress_ratio, sliding_fraction, lost_fraction)
     if r.max() < ratio:
         return not_tested("sliding_at_ratio_1p5", f"the run peaks at stress ratio {r.max():.2f} < {ratio:g}")
     s15, l15 = float(np.interp(ratio, r, s)), float(np.interp(ratio, r, lost))
-    return _claim("sliding_at_ratio_1p5", combine([s15 <= 0.05, l15 <= 0.0]),
-                  f"at stress ratio {ratio:g}: sliding {100 * s15:.1f}% (limit 5%), lost {100 * l15:.2f}% (limit 0)")
+    se = fraction_error(s15, int(n_contacts)) if n_contacts else None
+    few, text = above(0.05, None, s15, se, ("limit 5%", "sliding"))
+    return _claim("sliding_at_ratio_1p5", combine_measured([few, l15 <= 0.0]),
+                  f"at stress ratio {ratio:g}: {text.replace('limit 5%', '5%')} (fractions; binomial 95% of "
+                  f"{n_contacts or '?'} contacts), lost {100 * l15:.2f}% (limit 0: a count)",
+                  decide=(s15, 0.05, False))
 
 
 def sliding_and_lost_increase(stress_ratio: Sequence[float], sliding_fraction: Sequence[float],
                               lost_fraction: Sequence[float], start: float = 1.5, n_points: int = 5) -> Claim:
     """Frictional A: the sliding and lost fractions increase with the stress ratio (Fig. 3a).
 
-    The fractions are interpolated at ``n_points`` stress ratios from ``start`` to the peak
-    of the rising branch.
+    A trend tested as a trend: the least-squares slope of each fraction against the
+    stress ratio over the increments of the rising branch from ``start`` to the peak,
+    with its 95 % interval from the residuals (:func:`granmech.uncertainty.slope_fit`);
+    ``n_points`` is kept for the signature's sake and unused.
     """
     r, s, lost = rising_branch(stress_ratio, sliding_fraction, lost_fraction)
-    if r.max() <= start:
-        return not_tested("sliding_and_lost_increase", f"the run peaks at stress ratio {r.max():.2f} <= {start:g}")
-    at = np.linspace(start, r.max(), n_points)
-    labels = [f"{x:.2f}" for x in at]
-    vs, ts = monotone_increase(np.interp(at, r, s), labels)
-    vl, tl = monotone_increase(np.interp(at, r, lost), labels)
-    if vs == HOLDS and vl == HOLDS:
-        verdict = HOLDS
-    elif vs != FAILS and vl != FAILS:
-        verdict = PARTLY
-    else:
-        verdict = FAILS
-    return _claim("sliding_and_lost_increase", verdict, f"sliding (fraction at ratio) {ts}; lost {tl}")
+    keep = r >= start
+    if r.max() <= start or keep.sum() < 3:
+        return not_tested("sliding_and_lost_increase", f"the run peaks at stress ratio {r.max():.2f} <= {start:g} "
+                                                       f"or has fewer than 3 increments beyond it")
+    flags, parts, slopes = [], [], []
+    for name, y in (("sliding", s[keep]), ("lost", lost[keep])):
+        outcome, slope, half = slope_fit(r[keep], y)
+        slopes.append(slope)
+        flags.append(_flag(outcome))
+        parts.append(f"{name}: {100 * y[0]:.1f}% -> {100 * y[-1]:.1f}%, slope {_pm(100 * slope, 100 * half)} "
+                     f"% per unit of stress ratio")
+    return _claim("sliding_and_lost_increase", combine_measured(flags),
+                  f"{int(keep.sum())} increments from stress ratio {start:g} to the peak {r.max():.2f}: "
+                  + "; ".join(parts), decide=(min(slopes), 0.0, True))
 
 
 def fabric_axial_ratio(fabric) -> float:
@@ -708,77 +826,143 @@ def fabric_axial_ratio(fabric) -> float:
     return float(f[-1, -1] / np.mean(np.diag(f)[:-1]))
 
 
-def minor_direction_contacts_disappear(fabric_by_stage: Sequence) -> Claim:
+def minor_direction_contacts_disappear(fabric_by_stage: Sequence, ratio_se: Sequence[float] | None = None) -> Claim:
     """Contacts along the minor principal direction continually disappear (Fig. 3b).
 
     Parameters
     ----------
     fabric_by_stage : sequence of (d, d)
         The fabric tensor <n n> at stages 1-4 (axial axis the last).
+    ratio_se : (S,), optional
+        Bootstrap errors of F_axial/F_lateral over the contacts at each stage.
     """
     ratios = [fabric_axial_ratio(f) for f in fabric_by_stage]
-    verdict, text = monotone_increase(ratios, _stage_labels(len(ratios)))
-    return _claim("minor_direction_contacts_disappear", verdict, "F_axial/F_lateral at stages " + text)
+    flag, text = rising(ratios, ratio_se, what="F_axial/F_lateral at stages ")
+    return _claim("minor_direction_contacts_disappear", combine_measured([flag]), text,
+                  decide=(trend(ratios)[1], 0.0, True))
 
 
-def zeta_std_increases(zeta_std: Sequence[float]) -> Claim:
-    """The std of zeta increases as loading progresses (Fig. 5); zeta_std at stages 1-4 (%)."""
-    verdict, text = monotone_increase(zeta_std, _stage_labels(len(zeta_std)))
-    return _claim("zeta_std_increases", verdict, "std of zeta at stages " + text)
+def zeta_std_increases(zeta_std: Sequence[float], zeta_std_se: Sequence[float] | None = None) -> Claim:
+    """The std of zeta increases as loading progresses (Fig. 5); zeta_std at stages 1-4
+    (%), with its bootstrap errors over the particles (``zeta_std_se``)."""
+    flag, text = rising(zeta_std, zeta_std_se, what="std of zeta at stages ")
+    return _claim("zeta_std_increases", combine_measured([flag]), text, decide=(trend(zeta_std)[1], 0.0, True))
 
 
-def bonded_displacement_linear(bonded_zeta_std: Sequence[float], frictional_zeta_std: Sequence[float]) -> Claim:
-    """Bonded: the displacement field is fairly linear at all stress levels.
+def bonded_displacement_linear(bonded_zeta_std: Sequence[float], frictional_zeta_std: Sequence[float],
+                               bonded_se: Sequence[float] | None = None,
+                               frictional_se: Sequence[float] | None = None) -> Claim:
+    """Bonded: the displacement field is fairly linear at all stress levels ("in contrast"
+    to the frictional one, whose std of zeta rises).
 
     Parameters
     ----------
     bonded_zeta_std, frictional_zeta_std : (S,)
         The std of zeta (%) at the same stages (1-4) for bonded and frictional A.
+    bonded_se, frictional_se : (S,), optional
+        Their bootstrap errors over the particles.
     """
     b, f = _finite(bonded_zeta_std), _finite(frictional_zeta_std)
-    if b.size != f.size:
-        raise ValueError("give the bonded and frictional std of zeta at the same stages")
-    if np.all(b <= FIT_GOOD_ZETA_STD):
-        verdict = HOLDS
-    elif np.all(b < f):
-        verdict = PARTLY
-    else:
-        verdict = FAILS
-    return _claim("bonded_displacement_linear", verdict,
-                  f"std of zeta at stages 1-{b.size}: bonded {_fmt(b)}; frictional {_fmt(f)} "
-                  f"(limit {FIT_GOOD_ZETA_STD:g})")
+    if b.size != f.size or b.size < 3:
+        raise ValueError("give the bonded and frictional std of zeta at the same stages (at least 3)")
+    be, fe = _ses(bonded_se, b.size), _ses(frictional_se, f.size)
+    flag, trend_text = rising(b, be, what="bonded std of zeta at stages ")
+    no_rise = flag is not True  # a trend flat within the noise is "fairly linear" too
+    below, parts = [], []
+    for k in range(b.size - 2, b.size):  # stages 3 and 4, where the frictional field deteriorates
+        lower, text = above(f[k], fe[k], b[k], be[k], ("frictional", "bonded"))
+        below.append(lower)
+        parts.append(f"stage {k + 1}: {text}")
+    contrast = {HOLDS: True, UNDETERMINED: None}.get(combine_measured(below), False)
+    return _claim("bonded_displacement_linear", combine_measured([no_rise, contrast]),
+                  trend_text + "; " + "; ".join(parts), decide=(trend(b)[1], 0.0, False))
 
 
-def rotation_mean_near_zero(means: Sequence[float], stds: Sequence[float], tol: float = 0.2) -> Claim:
+def small_against_spread(means: Sequence[float], spreads: Sequence[float], mean_se: Sequence[float] | None,
+                         tol: float) -> tuple[list, list[str]]:
+    """Per stage: is |mean| below ``tol`` x spread beyond the mean's noise?  (True: the
+    95 % interval of |mean| lies below, False: above, None: it straddles the limit.)"""
+    flags, parts = [], []
+    m, sp = _finite(means), _finite(spreads)
+    for k, (mean, spread, se) in enumerate(zip(m, sp, _ses(mean_se, m.size))):
+        flag, text = above(tol * abs(spread), None, abs(mean), se, (f"{tol:g} x spread", "|mean|"))
+        flags.append(flag)
+        parts.append(f"stage {k + 1}: {text}")
+    return flags, parts
+
+
+def rotation_mean_near_zero(means: Sequence[float], stds: Sequence[float], tol: float = 0.2,
+                            mean_se: Sequence[float] | None = None) -> Claim:
     """The mean particle rotation is almost zero at all stages (Fig. 6).
 
     Parameters
     ----------
     means, stds : (S,)
         Mean and std of the incremental particle rotations (rad) at stages 1-4.
+    mean_se : (S,), optional
+        Bootstrap errors of the means over the particles.
     """
-    results = [near_zero(m, s, tol) for m, s in zip(_finite(means), _finite(stds))]
-    return _claim("rotation_mean_near_zero", combine([v == HOLDS for v, _ in results]),
-                  "; ".join(f"stage {k + 1}: {t}" for k, (_, t) in enumerate(results)))
+    flags, parts = small_against_spread(means, stds, mean_se, tol)
+    ratio = float(np.max(np.abs(_finite(means)) / np.abs(_finite(stds))))
+    return _claim("rotation_mean_near_zero", combine_measured(flags), "; ".join(parts), decide=(ratio, tol, False))
 
 
-def rotation_std_increases(stds: Sequence[float]) -> Claim:
-    """The std of the particle rotations increases with stress level (Fig. 6); stds (rad) at stages 1-4."""
-    verdict, text = monotone_increase(stds, _stage_labels(len(stds)))
-    return _claim("rotation_std_increases", verdict, "std of the incremental rotations (rad) at stages " + text,
-                  "incremental rotations grow with the increment's size too; Fig. 6 shows stages 1 and 4 only")
+def _first_last(values, ses, what: str, unit: str = "") -> tuple[bool | None, str]:
+    v = _finite(values)
+    e = _ses(ses, v.size)
+    flag, text = above(v[-1], e[-1], v[0], e[0], (f"stage {v.size}", "stage 1"))
+    return flag, f"{what}{unit}: {text}"
 
 
-def lambda_spread_increases(lambda_std: Mapping[str, Sequence[float]]) -> Claim:
-    """The stress field becomes increasingly heterogeneous (Fig. 7).
+def rotation_std_increases(stds: Sequence[float], stds_se: Sequence[float] | None = None) -> Claim:
+    """The std of the particle rotations increases with stress level (Fig. 6, stages 1
+    and 4); stds (rad) at stages 1-4 with their bootstrap errors."""
+    flag, text = _first_last(stds, stds_se, "std of the incremental rotations", " (rad)")
+    _, trend_text = rising(stds, stds_se, what="all stages: ")
+    v = _finite(stds)
+    return _claim("rotation_std_increases", combine_measured([flag]), text + "; " + trend_text,
+                  "Fig. 6 shows stages 1 and 4; every stage's rotations are those of the same probe load increment",
+                  decide=(v[-1] / v[0] if v[0] > 0 else math.inf, 1.0, True))
+
+
+def lambda_spread_increases(lambda_std: Mapping[str, Sequence[float]],
+                            lambda_se: Mapping[str, Sequence[float]] | None = None) -> Claim:
+    """The stress field becomes increasingly heterogeneous (Fig. 7, stages 1 and 4).
 
     Parameters
     ----------
     lambda_std : dict, component ("xx", "xy", "yy") -> (S,)
         The std of Lambda_ij (Eq. 22, dimensionless) at stages 1-4.
+    lambda_se : dict, same keys, optional
+        Their bootstrap errors over the particles.
     """
-    verdict, text = spreads_per_component(lambda_std)
-    return _claim("lambda_spread_increases", verdict, "std of Lambda, stage 1 -> last: " + text)
+    if not lambda_std:
+        raise ValueError("no components")
+    flags, parts = [], []
+    for c, v in lambda_std.items():
+        flag, text = _first_last(v, None if lambda_se is None else lambda_se.get(c), f"Lambda_{c}")
+        flags.append(flag)
+        parts.append(text)
+    # the norm of the std tensor, its error propagated from the components'
+    first = {c: float(_finite(v)[0]) for c, v in lambda_std.items()}
+    last = {c: float(_finite(v)[-1]) for c, v in lambda_std.items()}
+
+    def norm_se(values, k):
+        if lambda_se is None:
+            return None
+        n = tensor_norm(values) or 1.0
+        return math.sqrt(sum(((2.0 if _is_offdiagonal(c) else 1.0) * values[c] / n * float(
+            _ses(lambda_se.get(c), len(lambda_std[c]))[k] or 0.0)) ** 2 for c in values))
+
+    nflag, ntext = above(tensor_norm(last), norm_se(last, -1), tensor_norm(first), norm_se(first, 0),
+                         ("norm at stage 4", "stage 1"))
+    verdict = combine_measured(flags)
+    if verdict == PARTLY and nflag is not True:
+        verdict = UNDETERMINED if nflag is None else FAILS
+    elif verdict in (FAILS, UNDETERMINED) and nflag is True:
+        verdict = PARTLY
+    return _claim("lambda_spread_increases", verdict, "std of Lambda: " + "; ".join(parts) + "; " + ntext,
+                  decide=(tensor_norm(last) / tensor_norm(first), 1.0, True))
 
 
 # ---------------------------------------------------------------- new statements
@@ -820,18 +1004,12 @@ def coordination_number_A(coordination_number: float) -> Claim:
         Sum over particles of their contacts / number of particles, of our packing A.
     """
     z = float(coordination_number)
-    table = PAPER["table1"]["A"]
-    if abs(z - 5.1) <= 0.05:
-        verdict = HOLDS
-    elif abs(z - table["coordination_number"]) <= 0.05 * table["coordination_number"]:
-        verdict = PARTLY
-    else:
-        verdict = FAILS
     check = table1_consistency()["A"]["contacts_per_particle"]
-    return _claim("coordination_number_A", verdict,
-                  f"Z = {z:.3f} (statement 5.1, Table 1 5.12)",
-                  f"the paper agrees with itself for A (1,414 / 276 = {check:.3f}); not for B and C "
-                  "(see table1_contacts_consistent)")
+    return _claim("coordination_number_A", PACKING_DIFFERENCE,
+                  f"Z = {z:.3f} against the paper's 5.1 (Table 1 5.12): {z - 5.12:+.2f}", decide=(z, 5.12, True), note=
+                  ("a description of the paper's packing, not a behaviour: it says how far our packing is from "
+                  f"the paper's (see the report's 'At the paper's Z'); the paper agrees with itself for A "
+                  f"(1,414 / 276 = {check:.3f}), not for B and C (see table1_contacts_consistent)"))
 
 
 def _principal_angle_to_axis(fabric) -> tuple[float, float, float]:
@@ -845,7 +1023,8 @@ def _principal_angle_to_axis(fabric) -> tuple[float, float, float]:
     return nearest, float((w[-1] - w[0]) / (w[-1] + w[0])), major
 
 
-def stress_axis_material_axis(fabric_by_stage: Sequence, max_angle: float = 10.0, isotropy: float = 0.02) -> Claim:
+def stress_axis_material_axis(fabric_by_stage: Sequence, max_angle: float = 10.0,
+                              angle_ci95: Sequence | None = None, first_loaded: int = 2) -> Claim:
     """The stress axis coincides with the material axis (Fig. 3).
 
     Parameters
@@ -854,44 +1033,69 @@ def stress_axis_material_axis(fabric_by_stage: Sequence, max_angle: float = 10.0
         The fabric tensor at stages 1-4, the load axis the last.
     max_angle : float
         Largest angle (deg) between the load axis and the nearest principal fabric axis.
-    isotropy : float
-        Below this anisotropy the fabric's axes are undefined and the stage passes.
+    angle_ci95 : sequence of (2,), optional
+        The bootstrap 95 % interval of that angle over the contacts at each stage: a
+        stage holds if the interval lies below ``max_angle``, does not if it lies
+        above, and is undetermined if it straddles it (a fabric as isotropic as its
+        noise has no axis to coincide with).  Without it the angle is a point.
+    first_loaded : int
+        The first stage judged (2: stage 1 is the isotropic state, reported only).
     """
     flags, parts = [], []
     for k, f in enumerate(fabric_by_stage):
         nearest, aniso, major = _principal_angle_to_axis(f)
-        ok = aniso < isotropy or nearest <= max_angle
-        flags.append(ok)
-        parts.append(f"stage {k + 1}: {nearest:.1f} deg (major axis {major:.1f} deg from the load axis, "
+        lo, hi = (nearest, nearest) if angle_ci95 is None else (float(angle_ci95[k][0]), float(angle_ci95[k][1]))
+        flag = True if hi <= max_angle else (False if lo > max_angle else None)
+        judged = k + 1 >= first_loaded
+        if judged:
+            flags.append(flag)
+        parts.append(f"stage {k + 1}{'' if judged else ' (not judged)'}: {nearest:.1f} deg (95% {lo:.1f}-{hi:.1f}; "
                      f"anisotropy {aniso:.3f})")
-    return _claim("stress_axis_material_axis", combine(flags), "; ".join(parts),
-                  "'coincides' read as: the load axis is a principal axis of the fabric (within 10 deg)")
+    if not flags:
+        return not_tested("stress_axis_material_axis", "no loaded stage")
+    return _claim("stress_axis_material_axis", combine_measured(flags), "; ".join(parts),
+                  "'coincides' read as: the load axis is a principal axis of the fabric (within 10 deg)",
+                  decide=(max(_principal_angle_to_axis(f)[0] for f in list(fabric_by_stage)[first_loaded - 1:]),
+                          max_angle, False))
 
 
-def fit_good_stage2_worse_3_4(zeta_std: Sequence[float]) -> Claim:
+def fit_good_stage2_worse_3_4(zeta_std: Sequence[float], zeta_std_se: Sequence[float] | None = None,
+                              bonded_stage2: float | None = None, bonded_stage2_se: float | None = None) -> Claim:
     """The least-squares fit is good at stage 2 and increasingly worse at 3 and 4 (Fig. 4).
 
     Parameters
     ----------
     zeta_std : (4,)
         The std of zeta (%) at stages 1-4 (stage 1 is not used).
+    zeta_std_se : (4,), optional
+        Their bootstrap errors over the particles.
+    bonded_stage2, bonded_stage2_se : float, optional
+        The std of zeta of the bonded packing at stage 2 and its error: the paper's
+        anchor of "good" (its bonded fields are "fairly linear at all stress levels";
+        it gives no number).  Without it "good" is not decided.
     """
     z = _finite(zeta_std)
     if z.size != 4:
         raise ValueError("give the std of zeta at stages 1-4")
-    good = z[1] <= FIT_GOOD_ZETA_STD
-    worse, _ = monotone_increase(z[1:], ["2", "3", "4"])
-    return _claim("fit_good_stage2_worse_3_4", combine([good, worse == HOLDS]),
-                  f"std of zeta: stage 2 {z[1]:.3g} ({'<=' if good else '>'} {FIT_GOOD_ZETA_STD:g}), "
-                  f"stage 3 {z[2]:.3g}, stage 4 {z[3]:.3g} ({'increasing' if worse == HOLDS else 'not increasing'})")
+    e = _ses(zeta_std_se, 4)
+    if bonded_stage2 is None:
+        good, gtext = None, "no bonded stage 2 to anchor 'good'"
+    else:
+        worse_than_bonded, gtext = above(z[1], e[1], bonded_stage2, bonded_stage2_se, ("stage 2", "bonded stage 2"))
+        good = worse_than_bonded is not True  # not above the bonded field beyond the noise
+    worse, ttext = rising(z[1:], e[1:], ["2", "3", "4"], what="std of zeta at stages ")
+    return _claim("fit_good_stage2_worse_3_4", combine_measured([good, worse]), f"good: {gtext}; worse: {ttext}",
+                  decide=(trend(z[1:])[1], 0.0, True))
 
 
-def zeta_mean_near_zero(means: Sequence[float], tol: float = 0.1) -> Claim:
-    """The mean of zeta is close to zero; means (%) at stages 1-4 against ``tol`` x 100."""
-    results = [near_zero(m, 100.0, tol) for m in _finite(means)]
-    return _claim("zeta_mean_near_zero", combine([v == HOLDS for v, _ in results]),
-                  "mean zeta: " + "; ".join(f"stage {k + 1} {t}" for k, (_, t) in enumerate(results)),
-                  "zeta compares magnitudes |Delta u|, so its mean need not vanish even for a linear field")
+def zeta_mean_near_zero(means: Sequence[float], tol: float = 0.1, mean_se: Sequence[float] | None = None) -> Claim:
+    """The mean of zeta is close to zero; means (%) at stages 1-4 against ``tol`` x 100
+    (zeta's unit, Delta U), with the means' bootstrap errors over the particles."""
+    m = _finite(means)
+    flags, parts = small_against_spread(m, [100.0] * m.size, mean_se, tol)
+    return _claim("zeta_mean_near_zero", combine_measured(flags), "mean zeta: " + "; ".join(parts),
+                  "zeta compares magnitudes |Delta u|, so its mean need not vanish even for a linear field",
+                  decide=(float(np.max(np.abs(m))), 100.0 * tol, False))
 
 
 def bonded_rotation_negligible(mean_by_method: Mapping[str, Sequence[float]], strain_increment: Sequence[float],
@@ -952,7 +1156,7 @@ def particle_stress_mean_equals_stress(weighted_mean_stress: Sequence, stress: S
 
 def particle_shear_with_zero_mean(shear_stress: Sequence[float], normal_sum: Sequence[float],
                                   lambda_xy_std: Sequence[float], zero: float = 0.01,
-                                  present: float = 0.05) -> Claim:
+                                  present: float = 0.05, lambda_xy_se: Sequence[float] | None = None) -> Claim:
     """Shear stresses at particles though the mean shear stress is zero (Fig. 7).
 
     Parameters
@@ -964,40 +1168,67 @@ def particle_shear_with_zero_mean(shear_stress: Sequence[float], normal_sum: Seq
     """
     s, n, lam = _finite(shear_stress), _finite(normal_sum), _finite(lambda_xy_std)
     zero_mean = bool(np.all(np.abs(s) <= zero * np.abs(n)))
-    at_particles = bool(np.all(lam >= present))
-    return _claim("particle_shear_with_zero_mean", combine([zero_mean, at_particles]),
-                  f"|sigma_xy/sigma_mm| {_fmt(np.abs(s / n))} (limit {zero:g}); std Lambda_xy {_fmt(lam)} "
-                  f"(at least {present:g})")
+    flags = [above(x, se, present, None)[0] for x, se in zip(lam, _ses(lambda_xy_se, lam.size))]
+    at_particles = {HOLDS: True, UNDETERMINED: None}.get(combine_measured(flags), False)
+    return _claim("particle_shear_with_zero_mean", combine_measured([zero_mean, at_particles]),
+                  f"|sigma_xy/sigma_mm| {_fmt(np.abs(s / n))} (limit {zero:g}: the stress-controlled mean); std "
+                  f"Lambda_xy {_fmt(lam)} (at least {present:g} beyond its 95% interval at every stage)")
 
 
-def particle_shear_grows(lambda_xy_std: Sequence[float], normal_sum: Sequence[float] | None = None) -> Claim:
-    """The magnitude of the particle shear stresses increases with loading (Fig. 7).
+def particle_shear_grows(shear_std: Sequence[float], shear_std_se: Sequence[float] | None = None,
+                         lambda_xy_std: Sequence[float] | None = None) -> Claim:
+    """The magnitude of the particle shear stresses increases with loading (Fig. 7,
+    stages 1 and 4).
 
     Parameters
     ----------
-    lambda_xy_std : (S,)
-        std of Lambda_xy at stages 1-4 (normalized by sigma_mm, as Fig. 7 plots it).
-    normal_sum : (S,), optional
-        sigma_mm (Pa) at the stages, to report the unnormalized spread beside.
+    shear_std : (S,)
+        std over the particles of their shear stress sigma^n_xy (Eq. 20, Pa) at stages
+        1-4: the "magnitude of particle shear stresses" itself, not Lambda_xy, which
+        divides it by a sigma_mm that grows with the loading too.
+    shear_std_se : (S,), optional
+        Their bootstrap errors over the particles.
+    lambda_xy_std : (S,), optional
+        The normalized spread Fig. 7 plots, reported beside.
     """
-    verdict, text = monotone_increase(lambda_xy_std, _stage_labels(len(lambda_xy_std)))
-    note = "judged on Lambda_xy, normalized by sigma_mm as in Fig. 7"
-    if normal_sum is not None:
-        note += "; std of sigma_xy at the particles (Pa): " + _fmt(_finite(lambda_xy_std) * np.abs(_finite(normal_sum)))
-    return _claim("particle_shear_grows", verdict, "std Lambda_xy at stages " + text, note)
+    flag, text = _first_last(shear_std, shear_std_se, "std of the particle shear stress sigma_xy", " (Pa)")
+    v = _finite(shear_std)
+    note = "Fig. 7 shows stages 1 and 4"
+    if lambda_xy_std is not None:
+        note += "; std Lambda_xy (normalized by sigma_mm, as plotted): " + _fmt(_finite(lambda_xy_std))
+    return _claim("particle_shear_grows", combine_measured([flag]), text, note,
+                  decide=(v[-1] / v[0] if v[0] > 0 else math.inf, 1.0, True))
+
+
+def iqr_estimate(values) -> tuple[float, float]:
+    """The interquartile range of the finite ``values`` and its bootstrap error."""
+    v = np.asarray(values, dtype=float).ravel()
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        raise ValueError("no finite values")
+
+    def iqr(a):
+        q = np.percentile(a, [25, 75], axis=1)
+        return q[1] - q[0]
+
+    b = bootstrap(v, iqr)
+    return b["value"], b["se"]
 
 
 def _trend_and_scatter(rho, angle, n_bins: int = 12):
-    """Median rho per orientation bin (the trend) and the IQR of rho about it."""
+    """Median rho per orientation bin (the trend), the IQR of rho about it and that
+    IQR's bootstrap error over the contacts (the trend held fixed)."""
     rho, angle = np.asarray(rho, dtype=float), np.asarray(angle, dtype=float)
     ok = np.isfinite(rho)
     bins = orientation_bins(angle[ok], n_bins)
     med = _binned_median(rho[ok], bins, n_bins)
-    return med, robust_spread(rho[ok] - med[bins])
+    spread, se = iqr_estimate(rho[ok] - med[bins])
+    return med, spread, se
 
 
 def rho_similar_more_scatter_in_simulation(rho_us: Sequence, rho_sim: Sequence, angle_us: Sequence | None = None,
-                                           angle_sim: Sequence | None = None) -> Claim:
+                                           angle_sim: Sequence | None = None,
+                                           stages: Sequence[str] | None = None) -> Claim:
     """rho: similar trend by both methods, larger scatter in the simulation (Fig. 9).
 
     Parameters
@@ -1008,26 +1239,32 @@ def rho_similar_more_scatter_in_simulation(rho_us: Sequence, rho_sim: Sequence, 
         Contact-normal angles (rad): the trend is rho against orientation, the scatter
         the spread about it.  Without them: not tested (the spread of rho alone mixes
         the orientation trend with the scatter).
+    stages : sequence of str, optional
+        The names of the stages given (default "1", "2", ...).
     """
     key = "rho_similar_more_scatter_in_simulation"
     if angle_us is None or angle_sim is None:
         return not_tested(key, "needs the contact-normal angles: the IQR of rho alone mixes the orientation "
                                "trend with the scatter")
-    sim_flags, scatter_flags, parts = [], [], []
+    sim_flags, scatter_flags, parts, ratios = [], [], [], []
+    labels = list(stages) if stages is not None else [str(k + 1) for k in range(len(rho_us))]
     for k, (ru, rs) in enumerate(zip(rho_us, rho_sim)):
-        tu, su = _trend_and_scatter(ru, angle_us[k])
-        ts, ss = _trend_and_scatter(rs, angle_sim[k])
+        tu, su, su_se = _trend_and_scatter(ru, angle_us[k])
+        ts, ss, ss_se = _trend_and_scatter(rs, angle_sim[k])
         both_bins = np.isfinite(tu) & np.isfinite(ts)
         gap = float(np.sqrt(np.mean((tu[both_bins] - ts[both_bins]) ** 2)))
         scale = max(float(np.sqrt(np.mean(tu[both_bins] ** 2))), float(np.sqrt(np.mean(ts[both_bins] ** 2))))
         sim_flags.append(gap <= 0.5 * scale)
-        scatter_flags.append(ss > su)
-        parts.append(f"[{k + 1}] trend RMS gap {gap:.3g} vs RMS {scale:.3g}; IQR about the trend US {su:.3g}, "
-                     f"sim {ss:.3g}")
+        more, text = above(ss, ss_se, su, su_se, ("IQR about the trend: sim", "US"))
+        scatter_flags.append(more)
+        ratios.append(ss / su if su > 0 else math.inf)
+        parts.append(f"[{labels[k]}] trend RMS gap {gap:.3g} vs RMS {scale:.3g}; {text}")
     if not parts:
         return not_tested(key, "no stage's rho")
-    verdict = both(HOLDS if all(sim_flags) else FAILS, HOLDS if all(scatter_flags) else FAILS)
-    return _claim(key, verdict, "; ".join(parts))
+    scatter = {HOLDS: True, UNDETERMINED: None}.get(combine_measured(scatter_flags), False)
+    return _claim(key, combine_measured([all(sim_flags), scatter]), "; ".join(parts),
+                  "the stages where the contacts carry shear (2-4; at the isotropic stage 1 every rho is 0)",
+                  decide=(min(ratios), 1.0, True))
 
 
 def sliding_orientation_ranges(angle: Sequence[float], sliding: Sequence[bool], n_bins: int = 12,
@@ -1054,7 +1291,8 @@ def sliding_orientation_ranges(angle: Sequence[float], sliding: Sequence[bool], 
     centres = sorted(float((b + 0.5) * 180.0 / n_bins) for b in top)
     return _claim("sliding_orientation_ranges", verdict,
                   f"{int(slide.sum())} sliding of {int(count.sum())}; the {n_top} bins centred at "
-                  f"{', '.join(f'{c:.0f}' for c in centres)} deg hold {enrichment:.2f} x their share")
+                  f"{', '.join(f'{c:.0f}' for c in centres)} deg hold {enrichment:.2f} x their share",
+                  decide=(enrichment, 2.0, True))
 
 
 def bonded_rho_exceeds_one(rho_min: Sequence[float], rho_max: Sequence[float]) -> Claim:
@@ -1084,16 +1322,22 @@ def bonded_rho_less_scatter(rho_bonded: Sequence[float], rho_frictional: Sequenc
         tan phi: also compares with the frictional f_s/f_n (the two rho of Eq. 23 are
         normalized differently, by a factor 1/tan 15 deg = 3.7).
     """
-    b, f = robust_spread(rho_bonded), robust_spread(rho_frictional)
-    first = b < f
-    text = f"IQR of rho at stage 3: bonded {b:.3g}, frictional {f:.3g}"
+    (b, be), (f, fe) = iqr_estimate(rho_bonded), iqr_estimate(rho_frictional)
+    first, text = above(f, fe, b, be, ("IQR of rho at stage 3: frictional", "bonded"))
     if friction_coefficient is None:
-        return _claim("bonded_rho_less_scatter", PARTLY if first else FAILS, text,
+        verdict = {True: PARTLY, None: UNDETERMINED}.get(first, FAILS)
+        return _claim("bonded_rho_less_scatter", verdict, text,
                       "the same normalization (f_s/f_n for both) not compared: no friction coefficient")
-    f2 = robust_spread(np.asarray(rho_frictional, dtype=float) * friction_coefficient)
-    second = b < f2
-    verdict = HOLDS if first and second else (PARTLY if first else FAILS)
-    return _claim("bonded_rho_less_scatter", verdict, text + f", frictional f_s/f_n {f2:.3g}")
+    f2, f2e = iqr_estimate(np.asarray(rho_frictional, dtype=float) * friction_coefficient)
+    second, text2 = above(f2, f2e, b, be, ("frictional f_s/f_n", "bonded"))
+    if first is True and second is True:
+        verdict = HOLDS
+    elif first is True:
+        verdict = PARTLY
+    else:
+        verdict = {None: UNDETERMINED}.get(first, FAILS)
+    return _claim("bonded_rho_less_scatter", verdict, text + "; " + text2, decide=(f / b if b > 0 else math.inf, 1.0,
+                                                                                   True))
 
 
 def other_packings_similar(verdicts: Mapping[str, Mapping[str, str]], reference: str = "A") -> Claim:
@@ -1112,7 +1356,7 @@ def other_packings_similar(verdicts: Mapping[str, Mapping[str, str]], reference:
         if packing == reference:
             continue
         for key, v in theirs.items():
-            if key in ref and NOT_TESTED not in (v, ref[key]):
+            if key in ref and not {NOT_TESTED, UNDETERMINED} & {v, ref[key]}:  # compare decided verdicts
                 total += 1
                 agree += v == ref[key]
                 parts.append(f"{packing} {key}: {v} ({reference}: {ref[key]})")
@@ -1223,6 +1467,10 @@ PAPER_CHECKS: dict[str, Callable[[], Claim]] = {
     "bonded_ks_half_kn": bonded_ks_half_kn,
 }
 
+#: the stages of Fig. 9 judged: those where the contacts carry shear (at the isotropic
+#: stage 1 every rho is 0, and "more scatter" could never hold)
+RHO_STAGES = ("2", "3", "4")
+
 #: the stage claims compared across packings by ``other_packings_similar``
 STAGE_CLAIMS = ("minor_direction_contacts_disappear", "zeta_std_increases", "lambda_spread_increases",
                 "rotation_std_increases")
@@ -1252,6 +1500,26 @@ def _stage_values(stages: Mapping, what: str, stat: str | None, name: str, stage
             raise Missing(f"{name}[{s!r}][{what!r}]{'' if stat is None else f'[{stat!r}]'} (not finite)")
         out.append(item)
     return out
+
+
+def _stage_se(stages: Mapping, what: str, stat: str, stage_keys=("1", "2", "3", "4")) -> list | None:
+    """The bootstrap errors of ``stages[s][what][stat]`` (``stages[s][what]["se"][stat]``;
+    for ``fabric_estimates``, ``[stat]["se"]``), None where a stage has none (older
+    stage files)."""
+    out = []
+    for s in stage_keys:
+        node = stages.get(s, {}).get(what) if isinstance(stages.get(s), Mapping) else None
+        if not isinstance(node, Mapping):
+            return None
+        se = node.get(stat, {}).get("se") if what == "fabric_estimates" else node.get("se", {}).get(stat)
+        if se is None:
+            return None
+        out.append(float(se))
+    return out
+
+
+def _fabric_estimate(stages: Mapping, name: str, stat: str, field: str = "value", stage_keys=("1", "2", "3", "4")):
+    return [_get({name: stages}, name, s, "fabric_estimates", stat, field) for s in stage_keys]
 
 
 def _stages_of(m: Mapping, case: str, method: str = "simulation") -> tuple[Mapping, str]:
@@ -1289,14 +1557,36 @@ def _contact_arrays(m: Mapping, case: str, method: str, stage: str) -> Mapping:
 
 def _inputs_stage_claim(m: Mapping, key: str, case: str) -> dict:
     stages, name = _stages_of(m, case)
-    if key == "minor_direction_contacts_disappear" or key == "stress_axis_material_axis":
-        return {"fabric_by_stage": _stage_values(stages, "fabric", None, name)}
-    if key == "zeta_std_increases" or key == "fit_good_stage2_worse_3_4":
-        return {"zeta_std": _stage_values(stages, "zeta", "std", name)}
+    if key == "minor_direction_contacts_disappear":
+        return {"fabric_by_stage": _stage_values(stages, "fabric", None, name),
+                "ratio_se": _stage_se(stages, "fabric_estimates", "axial_ratio")}
+    if key == "stress_axis_material_axis":
+        try:
+            ci = _fabric_estimate(stages, name, "axis_angle", "ci95")
+        except Missing:
+            ci = None
+        return {"fabric_by_stage": _stage_values(stages, "fabric", None, name), "angle_ci95": ci}
+    if key == "zeta_std_increases":
+        return {"zeta_std": _stage_values(stages, "zeta", "std", name),
+                "zeta_std_se": _stage_se(stages, "zeta", "std")}
+    if key == "fit_good_stage2_worse_3_4":
+        out = {"zeta_std": _stage_values(stages, "zeta", "std", name), "zeta_std_se": _stage_se(stages, "zeta", "std")}
+        try:
+            bonded, bname = _stages_of(m, case.split("-")[0] + "-bonded")
+            out["bonded_stage2"] = float(_stage_values(bonded, "zeta", "std", bname, ("2",))[0])
+            se = _stage_se(bonded, "zeta", "std", ("2",))
+            out["bonded_stage2_se"] = None if se is None else se[0]
+        except Missing:
+            pass
+        return out
     if key == "lambda_spread_increases":
-        return {"lambda_std": _lambda_stat(stages, name, "std")}
+        std = _lambda_stat(stages, name, "std")
+        ses = {c: _stage_se({s: {"lambda": stages[s]["lambda"][c]} for s in ("1", "2", "3", "4")}, "lambda", "std")
+               for c in std}
+        return {"lambda_std": std, "lambda_se": None if any(v is None for v in ses.values()) else ses}
     if key == "rotation_std_increases":
-        return {"stds": _stage_values(stages, "rotation_increment", "std", name)}
+        return {"stds": _stage_values(stages, "rotation_increment", "std", name),
+                "stds_se": _stage_se(stages, "rotation_increment", "std")}
     raise KeyError(key)
 
 
@@ -1318,8 +1608,12 @@ def _inputs(m: Mapping, key: str) -> dict:
         return {"stress_ratio": _get(d, "stress_ratio"), "difference": _get(d, "difference")}
     if key in ("sliding_at_ratio_1p5", "sliding_and_lost_increase"):
         c = _get(m, "curves", "A-frictional", "simulation")
-        return {"stress_ratio": _get(c, "stress_ratio"), "sliding_fraction": _get(c, "sliding_fraction"),
-                "lost_fraction": _get(c, "lost_fraction")}
+        out = {"stress_ratio": _get(c, "stress_ratio"), "sliding_fraction": _get(c, "sliding_fraction"),
+               "lost_fraction": _get(c, "lost_fraction")}
+        if key == "sliding_at_ratio_1p5":
+            info = m.get("packing_info", {}).get("A-frictional", {})
+            out["n_contacts"] = info.get("n_contact_pairs")
+        return out
     if key in ("minor_direction_contacts_disappear", "stress_axis_material_axis", "zeta_std_increases",
                "fit_good_stage2_worse_3_4", "lambda_spread_increases", "rotation_std_increases"):
         return _inputs_stage_claim(m, key, "A-frictional")
@@ -1327,11 +1621,13 @@ def _inputs(m: Mapping, key: str) -> dict:
         bonded, bname = _stages_of(m, "A-bonded")
         fr, fname = _stages_of(m, "A-frictional")
         return {"bonded_zeta_std": _stage_values(bonded, "zeta", "std", bname),
-                "frictional_zeta_std": _stage_values(fr, "zeta", "std", fname)}
+                "frictional_zeta_std": _stage_values(fr, "zeta", "std", fname),
+                "bonded_se": _stage_se(bonded, "zeta", "std"), "frictional_se": _stage_se(fr, "zeta", "std")}
     if key == "rotation_mean_near_zero":
         st, name = _stages_of(m, "A-frictional")
         return {"means": _stage_values(st, "rotation_increment", "mean", name),
-                "stds": _stage_values(st, "rotation_increment", "std", name)}
+                "stds": _stage_values(st, "rotation_increment", "std", name),
+                "mean_se": _stage_se(st, "rotation_increment", "mean")}
     if key == "coordination_number_A":
         for case in ("A-bonded", "A-frictional"):
             try:
@@ -1341,7 +1637,7 @@ def _inputs(m: Mapping, key: str) -> dict:
         raise Missing("measurements['packing_info']['A-bonded' or 'A-frictional']['coordination_number']")
     if key == "zeta_mean_near_zero":
         st, name = _stages_of(m, "A-frictional")
-        return {"means": _stage_values(st, "zeta", "mean", name)}
+        return {"means": _stage_values(st, "zeta", "mean", name), "mean_se": _stage_se(st, "zeta", "mean")}
     if key == "bonded_rotation_negligible":
         means, increments = {}, None
         for method in ("simulation", "uniform-strain"):
@@ -1361,15 +1657,18 @@ def _inputs(m: Mapping, key: str) -> dict:
         return {"weighted_mean_stress": _get(avg, "weighted_mean"), "stress": _get(avg, "stress")}
     if key in ("particle_shear_with_zero_mean", "particle_shear_grows"):
         st, name = _stages_of(m, "A-frictional")
-        stress = [np.asarray(s, dtype=float) for s in _stage_values(st, "stress", None, name)]
         lam = _lambda_stat(st, name, "std", ["xy"])["xy"]
-        normal = [float(np.trace(s)) for s in stress]
+        lam_se = _stage_se({s: {"lambda": st[s]["lambda"]["xy"]} for s in ("1", "2", "3", "4")}, "lambda", "std")
         if key == "particle_shear_grows":
-            return {"lambda_xy_std": lam, "normal_sum": normal}
-        return {"shear_stress": [float(s[0, 1]) for s in stress], "normal_sum": normal, "lambda_xy_std": lam}
+            return {"shear_std": _stage_values(st, "particle_shear_xy", "std", name),
+                    "shear_std_se": _stage_se(st, "particle_shear_xy", "std"), "lambda_xy_std": lam}
+        stress = [np.asarray(s, dtype=float) for s in _stage_values(st, "stress", None, name)]
+        normal = [float(np.trace(s)) for s in stress]
+        return {"shear_stress": [float(s[0, 1]) for s in stress], "normal_sum": normal, "lambda_xy_std": lam,
+                "lambda_xy_se": lam_se}
     if key == "rho_similar_more_scatter_in_simulation":
         rho_us, rho_sim, a_us, a_sim = [], [], [], []
-        for s in ("1", "2", "3", "4"):
+        for s in RHO_STAGES:
             cu = _contact_arrays(m, "A-frictional", "uniform-strain", s)
             cs = _contact_arrays(m, "A-frictional", "simulation", s)
             rho_us.append(_get(cu, "rho"))
@@ -1378,7 +1677,7 @@ def _inputs(m: Mapping, key: str) -> dict:
             a_sim.append(cs.get("angle"))
         with_angles = all(a is not None for a in a_us + a_sim)
         return {"rho_us": rho_us, "rho_sim": rho_sim, "angle_us": a_us if with_angles else None,
-                "angle_sim": a_sim if with_angles else None}
+                "angle_sim": a_sim if with_angles else None, "stages": list(RHO_STAGES)}
     if key == "sliding_orientation_ranges":
         c = _contact_arrays(m, "A-frictional", "simulation", "4")
         rho = np.asarray(_get(c, "rho"), dtype=float)

@@ -658,6 +658,8 @@ class _MethodRun:
         # the increment whose fields (displacements, rotation increments) a stage shows:
         # stage 1's state is the isotropic one, its fields those leaving it
         self.fields = {int(k): int(v.get("field_increment", v["increment"])) for k, v in stages.items()}
+        # the probe increment from a stage's state (run_analysis.probe_field), where it has one
+        self.probes = {int(k): os.path.join(self.dir, v["probe"]) for k, v in stages.items() if v.get("probe")}
         self._states: dict = {}
 
     def path(self, index: int) -> str:
@@ -693,6 +695,19 @@ class _MethodRun:
                     return k, {"positions": self.state(k).packing.positions[keep] - disp, "displacement": disp,
                                "rotation": rot}
         return None
+
+    def probe_field(self, stage: int) -> dict | None:
+        """The fields of a stage's probe increment (rattlers at the stage's state left
+        out), or None where the stage has no probe (or its file is missing)."""
+        path = self.probes.get(stage)
+        if path is None or not os.path.exists(path):
+            return None
+        keep = self.carrying(self.stages[stage])
+        with np.load(path, allow_pickle=False) as z:
+            disp = z["increment_displacement"][keep]
+            rot = z["increment_rotation"][keep] if "increment_rotation" in z.files else None
+            positions = z["positions"][keep]
+        return {"positions": positions - disp, "displacement": disp, "rotation": rot}
 
     def carrying(self, index: int) -> np.ndarray:
         """Particles with a force-carrying contact at ``index`` (the others, rattlers,
@@ -734,15 +749,22 @@ def _method_runs(run_dir: str) -> dict[str, _MethodRun]:
 
 def _field_groups(mr: _MethodRun) -> list[tuple[str, dict]]:
     """(label, fields) of every stage's increment field, stages on the same increment merged."""
-    fields, field_index = {}, {}
+    fields, field_index, probed = {}, {}, {}
     for stage in sorted(mr.stages):
+        probe = mr.probe_field(stage)
+        if probe is not None:  # stages on one increment share its probe
+            probed.setdefault(mr.stages[stage], (probe, []))[1].append(stage)
+            continue
         hit = mr.increment_field(mr.fields[stage])
         if hit is None:
             warnings.warn(f"{mr.dir}: no increment field at stage {stage} (increment {mr.fields[stage]}); "
                           "left out of Figs. 4-6", stacklevel=3)
             continue
         field_index[stage], fields[hit[0]] = hit
-    return [(label, fields[index]) for label, index, _ in _stage_groups(field_index)]
+    out = [(label, fields[index], numbers[0]) for label, index, numbers in _stage_groups(field_index)]
+    out += [(f"{_stage_name(numbers)} (probe from increment {index})", probe, numbers[0])
+            for index, (probe, numbers) in probed.items()]
+    return [(label, field) for label, field, _ in sorted(out, key=lambda item: item[2])]
 
 
 def plot_run(run_dir: str, out_dir: str | None = None) -> list[str]:

@@ -147,6 +147,18 @@ def _generate(case: Case, seed: int, particles: int | None, progress=None, geome
     return pre, law, pk, contacts, state, info
 
 
+def isotropic_info(run_dir: str, method: str = "simulation") -> dict:
+    """:func:`granmech.report_info.packing_info` of a run's isotropic state: its stage 1
+    (the end of the confinement, ``<method>/stages.json``)."""
+    from .report_info import packing_info
+    from .runs import load_state, materialize
+
+    mdir = os.path.join(run_dir, method)
+    index = int(_stages(run_dir, method)["1"]["increment"])
+    ss, _ = load_state(materialize(mdir, index))
+    return packing_info(ss.packing, ss.contacts, ss.contact_state)
+
+
 def _moduli(pk, contacts, state, law) -> dict:
     from .mechanics.simulation import simulation_moduli
     from .mechanics.uniform_strain import uniform_strain_moduli
@@ -219,7 +231,8 @@ CLAIM_GROUPS = (
 )
 
 #: The fields of a claim record (claims.csv's columns, summary.json's keys)
-CLAIM_FIELDS = ("group", "key", "where", "quote", "packing", "measured", "rule", "verdict", "note")
+CLAIM_FIELDS = ("group", "key", "where", "quote", "packing", "measured", "rule", "verdict", "note", "figure",
+                "threshold")
 
 #: K_s/K_n of the extra bonded run of packing A (the paper: "Other values of K_s ranging
 #: from 0.5K_n to K_n [...] give similar results"); Table 2's own is 8.8/17.5 = 0.503
@@ -275,8 +288,24 @@ def _particle_stress_average(ss) -> tuple[np.ndarray, np.ndarray]:
     return mean, stress(cs.branch, forces, pk.volume)
 
 
+def deviatoric_curve(run_dir: str, method: str) -> dict:
+    """A method's stress-strain table from the isotropic state on: the rows after its
+    stage 1 (the end of the confinement, ``<method>/stages.json``), the axial strain
+    measured from that state (the paper's curves start at the isotropic stress; a bonded
+    packing's own confinement is not deviatoric loading)."""
+    curve = _curve(run_dir, method)
+    path = os.path.join(run_dir, method, "stages.json")
+    start = int(_read_json_file(path).get("1", {}).get("increment", 0)) if os.path.exists(path) else 0
+    rows = curve["increment"] >= start
+    at = np.flatnonzero(curve["increment"] == start)
+    base = float(curve["axial_strain"][at[0]]) if at.size else 0.0
+    out = {k: v[rows] for k, v in curve.items()}
+    out["axial_strain"] = out["axial_strain"] - base
+    return out
+
+
 def _curve_difference(run_dir: str) -> dict:
-    us, sim = _curve(run_dir, "uniform-strain"), _curve(run_dir, "simulation")
+    us, sim = deviatoric_curve(run_dir, "uniform-strain"), deviatoric_curve(run_dir, "simulation")
     levels, diff = strain_difference(us["stress_ratio"], us["axial_strain"], sim["stress_ratio"], sim["axial_strain"])
     return {"stress_ratio": levels, "difference": diff}
 
@@ -392,7 +421,8 @@ def _record(c, runs: dict, source: str) -> dict:
     short = c.quote if len(c.quote) <= 90 else c.quote[:87].rsplit(" ", 1)[0] + " ..."
     return {"group": _group_of(c.key), "key": c.key, "where": c.where, "quote": c.quote, "packing": c.packing,
             "measured": c.measured, "rule": c.rule, "verdict": c.verdict, "note": note, "source": source,
-            "claim": f"{short} ({c.packing})"}
+            "claim": f"{short} ({c.packing})", "figure": c.figure, "threshold": c.threshold,
+            "holds_above": c.holds_above}
 
 
 def evaluate_claims(runs: dict, moduli: dict, infos: dict | None = None, ks_runs: dict | None = None) -> list[dict]:
@@ -413,7 +443,7 @@ def evaluate_claims(runs: dict, moduli: dict, infos: dict | None = None, ks_runs
 
 
 def verdict_counts(claims: list[dict]) -> dict[str, int]:
-    """{verdict: number of claims} over the four verdicts."""
+    """{verdict: number of claims} over the verdicts (:data:`granmech.claims.VERDICTS`)."""
     from .claims import VERDICTS
 
     return {v: sum(c["verdict"] == v for c in claims) for v in VERDICTS}
@@ -435,7 +465,8 @@ def _diameters(preset: str) -> str:
 
     pre = get_preset(preset)
     if pre.size_ratio and pre.size_ratio != 1.0:
-        return f"{pre.diameter:g} and {pre.diameter / pre.size_ratio:.3g}"
+        # size_ratio is small / large (presets: B's 12.7 mm and 12.7/1.4 = 9.07 mm)
+        return f"{pre.diameter:g} and {pre.diameter * pre.size_ratio:.3g}"
     return f"{pre.diameter:g}"
 
 
@@ -447,11 +478,11 @@ def _table1_rows(infos: dict) -> list[list]:
     rows = []
     for preset in ("A", "B", "C"):
         paper = PAPER["table1"][preset]
-        rows.append([preset, "paper", f"{paper['diameter']:g}"] + [paper[k] for k in TABLE1_KEYS] + [""])
+        rows.append([preset, "paper", f"{paper['diameter']:g}"] + [paper[k] for k in TABLE1_KEYS] + ["", ""])
         for name, info in infos.items():
             if name.startswith(preset + "-"):
                 rows.append([preset, "granmech " + name.split("-", 1)[1], _diameters(preset)]
-                            + [info[k] for k in TABLE1_KEYS] + [info["rattlers"]])
+                            + [info[k] for k in TABLE1_KEYS] + [info["rattlers"], info.get("mean_stress") or ""])
     return rows
 
 
@@ -487,7 +518,8 @@ _FIGURE_ORDER = [
     ("fig9_rho", "Fig. 10: contact force ratio rho, bonded A", "A-bonded"),
 ]
 
-_VERDICT_CLASS = {"holds": "v-holds", "partly": "v-partly", "does not hold": "v-fails", "not tested": "v-nt"}
+_VERDICT_CLASS = {"holds": "v-holds", "partly": "v-partly", "does not hold": "v-fails", "undetermined": "v-und",
+                  "not tested": "v-nt", "packing difference": "v-pack"}
 
 
 def _embed(png: str) -> str:
@@ -522,7 +554,7 @@ def _table1_html(summary: dict) -> str:
     from .claims import PAPER
 
     head = ["packing", "source", "particle diameter (m)", "particles", "contacts N = Σ C_n",
-            "coordination number", "area (m²) / volume (m³)", "void ratio", "rattlers"]
+            "coordination number", "area (m²) / volume (m³)", "void ratio", "rattlers", "mean stress (Pa)"]
     rows = []
     for r in summary["table1"]:
         if r[1] == "paper":
@@ -530,7 +562,7 @@ def _table1_html(summary: dict) -> str:
             unit = "m²" if p["dim"] == 2 else "m³"
             size = f"{1e3 * p['diameter']:g} mm ({p['n_particles']})"
             cells = [r[0], "paper (as printed)", size, str(p["n_particles"]), f"{p['n_contacts']:,}",
-                     f"{p['coordination_number']:g}", _sci(p["area_or_volume"], unit), f"{p['void_ratio']:g}", ""]
+                     f"{p['coordination_number']:g}", _sci(p["area_or_volume"], unit), f"{p['void_ratio']:g}", "", ""]
             rows.append("<tr class='paper'>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
         else:
             rows.append("<tr>" + "".join(f"<td>{_cell(v)}</td>" for v in r) + "</tr>")
@@ -540,7 +572,9 @@ def _table1_html(summary: dict) -> str:
 
 def _order_html(summary: dict) -> str:
     """Order of each generated packing (granmech.order): random or crystalline."""
-    rows = []
+    from .order import PSI6_CRYSTALLINE, Q6_CRYSTALLINE, crystalline_flag
+
+    rows, flags = [], []
     for name, info in summary["packings"].items():
         o = info.get("order") or {}
         if not o:
@@ -550,14 +584,21 @@ def _order_html(summary: dict) -> str:
                         f"{100 * o['max_normal_bin_fraction']:.1f} % of the contacts")
         else:
             measures = f"Q<sub>6</sub> = {o['q6']:.3f} (FCC 0.575)"
+        flag = crystalline_flag(o)
+        flags += [name] if flag else []
         rows.append(f"<tr><td>{html.escape(name)}</td><td>{html.escape(str(info.get('protocol', '')))}</td>"
-                    f"<td>{measures}</td><td>{o['random_bond_scale']:.3f}</td></tr>")
+                    f"<td>{measures}</td><td>{o['random_bond_scale']:.3f}</td>"
+                    f"<td class='{'v-fails' if flag else 'v-holds'}'>{html.escape(flag or 'random')}</td></tr>")
     if not rows:
         return ""
+    warning = (f"<p class='v-fails'><b>Partly crystalline: {html.escape(', '.join(flags))}.</b> Their verdicts describe "
+               "an ordered packing, not the random solid of the paper.</p>" if flags else "")
     return ("<p>Order of the packings (force-carrying contacts; a single triangular crystal has |ψ<sub>6</sub>| "
             "= 1 and one bin of 100 %, uniformly spread normals a bin of 8.3 %; 1/√C is the scale of |ψ<sub>6</sub>| "
-            "for C random bonds). Generation protocols: docs/conventions.md, Packings.</p><table><tr><th>case</th>"
-            "<th>protocol</th><th>order</th><th>1/√C</th></tr>" + "".join(rows) + "</table>")
+            f"for C random bonds; flagged partly crystalline at |ψ<sub>6</sub>| ≥ {PSI6_CRYSTALLINE:g} or "
+            f"Q<sub>6</sub> ≥ {Q6_CRYSTALLINE:.3g}, half the crystal's). Generation protocols: docs/conventions.md, "
+            "Packings.</p>" + warning + "<table><tr><th>case</th>"
+            "<th>protocol</th><th>order</th><th>1/√C</th><th>flag</th></tr>" + "".join(rows) + "</table>")
 
 
 def _table3_html(summary: dict) -> str:
@@ -693,6 +734,7 @@ _STYLE = (
     "td.verdict{font-weight:bold;text-align:center}"
     ".v-holds{background:#d4edda;color:#155724}.v-partly{background:#fff3cd;color:#7a5a00}"
     ".v-fails{background:#f8d7da;color:#721c24}.v-nt{background:#e2e3e5;color:#383d41}"
+    ".v-und{background:#fff3cd;color:#6c5200;font-style:italic}.v-pack{background:#d6e4f0;color:#1c3d5a}"
     "p.counts span{padding:2px 8px;border-radius:3px;margin-right:4px;font-weight:bold}")
 
 
@@ -1253,6 +1295,10 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
         if case.law == "bonded" and os.path.exists(friction_case):
             ratios = _read_json_file(friction_case)["stress_ratios"]
         analyze_run(run_dir, ratios=ratios)
+        if case.law == "bonded":
+            # Table 1's row of a bonded case: the isotropic state its tests start from (the
+            # run's own confinement under the bonded law), not the geometry before it
+            infos[case.name] = {**isotropic_info(run_dir), "order": info["order"], "protocol": info["protocol"]}
         runs[case.name] = run_dir
         engines[case.name] = case_engine(case, engine)
         run_rows += _run_rows(case.name, run_dir, statuses, loading, time.time() - t_case)
@@ -1312,7 +1358,7 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
     table1 = _table1_rows(infos)
     table3 = _table3_rows(moduli)
     _write_csv(os.path.join(out, "table1_packings.csv"),
-               ["packing", "source", "diameter_m", *TABLE1_KEYS, "rattlers"], table1)
+               ["packing", "source", "diameter_m", *TABLE1_KEYS, "rattlers", "mean_stress_Pa"], table1)
     _write_csv(os.path.join(out, "table3_moduli.csv"),
                ["case", "modulus", "paper_uniform_strain_Pa", "paper_simulation_Pa", "uniform_strain_Pa",
                 "simulation_Pa", "relative_difference", "paper_relative_difference"], table3)

@@ -30,6 +30,7 @@ from .analysis import contact_force_ratio, contact_states, fabric_tensor, force_
 from .errors import GranmechError
 from .mechanics.assembly import particle_stress
 from .runs import load_state, materialize, method_finished
+from .uncertainty import bootstrap, mean_std_intervals
 
 
 #: History columns the analyses read (besides the stress and strain components)
@@ -104,6 +105,10 @@ def read_stress_strain(method_dir: str) -> dict[str, np.ndarray]:
     return table
 
 
+#: Stage 4 is read at this fraction of the failure stress ratio (the rising branch just
+#: below failure; docs/conventions.md, "The study")
+STAGE4_FRACTION = 0.95
+
 #: Phases of a history that are deviatoric loading (the stages lie on them)
 _DEVIATORIC = ("compression", "post-peak")
 
@@ -120,8 +125,10 @@ def stage_ratios(rows: list[dict], finished: bool = True) -> dict[int, float]:
     * stage 3: the stress ratio at the onset of dilation, the row where the
       compression-positive volumetric strain peaks -- if the curve dilates after it
       (a curve whose volume only decreases, as with bonded contacts, has no stage 3);
-    * stage 4: the stress ratio at failure, the largest of the path (a
-      stress-controlled path that fails ends there); none while ``finished`` is False;
+    * stage 4: :data:`STAGE4_FRACTION` of the stress ratio at failure, the largest of
+      the path (a stress-controlled path that fails ends there), on the rising branch:
+      not the failure increment itself, whose size and state depend on how the last
+      load step lands; none while ``finished`` is False;
     * stage 2: midway between stages 1 and 3 (1 and 4 where there is no stage 3).
 
     Returns {stage: stress ratio} for the stages the curve defines.
@@ -136,7 +143,7 @@ def stage_ratios(rows: list[dict], finished: bool = True) -> dict[int, float]:
     if ev[peak] > ev[-1] and peak < len(ev) - 1:
         out[3] = float(ratio[peak])
     if finished:
-        out[4] = float(ratio.max())
+        out[4] = max(STAGE4_FRACTION * float(ratio.max()), out.get(3, 1.0))
     top = out.get(3, out.get(4))
     if top is not None:
         out[2] = 0.5 * (1.0 + top)
@@ -205,12 +212,45 @@ def contact_evolution(method_dir: str, rows: list[dict]) -> tuple[np.ndarray, np
 
 
 def _stats(values: np.ndarray) -> dict:
+    """n, mean, std, min, max of the finite values, with the bootstrap standard errors
+    (``se``) and 95 % intervals (``ci95``) of the mean and the std over the items
+    (:func:`granmech.uncertainty.mean_std_intervals`)."""
     values = np.asarray(values, dtype=float)
     values = values[np.isfinite(values)]
     if values.size == 0:
         return {"n": 0}
+    boot = mean_std_intervals(values)
     return {"n": int(values.size), "mean": float(values.mean()), "std": float(values.std()),
-            "min": float(values.min()), "max": float(values.max())}
+            "min": float(values.min()), "max": float(values.max()),
+            "se": {k: b["se"] for k, b in boot.items()}, "ci95": {k: b["ci95"] for k, b in boot.items()}}
+
+
+def fabric_estimates(normals: np.ndarray) -> dict:
+    """The fabric statistics the claims judge, each with its bootstrap error over the
+    contacts (:func:`granmech.uncertainty.bootstrap`): ``anisotropy`` (F_max -
+    F_min)/(F_max + F_min), ``axial_ratio`` F_axial / mean F_lateral (the load axis
+    the last), ``axis_angle`` the angle (deg) between the load axis and the nearest
+    principal axis of <n n>."""
+    n = np.asarray(normals, dtype=float)
+    d = n.shape[1]
+
+    def tensors(a):  # (B, C, d) -> (B, d, d)
+        return np.einsum("bci,bcj->bij", a, a) / a.shape[1]
+
+    def anisotropy(a):
+        w = np.linalg.eigvalsh(tensors(a))
+        return (w[:, -1] - w[:, 0]) / (w[:, -1] + w[:, 0])
+
+    def axial_ratio(a):
+        f = tensors(a)
+        return f[:, d - 1, d - 1] / np.mean(np.diagonal(f, axis1=1, axis2=2)[:, :d - 1], axis=1)
+
+    def axis_angle(a):
+        _, v = np.linalg.eigh(tensors(a))
+        return np.degrees(np.arccos(np.clip(np.abs(v[:, d - 1, :]).max(axis=1), 0.0, 1.0)))
+
+    return {"anisotropy": bootstrap(n, anisotropy), "axial_ratio": bootstrap(n, axial_ratio),
+            "axis_angle": bootstrap(n, axis_angle)}
 
 
 def stage_summary(increment_file: str, friction_coefficient: float | None, field_file: str | None = None) -> dict:
@@ -233,9 +273,13 @@ def stage_summary(increment_file: str, friction_coefficient: float | None, field
     out: dict = {"stress": ss.stress.tolist(), "stress_ratio": float(ss.stress[d - 1, d - 1] / ss.stress[0, 0]),
                  "rattlers": int((~carrying).sum())}
     out["fabric"] = fabric_tensor(cs.normal[active]).tolist() if active.any() else None
+    if active.sum() >= 2:
+        out["fabric_estimates"] = fabric_estimates(cs.normal[active])
     ps = particle_stress(cs, st.forces(cs.normal), pk.particle_volumes, pk.void_ratio)
     lam = stress_deviation(ps, ss.stress)[carrying]
     out["lambda"] = {f"{'xyz'[a]}{'xyz'[b]}": _stats(lam[:, a, b]) for a in range(d) for b in range(a, d)}
+    # the particle shear stress itself (Pa, Eq. 20), whose magnitude Fig. 7's text speaks of
+    out["particle_shear_xy"] = _stats(ps[carrying][:, 0, 1])
     rho = contact_force_ratio(cs.normal, st.normal_force, st.tangential_force, friction_coefficient)
     out["rho"] = _stats(rho)
     if friction_coefficient is not None and friction_coefficient > 0:  # sliding, at the cone, mobilisation
@@ -253,6 +297,44 @@ def stage_summary(increment_file: str, friction_coefficient: float | None, field
         out["rotation_increment"] = _stats((rot[:, -1] if d == 2 else np.linalg.norm(rot, axis=1))[carrying])
     out["rotation_total"] = _stats((ss.rotation[:, -1] if d == 2 else np.linalg.norm(ss.rotation, axis=1))[carrying])
     return out
+
+
+#: The probe of a stage's incremental fields (zeta, rotation increments): one load
+#: increment of this fraction of the run's own (``loading.increment``), from the
+#: stage's state.  Every stage of every method gets the same probe, so that their
+#: fields compare like with like -- not the increment that happened to reach the stage
+#: (after the load-step halving near failure a fraction of a step, and at the failure
+#: increment a slip avalanche whose size depends on how the last step lands).
+PROBE_FRACTION = 0.25
+
+
+def probe_field(mdir: str, index: int, fraction: float = PROBE_FRACTION) -> str | None:
+    """The increment file of a probe: one load increment of ``fraction`` of the run's
+    ``loading.increment`` from the state of increment ``index`` (deviatoric loading
+    under the run's control; stage 1's isotropic state too), solved by the run's solver.
+
+    Kept as ``<method>/probes/<index>.npz`` (an increment file, recomputed if missing;
+    the solvers are deterministic).  Returns its path, or None where the probe does not
+    converge (the state is at failure: the stage keeps its own increment's field).
+    """
+    from dataclasses import replace
+
+    from .loading import _control
+    from .runs import _read_json, _save_state, _solver_and_path
+
+    path = os.path.join(mdir, "probes", f"{int(index):05d}.npz")
+    if os.path.exists(path):
+        return path
+    run_dir, method = os.path.split(os.path.normpath(mdir))
+    solver, cfg = _solver_and_path(_read_json(os.path.join(run_dir, "config.json")), method)
+    ss, ds = load_state(materialize(mdir, int(index)))
+    probe = replace(ds, phase="compression", step_fraction=float(fraction))
+    nxt, rec = solver.step(ss, _control(cfg, probe, ss, getattr(solver, "drift_tolerance", solver.tolerance)))
+    if not rec.converged:
+        return None
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    _save_state(path, nxt, replace(probe, index=ds.index + 1), rec)
+    return path
 
 
 def run_friction_coefficient(run_dir: str) -> float | None:
@@ -304,7 +386,7 @@ def unfinished(run_dir: str) -> dict[str, str]:
     return out
 
 
-def analyze_run(run_dir: str, ratios: dict[int, float] | None = None) -> dict:
+def analyze_run(run_dir: str, ratios: dict[int, float] | None = None, probes: bool = True) -> dict:
     """Write the tables and stage summaries of every method of a run (and its initial
     moduli, :func:`initial_moduli`); return the summaries by method.
 
@@ -312,7 +394,9 @@ def analyze_run(run_dir: str, ratios: dict[int, float] | None = None) -> dict:
     those of the frictional case of the same packing, for its bonded comparison), or
     read off the simulation's curve (:func:`stage_ratios`; the first method's where
     there is no simulation).  Every method then has its stages at those stress ratios
-    (:func:`stage_increments`); ``RUN_DIR/stages.json`` records them."""
+    (:func:`stage_increments`); ``RUN_DIR/stages.json`` records them.  Each stage's
+    incremental fields are those of a probe increment from its state
+    (:func:`probe_field`; ``probes=False``: the stage's own increment)."""
     if not os.path.isdir(run_dir):
         raise GranmechError(f"no such run folder: {run_dir}")
     mu = run_friction_coefficient(run_dir)
@@ -331,7 +415,9 @@ def analyze_run(run_dir: str, ratios: dict[int, float] | None = None) -> dict:
     with open(os.path.join(run_dir, "stages.json"), "w", encoding="utf-8") as fh:
         json.dump({"stress_ratios": {str(k): v for k, v in ratios.items()}, "source": source,
                    "definition": "1: the isotropic state; 3: the stress ratio at the onset of dilation; 2: midway "
-                                 "between 1 and 3; 4: the stress ratio at failure (see run_analysis.stage_ratios)"},
+                                 f"between 1 and 3; 4: {STAGE4_FRACTION:g} of the stress ratio at failure (see "
+                                 "run_analysis.stage_ratios); every stage's fields: a probe increment of "
+                                 f"{PROBE_FRACTION:g} of the load increment from its state (run_analysis.probe_field)"},
                   fh, indent=1)
     result = {}
     for method in methods:
@@ -353,11 +439,17 @@ def analyze_run(run_dir: str, ratios: dict[int, float] | None = None) -> dict:
         last = int(rows[-1]["increment"])
         summary = {}
         for stage, index in stages.items():
-            # stage 1's state is the isotropic one; its fields those of the first deviatoric increment
+            # the fields of every stage: the probe increment from its state (PROBE_FRACTION);
+            # where it does not converge, the stage's own increment (stage 1: the first
+            # deviatoric one, its state the isotropic start)
+            probe = probe_field(mdir, index) if probes else None
             field = index + 1 if stage == 1 and index < last else index
-            summary[str(stage)] = {"increment": index, "field_increment": field,
-                                   "target_stress_ratio": ratios[stage],
-                                   **stage_summary(materialize(mdir, index), mu, materialize(mdir, field))}
+            item = {"increment": index, "field_increment": field, "target_stress_ratio": ratios[stage]}
+            if probe is not None:
+                item["probe"] = os.path.relpath(probe, mdir)
+                item["probe_fraction"] = PROBE_FRACTION
+            summary[str(stage)] = {**item, **stage_summary(materialize(mdir, index), mu,
+                                                           probe or materialize(mdir, field))}
         with open(os.path.join(mdir, "stages.json"), "w", encoding="utf-8") as fh:
             json.dump(summary, fh, indent=1)
         result[method] = summary
