@@ -682,6 +682,28 @@ def _check_output_folder(path: str, option: str) -> None:
 def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
+    if args.seeds is not None:  # the ensemble over seeds (checked before the output folder is made)
+        from .ensemble import parse_seeds, reproduce_seeds
+
+        if args.sizes is not None:
+            raise GranmechError("--seeds and --sizes exclude each other: run the ensemble at one size "
+                                "(--particles N, or the presets')")
+        seeds = parse_seeds(args.seeds)
+        _check_output_folder(args.out, "--out")
+        result = reproduce_seeds(args.out, seeds, quick=args.quick, particles=args.particles, engine=args.engine,
+                                 workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                                 progress=_progress(args.quiet))
+        _end_progress(args.quiet)
+        for c in result["claims"]:
+            freq = ", ".join(f"{n} {v}" for v, n in c["frequencies"].items())
+            print(f"- {c['verdict']:>13s}: {c['key']} ({c['packing']}) -- {freq}; {c['reason']}")
+        print(f"report: {_shown(result['report'])} ({result['seconds']:.0f} s)")
+        return 0
+    for option in ("workers", "scheduler"):
+        if getattr(args, option) is not None:
+            raise GranmechError(f"--{option} runs the seeds of an ensemble: give --seeds LIST (e.g. --seeds 0-7)")
+    if args.resume:
+        raise GranmechError("--resume keeps the finished seeds of an ensemble: give --seeds LIST")
     if args.sizes is not None:  # (checked before the output folder is made)
         from .reproduce import parse_sizes, reproduce_sizes
 
@@ -861,6 +883,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="engine of the simulation runs: auto (newton for the bonded cases, relaxation for the "
                         "frictional ones), or newton (the paper's static method) or relaxation for every case "
                         "(default: %(default)s)")
+    p.add_argument("--seeds", metavar="LIST",
+                   help="the study as an ensemble: one study per seed of a list of seeds and ranges (e.g. 0-7), each "
+                        "in DIR/seed<k>/, and DIR/report.html of each claim over the seeds (verdict frequencies, "
+                        "the deciding figure's 95 %% interval, an ensemble verdict) (default: a single study)")
+    p.add_argument("--workers", type=_integer(1), metavar="N",
+                   help="with --seeds: worker processes of the local Dask cluster (default: the usable cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="with --seeds: the address of a running Dask scheduler (e.g. tcp://host:8786) instead of a "
+                        "local cluster (default: a local cluster)")
+    p.add_argument("--resume", action="store_true",
+                   help="with --seeds: keep every seed already finished with the same settings, run the others "
+                        "(default: run every seed)")
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
     p.set_defaults(func=_cmd_reproduce)
 

@@ -1,0 +1,345 @@
+"""The study as an ensemble over seeds: ``granmech reproduce --seeds 0-7``.
+
+One packing is one draw: a verdict that another seed turns over says more about that
+packing than about the paper.  :func:`reproduce_seeds` runs the whole study
+(:func:`granmech.reproduce.reproduce`) once per seed, each into ``DIR/seed<k>/`` with its
+own report, on the sweep's backends (:class:`granmech.sweep.DaskBackend`: a
+``LocalCluster`` of ``--workers`` processes by default, or the scheduler at
+``--scheduler``; :class:`~granmech.sweep.SerialBackend` for one worker), and writes
+
+* ``DIR/ensemble.csv`` -- per statement: the verdict of each seed, their frequencies,
+  the deciding figure's mean and 95 % interval over the seeds (Student t,
+  :func:`granmech.sweep.mean_ci95`), its threshold, the ensemble verdict;
+* ``DIR/ensemble.json`` -- the same as data, with the settings;
+* ``DIR/report.html`` -- the table and a figure of each statement's deciding figure per
+  seed against its threshold (``DIR/figures/ensemble.png``).
+
+The ensemble verdict (:func:`ensemble_verdict`, :data:`AGREEMENT`): a statement
+**holds** when at least 80 % of the seeds hold *and* the 95 % interval of its deciding
+figure over the seeds lies on the holding side of its threshold; it **does not hold**
+when at least 80 % do not hold and the interval lies on the other side; a statement
+on which 80 % of the seeds give one other verdict (partly, not tested) gets it; anything
+else is **undetermined**, and the report names the figure that keeps it so.
+
+``--resume`` keeps every seed whose ``summary.json`` was written by the same settings
+(mode, particles, engine, granmech version) and runs only the others.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+import os
+import re
+import time
+
+import numpy as np
+
+from .errors import GranmechError, require
+
+#: share of the seeds that must agree for an ensemble verdict
+AGREEMENT = 0.8
+#: the most seeds one ensemble runs
+MAX_SEEDS = 256
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``--seeds`` as a list: ``"0-7"`` -> 0..7, ``"0,3,5-6"`` -> [0, 3, 5, 6]; at least two
+    distinct whole numbers, at most :data:`MAX_SEEDS`."""
+    from .generation import MAX_SEED
+
+    seeds: list[int] = []
+    for item in (t.strip() for t in str(text).split(",")):
+        m = re.fullmatch(r"([0-9]+)(?:-([0-9]+))?", item)
+        if not m:
+            raise GranmechError(f"--seeds takes whole numbers and ranges, e.g. 0-7 or 0,2,5-6; got {item!r}")
+        lo, hi = int(m.group(1)), int(m.group(2) if m.group(2) is not None else m.group(1))
+        if hi < lo:
+            raise GranmechError(f"--seeds: the range {item!r} runs backwards")
+        if hi > MAX_SEED:
+            raise GranmechError(f"--seeds: {hi} is above the largest seed {MAX_SEED}")
+        if hi - lo + 1 + len(seeds) > MAX_SEEDS:
+            raise GranmechError(f"--seeds names more than {MAX_SEEDS} seeds")
+        for s in range(lo, hi + 1):
+            if s in seeds:
+                raise GranmechError(f"--seeds names {s} twice")
+            seeds.append(s)
+    require(len(seeds) >= 2, "--seeds needs at least two seeds for an ensemble (e.g. --seeds 0-7); for one, use "
+                             "--seed")
+    return seeds
+
+
+def seed_folder(out: str, seed: int) -> str:
+    return os.path.join(out, f"seed{seed}")
+
+
+def _settings(quick: bool, particles: int | None, engine: str) -> dict:
+    from . import __version__
+
+    return {"mode": "quick" if quick else "full", "particles": particles, "engine": engine, "version": __version__}
+
+
+def _finished(folder: str, settings: dict) -> dict | None:
+    """The summary of a seed's study if it finished with these settings, else None."""
+    path = os.path.join(folder, "summary.json")
+    if not os.path.exists(path):
+        return None
+    try:
+        with open(path, encoding="utf-8") as fh:
+            summary = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    same = all(summary.get(k) == v for k, v in settings.items())
+    return summary if same and os.path.exists(os.path.join(folder, "report.html")) else None
+
+
+def _seed_task(task: dict) -> dict:
+    """One seed's study (a Dask task: top-level, plain-data argument and result)."""
+    from .reproduce import reproduce
+
+    t0 = time.time()
+    try:
+        reproduce(task["out"], quick=task["quick"], particles=task["particles"], seed=task["seed"],
+                  engine=task["engine"])
+    except Exception as exc:  # noqa: BLE001 -- one seed's failure is recorded, the others go on
+        return {"seed": task["seed"], "status": "failed", "error": f"{type(exc).__name__}: {exc}"[:300],
+                "seconds": time.time() - t0}
+    return {"seed": task["seed"], "status": "ok", "seconds": time.time() - t0}
+
+
+def ensemble_verdict(verdicts: list[str], figures: list[float], threshold: float, holds_above: bool) -> tuple[str, str]:
+    """The ensemble verdict of one statement and the reason in words.
+
+    Parameters
+    ----------
+    verdicts : list of str
+        The statement's verdict at each seed.
+    figures : list of float
+        Its deciding figure at each seed (NaN where it has none).
+    threshold : float
+        Where the figure flips the verdict (NaN: no figure rule; frequencies alone).
+    holds_above : bool
+        The holding side of the threshold.
+    """
+    from .claims import FAILS, HOLDS, UNDETERMINED
+    from .sweep import mean_ci95
+
+    n = len(verdicts)
+    top = max(set(verdicts), key=verdicts.count)
+    share = verdicts.count(top) / n
+    f = np.asarray(figures, dtype=float)
+    f = f[np.isfinite(f)]
+    interval = None
+    if f.size >= 2 and np.isfinite(threshold):
+        mean, _, lo, hi = mean_ci95(f)
+        interval = (mean, lo, hi)
+    if share < AGREEMENT:
+        return UNDETERMINED, f"{verdicts.count(top)} of {n} seeds agree ({top}): below {AGREEMENT:.0%}"
+    if top in (HOLDS, FAILS) and interval is not None:
+        mean, lo, hi = interval
+        above = lo > threshold
+        below = hi < threshold
+        clears = (above if holds_above else below) if top == HOLDS else (below if holds_above else above)
+        if not clears:
+            return UNDETERMINED, (f"{share:.0%} of the seeds {top}, but the 95% interval of the deciding figure "
+                                  f"[{lo:.3g}, {hi:.3g}] does not clear its threshold {threshold:.3g}")
+    return top, f"{verdicts.count(top)} of {n} seeds"
+
+
+def summarize(summaries: dict[int, dict]) -> list[dict]:
+    """Per statement (key, packing), in the first seed's order: each seed's verdict and
+    deciding figure, the frequencies, the figure's mean and 95 % interval, the ensemble
+    verdict (:func:`ensemble_verdict`)."""
+    from .sweep import mean_ci95
+
+    order, rows = [], {}
+    for seed, summary in summaries.items():
+        for c in summary["claims"]:
+            ident = (c["key"], c["packing"])
+            if ident not in rows:
+                order.append(ident)
+                rows[ident] = {"key": c["key"], "packing": c["packing"], "quote": c["quote"], "group": c["group"],
+                               "where": c["where"], "rule": c["rule"], "verdicts": {}, "figures": {},
+                               "threshold": c.get("threshold", math.nan), "holds_above": c.get("holds_above", True)}
+            rows[ident]["verdicts"][seed] = c["verdict"]
+            rows[ident]["figures"][seed] = float(c.get("figure", math.nan))
+    out = []
+    for ident in order:
+        r = rows[ident]
+        verdicts = list(r["verdicts"].values())
+        figures = list(r["figures"].values())
+        r["frequencies"] = {v: verdicts.count(v) for v in sorted(set(verdicts))}
+        finite = [x for x in figures if np.isfinite(x)]
+        r["figure_mean"], _, r["figure_lo"], r["figure_hi"] = mean_ci95(finite) if finite else (math.nan,) * 4
+        r["verdict"], r["reason"] = ensemble_verdict(verdicts, figures, float(r["threshold"]), bool(r["holds_above"]))
+        out.append(r)
+    return out
+
+
+def reproduce_seeds(out: str, seeds: list[int], quick: bool = False, particles: int | None = None,
+                    engine: str = "auto", workers: int | None = None, scheduler: str | None = None,
+                    resume: bool = False, progress=None) -> dict:
+    """The study once per seed (``out/seed<k>/``) and the ensemble report; returns the
+    ensemble summary (also ``out/ensemble.json``).  See the module docstring."""
+    from .sweep import DaskBackend, SerialBackend, _clock
+
+    say = progress or (lambda message, fraction=None: None)
+    require(len(seeds) >= 2, "an ensemble needs at least two seeds")
+    t0 = time.time()
+    os.makedirs(out, exist_ok=True)
+    settings = _settings(quick, particles, engine)
+    summaries, tasks = {}, []
+    for seed in seeds:
+        folder = seed_folder(out, seed)
+        kept = _finished(folder, settings) if resume else None
+        if kept is not None:
+            summaries[seed] = kept
+        else:
+            tasks.append({"out": folder, "quick": quick, "particles": particles, "seed": seed, "engine": engine})
+    if tasks:
+        backend = SerialBackend() if (scheduler is None and workers == 1) else DaskBackend(scheduler, workers)
+        say(f"{len(summaries)} of {len(seeds)} seeds kept; running {len(tasks)} on {backend.workers} worker(s)", 0.0)
+        failed = {}
+        for k, (_, result) in enumerate(backend.map_unordered(_seed_task, tasks), start=1):
+            seed = result.get("seed")
+            if result["status"] != "ok":
+                failed[seed] = result.get("error", "")
+            else:
+                summaries[seed] = _finished(seed_folder(out, seed), settings)
+            say(f"seed {seed}: {result['status']} ({_clock(result.get('seconds', math.nan))}); {k} of {len(tasks)} "
+                f"done", k / len(tasks))
+        if failed:
+            seed, error = next(iter(failed.items()))
+            raise GranmechError(f"{len(failed)} of {len(seeds)} seeds failed (seed {seed}: {error}); the finished "
+                                "ones are kept: fix the cause and rerun with --resume")
+    summaries = {s: summaries[s] for s in seeds}
+    claims = summarize(summaries)
+    flagged = {s: [name for name, info in summary["packings"].items() if _flag(info)] for s, summary in summaries.items()}
+    result = {**settings, "seeds": seeds, "seconds": time.time() - t0, "agreement": AGREEMENT,
+              "date": time.strftime("%Y-%m-%d %H:%M:%S"), "claims": claims,
+              "coordination_numbers": {s: {name: info["coordination_number"] for name, info in summary["packings"].items()}
+                                       for s, summary in summaries.items()},
+              "crystalline": {s: names for s, names in flagged.items() if names},
+              "seed_seconds": {s: summary.get("seconds") for s, summary in summaries.items()}}
+    _write_tables(out, result)
+    figure = _figure(out, result)
+    with open(os.path.join(out, "ensemble.json"), "w", encoding="utf-8") as fh:
+        json.dump(result, fh, indent=1, default=float)
+    result["report"] = _write_report(out, result, figure)
+    return result
+
+
+def _flag(info: dict) -> str | None:
+    from .order import crystalline_flag
+
+    return crystalline_flag(info.get("order") or {})
+
+
+def _write_tables(out: str, result: dict) -> None:
+    import csv
+
+    seeds = result["seeds"]
+    with open(os.path.join(out, "ensemble.csv"), "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["key", "packing", "ensemble_verdict", "reason", "figure_mean", "figure_ci95_low",
+                    "figure_ci95_high", "threshold", "holds_above"]
+                   + [f"verdict_seed{s}" for s in seeds] + [f"figure_seed{s}" for s in seeds])
+        for c in result["claims"]:
+            w.writerow([c["key"], c["packing"], c["verdict"], c["reason"], c["figure_mean"], c["figure_lo"],
+                        c["figure_hi"], c["threshold"], c["holds_above"]]
+                       + [c["verdicts"].get(s, "") for s in seeds] + [c["figures"].get(s, math.nan) for s in seeds])
+
+
+def _figure(out: str, result: dict) -> str | None:
+    """Each statement's deciding figure per seed against its threshold (one panel each)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [c for c in result["claims"] if np.isfinite(c["threshold"])
+            and any(np.isfinite(v) for v in c["figures"].values())]
+    if not rows:
+        return None
+    cols = 4
+    nrows = math.ceil(len(rows) / cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(3.2 * cols, 2.4 * nrows), squeeze=False)
+    colours = {"holds": "#2e7d32", "partly": "#b58900", "does not hold": "#c62828", "undetermined": "#6c5200",
+               "not tested": "#777777", "packing difference": "#1c3d5a"}
+    for ax, c in zip(axes.ravel(), rows):
+        seeds = list(c["figures"])
+        ys = [c["figures"][s] for s in seeds]
+        ax.scatter(range(len(seeds)), ys, c=[colours.get(c["verdicts"][s], "k") for s in seeds], s=18, zorder=3)
+        ax.axhline(c["threshold"], color="0.4", linestyle="--", linewidth=0.8)
+        if np.isfinite(c["figure_lo"]):
+            ax.axhspan(c["figure_lo"], c["figure_hi"], color="C0", alpha=0.15)
+        ax.set_xticks(range(len(seeds)), [str(s) for s in seeds], fontsize="x-small")
+        ax.set_title(f"{c['key']}\n{c['packing']}: {c['verdict']}", fontsize="x-small")
+        ax.tick_params(labelsize="x-small")
+    for ax in axes.ravel()[len(rows):]:
+        ax.axis("off")
+    fig.suptitle("Deciding figure per seed (colour: the seed's verdict; dashed: threshold; band: 95 % interval of "
+                 "the mean over seeds)", fontsize="small")
+    fig.tight_layout()
+    os.makedirs(os.path.join(out, "figures"), exist_ok=True)
+    path = os.path.join(out, "figures", "ensemble.png")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _write_report(out: str, result: dict, figure: str | None) -> str:
+    from .reproduce import _VERDICT_CLASS, _embed, _quote_cells, _write_html
+
+    seeds = result["seeds"]
+    counts: dict[str, int] = {}
+    for c in result["claims"]:
+        counts[c["verdict"]] = counts.get(c["verdict"], 0) + 1
+    z = result["coordination_numbers"]
+    zrows = "".join(
+        f"<tr><td>{html.escape(name)}</td>" + "".join(f"<td>{z[s][name]:.3f}</td>" for s in seeds) + "</tr>"
+        for name in next(iter(z.values())))
+    crystalline = result["crystalline"]
+    parts = [
+        "<h1>granmech: the paper's claims over an ensemble of packings</h1>",
+        f"<p>{html.escape(result['mode'])} studies, seeds {', '.join(map(str, seeds))}, "
+        f"{result['seconds']:.0f} s, granmech {html.escape(result['version'])}, {html.escape(result['date'])}; "
+        "each seed's own report: " + ", ".join(f"<a href='seed{s}/report.html'>seed {s}</a>" for s in seeds) + ".</p>",
+        f"<p><b>Ensemble rule.</b> A statement holds when at least {AGREEMENT:.0%} of the seeds hold and the 95 % "
+        "interval of its deciding figure over the seeds lies on the holding side of its threshold; it does not hold "
+        f"when at least {AGREEMENT:.0%} do not and the interval lies on the other side; {AGREEMENT:.0%} agreement on "
+        "another verdict gives that verdict; anything else is <i>undetermined</i>, and the reason names what keeps "
+        "it so. Within each seed a verdict is already judged against its bootstrap noise "
+        "(docs/conventions.md, \"Verdicts are measurements\").</p>",
+        "<p class='counts'>" + " ".join(f"<span class='{_VERDICT_CLASS.get(v, '')}'>{n} {html.escape(v)}</span>"
+                                        for v, n in sorted(counts.items())) + "</p>",
+    ]
+    if crystalline:
+        parts.append("<p class='v-fails'><b>Partly crystalline packings</b> (order.crystalline_flag): "
+                     + "; ".join(f"seed {s}: {html.escape(', '.join(n))}" for s, n in crystalline.items())
+                     + ". Their verdicts describe an ordered packing.</p>")
+    parts.append("<h2>Coordination number of each packing (Table 1's count; the paper: A 5.12, B 5.17, C 5.16)"
+                 "</h2><table><tr><th>case</th>" + "".join(f"<th>seed {s}</th>" for s in seeds) + f"</tr>{zrows}"
+                 "</table>")
+    parts.append("<h2>Each statement over the seeds</h2><table class='claims'><tr><th class='verdict'>ensemble"
+                 "</th><th class='quote'>the paper says</th><th class='packing'>packing</th><th>seeds</th>"
+                 "<th>deciding figure: mean [95 %] (threshold)</th><th class='rule'>reason</th></tr>")
+    for c in result["claims"]:
+        cells = " ".join(f"<span class='{_VERDICT_CLASS.get(c['verdicts'][s], '')}' title='seed {s}'>"
+                         f"{html.escape(c['verdicts'][s][:4])}</span>" for s in seeds)
+        fig_text = "—"
+        if np.isfinite(c["figure_mean"]):
+            fig_text = f"{c['figure_mean']:.3g} [{c['figure_lo']:.3g}, {c['figure_hi']:.3g}]"
+            if np.isfinite(c["threshold"]):
+                fig_text += f" ({'>' if c['holds_above'] else '<'} {c['threshold']:.3g} holds)"
+        parts.append(f"<tr><td class='verdict {_VERDICT_CLASS.get(c['verdict'], '')}'>{html.escape(c['verdict'])}"
+                     f"</td>{_quote_cells(c)}<td>{cells}</td><td>{html.escape(fig_text)}</td>"
+                     f"<td class='rule'>{html.escape(c['reason'])}</td></tr>")
+    parts.append("</table>")
+    if figure:
+        parts.append("<h2>Deciding figures per seed</h2>" + _embed(figure))
+    return _write_html(os.path.join(out, "report.html"), "granmech: the claims over seeds", parts)
+
+
+__all__ = ["AGREEMENT", "ensemble_verdict", "parse_seeds", "reproduce_seeds", "summarize"]
