@@ -63,3 +63,42 @@ def test_reproduce_seeds_end_to_end_and_resume(tmp_path):
     assert {s: os.path.getmtime(out / f"seed{s}" / "summary.json") for s in (0, 1)} == stamps
     # the ensemble options need --seeds
     assert main(["reproduce", "--quick", "--workers", "2", "--quiet", "--out", str(tmp_path / "x")]) != 0
+    # round-off: the load step x (1 + 1e-13) leaves every ensemble verdict as it was
+    from granmech.ensemble import reproduce_seeds
+
+    again = reproduce_seeds(str(tmp_path / "perturbed"), [0, 1], quick=True, particles=24, workers=1,
+                            load_step_scale=1 + 1e-13)
+    assert {(c["key"], c["packing"]): c["verdict"] for c in again["claims"]} == \
+        {(c["key"], c["packing"]): c["verdict"] for c in result["claims"]}
+
+
+def test_read_at_recovers_a_line_and_its_interval():
+    from granmech.ensemble import read_at
+
+    z = [4.5, 5.0, 5.5, 6.0]
+    value, half = read_at(z, [2 * x + 1 for x in z], 5.16)
+    assert value == pytest.approx(2 * 5.16 + 1) and half == pytest.approx(0.0, abs=1e-12)  # an exact line
+    value, half = read_at(z, [1.0, 3.0, 2.0, 4.0], 5.16)
+    assert half > 0 and min(z) < 5.16 < max(z)
+
+
+def test_paper_z_study_spans_the_coordination_number_by_compaction_friction(tmp_path):
+    """Packing C compacted with more friction has fewer contacts (the protocol that spans
+    Z); each claim is read at the paper's Z = 5.16 by the fitted line, and its verdict is
+    the side of the threshold that the line's interval lies on."""
+    from granmech.claims import FAILS, HOLDS, UNDETERMINED
+    from granmech.ensemble import paper_z, paper_z_html
+
+    r = paper_z(str(tmp_path / "z"), [0], quick=True, particles=40, workers=1, angles=(0.0, 5.0, 15.0))
+    by_angle = {p["angle"]: p["z"] for p in r["points"]}
+    assert len(by_angle) >= 2
+    angles = sorted(by_angle)
+    assert all(by_angle[a] > by_angle[b] for a, b in zip(angles, angles[1:]))  # friction: fewer contacts
+    assert r["paper_z"] == 5.16
+    for c in r["claims"]:
+        lo, hi = c["value"] - c["half_width"], c["value"] + c["half_width"]
+        above = c["holds_above"]
+        expected = (HOLDS if above else FAILS) if lo > c["threshold"] else (
+            (FAILS if above else HOLDS) if hi < c["threshold"] else UNDETERMINED)
+        assert c["verdict"] == expected
+    assert "At the paper's Z" in paper_z_html(r)

@@ -499,6 +499,15 @@ def _flag(outcome: str, want: str = ABOVE) -> bool | None:
     return None if outcome == UNDETERMINED_OUTCOME else outcome == want
 
 
+def _log_ratio(a: float, b: float) -> float:
+    """log10(a / b): the deciding figure of "a larger than b" (a ratio's spread over seeds
+    is lopsided; its logarithm's is not); +-inf where one of them is 0."""
+    a, b = float(a), float(b)
+    if a <= 0 or b <= 0:
+        return math.inf if a > 0 else -math.inf if b > 0 else math.nan
+    return math.log10(a / b)
+
+
 def _pm(value: float, half: float, digits: int = 3) -> str:
     return f"{value:.{digits}g} ± {half:.{digits - 1}g}" if half > 0 else f"{value:.{digits}g}"
 
@@ -922,7 +931,7 @@ def rotation_std_increases(stds: Sequence[float], stds_se: Sequence[float] | Non
     v = _finite(stds)
     return _claim("rotation_std_increases", combine_measured([flag]), text + "; " + trend_text,
                   "Fig. 6 shows stages 1 and 4; every stage's rotations are those of the same probe load increment",
-                  decide=(v[-1] / v[0] if v[0] > 0 else math.inf, 1.0, True))
+                  decide=(_log_ratio(v[-1], v[0]), 0.0, True))
 
 
 def lambda_spread_increases(lambda_std: Mapping[str, Sequence[float]],
@@ -962,7 +971,7 @@ def lambda_spread_increases(lambda_std: Mapping[str, Sequence[float]],
     elif verdict in (FAILS, UNDETERMINED) and nflag is True:
         verdict = PARTLY
     return _claim("lambda_spread_increases", verdict, "std of Lambda: " + "; ".join(parts) + "; " + ntext,
-                  decide=(tensor_norm(last) / tensor_norm(first), 1.0, True))
+                  decide=(_log_ratio(tensor_norm(last), tensor_norm(first)), 0.0, True))
 
 
 # ---------------------------------------------------------------- new statements
@@ -1197,7 +1206,7 @@ def particle_shear_grows(shear_std: Sequence[float], shear_std_se: Sequence[floa
     if lambda_xy_std is not None:
         note += "; std Lambda_xy (normalized by sigma_mm, as plotted): " + _fmt(_finite(lambda_xy_std))
     return _claim("particle_shear_grows", combine_measured([flag]), text, note,
-                  decide=(v[-1] / v[0] if v[0] > 0 else math.inf, 1.0, True))
+                  decide=(_log_ratio(v[-1], v[0]), 0.0, True))
 
 
 def iqr_estimate(values) -> tuple[float, float]:
@@ -1257,14 +1266,14 @@ def rho_similar_more_scatter_in_simulation(rho_us: Sequence, rho_sim: Sequence, 
         sim_flags.append(gap <= 0.5 * scale)
         more, text = above(ss, ss_se, su, su_se, ("IQR about the trend: sim", "US"))
         scatter_flags.append(more)
-        ratios.append(ss / su if su > 0 else math.inf)
+        ratios.append(_log_ratio(ss, su))
         parts.append(f"[{labels[k]}] trend RMS gap {gap:.3g} vs RMS {scale:.3g}; {text}")
     if not parts:
         return not_tested(key, "no stage's rho")
     scatter = {HOLDS: True, UNDETERMINED: None}.get(combine_measured(scatter_flags), False)
     return _claim(key, combine_measured([all(sim_flags), scatter]), "; ".join(parts),
                   "the stages where the contacts carry shear (2-4; at the isotropic stage 1 every rho is 0)",
-                  decide=(min(ratios), 1.0, True))
+                  decide=(min(ratios), 0.0, True))
 
 
 def sliding_orientation_ranges(angle: Sequence[float], sliding: Sequence[bool], n_bins: int = 12,
@@ -1336,8 +1345,7 @@ def bonded_rho_less_scatter(rho_bonded: Sequence[float], rho_frictional: Sequenc
         verdict = PARTLY
     else:
         verdict = {None: UNDETERMINED}.get(first, FAILS)
-    return _claim("bonded_rho_less_scatter", verdict, text + "; " + text2, decide=(f / b if b > 0 else math.inf, 1.0,
-                                                                                   True))
+    return _claim("bonded_rho_less_scatter", verdict, text + "; " + text2, decide=(_log_ratio(f, b), 0.0, True))
 
 
 def other_packings_similar(verdicts: Mapping[str, Mapping[str, str]], reference: str = "A") -> Claim:

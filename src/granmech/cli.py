@@ -692,7 +692,7 @@ def _cmd_reproduce(args) -> int:
         _check_output_folder(args.out, "--out")
         result = reproduce_seeds(args.out, seeds, quick=args.quick, particles=args.particles, engine=args.engine,
                                  workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                                 progress=_progress(args.quiet))
+                                 progress=_progress(args.quiet), at_paper_z=args.paper_z)
         _end_progress(args.quiet)
         for c in result["claims"]:
             freq = ", ".join(f"{n} {v}" for v, n in c["frequencies"].items())
@@ -702,8 +702,9 @@ def _cmd_reproduce(args) -> int:
     for option in ("workers", "scheduler"):
         if getattr(args, option) is not None:
             raise GranmechError(f"--{option} runs the seeds of an ensemble: give --seeds LIST (e.g. --seeds 0-7)")
-    if args.resume:
-        raise GranmechError("--resume keeps the finished seeds of an ensemble: give --seeds LIST")
+    if args.resume or args.paper_z:
+        raise GranmechError(f"{'--resume' if args.resume else '--paper-z'} works on the seeds of an ensemble: give "
+                            "--seeds LIST (e.g. --seeds 0-3)")
     if args.sizes is not None:  # (checked before the output folder is made)
         from .reproduce import parse_sizes, reproduce_sizes
 
@@ -895,6 +896,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="with --seeds: keep every seed already finished with the same settings, run the others "
                         "(default: run every seed)")
+    p.add_argument("--paper-z", action="store_true",
+                   help="with --seeds: also packing C at the paper's coordination number, its compaction friction "
+                        "spanning Z (the report's 'At the paper's Z') (default: off)")
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
     p.set_defaults(func=_cmd_reproduce)
 

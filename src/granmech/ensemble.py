@@ -74,10 +74,11 @@ def seed_folder(out: str, seed: int) -> str:
     return os.path.join(out, f"seed{seed}")
 
 
-def _settings(quick: bool, particles: int | None, engine: str) -> dict:
+def _settings(quick: bool, particles: int | None, engine: str, load_step_scale: float = 1.0) -> dict:
     from . import __version__
 
-    return {"mode": "quick" if quick else "full", "particles": particles, "engine": engine, "version": __version__}
+    return {"mode": "quick" if quick else "full", "particles": particles, "engine": engine, "version": __version__,
+            "load_step_scale": float(load_step_scale)}
 
 
 def _finished(folder: str, settings: dict) -> dict | None:
@@ -90,7 +91,8 @@ def _finished(folder: str, settings: dict) -> dict | None:
             summary = json.load(fh)
     except (OSError, ValueError):
         return None
-    same = all(summary.get(k) == v for k, v in settings.items())
+    defaults = {"load_step_scale": 1.0}  # (a summary written before the key existed)
+    same = all(summary.get(k, defaults.get(k)) == v for k, v in settings.items())
     return summary if same and os.path.exists(os.path.join(folder, "report.html")) else None
 
 
@@ -101,7 +103,7 @@ def _seed_task(task: dict) -> dict:
     t0 = time.time()
     try:
         reproduce(task["out"], quick=task["quick"], particles=task["particles"], seed=task["seed"],
-                  engine=task["engine"])
+                  engine=task["engine"], load_step_scale=task.get("load_step_scale", 1.0))
     except Exception as exc:  # noqa: BLE001 -- one seed's failure is recorded, the others go on
         return {"seed": task["seed"], "status": "failed", "error": f"{type(exc).__name__}: {exc}"[:300],
                 "seconds": time.time() - t0}
@@ -179,16 +181,20 @@ def summarize(summaries: dict[int, dict]) -> list[dict]:
 
 def reproduce_seeds(out: str, seeds: list[int], quick: bool = False, particles: int | None = None,
                     engine: str = "auto", workers: int | None = None, scheduler: str | None = None,
-                    resume: bool = False, progress=None) -> dict:
+                    resume: bool = False, progress=None, load_step_scale: float = 1.0,
+                    at_paper_z: bool = False) -> dict:
     """The study once per seed (``out/seed<k>/``) and the ensemble report; returns the
-    ensemble summary (also ``out/ensemble.json``).  See the module docstring."""
+    ensemble summary (also ``out/ensemble.json``).  See the module docstring;
+    ``load_step_scale``: :func:`granmech.reproduce.reproduce`'s round-off probe;
+    ``at_paper_z``: also the Z study of :func:`paper_z` (``out/paper_z/``, the report's
+    section "At the paper's Z")."""
     from .sweep import DaskBackend, SerialBackend, _clock
 
     say = progress or (lambda message, fraction=None: None)
     require(len(seeds) >= 2, "an ensemble needs at least two seeds")
     t0 = time.time()
     os.makedirs(out, exist_ok=True)
-    settings = _settings(quick, particles, engine)
+    settings = _settings(quick, particles, engine, load_step_scale)
     summaries, tasks = {}, []
     for seed in seeds:
         folder = seed_folder(out, seed)
@@ -196,7 +202,8 @@ def reproduce_seeds(out: str, seeds: list[int], quick: bool = False, particles: 
         if kept is not None:
             summaries[seed] = kept
         else:
-            tasks.append({"out": folder, "quick": quick, "particles": particles, "seed": seed, "engine": engine})
+            tasks.append({"out": folder, "quick": quick, "particles": particles, "seed": seed, "engine": engine,
+                          "load_step_scale": float(load_step_scale)})
     if tasks:
         backend = SerialBackend() if (scheduler is None and workers == 1) else DaskBackend(scheduler, workers)
         say(f"{len(summaries)} of {len(seeds)} seeds kept; running {len(tasks)} on {backend.workers} worker(s)", 0.0)
@@ -222,12 +229,217 @@ def reproduce_seeds(out: str, seeds: list[int], quick: bool = False, particles: 
                                        for s, summary in summaries.items()},
               "crystalline": {s: names for s, names in flagged.items() if names},
               "seed_seconds": {s: summary.get("seconds") for s, summary in summaries.items()}}
+    if at_paper_z:
+        say("the Z study of packing C", None)
+        result["paper_z"] = paper_z(os.path.join(out, "paper_z"), seeds, quick=quick, particles=particles,
+                                    engine=engine, workers=workers, scheduler=scheduler, resume=resume,
+                                    progress=progress)
     _write_tables(out, result)
     figure = _figure(out, result)
     with open(os.path.join(out, "ensemble.json"), "w", encoding="utf-8") as fh:
         json.dump(result, fh, indent=1, default=float)
     result["report"] = _write_report(out, result, figure)
     return result
+
+
+# ---------------------------------------------------------------- at the paper's Z
+#: Friction angles (deg) of packing C's compaction spanning its coordination number
+#: (benchmarks/README.md "Coordination number against the packing protocol": Z over all
+#: particles 6.0 frictionless, 5.7 at 2 deg, 5.3 at 5, 4.8 at 8, 4.6 at 15; random at
+#: every angle), the paper's 5.16 inside
+PAPER_Z_ANGLES = (0.0, 2.0, 5.0, 8.0, 15.0)
+#: the claims judged on packing C alone, read at the paper's Z
+PAPER_Z_CLAIMS = ("frictional_low_high_C", "table3_within_10pct", "bonded_within_10pct")
+#: why packings A and B are not in the Z study (measured, benchmarks/bench_paper_z.py)
+PAPER_Z_2D = ("No random packing of disks under the paper's contact law reaches A's Z of 5.12 or B's 5.17: "
+              "frictionless compaction gives Z 3.8-3.9 (4.02-4.04 without rattlers) whatever the size mix, a "
+              "thousand times the confining pressure 4.6, friction during compaction less; only one-size disks "
+              "without friction reach Z 5.38 (e 0.124, close to Table 1's A), and they are one hexagonal crystal. "
+              "A bonded (cemented) network reaches the paper's Z with a bond-gap tolerance of about 15 % of a "
+              "diameter, which needs bonds with a rest length (not yet in granmech). The A and B claims are "
+              "therefore judged at Z of about 4 only, and the report says so.")
+
+
+def _z_task(task: dict) -> dict:
+    """One point of the Z study: packing C compacted with ``task["angle"]`` deg of
+    friction, its frictional and bonded cases by both methods (a Dask task)."""
+    from .reproduce import Case, reproduce
+
+    t0 = time.time()
+    try:
+        summary = reproduce(task["out"], quick=task["quick"], particles=task["particles"], seed=task["seed"],
+                            cases=(Case("C", "hertz-mindlin"), Case("C", "bonded")), engine=task["engine"],
+                            compaction_friction={"C": task["angle"]}, beyond=False)
+    except Exception as exc:  # noqa: BLE001 -- one point's failure is recorded, the others go on
+        return {**task, "status": "failed", "error": f"{type(exc).__name__}: {exc}"[:300], "seconds": time.time() - t0}
+    info = summary["packings"]["C-frictional"]
+    claims = {c["key"]: {k: c[k] for k in ("verdict", "figure", "threshold", "holds_above", "measured")}
+              for c in summary["claims"] if c["key"] in PAPER_Z_CLAIMS}
+    return {**task, "status": "ok", "seconds": time.time() - t0, "z": info["coordination_number"],
+            "z_mechanical": info["mechanical_coordination_number"], "void_ratio": info["void_ratio"],
+            "flag": _flag(info), "claims": claims}
+
+
+def read_at(z: list[float], y: list[float], z0: float) -> tuple[float, float]:
+    """The least-squares line of ``y`` on ``z`` read at ``z0``: (value, half width of the
+    95 % interval of the line there, sqrt(s^2 (1/n + (z0 - mean z)^2 / Sxx)) x 1.96)."""
+    from .uncertainty import Z95
+
+    zs, ys = np.asarray(z, dtype=float), np.asarray(y, dtype=float)
+    ok = np.isfinite(zs) & np.isfinite(ys)
+    zs, ys = zs[ok], ys[ok]
+    if zs.size < 3 or np.ptp(zs) == 0:
+        return math.nan, math.nan
+    dz = zs - zs.mean()
+    sxx = float(dz @ dz)
+    slope = float(dz @ (ys - ys.mean())) / sxx
+    resid = ys - ys.mean() - slope * dz
+    s2 = float(resid @ resid) / (zs.size - 2)
+    value = float(ys.mean() + slope * (z0 - zs.mean()))
+    return value, Z95 * math.sqrt(s2 * (1.0 / zs.size + (z0 - zs.mean()) ** 2 / sxx))
+
+
+def paper_z(out: str, seeds: list[int], quick: bool = False, particles: int | None = None, engine: str = "auto",
+            workers: int | None = None, scheduler: str | None = None, resume: bool = False, progress=None,
+            angles=PAPER_Z_ANGLES) -> dict:
+    """Packing C's claims as functions of its coordination number, read at the paper's.
+
+    One study of packing C (frictional and bonded, both methods) per compaction friction
+    angle and seed, into ``out/phi<angle>/seed<k>/``; per claim of :data:`PAPER_Z_CLAIMS`
+    the deciding figure against Z (Table 1's count) fitted by a line and read at the
+    paper's 5.16 with its 95 % interval, and the verdict there: the side of the
+    threshold the interval lies on (undetermined where it straddles it).  Returns the
+    result (also ``out/paper_z.json``)."""
+    from .claims import FAILS, HOLDS, PAPER, UNDETERMINED
+    from .sweep import DaskBackend, SerialBackend
+
+    say = progress or (lambda message, fraction=None: None)
+    os.makedirs(out, exist_ok=True)
+    tasks, points = [], []
+    for angle in angles:
+        for seed in seeds:
+            folder = os.path.join(out, f"phi{angle:g}", f"seed{seed}")
+            record = os.path.join(folder, "point.json")
+            if resume and os.path.exists(record):
+                with open(record, encoding="utf-8") as fh:
+                    points.append(json.load(fh))
+                continue
+            tasks.append({"out": folder, "quick": quick, "particles": particles, "seed": seed, "engine": engine,
+                          "angle": float(angle)})
+    if tasks:
+        backend = SerialBackend() if (scheduler is None and workers == 1) else DaskBackend(scheduler, workers)
+        for k, (_, result) in enumerate(backend.map_unordered(_z_task, tasks), start=1):
+            if result.get("status") == "lost":  # the worker died: not the point's failure, rerun it
+                raise GranmechError(f"a task of the Z study did not come back ({result.get('error', '')}); rerun "
+                                    "with --resume")
+            os.makedirs(result["out"], exist_ok=True)
+            with open(os.path.join(result["out"], "point.json"), "w", encoding="utf-8") as fh:
+                json.dump(result, fh, indent=1, default=float)
+            points.append(result)
+            say(f"Z study: {result['angle']:g} deg seed {result['seed']}: "
+                + (f"Z {result['z']:.2f}" if result["status"] == "ok" else "failed") + f"; {k} of {len(tasks)}",
+                k / len(tasks))
+    # a packing that cannot be brought to equilibrium at its angle is reported, not fitted
+    failed = [p for p in points if p.get("status") != "ok"]
+    points = [p for p in points if p.get("status") == "ok"]
+    z0 = PAPER["table1"]["C"]["coordination_number"]
+    zs = [p["z"] for p in points]
+    claims = []
+    for key in PAPER_Z_CLAIMS:
+        ys = [p["claims"].get(key, {}).get("figure", math.nan) for p in points]
+        ref = next((p["claims"][key] for p in points if key in p["claims"]), None)
+        if ref is None:
+            continue
+        value, half = read_at(zs, ys, z0)
+        threshold, holds_above = float(ref["threshold"]), bool(ref["holds_above"])
+        if not np.isfinite(value):
+            verdict = UNDETERMINED
+        elif value - half > threshold:
+            verdict = HOLDS if holds_above else FAILS
+        elif value + half < threshold:
+            verdict = FAILS if holds_above else HOLDS
+        else:
+            verdict = UNDETERMINED
+        claims.append({"key": key, "figures": ys, "value": value, "half_width": half, "threshold": threshold,
+                       "holds_above": holds_above, "verdict": verdict,
+                       "verdicts": [p["claims"].get(key, {}).get("verdict") for p in points]})
+    result = {"paper_z": z0, "angles": list(angles), "seeds": list(seeds),
+              "failed": [{k: p.get(k) for k in ("angle", "seed", "error")} for p in failed],
+              "points": [{k: p[k] for k in ("angle", "seed", "z", "z_mechanical", "void_ratio", "flag")}
+                         for p in points], "claims": claims, "two_d": PAPER_Z_2D}
+    with open(os.path.join(out, "paper_z.json"), "w", encoding="utf-8") as fh:
+        json.dump(result, fh, indent=1, default=float)
+    result["figure"] = _z_figure(out, result)
+    return result
+
+
+def _z_figure(out: str, result: dict) -> str | None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not result["claims"]:
+        return None
+    zs = np.array([p["z"] for p in result["points"]])
+    fig, axes = plt.subplots(1, len(result["claims"]), figsize=(4.0 * len(result["claims"]), 3.2), squeeze=False)
+    for ax, c in zip(axes[0], result["claims"]):
+        ys = np.array(c["figures"], dtype=float)
+        ax.plot(zs, ys, "o", markersize=4)
+        ok = np.isfinite(ys)
+        if ok.sum() >= 2:
+            grid = np.linspace(zs.min(), zs.max(), 50)
+            fit = np.polyfit(zs[ok], ys[ok], 1)
+            ax.plot(grid, np.polyval(fit, grid), color="C1", linewidth=1)
+        ax.axhline(c["threshold"], color="0.4", linestyle="--", linewidth=0.8)
+        ax.axvline(result["paper_z"], color="C3", linewidth=0.8)
+        if np.isfinite(c["value"]):
+            ax.errorbar([result["paper_z"]], [c["value"]], yerr=[c["half_width"]], color="C3", capsize=3)
+        ax.set_xlabel("coordination number Z (Table 1's count)", fontsize="small")
+        ax.set_title(f"{c['key']}: {c['verdict']} at Z = {result['paper_z']:g}", fontsize="small")
+    fig.tight_layout()
+    os.makedirs(os.path.join(out, "figures"), exist_ok=True)
+    path = os.path.join(out, "figures", "paper_z.png")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def paper_z_html(result: dict) -> str:
+    """The report's section "At the paper's Z"."""
+    from .reproduce import _VERDICT_CLASS, _embed
+
+    rows = "".join(
+        f"<tr><td>{p['angle']:g}</td><td>{p['seed']}</td><td>{p['z']:.3f}</td><td>{p['z_mechanical']:.3f}</td>"
+        f"<td>{p['void_ratio']:.3f}</td><td>{html.escape(p['flag'] or 'random')}</td></tr>"
+        for p in sorted(result["points"], key=lambda p: (p["angle"], p["seed"])))
+    claims = "".join(
+        f"<tr><td><code>{html.escape(c['key'])}</code></td><td>{c['value']:.3g} ± {c['half_width']:.2g}</td>"
+        f"<td>{'>' if c['holds_above'] else '<'} {c['threshold']:.3g}</td>"
+        f"<td class='verdict {_VERDICT_CLASS.get(c['verdict'], '')}'>{html.escape(c['verdict'])}</td></tr>"
+        for c in result["claims"])
+    sentences = " ".join(
+        f"At the paper's Z = {result['paper_z']:g}, <code>{html.escape(c['key'])}</code> "
+        + {"holds": "holds", "does not hold": "does not hold"}.get(c["verdict"], "is undetermined")
+        + f" (deciding figure {c['value']:.3g} ± {c['half_width']:.2g} against {c['threshold']:.3g})."
+        for c in result["claims"])
+    parts = ["<h2>At the paper's Z</h2>",
+             "<p>Packing C compacted with friction angles of " + ", ".join(f"{a:g}" for a in result["angles"])
+             + " deg (then loaded with the paper's 15 deg contacts) spans its coordination number; each claim's "
+             "deciding figure is fitted by a line in Z over every packing and read at the paper's Z with the 95 % "
+             "interval of the line.</p>",
+             f"<p><b>{sentences}</b></p>",
+             "<table><tr><th>claim (packing C)</th><th>deciding figure at the paper's Z</th><th>holds</th>"
+             f"<th>verdict</th></tr>{claims}</table>",
+             "<table><tr><th>compaction friction (deg)</th><th>seed</th><th>Z</th><th>Z without rattlers</th>"
+             f"<th>void ratio</th><th>order</th></tr>{rows}</table>",
+             f"<p><b>Packings A and B.</b> {html.escape(result['two_d'])}</p>"]
+    if result.get("failed"):
+        parts.insert(4, "<p>Left out (no equilibrium of the generated packing): " + "; ".join(
+            f"{p['angle']:g} deg, seed {p['seed']}: {html.escape(str(p['error']))}" for p in result["failed"]) + "</p>")
+    if result.get("figure"):
+        parts.append(_embed(result["figure"]))
+    return "".join(parts)
 
 
 def _flag(info: dict) -> str | None:
@@ -290,6 +502,7 @@ def _figure(out: str, result: dict) -> str | None:
 
 
 def _write_report(out: str, result: dict, figure: str | None) -> str:
+    from .claims import PACKING_DIFFERENCE
     from .reproduce import _VERDICT_CLASS, _embed, _quote_cells, _write_html
 
     seeds = result["seeds"]
@@ -331,7 +544,9 @@ def _write_report(out: str, result: dict, figure: str | None) -> str:
         fig_text = "—"
         if np.isfinite(c["figure_mean"]):
             fig_text = f"{c['figure_mean']:.3g} [{c['figure_lo']:.3g}, {c['figure_hi']:.3g}]"
-            if np.isfinite(c["threshold"]):
+            if c["verdict"] == PACKING_DIFFERENCE:
+                fig_text += f" (the paper: {c['threshold']:.3g})"
+            elif np.isfinite(c["threshold"]):
                 fig_text += f" ({'>' if c['holds_above'] else '<'} {c['threshold']:.3g} holds)"
         parts.append(f"<tr><td class='verdict {_VERDICT_CLASS.get(c['verdict'], '')}'>{html.escape(c['verdict'])}"
                      f"</td>{_quote_cells(c)}<td>{cells}</td><td>{html.escape(fig_text)}</td>"
@@ -339,6 +554,11 @@ def _write_report(out: str, result: dict, figure: str | None) -> str:
     parts.append("</table>")
     if figure:
         parts.append("<h2>Deciding figures per seed</h2>" + _embed(figure))
+    if result.get("paper_z"):
+        parts.append(paper_z_html(result["paper_z"]))
+    else:
+        parts.append("<h2>At the paper's Z</h2><p>Not run (<code>--paper-z</code>). " + html.escape(PAPER_Z_2D)
+                     + "</p>")
     return _write_html(os.path.join(out, "report.html"), "granmech: the claims over seeds", parts)
 
 

@@ -103,11 +103,17 @@ def _loading(case: Case, pressure: float, quick: bool, engine: str = "newton") -
 
 
 # ---------------------------------------------------------------- packings
-def _generate(case: Case, seed: int, particles: int | None, progress=None, geometry=None):
+def _generate(case: Case, seed: int, particles: int | None, progress=None, geometry=None,
+              compaction_friction: float | None = None):
     """The packing of a case: generated with the case's law at the preset's pressure,
     or, given ``geometry`` ((packing, contacts) of the same letter), that packing with
     the case's law -- one packing per letter, as in the paper's Table 1, loaded with
-    either law (the run's confinement brings it to the pressure under its own law)."""
+    either law (the run's confinement brings it to the pressure under its own law).
+
+    ``compaction_friction`` (deg): compact with Hertz-Mindlin contacts of this friction
+    angle instead (0: frictionless) -- the protocol that sets the coordination number
+    of a sphere packing (docs/conventions.md, "At the paper's Z"); a frictional
+    compaction's tangential forces, inside a cone no wider than the case's, are kept."""
     from .contacts import detect_contacts
     from .generation import generate_packing
     from .laws import make_law
@@ -124,12 +130,21 @@ def _generate(case: Case, seed: int, particles: int | None, progress=None, geome
     if geometry is None:
         radii = pre.radii(seed)
         maker = pre.geometry_law() if pre.protocol == "frictional" else law
+        protocol = pre.protocol
+        if compaction_friction is not None:
+            require(0.0 <= compaction_friction <= 45.0,
+                    f"compaction friction must be within [0, 45] deg, got {compaction_friction}")
+            protocol = "frictional" if compaction_friction > 0 else "frictionless"
+            maker = make_law("hertz-mindlin", **{**pre.law_parameters("hertz-mindlin"),
+                                                 "friction_angle": float(compaction_friction or pre.friction_angle)})
         res = generate_packing(pre.n_particles, pre.dim, radii, maker, pre.pressure, seed=seed,
-                               initial_fraction=pre.initial_fraction, protocol=pre.protocol)
+                               initial_fraction=pre.initial_fraction, protocol=protocol)
         pk = res.packing
         pk = Packing.create(pk.positions, pk.radii, pk.cell, pk.periodic, pk.origin, wrap=True)
         contacts = detect_contacts(pk)
-        if maker != law:
+        narrower = (compaction_friction is not None and case.law != "bonded"
+                    and compaction_friction <= pre.friction_angle)
+        if maker != law and not narrower:
             res = None
     else:
         pk, contacts = geometry
@@ -137,13 +152,20 @@ def _generate(case: Case, seed: int, particles: int | None, progress=None, geome
         from .generation import carry_state
 
         state = carry_state(law, contacts, pk.radii, res)
+        if compaction_friction is not None and compaction_friction < pre.friction_angle:
+            # a force on the narrower compaction cone lies inside the case's: it sticks
+            from .laws.base import ContactState
+
+            state = ContactState(state.normal_force, state.tangential_force, np.zeros_like(state.sliding),
+                                 state.lost, state.moment)
     else:
         state = law.initial_state(contacts, pk.radii)
     from .order import packing_order
 
     info = packing_info(pk, contacts, state)
     info["order"] = packing_order(pk, contacts.subset(~state.lost))
-    info["protocol"] = pre.protocol
+    info["protocol"] = pre.protocol if compaction_friction is None else (
+        f"compaction friction {compaction_friction:g} deg" if compaction_friction > 0 else "frictionless")
     return pre, law, pk, contacts, state, info
 
 
@@ -1234,8 +1256,14 @@ def _engine_item(summary: dict) -> str:
 
 
 def reproduce(out: str, quick: bool = False, particles: int | None = None, seed: int = 0,
-              cases=CASES, progress=None, engine: str = "auto") -> dict:
+              cases=CASES, progress=None, engine: str = "auto", load_step_scale: float = 1.0,
+              compaction_friction: dict | None = None, beyond: bool = True) -> dict:
     """Run the whole study into ``out``; returns the summary (also ``summary.json``).
+
+    ``load_step_scale`` multiplies every case's load increment: a round-off probe (e.g.
+    ``1 + 1e-13``) of how much the verdicts hang on how the load steps land.
+    ``compaction_friction``: {preset letter: friction angle (deg) of its compaction}
+    (:func:`_generate`); ``beyond=False`` leaves out the hypotheses' extra packings.
 
     ``engine``: of the cases' simulation method (``"auto"``: per case, see
     :func:`case_engine`; ``"newton"``, the paper's static method, or ``"relaxation"``
@@ -1251,6 +1279,8 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
     from .run_analysis import analyze_run
 
     require(particles is None or particles >= 8, "--particles must be at least 8")
+    require(math.isfinite(load_step_scale) and 0.5 <= load_step_scale <= 2.0,
+            f"load_step_scale must be within [0.5, 2], got {load_step_scale}")
     require(engine in ENGINE_CHOICES, f"unknown engine {engine!r}; use one of {', '.join(ENGINE_CHOICES)}")
     say = progress or (lambda message, fraction=None: None)
     t0 = time.time()
@@ -1269,7 +1299,9 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
         t_case = time.time()
         say(f"[{k + 1}/{n}] {case.name}: " + ("the packing of " + case.preset if case.preset in geometries
                                                 else "generating the packing"), frac)
-        pre, law, pk, contacts, state, info = _generate(case, seed, particles, geometry=geometries.get(case.preset))
+        pre, law, pk, contacts, state, info = _generate(
+            case, seed, particles, geometry=geometries.get(case.preset),
+            compaction_friction=(compaction_friction or {}).get(case.preset))
         geometries.setdefault(case.preset, (pk, contacts))
         infos[case.name] = info
         pfile = os.path.join(out, "packings", f"{case.name}.npz")
@@ -1280,6 +1312,7 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
         t_hypotheses += time.time() - t_h
         run_dir = os.path.join(out, "runs", case.name)
         loading = _loading(case, pre.pressure, quick, case_engine(case, engine))
+        loading["increment"] *= float(load_step_scale)
         config = {"packing": {"file": os.path.abspath(pfile)},
                   "law": {"name": case.law, **pre.law_parameters(case.law)},
                   "loading": loading,
@@ -1342,7 +1375,7 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
             engines[name] = case_engine(case, engine)
             run_rows += _run_rows(name, ks_dir, statuses, loading, time.time() - t_case)
     t_h = time.time()
-    extra, extra_info = _beyond_packings(particles, seed, say)
+    extra, extra_info = _beyond_packings(particles, seed, say) if beyond else ({}, {})
     hypotheses.update(extra)
     _write_csv(os.path.join(out, "hypotheses_moduli.csv"),
                ["case", "method", "modulus", "value_Pa", "relative_difference_to_simulation", "error"],
@@ -1372,6 +1405,7 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
               "frictional_increment": probe["increment"], "max_stress_ratio": probe["max_stress_ratio"],
               "max_axial_strain": probe["max_axial_strain"], "generation": "see docs/conventions.md, Packings"}
     summary = {"mode": "quick" if quick else "full", "seconds": time.time() - t0, "version": __version__,
+               "load_step_scale": float(load_step_scale),
                "engine": engine, "engines": engines,
                "date": time.strftime("%Y-%m-%d %H:%M:%S"), "particles": particles, "seed": seed,
                "table1": table1, "table3": table3, "table3_paper_relative": table3_relative_differences(),
