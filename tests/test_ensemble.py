@@ -102,3 +102,29 @@ def test_paper_z_study_spans_the_coordination_number_by_compaction_friction(tmp_
             (FAILS if above else HOLDS) if hi < c["threshold"] else UNDETERMINED)
         assert c["verdict"] == expected
     assert "At the paper's Z" in paper_z_html(r)
+
+
+def test_sizes_of_an_ensemble_side_by_side(tmp_path, monkeypatch):
+    """``--sizes paper,1000 --seeds ...``: one ensemble per size, each statement's ensemble
+    verdict per size in one report, marked where the sizes disagree (the ensembles
+    themselves stubbed: their assembly is tested above)."""
+    import granmech.ensemble as ens
+
+    calls = []
+
+    def fake(out, seeds, particles=None, **kwargs):
+        calls.append((os.path.basename(out), particles, tuple(seeds)))
+        verdict = HOLDS if particles is None else UNDETERMINED
+        claim = {"key": "zeta_std_increases", "packing": "A-frictional", "quote": "q", "where": "w",
+                 "verdict": verdict, "reason": "r", "figure_mean": 1.0, "figure_lo": 0.5, "figure_hi": 1.5,
+                 "threshold": 0.0, "frequencies": {verdict: len(seeds)}}
+        same = dict(claim, key="bonded_rho_exceeds_one", verdict=HOLDS)
+        return {"claims": [claim, same], "seconds": 1.0}
+
+    monkeypatch.setattr(ens, "reproduce_seeds", fake)
+    comparison = ens.reproduce_seeds_sizes(str(tmp_path), [None, 1000], [0, 1])
+    assert calls == [("paper", None, (0, 1)), ("n1000", 1000, (0, 1))]
+    changed = {c["key"]: c["changed"] for c in comparison["claims"]}
+    assert changed == {"zeta_std_increases": True, "bonded_rho_exceeds_one": False}
+    report = (tmp_path / "report.html").read_text()
+    assert "≠" in report and "n1000" in report

@@ -683,12 +683,27 @@ def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
     if args.seeds is not None:  # the ensemble over seeds (checked before the output folder is made)
-        from .ensemble import parse_seeds, reproduce_seeds
+        from .ensemble import parse_seeds, reproduce_seeds, reproduce_seeds_sizes
 
-        if args.sizes is not None:
-            raise GranmechError("--seeds and --sizes exclude each other: run the ensemble at one size "
-                                "(--particles N, or the presets')")
         seeds = parse_seeds(args.seeds)
+        if args.sizes is not None:
+            from .reproduce import parse_sizes
+
+            if args.particles is not None or args.paper_z:
+                raise GranmechError("--sizes with --seeds names every size itself: leave out --particles and "
+                                    "--paper-z")
+            sizes = parse_sizes(args.sizes)
+            _check_output_folder(args.out, "--out")
+            comparison = reproduce_seeds_sizes(args.out, sizes, seeds, quick=args.quick, engine=args.engine,
+                                               workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                                               progress=_progress(args.quiet))
+            _end_progress(args.quiet)
+            for c in comparison["claims"]:
+                verdicts = ", ".join(f"{label} {c['by_size'].get(label, {}).get('verdict', '-')}"
+                                     for label in comparison["sizes"])
+                print(f"{'≠' if c['changed'] else ' '} {c['key']} ({c['packing']}): {verdicts}")
+            print(f"report: {_shown(comparison['report'])} ({comparison['seconds']:.0f} s)")
+            return 0
         _check_output_folder(args.out, "--out")
         result = reproduce_seeds(args.out, seeds, quick=args.quick, particles=args.particles, engine=args.engine,
                                  workers=args.workers, scheduler=args.scheduler, resume=args.resume,

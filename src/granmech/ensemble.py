@@ -242,6 +242,84 @@ def reproduce_seeds(out: str, seeds: list[int], quick: bool = False, particles: 
     return result
 
 
+def reproduce_seeds_sizes(out: str, sizes, seeds: list[int], quick: bool = False, engine: str = "auto",
+                          workers: int | None = None, scheduler: str | None = None, resume: bool = False,
+                          progress=None) -> dict:
+    """The ensemble at several sizes (``--sizes paper,1000 --seeds 0-3``): one ensemble
+    per size in ``out/<label>/`` (:func:`reproduce_seeds`) and ``out/report.html`` with
+    each statement's ensemble verdict and deciding figure per size side by side."""
+    from .reproduce import size_label
+
+    say = progress or (lambda message, fraction=None: None)
+    require(len(sizes) >= 2, "--sizes needs at least two sizes")
+    os.makedirs(out, exist_ok=True)
+    t0 = time.time()
+    results = {}
+    for k, size in enumerate(sizes):
+        label = size_label(size)
+
+        def scaled(message, fraction=None, k=k, label=label):
+            say(f"{label}: {message}", None if fraction is None else (k + fraction) / len(sizes))
+
+        results[label] = reproduce_seeds(os.path.join(out, label), seeds, quick=quick, particles=size, engine=engine,
+                                         workers=workers, scheduler=scheduler, resume=resume, progress=scaled)
+    labels = list(results)
+    order, rows = [], {}
+    for label, r in results.items():
+        for c in r["claims"]:
+            ident = (c["key"], c["packing"])
+            if ident not in rows:
+                order.append(ident)
+                rows[ident] = {"key": c["key"], "packing": c["packing"], "quote": c["quote"], "where": c["where"],
+                               "by_size": {}}
+            rows[ident]["by_size"][label] = {k: c[k] for k in ("verdict", "reason", "figure_mean", "figure_lo",
+                                                              "figure_hi", "threshold", "frequencies")}
+    claims = []
+    for ident in order:
+        r = rows[ident]
+        r["changed"] = len({v["verdict"] for v in r["by_size"].values()}) > 1 or len(r["by_size"]) < len(labels)
+        claims.append(r)
+    comparison = {"sizes": labels, "seeds": seeds, "seconds": time.time() - t0, "claims": claims,
+                  "seconds_by_size": {label: r["seconds"] for label, r in results.items()},
+                  "reports": {label: os.path.join(label, "report.html") for label in labels}}
+    with open(os.path.join(out, "sizes_ensemble.json"), "w", encoding="utf-8") as fh:
+        json.dump(comparison, fh, indent=1, default=float)
+    comparison["report"] = _write_sizes_report(out, comparison)
+    return comparison
+
+
+def _write_sizes_report(out: str, comparison: dict) -> str:
+    from .reproduce import _VERDICT_CLASS, _quote_cells, _write_html
+
+    labels = comparison["sizes"]
+    changed = sum(c["changed"] for c in comparison["claims"])
+    parts = ["<h1>granmech: the ensemble's verdicts at several packing sizes</h1>",
+             f"<p>Seeds {', '.join(map(str, comparison['seeds']))} at each size; "
+             + "; ".join(f"<a href='{html.escape(comparison['reports'][label])}'>{html.escape(label)}</a> "
+                         f"{comparison['seconds_by_size'][label]:.0f} s" for label in labels)
+             + f". <b>{changed}</b> of {len(comparison['claims'])} statements change their ensemble verdict with "
+             "the size (marked ≠).</p>",
+             "<table class='claims'><tr><th class='changed'></th><th class='quote'>the paper says</th>"
+             "<th class='packing'>packing</th>" + "".join(f"<th>{html.escape(label)}</th>" for label in labels)
+             + "</tr>"]
+    for c in comparison["claims"]:
+        cells = []
+        for label in labels:
+            v = c["by_size"].get(label)
+            if v is None:
+                cells.append("<td>—</td>")
+                continue
+            fig = (f"{v['figure_mean']:.3g} [{v['figure_lo']:.3g}, {v['figure_hi']:.3g}]"
+                   if np.isfinite(v["figure_mean"]) else "")
+            cells.append(f"<td class='measured'><span class='{_VERDICT_CLASS.get(v['verdict'], '')}'>"
+                         f"{html.escape(v['verdict'])}</span><div class='note'>{html.escape(fig)}; "
+                         f"{html.escape(v['reason'])}</div></td>")
+        parts.append(f"<tr><td class='changed'>{'≠' if c['changed'] else ''}</td>{_quote_cells(c)}"
+                     f"{''.join(cells)}</tr>")
+    parts.append("</table>")
+    return _write_html(os.path.join(out, "report.html"), "granmech: the ensemble at several sizes", parts)
+
+
 # ---------------------------------------------------------------- at the paper's Z
 #: Friction angles (deg) of packing C's compaction spanning its coordination number
 #: (benchmarks/README.md "Coordination number against the packing protocol": Z over all
@@ -562,4 +640,5 @@ def _write_report(out: str, result: dict, figure: str | None) -> str:
     return _write_html(os.path.join(out, "report.html"), "granmech: the claims over seeds", parts)
 
 
-__all__ = ["AGREEMENT", "ensemble_verdict", "parse_seeds", "reproduce_seeds", "summarize"]
+__all__ = ["AGREEMENT", "PAPER_Z_ANGLES", "ensemble_verdict", "paper_z", "parse_seeds", "read_at", "reproduce_seeds",
+           "reproduce_seeds_sizes", "summarize"]
