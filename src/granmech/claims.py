@@ -73,7 +73,8 @@ from functools import partial
 import numpy as np
 
 from .analysis import rising_branch
-from .uncertainty import ABOVE, BELOW, Z95, bootstrap, compare, fraction_error, slope_fit, trend
+from .uncertainty import (ABOVE, BELOW, BOOTSTRAP_SAMPLES, BOOTSTRAP_SEED, Z95, bootstrap, compare, fraction_error,
+                          slope_fit, trend)
 from .uncertainty import UNDETERMINED as UNDETERMINED_OUTCOME
 
 HOLDS, PARTLY, FAILS, NOT_TESTED = "holds", "partly", "does not hold", "not tested"
@@ -389,7 +390,9 @@ STATEMENTS: dict[str, _Statement] = {
         "The results show the presence of distinct ranges of orientations along which the contacts are sliding.",
         "Fig. 9, section 'Contact Forces'",
         "in 12 orientation bins of 15 deg, the 4 bins with the largest sliding fraction hold >= 2 times their "
-        "share of the contacts in sliding contacts (uniform sliding: 1); holds at >= 2, partly at >= 1.5",
+        "share of the contacts in sliding contacts (uniform sliding: 1; 2 and 1.5 are our reading, the paper "
+        "gives no number); holds if the 95 % interval of that enrichment (bootstrap over the contacts) lies at "
+        ">= 2, partly if within [1.5, 2), does not hold if below 1.5, undetermined where it straddles a limit",
         "A-frictional, stage 4"),
     "bonded_rho_exceeds_one": _Statement(
         "For packing A with bonded contact, the contact force ratio ρ defined in Eq. 23 can be greater than 1.",
@@ -1276,6 +1279,18 @@ def rho_similar_more_scatter_in_simulation(rho_us: Sequence, rho_sim: Sequence, 
                   decide=(min(ratios), 0.0, True))
 
 
+def _enrichment(bins: np.ndarray, sliding: np.ndarray, n_bins: int, n_top: int) -> float:
+    """Share of the sliding contacts in the ``n_top`` bins of largest sliding fraction,
+    over those bins' share of all contacts (uniform sliding: 1)."""
+    count = np.bincount(bins, minlength=n_bins).astype(float)
+    slide = np.bincount(bins[sliding], minlength=n_bins).astype(float)
+    if slide.sum() == 0:
+        return math.nan
+    fraction = np.where(count > 0, slide / np.maximum(count, 1), 0.0)
+    top = np.argsort(fraction, kind="stable")[-n_top:]
+    return float((slide[top].sum() / slide.sum()) / (count[top].sum() / count.sum()))
+
+
 def sliding_orientation_ranges(angle: Sequence[float], sliding: Sequence[bool], n_bins: int = 12,
                                n_top: int = 4) -> Claim:
     """Distinct ranges of orientations along which the contacts slide (Fig. 9).
@@ -1286,21 +1301,38 @@ def sliding_orientation_ranges(angle: Sequence[float], sliding: Sequence[bool], 
         Contact-normal angles (rad) of the force-carrying contacts.
     sliding : (C,) bool
         Which of them slide.
+
+    The enrichment of the top bins carries its bootstrap error over the contacts (the
+    bins re-chosen in every resample).
     """
     bins = orientation_bins(angle, n_bins)
     sliding = np.asarray(sliding, dtype=bool)
     if not sliding.any():
         return _claim("sliding_orientation_ranges", FAILS, "no contact slides")
+    enrichment = _enrichment(bins, sliding, n_bins, n_top)
+    rng = np.random.default_rng(BOOTSTRAP_SEED)
+    resampled = []
+    for _ in range(BOOTSTRAP_SAMPLES):
+        idx = rng.integers(0, bins.size, bins.size)
+        resampled.append(_enrichment(bins[idx], sliding[idx], n_bins, n_top))
+    resampled = np.asarray(resampled)
+    se = float(np.nanstd(resampled, ddof=1)) if np.isfinite(resampled).sum() > 1 else 0.0
+    lo, hi = enrichment - Z95 * se, enrichment + Z95 * se
+    if lo >= 2.0:
+        verdict = HOLDS
+    elif hi < 1.5:
+        verdict = FAILS
+    elif lo >= 1.5 and hi < 2.0:
+        verdict = PARTLY
+    else:
+        verdict = UNDETERMINED
     count = np.bincount(bins, minlength=n_bins).astype(float)
     slide = np.bincount(bins[sliding], minlength=n_bins).astype(float)
-    fraction = np.where(count > 0, slide / np.maximum(count, 1), 0.0)
-    top = np.argsort(fraction)[-n_top:]
-    enrichment = (slide[top].sum() / slide.sum()) / (count[top].sum() / count.sum())
-    verdict = HOLDS if enrichment >= 2.0 else (PARTLY if enrichment >= 1.5 else FAILS)
+    top = np.argsort(np.where(count > 0, slide / np.maximum(count, 1), 0.0), kind="stable")[-n_top:]
     centres = sorted(float((b + 0.5) * 180.0 / n_bins) for b in top)
     return _claim("sliding_orientation_ranges", verdict,
                   f"{int(slide.sum())} sliding of {int(count.sum())}; the {n_top} bins centred at "
-                  f"{', '.join(f'{c:.0f}' for c in centres)} deg hold {enrichment:.2f} x their share",
+                  f"{', '.join(f'{c:.0f}' for c in centres)} deg hold {_pm(enrichment, Z95 * se)} x their share",
                   decide=(enrichment, 2.0, True))
 
 
