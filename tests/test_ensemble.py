@@ -128,3 +128,10 @@ def test_sizes_of_an_ensemble_side_by_side(tmp_path, monkeypatch):
     assert changed == {"zeta_std_increases": True, "bonded_rho_exceeds_one": False}
     report = (tmp_path / "report.html").read_text()
     assert "≠" in report and "n1000" in report
+
+
+def test_a_tie_is_reported_the_same_in_every_process():
+    """A tie of verdicts over the seeds names both, in a fixed order (not the order of a
+    set of strings, which Python's hash randomisation changes from run to run)."""
+    verdict, reason = ensemble_verdict([UNDETERMINED, PARTLY] * 4, [float("nan")] * 8, float("nan"), True)
+    assert verdict == UNDETERMINED and reason == "4 of 8 seeds agree (partly, undetermined: a tie): below 80%"

@@ -124,11 +124,13 @@ def ensemble_verdict(verdicts: list[str], figures: list[float], threshold: float
     holds_above : bool
         The holding side of the threshold.
     """
-    from .claims import FAILS, HOLDS, UNDETERMINED
+    from .claims import FAILS, HOLDS, UNDETERMINED, VERDICTS
     from .sweep import mean_ci95
 
     n = len(verdicts)
-    top = max(set(verdicts), key=verdicts.count)
+    # the most frequent verdict; a tie broken by the order of VERDICTS (not by hashing)
+    ranked = sorted(set(verdicts), key=lambda v: (-verdicts.count(v), VERDICTS.index(v) if v in VERDICTS else 99))
+    top = ranked[0]
     share = verdicts.count(top) / n
     f = np.asarray(figures, dtype=float)
     f = f[np.isfinite(f)]
@@ -137,7 +139,9 @@ def ensemble_verdict(verdicts: list[str], figures: list[float], threshold: float
         mean, _, lo, hi = mean_ci95(f)
         interval = (mean, lo, hi)
     if share < AGREEMENT:
-        return UNDETERMINED, f"{verdicts.count(top)} of {n} seeds agree ({top}): below {AGREEMENT:.0%}"
+        tied = [v for v in ranked if verdicts.count(v) == verdicts.count(top)]
+        return UNDETERMINED, (f"{verdicts.count(top)} of {n} seeds agree ({', '.join(tied)}"
+                              f"{': a tie' if len(tied) > 1 else ''}): below {AGREEMENT:.0%}")
     if top in (HOLDS, FAILS) and interval is not None:
         mean, lo, hi = interval
         above = lo > threshold
@@ -153,22 +157,15 @@ def summarize(summaries: dict[int, dict]) -> list[dict]:
     """Per statement (key, packing), in the first seed's order: each seed's verdict and
     deciding figure, the frequencies, the figure's mean and 95 % interval, the ensemble
     verdict (:func:`ensemble_verdict`)."""
+    from .reproduce import by_statement
     from .sweep import mean_ci95
 
-    order, rows = [], {}
-    for seed, summary in summaries.items():
-        for c in summary["claims"]:
-            ident = (c["key"], c["packing"])
-            if ident not in rows:
-                order.append(ident)
-                rows[ident] = {"key": c["key"], "packing": c["packing"], "quote": c["quote"], "group": c["group"],
-                               "where": c["where"], "rule": c["rule"], "verdicts": {}, "figures": {},
-                               "threshold": c.get("threshold", math.nan), "holds_above": c.get("holds_above", True)}
-            rows[ident]["verdicts"][seed] = c["verdict"]
-            rows[ident]["figures"][seed] = float(c.get("figure", math.nan))
     out = []
-    for ident in order:
-        r = rows[ident]
+    for first, per in by_statement({seed: summary["claims"] for seed, summary in summaries.items()}):
+        r = {k: first[k] for k in ("key", "packing", "quote", "group", "where", "rule")}
+        r.update(threshold=first.get("threshold", math.nan), holds_above=first.get("holds_above", True),
+                 verdicts={seed: c["verdict"] for seed, c in per.items()},
+                 figures={seed: float(c.get("figure", math.nan)) for seed, c in per.items()})
         verdicts = list(r["verdicts"].values())
         figures = list(r["figures"].values())
         r["frequencies"] = {v: verdicts.count(v) for v in sorted(set(verdicts))}
@@ -263,21 +260,15 @@ def reproduce_seeds_sizes(out: str, sizes, seeds: list[int], quick: bool = False
 
         results[label] = reproduce_seeds(os.path.join(out, label), seeds, quick=quick, particles=size, engine=engine,
                                          workers=workers, scheduler=scheduler, resume=resume, progress=scaled)
+    from .reproduce import by_statement
+
     labels = list(results)
-    order, rows = [], {}
-    for label, r in results.items():
-        for c in r["claims"]:
-            ident = (c["key"], c["packing"])
-            if ident not in rows:
-                order.append(ident)
-                rows[ident] = {"key": c["key"], "packing": c["packing"], "quote": c["quote"], "where": c["where"],
-                               "by_size": {}}
-            rows[ident]["by_size"][label] = {k: c[k] for k in ("verdict", "reason", "figure_mean", "figure_lo",
-                                                              "figure_hi", "threshold", "frequencies")}
     claims = []
-    for ident in order:
-        r = rows[ident]
-        r["changed"] = len({v["verdict"] for v in r["by_size"].values()}) > 1 or len(r["by_size"]) < len(labels)
+    for first, per in by_statement({label: r["claims"] for label, r in results.items()}):
+        r = {k: first[k] for k in ("key", "packing", "quote", "where")}
+        r["by_size"] = {label: {k: c[k] for k in ("verdict", "reason", "figure_mean", "figure_lo", "figure_hi",
+                                                  "threshold", "frequencies")} for label, c in per.items()}
+        r["changed"] = len({v["verdict"] for v in r["by_size"].values()}) > 1 or len(per) < len(labels)
         claims.append(r)
     comparison = {"sizes": labels, "seeds": seeds, "seconds": time.time() - t0, "claims": claims,
                   "seconds_by_size": {label: r["seconds"] for label, r in results.items()},
@@ -289,7 +280,7 @@ def reproduce_seeds_sizes(out: str, sizes, seeds: list[int], quick: bool = False
 
 
 def _write_sizes_report(out: str, comparison: dict) -> str:
-    from .reproduce import _VERDICT_CLASS, _quote_cells, _write_html
+    from .reproduce import _write_html, side_by_side_rows
 
     labels = comparison["sizes"]
     changed = sum(c["changed"] for c in comparison["claims"])
@@ -302,20 +293,15 @@ def _write_sizes_report(out: str, comparison: dict) -> str:
              "<table class='claims'><tr><th class='changed'></th><th class='quote'>the paper says</th>"
              "<th class='packing'>packing</th>" + "".join(f"<th>{html.escape(label)}</th>" for label in labels)
              + "</tr>"]
-    for c in comparison["claims"]:
-        cells = []
-        for label in labels:
-            v = c["by_size"].get(label)
-            if v is None:
-                cells.append("<td>—</td>")
-                continue
-            fig = (f"{v['figure_mean']:.3g} [{v['figure_lo']:.3g}, {v['figure_hi']:.3g}]"
-                   if np.isfinite(v["figure_mean"]) else "")
-            cells.append(f"<td class='measured'><span class='{_VERDICT_CLASS.get(v['verdict'], '')}'>"
-                         f"{html.escape(v['verdict'])}</span><div class='note'>{html.escape(fig)}; "
-                         f"{html.escape(v['reason'])}</div></td>")
-        parts.append(f"<tr><td class='changed'>{'≠' if c['changed'] else ''}</td>{_quote_cells(c)}"
-                     f"{''.join(cells)}</tr>")
+    def cell(c, label):
+        v = c["by_size"].get(label)
+        if v is None:
+            return None
+        fig = (f"{v['figure_mean']:.3g} [{v['figure_lo']:.3g}, {v['figure_hi']:.3g}]; "
+               if np.isfinite(v["figure_mean"]) else "")
+        return v["verdict"], fig + v["reason"]
+
+    parts += side_by_side_rows(comparison["claims"], labels, cell)
     parts.append("</table>")
     return _write_html(os.path.join(out, "report.html"), "granmech: the ensemble at several sizes", parts)
 

@@ -1499,25 +1499,53 @@ def reproduce_sizes(out: str, sizes, quick: bool = False, seed: int = 0, progres
     return comparison
 
 
+def by_statement(claim_lists: dict) -> list[tuple[dict, dict]]:
+    """The claims of several studies grouped per statement (key, packing), in the order
+    the statements first appear: ``[(first claim, {label: claim}), ...]``.
+
+    ``claim_lists``: {label (a size, a seed, ...): list of claim records}."""
+    order, groups = [], {}
+    for label, claims in claim_lists.items():
+        for c in claims:
+            ident = (c["key"], c["packing"])
+            if ident not in groups:
+                order.append(ident)
+                groups[ident] = (c, {})
+            groups[ident][1][label] = c
+    return [groups[ident] for ident in order]
+
+
 def _size_rows(studies: dict) -> list[dict]:
     """One record per claim (key, packing) in the first study's order: its quote, group
     and, per size, verdict and measured figures; ``changed`` where the verdicts differ."""
-    order, records = [], {}
-    for label, summary in studies.items():
-        for c in summary["claims"]:
-            ident = (c["key"], c["packing"])
-            if ident not in records:
-                order.append(ident)
-                records[ident] = {"key": c["key"], "packing": c["packing"], "quote": c["quote"],
-                                  "group": c["group"], "where": c["where"], "verdicts": {}, "measured": {}}
-            records[ident]["verdicts"][label] = c["verdict"]
-            records[ident]["measured"][label] = c["measured"]
     out = []
-    for ident in order:
-        rec = records[ident]
-        rec["changed"] = len(set(rec["verdicts"].values())) > 1 or len(rec["verdicts"]) < len(studies)
+    for first, per in by_statement({label: s["claims"] for label, s in studies.items()}):
+        rec = {k: first[k] for k in ("key", "packing", "quote", "group", "where")}
+        rec["verdicts"] = {label: c["verdict"] for label, c in per.items()}
+        rec["measured"] = {label: c["measured"] for label, c in per.items()}
+        rec["changed"] = len(set(rec["verdicts"].values())) > 1 or len(per) < len(studies)
         out.append(rec)
     return out
+
+
+def side_by_side_rows(records: list[dict], labels: list[str], cell) -> list[str]:
+    """The rows of a table of statements by column (sizes, seeds): the ≠ mark of
+    ``record["changed"]``, the quote cells, and per label ``cell(record, label)`` ->
+    (verdict, note text) or None (a dash)."""
+    rows = []
+    for c in records:
+        cells = []
+        for label in labels:
+            got = cell(c, label)
+            if got is None:
+                cells.append("<td>—</td>")
+                continue
+            verdict, note = got
+            cells.append(f"<td class='measured'><span class='{_VERDICT_CLASS.get(verdict, '')}'>"
+                         f"{html.escape(verdict)}</span><div class='note'>{html.escape(note) or '—'}</div></td>")
+        rows.append(f"<tr><td class='changed'>{'≠' if c['changed'] else ''}</td>{_quote_cells(c)}"
+                    f"{''.join(cells)}</tr>")
+    return rows
 
 
 def _write_sizes_report(out: str, comparison: dict) -> str:
@@ -1548,17 +1576,8 @@ def _write_sizes_report(out: str, comparison: dict) -> str:
         "</th><th class='packing'>packing</th>"
         + "".join(f"<th>{html.escape(label)}</th>" for label in labels) + "</tr>",
     ]
-    for c in comparison["claims"]:
-        cells = []
-        for label in labels:
-            verdict = c["verdicts"].get(label)
-            if verdict is None:
-                cells.append("<td>—</td>")
-                continue
-            cells.append(f"<td class='measured'><span class='{_VERDICT_CLASS[verdict]}'>{html.escape(verdict)}"
-                         f"</span><div class='note'>{html.escape(c['measured'][label]) or '—'}</div></td>")
-        parts.append(f"<tr><td class='changed'>{'≠' if c['changed'] else ''}</td>{_quote_cells(c)}"
-                     f"{''.join(cells)}</tr>")
+    parts += side_by_side_rows(comparison["claims"], labels, lambda c, label: None if label not in c["verdicts"]
+                               else (c["verdicts"][label], c["measured"][label]))
     parts.append("</table>")
     return _write_html(os.path.join(out, "report.html"), "granmech: claims by packing size", parts)
 
