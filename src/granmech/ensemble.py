@@ -461,9 +461,16 @@ def _z_figure(out: str, result: dict) -> str | None:
             ax.errorbar([result["paper_z"]], [c["value"]], yerr=[c["half_width"]], color="C3", capsize=3)
         ax.set_xlabel("coordination number Z (Table 1's count)", fontsize="small")
         ax.set_title(f"{c['key']}: {c['verdict']} at Z = {result['paper_z']:g}", fontsize="small")
+    return _save_png(fig, out, "paper_z")
+
+
+def _save_png(fig, out: str, name: str) -> str:
+    """``out/figures/<name>.png`` of a finished figure (closed); returns its path."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     os.makedirs(os.path.join(out, "figures"), exist_ok=True)
-    path = os.path.join(out, "figures", "paper_z.png")
+    path = os.path.join(out, "figures", f"{name}.png")
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -557,12 +564,7 @@ def _figure(out: str, result: dict) -> str | None:
         ax.axis("off")
     fig.suptitle("Deciding figure per seed (colour: the seed's verdict; dashed: threshold; band: 95 % interval of "
                  "the mean over seeds)", fontsize="small")
-    fig.tight_layout()
-    os.makedirs(os.path.join(out, "figures"), exist_ok=True)
-    path = os.path.join(out, "figures", "ensemble.png")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save_png(fig, out, "ensemble")
 
 
 def _write_report(out: str, result: dict, figure: str | None) -> str:
