@@ -350,8 +350,10 @@ STATEMENTS: dict[str, _Statement] = {
         "found, as expected, to be negligibly small from computer simulation and micro-structural continuum "
         "methods.",
         "section 'Particle Rotations'",
-        "|mean incremental rotation| (rad) <= 0.05 |axial strain increment| at each stage, for each method; "
-        "holds if for both methods at every stage, partly if for one method, does not hold otherwise",
+        "|mean incremental rotation| (rad) <= 0.05 |axial strain increment| at each stage, for each method (our "
+        "reading of 'negligibly small': a twentieth of the increment's strain, the scale of a rotation it could "
+        "drive; the paper gives no number); holds if for both methods at every stage, partly if for one method, "
+        "does not hold otherwise",
         "A-bonded"),
     "particle_stress_mean_equals_stress": _Statement(
         "It can be easily shown that the mean stress defined in Eq. 13 is same as the average of particle "
