@@ -82,26 +82,32 @@ def test_read_at_recovers_a_line_and_its_interval():
     assert half > 0 and min(z) < 5.16 < max(z)
 
 
-def test_paper_z_study_spans_the_coordination_number_by_compaction_friction(tmp_path):
-    """Packing C compacted with more friction has fewer contacts (the protocol that spans
-    Z); each claim is read at the paper's Z = 5.16 by the fitted line, and its verdict is
-    the side of the threshold that the line's interval lies on."""
+def test_paper_z_study_spans_the_coordination_number_by_its_protocols(tmp_path):
+    """Packing C compacted with more friction has fewer contacts, bonded packing A formed
+    at a higher bonding pressure more (the protocols that span Z); each claim is read at
+    the paper's Z by the fitted line, and its verdict is the side of the threshold that
+    the line's interval lies on."""
     from granmech.claims import FAILS, HOLDS, UNDETERMINED
     from granmech.ensemble import paper_z, paper_z_html
 
-    r = paper_z(str(tmp_path / "z"), [0], quick=True, particles=40, workers=1, angles=(0.0, 5.0, 15.0))
-    by_angle = {p["angle"]: p["z"] for p in r["points"]}
-    assert len(by_angle) >= 2
-    angles = sorted(by_angle)
-    assert all(by_angle[a] > by_angle[b] for a, b in zip(angles, angles[1:]))  # friction: fewer contacts
-    assert r["paper_z"] == 5.16
-    for c in r["claims"]:
-        lo, hi = c["value"] - c["half_width"], c["value"] + c["half_width"]
-        above = c["holds_above"]
-        expected = (HOLDS if above else FAILS) if lo > c["threshold"] else (
-            (FAILS if above else HOLDS) if hi < c["threshold"] else UNDETERMINED)
-        assert c["verdict"] == expected
-    assert "At the paper's Z" in paper_z_html(r)
+    r = paper_z(str(tmp_path / "z"), [0], quick=True, particles=40, workers=1, packings=("C", "A"),
+                values={"C": (0.0, 5.0, 15.0), "A": (1.0, 3.0, 5.0)})
+    for letter, more_with_value in (("C", False), ("A", True)):
+        res = r["packings"][letter]
+        z = {p["value"]: p["z"] for p in res["points"]}
+        assert len(z) >= 2, (letter, res["failed"])
+        values = sorted(z)
+        rising = [z[b] > z[a] for a, b in zip(values, values[1:])]
+        assert all(rising) if more_with_value else not any(rising), (letter, z)
+        assert res["paper_z"] == {"C": 5.16, "A": 5.12}[letter]
+        for c in res["claims"]:
+            lo, hi = c["value"] - c["half_width"], c["value"] + c["half_width"]
+            above = c["holds_above"]
+            expected = (HOLDS if above else FAILS) if lo > c["threshold"] else (
+                (FAILS if above else HOLDS) if hi < c["threshold"] else UNDETERMINED)
+            assert c["verdict"] == expected
+    text = paper_z_html(r)
+    assert "At the paper's Z" in text and "Packing A: bonding pressure" in text
 
 
 def test_sizes_of_an_ensemble_side_by_side(tmp_path, monkeypatch):

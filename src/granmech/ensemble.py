@@ -307,38 +307,52 @@ def _write_sizes_report(out: str, comparison: dict) -> str:
 
 
 # ---------------------------------------------------------------- at the paper's Z
-#: Friction angles (deg) of packing C's compaction spanning its coordination number
-#: (benchmarks/README.md "Coordination number against the packing protocol": Z over all
-#: particles 6.0 frictionless, 5.7 at 2 deg, 5.3 at 5, 4.8 at 8, 4.6 at 15; random at
-#: every angle), the paper's 5.16 inside
-PAPER_Z_ANGLES = (0.0, 2.0, 5.0, 8.0, 15.0)
-#: the claims judged on packing C alone, read at the paper's Z
-PAPER_Z_CLAIMS = ("frictional_low_high_C", "table3_within_10pct", "bonded_within_10pct")
-#: why packings A and B are not in the Z study (measured, benchmarks/bench_paper_z.py)
-PAPER_Z_2D = ("No random packing of disks under the paper's contact law reaches A's Z of 5.12 or B's 5.17: "
+#: How each packing's coordination number is spanned (benchmarks/README.md,
+#: "Coordination number against the packing protocol" and "The study as an
+#: ensemble"), the cases run at each value, the claims read at the paper's Z and the
+#: case whose Z (Table 1's count, at the isotropic state of the run) is the abscissa:
+#:
+#: * C: friction during compaction (deg), Z over all particles 6.0 (0) to 4.6 (15),
+#:   random at every angle, the paper's 5.16 inside;
+#: * A, B bonded: the bonding pressure (a multiple of the confining pressure at which
+#:   the bonded springs are compacted, i.e. the cement forms), Z 4.5 (x1) to 5.1 (x5),
+#:   random; the run's confinement then unloads it to the paper's pressure.
+PAPER_Z_PROTOCOLS = {
+    "C": {"protocol": "compaction friction (deg)", "values": (0.0, 2.0, 5.0, 8.0, 15.0),
+          "cases": (("C", "hertz-mindlin"), ("C", "bonded")), "z_case": "C-frictional",
+          "claims": ("frictional_low_high_C", "table3_within_10pct", "bonded_within_10pct")},
+    "A": {"protocol": "bonding pressure (x the confining pressure)", "values": (1.0, 2.0, 3.0, 5.0, 7.0),
+          "cases": (("A", "bonded"),), "z_case": "A-bonded", "claims": ("bonded_within_10pct",)},
+    "B": {"protocol": "bonding pressure (x the confining pressure)", "values": (1.0, 2.0, 3.0, 5.0, 7.0),
+          "cases": (("B", "bonded"),), "z_case": "B-bonded", "claims": ("bonded_within_10pct",)},
+}
+#: why the frictional packings A and B are not in the Z study (benchmarks/bench_paper_z.py)
+PAPER_Z_2D = ("No random packing of disks with the paper's frictional contacts reaches A's Z of 5.12 or B's 5.17: "
               "frictionless compaction gives Z 3.8-3.9 (4.02-4.04 without rattlers) whatever the size mix, a "
               "thousand times the confining pressure 4.6, friction during compaction less; only one-size disks "
               "without friction reach Z 5.38 (e 0.124, close to Table 1's A), and they are one hexagonal crystal. "
-              "A bonded (cemented) network reaches the paper's Z with a bond-gap tolerance of about 15 % of a "
-              "diameter, which needs bonds with a rest length (not yet in granmech). The A and B claims are "
-              "therefore judged at Z of about 4 only, and the report says so.")
+              "The frictional A and B claims are therefore judged at Z of about 4 only; their bonded networks "
+              "are judged at the paper's Z through the bonding pressure.")
 
 
 def _z_task(task: dict) -> dict:
-    """One point of the Z study: packing C compacted with ``task["angle"]`` deg of
-    friction, its frictional and bonded cases by both methods (a Dask task)."""
+    """One point of the Z study: one packing made by its protocol at ``task["value"]``,
+    its cases by both methods (a Dask task)."""
     from .reproduce import Case, reproduce
 
     t0 = time.time()
+    spec = PAPER_Z_PROTOCOLS[task["packing"]]
+    letter = task["packing"]
     try:
         summary = reproduce(task["out"], quick=task["quick"], particles=task["particles"], seed=task["seed"],
-                            cases=(Case("C", "hertz-mindlin"), Case("C", "bonded")), engine=task["engine"],
-                            compaction_friction={"C": task["angle"]}, beyond=False)
+                            cases=tuple(Case(p, law) for p, law in spec["cases"]), engine=task["engine"],
+                            compaction_friction={letter: task["value"]} if letter == "C" else None,
+                            bonding_pressure={letter: task["value"]} if letter != "C" else None, beyond=False)
     except Exception as exc:  # noqa: BLE001 -- one point's failure is recorded, the others go on
         return {**task, "status": "failed", "error": f"{type(exc).__name__}: {exc}"[:300], "seconds": time.time() - t0}
-    info = summary["packings"]["C-frictional"]
+    info = summary["packings"][spec["z_case"]]
     claims = {c["key"]: {k: c[k] for k in ("verdict", "figure", "threshold", "holds_above", "measured")}
-              for c in summary["claims"] if c["key"] in PAPER_Z_CLAIMS}
+              for c in summary["claims"] if c["key"] in spec["claims"]}
     return {**task, "status": "ok", "seconds": time.time() - t0, "z": info["coordination_number"],
             "z_mechanical": info["mechanical_coordination_number"], "void_ratio": info["void_ratio"],
             "flag": _flag(info), "claims": claims}
@@ -363,33 +377,48 @@ def read_at(z: list[float], y: list[float], z0: float) -> tuple[float, float]:
     return value, Z95 * math.sqrt(s2 * (1.0 / zs.size + (z0 - zs.mean()) ** 2 / sxx))
 
 
+def _verdict_at(value: float, half: float, threshold: float, holds_above: bool) -> str:
+    from .claims import FAILS, HOLDS, UNDETERMINED
+
+    if not (np.isfinite(value) and np.isfinite(half)):
+        return UNDETERMINED
+    if value - half > threshold:
+        return HOLDS if holds_above else FAILS
+    if value + half < threshold:
+        return FAILS if holds_above else HOLDS
+    return UNDETERMINED
+
+
 def paper_z(out: str, seeds: list[int], quick: bool = False, particles: int | None = None, engine: str = "auto",
             workers: int | None = None, scheduler: str | None = None, resume: bool = False, progress=None,
-            angles=PAPER_Z_ANGLES) -> dict:
-    """Packing C's claims as functions of its coordination number, read at the paper's.
+            packings=("C", "A", "B"), values: dict | None = None) -> dict:
+    """The claims as functions of the coordination number, read at the paper's.
 
-    One study of packing C (frictional and bonded, both methods) per compaction friction
-    angle and seed, into ``out/phi<angle>/seed<k>/``; per claim of :data:`PAPER_Z_CLAIMS`
-    the deciding figure against Z (Table 1's count) fitted by a line and read at the
-    paper's 5.16 with its 95 % interval, and the verdict there: the side of the
-    threshold the interval lies on (undetermined where it straddles it).  Returns the
+    For each packing of ``packings`` and each value of its protocol
+    (:data:`PAPER_Z_PROTOCOLS`; ``values`` = {packing: values} replaces them) and
+    seed, one study of its cases into ``out/<packing>/<value>/seed<k>/``; per claim the
+    deciding figure against Z fitted by a line over every point and read at the
+    paper's Z (Table 1) with its 95 % interval, and the verdict there: the side of the
+    threshold that interval lies on (undetermined where it straddles it).  A point whose
+    packing cannot be brought to equilibrium is reported and left out.  Returns the
     result (also ``out/paper_z.json``)."""
-    from .claims import FAILS, HOLDS, PAPER, UNDETERMINED
+    from .claims import PAPER
     from .sweep import DaskBackend, SerialBackend
 
     say = progress or (lambda message, fraction=None: None)
     os.makedirs(out, exist_ok=True)
     tasks, points = [], []
-    for angle in angles:
-        for seed in seeds:
-            folder = os.path.join(out, f"phi{angle:g}", f"seed{seed}")
-            record = os.path.join(folder, "point.json")
-            if resume and os.path.exists(record):
-                with open(record, encoding="utf-8") as fh:
-                    points.append(json.load(fh))
-                continue
-            tasks.append({"out": folder, "quick": quick, "particles": particles, "seed": seed, "engine": engine,
-                          "angle": float(angle)})
+    for letter in packings:
+        for value in (values or {}).get(letter, PAPER_Z_PROTOCOLS[letter]["values"]):
+            for seed in seeds:
+                folder = os.path.join(out, letter, f"{value:g}", f"seed{seed}")
+                record = os.path.join(folder, "point.json")
+                if resume and os.path.exists(record):
+                    with open(record, encoding="utf-8") as fh:
+                        points.append(json.load(fh))
+                    continue
+                tasks.append({"out": folder, "quick": quick, "particles": particles, "seed": seed, "engine": engine,
+                              "packing": letter, "value": float(value)})
     if tasks:
         backend = SerialBackend() if (scheduler is None and workers == 1) else DaskBackend(scheduler, workers)
         for k, (_, result) in enumerate(backend.map_unordered(_z_task, tasks), start=1):
@@ -400,37 +429,32 @@ def paper_z(out: str, seeds: list[int], quick: bool = False, particles: int | No
             with open(os.path.join(result["out"], "point.json"), "w", encoding="utf-8") as fh:
                 json.dump(result, fh, indent=1, default=float)
             points.append(result)
-            say(f"Z study: {result['angle']:g} deg seed {result['seed']}: "
+            say(f"Z study: {result['packing']} at {result['value']:g}, seed {result['seed']}: "
                 + (f"Z {result['z']:.2f}" if result["status"] == "ok" else "failed") + f"; {k} of {len(tasks)}",
                 k / len(tasks))
-    # a packing that cannot be brought to equilibrium at its angle is reported, not fitted
-    failed = [p for p in points if p.get("status") != "ok"]
-    points = [p for p in points if p.get("status") == "ok"]
-    z0 = PAPER["table1"]["C"]["coordination_number"]
-    zs = [p["z"] for p in points]
-    claims = []
-    for key in PAPER_Z_CLAIMS:
-        ys = [p["claims"].get(key, {}).get("figure", math.nan) for p in points]
-        ref = next((p["claims"][key] for p in points if key in p["claims"]), None)
-        if ref is None:
-            continue
-        value, half = read_at(zs, ys, z0)
-        threshold, holds_above = float(ref["threshold"]), bool(ref["holds_above"])
-        if not np.isfinite(value):
-            verdict = UNDETERMINED
-        elif value - half > threshold:
-            verdict = HOLDS if holds_above else FAILS
-        elif value + half < threshold:
-            verdict = FAILS if holds_above else HOLDS
-        else:
-            verdict = UNDETERMINED
-        claims.append({"key": key, "figures": ys, "value": value, "half_width": half, "threshold": threshold,
-                       "holds_above": holds_above, "verdict": verdict,
-                       "verdicts": [p["claims"].get(key, {}).get("verdict") for p in points]})
-    result = {"paper_z": z0, "angles": list(angles), "seeds": list(seeds),
-              "failed": [{k: p.get(k) for k in ("angle", "seed", "error")} for p in failed],
-              "points": [{k: p[k] for k in ("angle", "seed", "z", "z_mechanical", "void_ratio", "flag")}
-                         for p in points], "claims": claims, "two_d": PAPER_Z_2D}
+    by_packing = {}
+    for letter in packings:
+        mine = [p for p in points if p["packing"] == letter]
+        ok = [p for p in mine if p.get("status") == "ok"]
+        z0 = PAPER["table1"][letter]["coordination_number"]
+        zs = [p["z"] for p in ok]
+        claims = []
+        for key in PAPER_Z_PROTOCOLS[letter]["claims"]:
+            ys = [p["claims"].get(key, {}).get("figure", math.nan) for p in ok]
+            ref = next((p["claims"][key] for p in ok if key in p["claims"]), None)
+            if ref is None:
+                continue
+            value, half = read_at(zs, ys, z0)
+            threshold, holds_above = float(ref["threshold"]), bool(ref["holds_above"])
+            claims.append({"key": key, "figures": ys, "value": value, "half_width": half, "threshold": threshold,
+                           "holds_above": holds_above, "verdict": _verdict_at(value, half, threshold, holds_above),
+                           "verdicts": [p["claims"].get(key, {}).get("verdict") for p in ok]})
+        by_packing[letter] = {
+            "paper_z": z0, "protocol": PAPER_Z_PROTOCOLS[letter]["protocol"], "z_case": PAPER_Z_PROTOCOLS[letter]["z_case"],
+            "points": [{k: p[k] for k in ("value", "seed", "z", "z_mechanical", "void_ratio", "flag")} for p in ok],
+            "failed": [{k: p.get(k) for k in ("value", "seed", "error")} for p in mine if p.get("status") != "ok"],
+            "claims": claims, "z_range": [min(zs), max(zs)] if zs else [math.nan, math.nan]}
+    result = {"seeds": list(seeds), "packings": by_packing, "two_d": PAPER_Z_2D}
     with open(os.path.join(out, "paper_z.json"), "w", encoding="utf-8") as fh:
         json.dump(result, fh, indent=1, default=float)
     result["figure"] = _z_figure(out, result)
@@ -438,29 +462,31 @@ def paper_z(out: str, seeds: list[int], quick: bool = False, particles: int | No
 
 
 def _z_figure(out: str, result: dict) -> str | None:
+    """Each claim's deciding figure against Z, per packing, with the line and its value
+    at the paper's Z."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    if not result["claims"]:
+    panels = [(letter, r, c) for letter, r in result["packings"].items() for c in r["claims"]]
+    if not panels:
         return None
-    zs = np.array([p["z"] for p in result["points"]])
-    fig, axes = plt.subplots(1, len(result["claims"]), figsize=(4.0 * len(result["claims"]), 3.2), squeeze=False)
-    for ax, c in zip(axes[0], result["claims"]):
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 3.3), squeeze=False)
+    for ax, (letter, r, c) in zip(axes[0], panels):
+        zs = np.array([p["z"] for p in r["points"]])
         ys = np.array(c["figures"], dtype=float)
         ax.plot(zs, ys, "o", markersize=4)
         ok = np.isfinite(ys)
-        if ok.sum() >= 2:
+        if ok.sum() >= 2 and np.ptp(zs[ok]) > 0:
             grid = np.linspace(zs.min(), zs.max(), 50)
-            fit = np.polyfit(zs[ok], ys[ok], 1)
-            ax.plot(grid, np.polyval(fit, grid), color="C1", linewidth=1)
+            ax.plot(grid, np.polyval(np.polyfit(zs[ok], ys[ok], 1), grid), color="C1", linewidth=1)
         ax.axhline(c["threshold"], color="0.4", linestyle="--", linewidth=0.8)
-        ax.axvline(result["paper_z"], color="C3", linewidth=0.8)
+        ax.axvline(r["paper_z"], color="C3", linewidth=0.8)
         if np.isfinite(c["value"]):
-            ax.errorbar([result["paper_z"]], [c["value"]], yerr=[c["half_width"]], color="C3", capsize=3)
-        ax.set_xlabel("coordination number Z (Table 1's count)", fontsize="small")
-        ax.set_title(f"{c['key']}: {c['verdict']} at Z = {result['paper_z']:g}", fontsize="small")
+            ax.errorbar([r["paper_z"]], [c["value"]], yerr=[c["half_width"]], color="C3", capsize=3)
+        ax.set_xlabel(f"Z of {r['z_case']} (Table 1's count)", fontsize="small")
+        ax.set_title(f"{letter}: {c['key']}\n{c['verdict']} at Z = {r['paper_z']:g}", fontsize="small")
     return _save_png(fig, out, "paper_z")
 
 
@@ -477,37 +503,42 @@ def _save_png(fig, out: str, name: str) -> str:
 
 
 def paper_z_html(result: dict) -> str:
-    """The report's section "At the paper's Z"."""
+    """The report's section "At the paper's Z": per packing, one sentence per claim."""
     from .reproduce import _VERDICT_CLASS, _embed
 
-    rows = "".join(
-        f"<tr><td>{p['angle']:g}</td><td>{p['seed']}</td><td>{p['z']:.3f}</td><td>{p['z_mechanical']:.3f}</td>"
-        f"<td>{p['void_ratio']:.3f}</td><td>{html.escape(p['flag'] or 'random')}</td></tr>"
-        for p in sorted(result["points"], key=lambda p: (p["angle"], p["seed"])))
-    claims = "".join(
-        f"<tr><td><code>{html.escape(c['key'])}</code></td><td>{c['value']:.3g} ± {c['half_width']:.2g}</td>"
-        f"<td>{'>' if c['holds_above'] else '<'} {c['threshold']:.3g}</td>"
-        f"<td class='verdict {_VERDICT_CLASS.get(c['verdict'], '')}'>{html.escape(c['verdict'])}</td></tr>"
-        for c in result["claims"])
-    sentences = " ".join(
-        f"At the paper's Z = {result['paper_z']:g}, <code>{html.escape(c['key'])}</code> "
-        + {"holds": "holds", "does not hold": "does not hold"}.get(c["verdict"], "is undetermined")
-        + f" (deciding figure {c['value']:.3g} ± {c['half_width']:.2g} against {c['threshold']:.3g})."
-        for c in result["claims"])
     parts = ["<h2>At the paper's Z</h2>",
-             "<p>Packing C compacted with friction angles of " + ", ".join(f"{a:g}" for a in result["angles"])
-             + " deg (then loaded with the paper's 15 deg contacts) spans its coordination number; each claim's "
-             "deciding figure is fitted by a line in Z over every packing and read at the paper's Z with the 95 % "
-             "interval of the line.</p>",
-             f"<p><b>{sentences}</b></p>",
-             "<table><tr><th>claim (packing C)</th><th>deciding figure at the paper's Z</th><th>holds</th>"
-             f"<th>verdict</th></tr>{claims}</table>",
-             "<table><tr><th>compaction friction (deg)</th><th>seed</th><th>Z</th><th>Z without rattlers</th>"
-             f"<th>void ratio</th><th>order</th></tr>{rows}</table>",
-             f"<p><b>Packings A and B.</b> {html.escape(result['two_d'])}</p>"]
-    if result.get("failed"):
-        parts.insert(4, "<p>Left out (no equilibrium of the generated packing): " + "; ".join(
-            f"{p['angle']:g} deg, seed {p['seed']}: {html.escape(str(p['error']))}" for p in result["failed"]) + "</p>")
+             "<p>Each packing's coordination number is spanned by a declared protocol (docs/conventions.md, \"At "
+             "the paper's Z\"); each claim's deciding figure is fitted by a line in Z over every packing and read "
+             "at the paper's Z (Table 1) with the 95 % interval of the line: the verdict is the side of the "
+             "threshold that interval lies on.</p>"]
+    for letter, r in result["packings"].items():
+        sentences = " ".join(
+            f"At the paper's Z = {r['paper_z']:g}, <code>{html.escape(c['key'])}</code> "
+            + {"holds": "holds", "does not hold": "does not hold"}.get(c["verdict"], "is undetermined")
+            + f" (deciding figure {c['value']:.3g} ± {c['half_width']:.2g} against {c['threshold']:.3g})."
+            for c in r["claims"]) or "No point of this packing reached equilibrium."
+        lo, hi = r["z_range"]
+        inside = lo <= r["paper_z"] <= hi
+        claims = "".join(
+            f"<tr><td><code>{html.escape(c['key'])}</code></td><td>{c['value']:.3g} ± {c['half_width']:.2g}</td>"
+            f"<td>{'>' if c['holds_above'] else '<'} {c['threshold']:.3g}</td>"
+            f"<td class='verdict {_VERDICT_CLASS.get(c['verdict'], '')}'>{html.escape(c['verdict'])}</td></tr>"
+            for c in r["claims"])
+        rows = "".join(
+            f"<tr><td>{p['value']:g}</td><td>{p['seed']}</td><td>{p['z']:.3f}</td><td>{p['z_mechanical']:.3f}</td>"
+            f"<td>{p['void_ratio']:.3f}</td><td>{html.escape(p['flag'] or 'random')}</td></tr>"
+            for p in sorted(r["points"], key=lambda p: (p["value"], p["seed"])))
+        parts += [f"<h3>Packing {letter}: {html.escape(r['protocol'])}</h3>",
+                  f"<p><b>{sentences}</b> Z spanned: {lo:.2f} to {hi:.2f}"
+                  + ("" if inside else " — the paper's Z lies outside: the line is extrapolated") + ".</p>",
+                  f"<table><tr><th>claim</th><th>deciding figure at the paper's Z</th><th>holds</th><th>verdict</th>"
+                  f"</tr>{claims}</table>",
+                  f"<table><tr><th>{html.escape(r['protocol'])}</th><th>seed</th><th>Z</th><th>Z without rattlers"
+                  f"</th><th>void ratio</th><th>order</th></tr>{rows}</table>"]
+        if r["failed"]:
+            parts.append("<p>Left out (no equilibrium): " + "; ".join(
+                f"{p['value']:g}, seed {p['seed']}: {html.escape(str(p['error']))}" for p in r["failed"]) + "</p>")
+    parts.append(f"<p><b>Packings A and B with frictional contacts.</b> {html.escape(result['two_d'])}</p>")
     if result.get("figure"):
         parts.append(_embed(result["figure"]))
     return "".join(parts)
@@ -628,5 +659,5 @@ def _write_report(out: str, result: dict, figure: str | None) -> str:
     return _write_html(os.path.join(out, "report.html"), "granmech: the claims over seeds", parts)
 
 
-__all__ = ["AGREEMENT", "PAPER_Z_ANGLES", "ensemble_verdict", "paper_z", "parse_seeds", "read_at", "reproduce_seeds",
+__all__ = ["AGREEMENT", "PAPER_Z_PROTOCOLS", "ensemble_verdict", "paper_z", "parse_seeds", "read_at", "reproduce_seeds",
            "reproduce_seeds_sizes", "summarize"]

@@ -104,7 +104,7 @@ def _loading(case: Case, pressure: float, quick: bool, engine: str = "newton") -
 
 # ---------------------------------------------------------------- packings
 def _generate(case: Case, seed: int, particles: int | None, progress=None, geometry=None,
-              compaction_friction: float | None = None):
+              compaction_friction: float | None = None, bonding_pressure: float | None = None):
     """The packing of a case: generated with the case's law at the preset's pressure,
     or, given ``geometry`` ((packing, contacts) of the same letter), that packing with
     the case's law -- one packing per letter, as in the paper's Table 1, loaded with
@@ -113,7 +113,12 @@ def _generate(case: Case, seed: int, particles: int | None, progress=None, geome
     ``compaction_friction`` (deg): compact with Hertz-Mindlin contacts of this friction
     angle instead (0: frictionless) -- the protocol that sets the coordination number
     of a sphere packing (docs/conventions.md, "At the paper's Z"); a frictional
-    compaction's tangential forces, inside a cone no wider than the case's, are kept."""
+    compaction's tangential forces, inside a cone no wider than the case's, are kept.
+    ``bonding_pressure`` (a factor of the preset's pressure, >= 1): a bonded case's own
+    packing, compacted with its bonded springs at that multiple of the pressure -- the
+    bonds (cement) formed under a pre-stress, which sets the bonded network's
+    coordination number; the run's confinement then brings it to the preset's pressure
+    (the bonds carry tension where they must)."""
     from .contacts import detect_contacts
     from .generation import generate_packing
     from .laws import make_law
@@ -131,13 +136,18 @@ def _generate(case: Case, seed: int, particles: int | None, progress=None, geome
         radii = pre.radii(seed)
         maker = pre.geometry_law() if pre.protocol == "frictional" else law
         protocol = pre.protocol
+        pressure = pre.pressure
+        if bonding_pressure is not None:
+            require(case.law == "bonded" and 1.0 <= bonding_pressure <= 20.0,
+                    f"a bonding pressure is a factor in [1, 20] of a bonded case's pressure, got {bonding_pressure}")
+            maker, protocol, pressure = law, "frictionless", pre.pressure * float(bonding_pressure)
         if compaction_friction is not None:
             require(0.0 <= compaction_friction <= 45.0,
                     f"compaction friction must be within [0, 45] deg, got {compaction_friction}")
             protocol = "frictional" if compaction_friction > 0 else "frictionless"
             maker = make_law("hertz-mindlin", **{**pre.law_parameters("hertz-mindlin"),
                                                  "friction_angle": float(compaction_friction or pre.friction_angle)})
-        res = generate_packing(pre.n_particles, pre.dim, radii, maker, pre.pressure, seed=seed,
+        res = generate_packing(pre.n_particles, pre.dim, radii, maker, pressure, seed=seed,
                                initial_fraction=pre.initial_fraction, protocol=protocol)
         pk = res.packing
         pk = Packing.create(pk.positions, pk.radii, pk.cell, pk.periodic, pk.origin, wrap=True)
@@ -166,6 +176,8 @@ def _generate(case: Case, seed: int, particles: int | None, progress=None, geome
     info["order"] = packing_order(pk, contacts.subset(~state.lost))
     info["protocol"] = pre.protocol if compaction_friction is None else (
         f"compaction friction {compaction_friction:g} deg" if compaction_friction > 0 else "frictionless")
+    if bonding_pressure is not None:
+        info["protocol"] = f"bonded at {bonding_pressure:g} x the pressure"
     return pre, law, pk, contacts, state, info
 
 
@@ -1257,13 +1269,16 @@ def _engine_item(summary: dict) -> str:
 
 def reproduce(out: str, quick: bool = False, particles: int | None = None, seed: int = 0,
               cases=CASES, progress=None, engine: str = "auto", load_step_scale: float = 1.0,
-              compaction_friction: dict | None = None, beyond: bool = True) -> dict:
+              compaction_friction: dict | None = None, beyond: bool = True,
+              bonding_pressure: dict | None = None) -> dict:
     """Run the whole study into ``out``; returns the summary (also ``summary.json``).
 
     ``load_step_scale`` multiplies every case's load increment: a round-off probe (e.g.
     ``1 + 1e-13``) of how much the verdicts hang on how the load steps land.
     ``compaction_friction``: {preset letter: friction angle (deg) of its compaction}
-    (:func:`_generate`); ``beyond=False`` leaves out the hypotheses' extra packings.
+    (:func:`_generate`); ``bonding_pressure``: {preset letter: factor} for its bonded
+    case's own packing (:func:`_generate`); ``beyond=False`` leaves out the hypotheses'
+    extra packings.
 
     ``engine``: of the cases' simulation method (``"auto"``: per case, see
     :func:`case_engine`; ``"newton"``, the paper's static method, or ``"relaxation"``
@@ -1299,10 +1314,12 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
         t_case = time.time()
         say(f"[{k + 1}/{n}] {case.name}: " + ("the packing of " + case.preset if case.preset in geometries
                                                 else "generating the packing"), frac)
+        bonding = (bonding_pressure or {}).get(case.preset) if case.law == "bonded" else None
         pre, law, pk, contacts, state, info = _generate(
-            case, seed, particles, geometry=geometries.get(case.preset),
-            compaction_friction=(compaction_friction or {}).get(case.preset))
-        geometries.setdefault(case.preset, (pk, contacts))
+            case, seed, particles, geometry=None if bonding is not None else geometries.get(case.preset),
+            compaction_friction=(compaction_friction or {}).get(case.preset), bonding_pressure=bonding)
+        if bonding is None:
+            geometries.setdefault(case.preset, (pk, contacts))
         infos[case.name] = info
         pfile = os.path.join(out, "packings", f"{case.name}.npz")
         write_packing(pfile, pk, contacts, state, {"law": {"name": law.name, **pre.law_parameters(case.law)}})
@@ -1383,8 +1400,9 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
     from .figures import fig_hypotheses
 
     labels = {k: f"{k} ({i['n_particles']} spheres)" for k, i in extra_info.items()}
-    fig_hypotheses({labels.get(k, k): hypotheses[k] for k in HYPOTHESES_FIGURE if k in hypotheses},
-                   os.path.join(out, "figures", "beyond"))
+    shown = {labels.get(k, k): hypotheses[k] for k in HYPOTHESES_FIGURE if k in hypotheses}
+    if shown:  # (a study of some cases only may have none of the figure's)
+        fig_hypotheses(shown, os.path.join(out, "figures", "beyond"))
     t_hypotheses += time.time() - t_h
     say("claims, tables and report", 1.0)
     claims = evaluate_claims(runs, moduli, infos, ks_runs)
