@@ -912,8 +912,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --seeds: keep every seed already finished with the same settings, run the others "
                         "(default: run every seed)")
     p.add_argument("--paper-z", action="store_true",
-                   help="with --seeds: also packing C at the paper's coordination number, its compaction friction "
-                        "spanning Z (the report's 'At the paper's Z') (default: off)")
+                   help="with --seeds: also the claims at the paper's coordination number: packing C's compaction "
+                        "friction and the bonded A's and B's bonding pressure span Z (the report's 'At the paper's "
+                        "Z') (default: off)")
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
     p.set_defaults(func=_cmd_reproduce)
 
