@@ -472,8 +472,12 @@ def _z_figure(out: str, result: dict) -> str | None:
     panels = [(letter, r, c) for letter, r in result["packings"].items() for c in r["claims"]]
     if not panels:
         return None
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.0 * len(panels), 3.3), squeeze=False)
-    for ax, (letter, r, c) in zip(axes[0], panels):
+    cols = min(3, len(panels))
+    rows = math.ceil(len(panels) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 3.3 * rows), squeeze=False)
+    for ax in axes.ravel()[len(panels):]:
+        ax.axis("off")
+    for ax, (letter, r, c) in zip(axes.ravel(), panels):
         zs = np.array([p["z"] for p in r["points"]])
         ys = np.array(c["figures"], dtype=float)
         ax.plot(zs, ys, "o", markersize=4)
