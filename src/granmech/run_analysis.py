@@ -313,8 +313,9 @@ def probe_field(mdir: str, index: int, fraction: float = PROBE_FRACTION) -> str 
     ``loading.increment`` from the state of increment ``index`` (deviatoric loading
     under the run's control; stage 1's isotropic state too), solved by the run's solver.
 
-    Kept as ``<method>/probes/<index>.npz`` (an increment file, recomputed if missing;
-    the solvers are deterministic).  Returns its path, or None where the probe does not
+    Kept as ``<method>/probes/<index>_f<fraction>.npz`` (an increment file, recomputed if
+    missing; the solvers are deterministic; the fraction in the name, so that another
+    probe size never reads it).  Returns its path, or None where the probe does not
     converge (the state is at failure: the stage keeps its own increment's field).
     """
     from dataclasses import replace
@@ -322,7 +323,7 @@ def probe_field(mdir: str, index: int, fraction: float = PROBE_FRACTION) -> str 
     from .loading import _control
     from .runs import _read_json, _save_state, _solver_and_path
 
-    path = os.path.join(mdir, "probes", f"{int(index):05d}.npz")
+    path = os.path.join(mdir, "probes", f"{int(index):05d}_f{float(fraction):g}.npz")
     if os.path.exists(path):
         return path
     run_dir, method = os.path.split(os.path.normpath(mdir))
