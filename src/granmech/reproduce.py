@@ -29,7 +29,9 @@ Output folder::
 replaces the number of particles of every preset (at least 40 spheres, so that the
 periodic cell is wider than two diameters); :func:`reproduce_sizes` (``--sizes
 paper,1000``) runs the study at several sizes and puts each claim's verdicts side by
-side (``DIR/report.html``, ``sizes.csv``, ``sizes.json``; one folder per size).
+side (``DIR/report.html``, ``sizes.csv``, ``sizes.json``; one folder per size);
+:mod:`granmech.ensemble` (``--seeds 0-7``) runs the study once per seed and judges each
+claim over the seeds, and (``--paper-z``) at the paper's coordination number.
 """
 
 from __future__ import annotations
