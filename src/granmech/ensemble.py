@@ -211,13 +211,15 @@ def reproduce_seeds(out: str, seeds: list[int], quick: bool = False, particles: 
                 failed[seed] = result.get("error", "")
             else:
                 summaries[seed] = _finished(seed_folder(out, seed), settings)
+                if summaries[seed] is None:  # (a study that ended without its summary or report)
+                    failed[seed] = "its study ended without summary.json and report.html of these settings"
             say(f"seed {seed}: {result['status']} ({_clock(result.get('seconds', math.nan))}); {k} of {len(tasks)} "
                 f"done", k / len(tasks))
         if failed:
             seed, error = next(iter(failed.items()))
             raise GranmechError(f"{len(failed)} of {len(seeds)} seeds failed (seed {seed}: {error}); the finished "
                                 "ones are kept: fix the cause and rerun with --resume")
-    summaries = {s: summaries[s] for s in seeds}
+    summaries = {s: summaries[s] for s in seeds if summaries.get(s) is not None}
     claims = summarize(summaries)
     flagged = {s: [name for name, info in summary["packings"].items() if _flag(info)] for s, summary in summaries.items()}
     result = {**settings, "seeds": seeds, "seconds": time.time() - t0, "agreement": AGREEMENT,
