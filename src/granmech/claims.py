@@ -10,24 +10,32 @@ solids": every statement of the paper that a run can check gets
   plain numbers -- sequences over the stages 1-4, per-contact arrays, dicts of moduli
   -- and returns the Claim.
 
-The verdicts come from a few generic rules (:func:`monotone_increase`,
-:func:`close_then_deviate`, :func:`near_zero`, :func:`within`, :func:`similar`,
-:func:`greater`, :func:`spreads_per_component`, :func:`combine`), each returning
-``(verdict, measured_text)``.  Nothing here reads files or runs a model:
+The verdicts are measurements (docs/conventions.md, "Verdicts are measurements"): a
+comparison is decided only beyond the noise of its figures (:func:`above`,
+:func:`rising`, :func:`small_against_spread`, on :mod:`granmech.uncertainty`), parts
+are combined by :func:`combine_measured`, and inside the noise a verdict is
+"undetermined".  The point rules of exact figures (:func:`close_then_deviate`,
+:func:`within`, :func:`combine`) judge what has no sampling noise (the strain
+differences of two curves, the paper's own tables); :func:`monotone_increase`,
+:func:`near_zero`, :func:`similar`, :func:`greater` and :func:`spreads_per_component`
+are kept for callers that compare points without errors.  Nothing here reads files
+or runs a model:
 :func:`evaluate` takes one dict of measurements, picks out what each statement needs
 and says "not tested", naming the missing input, where it is absent.  Statements
 that the paper's own tables check (Table 1 against the text's N = sum_n C_n, the
 K_s/K_n of Table 2 and Eq. 31) are in :data:`PAPER_CHECKS`, judged by
 :func:`check_paper`.
 
-Verdicts: ``"holds"``, ``"partly"`` (one half of a two-part statement, or a trend
-that ends higher without being monotone), ``"does not hold"``, ``"not tested"``.
+Verdicts: ``"holds"``, ``"partly"`` (one half of a two-part statement),
+``"does not hold"``, ``"undetermined"`` (the figure lies inside its noise), ``"not
+tested"``; ``"packing difference"`` for the paper's description of its own packing.
 
 Reading of words (the choices the paper leaves open):
 
-* "increases" over the stages means strictly increasing over *all* the stages given
-  (1-4 unless stated); ending higher than it started without being monotone is
-  "partly".
+* "increases" over the stages is a least-squares slope over the stages positive
+  beyond its 95 % interval (a trend, not strict monotonicity of noisy points); where
+  the paper shows stages 1 and 4 only (Figs. 6, 7), stage 4 above stage 1 beyond the
+  noise.
 * "close" is a relative difference of at most 10 % (the paper's own "within 10%");
   "deviate rapidly" is more than 25 %.
 * scatter of the contact force ratio rho is judged by a robust spread (the
@@ -91,8 +99,6 @@ CLAIM_VERDICTS = (HOLDS, PARTLY, FAILS, UNDETERMINED, NOT_TESTED)
 CLOSE = 0.10
 #: "deviate rapidly": |relative difference| above this
 DEVIATE = 0.25
-#: the least-squares fit "agrees quite well": std of zeta (Eq. 18, in % of Delta U) at most this
-FIT_GOOD_ZETA_STD = 25.0
 #: tolerance of Table 3's absolute values (see :func:`table3_absolute`)
 TABLE3_ABSOLUTE_REL = 0.25
 #: Eq. 21 to round-off: relative to Delta sigma_mm
@@ -711,10 +717,6 @@ def _binned_median(values: np.ndarray, bins: np.ndarray, n_bins: int) -> np.ndar
 
 
 # ---------------------------------------------------------------- helpers on curves
-def _stage_labels(n: int) -> list[str]:
-    return [str(k + 1) for k in range(n)]
-
-
 # ---------------------------------------------------------------- today's claims
 def bonded_within_10pct(differences: Mapping[str, Sequence[float]]) -> Claim:
     """Bonded packings: the methods within 10 % at all levels of deviatoric stress.
@@ -1544,13 +1546,15 @@ def _stage_values(stages: Mapping, what: str, stat: str | None, name: str, stage
     return out
 
 
-def _stage_se(stages: Mapping, what: str, stat: str, stage_keys=("1", "2", "3", "4")) -> list | None:
+def _stage_se(stages: Mapping, what, stat: str, stage_keys=("1", "2", "3", "4")) -> list | None:
     """The bootstrap errors of ``stages[s][what][stat]`` (``stages[s][what]["se"][stat]``;
     for ``fabric_estimates``, ``[stat]["se"]``), None where a stage has none (older
-    stage files)."""
+    stage files).  ``what``: a key, or a path of keys (``("lambda", "xy")``)."""
     out = []
     for s in stage_keys:
-        node = stages.get(s, {}).get(what) if isinstance(stages.get(s), Mapping) else None
+        node = stages.get(s)
+        for key in (what,) if isinstance(what, str) else what:
+            node = node.get(key) if isinstance(node, Mapping) else None
         if not isinstance(node, Mapping):
             return None
         se = node.get(stat, {}).get("se") if what == "fabric_estimates" else node.get("se", {}).get(stat)
@@ -1623,8 +1627,7 @@ def _inputs_stage_claim(m: Mapping, key: str, case: str) -> dict:
         return out
     if key == "lambda_spread_increases":
         std = _lambda_stat(stages, name, "std")
-        ses = {c: _stage_se({s: {"lambda": stages[s]["lambda"][c]} for s in ("1", "2", "3", "4")}, "lambda", "std")
-               for c in std}
+        ses = {c: _stage_se(stages, ("lambda", c), "std") for c in std}
         return {"lambda_std": std, "lambda_se": None if any(v is None for v in ses.values()) else ses}
     if key == "rotation_std_increases":
         return {"stds": _stage_values(stages, "rotation_increment", "std", name),
@@ -1700,7 +1703,7 @@ def _inputs(m: Mapping, key: str) -> dict:
     if key in ("particle_shear_with_zero_mean", "particle_shear_grows"):
         st, name = _stages_of(m, "A-frictional")
         lam = _lambda_stat(st, name, "std", ["xy"])["xy"]
-        lam_se = _stage_se({s: {"lambda": st[s]["lambda"]["xy"]} for s in ("1", "2", "3", "4")}, "lambda", "std")
+        lam_se = _stage_se(st, ("lambda", "xy"), "std")
         if key == "particle_shear_grows":
             return {"shear_std": _stage_values(st, "particle_shear_xy", "std", name),
                     "shear_std_se": _stage_se(st, "particle_shear_xy", "std"), "lambda_xy_std": lam}

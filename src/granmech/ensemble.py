@@ -81,6 +81,14 @@ def _settings(quick: bool, particles: int | None, engine: str, load_step_scale: 
             "load_step_scale": float(load_step_scale)}
 
 
+def _backend(workers: int | None, scheduler: str | None):
+    """The sweep's backend of the tasks: this process for one local worker, else Dask
+    (a local cluster of ``workers``, default the usable cores, or ``scheduler``)."""
+    from .sweep import DaskBackend, SerialBackend
+
+    return SerialBackend() if (scheduler is None and workers == 1) else DaskBackend(scheduler, workers)
+
+
 def _finished(folder: str, settings: dict) -> dict | None:
     """The summary of a seed's study if it finished with these settings, else None."""
     path = os.path.join(folder, "summary.json")
@@ -185,7 +193,7 @@ def reproduce_seeds(out: str, seeds: list[int], quick: bool = False, particles: 
     ``load_step_scale``: :func:`granmech.reproduce.reproduce`'s round-off probe;
     ``at_paper_z``: also the Z study of :func:`paper_z` (``out/paper_z/``, the report's
     section "At the paper's Z")."""
-    from .sweep import DaskBackend, SerialBackend, _clock
+    from .sweep import _clock
 
     say = progress or (lambda message, fraction=None: None)
     require(len(seeds) >= 2, "an ensemble needs at least two seeds")
@@ -202,7 +210,7 @@ def reproduce_seeds(out: str, seeds: list[int], quick: bool = False, particles: 
             tasks.append({"out": folder, "quick": quick, "particles": particles, "seed": seed, "engine": engine,
                           "load_step_scale": float(load_step_scale)})
     if tasks:
-        backend = SerialBackend() if (scheduler is None and workers == 1) else DaskBackend(scheduler, workers)
+        backend = _backend(workers, scheduler)
         say(f"{len(summaries)} of {len(seeds)} seeds kept; running {len(tasks)} on {backend.workers} worker(s)", 0.0)
         failed = {}
         for k, (_, result) in enumerate(backend.map_unordered(_seed_task, tasks), start=1):
@@ -405,7 +413,6 @@ def paper_z(out: str, seeds: list[int], quick: bool = False, particles: int | No
     packing cannot be brought to equilibrium is reported and left out.  Returns the
     result (also ``out/paper_z.json``)."""
     from .claims import PAPER
-    from .sweep import DaskBackend, SerialBackend
 
     say = progress or (lambda message, fraction=None: None)
     os.makedirs(out, exist_ok=True)
@@ -422,7 +429,7 @@ def paper_z(out: str, seeds: list[int], quick: bool = False, particles: int | No
                 tasks.append({"out": folder, "quick": quick, "particles": particles, "seed": seed, "engine": engine,
                               "packing": letter, "value": float(value)})
     if tasks:
-        backend = SerialBackend() if (scheduler is None and workers == 1) else DaskBackend(scheduler, workers)
+        backend = _backend(workers, scheduler)
         for k, (_, result) in enumerate(backend.map_unordered(_z_task, tasks), start=1):
             if result.get("status") == "lost":  # the worker died: not the point's failure, rerun it
                 raise GranmechError(f"a task of the Z study did not come back ({result.get('error', '')}); rerun "
