@@ -963,8 +963,11 @@ def main(argv=None) -> int:
     """
     import warnings
 
+    from .interrupts import install, is_interrupt
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    install()  # Ctrl-C inside compiled code ends here too, not in a SystemError
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
@@ -981,7 +984,9 @@ def main(argv=None) -> int:
         where = f"{_shown(exc.filename)}: " if getattr(exc, "filename", None) else ""
         print(f"granmech: error: {where}{_os_reason(exc)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SystemError) as exc:
+        if not is_interrupt(exc):
+            raise
         _end_progress(getattr(args, "quiet", True))
         if hasattr(args, "resumable"):  # (saved, command, argument): say how to go on
             saved, command, argument = args.resumable

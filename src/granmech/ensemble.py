@@ -37,6 +37,7 @@ import time
 import numpy as np
 
 from .errors import GranmechError, require
+from .interrupts import raise_if_interrupt
 
 #: share of the seeds that must agree for an ensemble verdict
 AGREEMENT = 0.8
@@ -113,6 +114,7 @@ def _seed_task(task: dict) -> dict:
         reproduce(task["out"], quick=task["quick"], particles=task["particles"], seed=task["seed"],
                   engine=task["engine"], load_step_scale=task.get("load_step_scale", 1.0))
     except Exception as exc:  # noqa: BLE001 -- one seed's failure is recorded, the others go on
+        raise_if_interrupt(exc)  # (Ctrl-C inside compiled code: not this case's failure)
         return {"seed": task["seed"], "status": "failed", "error": f"{type(exc).__name__}: {exc}"[:300],
                 "seconds": time.time() - t0}
     return {"seed": task["seed"], "status": "ok", "seconds": time.time() - t0}
@@ -359,6 +361,7 @@ def _z_task(task: dict) -> dict:
                             compaction_friction={letter: task["value"]} if letter == "C" else None,
                             bonding_pressure={letter: task["value"]} if letter != "C" else None, beyond=False)
     except Exception as exc:  # noqa: BLE001 -- one point's failure is recorded, the others go on
+        raise_if_interrupt(exc)  # (Ctrl-C inside compiled code: not this case's failure)
         return {**task, "status": "failed", "error": f"{type(exc).__name__}: {exc}"[:300], "seconds": time.time() - t0}
     info = summary["packings"][spec["z_case"]]
     claims = {c["key"]: {k: c[k] for k in ("verdict", "figure", "threshold", "holds_above", "measured")}

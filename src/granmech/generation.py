@@ -56,6 +56,7 @@ import scipy.sparse.linalg as spla
 from . import generation_kernels as _kernels
 from .contacts import ContactSet, candidate_pairs, contacts_from_pairs, detect_contacts, match_pairs
 from .errors import CellTooSmallError, GranmechError, require
+from .interrupts import check as check_interrupt, compiled
 from .laws import effective_radius
 from .laws.base import ContactState
 from .mechanics import dissection as _dissect
@@ -259,8 +260,15 @@ def _image_table(shift):
     return images, image_of
 
 
-def _fire_barostat(pos, radii, cell, p_target, ftol, max_steps, progress=None,
-                   normal_force=_HARMONIC, stol=1e-3, resume=None):
+def _fire_barostat(*args, **kwargs):
+    """:func:`_fire_steps`, with Ctrl-C noticed between its steps, never inside a
+    compiled call (:mod:`granmech.interrupts`)."""
+    with compiled():
+        return _fire_steps(*args, **kwargs)
+
+
+def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
+                normal_force=_HARMONIC, stol=1e-3, resume=None):
     """FIRE 2.0 relaxation of positions and cell shape at isotropic stress ``p_target``.
 
     The cell deforms by a symmetric stretch whose generalised force is
@@ -326,6 +334,7 @@ def _fire_barostat(pos, radii, cell, p_target, ftol, max_steps, progress=None,
     ref_size = 1.0
     state_f = np.zeros(nd + dd)  # net forces (d, N), then the cell's generalised forces
     for step in range(max_steps):
+        check_interrupt()
         if moved > max_move or d * strained > 0.019:
             rebuild = moved == math.inf
             if not rebuild:

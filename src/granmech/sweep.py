@@ -43,6 +43,7 @@ from .config import SCHEMA as RUN_SCHEMA
 from .config import _close, _show, _suggest  # (the run configuration's message helpers)
 from .contacts import DEFAULT_CONTACT_TOLERANCE
 from .errors import GranmechError
+from .interrupts import raise_if_interrupt
 from .generation import MAX_SEED
 from .io import describe_extensions
 from .mechanics.hypotheses import METHODS, estimate_moduli
@@ -680,6 +681,7 @@ def run_case(task: dict) -> dict:
     except GranmechError as exc:
         values, status, error = {}, "error", " ".join(str(exc).split())
     except Exception as exc:  # noqa: BLE001 -- an unforeseen failure of one case is that case's
+        raise_if_interrupt(exc)  # (Ctrl-C inside compiled code: not this case's failure)
         values, status, error = {}, "error", f"{type(exc).__name__}: {' '.join(str(exc).split())}"
     return {"status": status, "error": error, "values": values, "wall_s": time.perf_counter() - t0,
             "version": _version()}

@@ -159,6 +159,7 @@ from numba import njit
 from ..contacts import candidate_pairs, contacts_from_pairs, match_pairs
 from ..contacts import _sorted_order  # the order of a ContactSet, as contacts_from_pairs sorts
 from ..errors import GranmechError, require
+from ..interrupts import compiled
 from ..laws.base import ContactState
 from ..laws.kernels import (coulomb_return, coulomb_return3, increment_shear_stiffness,
                              increment_shear_stiffnesses, normal_force, update_contact, update_contact3)
@@ -837,6 +838,13 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
     return _BUDGET, max_steps, unbalanced, s_err, used_rate, sig_out
 
 
+def _integrate_chunk(*args):
+    """:func:`_integrate`, with Ctrl-C noticed when the chunk ends (see
+    :mod:`granmech.interrupts`), never inside the compiled call."""
+    with compiled():
+        return _integrate(*args)
+
+
 @njit(cache=True)
 def _commit(kind, p, pi, pj, radii, active, ov_old, fn, ft, sliding, trial, kt_inc):
     """Start a new span of the law's increment at the present state (see the module doc):
@@ -1005,7 +1013,7 @@ class RelaxationSolver:
         v = np.array(velocities, dtype=float)
         w = np.zeros((pk.n_particles, rotation_dofs(d)))
         energy = np.zeros((steps, 2))
-        _integrate(kind, params, x, v, w, np.zeros_like(w), np.ascontiguousarray(pk.radii, dtype=float), mass,
+        _integrate_chunk(kind, params, x, v, w, np.zeros_like(w), np.ascontiguousarray(pk.radii, dtype=float), mass,
                    inertia, np.array(pk.cell, dtype=float), np.array(pk.origin, dtype=float), i, j, shift, True,
                    active, ov_old, l_old, ft, fn, sliding, voigt_pairs(d), np.zeros(n_sym, dtype=bool),
                    np.zeros(n_sym), np.zeros(n_sym), np.ones(n_sym), 0.0, 0.0, 0.0, -1.0, 1.0, steps, np.inf,
@@ -1142,7 +1150,7 @@ class RelaxationSolver:
         energy = np.zeros((0, 2))
         commit = np.array([self.commit_strain, 0.0, 0.0, 0.0, float(self.viscous_after), 1.0])
         while steps < MAX_STEPS:
-            status, k, unbalanced, s_err, used, sig = _integrate(
+            status, k, unbalanced, s_err, used, sig = _integrate_chunk(
                 kind, params, x, v, w, theta, radii, mass, inertia, cell, origin, i, j, shift, self.bonded, active,
                 ov_old, l_old, ft, fn, sliding, voigt_pairs(d), stress_ctl, targets, remaining, stiffness, rate,
                 self.servo_gain,
@@ -1308,7 +1316,7 @@ class RelaxationSolver:
             now = 10.0 * rate if phase_one and mean < 0.01 * pressure else rate
             if phase_one:
                 remaining[:d] = now * chunk
-            status, k, unbalanced, s_err, _, sig = _integrate(
+            status, k, unbalanced, s_err, _, sig = _integrate_chunk(
                 kind, params, x, v, w, theta, radii, mass, inertia, cell, origin, i, j, shift, self.bonded, active,
                 ov_old, l_old, ft, fn, sliding, voigt_pairs(d), stress_ctl, targets, remaining, stiffness, now,
                 self.servo_gain,
