@@ -306,6 +306,40 @@ def test_stop_criteria_land_exactly_and_both_methods_end_at_the_same_load(tmp_pa
         assert statuses[method].startswith("reached")
 
 
+PATHS_TO_A_LIMIT = [
+    ({"control": "stress", "increment": 1725.0, "max_stress_ratio": 1.5}, "stress_ratio", 1.5),
+    ({"control": "strain", "increment": 1e-4, "max_stress_ratio": 1.5, "max_axial_strain": 0.01}, "stress_ratio", 1.5),
+    ({"control": "strain", "increment": 1e-4, "max_axial_strain": 3.33e-4}, "axial_strain", 3.33e-4),
+    ({"control": "stress", "increment": 1725.0, "max_axial_strain": 4e-5}, "axial_strain", 4e-5),
+]
+
+
+@pytest.mark.parametrize("engine, law", [("relaxation", "hertz-mindlin"), ("relaxation", "bonded"),
+                                         ("newton", "bonded")])
+def test_both_engines_land_on_either_stop_criterion_within_1e_6(engine, law, gen2d_hm, gen2d_bonded):
+    """The README's guarantee: a path to a stress ratio or an axial strain ends within
+    1e-6 (relative) of it, under stress or strain control, on either engine, and no
+    increment before passes it.  The relaxation engine's increments meet their stress
+    targets to 1e-5 of the confinement only (the stress ratio of one ended at 1.49998,
+    and within 1e-3 the path counted as landed: the YADE test stopped at 0.0499511 for
+    0.05); its landing increments are relaxed to 1e-7 (``for_landing``).  (Newton on
+    Hertz-Mindlin disks: the run-level test above.)"""
+    from conftest import bonded_law
+    from granmech.loading import CompressionPath, run_path
+    from granmech.mechanics.relaxation import RelaxationSolver
+    from granmech.mechanics.system import IncrementSolver, start_state
+
+    gen, contact_law = (gen2d_hm, hm_law(2)) if law == "hertz-mindlin" else (gen2d_bonded, bonded_law())
+    solver = RelaxationSolver(contact_law) if engine == "relaxation" else IncrementSolver(contact_law, "simulation")
+    for loading, key, limit in PATHS_TO_A_LIMIT:
+        _, ds, recs = run_path(solver, start_state(gen.packing, gen.contacts, gen.state),
+                               CompressionPath(17250.0, **loading))
+        values = np.array([r.stress_ratio if key == "stress_ratio" else r.strain[1, 1] for r in recs])
+        assert ds.status.startswith(f"reached {key.replace('_', ' ')}"), (loading, ds.status)
+        assert abs(values[-1] - limit) <= 1e-6 * limit, (loading, values[-1])
+        assert np.all(values[:-1] < limit), loading
+
+
 # ---------------------------------------------------------------- guards
 def test_an_untrustworthy_increment_stops_the_run_with_exit_1(tmp_path, packing_file, capsys, monkeypatch):
     """A non-finite stress from the solver at increment 3 ends the run: the increments

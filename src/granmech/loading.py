@@ -156,7 +156,9 @@ def _control(path: CompressionPath, ds: DriverState, ss: SystemState, tolerance:
 
 
 #: Relative distance to a stop criterion within which a path has landed on it: the
-#: last increment is sized so that the stress ratio or axial strain ends there.
+#: last increment is sized so that the stress ratio or axial strain ends there, by
+#: both engines (the relaxation engine solves that increment to a tighter tolerance:
+#: :meth:`~granmech.mechanics.relaxation.RelaxationSolver.for_landing`).
 LANDING_TOLERANCE = 1e-6
 
 #: Most re-solves of the last increment to land it on a stop criterion.
@@ -167,13 +169,6 @@ LANDING_TRIES = 16
 #: increments are 1e-5 to 1e-3; a larger one means a law far softer than the packing's
 #: stress asks for (a contact law that does not belong to the packing), not a result.
 MAX_INCREMENT_STRAIN = 2e-2
-
-
-def landing_tolerance(solver) -> float:
-    """How close to a stop criterion a solver's path lands: :data:`LANDING_TOLERANCE`,
-    or a relaxation engine's tolerance (its states meet their targets to it, not
-    closer)."""
-    return max(LANDING_TOLERANCE, float(getattr(solver, "landing_tolerance", 0.0)))
 
 
 def _overshoot(path: CompressionPath, ss: SystemState) -> float:
@@ -194,7 +189,7 @@ def limit_reached(path: CompressionPath, ds: DriverState, ss: SystemState,
     Checked before every increment (not after it), so that a path stopped by its
     criteria resumes (``--resume``) without an increment, and carries on from where
     it stopped when a resume extends the criteria.  ``tolerance``: the relative
-    distance that counts as landed (:func:`landing_tolerance` of the solver).
+    distance that counts as landed.
     """
     if ds.phase not in ("compression", "post-peak") or _overshoot(path, ss) < -tolerance:
         return None
@@ -268,7 +263,7 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
     d = ss.packing.dim
     ax = d - 1
     cohesionless = np.isfinite(getattr(solver.law, "friction_coefficient", np.inf))
-    landing = landing_tolerance(solver)
+    landing = LANDING_TOLERANCE
     work = "steps" if getattr(solver, "engine", "newton") == "relaxation" else "iterations"
 
     start = np.asarray(ss.stress)
@@ -370,10 +365,14 @@ def _land(solver: IncrementSolver, path: CompressionPath, ds: DriverState, ss: S
     it takes back the drift of the held stresses (:func:`_control`), whose strain can
     alone pass a strain limit -- then the bracket extends below 0 (an axial unloading
     of a few Pa lands it).  An evaluation that does not converge shrinks the bracket.
+    The relaxation engine solves these increments to a tighter tolerance than the
+    path's (``solver.for_landing()``), so that its stresses land too.
     Returns the landed increment, or the closest overshooting one found.
     """
+    lander = solver.for_landing() if hasattr(solver, "for_landing") else solver
+
     def overshoot(s: float):
-        trial = solver.step(ss, _control(path, replace(ds, step_fraction=s), ss,
+        trial = lander.step(ss, _control(path, replace(ds, step_fraction=s), ss,
                                          getattr(solver, "drift_tolerance", solver.tolerance)))
         return (_overshoot(path, trial[0]) if trial[1].converged else None), trial
 

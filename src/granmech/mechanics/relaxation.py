@@ -177,6 +177,12 @@ RUNAWAY_STRAIN = 1e-2
 #: Steps an increment may take before it is declared not converged
 MAX_STEPS = 2_000_000
 
+#: Tolerance of the increments that land a path on a stop criterion
+#: (:meth:`RelaxationSolver.for_landing`): their stresses meet the targets to a tenth of
+#: it, 1e-8 of the confinement, so a stress ratio or a stress-controlled strain lands
+#: within 1e-6.  It costs 1.5-3.5 times the steps of a 1e-4 increment, once per path.
+LANDING_RELAXATION = 1e-7
+
 #: Rotational inertia in units of ``m_i R_i^2`` (see the module doc)
 ROTATIONAL_INERTIA = 1.0
 
@@ -956,11 +962,17 @@ class RelaxationSolver:
     spatial_order_from: int = SPATIAL_ORDER_FROM
     method: str = "simulation"
     engine: str = "relaxation"
-    #: a path lands on its stop criteria to this relative distance: its states meet
-    #: their stress targets to the tolerance, so a stress ratio to a few times it
-    @property
-    def landing_tolerance(self) -> float:
-        return self.newton_tolerance if self.polish else 10.0 * self.tolerance
+    def for_landing(self) -> "RelaxationSolver":
+        """The engine that solves a path's last increment, the one sized to land on a
+        stop criterion (:func:`granmech.loading.run_path`): this one relaxed to
+        :data:`LANDING_RELAXATION`.  At the path's tolerance (1e-4) a state meets its
+        stress targets to a tenth of it, so its stress ratio is off by up to 2e-5 and a
+        stress-controlled strain by as much: the last increment could not land within
+        the driver's 1e-6 (:data:`granmech.loading.LANDING_TOLERANCE`).  A polished
+        state is Newton's, in equilibrium to ``newton_tolerance`` already."""
+        if self.polish or self.tolerance <= LANDING_RELAXATION:
+            return self
+        return replace(self, tolerance=LANDING_RELAXATION)
 
     #: held stresses are taken back to their absolute targets at every increment
     #: (:func:`granmech.loading._control`), however small their drift
