@@ -78,12 +78,33 @@ def _increment(run_dir: str, method: str, index: int):
     return load_state(path)[0], extra
 
 
+#: run folder -> figure name -> its smallest text shown in the report (px), recorded by
+#: the fixtures while plot_run draws (figures.shown_text_px)
+SHOWN: dict[str, dict[str, float]] = {}
+
+
+def _plot_run_recorded(run_dir: str, out_dir: str | None = None) -> list[str]:
+    """plot_run, recording each figure's smallest shown text into SHOWN[run_dir]."""
+    save = figures._save
+    shown = SHOWN.setdefault(run_dir, {})
+
+    def spy(fig, out, name, header, rows):
+        shown[name] = figures.shown_text_px(fig)
+        return save(fig, out, name, header, rows)
+
+    figures._save = spy
+    try:
+        return figures.plot_run(run_dir, out_dir)
+    finally:
+        figures._save = save
+
+
 @pytest.fixture(scope="module")
 def run2d(tmp_path_factory):
     """(run folder, files written by plot_run): 50 bonded disks, both methods."""
     run_dir = _make_run(tmp_path_factory.mktemp("fig2d"), 2, ["simulation", "uniform-strain"], 6)
     assert not os.path.exists(os.path.join(run_dir, "simulation", "stages.json"))
-    return run_dir, figures.plot_run(run_dir)
+    return run_dir, _plot_run_recorded(run_dir)
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +124,7 @@ def run3d(tmp_path_factory):
     stages = dict(sorted(stages.items()))
     with open(path, "w", encoding="utf-8") as fh:
         json.dump(stages, fh)
-    return run_dir, figures.plot_run(run_dir, os.path.join(run_dir, "plots"))
+    return run_dir, _plot_run_recorded(run_dir, os.path.join(run_dir, "plots"))
 
 
 # ---------------------------------------------------------------- plot_run: the files
@@ -420,3 +441,111 @@ def test_contact_fractions_are_of_the_total_at_the_start(generated):
     assert out["sliding_of_start"] == pytest.approx((sliding & ~(lost | st.lost)).sum() / n_start)
     assert out["lost_since_start"] == pytest.approx(len(start - _active_keys(later.contacts, later.contact_state))
                                                     / n_start)
+
+
+# ---------------------------------------------------------------- Fig. 9's radius; text legible in the report
+def _spy_save(monkeypatch) -> dict:
+    """The figures drawn through figures._save while the test runs: name -> Figure."""
+    drawn = {}
+    save = figures._save
+
+    def spy(fig, out, name, header, rows):
+        drawn[name] = fig
+        return save(fig, out, name, header, rows)
+
+    monkeypatch.setattr(figures, "_save", spy)
+    return drawn
+
+
+def _bonded_contacts(rng, n: int, extremes=(-658.0, 358.0)) -> dict:
+    """n bonded contacts with |rho| about 1 at most, but for the first ones: f_n near 0
+    and rho = ``extremes``."""
+    theta = rng.uniform(0, 2 * np.pi, n)
+    normal = np.column_stack([np.cos(theta), np.sin(theta)])
+    fn = rng.uniform(0.5, 1.0, n)
+    fs = 0.3 * np.sin(2 * theta) + 0.1 * rng.normal(size=n)
+    k = len(extremes)
+    fn[:k] = 1e-3
+    fs[:k] = 1e-3 * np.asarray(extremes)
+    s_axis = np.column_stack([-normal[:, 1], normal[:, 0]])  # f_s = -f_t . (e_z x n)
+    return {"normal": normal, "normal_force": fn, "tangential_force": -fs[:, None] * s_axis}
+
+
+def test_fig9_radius_shows_the_spread_of_rho_with_bonded_contacts_near_fn_0(tmp_path, monkeypatch):
+    """Bonded contacts whose f_n tends to 0 have rho of hundreds (here -658 and 358): on
+    a linear radius from -658 to 358 every other contact (|rho| < ~1) lay on one circle.
+    The radius drawn is figures.rho_radius(rho): nothing clipped, the bulk spread over
+    a fair part of it; the CSV keeps every value, unscaled."""
+    drawn = _spy_save(monkeypatch)
+    paths = figures.fig9_rho({"stage 3": _bonded_contacts(np.random.default_rng(5), 300)}, str(tmp_path))
+    rho = np.array([float(r["rho"]) for r in _read(paths[2])])
+    assert rho.min() == pytest.approx(-658.0) and rho.max() == pytest.approx(358.0)
+    ax = drawn["fig9_rho"].axes[0]
+    radii = np.asarray(next(line for line in ax.get_lines() if line.get_label() == "simulation").get_ydata())
+    np.testing.assert_allclose(radii, np.tile(figures.rho_radius(rho), 2), rtol=1e-12)
+    lo, hi = ax.get_rmin(), ax.get_rmax()
+    assert lo <= radii.min() and radii.max() <= hi  # every contact on the figure
+    assert np.ptp(radii[np.abs(np.tile(rho, 2)) <= 1]) / (hi - lo) > 0.15  # not one circle
+    assert (figures.rho_radius(1.0) - figures.rho_radius(-1.0)) / (hi - lo) > 0.2
+    # the scale: rho itself on [-1, 1], increasing (the order of the contacts kept), NaN kept
+    np.testing.assert_array_equal(figures.rho_radius([-1.0, -0.25, 0.0, 0.5, 1.0]), [-1.0, -0.25, 0.0, 0.5, 1.0])
+    assert figures.rho_radius([-100.0, 10.0]) == pytest.approx([-3.0, 2.0])
+    assert np.all(np.diff(figures.rho_radius(np.linspace(-1e3, 1e3, 20001))) > 0)
+    assert np.isnan(figures.rho_radius(np.nan))
+
+
+def test_shown_text_px_scales_a_wide_figure_down_to_the_report_column():
+    from matplotlib.figure import Figure
+
+    narrow = Figure(figsize=(4, 3))
+    narrow.text(0.5, 0.5, "a", fontsize=12)
+    assert figures.shown_text_px(narrow) == pytest.approx(12 * figures.DPI / 72)  # shown at its own size
+    wide = Figure(figsize=(2 * figures.REPORT_WIDTH_PX / figures.DPI, 3))
+    wide.text(0.5, 0.5, "a", fontsize=12)
+    wide.text(0.1, 0.1, " ", fontsize=2)  # empty: not shown
+    assert figures.shown_text_px(wide) == pytest.approx(6 * figures.DPI / 72)  # scaled by one half
+
+
+def test_report_width_is_the_report_column():
+    import re
+
+    from granmech.reproduce import _STYLE
+
+    body = re.search(r"body\{[^}]*max-width:(\d+)px[^}]*padding:0 (\d+)px", _STYLE)
+    assert figures.REPORT_WIDTH_PX == int(body.group(1)) - 2 * int(body.group(2))
+
+
+@pytest.mark.parametrize("which", ["run2d", "run3d"])
+def test_every_figure_of_a_run_is_legible_in_the_report(which, request):
+    """Every text of every plot_run figure (3D: four stages, the widest Fig. 9) is at
+    least MIN_TEXT_PX once the report shows the figure at most REPORT_WIDTH_PX wide."""
+    run_dir, _ = request.getfixturevalue(which)
+    shown = SHOWN[run_dir]
+    assert sorted(shown) == sorted(NAMES)
+    assert {name: round(px, 1) for name, px in shown.items() if px < figures.MIN_TEXT_PX} == {}
+
+
+def test_figures_of_the_study_report_are_legible(tmp_path, monkeypatch):
+    """The report's other figures at their widest: Fig. 2 with its note on a curve that
+    runs on, Fig. 9 of four stages, the hypotheses' moduli of four packings and the
+    kinematic curves."""
+    drawn = _spy_save(monkeypatch)
+    out = str(tmp_path)
+    strain = np.linspace(0.0, 0.01, 6)
+    fig2 = {"simulation": {"increment": np.arange(6), "axial_strain": strain, "stress_ratio": 1 + 100 * strain,
+                           "volumetric_strain": 0.1 * strain},
+            "uniform-strain": {"increment": np.arange(6), "axial_strain": 5 * strain, "stress_ratio": 1 + 90 * strain,
+                               "volumetric_strain": 0.2 * strain}}
+    figures.fig2_stress_strain(fig2, out, marks={"1": 0, "2": 2, "3, 4": 5})
+    contacts = _bonded_contacts(np.random.default_rng(2), 200)
+    figures.fig9_rho({f"stage {k} (increment {k})": contacts for k in (1, 2, 3, 4)}, out,
+                     reference={"stage 2 (increment 2)": {**contacts, "increment": 2}})
+    record = {"relative_difference": {"E_xx": -0.1, "E_yy": -0.2, "G_xy": -0.3, "nu_xy": 0.1}}
+    figures.fig_hypotheses({f"packing {k} (1000 spheres)": {m: record for m in figures.HYPOTHESIS_ESTIMATES}
+                            | {"static": {"error": "mechanism"}} for k in "ABCD"}, out)
+    kinematic = {m: {"increment": np.arange(6), "axial_strain": f * strain, "stress_ratio": 1 + 100 * strain}
+                 for m, f in (("simulation", 1.0), ("uniform-strain", 0.3), ("particle", 0.5), ("pair", 0.7))}
+    figures.fig_kinematic_curves(kinematic, out)
+    shown = {name: figures.shown_text_px(fig) for name, fig in drawn.items()}
+    assert sorted(shown) == ["fig2_stress_strain", "fig9_rho", "hypotheses_moduli", "kinematic_curves"]
+    assert {name: round(px, 1) for name, px in shown.items() if px < figures.MIN_TEXT_PX} == {}

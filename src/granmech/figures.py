@@ -34,7 +34,10 @@ increment used.  Stages that fall on the same increment (a path shorter than
 the paper's) share one curve, labelled e.g. "stages 3, 4 (increment 6)".
 
 The figures are built on :class:`matplotlib.figure.Figure` objects, never through
-pyplot, so that nothing is left open and no global figure state changes.
+pyplot, so that nothing is left open and no global figure state changes.  Their text
+is at least :data:`MIN_TEXT_PX` tall once the study's report shows them (scaled down to
+:data:`REPORT_WIDTH_PX` when wider; :func:`shown_text_px`): wide figures wrap their
+panels into rows instead (Fig. 9: two per row; Fig. 7: one per row).
 """
 
 from __future__ import annotations
@@ -60,9 +63,17 @@ METHOD_ORDER = ("simulation", "uniform-strain")
 _STYLE = {"simulation": {"linestyle": "-", "marker": ""},
           "uniform-strain": {"linestyle": "none", "marker": "o", "markerfacecolor": "none", "markersize": 5}}
 _MARKERS = ("o", "s", "^", "D", "v", "x")
+#: Widest a figure is shown (px): the column of the study's report (its page style, body
+#: ``max-width: 1250px`` less 12 px of padding each side); a wider PNG is scaled down
+#: to it, its text with it.
+REPORT_WIDTH_PX = 1226
+#: Smallest font size (px, the em) any text of a figure may have once shown at most
+#: :data:`REPORT_WIDTH_PX` wide (:func:`shown_text_px`).
+MIN_TEXT_PX = 10.0
 
 __all__ = ["DPI", "fig2_stress_strain", "fig3a_contacts", "fig3b_normals", "fig4_displacements", "fig5_zeta",
-           "fig6_rotations", "fig7_lambda", "fig9_rho", "fig_hypotheses", "fig_kinematic_curves", "plot_run"]
+           "fig6_rotations", "fig7_lambda", "fig9_rho", "fig_hypotheses", "fig_kinematic_curves", "plot_run",
+           "rho_radius", "shown_text_px", "MIN_TEXT_PX", "REPORT_WIDTH_PX"]
 
 
 # ---------------------------------------------------------------- shared helpers
@@ -89,6 +100,24 @@ def _figure(nrows: int = 1, ncols: int = 1, panel: tuple[float, float] = (4.0, 3
             ax.locator_params(nbins=6)
             ax.ticklabel_format(style="sci", scilimits=(-2, 4), useMathText=True)
     return fig, axes
+
+
+def shown_text_px(fig, dpi: float = DPI, width_px: float = REPORT_WIDTH_PX) -> float:
+    """The smallest font size (px) of the visible text of ``fig`` once shown at most
+    ``width_px`` wide.
+
+    A figure saved at ``dpi`` is ``W * dpi`` px wide (W its width in inches); a page
+    that shows it in a narrower column scales it by ``width_px / (W * dpi)``, and a text
+    of ``s`` points becomes ``s * dpi / 72`` times that scale in px.  Texts that are
+    empty or hidden (or in a hidden axes) do not count; inf when nothing is shown.
+    """
+    from matplotlib.text import Text
+
+    width = fig.get_figwidth() * dpi
+    scale = min(1.0, width_px / width)
+    sizes = [t.get_fontsize() for t in fig.findobj(Text)
+             if t.get_visible() and t.get_text().strip() and (t.axes is None or t.axes.get_visible())]
+    return min(sizes, default=np.inf) * dpi / 72.0 * scale
 
 
 def _save(fig, out_dir: str, name: str, header: list[str], rows) -> list[str]:
@@ -159,8 +188,10 @@ def _stats_label(label: str, values: np.ndarray, unit: str = "") -> str:
     return f"{label}: mean {values.mean():.3g}{unit}, std {values.std():.3g}{unit}"
 
 
-def _distributions(ax, values: Mapping[str, np.ndarray], xlabel: str, bins: int, unit: str = "") -> None:
-    """Frequency polygons (% of particles per bin) of every entry, on common bins."""
+def _distributions(ax, values: Mapping[str, np.ndarray], xlabel: str, bins: int, unit: str = "",
+                   outside: bool = False) -> None:
+    """Frequency polygons (% of particles per bin) of every entry, on common bins; the
+    legend (each entry's mean and std) inside the axes, or right of it (``outside``)."""
     pooled = np.concatenate(list(values.values()))
     edges = np.histogram_bin_edges(pooled, bins=bins)
     centres = 0.5 * (edges[:-1] + edges[1:])
@@ -170,7 +201,10 @@ def _distributions(ax, values: Mapping[str, np.ndarray], xlabel: str, bins: int,
                 label=_stats_label(label, v, unit))
     ax.set_xlabel(xlabel)
     ax.set_ylabel("particles (%)")
-    ax.legend(fontsize="x-small", framealpha=0.8)
+    if outside:
+        ax.legend(fontsize="small", loc="center left", bbox_to_anchor=(1.02, 0.5), frameon=False)
+    else:
+        ax.legend(fontsize="x-small", framealpha=0.8)
 
 
 def _per_particle_rows(columns: Mapping[str, list[np.ndarray]]):
@@ -505,7 +539,8 @@ def fig7_lambda(lambdas: Mapping[str, np.ndarray], out_dir: str, *, method: str 
                 bins: int = 20) -> list[str]:
     """Fig. 7: distributions of the particle stress deviations Lambda_ij (Eq. 22).
 
-    One panel per component: xx, yy, xy in 2D; xx, zz, xz in 3D (the axial plane).
+    One panel per component, one above the other: xx, yy, xy in 2D; xx, zz, xz in 3D
+    (the axial plane); each stage's mean and standard deviation beside it.
 
     Parameters
     ----------
@@ -530,11 +565,11 @@ def fig7_lambda(lambdas: Mapping[str, np.ndarray], out_dir: str, *, method: str 
     a, b = _plane(d)
     comps = [(a, a), (b, b), (a, b)]
     names = ["xyz"[i] + "xyz"[j] for i, j in comps]
-    fig, axes = _figure(1, 3, panel=(4.0, 3.4), margins=(0.8, 0.25, 0.6, 0.7), gaps=(0.8, 0.0))
+    fig, axes = _figure(3, 1, panel=(5.6, 2.6), margins=(0.8, 3.7, 0.6, 0.85), gaps=(0.0, 0.85))
     columns = {}
-    for ax, (i, j), name in zip(axes[0], comps, names):
+    for ax, (i, j), name in zip(axes[:, 0], comps, names):
         values = _finite_values({label: v[:, i, j] for label, v in arrays.items()}, f"fig7: {name}")
-        _distributions(ax, values, rf"$\Lambda_{{{name}}}$ (-)", bins)
+        _distributions(ax, values, rf"$\Lambda_{{{name}}}$ (-)", bins, outside=True)
         ax.set_title(rf"$\Lambda_{{{name}}}$ ({method})")
         for label, v in values.items():
             columns.setdefault(label, []).append(v)
@@ -555,18 +590,46 @@ def _rho(entry: Mapping, where: str, friction_coefficient: float | None) -> tupl
     return theta, contact_force_ratio(normal, fn, ft, friction_coefficient)
 
 
+def rho_radius(rho) -> np.ndarray:
+    """The radius at which :func:`fig9_rho` draws rho: a symmetric log scale.
+
+    ``rho`` itself for ``|rho| <= 1`` (the paper's range, between its circles at
+    rho = -1 and +1) and ``sign(rho) (1 + log10 |rho|)`` beyond, so that the bonded
+    contacts whose f_n tends to 0 (rho of hundreds, Eq. 23) stay on the figure without
+    squeezing the others onto one circle.  Continuous and increasing; NaN stays NaN.
+    """
+    rho = np.asarray(rho, dtype=float)
+    size = np.abs(rho)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(size <= 1.0, rho, np.sign(rho) * (1.0 + np.log10(np.maximum(size, 1.0))))
+
+
+def _signed(value: float) -> str:
+    """A tick label of rho: 0, +1, -10, +100, then powers of ten."""
+    if value == 0:
+        return "0"
+    sign = "+" if value > 0 else "\N{MINUS SIGN}"
+    exponent = round(np.log10(abs(value)))
+    return sign + (f"{abs(value):g}" if exponent <= 2 else f"10$^{{{exponent}}}$")
+
+
 def fig9_rho(contacts: Mapping[str, Mapping], out_dir: str, *, friction_coefficient: float | None = None,
              reference: Mapping[str, Mapping] | None = None, method: str = "simulation",
              reference_method: str = "uniform-strain") -> list[str]:
     """Figs. 9-10: contact force ratio rho (Eq. 23) against the contact normal direction.
 
-    Polar plots, one per stage: the radius is rho (dashed circles at rho = -1, 0, +1,
-    as in the paper); every contact is drawn at the direction of its normal and the
-    opposite one (rho is the same seen from either particle).  ``reference`` (the
-    uniform-strain run) is drawn over them as smaller points of another colour: its
-    rho depends on the direction almost alone, so they trace a line (the paper's
-    continuous curve).  Contacts with f_n <= 0 -- lost, or bonded contacts in tension
-    -- have no rho (:func:`granmech.analysis.contact_force_ratio`) and are left out.
+    Polar plots, one per stage (two per row): the radius is rho on the symmetric log
+    scale of :func:`rho_radius` -- linear between the dashed circles at rho = -1, 0,
+    +1 (the paper's), logarithmic beyond, with dotted circles at +-10, +-100, ... --
+    so that a few bonded contacts near f_n = 0, whose rho runs into the hundreds, do
+    not push every other contact onto one circle; each title gives the range of rho
+    and how many contacts lie beyond |rho| = 1.  Every contact is drawn at the
+    direction of its normal and the opposite one (rho is the same seen from either
+    particle).  ``reference`` (the uniform-strain run) is drawn over them as smaller
+    points of another colour: its rho depends on the direction almost alone, so they
+    trace a line (the paper's continuous curve).  Contacts with f_n <= 0 -- lost, or
+    bonded contacts in tension -- have no rho
+    (:func:`granmech.analysis.contact_force_ratio`) and are left out.
 
     Parameters
     ----------
@@ -587,7 +650,7 @@ def fig9_rho(contacts: Mapping[str, Mapping], out_dir: str, *, friction_coeffici
     -------
     list of str
         ``fig9_rho.png``, ``.svg`` and ``.csv`` (method, stage, contact, direction of
-        the normal in degrees, rho; each contact once).
+        the normal in degrees, rho -- every value, unscaled; each contact once).
     """
     _nonempty(contacts, "fig9")
     reference = reference or {}
@@ -596,39 +659,65 @@ def fig9_rho(contacts: Mapping[str, Mapping], out_dir: str, *, friction_coeffici
     data = {label: _rho(e, f"fig9: {label}", friction_coefficient) for label, e in contacts.items()}
     ref = {label: _rho(e, f"fig9: reference {label}", friction_coefficient) for label, e in reference.items()}
     finite = np.concatenate([r[np.isfinite(r)] for _, r in (*data.values(), *ref.values())] + [np.zeros(1)])
-    lo, hi = min(-2.0, finite.min() - 0.5), max(1.5, finite.max() + 0.25)
+    lo, hi = min(-2.0, float(rho_radius(finite.min())) - 0.4), max(1.5, float(rho_radius(finite.max())) + 0.25)
     if friction_coefficient is None:
         quantity = r"$\rho = f_s/f_n$ (bonded contacts, Eq. 23)"
     else:
         quantity = rf"$\rho = f_s/(f_n \tan\phi_\mu)$, $\tan\phi_\mu$ = {friction_coefficient:.3g} (Eq. 23)"
     dim = np.asarray(next(iter(contacts.values()))["normal"]).shape[1]
-    fig, axes = _figure(1, len(data), panel=(3.4, 3.4), polar=True, margins=(0.7, 0.7, 1.0, 1.3 if dim == 2 else 1.5),
-                        gaps=(1.4, 0.0))
+    ncols = min(2, len(data))
+    nrows = -(-len(data) // ncols)
+    fig, axes = _figure(nrows, ncols, panel=(3.4, 3.4), polar=True,
+                        margins=(0.75, 0.75, 0.75, 1.85 if dim == 2 else 2.05), gaps=(1.5, 1.35))
+    # the ticks of the radius: rho = -1, 0, +1 and the powers of ten beyond, inside the range
+    decades = [10.0 ** k for k in range(1, 9)]
+    levels = [v for v in (*(-d for d in decades[::-1]), -1.0, 0.0, 1.0, *decades)
+              if lo + 0.3 < rho_radius(v) < hi - 0.15 or abs(v) <= 1]
     circle = np.linspace(0, 2 * np.pi, 181)
     rows = []
-    for ax, (label, (theta, rho)) in zip(axes[0], data.items()):
-        for level in (-1.0, 0.0, 1.0):
-            ax.plot(circle, np.full_like(circle, level), color="0.5", linestyle="--", linewidth=0.7)
+    for ax, (label, (theta, rho)) in zip(axes.flat, data.items()):
+        for level in levels:
+            ax.plot(circle, np.full_like(circle, rho_radius(level)), color="0.5", linewidth=0.7,
+                    linestyle="--" if abs(level) <= 1 else ":")
         ok = np.isfinite(rho)
-        ax.plot(np.concatenate([theta[ok], theta[ok] + np.pi]), np.tile(rho[ok], 2), "o", markersize=2.5,
-                color="C0", label=method)
+        ax.plot(np.concatenate([theta[ok], theta[ok] + np.pi]), np.tile(rho_radius(rho[ok]), 2), "o",
+                markersize=2.5, color="C0", label=method)
         rows += [[method, label, c, np.degrees(theta[c]), rho[c]] for c in np.flatnonzero(ok)]
+        title = f"{label}\n{int(ok.sum())} of {len(rho)} contacts with $f_n > 0$"
+        if ok.any():  # (a contact sliding on the Coulomb cone is at |rho| = 1 up to round-off)
+            title += (f", {int(np.sum(np.abs(rho[ok]) > 1 + 1e-9))} with |ρ| > 1\n"
+                      f"ρ from {rho[ok].min() + 0.0:.3g} to {rho[ok].max() + 0.0:.3g}")
         if label in ref:
             rt, rr = ref[label]
             rok = np.isfinite(rr)
             both_t = np.concatenate([rt[rok], rt[rok] + np.pi])
-            inc = reference[label].get("increment")
-            ax.plot(both_t, np.tile(rr[rok], 2), ".", color="C3", markersize=3,
-                    label=reference_method + ("" if inc is None else f" (increment {inc})"))
+            ax.plot(both_t, np.tile(rho_radius(rr[rok]), 2), ".", color="C3", markersize=3, label=reference_method)
             rows += [[reference_method, label, c, np.degrees(rt[c]), rr[c]] for c in np.flatnonzero(rok)]
+            inc = reference[label].get("increment")
+            if inc is not None:
+                title += f"; {reference_method}: increment {inc}"
         ax.set_rlim(lo, hi)
-        ax.set_rticks([-1.0, 0.0, 1.0], ["-1", "0", "+1"], fontsize="x-small")
+        ax.set_rticks([float(rho_radius(v)) for v in levels], [_signed(v) for v in levels], fontsize="x-small")
+        for tick in ax.get_yticklabels():  # legible over the points
+            tick.set_bbox({"facecolor": "white", "alpha": 0.75, "edgecolor": "none", "pad": 0.6})
+        ax.yaxis.set_zorder(4)
+        ax.yaxis.grid(False)  # the circles drawn above stand for it
         ax.set_rlabel_position(112.5)
         _direction_ticks(ax, dim)
-        ax.set_title(f"{label}\n{int(ok.sum())} of {len(rho)} contacts (those with $f_n > 0$)", fontsize="small")
-        ax.legend(fontsize="x-small", loc="upper center", bbox_to_anchor=(0.5, -0.08))
+        ax.set_title(title, fontsize="small")
+    for ax in list(axes.flat)[len(data):]:
+        ax.set_visible(False)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    for ax in list(axes.flat)[1:len(data)]:  # a reference drawn at a later stage only
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize="small", markerscale=2.5,
+               frameon=False)
     where = "" if dim == 2 else "\ndirection: x-z projection of the normal; $f_s = |f_t|$ (unsigned)"
-    fig.suptitle(f"Contact force ratio {quantity}{where}\nradius: ρ (-), circles at ρ = -1, 0, +1",
+    fig.suptitle(f"Contact force ratio {quantity}{where}\nradius: ρ (-), linear between the dashed circles "
+                 "ρ = −1, 0, +1,\nlogarithmic beyond (dotted circles at ±10, ±100, ...); the CSV holds every value",
                  fontsize="medium")
     return _save(fig, out_dir, "fig9_rho", ["method", "stage", "contact", "theta_deg", "rho"], rows)
 
