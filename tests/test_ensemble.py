@@ -141,3 +141,35 @@ def test_a_tie_is_reported_the_same_in_every_process():
     set of strings, which Python's hash randomisation changes from run to run)."""
     verdict, reason = ensemble_verdict([UNDETERMINED, PARTLY] * 4, [float("nan")] * 8, float("nan"), True)
     assert verdict == UNDETERMINED and reason == "4 of 8 seeds agree (partly, undetermined: a tie): below 80%"
+
+
+def test_report_figures_are_legible(tmp_path, monkeypatch):
+    """The ensemble report's figures (31 statements over 8 seeds; the Z study of three
+    packings): every text at least figures.MIN_TEXT_PX once the report shows them."""
+    import numpy as np
+
+    import granmech.ensemble as ens
+    from granmech import figures
+
+    shown = {}
+    save = ens._save_png
+
+    def spy(fig, out, name):
+        shown[name] = figures.shown_text_px(fig, dpi=ens.FIGURE_DPI)
+        return save(fig, out, name)
+
+    monkeypatch.setattr(ens, "_save_png", spy)
+    seeds = list(range(8))
+    claims = [{"key": f"a_statement_of_the_paper_{k}", "packing": "A-, B-, C-bonded", "verdict": HOLDS,
+               "threshold": 0.5, "figures": {s: 0.4 + 0.01 * s for s in seeds},
+               "verdicts": {s: (HOLDS, FAILS)[s % 2] for s in seeds}, "figure_lo": 0.4, "figure_hi": 0.5}
+              for k in range(31)]
+    ens._figure(str(tmp_path), {"claims": claims})
+    packings = {letter: {"claims": [{"key": f"claim_{j}", "figures": [0.1, 0.2, 0.3], "threshold": 0.2, "value": 0.25,
+                                     "half_width": 0.05, "verdict": HOLDS} for j in range(2)],
+                         "points": [{"z": z} for z in (4.0, 4.5, 5.0)], "paper_z": 5.12, "z_case": f"{letter}-bonded"}
+                for letter in "ABC"}
+    ens._z_figure(str(tmp_path), {"packings": packings})
+    assert sorted(shown) == ["ensemble", "paper_z"]
+    assert {name: round(px, 1) for name, px in shown.items() if not px >= figures.MIN_TEXT_PX} == {}
+    assert np.all(np.isfinite(list(shown.values())))

@@ -43,6 +43,9 @@ from .interrupts import raise_if_interrupt
 AGREEMENT = 0.8
 #: the most seeds one ensemble runs
 MAX_SEEDS = 256
+#: resolution (dots per inch) of the report's figures; at most ~1100 px wide, they are
+#: shown at their own size (figures.REPORT_WIDTH_PX) and no text is below 10 px
+FIGURE_DPI = 110
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -510,10 +513,11 @@ def _save_png(fig, out: str, name: str) -> str:
     """``out/figures/<name>.png`` of a finished figure (closed); returns its path."""
     import matplotlib.pyplot as plt
 
-    fig.tight_layout()
+    title_lines = fig.get_suptitle().count("\n") + 1 if fig.get_suptitle() else 0
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - (0.1 + 0.22 * title_lines) / fig.get_figheight()))
     os.makedirs(os.path.join(out, "figures"), exist_ok=True)
     path = os.path.join(out, "figures", f"{name}.png")
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=FIGURE_DPI)
     plt.close(fig)
     return path
 
@@ -592,7 +596,7 @@ def _figure(out: str, result: dict) -> str | None:
             and any(np.isfinite(v) for v in c["figures"].values())]
     if not rows:
         return None
-    cols = 4
+    cols = 3
     nrows = math.ceil(len(rows) / cols)
     fig, axes = plt.subplots(nrows, cols, figsize=(3.2 * cols, 2.4 * nrows), squeeze=False)
     colours = {"holds": "#2e7d32", "partly": "#b58900", "does not hold": "#c62828", "undetermined": "#6c5200",
@@ -604,13 +608,13 @@ def _figure(out: str, result: dict) -> str | None:
         ax.axhline(c["threshold"], color="0.4", linestyle="--", linewidth=0.8)
         if np.isfinite(c["figure_lo"]):
             ax.axhspan(c["figure_lo"], c["figure_hi"], color="C0", alpha=0.15)
-        ax.set_xticks(range(len(seeds)), [str(s) for s in seeds], fontsize="x-small")
-        ax.set_title(f"{c['key']}\n{c['packing']}: {c['verdict']}", fontsize="x-small")
-        ax.tick_params(labelsize="x-small")
+        ax.set_xticks(range(len(seeds)), [str(s) for s in seeds], fontsize="small")
+        ax.set_title(f"{c['key']}\n{c['packing']}: {c['verdict']}", fontsize="small")
+        ax.tick_params(labelsize="small")
     for ax in axes.ravel()[len(rows):]:
         ax.axis("off")
-    fig.suptitle("Deciding figure per seed (colour: the seed's verdict; dashed: threshold; band: 95 % interval of "
-                 "the mean over seeds)", fontsize="small")
+    fig.suptitle("Deciding figure per seed (colour: the seed's verdict; dashed: threshold;\nband: 95 % interval of "
+                 "the mean over seeds)", fontsize="medium")
     return _save_png(fig, out, "ensemble")
 
 
