@@ -22,14 +22,16 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 
 import numpy as np
 
 from .analysis import contact_force_ratio, contact_states, fabric_tensor, force_carrying, stress_deviation, zeta
 from .errors import GranmechError
+from .locking import folder_lock
 from .mechanics.assembly import particle_stress
-from .runs import load_state, materialize, method_finished
+from .runs import increment_files, load_state, materialize, method_finished
 from .uncertainty import bootstrap, mean_std_intervals
 
 
@@ -61,20 +63,33 @@ def _history(method_dir: str) -> list[dict]:
         raise GranmechError(f"{shown} is not a granmech history (no column {', '.join(missing)})")
     numeric = [k for k, name in enumerate(header) if name not in ("phase", "message", "converged")]
     rows, last = [], 0
+    repair = "resume the run (granmech run CONFIG --resume) to repair it"
     for line, values in enumerate(body, start=2):
         try:
             ok = len(values) == len(header) and all(values[k] != "" for k in numeric)
-            [float(values[k]) for k in numeric] if ok else None
+            finite = ok and all(math.isfinite(float(values[k])) for k in numeric)
             index = int(values[0]) if ok else None
         except ValueError:
             ok = False
         if not ok or index <= last:
-            raise GranmechError(f"{shown} is damaged at line {line}: resume the run (granmech run CONFIG --resume) "
-                                "to repair it")
+            raise GranmechError(f"{shown} is damaged at line {line}: {repair}")
+        if not finite:
+            bad = next(header[k] for k in numeric if not math.isfinite(float(values[k])))
+            raise GranmechError(f"{shown} has a non-finite {bad} ({values[header.index(bad)]}) at line {line}, "
+                                f"increment {index}: a run never writes one; {repair}")
+        if index != last + 1:
+            raise GranmechError(f"{shown} lacks increment{'s' if index > last + 2 else ''} "
+                                f"{last + 1}{f'-{index - 1}' if index > last + 2 else ''} (line {line} is increment "
+                                f"{index}): {repair}")
         last = index
         rows.append(dict(zip(header, values)))
     if not rows:
         raise GranmechError(f"{os.path.normpath(method_dir)}: the run has no increment yet")
+    files = increment_files(method_dir)
+    if files and files[-1] > last:  # (cut short: the run's files reach further)
+        raise GranmechError(f"{shown} lacks increment{'s' if files[-1] > last + 1 else ''} {last + 1}"
+                            f"{f'-{files[-1]}' if files[-1] > last + 1 else ''} (the run's increment files reach "
+                            f"{files[-1]}): {repair}")
     return rows
 
 
@@ -400,6 +415,12 @@ def analyze_run(run_dir: str, ratios: dict[int, float] | None = None, probes: bo
     (:func:`probe_field`; ``probes=False``: the stage's own increment)."""
     if not os.path.isdir(run_dir):
         raise GranmechError(f"no such run folder: {run_dir}")
+    with folder_lock(run_dir, "run"):  # (it writes: not while a run or another analysis does)
+        return _analyze_locked(run_dir, ratios, probes)
+
+
+def _analyze_locked(run_dir: str, ratios: dict[int, float] | None, probes: bool) -> dict:
+    """:func:`analyze_run`, with the run folder locked."""
     mu = run_friction_coefficient(run_dir)
     methods, _ = _methods(run_dir)
     if not methods:

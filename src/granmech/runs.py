@@ -12,8 +12,10 @@ Output folder:
 * ``<method>/increments/NNNNN.npz`` -- the full state (compressed), written atomically
   and the commit point of an increment: the history row and the VTK frame of an
   increment are repaired from it on resume.  Kept: the start (00000), the first
-  increment, every ``output.checkpoint_every``-th, the last of every session, and the
-  ones analyses materialised; any other increment is recomputed exactly from the
+  increment, every ``output.checkpoint_every``-th, the last, the first of every
+  segment (where a resume changed the stop criteria or the environment), and the
+  ones analyses materialised (a resume removes those past the last checkpoint, and a
+  killed session's leftovers); any other increment is recomputed exactly from the
   checkpoint before it (:func:`materialize`, the same code as ``--resume``, checked
   against its history row).  The 100-sphere YADE triaxial test to 5 % wrote 246 MB
   when every increment was kept;
@@ -29,7 +31,11 @@ Output folder:
 A run over an existing one is refused unless ``overwrite`` (``--overwrite``) replaces
 it or ``resume`` (``--resume``) continues it; ``--resume`` gives, after any
 interruption (Ctrl-C, a kill), the history and final state of an uninterrupted run,
-bit for bit.
+bit for bit.  A resume also repairs a history cut short or edited by hand: every row
+that is missing, not finite, or differs from its increment file is computed again
+from the increment file before it and checked against the next one.  One process
+writes a run folder at a time (:mod:`granmech.locking`): a second ``run``,
+``--resume``, ``--overwrite`` or ``analyze`` of it is refused, naming the first.
 """
 
 from __future__ import annotations
@@ -49,6 +55,7 @@ from .errors import GranmechError, RunError, require
 from .laws import RotationalSprings, make_law
 from .laws.base import ContactState
 from .loading import CompressionPath, DriverState, run_path
+from .locking import folder_lock
 from .mechanics.assembly import particle_stress
 from .mechanics.kinematics import macro_basis
 from .mechanics.engines import make_solver
@@ -406,11 +413,27 @@ def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool 
     ``resume`` nor ``overwrite`` is set, or when a resume changes more than the stop
     criteria; :class:`~granmech.errors.RunError` when an increment cannot be trusted
     (after writing the increments before it and the method's ``status.json``).
+    The run folder is locked while the run works (:func:`granmech.locking.folder_lock`):
+    a second process on it is refused, naming the first.
     """
-    from .mechanics.system import start_state
-
     require(not (resume and overwrite), "--resume continues a run and --overwrite replaces it: give one")
     law = make_law(config.law_name, **config.law_parameters)
+    shown = os.path.normpath(config.folder)
+    if os.path.exists(config.folder) and not os.path.isdir(config.folder):
+        raise GranmechError(f"output.folder {shown} is a file, not a folder: choose another output.folder")
+    created = not os.path.exists(config.folder)
+    try:
+        with folder_lock(config.folder, "run"):  # (one writer: a second process is refused)
+            return _run_locked(config, law, resume, progress, overwrite)
+    finally:
+        if created and os.path.isdir(config.folder) and not os.listdir(config.folder):
+            os.rmdir(config.folder)  # (refused before it wrote anything: no empty folder left)
+
+
+def _run_locked(config: RunConfig, law, resume: bool, progress, overwrite: bool) -> dict:
+    """:func:`run`, with the run folder locked."""
+    from .mechanics.system import start_state
+
     if _holds_run(config.folder):
         if overwrite:
             _remove_run(config.folder)
@@ -420,8 +443,6 @@ def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool 
             raise GranmechError(f"{os.path.normpath(config.folder)} holds a run already: add --resume to "
                                 "continue it, or --overwrite to replace it")
     shown = os.path.normpath(config.folder)
-    if os.path.exists(config.folder) and not os.path.isdir(config.folder):
-        raise GranmechError(f"output.folder {shown} is a file, not a folder: choose another output.folder")
     for method in config.methods:  # before anything is written
         mdir = os.path.join(config.folder, method)
         files = increment_files(mdir)
@@ -471,8 +492,8 @@ def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool 
             os.remove(status_file)  # running again: unfinished until it ends
         solver = make_solver(law, method, config.engine, config.tolerance, config.max_iterations, config.rotational,
                              config.tolerance_relaxation, config.inertial_number, config.polish)
-        writer = _Writer(mdir, config.vtk, every, getattr(law, "friction_coefficient", None))
         say = (lambda m, f=None, _meth=method: progress(f"[{_meth}] {m}", f)) if progress else None
+        writer = _Writer(mdir, config.vtk, every, getattr(law, "friction_coefficient", None), say)
         try:
             ss, ds, _ = run_path(solver, ss, config.path, ds, on_increment=writer, progress=say)
         except RunError as exc:
@@ -495,7 +516,8 @@ class _Writer:
     removed, its missing frame is written, and the ``.pvd`` series rebuilt.
     """
 
-    def __init__(self, mdir: str, vtk: bool, every: int, friction_coefficient: float | None = None):
+    def __init__(self, mdir: str, vtk: bool, every: int, friction_coefficient: float | None = None,
+                 progress=None):
         self.mdir = mdir
         self.mu = friction_coefficient
         self.hist = os.path.join(mdir, "history.csv")
@@ -508,28 +530,106 @@ class _Writer:
         self.start = _active_keys(*_contacts_of(_increment_path(mdir, 0)))
         last = files[-1]
         if last > 0:
-            ss, ds = load_state(_increment_path(mdir, last))
-            row = {**_stored_row(_increment_path(mdir, last)), **contact_fractions(self.start, ss, self.mu)}
-            self._repair_history(last, row)
+            self._repair_history(files, progress)
+            self._remove_strays(files)
         if vtk:
             self._repair_vtk(last)
 
+    def row(self, ss: SystemState, rec: Increment, ds: DriverState) -> dict:
+        """The history row of an increment."""
+        return {"increment": ds.index, "phase": ds.phase, **_record_row(rec),
+                **contact_fractions(self.start, ss, self.mu)}
+
     # ------------------------------------------------------------ repair
-    def _repair_history(self, last: int, row: dict) -> None:
+    def _repair_history(self, files: list[int], progress=None) -> None:
+        """Make the history hold exactly one row for every increment 1 .. the last file.
+
+        Kept: the rows that parse, are finite, and -- where the increment has a file --
+        equal the row the file records.  Dropped: rows past the last file (their
+        increments are computed again), a torn last line, duplicates.  Every increment
+        without a kept row (a history cut short, a row edited by hand) is computed again
+        from the increment file before it (:func:`_replay`, the resume's own code), and
+        each replay is checked against the row of the file it reaches, bit for bit;
+        a replay that differs stops the resume (:class:`~granmech.errors.RunError`)."""
+        last = files[-1]
+        ss, _ = load_state(_increment_path(self.mdir, last))
+        header = list({**_stored_row(_increment_path(self.mdir, last)), **contact_fractions(self.start, ss, self.mu)})
         rows = []
         if os.path.exists(self.hist):
             with open(self.hist, newline="", encoding="utf-8") as fh:
                 rows = list(csv.reader(fh))
-        header = list(row)
         if rows and rows[0] and rows[0][0] == "increment":
             self._check_header(rows[0], header)
-        body = [r for r in rows[1:] if len(r) == len(header) and r[0].isdigit() and int(r[0]) <= last]
-        if not body or int(body[-1][0]) < last:
-            body.append([_csv_text(row[k]) for k in header])
+        numeric = [k for k, name in enumerate(header) if name not in ("phase", "message", "converged")]
+        kept = {}
+        for r in rows[1:]:
+            if len(r) != len(header) or not r[0].isdigit() or not 1 <= int(r[0]) <= last:
+                continue
+            try:
+                if not all(math.isfinite(float(r[k])) for k in numeric):
+                    continue
+            except ValueError:
+                continue
+            kept.setdefault(int(r[0]), r)
+        on_file = set(files)
+        for index in sorted(on_file & set(kept)):
+            stored = _stored_row(_increment_path(self.mdir, index))
+            recorded = dict(zip(header, kept[index]))
+            if any(_csv_text(stored[k]) != recorded[k] for k in stored):
+                del kept[index]
+        missing = [k for k in range(1, last + 1) if k not in kept]
+        for index in missing:
+            if index in on_file and index not in kept:  # its file records it: no replay
+                ss_k, _ = load_state(_increment_path(self.mdir, index))
+                row = {**_stored_row(_increment_path(self.mdir, index)),
+                       **contact_fractions(self.start, ss_k, self.mu)}
+                kept[index] = [_csv_text(row[k]) for k in header]
+        missing = [k for k in range(1, last + 1) if k not in kept]
+        if missing:
+            self._rebuild_rows(files, missing, header, kept, progress)
         tmp = self.hist + ".tmp"
         with open(tmp, "w", newline="", encoding="utf-8") as fh:
-            csv.writer(fh).writerows([header] + body)
+            csv.writer(fh).writerows([header] + [kept[k] for k in range(1, last + 1)])
         os.replace(tmp, self.hist)
+
+    def _rebuild_rows(self, files: list[int], missing: list[int], header: list, kept: dict, progress) -> None:
+        """The rows of ``missing`` increments, computed again from the files before them."""
+        if progress is not None:
+            progress(f"the history lacks {len(missing)} rows ({_ranges(missing)}): computing them again from the "
+                     "increment files")
+        wanted = set(missing)
+        for start, end in zip(files, files[1:]):
+            if not wanted & set(range(start + 1, end + 1)):
+                continue
+            found = {}
+
+            def keep(ss_k, rec, ds_k):
+                if ds_k.index in wanted:
+                    row = self.row(ss_k, rec, ds_k)
+                    kept[ds_k.index] = [_csv_text(row[k]) for k in header]
+                if ds_k.index == end:
+                    found["end"] = (rec, ds_k)
+
+            _, segment = _replay(self.mdir, start, end, keep)
+            if "end" not in found:
+                raise RunError(f"{os.path.normpath(self.mdir)}: recomputing increments {start + 1}-{end} to repair "
+                               "the history did not reach the next increment file")
+            rec, ds_k = found["end"]
+            _check_replayed(self.mdir, end, start, segment, ds_k, rec, _stored_row(_increment_path(self.mdir, end)))
+
+    def _remove_strays(self, files: list[int]) -> None:
+        """Remove the increment files a killed session left that the run does not keep:
+        those after the last checkpoint before the last file, other than the last
+        itself and the start of a segment (a session's stop criteria start there)."""
+        last = files[-1]
+        path = os.path.join(self.mdir, "segments.json")
+        starts = {s["start"] for s in _read_json(path)} if os.path.exists(path) else set()
+        floor = max((k for k in files if k < last and (k <= 1 or is_checkpoint(k, self.every))), default=0)
+        for k in files:
+            if floor < k < last and k > 1 and not is_checkpoint(k, self.every) and k not in starts:
+                os.remove(_increment_path(self.mdir, k))
+        if last > 1 and not is_checkpoint(last, self.every) and last not in starts:
+            self.previous = (last, _increment_path(self.mdir, last))  # (deleted once the next one is written)
 
     def _check_header(self, found: list, header: list) -> None:
         """A history of other columns (another version's, or edited) is neither appended
@@ -562,8 +662,7 @@ class _Writer:
         if self.previous is not None and not is_checkpoint(self.previous[0], self.every):
             os.remove(self.previous[1])
         self.previous = (ds.index, path)
-        row = {"increment": ds.index, "phase": ds.phase, **_record_row(rec),
-               **contact_fractions(self.start, ss, self.mu)}
+        row = self.row(ss, rec, ds)
         if self.fh is None:
             new = not os.path.exists(self.hist) or os.path.getsize(self.hist) == 0
             if not new:
@@ -605,6 +704,18 @@ class _Writer:
             self.fh = None
 
 
+def _ranges(indices: list[int]) -> str:
+    """``[3, 4, 5, 9]`` -> ``"3-5, 9"``."""
+    out, first = [], None
+    for k, value in enumerate(indices):
+        if first is None:
+            first = value
+        if k + 1 == len(indices) or indices[k + 1] != value + 1:
+            out.append(f"{first}-{value}" if value > first else str(first))
+            first = None
+    return ", ".join(out)
+
+
 def _csv_text(value) -> str:
     """A history cell as ``csv.DictWriter`` writes it (``str``: floats round-trip)."""
     return "" if value is None else str(value)
@@ -635,42 +746,58 @@ def materialize(mdir: str, index: int) -> str:
     require(bool(files), f"{mdir}: no increment file before {index} to recompute it from")
     rows = {int(r["increment"]): r for r in _history_rows(mdir)}
     require(index in rows, f"{mdir}: the run has no increment {index}")
-    run_dir, method = os.path.split(os.path.normpath(mdir))
-    solver, path_cfg = _solver_and_path(_read_json(os.path.join(run_dir, "config.json")), method)
-    segments = _read_json(os.path.join(mdir, "segments.json"))
-    start = files[-1]
-    segment = [s for s in segments if s["start"] <= start][-1]
-    stop = segment["stop"]
-    path_cfg = replace(path_cfg, **{**stop, "max_increments": index})
-    ss, ds = load_state(_increment_path(mdir, start))
     found = {}
 
     def keep(ss_k, rec, ds_k):
         if ds_k.index == index:
             found["state"] = (ss_k, rec, ds_k)
 
-    run_path(solver, ss, path_cfg, ds, on_increment=keep)
+    start, segment = _replay(mdir, files[-1], index, keep)
     if "state" not in found:
         raise RunError(f"{mdir}: recomputing increment {index} from {start} did not reach it")
     ss_k, rec, ds_k = found["state"]
-    row = {"increment": str(ds_k.index), "phase": ds_k.phase,
-           **{k: _csv_text(v) for k, v in _record_row(rec).items()}}
-    stored = rows[index]
-    differ = [k for k, v in row.items() if stored.get(k) != v]
-    if differ:
-        head = (f"{mdir}: increment {index} recomputed from {start} differs from its history row in "
-                f"{', '.join(differ[:4])}{', ...' if len(differ) > 4 else ''}")
-        if "environment" not in segment:
-            raise RunError(f"{head}; the run folder was changed or comes from another version (it records "
-                           "no environment to compare)")
-        changed = environment_differences(segment["environment"], environment())
-        if changed:
-            raise RunError(f"{head}: the run computed it with {'; '.join(changed)}, and a replay is bit for bit "
-                           "only in the run's environment")
-        raise RunError(f"{head}, in the environment the run records (BLAS threads, versions): the run folder "
-                       "was changed, or granmech's code was")
+    _check_replayed(mdir, index, start, segment, ds_k, rec, rows[index])
     _save_state(path, ss_k, ds_k, rec)
     return path
+
+
+def _replay(mdir: str, start: int, index: int, on_increment) -> tuple[int, dict]:
+    """Run a method again from its increment file ``start`` to increment ``index``,
+    calling ``on_increment(ss, rec, ds)`` for each, as the run did: its
+    ``config.json``, and the stop criteria of the segment ``start`` lies in (a segment
+    starts at an increment file, so ``start`` .. ``index`` between two files lies in
+    one).  Returns ``(start, segment)``."""
+    run_dir, method = os.path.split(os.path.normpath(mdir))
+    solver, path_cfg = _solver_and_path(_read_json(os.path.join(run_dir, "config.json")), method)
+    segments = _read_json(os.path.join(mdir, "segments.json"))
+    segment = [s for s in segments if s["start"] <= start][-1]
+    path_cfg = replace(path_cfg, **{**segment["stop"], "max_increments": index})
+    ss, ds = load_state(_increment_path(mdir, start))
+    run_path(solver, ss, path_cfg, ds, on_increment=on_increment)
+    return start, segment
+
+
+def _check_replayed(mdir: str, index: int, start: int, segment: dict, ds_k: DriverState, rec: Increment,
+                    stored: dict) -> None:
+    """Refuse a replayed increment that differs from what the run recorded of it
+    (``stored``: its history row, or the row its increment file keeps), naming what
+    differs between the environment the segment records and this one, if anything."""
+    row = {"increment": str(ds_k.index), "phase": ds_k.phase,
+           **{k: _csv_text(v) for k, v in _record_row(rec).items()}}
+    differ = [k for k, v in row.items() if _csv_text(stored.get(k)) != v]
+    if not differ:
+        return
+    head = (f"{mdir}: increment {index} recomputed from {start} differs from the run's record of it in "
+            f"{', '.join(differ[:4])}{', ...' if len(differ) > 4 else ''}")
+    if "environment" not in segment:
+        raise RunError(f"{head}; the run folder was changed or comes from another version (it records "
+                       "no environment to compare)")
+    changed = environment_differences(segment["environment"], environment())
+    if changed:
+        raise RunError(f"{head}: the run computed it with {'; '.join(changed)}, and a replay is bit for bit "
+                       "only in the run's environment")
+    raise RunError(f"{head}, in the environment the run records (BLAS threads, versions): the run folder "
+                   "was changed, or granmech's code was")
 
 
 def _solver_and_path(stored: dict, method: str):
