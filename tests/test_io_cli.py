@@ -138,12 +138,18 @@ def test_yade_mean_stress_is_69kpa_by_our_hertz_law(data_dir, name, rel):
 
 
 def orthogonal_packing(dim, n=60, seed=3):
-    """Random particles in an orthogonal periodic cell (what YADE text can hold)."""
+    """Random particles in an orthogonal periodic cell (what YADE text can hold): a
+    jittered lattice of 6 x 10 (3 x 4 x 5) sites 1 mm apart, radii 0.48-0.53 mm, so
+    that neighbours overlap by at most 17 % of a diameter (a plausible packing,
+    :mod:`granmech.plausibility`) and most of them touch."""
     rng = np.random.default_rng(seed)
-    radii = rng.uniform(0.8e-3, 1.2e-3, n)
-    side = 9e-3 * (n / 10) ** (1 / dim) if dim == 2 else 4.5e-3 * (n / 10) ** (1 / 3)
-    cell = np.diag(side * rng.uniform(0.9, 1.1, dim))
-    return Packing.create(rng.uniform(0, 1, (n, dim)) @ cell.T, radii, cell)
+    counts = (6, 10) if dim == 2 else (3, 4, 5)
+    assert np.prod(counts) == n
+    spacing = 1e-3
+    sites = np.stack(np.meshgrid(*[np.arange(c) for c in counts], indexing="ij"), -1).reshape(-1, dim)
+    positions = (sites + 0.5 + rng.uniform(-0.05, 0.05, (n, dim))) * spacing
+    radii = rng.uniform(0.48, 0.53, n) * spacing
+    return Packing.create(positions, radii, np.array(counts, float) * spacing)
 
 
 @pytest.mark.parametrize("dim", [2, 3])
@@ -348,7 +354,7 @@ def outside_box_npz(tmp_path):
 @pytest.mark.parametrize("case", [
     "missing", "garbled", "nan", "negative-radius", "negative-radius-box", "outside-box", "binary",
     "empty", "columns", "bad-extension", "directory", "friction-95", "negative-kn", "nan-kn",
-    "missing-parameter", "no-contacts", "overlap-20%", "negative-tolerance",
+    "missing-parameter", "no-contacts", "overlap-30%", "negative-tolerance",
 ])
 def test_cli_bad_input_is_one_error_line(capsys, tmp_path, case):
     ok = "##PERIODIC:: 0.01 0.01 0.01\n0.002 0.002 0.002 0.001\n0.00398 0.002 0.002 0.001\n"
@@ -390,18 +396,18 @@ def test_cli_bad_input_is_one_error_line(capsys, tmp_path, case):
         argv = ["moduli", write(tmp_path, "far.spheres",
                                 "##PERIODIC:: 0.01 0.01 0.01\n0.001 0.001 0.001 0.001\n0.005 0.005 0.005 0.001\n"),
                 *BONDED]
-    elif case == "overlap-20%":
-        # centres 1.8 mm apart, radii 1 mm: overlap 0.2 mm = 20% of the radius
+    elif case == "overlap-30%":
+        # centres 1.4 mm apart, radii 1 mm: overlap 0.6 mm = 30% of the diameter
         argv = ["moduli", write(tmp_path, "ov.spheres",
-                                "##PERIODIC:: 0.01 0.01 0.01\n0.002 0.002 0.002 0.001\n0.0038 0.002 0.002 0.001\n"),
+                                "##PERIODIC:: 0.01 0.01 0.01\n0.002 0.002 0.002 0.001\n0.0034 0.002 0.002 0.001\n"),
                 *BONDED]
     elif case == "negative-tolerance":
         argv = ["info", write(tmp_path, "ok.spheres", ok), "--contact-tolerance", "-1"]
     rc, out, err = run_cli(capsys, *argv)
     assert_one_line_error(rc, err)
     assert out == ""
-    if case == "overlap-20%":
-        assert "overlap too large" in err and "20" in err
+    if case == "overlap-30%":
+        assert "overlap too large" in err and "30 %" in err
     if case == "no-contacts":
         assert "no contacts" in err
     if case == "friction-95":

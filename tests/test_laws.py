@@ -270,11 +270,15 @@ def test_make_law_builds_the_named_law():
 
 
 def test_check_overlaps_limit():
+    """The limit is granmech.plausibility's, a fraction of the smaller diameter (2e-4 m)."""
+    from granmech.plausibility import MAX_OVERLAP_FRACTION
+
     law = HertzMindlin(G3, NU3, PHI)
-    pk, cs = pair(3, 3e-4, 1e-4, 0.04 * 1e-4)
-    check_overlaps(cs, pk.radii, law.name)  # 4% of the smaller radius: accepted
-    pk, cs = pair(3, 3e-4, 1e-4, 0.06 * 1e-4)
-    with pytest.raises(GranmechError, match="overlap too large"):
+    pk, cs = pair(3, 3e-4, 1e-4, 0.96 * MAX_OVERLAP_FRACTION * 2e-4)
+    check_overlaps(cs, pk.radii, law.name)  # just inside: accepted
+    pk, cs = pair(3, 3e-4, 1e-4, 1.04 * MAX_OVERLAP_FRACTION * 2e-4)
+    with pytest.raises(GranmechError, match=f"overlap too large.*26 % of the smaller diameter .limit "
+                                            f"{100 * MAX_OVERLAP_FRACTION:g} %"):
         check_overlaps(cs, pk.radii, law.name)
 
 

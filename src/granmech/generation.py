@@ -63,12 +63,17 @@ from .mechanics import dissection as _dissect
 from .mechanics.assembly import internal_forces, stress
 from .mechanics.kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor
 from .packing import Packing
+from .plausibility import check_packing
 from .threads import one_blas_thread
 
 #: largest seed of a generated packing, declared once for the command line (--seed) and
 #: the run configuration (packing.seed): NumPy's ``default_rng`` takes any non-negative
 #: integer, and 2^63 - 1 keeps a seed an int64 in every file that records it
 MAX_SEED = 2**63 - 1
+
+#: fewest particles of any packing (:func:`make_radii`, ``granmech pack --n``); a
+#: periodic cell needs more, how many depends on the sizes: :func:`minimum_particles`
+MIN_PARTICLES = 2
 
 # ------------------------------------------------------------------ radii
 def make_radii(n: int, dim: int, diameter: float, size_ratio: float = 1.0,
@@ -89,7 +94,7 @@ def make_radii(n: int, dim: int, diameter: float, size_ratio: float = 1.0,
     polydispersity : float
         Relative standard deviation of a uniform spread of diameters (0 for none).
     """
-    require(n >= 2, f"a packing needs at least 2 particles, got {n}")
+    require(n >= MIN_PARTICLES, f"a packing needs at least {MIN_PARTICLES} particles, got {n}")
     require(diameter > 0 and math.isfinite(diameter), f"diameter must be positive, got {diameter}")
     require(0 < size_ratio <= 1, f"size ratio (small/large) must be in (0, 1], got {size_ratio}")
     require(0 <= small_fraction <= 1, f"small fraction must be in [0, 1], got {small_fraction}")
@@ -969,21 +974,79 @@ def check_confinement(law, pressure: float, diameter: float, dim: int, what: str
 
 _MIN_CELL_IN_RADII = 2.0 * (2.0 + 0.3)
 
+#: solid fraction of the random start, by protocol and dimension: the overlapping
+#: start of the frictionless FIRE compaction (unless the caller gives one) and the
+#: random sequential addition of the frictional protocol
+START_FRACTION = {"frictionless": {2: 0.88, 3: 0.68}, "frictional": {2: 0.4, 3: 0.3}}
 
-def _check_cell_size(n: int, dim: int, radii: np.ndarray, side: float) -> None:
-    """Refuse, in metres of the real packing, a particle count too small for a cell.
 
-    ``side`` (m) is the edge of the initial cube.  The cell holds ``n`` particles, so
-    its edge grows as ``n^(1/d)``: the message gives the count that is enough.
+def _start_side(radii: np.ndarray, dim: int, fraction: float) -> float:
+    """Edge (in the units of ``radii``) of the square/cube that holds the particles at
+    solid ``fraction``."""
+    solid = np.sum(np.pi * radii**2) if dim == 2 else np.sum(4.0 / 3.0 * np.pi * radii**3)
+    return float((solid / fraction) ** (1.0 / dim))
+
+
+def _cell_admits(radii: np.ndarray, dim: int, fraction: float) -> bool:
+    return _start_side(radii, dim, fraction) > _MIN_CELL_IN_RADII * float(np.max(radii))
+
+
+def minimum_particles(dim: int, radii_of, initial_fraction: float | None = None,
+                      protocol: str = "frictionless") -> int:
+    """The fewest particles whose periodic start cell admits them.
+
+    The start cell of :func:`generate_packing` holds the particles at the solid
+    fraction of :data:`START_FRACTION` (or ``initial_fraction``); it must be wider than
+    ``2 x 2.3`` largest radii (the relaxation's neighbour lists), and it grows as
+    ``n^(1/d)``.  One size, frictionless: 6 disks, 16 spheres.
+
+    Parameters
+    ----------
+    dim : int
+        2 or 3.
+    radii_of : callable
+        ``radii_of(n)`` -> the radii (m), shape (n,), of ``n`` particles of the sizes
+        in question (e.g. :func:`make_radii` with the size options).
+    initial_fraction : float, optional
+        Solid fraction of the frictionless start (the preset's).
+    protocol : str
+        One of :data:`PROTOCOLS`.
+
+    Returns
+    -------
+    int
+        At least :data:`MIN_PARTICLES`.
     """
-    needed = _MIN_CELL_IN_RADII * float(radii.max())
-    if side > needed:
+    fraction = initial_fraction or START_FRACTION[protocol][dim]
+    n = MIN_PARTICLES
+    while not _cell_admits(radii_of(n), dim, fraction):
+        radii = radii_of(n)
+        estimate = int(n * (_MIN_CELL_IN_RADII * float(np.max(radii)) / _start_side(radii, dim, fraction)) ** dim)
+        n = max(n + 1, estimate - 2)  # (the cell's volume grows as n: the estimate is close)
+        require(n < 10**8, "no number of particles below 1e8 fits these sizes in a periodic cell")
+    while n - 1 >= MIN_PARTICLES and _cell_admits(radii_of(n - 1), dim, fraction):
+        n -= 1
+    return n
+
+
+def _check_cell_size(n: int, dim: int, radii: np.ndarray, fraction: float) -> None:
+    """Refuse, in metres of the real packing, a particle count too small for its start
+    cell (:func:`minimum_particles`; the count said is that of these sizes: the radii
+    given, resampled by their quantiles)."""
+    if _cell_admits(radii, dim, fraction):
         return
-    n_min = int(math.ceil(n * (needed / side) ** dim)) + 1
+    ordered = np.sort(np.asarray(radii, dtype=float))
+
+    def resampled(m: int) -> np.ndarray:
+        return ordered[np.minimum(((np.arange(m) + 0.5) * n / m).astype(int), n - 1)] if m < n else \
+            np.concatenate([ordered, ordered[np.linspace(0, n - 1, m - n).astype(int)]])
+
+    side = _start_side(radii, dim, fraction)
+    needed = _MIN_CELL_IN_RADII * float(ordered[-1])
     raise GranmechError(
         f"{n} particles are too few for a periodic cell: its side would be {side:.3g} m, and the "
-        f"particles of radius up to {radii.max():.3g} m need more than {needed:.3g} m (each must not meet "
-        f"its own periodic image); use at least {n_min} particles")
+        f"particles of radius up to {ordered[-1]:.3g} m need more than {needed:.3g} m (each must not meet "
+        f"its own periodic image); use at least {minimum_particles(dim, resampled, fraction)} particles")
 
 
 #: The generation protocols: the frictionless FIRE compaction of the module docstring,
@@ -1017,13 +1080,21 @@ def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, 
     Returns
     -------
     ConfinementResult
+
+    Raises
+    ------
+    GranmechError
+        Also for a packing that a reader would refuse
+        (:func:`granmech.plausibility.check_packing`: at the high end of the plausible
+        pressures a dense 2D packing may come out with a negative void ratio).
     """
     require(protocol in PROTOCOLS, f"unknown generation protocol {protocol!r}; use one of {', '.join(PROTOCOLS)}")
     try:
         if protocol == "frictional":
-            return frictional_packing(n, dim, radii, law, pressure, seed, force_tolerance, progress)
-        return _generate_packing(n, dim, radii, law, pressure, seed, initial_fraction, force_tolerance,
-                                 progress)
+            result = frictional_packing(n, dim, radii, law, pressure, seed, force_tolerance, progress)
+        else:
+            result = _generate_packing(n, dim, radii, law, pressure, seed, initial_fraction, force_tolerance,
+                                       progress)
     except CellTooSmallError:
         # contact detection reports the cell in the reduced units of the relaxation
         # (lengths in mean diameters): say it in metres, with the cause and the fix
@@ -1032,6 +1103,9 @@ def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, 
             f"{n} particles are too few for a periodic cell: during the compression the cell became "
             f"narrower than {_MIN_CELL_IN_RADII * rmax:.3g} m, where a particle of radius {rmax:.3g} m would "
             "meet its own periodic image; use more particles") from None
+    # what a reader of the packing file would refuse, refused here (the same check)
+    check_packing(result.packing, "the generated packing", fix="lower the pressure or stiffen the contacts")
+    return result
 
 
 def _generate_packing(n, dim, radii, law, pressure, seed, initial_fraction, force_tolerance, progress):
@@ -1047,10 +1121,9 @@ def _generate_packing(n, dim, radii, law, pressure, seed, initial_fraction, forc
     radii = rng.permutation(radii)
     unit = 2.0 * radii.mean()
     r_red = radii / unit
-    phi0 = initial_fraction or (0.88 if dim == 2 else 0.68)
-    solid = np.sum(np.pi * r_red**2) if dim == 2 else np.sum(4.0 / 3.0 * np.pi * r_red**3)
-    side = (solid / phi0) ** (1.0 / dim)
-    _check_cell_size(n, dim, radii, side * unit)
+    phi0 = initial_fraction or START_FRACTION["frictionless"][dim]
+    side = _start_side(r_red, dim, phi0)
+    _check_cell_size(n, dim, radii, phi0)
     cell = np.eye(dim) * side
     pos = rng.uniform(0.0, side, size=(n, dim))
     t0 = time.perf_counter()
@@ -1109,9 +1182,8 @@ def _generate_packing(n, dim, radii, law, pressure, seed, initial_fraction, forc
 def random_loose(n: int, dim: int, radii: np.ndarray, fraction: float, rng: np.random.Generator) -> Packing:
     """Random sequential addition of non-overlapping particles in a periodic square/cube
     at solid ``fraction`` (below the RSA jamming limit, 0.547 in 2D, 0.38 in 3D)."""
-    solid = np.sum(np.pi * radii**2) if dim == 2 else np.sum(4.0 / 3.0 * np.pi * radii**3)
-    side = (solid / fraction) ** (1.0 / dim)
-    _check_cell_size(n, dim, radii, side)
+    side = _start_side(radii, dim, fraction)
+    _check_cell_size(n, dim, radii, fraction)
     order = np.argsort(-radii, kind="stable")  # the large ones first
     pos = np.zeros((n, dim))
     placed = 0
@@ -1158,7 +1230,7 @@ def frictional_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float
             f"seed must be a whole number from 0 to {MAX_SEED}, got {seed!r}")
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
-    loose = random_loose(n, dim, rng.permutation(radii), 0.4 if dim == 2 else 0.3, rng)
+    loose = random_loose(n, dim, rng.permutation(radii), START_FRACTION["frictional"][dim], rng)
     engine = RelaxationSolver(law, inertial_number=1e-3)
     relaxed = engine.compact(loose, pressure, progress=progress)
     return _at_pressure(law, relaxed, pressure, force_tolerance,

@@ -15,6 +15,7 @@ import os
 import numpy as np
 
 from ..errors import GranmechError
+from ..plausibility import check_packing
 from . import lammps, native, yade
 
 FORMATS = {".npz": native, ".spheres": yade, ".txt": yade, ".dat": yade,
@@ -66,7 +67,10 @@ def read_packing(path: str, frame: int | None = None):
     GranmechError
         For a missing or unreadable file, an unknown extension, a frame for a format
         without frames, or contents that are not a valid packing (the message names the
-        file and what is wrong with it).
+        file and what is wrong with it), or a packing that cannot be real
+        (:func:`granmech.plausibility.check_packing`: overlaps beyond
+        :data:`~granmech.plausibility.MAX_OVERLAP_FRACTION` of the smaller diameter, a
+        particle written twice, a negative void ratio, ...).
     """
     if not os.path.exists(path):
         raise GranmechError(f"no such file: {path}")
@@ -80,7 +84,9 @@ def read_packing(path: str, frame: int | None = None):
     # the readers check every value for finiteness: overflow in a determinant of a
     # garbled cell is an error they report, not a warning for the user's terminal
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        return fmt.read(path) if frame is None else fmt.read(path, frame=frame)
+        pf = fmt.read(path) if frame is None else fmt.read(path, frame=frame)
+    check_packing(pf.packing, source=str(path))
+    return pf
 
 
 def write_packing(path: str, packing, contacts=None, state=None, metadata=None) -> None:

@@ -20,13 +20,15 @@ from typing import Protocol
 
 import numpy as np
 
+from .. import plausibility as _plausibility
 from ..contacts import ContactSet
 from ..errors import GranmechError
 
-#: Largest overlap, as a fraction of the smaller radius, that a law accepts.  Beyond
-#: it the small-strain contact theories (Hertz, Mindlin, linear springs between rigid
-#: particles) no longer describe the contact.
-MAX_OVERLAP_FRACTION = 0.05
+#: Largest overlap, as a fraction of the smaller diameter, that a law accepts: the
+#: one limit of every packing (declared, with its reasons, in
+#: :mod:`granmech.plausibility`).  Beyond it the small-strain contact theories (Hertz,
+#: Mindlin, linear springs between rigid particles) no longer describe the contact.
+MAX_OVERLAP_FRACTION = _plausibility.MAX_OVERLAP_FRACTION
 
 
 @dataclass(frozen=True)
@@ -144,17 +146,22 @@ class ContactLaw(Protocol):
 
 
 def check_overlaps(contacts: ContactSet, radii: np.ndarray, law_name: str) -> None:
-    """Raise GranmechError when an overlap is too large for small-strain contact laws."""
-    if contacts.n_contacts == 0:
-        return
-    rmin = np.minimum(radii[contacts.i], radii[contacts.j])
-    ratio = contacts.overlap / rmin
-    k = int(np.argmax(ratio))
-    if ratio[k] > MAX_OVERLAP_FRACTION:
-        raise GranmechError(
-            f"overlap too large for the {law_name} law: contact {int(contacts.i[k])}-{int(contacts.j[k])} "
-            f"overlaps by {100 * ratio[k]:.3g}% of the smaller radius (limit "
-            f"{100 * MAX_OVERLAP_FRACTION:g}%); check the radii/units of the packing")
+    """Raise GranmechError when an overlap is beyond :data:`MAX_OVERLAP_FRACTION` of the
+    smaller diameter (the limit of :func:`granmech.plausibility.check_packing`, which
+    every packing file passes as it is read; this is its check for packings in memory).
+
+    Parameters
+    ----------
+    contacts : ContactSet
+    radii : ndarray, shape (N,)
+        Radii (m).
+    law_name : str
+        The law, for the message.
+    """
+    worst = _plausibility.worst_overlap(contacts, radii)
+    if worst is not None:
+        raise GranmechError(f"overlap too large for the {law_name} law: {_plausibility.overlap_text(*worst)}; "
+                            "check the radii and their units")
 
 
 def split_approach(approach: np.ndarray, normal: np.ndarray):
