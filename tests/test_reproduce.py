@@ -124,6 +124,35 @@ def test_report_quotes_the_papers_tables_and_names_its_limits(reproduced):
     assert "where it stopped and why" in report
 
 
+#: a mention of the project's own work items ("issue 23", "item 6", "#12"); CSS colours
+#: (``color:#555``) and HTML entities (``&#8201;``) are not
+WORK_ITEM = re.compile(r"\b(?:issues?|items?|tickets?|PR)\s*#?\s*\d+|(?<![&\w:])#\d{1,4}\b|\bthe issue's\b", re.I)
+
+
+def test_user_visible_text_speaks_of_the_project_only():
+    """No string of the package -- messages, report text, claims, captions, help,
+    docstrings -- names a work item of the project's tracker (comments may)."""
+    import ast
+    import pathlib
+
+    import granmech
+
+    found = []
+    for path in sorted(pathlib.Path(granmech.__file__).parent.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str):
+                found += [f"{path.name}:{node.lineno}: {m.group(0)!r}" for m in WORK_ITEM.finditer(node.value)]
+    assert found == []
+    assert WORK_ITEM.search("the relaxation engine (issue 13)") and WORK_ITEM.search("see #12")
+    assert not WORK_ITEM.search("td{color:#555} &#8201; item 'a'")
+
+
+def test_the_report_speaks_of_the_project_only(reproduced):
+    for name in ("report.html", "claims.csv", "summary.json"):
+        text = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", (reproduced / name).read_text(encoding="utf-8"))
+        assert [m.group(0) for m in WORK_ITEM.finditer(html.unescape(text))] == [], name
+
+
 def test_strain_difference_of_known_curves():
     """Two curves whose strains differ by exactly 10 % at every stress ratio."""
     import numpy as np

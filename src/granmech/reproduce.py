@@ -1242,8 +1242,8 @@ def case_engine(case: Case, engine: str = "auto") -> str:
     for the bonded cases, whose paths are smooth; the relaxation engine for the
     frictional ones, whose random loose packings (Z ~ 3 for A) Newton cannot carry
     past the first load steps: its rearrangement search finds no equilibrium after a
-    slip event where the relaxation engine follows the quasi-static path (issue 13;
-    docs/conventions.md, "The study").  Any other value is used for every case.
+    slip event where the relaxation engine follows the quasi-static path
+    (docs/conventions.md, "The study").  Any other value is used for every case.
     """
     if engine == "auto":
         return "newton" if case.law == "bonded" else "relaxation"
@@ -1257,7 +1257,7 @@ def _engine_item(summary: dict) -> str:
         by.setdefault(eng, []).append(name)
     words = {"newton": "Newton (the paper's static method: every increment in exact equilibrium of every "
                        "particle)",
-             "relaxation": "the relaxation engine (matrix-free damped dynamics, issue 13: every recorded state "
+             "relaxation": "the relaxation engine (matrix-free damped dynamics: every recorded state "
                            "relaxed to an unbalanced-force ratio of at most 1e-4 and its stress-controlled "
                            "components to 1e-4 of their targets; not exact equilibria)"}
     parts = [f"{html.escape(', '.join(names))}: {words[eng]}" for eng, names in sorted(by.items())]
