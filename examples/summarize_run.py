@@ -1,17 +1,21 @@
-"""The figures the README quotes for a triaxial run, from its run folder.
+"""The figures the README quotes for a loading run, from its run folder.
 
-    granmech run examples/triaxial_yade.toml          # writes runs/yade-triaxial/
-    python examples/summarize_triaxial.py runs/yade-triaxial
+    granmech run examples/triaxial_yade.toml --engine relaxation   # runs/yade-triaxial/
+    python examples/summarize_run.py runs/yade-triaxial
+    granmech run examples/biaxial_A_bonded.toml                    # runs/A-bonded/
+    python examples/summarize_run.py runs/A-bonded
 
 Prints, per method: the increments of the compression (and how many were
 rearrangements of the network), the first peak of the stress ratio and its axial
 strain, the ratio at 1 % and at the end, the median and the 1-99 % band of the ratio
 past 1 %, the fraction of the contacts sliding at the end, the volumetric strain at
 1 % and at the end, the largest residual and the drift of the lateral and shear
-stresses from their targets.  Every number of the README's paragraph on the YADE
-triaxial test comes from this script.
+stresses from their targets; and, for a run by both methods, how much less axial
+strain the uniform strain model takes than the simulation at the simulation's stress
+ratios (smallest and largest, %).  Every number of the README's paragraphs on these
+two runs comes from this script, and tests/test_readme_figures.py compares them with
+the README's text.
 """
-
 from __future__ import annotations
 
 import csv
@@ -59,16 +63,52 @@ def summary(method_dir: str, confinement: float) -> dict:
     }
 
 
-def main(argv: list[str]) -> int:
-    if len(argv) != 1 or not os.path.isdir(argv[0]):
-        print("usage: python examples/summarize_triaxial.py RUN_DIR", file=sys.stderr)
-        return 2
-    run_dir = argv[0]
+def _curve(method_dir: str) -> tuple[np.ndarray, np.ndarray]:
+    """(stress ratio, axial strain) of the compression rows of ``history.csv``."""
+    with open(os.path.join(method_dir, "history.csv"), newline="", encoding="utf-8") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["phase"] in ("compression", "post-peak")]
+    axial = "zz" if rows and "stress_zz" in rows[0] else "yy"
+    return (np.array([float(r["stress_ratio"]) for r in rows]),
+            np.array([float(r[f"strain_{axial}"]) for r in rows]))
+
+
+def uniform_strain_below_simulation(run_dir: str) -> list[float] | None:
+    """Smallest and largest ``1 - eps_US / eps_sim`` (%) of the axial strain at the
+    simulation's stress ratios (the uniform strain curve interpolated there, where it
+    rises monotonically and covers them), or None without both methods."""
+    dirs = [os.path.join(run_dir, m) for m in ("simulation", "uniform-strain")]
+    if not all(os.path.isfile(os.path.join(d, "history.csv")) for d in dirs):
+        return None
+    (ratio_s, strain_s), (ratio_u, strain_u) = (_curve(d) for d in dirs)
+    rising = np.concatenate([[True], np.diff(ratio_u) > 0]) if ratio_u.size else ratio_u.astype(bool)
+    ratio_u, strain_u = ratio_u[rising], strain_u[rising]
+    # (the two methods' ratios at one load differ by round-off: 1e-9 of slack)
+    keep = ((strain_s > 0) & (ratio_s >= ratio_u.min(initial=np.inf) * (1 - 1e-9))
+            & (ratio_s <= ratio_u.max(initial=-np.inf) * (1 + 1e-9)))
+    if not keep.any():
+        return None
+    below = 100.0 * (1.0 - np.interp(ratio_s[keep], ratio_u, strain_u) / strain_s[keep])
+    return [float(below.min()), float(below.max())]
+
+
+def summarize(run_dir: str) -> dict:
+    """Every quoted figure of a run folder: per method (:func:`summary`) and, with both
+    methods, ``"uniform_strain_below_simulation_pct"``."""
     with open(os.path.join(run_dir, "config.json"), encoding="utf-8") as fh:
         config = json.load(fh)
     out = {m: summary(os.path.join(run_dir, m), float(config["loading"]["confinement"]))
            for m in config["solver"]["methods"] if os.path.isdir(os.path.join(run_dir, m))}
-    print(json.dumps(out, indent=1))
+    both = uniform_strain_below_simulation(run_dir)
+    if both is not None:
+        out["uniform_strain_below_simulation_pct"] = both
+    return out
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) != 1 or not os.path.isdir(argv[0]):
+        print("usage: python examples/summarize_run.py RUN_DIR", file=sys.stderr)
+        return 2
+    print(json.dumps(summarize(argv[0]), indent=1))
     return 0
 
 

@@ -600,12 +600,12 @@ def test_a_strain_limit_that_the_held_stresses_alone_pass_is_landed_on(gen2d_bon
 
 
 def test_the_readme_figures_of_a_triaxial_run_come_from_its_folder(reference):
-    """examples/summarize_triaxial.py (the README's figures of the YADE test) reads them
+    """examples/summarize_run.py (the README's figures of the YADE test) reads them
     off a run folder: here the 10-increment reference run."""
     import importlib.util
 
-    path = Path(__file__).resolve().parents[1] / "examples" / "summarize_triaxial.py"
-    spec = importlib.util.spec_from_file_location("summarize_triaxial", path)
+    path = Path(__file__).resolve().parents[1] / "examples" / "summarize_run.py"
+    spec = importlib.util.spec_from_file_location("summarize_run", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     out = module.summary(str(reference), 17250.0)
