@@ -408,7 +408,7 @@ def test_sizes_are_parsed_and_bad_lists_refused_in_one_line():
 
     assert parse_sizes("paper,1000") == [None, 1000]
     assert parse_sizes(" 200 , Paper ") == [200, None]
-    for text, words in (("paper", "at least two"), ("paper,paper", "twice"), ("paper,7", "at least 8"),
+    for text, words in (("paper", "at least 2 sizes"), ("paper,paper", "twice"), ("paper,15", "at least 16"),
                         ("paper,1e3", "'1e3'"), ("paper,", "''")):
         with pytest.raises(GranmechError) as info:
             parse_sizes(text)
@@ -454,7 +454,7 @@ def test_sizes_and_particles_exclude_each_other(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--sizes and --particles exclude each other" in err and len(err.strip().splitlines()) == 1
     assert main(["reproduce", "--sizes", "paper", "--out", str(tmp_path / "o")]) != 0
-    assert "at least two sizes" in capsys.readouterr().err
+    assert "at least 2 sizes" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()  # refused before anything is written
 
 

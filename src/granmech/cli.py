@@ -24,6 +24,7 @@ import time  # noqa: E402
 
 from .errors import GranmechError  # noqa: E402
 from .generation import MAX_SEED  # noqa: E402  (largest --seed, declared once: packing.seed has it too)
+from .generation import MIN_PARTICLES, make_radii, minimum_particles  # noqa: E402  (--n's limits)
 from .laws.hertz_mindlin import TANGENTIAL_VARIANTS  # noqa: E402
 from .mechanics.engines import ENGINES  # noqa: E402
 
@@ -298,7 +299,7 @@ PACK_SPEC = ("dim", "n", "diameter", "size_ratio", "small_fraction", "polydisper
 
 
 def _cmd_pack(args) -> int:
-    from .generation import generate_packing, make_radii
+    from .generation import generate_packing, make_radii, minimum_particles
     from .io import write_packing
     from .presets import get_preset
     from .report_info import packing_info
@@ -335,14 +336,22 @@ def _cmd_pack(args) -> int:
     import numpy as np
 
     spread = spec["polydispersity"]
-    radii = make_radii(n, dim, diameter, ratio, frac, spread,
-                       rng=None if spread == 0 else np.random.default_rng(args.seed))
+
+    def radii_of(count: int):
+        return make_radii(count, dim, diameter, ratio, frac, spread,
+                          rng=None if spread == 0 else np.random.default_rng(args.seed))
+
+    radii = radii_of(n)
+    protocol = args.protocol or (pre.protocol if pre is not None else "frictionless")
+    least = minimum_particles(dim, radii_of, phi0, protocol)  # (before any work, exactly for these sizes)
+    if n < least:
+        raise GranmechError(f"--n {n}: a periodic cell needs at least {least} of these particles (in the cell of "
+                            "fewer a particle would meet its own periodic image)")
     # the pressure against the contact stiffness, before any work (and the same check as
     # generate_packing's, with the mean diameter)
     check_confinement(law, pressure, 2.0 * float(np.mean(radii)), dim,
                       what="--pressure" if args.pressure is not None else f"preset {pre.name}'s pressure")
     t0 = time.perf_counter()
-    protocol = args.protocol or (pre.protocol if pre is not None else "frictionless")
     if protocol == "frictional" and not (0 < getattr(law, "friction_coefficient", math.inf) < math.inf):
         raise GranmechError("--protocol frictional compacts with friction: give a hertz-mindlin law with a "
                             "friction angle (and load the packing with any law in a run)")
@@ -781,6 +790,8 @@ def _version() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     from .contacts import DEFAULT_CONTACT_TOLERANCE
+    from .ensemble import MAX_SEEDS, MIN_SEEDS
+    from .presets import STUDY_MIN_PARTICLES, STUDY_MIN_SIZES
 
     parser = _Parser(prog="granmech", description="Micromechanics of granular solids "
                      "(Chang & Misra uniform strain theory and quasi-static simulation).")
@@ -805,7 +816,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "no contact forces) (required)")
     p.add_argument("--dim", type=int, choices=(2, 3),
                    help="2 (disks) or 3 (spheres) (default: the preset's)")
-    p.add_argument("--n", type=_integer(2), help="number of particles, at least 2 (default: the preset's)")
+    one_size = {d: minimum_particles(d, lambda m, d=d: make_radii(m, d, 1.0)) for d in (2, 3)}
+    p.add_argument("--n", type=_integer(MIN_PARTICLES),
+                   help=f"number of particles, at least {MIN_PARTICLES}; a periodic cell needs more, how many "
+                        f"depends on the sizes and is said before generating (one size: {one_size[2]} disks, "
+                        f"{one_size[3]} spheres) (default: the preset's)")
     p.add_argument("--diameter", type=_in_range(MIN_DIAMETER, MAX_DIAMETER, False, False),
                    help=f"diameter of the (large) particles, m, in [{MIN_DIAMETER:g}, {MAX_DIAMETER:g}] "
                         "(default: the preset's)")
@@ -889,19 +904,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="coarser load increments, a few minutes (default: the paper's increments)")
     p.add_argument("--seed", type=_seed, default=0,
                    help=f"random seed, a whole number from 0 to {MAX_SEED} (default: %(default)s)")
-    p.add_argument("--particles", type=_integer(8),
-                   help="this many particles in every packing, at least 8 (default: the presets'); e.g. 1000 for "
-                        "the claims at a representative size (about 30 minutes)")
+    least = min(STUDY_MIN_PARTICLES.values())
+    p.add_argument("--particles", type=_integer(least),
+                   help=f"this many particles in every packing, at least {least}; the disks of A and B at least "
+                        f"{STUDY_MIN_PARTICLES[2]}, the spheres of C at least {STUDY_MIN_PARTICLES[3]} (a smaller "
+                        "number is raised to it) (default: the presets'); e.g. 1000 for the claims at a "
+                        "representative size (about 30 minutes)")
     p.add_argument("--sizes", metavar="LIST",
-                   help="the study at each size of a comma-separated list ('paper': the presets' numbers), e.g. "
+                   help=f"the study at each size of a comma-separated list of at least {STUDY_MIN_SIZES} ('paper': "
+                        f"the presets' numbers; or a number of particles, at least {least}, as --particles), e.g. "
                         "paper,1000: one folder per size and a report.html of each claim's verdicts side by side")
     p.add_argument("--engine", choices=("auto", *ENGINES), default="auto",
                    help="engine of the simulation runs: auto (newton for the bonded cases, relaxation for the "
                         "frictional ones), or newton (the paper's static method) or relaxation for every case "
                         "(default: %(default)s)")
     p.add_argument("--seeds", metavar="LIST",
-                   help="the study as an ensemble: one study per seed of a list of seeds and ranges (e.g. 0-7), each "
-                        "in DIR/seed<k>/, and DIR/report.html of each claim over the seeds (verdict frequencies, "
+                   help=f"the study as an ensemble: one study per seed of a list of seeds and ranges (e.g. 0-7; at "
+                        f"least {MIN_SEEDS}, at most {MAX_SEEDS} seeds), each in DIR/seed<k>/, and DIR/report.html of "
+                        "each claim over the seeds (verdict frequencies, "
                         "the deciding figure's 95 %% interval, an ensemble verdict) (default: a single study)")
     p.add_argument("--workers", type=_integer(1), metavar="N",
                    help="with --seeds: worker processes of the local Dask cluster (default: the usable cores)")

@@ -41,16 +41,16 @@ from .interrupts import raise_if_interrupt
 
 #: share of the seeds that must agree for an ensemble verdict
 AGREEMENT = 0.8
-#: the most seeds one ensemble runs
-MAX_SEEDS = 256
+#: the fewest and the most seeds one ensemble runs (``--seeds``)
+MIN_SEEDS, MAX_SEEDS = 2, 256
 #: resolution (dots per inch) of the report's figures; at most ~1100 px wide, they are
 #: shown at their own size (figures.REPORT_WIDTH_PX) and no text is below 10 px
 FIGURE_DPI = 110
 
 
 def parse_seeds(text: str) -> list[int]:
-    """``--seeds`` as a list: ``"0-7"`` -> 0..7, ``"0,3,5-6"`` -> [0, 3, 5, 6]; at least two
-    distinct whole numbers, at most :data:`MAX_SEEDS`."""
+    """``--seeds`` as a list: ``"0-7"`` -> 0..7, ``"0,3,5-6"`` -> [0, 3, 5, 6]; at least
+    :data:`MIN_SEEDS` distinct whole numbers, at most :data:`MAX_SEEDS`."""
     from .generation import MAX_SEED
 
     seeds: list[int] = []
@@ -69,8 +69,8 @@ def parse_seeds(text: str) -> list[int]:
             if s in seeds:
                 raise GranmechError(f"--seeds names {s} twice")
             seeds.append(s)
-    require(len(seeds) >= 2, "--seeds needs at least two seeds for an ensemble (e.g. --seeds 0-7); for one, use "
-                             "--seed")
+    require(len(seeds) >= MIN_SEEDS, f"--seeds needs at least {MIN_SEEDS} seeds for an ensemble (e.g. --seeds 0-7); "
+                                     "for one, use --seed")
     return seeds
 
 
@@ -201,7 +201,7 @@ def reproduce_seeds(out: str, seeds: list[int], quick: bool = False, particles: 
     from .sweep import _clock
 
     say = progress or (lambda message, fraction=None: None)
-    require(len(seeds) >= 2, "an ensemble needs at least two seeds")
+    require(len(seeds) >= MIN_SEEDS, f"an ensemble needs at least {MIN_SEEDS} seeds")
     t0 = time.time()
     os.makedirs(out, exist_ok=True)
     settings = _settings(quick, particles, engine, load_step_scale)
@@ -260,10 +260,11 @@ def reproduce_seeds_sizes(out: str, sizes, seeds: list[int], quick: bool = False
     """The ensemble at several sizes (``--sizes paper,1000 --seeds 0-3``): one ensemble
     per size in ``out/<label>/`` (:func:`reproduce_seeds`) and ``out/report.html`` with
     each statement's ensemble verdict and deciding figure per size side by side."""
+    from .presets import STUDY_MIN_SIZES
     from .reproduce import size_label
 
     say = progress or (lambda message, fraction=None: None)
-    require(len(sizes) >= 2, "--sizes needs at least two sizes")
+    require(len(sizes) >= STUDY_MIN_SIZES, f"--sizes needs at least {STUDY_MIN_SIZES} sizes")
     os.makedirs(out, exist_ok=True)
     t0 = time.time()
     results = {}

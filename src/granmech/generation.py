@@ -1008,7 +1008,8 @@ def minimum_particles(dim: int, radii_of, initial_fraction: float | None = None,
         ``radii_of(n)`` -> the radii (m), shape (n,), of ``n`` particles of the sizes
         in question (e.g. :func:`make_radii` with the size options).
     initial_fraction : float, optional
-        Solid fraction of the frictionless start (the preset's).
+        Solid fraction of the frictionless start (the preset's); the frictional
+        protocol's start is always that of :data:`START_FRACTION`.
     protocol : str
         One of :data:`PROTOCOLS`.
 
@@ -1017,7 +1018,7 @@ def minimum_particles(dim: int, radii_of, initial_fraction: float | None = None,
     int
         At least :data:`MIN_PARTICLES`.
     """
-    fraction = initial_fraction or START_FRACTION[protocol][dim]
+    fraction = (protocol == "frictionless" and initial_fraction) or START_FRACTION[protocol][dim]
     n = MIN_PARTICLES
     while not _cell_admits(radii_of(n), dim, fraction):
         radii = radii_of(n)

@@ -99,6 +99,21 @@ PRESETS = {
 }
 
 
+#: Fewest particles of a packing when the study sets their number (``granmech reproduce
+#: --particles N``, each size of ``--sizes``), by dimension: the disks of A and B, the
+#: spheres of C; ``--particles`` takes the smaller, and a packing of the other
+#: dimension gets at least its own.  Measured with :func:`granmech.reproduce._generate`
+#: (each letter's first case, Hertz-Mindlin): 16 disks of A and of B generate at every
+#: seed 0-11, 14 of B too; 8 of B meet their periodic images during the compression at
+#: every seed 0-3, 10 at seeds 1 and 3; A's start cell admits 10-13 disks by seed
+#: (:func:`granmech.generation.minimum_particles`), 16 at the widest of its 10 % size
+#: spread.  40 spheres of C generate at every seed 0-7 (the start cell alone admits 16;
+#: 40 make a cell 3.2 diameters wide, room for the runs' axial strain).
+STUDY_MIN_PARTICLES = {2: 16, 3: 40}
+#: fewest sizes ``--sizes`` compares (for one, ``--particles``)
+STUDY_MIN_SIZES = 2
+
+
 def get_preset(name: str) -> Preset:
     key = str(name).upper()
     if key not in PRESETS:

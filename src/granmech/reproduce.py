@@ -26,8 +26,8 @@ Output folder::
 
 ``--quick`` takes coarser load increments (the same packings); ``particles``
 (``--particles 1000``: the claims at a representative size, about 18 minutes here)
-replaces the number of particles of every preset (at least 40 spheres, so that the
-periodic cell is wider than two diameters); :func:`reproduce_sizes` (``--sizes
+replaces the number of particles of every preset (at least
+:data:`granmech.presets.STUDY_MIN_PARTICLES`: 16 disks, 40 spheres); :func:`reproduce_sizes` (``--sizes
 paper,1000``) runs the study at several sizes and puts each claim's verdicts side by
 side (``DIR/report.html``, ``sizes.csv``, ``sizes.json``; one folder per size);
 :mod:`granmech.ensemble` (``--seeds 0-7``) runs the study once per seed and judges each
@@ -51,6 +51,7 @@ import numpy as np
 from .analysis import rising_branch
 from .claims import PAPER as _PAPER
 from .errors import require
+from .presets import STUDY_MIN_PARTICLES, STUDY_MIN_SIZES
 
 #: the paper's Table 3 (packing C, frictional contacts) in Pa: (uniform strain,
 #: simulation), from :data:`granmech.claims.PAPER` (printed in kPa)
@@ -129,9 +130,8 @@ def _generate(case: Case, seed: int, particles: int | None, progress=None, geome
     from .report_info import packing_info
 
     pre = get_preset(case.preset)
-    if particles is not None:
-        # a periodic cell must be wider than two particle diameters: 40 spheres at least
-        pre = replace(pre, n_particles=max(int(particles), 40 if pre.dim == 3 else 8))
+    if particles is not None:  # (the fewest that generate at every seed tried)
+        pre = replace(pre, n_particles=max(int(particles), STUDY_MIN_PARTICLES[pre.dim]))
     law = make_law(case.law, **pre.law_parameters(case.law))
     res = None
     if geometry is None:
@@ -708,8 +708,9 @@ def _limits_html(summary: dict) -> str:
     quick = summary["mode"] == "quick"
     lim = summary["limits"]
     sizes = ", ".join(f"{name} {info['n_particles']}" for name, info in summary["packings"].items())
-    given = (f"<code>--particles {summary['particles']}</code> replaced every preset's number (at least 40 "
-             "spheres in 3D, 8 disks in 2D)" if summary["particles"] is not None
+    given = (f"<code>--particles {summary['particles']}</code> replaced every preset's number (at least "
+             f"{STUDY_MIN_PARTICLES[3]} spheres in 3D, {STUDY_MIN_PARTICLES[2]} disks in 2D)"
+             if summary["particles"] is not None
              else "the presets' numbers (Table 1; packing C with 95 spheres, see below)")
     items = [
         f"<li><b>Packing sizes</b>: {given}: {html.escape(sizes)} particles.</li>",
@@ -1295,7 +1296,8 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
     from .io import write_packing
     from .run_analysis import analyze_run
 
-    require(particles is None or particles >= 8, "--particles must be at least 8")
+    require(particles is None or particles >= min(STUDY_MIN_PARTICLES.values()),
+            f"--particles must be at least {min(STUDY_MIN_PARTICLES.values())}")
     require(math.isfinite(load_step_scale) and 0.5 <= load_step_scale <= 2.0,
             f"load_step_scale must be within [0.5, 2], got {load_step_scale}")
     require(engine in ENGINE_CHOICES, f"unknown engine {engine!r}; use one of {', '.join(ENGINE_CHOICES)}")
@@ -1446,23 +1448,26 @@ PAPER_SIZE = "paper"
 
 def parse_sizes(text: str) -> list[int | None]:
     """``--sizes`` as a list: ``"paper,1000"`` -> ``[None, 1000]`` (None: the presets'
-    own numbers); at least two distinct sizes, each ``paper`` or a whole number >= 8."""
+    own numbers); at least :data:`~granmech.presets.STUDY_MIN_SIZES` distinct sizes, each
+    ``paper`` or a whole number of at least the smaller of
+    :data:`~granmech.presets.STUDY_MIN_PARTICLES`."""
     from .errors import GranmechError
 
+    least = min(STUDY_MIN_PARTICLES.values())
     sizes = []
     for item in (t.strip() for t in str(text).split(",")):
         if item.lower() == PAPER_SIZE:
             size = None
-        elif re.fullmatch(r"[0-9]+", item) and int(item) >= 8:
+        elif re.fullmatch(r"[0-9]+", item) and int(item) >= least:
             size = int(item)
         else:
             raise GranmechError(f"--sizes takes a comma-separated list of '{PAPER_SIZE}' and whole numbers of "
-                                f"particles of at least 8 (e.g. --sizes paper,1000), got {item!r}")
+                                f"particles of at least {least} (e.g. --sizes paper,1000), got {item!r}")
         if size in sizes:
             raise GranmechError(f"--sizes names {item!r} twice")
         sizes.append(size)
-    require(len(sizes) >= 2, "--sizes needs at least two sizes to compare (e.g. --sizes paper,1000); for one, "
-                             "use --particles")
+    require(len(sizes) >= STUDY_MIN_SIZES, f"--sizes needs at least {STUDY_MIN_SIZES} sizes to compare (e.g. --sizes "
+                                           "paper,1000); for one, use --particles")
     return sizes
 
 
@@ -1485,7 +1490,7 @@ def reproduce_sizes(out: str, sizes, quick: bool = False, seed: int = 0, progres
     """
     from . import __version__
 
-    require(len(sizes) >= 2, "reproduce_sizes needs at least two sizes")
+    require(len(sizes) >= STUDY_MIN_SIZES, f"reproduce_sizes needs at least {STUDY_MIN_SIZES} sizes")
     say = progress or (lambda message, fraction=None: None)
     t0 = time.time()
     os.makedirs(out, exist_ok=True)
