@@ -16,6 +16,7 @@ import re
 import pytest
 
 from granmech.cli import main
+from granmech.csvfiles import read_float
 from granmech.reproduce import CASES, strain_difference
 
 FIGURES = ("fig2_stress_strain", "fig3a_contacts", "fig3b_normals", "fig4_displacements", "fig5_zeta",
@@ -105,8 +106,8 @@ def test_claims_csv_carries_the_same_fields(reproduced):
     assert [r["key"] for r in rows] == [c["key"] for c in summary["claims"]]
     for row, claim in zip(rows, summary["claims"]):
         assert all(row[f] == claim[f] for f in FIELDS)
-        for f in ("figure", "threshold"):  # the deciding figure, as a number (nan where none)
-            assert float(row[f]) == claim[f] or (math.isnan(float(row[f])) and math.isnan(claim[f]))
+        for f in ("figure", "threshold"):  # the deciding figure, as a number (an empty cell where none)
+            assert read_float(row[f]) == claim[f] or (row[f] == "" and math.isnan(claim[f]))
     # the paper's own tables and the K_s variation run are judged too
     keys = {r["key"] for r in rows}
     assert {"table1_contacts_consistent", "hertz_mindlin_ks_range", "bonded_ks_half_kn"} <= keys

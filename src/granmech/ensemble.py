@@ -572,18 +572,17 @@ def _flag(info: dict) -> str | None:
 
 
 def _write_tables(out: str, result: dict) -> None:
-    import csv
+    """ensemble.csv; a missing value (a seed without the statement, no deciding figure)
+    is an empty cell (:mod:`granmech.csvfiles`)."""
+    from .csvfiles import write_rows
 
     seeds = result["seeds"]
-    with open(os.path.join(out, "ensemble.csv"), "w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(["key", "packing", "ensemble_verdict", "reason", "figure_mean", "figure_ci95_low",
-                    "figure_ci95_high", "threshold", "holds_above"]
-                   + [f"verdict_seed{s}" for s in seeds] + [f"figure_seed{s}" for s in seeds])
-        for c in result["claims"]:
-            w.writerow([c["key"], c["packing"], c["verdict"], c["reason"], c["figure_mean"], c["figure_lo"],
-                        c["figure_hi"], c["threshold"], c["holds_above"]]
-                       + [c["verdicts"].get(s, "") for s in seeds] + [c["figures"].get(s, math.nan) for s in seeds])
+    write_rows(os.path.join(out, "ensemble.csv"),
+               ["key", "packing", "ensemble_verdict", "reason", "figure_mean", "figure_ci95_low", "figure_ci95_high",
+                "threshold", "holds_above"] + [f"verdict_seed{s}" for s in seeds] + [f"figure_seed{s}" for s in seeds],
+               ([c["key"], c["packing"], c["verdict"], c["reason"], c["figure_mean"], c["figure_lo"], c["figure_hi"],
+                 c["threshold"], c["holds_above"]] + [c["verdicts"].get(s) for s in seeds]
+                + [c["figures"].get(s) for s in seeds] for c in result["claims"]))
 
 
 def _figure(out: str, result: dict) -> str | None:

@@ -42,7 +42,6 @@ panels into rows instead (Fig. 9: two per row; Fig. 7: one per row).
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import warnings
@@ -52,6 +51,7 @@ import numpy as np
 
 from .analysis import (contact_force_ratio, fabric_tensor, force_carrying, linear_fit, polar_histogram,
                        rising_branch, stress_deviation, zeta)
+from .csvfiles import write_rows
 from .errors import GranmechError, require
 from .run_analysis import analyze_run, read_stress_strain, run_friction_coefficient
 
@@ -130,10 +130,7 @@ def _save(fig, out_dir: str, name: str, header: list[str], rows) -> list[str]:
     fig.savefig(paths[0], dpi=DPI)
     with matplotlib.rc_context({"svg.hashsalt": "granmech"}):  # fixed ids and no date: same data, same file
         fig.savefig(paths[1], metadata={"Date": None})
-    with open(paths[2], "w", newline="", encoding="utf-8") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(header)
-        writer.writerows(rows)
+    write_rows(paths[2], header, rows)  # a missing value (NaN) as an empty cell
     return paths
 
 

@@ -37,7 +37,6 @@ claim over the seeds, and (``--paper-z``) at the paper's coordination number.
 from __future__ import annotations
 
 import base64
-import csv
 import html
 import json
 import math
@@ -487,10 +486,10 @@ def verdict_counts(claims: list[dict]) -> dict[str, int]:
 
 # ---------------------------------------------------------------- tables
 def _write_csv(path: str, header: list[str], rows: list[list]) -> None:
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(header)
-        writer.writerows(rows)
+    """A table of the study; a missing value (None, NaN) is an empty cell (:mod:`granmech.csvfiles`)."""
+    from .csvfiles import write_rows
+
+    write_rows(path, header, rows)
 
 
 TABLE1_KEYS = ("n_particles", "n_contacts", "coordination_number", "area_or_volume", "void_ratio")

@@ -42,6 +42,7 @@ from .config import REQUIRED, Interval, Key, canonical, check_value, config_from
 from .config import SCHEMA as RUN_SCHEMA
 from .config import _close, _show, _suggest  # (the run configuration's message helpers)
 from .contacts import DEFAULT_CONTACT_TOLERANCE
+from .csvfiles import write_rows
 from .errors import GranmechError
 from .interrupts import raise_if_interrupt
 from .generation import MAX_SEED
@@ -1154,17 +1155,10 @@ def _columns(rows: list[dict], tail=("wall_s", "version", "case", "config")) -> 
     return [*seen, *tail] if rows else []
 
 
-def _cell(value) -> str:
-    return "" if value is None else repr(value) if isinstance(value, float) else str(value)
-
-
 def _write_csv(path: str, rows: list[dict], columns: list[str]) -> None:
-    tmp = f"{path}.{os.getpid()}.tmp"
-    with open(tmp, "w", newline="", encoding="utf-8") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(columns)
-        writer.writerows([[_cell(row.get(c)) for c in columns] for row in rows])
-    os.replace(tmp, path)
+    """``rows`` (dicts) as a CSV table of ``columns``, written atomically; a missing
+    value (a key absent, None or NaN) is an empty cell (:mod:`granmech.csvfiles`)."""
+    write_rows(path, columns, ([row.get(c) for c in columns] for row in rows), atomic=True)
 
 
 def _write_parquet(path: str, rows: list[dict], columns: list[str]) -> bool:
