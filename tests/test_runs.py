@@ -536,7 +536,7 @@ def test_run_refuses_a_file_as_folder_and_torsion_of_disks(tmp_path, packing_fil
         run(config_from_dict(raw, str(tmp_path)))
     raw = _short(packing_file, "run2", max_increments=2)
     raw["rotational"] = {"torsional": 1e-3}
-    with pytest.raises(GranmechError, match="disks have no torsion"):
+    with pytest.raises(GranmechError, match="rotational.torsional has no meaning on a 2D packing"):
         run(config_from_dict(raw, str(tmp_path)))
 
 

@@ -457,9 +457,9 @@ def _check_moduli_options(args, dim: int) -> None:
             raise GranmechError(f"{', '.join(idle)} {verb} in the simulation method only (under uniform strain "
                                 "every particle rotates alike and the contact forces do not turn); add "
                                 "--method simulation or --method both")
-    if dim == 2 and args.torsional > 0:
-        raise GranmechError("--torsional does nothing on a 2D packing (disks only roll); drop it or "
-                            "use --rolling")
+    from .laws import check_torsion
+
+    check_torsion(args.torsional, dim, "--torsional")  # (the rule of granmech run's rotational.torsional)
 
 
 def _cmd_moduli(args) -> int:

@@ -52,7 +52,7 @@ from .analysis import contact_states
 from .config import STOP_KEYS, RunConfig, canonical, config_from_dict, load_config  # noqa: F401
 from .contacts import ContactSet, contact_geometry, detect_contacts
 from .errors import GranmechError, RunError, require
-from .laws import RotationalSprings, make_law
+from .laws import RotationalSprings, check_torsion, make_law
 from .laws.base import ContactState
 from .loading import CompressionPath, DriverState, run_path
 from .locking import folder_lock
@@ -372,6 +372,17 @@ def _same_law(pf, config: RunConfig) -> bool:
         return False
 
 
+def _dimension(config: RunConfig) -> int:
+    """The dimension of the run's packing: its preset's, or its file's."""
+    if config.packing_file:
+        from .io import read_packing
+
+        return read_packing(config.packing_file).packing.dim
+    from .presets import get_preset
+
+    return get_preset(config.preset).dim
+
+
 def _initial(config: RunConfig, law, progress=None):
     if config.packing_file:
         from .io import read_packing
@@ -400,8 +411,6 @@ def _initial(config: RunConfig, law, progress=None):
         return packing, contacts, carry_state(law, contacts, packing.radii, (pf.contact_keys, pf.state))
     where = config.packing_file or f"preset {config.preset}"
     require(contacts.n_contacts > 0, f"{where}: the packing has no contacts")
-    require(packing.dim == 3 or config.rotational is None or config.rotational.torsional == 0,
-            "rotational.torsional: disks have no torsion (2D packing): set it to 0 or leave it out")
     return packing, contacts, law.initial_state(contacts, packing.radii)
 
 
@@ -418,6 +427,8 @@ def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool 
     """
     require(not (resume and overwrite), "--resume continues a run and --overwrite replaces it: give one")
     law = make_law(config.law_name, **config.law_parameters)
+    if config.rotational is not None and config.rotational.torsional > 0:  # before anything is written
+        check_torsion(config.rotational.torsional, _dimension(config), "rotational.torsional")
     shown = os.path.normpath(config.folder)
     if os.path.exists(config.folder) and not os.path.isdir(config.folder):
         raise GranmechError(f"output.folder {shown} is a file, not a folder: choose another output.folder")

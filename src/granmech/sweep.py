@@ -47,6 +47,7 @@ from .errors import GranmechError
 from .interrupts import raise_if_interrupt
 from .generation import MAX_SEED
 from .io import describe_extensions
+from .laws import TORSION_IN_2D
 from .mechanics.hypotheses import METHODS, estimate_moduli
 from .mechanics.hypotheses import SPRING_METHODS as ACTING
 
@@ -596,7 +597,7 @@ def _case_config(given: dict, values: dict, seed, run_table, base_dir: str, file
     if moduli["geometric"] and "simulation" not in methods:
         raise _bad(_where("geometric", values), "acts in the simulation method only; add it to base.methods")
     if dim == 2 and moduli["torsional"]:
-        raise _bad(_where("torsional", values), "does nothing on 2D packings (disks only roll); drop it")
+        raise _bad(_where("torsional", values), TORSION_IN_2D)  # (the rule of run and moduli: laws.check_torsion)
     law_meta = {"name": law_name, "parameters": parameters}
     run = None
     if run_table is not None:
@@ -643,7 +644,7 @@ def _run_config(run_table: dict, values: dict, law_meta: dict, packing: dict, mo
         raise GranmechError(f"{ORIGIN}base.run{f' (at {point})' if point else ''}: "
                             f"{str(exc).removeprefix('config: ')}") from None
     if dim == 2 and config.rotational is not None and config.rotational.torsional:
-        raise _bad("base.run.rotational.torsional", "does nothing on 2D packings (disks only roll); set it to 0")
+        raise _bad("base.run.rotational.torsional", TORSION_IN_2D)
     resolved = canonical(config)
     return {section: resolved[section] for section in RUN_SECTIONS}
 

@@ -30,7 +30,7 @@ class RotationalSprings:
     Parameters
     ----------
     torsional : float
-        G_n (N m/rad in 3D); unused in 2D, where only rolling exists.
+        G_n (N m/rad in 3D); must be 0 in 2D (:func:`check_torsion`).
     rolling : float
         G_r (N m/rad in 3D; N m/rad per metre in 2D).
     """
@@ -52,6 +52,36 @@ class RotationalSprings:
         if d == 2:
             return np.full((c, 1, 1), self.rolling)
         return contact_stiffness_matrices(np.full(c, self.torsional), np.full(c, self.rolling), normal)
+
+
+#: Why a torsional spring is refused on a 2D packing (Eqs. 5-6): a disk rotates about the
+#: out-of-plane axis z only, and z is normal to every contact normal n (in the plane), so
+#: the torsional term G_n n_i n_j of Eq. 6 takes no part of a relative rotation
+#: (n . dtheta = 0): the spring is never loaded.  One rule for every input that sets it.
+TORSION_IN_2D = ("has no meaning on a 2D packing: disks rotate about the out-of-plane axis only, normal to every "
+                 "contact normal, so the torsional spring G_n n n of Eq. 6 is never loaded; set it to 0 (the "
+                 "rolling spring acts in 2D)")
+
+
+def check_torsion(torsional: float, dim: int, name: str) -> None:
+    """Refuse a torsional spring on a 2D packing (:data:`TORSION_IN_2D`).
+
+    Parameters
+    ----------
+    torsional : float
+        G_n (Eq. 6), N m/rad.
+    dim : {2, 3}
+        Dimension of the packing.
+    name : str
+        The input that set it (``--torsional``, ``rotational.torsional``), named first
+        in the one-line error.
+
+    Raises
+    ------
+    GranmechError
+        ``torsional > 0`` and ``dim == 2``.
+    """
+    require(dim != 2 or not torsional > 0, f"{name} {TORSION_IN_2D}")
 
 
 #: The parameters of each law: name -> (command-line flag, unit)
@@ -109,5 +139,5 @@ def make_law(name: str, **params) -> ContactLaw:
     return LAWS[name](**{k: (str(v) if k in WORD_PARAMETERS else _number(name, k, v)) for k, v in given.items()})
 
 
-__all__ = ["ContactLaw", "ContactState", "HertzMindlin", "LinearBonded", "RotationalSprings",
-           "LAWS", "LAW_PARAMETERS", "make_law", "check_overlaps", "contact_stiffness_matrices", "effective_radius"]
+__all__ = ["ContactLaw", "ContactState", "HertzMindlin", "LinearBonded", "RotationalSprings", "TORSION_IN_2D",
+           "check_torsion", "LAWS", "LAW_PARAMETERS", "make_law", "check_overlaps", "contact_stiffness_matrices", "effective_radius"]
