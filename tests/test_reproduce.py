@@ -132,7 +132,8 @@ WORK_ITEM = re.compile(r"\b(?:issues?|items?|tickets?|PR)\s*#?\s*\d+|(?<![&\w:])
 
 def test_user_visible_text_speaks_of_the_project_only():
     """No string of the package -- messages, report text, claims, captions, help,
-    docstrings -- names a work item of the project's tracker (comments may)."""
+    docstrings -- nor README.md or docs/ names a work item of the project's tracker
+    (code comments may)."""
     import ast
     import pathlib
 
@@ -143,6 +144,9 @@ def test_user_visible_text_speaks_of_the_project_only():
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.Constant) and isinstance(node.value, str):
                 found += [f"{path.name}:{node.lineno}: {m.group(0)!r}" for m in WORK_ITEM.finditer(node.value)]
+    root = pathlib.Path(__file__).resolve().parents[1]  # the user's documentation too
+    for path in [root / "README.md", *sorted((root / "docs").glob("*.md"))]:
+        found += [f"{path.name}: {m.group(0)!r}" for m in WORK_ITEM.finditer(path.read_text(encoding="utf-8"))]
     assert found == []
     assert WORK_ITEM.search("the relaxation engine (issue 13)") and WORK_ITEM.search("see #12")
     assert not WORK_ITEM.search("td{color:#555} &#8201; item 'a'")
