@@ -16,6 +16,7 @@ from granmech.generation import find_rattlers, generate_packing, make_radii
 from granmech.laws import make_law
 from granmech.mechanics.assembly import particle_loads, stress
 from granmech.presets import PRESETS, get_preset
+from test_readme_figures import assert_preset_rows  # (docs/conventions.md's preset tables)
 
 KEYS = [(2, "bonded"), (3, "bonded"), (2, "hertz-mindlin"), (3, "hertz-mindlin")]
 
@@ -335,6 +336,8 @@ def test_preset_a_is_random_and_closer_to_table_1(seed):
     z = 2 * carrying.sum() / res.packing.n_particles
     assert 0.15 < res.packing.void_ratio < 0.22 and 3.5 < z < 4.2
     assert np.abs(res.stress - pre.pressure * np.eye(2)).max() <= 1e-6 * pre.pressure
+    if seed == 0:
+        assert_preset_rows("A, Hertz–Mindlin (10 % spread)", res)
 
 
 def test_one_size_disks_quenched_without_friction_crystallise():
@@ -346,6 +349,7 @@ def test_one_size_disks_quenched_without_friction_crystallise():
                            seed=0, initial_fraction=pre.initial_fraction)
     out = _carrying_order(res)
     assert out["psi6"] > 0.8 and out["max_normal_bin_fraction"] > 0.5
+    assert_preset_rows("A one-size, Hertz–Mindlin, `--polydispersity 0`", res)
 
 
 @pytest.fixture(scope="module")
@@ -382,14 +386,17 @@ def test_frictional_one_size_a_is_random_and_in_exact_equilibrium(preset_a):
     _, rec = IncrementSolver(law, "simulation", tolerance=1e-8).step(ss, Control.stress_path(2, {}))
     assert rec.converged and rec.residual <= 1e-8
     assert 0.2 < res.packing.void_ratio < 0.3 and 2.8 < 2 * on.sum() / res.packing.n_particles < 3.5
+    assert_preset_rows("A one-size, Hertz–Mindlin, `--polydispersity 0 --protocol frictional`", res)
 
 
 def test_preset_b_is_disordered():
     """Two sizes (ratio 1.4, half each): no crystal; |psi_6| within the random-bond
     scale (4/sqrt(C): P = exp(-16) for random bonds)."""
-    out = _carrying_order(_preset_packing("B", "bonded"))
+    res = _preset_packing("B", "bonded")
+    out = _carrying_order(res)
     assert out["psi6"] < 4.0 * out["random_bond_scale"]
     assert out["max_normal_bin_fraction"] <= BIN_MAX
+    assert_preset_rows("B, bonded", res)
 
 
 def test_preset_c_has_low_q6(preset_c):
@@ -397,6 +404,7 @@ def test_preset_c_has_low_q6(preset_c):
     jammed packing's short-range order above the 1/sqrt(C) of random bonds."""
     _, _, res, _ = preset_c
     assert _carrying_order(res)["q6"] < 0.25
+    assert_preset_rows("C, Hertz–Mindlin", res)
 
 
 def test_a_run_from_a_frictional_packing_file_keeps_its_tangential_forces(tmp_path, preset_a):

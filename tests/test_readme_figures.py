@@ -4,12 +4,15 @@ with the README's text, at the README's printed precision (issue 24, item 8).
 Numbers of long runs (the study at the presets' sizes, the ensemble, the sweep) are not
 quoted there: their reports print them.  Timings are not quoted as fixed numbers.
 The YADE triaxial run (about a minute of CPU on the relaxation engine) is marked
-``slow``: ``python -m pytest -m "not slow"`` leaves it out.
+``slow``: ``python -m pytest -m "not slow"`` leaves it out.  docs/conventions.md's
+tables of the presets: :func:`assert_preset_rows`, called where tests/test_generation.py
+generates a preset anyway, and a slow test for the other rows.
 """
 
 from __future__ import annotations
 
 import importlib.util
+import json
 import re
 from pathlib import Path
 
@@ -154,3 +157,61 @@ def test_the_yade_triaxial_example_gives_every_quoted_figure(tmp_path):
         f"{_pct(sim['volumetric_strain_at_end'])} at 5 %",
         f"within {sim['largest_drift_of_held_stresses_Pa']:.2g} Pa of their targets",
     )
+
+
+# ------------------------------------------------------------------ docs/conventions.md
+def _conventions() -> str:
+    return (ROOT / "docs" / "conventions.md").read_text(encoding="utf-8")
+
+
+def _e(x: float, digits: int) -> str:  # 4.29e-2
+    mantissa, exponent = f"{x:.{digits}e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def assert_preset_rows(label: str, result) -> None:
+    """docs/conventions.md, "Packings A, B, C": the row ``label`` of its table of Table 1
+    quantities (what ``granmech pack`` prints: :func:`granmech.report_info.packing_info`)
+    and of its table of order measures (:func:`granmech.order.packing_order` over the
+    force-carrying contacts) are those of ``result``, a generation of seed 0, at the
+    tables' precision.  Called by the tests of tests/test_generation.py that make these
+    packings anyway, and by the slow test below for the others."""
+    from granmech.order import packing_order
+    from granmech.report_info import packing_info
+
+    text = _conventions()
+    pk, contacts, state = result.packing, result.contacts, result.state
+    info = packing_info(pk, contacts, state)
+    unit = "m²" if pk.dim == 2 else "m³"
+    row = (f"| {label} | {info['n_particles']} | {info['n_contacts']} | {info['coordination_number']:.2f} "
+           f"({info['mechanical_coordination_number']:.2f}) | {_e(info['area_or_volume'], 2)} {unit} | "
+           f"{info['void_ratio']:.3f} | {info['rattlers']} |")
+    measures = packing_order(pk, contacts.subset(state.normal_force > 0))
+    cells = ([f"{measures['psi6']:.3f}", f"{measures['max_normal_bin_fraction']:.3f}", ""] if pk.dim == 2
+             else ["", "", f"{measures['q6']:.3f}"]) + [f"{measures['random_bond_scale']:.3f}"]
+    order_label = label.replace("Hertz–Mindlin, `--polydispersity 0 --protocol", "`--polydispersity 0 --protocol")
+    order_table = text[text.index("**Order of the generated packings**"):]
+    found = re.search(r"^\| " + re.escape(order_label) + r" \|(.*)\|$", order_table, flags=re.M)
+    assert row in text, f"docs/conventions.md's table of the presets does not say {row}"
+    assert found is not None and [c.strip() for c in found.group(1).split("|")] == cells, \
+        f"docs/conventions.md's order table does not say {order_label}: {cells}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("label, name, law_name", [
+    ("A, bonded (10 % spread)", "A", "bonded"),
+    ("B, Hertz–Mindlin", "B", "hertz-mindlin"),
+    ("C, bonded", "C", "bonded"),
+])
+def test_the_presets_the_suite_does_not_generate_are_the_conventions_rows(label, name, law_name):
+    """The rows of docs/conventions.md's preset tables that no other test generates:
+    ``granmech pack --preset X --law L`` (seed 0), a few seconds each."""
+    from granmech.generation import generate_packing
+    from granmech.laws import make_law
+    from granmech.presets import get_preset
+
+    pre = get_preset(name)
+    law = make_law(law_name, **pre.law_parameters(law_name))
+    res = generate_packing(pre.n_particles, pre.dim, pre.radii(0), law, pre.pressure, seed=0,
+                           initial_fraction=pre.initial_fraction, protocol=pre.protocol)
+    assert_preset_rows(label, res)
