@@ -913,7 +913,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sizes", metavar="LIST",
                    help=f"the study at each size of a comma-separated list of at least {STUDY_MIN_SIZES} ('paper': "
                         f"the presets' numbers; or a number of particles, at least {least}, as --particles), e.g. "
-                        "paper,1000: one folder per size and a report.html of each claim's verdicts side by side")
+                        "paper,1000: one folder per size and a report.html of each claim's verdicts side by side "
+                        "(default: a single study)")
     p.add_argument("--engine", choices=("auto", *ENGINES), default="auto",
                    help="engine of the simulation runs: auto (newton for the bonded cases, relaxation for the "
                         "frictional ones), or newton (the paper's static method) or relaxation for every case "
