@@ -324,10 +324,9 @@ def test_frictional_biaxial_follows_newton_and_fails_no_earlier():
     """Frictional disks under stress control: the relaxed curve is Newton's within 2 %
     of the axial strain up to a stress ratio of 1.9, and the path ends with 'failure at
     stress ratio X' as Newton's does.  On this 40-disk packing Newton gives up at 2.59
-    ('no rearrangement found an equilibrium') where the relaxation goes on to 3.07
+    ('no rearrangement found an equilibrium') where the relaxation goes on to 2.88
     through states that Newton itself can polish (a path of equilibria Newton's
-    increments do not find); on preset A the two fail at 3.922 and 3.923
-    (benchmarks/engines.py)."""
+    increments do not find); docs/conventions.md quotes both ("Two engines")."""
     law = HertzMindlin(2.1e9, 0.1, 15.0)
     res = generate_packing(40, 2, make_radii(40, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=1)
     path = CompressionPath(17.25e3, control="stress", increment=862.5, max_increments=300)
@@ -340,6 +339,10 @@ def test_frictional_biaxial_follows_newton_and_fails_no_earlier():
         out.append((peak, {round(r.stress_ratio, 2): r.strain[1, 1] for r in recs}))
     (peak_n, curve_n), (peak_r, curve_r) = out
     assert peak_r >= peak_n
+    from test_readme_figures import ROOT  # docs/conventions.md quotes both (Two engines, Failure)
+
+    docs = " ".join((ROOT / "docs" / "conventions.md").read_text(encoding="utf-8").split())
+    assert f"Newton gives up earlier (at {peak_n:.2f}," in docs and f"than the relaxation (at {peak_r:.2f};" in docs
     common = [k for k in set(curve_n) & set(curve_r) if 1.0 < k <= 1.9]
     assert len(common) >= 15
     for k in common:
