@@ -482,7 +482,7 @@ def test_cli_run_interrupted_says_how_to_resume(capsys, monkeypatch, tmp_path):
     rc, _, err = run_cli(capsys, "run", config, "--quiet")
     assert rc == 130
     assert err.strip() == (f'granmech: interrupted; the finished increments are saved: resume with '
-                           f'"granmech run {config} --resume"')
+                           f'"granmech run {config} --quiet --resume"')  # (the same command, --resume)
 
 
 @pytest.mark.parametrize("command", ["pack", "info", "moduli", "run", "analyze", "reproduce", "demo"])

@@ -430,7 +430,7 @@ def test_the_sizes_report_puts_each_claims_verdicts_side_by_side(tmp_path, monke
     verdicts = {None: {"a": "holds", "b": "partly"}, 1000: {"a": "holds", "b": "does not hold", "c": "holds"}}
     calls = []
 
-    def fake(out, quick=False, particles=None, seed=0, progress=None, engine="auto"):
+    def fake(out, quick=False, particles=None, seed=0, progress=None, engine="auto", resume=False, overwrite=False):
         calls.append((out, particles, quick, seed, engine))
         claims = [{"key": k, "packing": "A", "quote": f"claim {k}", "group": "g", "where": "p. 1", "verdict": v,
                    "measured": f"{k} at {particles}", "rule": "r"} for k, v in verdicts[particles].items()]

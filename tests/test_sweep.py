@@ -396,4 +396,4 @@ def test_an_interrupted_sweep_says_how_to_resume(tmp_path, capsys, monkeypatch):
     rc, _, err = cli_result(capsys, "sweep", path, "--quiet")
     assert rc == 130
     assert err.strip() == ('granmech: interrupted; the finished cases are saved: resume with '
-                           f'"granmech sweep {path} --resume"')
+                           f'"granmech sweep {path} --quiet --resume"')  # (the same command, --resume)

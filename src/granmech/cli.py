@@ -705,7 +705,7 @@ def _cmd_reproduce(args) -> int:
             _check_output_folder(args.out, "--out")
             comparison = reproduce_seeds_sizes(args.out, sizes, seeds, quick=args.quick, engine=args.engine,
                                                workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                                               progress=_progress(args.quiet))
+                                               progress=_progress(args.quiet), overwrite=args.overwrite)
             _end_progress(args.quiet)
             for c in comparison["claims"]:
                 verdicts = ", ".join(f"{label} {c['by_size'].get(label, {}).get('verdict', '-')}"
@@ -716,7 +716,7 @@ def _cmd_reproduce(args) -> int:
         _check_output_folder(args.out, "--out")
         result = reproduce_seeds(args.out, seeds, quick=args.quick, particles=args.particles, engine=args.engine,
                                  workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                                 progress=_progress(args.quiet), at_paper_z=args.paper_z)
+                                 progress=_progress(args.quiet), at_paper_z=args.paper_z, overwrite=args.overwrite)
         _end_progress(args.quiet)
         for c in result["claims"]:
             freq = ", ".join(f"{n} {v}" for v, n in c["frequencies"].items())
@@ -726,9 +726,8 @@ def _cmd_reproduce(args) -> int:
     for option in ("workers", "scheduler"):
         if getattr(args, option) is not None:
             raise GranmechError(f"--{option} runs the seeds of an ensemble: give --seeds LIST (e.g. --seeds 0-7)")
-    if args.resume or args.paper_z:
-        raise GranmechError(f"{'--resume' if args.resume else '--paper-z'} works on the seeds of an ensemble: give "
-                            "--seeds LIST (e.g. --seeds 0-3)")
+    if args.paper_z:
+        raise GranmechError("--paper-z works on the seeds of an ensemble: give --seeds LIST (e.g. --seeds 0-3)")
     if args.sizes is not None:  # (checked before the output folder is made)
         from .reproduce import parse_sizes, reproduce_sizes
 
@@ -739,7 +738,8 @@ def _cmd_reproduce(args) -> int:
     _check_output_folder(args.out, "--out")
     if args.sizes is not None:
         comparison = reproduce_sizes(args.out, sizes, quick=args.quick, seed=args.seed,
-                                     progress=_progress(args.quiet), engine=args.engine)
+                                     progress=_progress(args.quiet), engine=args.engine, resume=args.resume,
+                                     overwrite=args.overwrite)
         _end_progress(args.quiet)
         for c in comparison["claims"]:
             verdicts = ", ".join(f"{label} {c['verdicts'].get(label, '-')}" for label in comparison["sizes"])
@@ -747,7 +747,8 @@ def _cmd_reproduce(args) -> int:
         print(f"report: {_shown(comparison['report'])} ({comparison['seconds']:.0f} s)")
         return 0
     summary = reproduce(args.out, quick=args.quick, particles=args.particles, seed=args.seed,
-                        progress=_progress(args.quiet), engine=args.engine)
+                        progress=_progress(args.quiet), engine=args.engine, resume=args.resume,
+                        overwrite=args.overwrite)
     _end_progress(args.quiet)
     for claim in summary["claims"]:
         print(f"- {claim['verdict']:>13s}: {claim['claim']} -- measured: {claim['measured']}")
@@ -890,7 +891,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tangential", choices=TANGENTIAL_VARIANTS, default=None,
                    help="hertz-mindlin tangential stiffness, overriding law.tangential of the configuration "
                         "(default: the configuration's, else mindlin-deresiewicz, the paper's)")
-    p.set_defaults(func=_cmd_run, resumable=("increments", "run", "config"))
+    p.set_defaults(func=_cmd_run, resumable="increments")
 
     p = sub.add_parser("analyze", help="tables and stage analyses of a run folder")
     p.add_argument("run_dir", help="output folder of 'granmech run'")
@@ -930,14 +931,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --seeds: the address of a running Dask scheduler (e.g. tcp://host:8786) instead of a "
                         "local cluster (default: a local cluster)")
     p.add_argument("--resume", action="store_true",
-                   help="with --seeds: keep every seed already finished with the same settings, run the others "
-                        "(default: run every seed)")
+                   help="continue the study in --out: every case (with --seeds: every seed) finished with the same "
+                        "settings is kept as it is, the others computed (default: a folder that holds a study is "
+                        "refused)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the study in --out (only the files a study writes are removed; a folder of other "
+                        "files is always refused)")
     p.add_argument("--paper-z", action="store_true",
                    help="with --seeds: also the claims at the paper's coordination number: packing C's compaction "
                         "friction and the bonded A's and B's bonding pressure span Z (the report's 'At the paper's "
                         "Z') (default: off)")
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
-    p.set_defaults(func=_cmd_reproduce)
+    p.set_defaults(func=_cmd_reproduce, resumable="cases")
 
     p = sub.add_parser("sweep", help="ensembles: a grid of packings x seeds on dask.distributed; Table 1 "
                        "quantities and moduli with 95 %% confidence intervals, tables and figures")
@@ -950,7 +955,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="skip the cases finished before (refused if the sweep file changed one) "
                         "(default: refuse a folder that holds a sweep)")
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
-    p.set_defaults(func=_cmd_sweep, resumable=("cases", "sweep", "sweep"))
+    p.set_defaults(func=_cmd_sweep, resumable="cases")
 
     p = sub.add_parser("demo", help="built-in example (packing C, initial moduli by both methods)")
     p.add_argument("--seed", type=_seed, default=0,
@@ -1009,10 +1014,13 @@ def main(argv=None) -> int:
         if not is_interrupt(exc):
             raise
         _end_progress(getattr(args, "quiet", True))
-        if hasattr(args, "resumable"):  # (saved, command, argument): say how to go on
-            saved, command, argument = args.resumable
-            print(f'granmech: interrupted; the finished {saved} are saved: resume with '
-                  f'"granmech {command} {getattr(args, argument)} --resume"', file=sys.stderr)
+        if hasattr(args, "resumable"):  # (what is saved): say how to go on -- the same command, --resume
+            import shlex
+
+            given = list(sys.argv[1:] if argv is None else argv)
+            again = " ".join(shlex.quote(a) for a in given if a not in ("--resume", "--overwrite"))
+            print(f'granmech: interrupted; the finished {args.resumable} are saved: resume with '
+                  f'"granmech {again} --resume"', file=sys.stderr)
         else:
             print("granmech: interrupted", file=sys.stderr)
         return 130

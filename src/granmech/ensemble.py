@@ -115,7 +115,8 @@ def _seed_task(task: dict) -> dict:
     t0 = time.time()
     try:
         reproduce(task["out"], quick=task["quick"], particles=task["particles"], seed=task["seed"],
-                  engine=task["engine"], load_step_scale=task.get("load_step_scale", 1.0))
+                  engine=task["engine"], load_step_scale=task.get("load_step_scale", 1.0),
+                  resume=task.get("resume", False), overwrite=task.get("overwrite", True))
     except Exception as exc:  # noqa: BLE001 -- one seed's failure is recorded, the others go on
         raise_if_interrupt(exc)  # (Ctrl-C inside compiled code: not this case's failure)
         return {"seed": task["seed"], "status": "failed", "error": f"{type(exc).__name__}: {exc}"[:300],
@@ -192,19 +193,40 @@ def summarize(summaries: dict[int, dict]) -> list[dict]:
 def reproduce_seeds(out: str, seeds: list[int], quick: bool = False, particles: int | None = None,
                     engine: str = "auto", workers: int | None = None, scheduler: str | None = None,
                     resume: bool = False, progress=None, load_step_scale: float = 1.0,
-                    at_paper_z: bool = False) -> dict:
+                    at_paper_z: bool = False, overwrite: bool = False) -> dict:
     """The study once per seed (``out/seed<k>/``) and the ensemble report; returns the
     ensemble summary (also ``out/ensemble.json``).  See the module docstring;
     ``load_step_scale``: :func:`granmech.reproduce.reproduce`'s round-off probe;
     ``at_paper_z``: also the Z study of :func:`paper_z` (``out/paper_z/``, the report's
-    section "At the paper's Z")."""
+    section "At the paper's Z").  ``resume`` / ``overwrite``: the folder's contract of
+    :func:`granmech.reproduce.reproduce` (a resume keeps every finished seed and
+    continues the others' studies, keeping their finished cases; it may add seeds)."""
+    from .folders import claim
+    from .locking import folder_lock
+
+    require(len(seeds) >= MIN_SEEDS, f"an ensemble needs at least {MIN_SEEDS} seeds")
+    settings = _settings(quick, particles, engine, load_step_scale)
+    with folder_lock(out, "ensemble"):
+        present = os.listdir(out)
+        ours = (*sorted({f"seed{s}" for s in seeds} | {n for n in present if re.fullmatch(r"seed[0-9]+", n)}),
+                *ENSEMBLE_FILES)
+        claim(out, "ensemble", {**settings, "paper_z": bool(at_paper_z)}, ours, resume=resume, overwrite=overwrite)
+        return _ensemble(out, seeds, quick, particles, engine, workers, scheduler, resume, progress, load_step_scale,
+                         at_paper_z, settings)
+
+
+#: What an ensemble writes at the top of its folder besides its seeds' studies
+ENSEMBLE_FILES = ("paper_z", "figures", "ensemble.json", "ensemble.csv", "report.html", "dask.log")
+
+
+def _ensemble(out: str, seeds: list[int], quick: bool, particles: int | None, engine: str, workers, scheduler,
+              resume: bool, progress, load_step_scale: float, at_paper_z: bool, settings: dict) -> dict:
+    """:func:`reproduce_seeds` in its claimed, locked folder."""
+    from .folders import sub_flags
     from .sweep import _clock
 
     say = progress or (lambda message, fraction=None: None)
-    require(len(seeds) >= MIN_SEEDS, f"an ensemble needs at least {MIN_SEEDS} seeds")
     t0 = time.time()
-    os.makedirs(out, exist_ok=True)
-    settings = _settings(quick, particles, engine, load_step_scale)
     summaries, tasks = {}, []
     for seed in seeds:
         folder = seed_folder(out, seed)
@@ -212,8 +234,9 @@ def reproduce_seeds(out: str, seeds: list[int], quick: bool = False, particles: 
         if kept is not None:
             summaries[seed] = kept
         else:
+            again, replace_it = sub_flags(folder, resume)
             tasks.append({"out": folder, "quick": quick, "particles": particles, "seed": seed, "engine": engine,
-                          "load_step_scale": float(load_step_scale)})
+                          "load_step_scale": float(load_step_scale), "resume": again, "overwrite": replace_it})
     if tasks:
         backend = _backend(workers, scheduler)
         say(f"{len(summaries)} of {len(seeds)} seeds kept; running {len(tasks)} on {backend.workers} worker(s)", 0.0)
@@ -256,16 +279,32 @@ def reproduce_seeds(out: str, seeds: list[int], quick: bool = False, particles: 
 
 def reproduce_seeds_sizes(out: str, sizes, seeds: list[int], quick: bool = False, engine: str = "auto",
                           workers: int | None = None, scheduler: str | None = None, resume: bool = False,
-                          progress=None) -> dict:
+                          progress=None, overwrite: bool = False) -> dict:
     """The ensemble at several sizes (``--sizes paper,1000 --seeds 0-3``): one ensemble
     per size in ``out/<label>/`` (:func:`reproduce_seeds`) and ``out/report.html`` with
     each statement's ensemble verdict and deciding figure per size side by side."""
+    from . import __version__
+    from .folders import claim
+    from .locking import folder_lock
     from .presets import STUDY_MIN_SIZES
     from .reproduce import size_label
 
-    say = progress or (lambda message, fraction=None: None)
     require(len(sizes) >= STUDY_MIN_SIZES, f"--sizes needs at least {STUDY_MIN_SIZES} sizes")
-    os.makedirs(out, exist_ok=True)
+    labels = [size_label(size) for size in sizes]
+    with folder_lock(out, "ensemble"):
+        claim(out, "ensemble at several sizes", {"sizes": labels, "quick": bool(quick), "engine": engine,
+                                                 "version": __version__},
+              (*labels, "sizes_ensemble.json", "report.html"), resume=resume, overwrite=overwrite)
+        return _sizes_ensemble(out, sizes, seeds, quick, engine, workers, scheduler, resume, progress)
+
+
+def _sizes_ensemble(out: str, sizes, seeds, quick: bool, engine: str, workers, scheduler, resume: bool,
+                    progress) -> dict:
+    """:func:`reproduce_seeds_sizes` in its claimed, locked folder."""
+    from .folders import sub_flags
+    from .reproduce import size_label
+
+    say = progress or (lambda message, fraction=None: None)
     t0 = time.time()
     results = {}
     for k, size in enumerate(sizes):
@@ -274,8 +313,10 @@ def reproduce_seeds_sizes(out: str, sizes, seeds: list[int], quick: bool = False
         def scaled(message, fraction=None, k=k, label=label):
             say(f"{label}: {message}", None if fraction is None else (k + fraction) / len(sizes))
 
+        again, replace_it = sub_flags(os.path.join(out, label), resume)
         results[label] = reproduce_seeds(os.path.join(out, label), seeds, quick=quick, particles=size, engine=engine,
-                                         workers=workers, scheduler=scheduler, resume=resume, progress=scaled)
+                                         workers=workers, scheduler=scheduler, resume=again, progress=scaled,
+                                         overwrite=replace_it)
     from .reproduce import by_statement
 
     labels = list(results)
@@ -363,7 +404,8 @@ def _z_task(task: dict) -> dict:
         summary = reproduce(task["out"], quick=task["quick"], particles=task["particles"], seed=task["seed"],
                             cases=tuple(Case(p, law) for p, law in spec["cases"]), engine=task["engine"],
                             compaction_friction={letter: task["value"]} if letter == "C" else None,
-                            bonding_pressure={letter: task["value"]} if letter != "C" else None, beyond=False)
+                            bonding_pressure={letter: task["value"]} if letter != "C" else None, beyond=False,
+                            resume=task.get("resume", False), overwrite=task.get("overwrite", True))
     except Exception as exc:  # noqa: BLE001 -- one point's failure is recorded, the others go on
         raise_if_interrupt(exc)  # (Ctrl-C inside compiled code: not this case's failure)
         return {**task, "status": "failed", "error": f"{type(exc).__name__}: {exc}"[:300], "seconds": time.time() - t0}
@@ -406,6 +448,11 @@ def _verdict_at(value: float, half: float, threshold: float, holds_above: bool) 
     return UNDETERMINED
 
 
+def _point_record(folder: str) -> str:
+    """The record of one point of the Z study: ``<packing>/<value>/seed<k>.json``."""
+    return os.path.normpath(folder) + ".json"
+
+
 def paper_z(out: str, seeds: list[int], quick: bool = False, particles: int | None = None, engine: str = "auto",
             workers: int | None = None, scheduler: str | None = None, resume: bool = False, progress=None,
             packings=("C", "A", "B"), values: dict | None = None) -> dict:
@@ -420,6 +467,7 @@ def paper_z(out: str, seeds: list[int], quick: bool = False, particles: int | No
     packing cannot be brought to equilibrium is reported and left out.  Returns the
     result (also ``out/paper_z.json``)."""
     from .claims import PAPER
+    from .folders import sub_flags
 
     say = progress or (lambda message, fraction=None: None)
     os.makedirs(out, exist_ok=True)
@@ -428,13 +476,14 @@ def paper_z(out: str, seeds: list[int], quick: bool = False, particles: int | No
         for value in (values or {}).get(letter, PAPER_Z_PROTOCOLS[letter]["values"]):
             for seed in seeds:
                 folder = os.path.join(out, letter, f"{value:g}", f"seed{seed}")
-                record = os.path.join(folder, "point.json")
+                record = _point_record(folder)  # (beside the point's study: not a file of the study's)
                 if resume and os.path.exists(record):
                     with open(record, encoding="utf-8") as fh:
                         points.append(json.load(fh))
                     continue
+                again, replace_it = sub_flags(folder, resume)
                 tasks.append({"out": folder, "quick": quick, "particles": particles, "seed": seed, "engine": engine,
-                              "packing": letter, "value": float(value)})
+                              "packing": letter, "value": float(value), "resume": again, "overwrite": replace_it})
     if tasks:
         backend = _backend(workers, scheduler)
         for k, (_, result) in enumerate(backend.map_unordered(_z_task, tasks), start=1):
@@ -442,7 +491,7 @@ def paper_z(out: str, seeds: list[int], quick: bool = False, particles: int | No
                 raise GranmechError(f"a task of the Z study did not come back ({result.get('error', '')}); rerun "
                                     "with --resume")
             os.makedirs(result["out"], exist_ok=True)
-            with open(os.path.join(result["out"], "point.json"), "w", encoding="utf-8") as fh:
+            with open(_point_record(result["out"]), "w", encoding="utf-8") as fh:
                 json.dump(result, fh, indent=1, default=float)
             points.append(result)
             say(f"Z study: {result['packing']} at {result['value']:g}, seed {result['seed']}: "

@@ -880,8 +880,20 @@ def plot_run(run_dir: str, out_dir: str | None = None) -> list[str]:
     Raises
     ------
     GranmechError
-        No such run folder, no method folders, or a stage's increment file missing.
+        No such run folder, no method folders, or a stage's increment file missing;
+        a run folder another process writes (:func:`granmech.locking.folder_lock`:
+        the figures may compute and keep a stage's increment file).
     """
+    if not os.path.isdir(run_dir):
+        return _plot_run(run_dir, out_dir)  # (its one-line error)
+    from .locking import folder_lock
+
+    with folder_lock(run_dir, "run"):
+        return _plot_run(run_dir, out_dir)
+
+
+def _plot_run(run_dir: str, out_dir: str | None) -> list[str]:
+    """:func:`plot_run`, with the run folder locked."""
     runs = _method_runs(run_dir)
     out_dir = out_dir if out_dir is not None else os.path.join(run_dir, "figures")
     primary = next(iter(runs.values()))

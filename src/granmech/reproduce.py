@@ -1211,6 +1211,32 @@ def _hypotheses_html(summary: dict, figure: str | None) -> str:
 
 
 # ---------------------------------------------------------------- driver
+def _check_kept_packing(path: str, pk) -> None:
+    """A resumed study's packing, generated again, must be the one its finished case
+    used (generation is deterministic for a seed, with one BLAS thread): else the
+    kept case and the rest of the study would not belong together."""
+    from .errors import GranmechError
+    from .io import read_packing
+
+    try:
+        stored = read_packing(path).packing
+    except GranmechError as exc:
+        raise GranmechError(f"--resume: the study's packing {os.path.normpath(path)} cannot be read ({exc}): use "
+                            "--overwrite to start again") from None
+    if stored.positions.shape != pk.positions.shape or not (
+            np.array_equal(stored.positions, pk.positions) and np.array_equal(stored.radii, pk.radii)):
+        raise GranmechError(f"--resume: the packing generated again differs from the one the study kept "
+                            f"({os.path.normpath(path)}: another version or environment made it); use --overwrite "
+                            "to start again")
+
+
+def _kept_figures(folder: str) -> list[str]:
+    """The figure files a finished case wrote (a resume keeps them)."""
+    if not os.path.isdir(folder):
+        return []
+    return sorted(os.path.join(folder, f) for f in os.listdir(folder))
+
+
 def _run_case(case_name: str, k: int, n: int, config_dict: dict, say, frac: float):
     from .runs import config_from_dict, run
 
@@ -1269,10 +1295,15 @@ def _engine_item(summary: dict) -> str:
             "exact." + why + "</li>")
 
 
+#: What a study writes at the top of its folder (``--overwrite`` removes these only)
+STUDY_FILES = ("packings", "runs", "figures", "summary.json", "report.html", "table1_packings.csv",
+               "table3_moduli.csv", "claims.csv", "hypotheses_moduli.csv")
+
+
 def reproduce(out: str, quick: bool = False, particles: int | None = None, seed: int = 0,
               cases=CASES, progress=None, engine: str = "auto", load_step_scale: float = 1.0,
               compaction_friction: dict | None = None, beyond: bool = True,
-              bonding_pressure: dict | None = None) -> dict:
+              bonding_pressure: dict | None = None, resume: bool = False, overwrite: bool = False) -> dict:
     """Run the whole study into ``out``; returns the summary (also ``summary.json``).
 
     ``load_step_scale`` multiplies every case's load increment: a round-off probe (e.g.
@@ -1289,17 +1320,42 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
 
     Besides ``cases``, bonded packing A is run again with K_s = K_n
     (:data:`KS_VARIATION`; ``runs/A-bonded-ks1``) for the paper's "other values of K_s"
-    (when A-bonded is among the cases)."""
+    (when A-bonded is among the cases).
+
+    The folder's contract is a run's (:mod:`granmech.folders`): a folder of other files
+    is refused; one that holds a study is refused unless ``resume`` continues it (with
+    the same settings; every finished case is kept as it is, bit for bit, and only the
+    others computed) or ``overwrite`` replaces it.  The folder is locked while the
+    study works (:func:`granmech.locking.folder_lock`)."""
     from . import __version__
-    from .figures import plot_run
-    from .io import write_packing
-    from .run_analysis import analyze_run
+    from .folders import claim
+    from .locking import folder_lock
 
     require(particles is None or particles >= min(STUDY_MIN_PARTICLES.values()),
             f"--particles must be at least {min(STUDY_MIN_PARTICLES.values())}")
     require(math.isfinite(load_step_scale) and 0.5 <= load_step_scale <= 2.0,
             f"load_step_scale must be within [0.5, 2], got {load_step_scale}")
     require(engine in ENGINE_CHOICES, f"unknown engine {engine!r}; use one of {', '.join(ENGINE_CHOICES)}")
+    settings = {"quick": bool(quick), "particles": particles, "seed": int(seed), "engine": engine,
+                "load_step_scale": float(load_step_scale), "cases": [[c.preset, c.law] for c in cases],
+                "compaction_friction": compaction_friction, "bonding_pressure": bonding_pressure,
+                "beyond": bool(beyond), "version": __version__}
+    with folder_lock(out, "study"):
+        claim(out, "study", json.loads(json.dumps(settings)), STUDY_FILES, resume=resume, overwrite=overwrite)
+        return _study(out, quick, particles, seed, cases, progress, engine, load_step_scale, compaction_friction,
+                      beyond, bonding_pressure)
+
+
+def _study(out: str, quick: bool, particles: int | None, seed: int, cases, progress, engine: str,
+           load_step_scale: float, compaction_friction: dict | None, beyond: bool,
+           bonding_pressure: dict | None) -> dict:
+    """:func:`reproduce` in its claimed, locked folder."""
+    from . import __version__
+    from .figures import plot_run
+    from .folders import finished, mark_finished
+    from .io import write_packing
+    from .run_analysis import analyze_run
+
     say = progress or (lambda message, fraction=None: None)
     t0 = time.time()
     for sub in ("packings", "runs", "figures"):
@@ -1315,7 +1371,9 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
         k, slot = slot, slot + 1
         frac = k / n
         t_case = time.time()
-        say(f"[{k + 1}/{n}] {case.name}: " + ("the packing of " + case.preset if case.preset in geometries
+        done = finished(out, case.name)  # (a resume: the case is kept as it is)
+        say(f"[{k + 1}/{n}] {case.name}: " + ("finished before: kept" if done is not None else
+                                                "the packing of " + case.preset if case.preset in geometries
                                                 else "generating the packing"), frac)
         bonding = (bonding_pressure or {}).get(case.preset) if case.law == "bonded" else None
         pre, law, pk, contacts, state, info = _generate(
@@ -1325,7 +1383,10 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
             geometries.setdefault(case.preset, (pk, contacts))
         infos[case.name] = info
         pfile = os.path.join(out, "packings", f"{case.name}.npz")
-        write_packing(pfile, pk, contacts, state, {"law": {"name": law.name, **pre.law_parameters(case.law)}})
+        if done is None:
+            write_packing(pfile, pk, contacts, state, {"law": {"name": law.name, **pre.law_parameters(case.law)}})
+        else:
+            _check_kept_packing(pfile, pk)
         moduli[case.name] = _moduli(pk, contacts, state, law)
         t_h = time.time()
         hypotheses[case.name] = hypotheses_moduli(pk, contacts, state, law)
@@ -1342,58 +1403,76 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
             # every increment kept: the stage analyses would otherwise recompute a stage's
             # increment from the checkpoint before it, up to 24 relaxed increments
             config["output"]["checkpoint_every"] = 1
-        statuses = _run_case(case.name, k, n, config, say, frac)
         friction_case = os.path.join(out, "runs", f"{case.preset}-frictional", "stages.json")
         ratios = None
         if case.law == "bonded" and os.path.exists(friction_case):
             ratios = _read_json_file(friction_case)["stress_ratios"]
-        analyze_run(run_dir, ratios=ratios)
+        case_rows = []
+        if done is None:
+            statuses = _run_case(case.name, k, n, config, say, frac)
+            analyze_run(run_dir, ratios=ratios)
+            case_rows += _run_rows(case.name, run_dir, statuses, loading, time.time() - t_case)
+            written = plot_run(run_dir, os.path.join(out, "figures", case.name))
+        else:
+            statuses = done["statuses"]
+            written = _kept_figures(os.path.join(out, "figures", case.name))
         if case.law == "bonded":
             # Table 1's row of a bonded case: the isotropic state its tests start from (the
             # run's own confinement under the bonded law), not the geometry before it
             infos[case.name] = {**isotropic_info(run_dir), "order": info["order"], "protocol": info["protocol"]}
         runs[case.name] = run_dir
         engines[case.name] = case_engine(case, engine)
-        run_rows += _run_rows(case.name, run_dir, statuses, loading, time.time() - t_case)
-        written = plot_run(run_dir, os.path.join(out, "figures", case.name))
         figures[case.name] = {os.path.splitext(os.path.basename(f))[0]: f for f in written if f.endswith(".png")}
+        hyp_statuses = {}
         if case.name == KINEMATIC_CASE:
             # the kinematic hypotheses' paths on the same packing and loading, to a little
             # past the simulation's failure (they harden on without a peak)
             t_case = time.time()
             k, slot = slot, slot + 1
             name = f"{case.name}-hypotheses"
-            say(f"[{k + 1}/{n}] {name}: the kinematic hypotheses particle and pair", k / n)
             hyp_dir = os.path.join(out, "runs", name)
             curves = {m: _curve(run_dir, m) for m in ("simulation", "uniform-strain")}
-            top = kinematic_stress_ratio(float(curves["simulation"]["stress_ratio"].max()))
-            config = {**config, "loading": {**loading, "max_stress_ratio": top},
-                      "solver": {"methods": list(KINEMATIC_METHODS), "engine": "newton"},
-                      "output": {"folder": os.path.abspath(hyp_dir)}}
-            hyp_statuses = _run_case(name, k, n, config, say, k / n)
-            analyze_run(hyp_dir, ratios=_read_json_file(os.path.join(run_dir, "stages.json"))["stress_ratios"])
-            run_rows += _run_rows(name, hyp_dir, hyp_statuses, config["loading"], time.time() - t_case,
-                                  KINEMATIC_METHODS)
+            if done is None:
+                say(f"[{k + 1}/{n}] {name}: the kinematic hypotheses particle and pair", k / n)
+                top = kinematic_stress_ratio(float(curves["simulation"]["stress_ratio"].max()))
+                config = {**config, "loading": {**loading, "max_stress_ratio": top},
+                          "solver": {"methods": list(KINEMATIC_METHODS), "engine": "newton"},
+                          "output": {"folder": os.path.abspath(hyp_dir)}}
+                hyp_statuses = _run_case(name, k, n, config, say, k / n)
+                analyze_run(hyp_dir, ratios=_read_json_file(os.path.join(run_dir, "stages.json"))["stress_ratios"])
+                case_rows += _run_rows(name, hyp_dir, hyp_statuses, config["loading"], time.time() - t_case,
+                                       KINEMATIC_METHODS)
+            else:
+                hyp_statuses = done["hypotheses_statuses"]
             curves.update({m: _curve(hyp_dir, m) for m in KINEMATIC_METHODS})
             kinematic = kinematic_curves(curves, {**statuses, **hyp_statuses})
-            from .figures import fig_kinematic_curves
+            if done is None:
+                from .figures import fig_kinematic_curves
 
-            fig_kinematic_curves(curves, os.path.join(out, "figures", "beyond"), dim=pre.dim,
-                                 failed=statuses["simulation"].startswith("failure"))
+                fig_kinematic_curves(curves, os.path.join(out, "figures", "beyond"), dim=pre.dim,
+                                     failed=statuses["simulation"].startswith("failure"))
         if case.name == "A-bonded":
             # the same packing with K_s = K_n ("other values of K_s ranging from 0.5K_n to K_n")
             t_case = time.time()
             k, slot = slot, slot + 1
             name = f"A-bonded-ks{KS_VARIATION:g}"
-            say(f"[{k + 1}/{n}] {name}: the bonded packing A with K_s = {KS_VARIATION:g} K_n", k / n)
-            law_ks = {**pre.law_parameters(case.law), "ks": KS_VARIATION * pre.law_parameters(case.law)["kn"]}
             ks_dir = os.path.join(out, "runs", name)
-            config = {**config, "law": {"name": case.law, **law_ks}, "output": {"folder": os.path.abspath(ks_dir)}}
-            statuses = _run_case(name, k, n, config, say, k / n)
-            analyze_run(ks_dir, ratios=ratios)
+            if done is None:
+                say(f"[{k + 1}/{n}] {name}: the bonded packing A with K_s = {KS_VARIATION:g} K_n", k / n)
+                law_ks = {**pre.law_parameters(case.law), "ks": KS_VARIATION * pre.law_parameters(case.law)["kn"]}
+                config = {**config, "law": {"name": case.law, **law_ks},
+                          "output": {"folder": os.path.abspath(ks_dir)}}
+                ks_statuses = _run_case(name, k, n, config, say, k / n)
+                analyze_run(ks_dir, ratios=ratios)
+                case_rows += _run_rows(name, ks_dir, ks_statuses, loading, time.time() - t_case)
             ks_runs[KS_VARIATION] = ks_dir
             engines[name] = case_engine(case, engine)
-            run_rows += _run_rows(name, ks_dir, statuses, loading, time.time() - t_case)
+        if done is None:  # (the case, its figures and its extra runs are all written: kept by a resume)
+            mark_finished(out, case.name, {"statuses": statuses, "hypotheses_statuses": hyp_statuses,
+                                           "run_rows": case_rows})
+        else:
+            case_rows = done["run_rows"]
+        run_rows += case_rows
     t_h = time.time()
     extra, extra_info = _beyond_packings(particles, seed, say) if beyond else ({}, {})
     hypotheses.update(extra)
@@ -1476,7 +1555,7 @@ def size_label(size: int | None) -> str:
 
 
 def reproduce_sizes(out: str, sizes, quick: bool = False, seed: int = 0, progress=None,
-                    engine: str = "auto") -> dict:
+                    engine: str = "auto", resume: bool = False, overwrite: bool = False) -> dict:
     """The study at several packing sizes, and one report of each claim's verdicts side by side.
 
     Each size runs :func:`reproduce` into ``out/<label>/`` (``paper``: the presets' own
@@ -1485,14 +1564,30 @@ def reproduce_sizes(out: str, sizes, quick: bool = False, seed: int = 0, progres
     figures at every size in one table, with the verdict counts per size, and
     ``out/sizes.csv`` holds the same (one row per claim and size).
 
-    Returns the comparison summary (also ``out/sizes.json``).
+    Returns the comparison summary (also ``out/sizes.json``).  ``resume`` and
+    ``overwrite``: the folder's contract of :func:`reproduce` (a resume continues each
+    size's study, keeping its finished cases).
     """
     from . import __version__
+    from .folders import claim
+    from .locking import folder_lock
 
     require(len(sizes) >= STUDY_MIN_SIZES, f"reproduce_sizes needs at least {STUDY_MIN_SIZES} sizes")
     say = progress or (lambda message, fraction=None: None)
     t0 = time.time()
-    os.makedirs(out, exist_ok=True)
+    labels = [size_label(size) for size in sizes]
+    with folder_lock(out, "study"):
+        claim(out, "study at several sizes", {"sizes": labels, "quick": bool(quick), "seed": int(seed),
+                                              "engine": engine, "version": __version__},
+              (*labels, "sizes.csv", "sizes.json", "report.html"), resume=resume, overwrite=overwrite)
+        return _sizes_study(out, sizes, quick, seed, say, engine, t0, resume)
+
+
+def _sizes_study(out: str, sizes, quick: bool, seed: int, say, engine: str, t0: float, resume: bool) -> dict:
+    """:func:`reproduce_sizes` in its claimed, locked folder."""
+    from . import __version__
+    from .folders import sub_flags
+
     studies = {}
     for k, size in enumerate(sizes):
         label = size_label(size)
@@ -1500,8 +1595,10 @@ def reproduce_sizes(out: str, sizes, quick: bool = False, seed: int = 0, progres
         def scaled(message, fraction=None, k=k, label=label):
             say(f"{label}: {message}", (k + (fraction or 0.0)) / len(sizes))
 
-        summary = reproduce(os.path.join(out, label), quick=quick, particles=size, seed=seed, progress=scaled,
-                            engine=engine)
+        folder = os.path.join(out, label)
+        again, replace_it = sub_flags(folder, resume)
+        summary = reproduce(folder, quick=quick, particles=size, seed=seed, progress=scaled, engine=engine,
+                            resume=again, overwrite=replace_it)
         studies[label] = summary
     labels = list(studies)
     rows = []

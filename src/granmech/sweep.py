@@ -45,6 +45,7 @@ from .contacts import DEFAULT_CONTACT_TOLERANCE
 from .csvfiles import write_rows
 from .errors import GranmechError
 from .interrupts import raise_if_interrupt
+from .locking import folder_lock
 from .generation import MAX_SEED
 from .io import describe_extensions
 from .laws import TORSION_IN_2D
@@ -1080,13 +1081,20 @@ def run_sweep(sweep: Sweep, backend=None, resume: bool = False, progress=None) -
     ------
     GranmechError
         A folder with a sweep in it and no ``resume``, or a resume whose sweep file
-        changes a finished case's configuration.
+        changes a finished case's configuration, or a folder another process works in
+        (:func:`granmech.locking.folder_lock`).
     """
+    if os.path.exists(sweep.folder) and not os.path.isdir(sweep.folder):
+        raise GranmechError(f"output.folder {os.path.normpath(sweep.folder)} is a file, not a folder")
+    with folder_lock(sweep.folder, "sweep"):
+        return _run_sweep(sweep, backend, resume, progress)
+
+
+def _run_sweep(sweep: Sweep, backend, resume: bool, progress) -> SweepOutcome:
+    """:func:`run_sweep`, with the sweep folder locked."""
     backend = backend or SerialBackend()
     t0 = time.perf_counter()
     cases_dir = os.path.join(sweep.folder, "cases")
-    if os.path.exists(sweep.folder) and not os.path.isdir(sweep.folder):
-        raise GranmechError(f"output.folder {os.path.normpath(sweep.folder)} is a file, not a folder")
     records = _read_records(cases_dir)
     if records and not resume:
         raise GranmechError(f"{os.path.normpath(sweep.folder)} holds a sweep already ({len(records)} case files): "
