@@ -55,6 +55,8 @@ def holder(folder: str) -> str | None:
                     argv = [a.decode(errors="replace") for a in fh.read().split(b"\0") if a]
             except OSError:
                 argv = []
+            if len(argv) > 1 and os.path.basename(argv[0]).startswith("python"):
+                argv = argv[1:]  # (the interpreter of a console script or of python -m)
             shown = " ".join(os.path.basename(a) if k == 0 else a for k, a in enumerate(argv))
             if len(shown) > 120:
                 shown = shown[:117] + "..."
