@@ -61,7 +61,7 @@ def _progress(quiet: bool):
     """A progress reporter: a bar redrawn in place on a terminal, log lines otherwise."""
     if quiet:
         return None
-    last = [0.0]
+    last = [-math.inf]  # (the first message is shown at once)
     tty = sys.stderr.isatty()
 
     def report(message: str, fraction: float | None = None) -> None:
@@ -80,6 +80,12 @@ def _progress(quiet: bool):
         sys.stderr.flush()
 
     return report
+
+
+def _note(text: str) -> None:
+    """A note on stderr (one line), e.g. that an option was capped; nothing for ''."""
+    if text:
+        print(f"granmech: note: {text}", file=sys.stderr)
 
 
 def _end_progress(quiet: bool) -> None:
@@ -333,6 +339,10 @@ def _cmd_pack(args) -> int:
         raise GranmechError("--small-fraction does nothing without --size-ratio (the small/large diameter "
                             "ratio, in (0, 1)): every particle would have the same size")
     law, law_meta = _law_from_args(args, preset=pre)
+    if not args.force:  # (before any work: the estimate from the measured cost per particle)
+        from .generation import check_generation_cost
+
+        check_generation_cost(n, dim)
     import numpy as np
 
     spread = spec["polydispersity"]
@@ -571,7 +581,7 @@ def _cmd_demo(args) -> int:
     ns = argparse.Namespace(preset="C", seed=args.seed, output=out, json=False, quiet=args.quiet, n=None,
                             dim=None, diameter=None, pressure=None, size_ratio=None, small_fraction=None,
                             polydispersity=0.0, law=None, kn=None, ks=None, shear_modulus=None,
-                            poisson_ratio=None, friction_angle=None, protocol=None)
+                            poisson_ratio=None, friction_angle=None, protocol=None, force=False)
     _cmd_pack(ns)
     ns_m = argparse.Namespace(packing=out, contact_tolerance=1e-9, json=False, method="both",
                               law=None, kn=None, ks=None, shear_modulus=None, poisson_ratio=None,
@@ -695,6 +705,11 @@ def _cmd_reproduce(args) -> int:
         from .ensemble import parse_seeds, reproduce_seeds, reproduce_seeds_sizes
 
         seeds = parse_seeds(args.seeds)
+        if args.workers is not None and args.scheduler is None:
+            from .parallel import local_workers
+
+            args.workers, note = local_workers(args.workers)
+            _note(note)
         if args.sizes is not None:
             from .reproduce import parse_sizes
 
@@ -765,6 +780,8 @@ def _cmd_sweep(args) -> int:
     _check_input_file(args.sweep, "a TOML sweep file (e.g. examples/sweep_pressure.toml)")
     backend = DaskBackend(args.scheduler, args.workers)
     sweep = load_sweep(args.sweep)
+    backend.log = os.path.join(sweep.folder, "dask.log")  # (Dask's warnings: never on stderr)
+    _note(getattr(backend, "note", ""))
     outcome = run_sweep(sweep, backend, resume=args.resume, progress=_progress(args.quiet))
     _end_progress(args.quiet)
     print(f"{outcome.total} cases: {outcome.computed} computed, {outcome.skipped} finished before, "
@@ -791,6 +808,7 @@ def _version() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     from .contacts import DEFAULT_CONTACT_TOLERANCE
+    from .parallel import usable_cores
     from .ensemble import MAX_SEEDS, MIN_SEEDS
     from .presets import STUDY_MIN_PARTICLES, STUDY_MIN_SIZES
 
@@ -837,6 +855,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "between 1e-6 and 10 %% of their diameter (default: the preset's)")
     p.add_argument("--json", action="store_true", help="print the packing's figures as JSON (default: text)")
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
+    p.add_argument("--force", action="store_true",
+                   help="start a generation whose estimated memory exceeds what the machine has available, or "
+                        "whose estimated CPU time exceeds an hour (estimates from measured costs: "
+                        "granmech.generation.GENERATION_COST) (default: refuse it)")
     _add_law_arguments(p, "hertz-mindlin", "the preset's; required without --preset")
     p.set_defaults(func=_cmd_pack)
 
@@ -926,7 +948,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "each claim over the seeds (verdict frequencies, "
                         "the deciding figure's 95 %% interval, an ensemble verdict) (default: a single study)")
     p.add_argument("--workers", type=_integer(1), metavar="N",
-                   help="with --seeds: worker processes of the local Dask cluster (default: the usable cores)")
+                   help="with --seeds: worker processes of the local Dask cluster, at most one per usable core "
+                        f"({usable_cores()} here; more are capped to it, with a note) (default: the usable cores)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="with --seeds: the address of a running Dask scheduler (e.g. tcp://host:8786) instead of a "
                         "local cluster (default: a local cluster)")
@@ -950,7 +973,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on the Dask scheduler at ADDRESS, e.g. tcp://host:8786 (default: a local cluster)")
     p.add_argument("--workers", type=_integer(1), metavar="N",
-                   help="worker processes of the local cluster, one thread each (default: the cores)")
+                   help="worker processes of the local cluster, one thread each, at most one per usable core "
+                        f"({usable_cores()} here; more are capped to it, with a note) (default: the usable cores)")
     p.add_argument("--resume", action="store_true",
                    help="skip the cases finished before (refused if the sweep file changed one) "
                         "(default: refuse a folder that holds a sweep)")

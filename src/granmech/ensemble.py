@@ -85,12 +85,16 @@ def _settings(quick: bool, particles: int | None, engine: str, load_step_scale: 
             "load_step_scale": float(load_step_scale)}
 
 
-def _backend(workers: int | None, scheduler: str | None):
+def _backend(workers: int | None, scheduler: str | None, out: str):
     """The sweep's backend of the tasks: this process for one local worker, else Dask
-    (a local cluster of ``workers``, default the usable cores, or ``scheduler``)."""
+    (a local cluster of ``workers``, default the usable cores, at most one per core:
+    :mod:`granmech.parallel`; or ``scheduler``), Dask's warnings recorded in
+    ``out/dask.log``."""
     from .sweep import DaskBackend, SerialBackend
 
-    return SerialBackend() if (scheduler is None and workers == 1) else DaskBackend(scheduler, workers)
+    if scheduler is None and workers == 1:
+        return SerialBackend()
+    return DaskBackend(scheduler, workers, log=os.path.join(out, "dask.log"))
 
 
 def _finished(folder: str, settings: dict) -> dict | None:
@@ -238,7 +242,7 @@ def _ensemble(out: str, seeds: list[int], quick: bool, particles: int | None, en
             tasks.append({"out": folder, "quick": quick, "particles": particles, "seed": seed, "engine": engine,
                           "load_step_scale": float(load_step_scale), "resume": again, "overwrite": replace_it})
     if tasks:
-        backend = _backend(workers, scheduler)
+        backend = _backend(workers, scheduler, out)
         say(f"{len(summaries)} of {len(seeds)} seeds kept; running {len(tasks)} on {backend.workers} worker(s)", 0.0)
         failed = {}
         for k, (_, result) in enumerate(backend.map_unordered(_seed_task, tasks), start=1):
@@ -485,7 +489,7 @@ def paper_z(out: str, seeds: list[int], quick: bool = False, particles: int | No
                 tasks.append({"out": folder, "quick": quick, "particles": particles, "seed": seed, "engine": engine,
                               "packing": letter, "value": float(value), "resume": again, "overwrite": replace_it})
     if tasks:
-        backend = _backend(workers, scheduler)
+        backend = _backend(workers, scheduler, out)
         for k, (_, result) in enumerate(backend.map_unordered(_z_task, tasks), start=1):
             if result.get("status") == "lost":  # the worker died: not the point's failure, rerun it
                 raise GranmechError(f"a task of the Z study did not come back ({result.get('error', '')}); rerun "

@@ -338,6 +338,7 @@ def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
     cols = ref_x = ref_cell = None  # (set by the rebuild of step 0)
     ref_size = 1.0
     state_f = np.zeros(nd + dd)  # net forces (d, N), then the cell's generalised forces
+    next_report = time.perf_counter() + 1.0
     for step in range(max_steps):
         check_interrupt()
         if moved > max_move or d * strained > 0.019:
@@ -424,7 +425,8 @@ def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
         vol *= _det(grad, d)
         cols = np.array(grad).reshape(d, d) @ cols
         xt = cols[:, :n]
-        if progress is not None and step % 5000 == 0 and step:
+        if progress is not None and time.perf_counter() >= next_report:  # (every second)
+            next_report = time.perf_counter() + 1.0
             progress(f"structure: step {step}, reduced pressure "
                      f"{p_target + sum(s_err[k] for k in diag) / d:.3e}")
     sig = np.array(s_err).reshape(d, d) + p_target * np.eye(d)
@@ -1090,6 +1092,8 @@ def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, 
         pressures a dense 2D packing may come out with a negative void ratio).
     """
     require(protocol in PROTOCOLS, f"unknown generation protocol {protocol!r}; use one of {', '.join(PROTOCOLS)}")
+    if progress is not None:  # (at once: the first steps of a large packing take a while)
+        progress(f"placing {n} {'disks' if dim == 2 else 'spheres'} ({protocol} compaction)")
     try:
         if protocol == "frictional":
             result = frictional_packing(n, dim, radii, law, pressure, seed, force_tolerance, progress)
@@ -1296,3 +1300,130 @@ def carry_state(law, contacts: ContactSet, radii: np.ndarray, result):
     ft[hit] = old_state.tangential_force[src[hit]]
     sliding[hit] = old_state.sliding[src[hit]]
     return ContactState(state.normal_force, ft, sliding, state.lost, state.moment)
+
+
+# ------------------------------------------------------------------ cost estimate
+#: Measured cost of :func:`generate_packing`, by dimension: ``(a, beta, c, alpha)`` for
+#: a peak resident memory of ``a n^beta`` bytes above the interpreter's and a CPU time
+#: of ``c n^alpha`` seconds (one core; the wall time on an idle one).  Measured with
+#: ``benchmarks/bench_generation_cost.py`` on the 2-core development machine
+#: (2026-12-22, other jobs on the cores): VmHWM of /proc/self/status in a fresh process
+#: that has generated a 60-particle packing first, then the measured one; user + sys
+#: CPU time; frictionless protocol, seed 0; one-size spheres (d = 0.6 mm, 69 kPa,
+#: G = 29 GPa, nu = 0.2, 15 degrees) and two-size disks (12.7 mm and 1/1.4 of it, half
+#: each, 17.25 kPa, G = 2.1 GPa, nu = 0.1).  Measured (n: peak above the interpreter,
+#: CPU time):
+#:
+#: * spheres: 500: 9.8 MB, 2.0 s; 2000: 82 MB, 33.5 s; 8000: 448 MB, 182.5 s;
+#: * disks:   500: 2.3 MB, 2.1 s; 2000: 12.7 MB, 7.8 s; 8000: 71 MB, 40.8 s.
+#:
+#: The power laws pass through the two largest sizes, the regime that extrapolates (up
+#: to ~2000 spheres one SuperLU factorization solves each Newton system, above it the
+#: nested dissection: the module docstring); they overestimate the smallest size (500
+#: spheres: 3.0x the time, 1.5x the memory).  The frictional protocol (the relaxation
+#: engine's compaction) is estimated with the same constants.  An hour of CPU time is
+#: about 92,000 spheres (8.8 GB) or 340,000 disks; 10 million spheres, 2.8 TB and 13
+#: days: an extrapolation over three decades, but far beyond either limit.
+GENERATION_COST = {2: (969.8, 1.2467, 8.767e-4, 1.1959), 3: (7458.0, 1.2243, 3.103e-3, 1.2220)}
+
+#: Generations estimated to run longer than this (CPU seconds; an hour) are refused
+#: unless forced (``granmech pack --force``)
+GENERATION_TIME_LIMIT_S = 3600.0
+
+
+@dataclass(frozen=True)
+class GenerationCost:
+    """Estimated peak memory (bytes, above the interpreter's) and CPU time (s) of a
+    generation of ``n`` particles in ``dim`` dimensions (:data:`GENERATION_COST`)."""
+
+    n: int
+    dim: int
+    memory_bytes: float
+    cpu_seconds: float
+
+
+def generation_cost(n: int, dim: int) -> GenerationCost:
+    """The estimate of :data:`GENERATION_COST` for ``n`` particles (``dim`` 2 or 3)."""
+    a, beta, c, alpha = GENERATION_COST[dim]
+    return GenerationCost(int(n), int(dim), a * float(n) ** beta, c * float(n) ** alpha)
+
+
+def available_memory() -> int | None:
+    """Memory this process can still take (bytes): MemAvailable of /proc/meminfo, less
+    what a cgroup limit leaves, or the free physical pages of ``os.sysconf``; None
+    where neither can be read."""
+    import os
+
+    found = None
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    found = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError, IndexError):
+        pass
+    if found is None:
+        try:
+            found = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (AttributeError, OSError, ValueError):
+            return None
+    for limit_file, usage_file in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                                   ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
+                                    "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+        try:
+            with open(limit_file, encoding="ascii") as fh:
+                limit = fh.read().strip()
+            with open(usage_file, encoding="ascii") as fh:
+                usage = int(fh.read().strip())
+        except (OSError, ValueError):
+            continue
+        if limit.isdigit() and int(limit) < 2**60:
+            found = min(found, max(int(limit) - usage, 0))
+    return found
+
+
+def _bytes_text(value: float) -> str:
+    for unit, size in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
+        if value >= size:
+            return f"{value / size:.3g} {unit}"
+    return f"{value / 1e3:.3g} kB"
+
+
+def _seconds_text(value: float) -> str:
+    for unit, size in (("years", 365.25 * 86400), ("days", 86400), ("h", 3600), ("min", 60)):
+        if value >= size:
+            return f"{value / size:.3g} {unit}"
+    return f"{value:.2g} s"
+
+
+def check_generation_cost(n: int, dim: int, time_limit: float = GENERATION_TIME_LIMIT_S,
+                          memory: int | None = None,
+                          fix: str = "use fewer particles, or add --force to start it anyway") -> GenerationCost:
+    """Refuse, in one line with the estimates and the limits, a generation that the
+    machine cannot finish: more memory than is available (``memory``, bytes; default
+    :func:`available_memory`) or more CPU time than ``time_limit`` (s).
+
+    Returns
+    -------
+    GenerationCost
+        The estimate, when it fits.
+
+    Raises
+    ------
+    GranmechError
+    """
+    cost = generation_cost(n, dim)
+    memory = available_memory() if memory is None else memory
+    over = []
+    if memory is not None and cost.memory_bytes > memory:
+        over.append(f"about {_bytes_text(cost.memory_bytes)} of memory, and this machine has "
+                    f"{_bytes_text(memory)} available")
+    if cost.cpu_seconds > time_limit:
+        over.append(f"about {_seconds_text(cost.cpu_seconds)} of CPU time, beyond the limit of "
+                    f"{_seconds_text(time_limit)}")
+    if over:
+        what = "disks" if dim == 2 else "spheres"
+        raise GranmechError(f"generating {n} {what} would need {'; and '.join(over)} (estimated from the measured "
+                            f"costs, granmech.generation.GENERATION_COST); {fix}")
+    return cost

@@ -25,6 +25,7 @@ The parts, each usable alone:
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import itertools
@@ -611,11 +612,15 @@ def _check_generation(spec: dict, law, values: dict) -> None:
     """The checks ``granmech pack`` makes before it generates anything."""
     import numpy as np
 
-    from .generation import check_confinement, make_radii
+    from .generation import check_confinement, check_generation_cost, make_radii
 
     if spec["protocol"] == "frictional" and not (0 < getattr(law, "friction_coefficient", math.inf) < math.inf):
         raise _bad(_where("protocol", values), "frictional compacts with friction: give a hertz-mindlin law with "
                    "a friction angle")
+    try:  # (the estimate from the measured cost per particle: a case the machine cannot finish)
+        check_generation_cost(spec["n"], spec["dim"], fix="use fewer particles")
+    except GranmechError as exc:
+        raise _bad(_where("n", values), str(exc)) from None
     radii = make_radii(spec["n"], spec["dim"], spec["diameter"], spec["size_ratio"], spec["small_fraction"])
     try:
         check_confinement(law, spec["pressure"], 2.0 * float(np.mean(radii)), spec["dim"], what="a pressure of")
@@ -818,7 +823,9 @@ class DaskBackend:
         The scheduler's address; its workers must import the same granmech (and see
         the packing files at the same paths).
     workers : int, optional
-        Worker processes of the local cluster (default: the usable cores).
+        Worker processes of the local cluster (default: the usable cores), at most one
+        per usable core (:func:`granmech.parallel.local_workers`: more are capped to
+        the cores, and ``note`` says so).
     start_method : {"fork", "spawn", "forkserver"}, optional
         How the local cluster starts its workers (Dask's
         ``distributed.worker.multiprocessing-method``).  Default: ``fork`` on Linux --
@@ -826,16 +833,23 @@ class DaskBackend:
         shut-down took 0.6 s against 11.7 s with ``spawn`` on a loaded 2-core machine --
         else Dask's setting (``spawn``).
         The local workers run without Dask's statistical profiler.
+    log : str, optional
+        A file that records the warnings and log records of Dask and the libraries
+        under it (:func:`library_messages_to`), which never reach stderr; default: none
+        recorded.
     """
 
-    def __init__(self, scheduler: str | None = None, workers: int | None = None, start_method: str | None = None):
+    def __init__(self, scheduler: str | None = None, workers: int | None = None, start_method: str | None = None,
+                 log: str | None = None):
+        from .parallel import local_workers
+
         if scheduler is not None and workers is not None:
             raise GranmechError("--workers sizes the local cluster; the scheduler at --scheduler has its own "
                                 "workers: give one of them")
         self.scheduler = scheduler
-        self.workers = workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-                                   else os.cpu_count() or 1)
+        self.workers, self.note = local_workers(workers)
         self.start_method = start_method or ("fork" if sys.platform.startswith("linux") else None)
+        self.log = log
 
     def _client(self):
         import logging
@@ -868,22 +882,84 @@ class DaskBackend:
         (or that the scheduler could not run) yields :func:`lost_result`."""
         if not tasks:
             return
-        from dask.distributed import as_completed
+        with library_messages_to(self.log):
+            from dask.distributed import as_completed
 
-        client, cluster = self._client()
-        try:
-            futures = [client.submit(fn, task, pure=False) for task in tasks]
-            index = {future.key: k for k, future in enumerate(futures)}
-            for future in as_completed(futures):
-                try:
-                    result = future.result()
-                except Exception as exc:  # noqa: BLE001 -- the worker died, or the scheduler failed the task
-                    result = lost_result(exc)
-                yield index[future.key], result
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            client, cluster = self._client()
+            try:
+                futures = [client.submit(_without_warnings, fn, task, pure=False) for task in tasks]
+                index = {future.key: k for k, future in enumerate(futures)}
+                for future in as_completed(futures):
+                    try:
+                        result = future.result()
+                    except Exception as exc:  # noqa: BLE001 -- the worker died, or the scheduler failed the task
+                        result = lost_result(exc)
+                    yield index[future.key], result
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+
+
+def _without_warnings(fn, task):
+    """``fn(task)`` in a worker, its Python warnings not shown (a worker's stderr is the
+    terminal's; every result a task returns is checked for finiteness)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return fn(task)
+
+
+#: The loggers of dask.distributed and the libraries under it: Dask's logging
+#: configuration gives each its own stderr handler; asyncio's records would reach
+#: stderr through Python's last-resort handler
+LIBRARY_LOGGERS = ("distributed", "distributed.client", "distributed.gc", "tornado", "tornado.application",
+                   "bokeh", "asyncio")
+
+
+@contextlib.contextmanager
+def library_messages_to(path: str | None):
+    """Inside: the Python warnings of this process and the log records (WARNING and
+    above) of :data:`LIBRARY_LOGGERS` go to the file ``path`` (appended, created with
+    its folder on the first message) or nowhere -- never to stderr, where Dask's
+    multi-line warnings (a "large graph", a worker "still alive after 3 s") would
+    interleave with granmech's progress lines.  Worker processes forked inside inherit
+    it.  Everything is restored on exit.
+    """
+    import logging
+    import warnings
+
+    if path is None:
+        handler = logging.NullHandler()
+    else:
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        handler = logging.FileHandler(path, encoding="utf-8", delay=True)
+        handler.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s: %(message)s"))
+    handler.setLevel(logging.WARNING)
+    saved = []
+    for name in LIBRARY_LOGGERS:
+        logger = logging.getLogger(name)
+        saved.append((logger, logger.handlers[:], logger.propagate))
+        logger.handlers = [handler]
+        logger.propagate = False
+    record = logging.getLogger("granmech.library_warnings")
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if path is not None:
+            handler.handle(record.makeRecord(record.name, logging.WARNING, filename, lineno,
+                                             f"{category.__name__}: {message}", None, None))
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")
+            warnings.showwarning = show
+            yield
+    finally:
+        for logger, handlers, propagate in saved:
+            logger.handlers = handlers
+            logger.propagate = propagate
+        handler.close()
 
 
 def lost_result(exc: BaseException) -> dict:
