@@ -19,6 +19,9 @@ from granmech.errors import GranmechError
 from granmech.folders import MARKER
 from granmech.reproduce import Case, reproduce
 
+#: a minute of CPU in all (three small studies): run by ``python -m pytest --all`` (CI)
+pytestmark = pytest.mark.slow
+
 #: Two cheap cases (bonded B and C at 16 particles, quick): about 25 s here
 CASES = (Case("B", "bonded"), Case("C", "bonded"))
 OPTIONS = dict(quick=True, particles=16, cases=CASES, beyond=False)
