@@ -97,3 +97,52 @@ def generated(gen2d_bonded, gen3d_bonded, gen2d_hm, gen3d_hm):
         (2, "hertz-mindlin"): (gen2d_hm, hm_law(2)),
         (3, "hertz-mindlin"): (gen3d_hm, hm_law(3)),
     }
+
+
+# ---------------------------------------------------------------- slow tests
+# ``@pytest.mark.slow`` marks a test that takes a minute or more of CPU (a whole study,
+# a long loading path, an example run to its end).  ``python -m pytest`` -- the
+# developer's run -- deselects them (reported as "deselected", never "skipped"), unless
+# tests are named by node id (``file.py::test``) or ``-m`` chooses by marker;
+# ``python -m pytest --all`` -- the README's test command, which .ci/run calls -- runs
+# every test, and fails if any test was skipped (CI runs every test).
+
+
+def pytest_addoption(parser):
+    parser.addoption("--all", action="store_true", default=False, dest="run_all",
+                     help="run every test, the slow ones too, and fail if any is skipped (the README's test "
+                          "command; .ci/run) (default: the slow tests are deselected)")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("run_all") or config.getoption("markexpr") or any("::" in a for a in config.args):
+        return
+    slow = [item for item in items if item.get_closest_marker("slow") is not None]
+    if slow:
+        config.hook.pytest_deselected(items=slow)
+        items[:] = [item for item in items if item.get_closest_marker("slow") is None]
+        config._granmech_slow_deselected = len(slow)
+
+
+_skipped = []
+
+
+def pytest_runtest_logreport(report):
+    if report.skipped and not hasattr(report, "wasxfail"):
+        _skipped.append(report.nodeid)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if session.config.getoption("run_all") and _skipped and exitstatus == 0:
+        session.exitstatus = 1
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    deselected = getattr(config, "_granmech_slow_deselected", 0)
+    if deselected:
+        terminalreporter.write_line(f"{deselected} slow test{'s' if deselected > 1 else ''} deselected: "
+                                    "python -m pytest --all runs every test")
+    if config.getoption("run_all") and _skipped:
+        n = len(_skipped)
+        terminalreporter.write_line(f"FAILED: --all runs every test, and {n} {'was' if n == 1 else 'were'} skipped "
+                                    f"(first: {_skipped[0]})", red=True)

@@ -39,6 +39,7 @@ def test_ensemble_rule_needs_agreement_and_a_figure_clear_of_its_threshold():
     assert ensemble_verdict([PARTLY] * 7 + [HOLDS], [float("nan")] * 8, float("nan"), True)[0] == PARTLY
 
 
+@pytest.mark.slow
 def test_reproduce_seeds_end_to_end_and_resume(tmp_path):
     """Two seeds of the quick study on 24-particle packings: each seed's own study and
     report, the ensemble table over both, and a resume that keeps both seeds untouched."""
@@ -82,6 +83,7 @@ def test_read_at_recovers_a_line_and_its_interval():
     assert half > 0 and min(z) < 5.16 < max(z)
 
 
+@pytest.mark.slow
 def test_paper_z_study_spans_the_coordination_number_by_its_protocols(tmp_path):
     """Packing C compacted with more friction has fewer contacts, bonded packing A formed
     at a higher bonding pressure more (the protocols that span Z); each claim is read at

@@ -340,6 +340,7 @@ def test_preset_a_is_random_and_closer_to_table_1(seed):
         assert_preset_rows("A, Hertz–Mindlin (10 % spread)", res)
 
 
+@pytest.mark.slow
 def test_one_size_disks_quenched_without_friction_crystallise():
     """Why preset A has a size spread: the same 276 disks of one size, quenched the same
     way, order into one hexagonal crystal (seed 0: |psi6| 0.96)."""
@@ -362,6 +363,7 @@ def preset_a():
                             protocol="frictional")
 
 
+@pytest.mark.slow
 def test_frictional_one_size_a_is_random_and_in_exact_equilibrium(preset_a):
     """Preset A's disks, one size, compacted with friction (``protocol="frictional"``):
     no crystal by the 2D order check (|psi6| 0.20 and 19 % of the normals in the
@@ -407,6 +409,7 @@ def test_preset_c_has_low_q6(preset_c):
     assert_preset_rows("C, Hertz–Mindlin", res)
 
 
+@pytest.mark.slow
 def test_a_run_from_a_frictional_packing_file_keeps_its_tangential_forces(tmp_path, preset_a):
     """``granmech pack --protocol frictional`` then a run on the file with the same law:
     the run starts from the file's state, tangential forces included, so it starts in

@@ -320,6 +320,7 @@ def test_an_increment_on_a_morton_renumbered_copy_is_the_same_increment(bonded_d
             assert len(keys[0] ^ keys[1]) <= 0.01 * len(keys[0])
 
 
+@pytest.mark.slow
 def test_frictional_biaxial_follows_newton_and_fails_no_earlier():
     """Frictional disks under stress control: the relaxed curve is Newton's within 2 %
     of the axial strain up to a stress ratio of 1.9, and the path ends with 'failure at
@@ -350,6 +351,7 @@ def test_frictional_biaxial_follows_newton_and_fails_no_earlier():
 
 
 # ----------------------------------------------------------------------------- run format
+@pytest.mark.slow
 def test_relaxation_run_killed_and_resumed_is_bit_identical(tmp_path):
     """``granmech run CONFIG --engine relaxation``: the history records every state's
     unbalanced ratio (<= 1e-4) and inertial number; SIGKILLs at random increments, each
@@ -469,6 +471,7 @@ def test_yade_triaxial_follows_newton_to_one_percent(yade_state):
         assert abs(ev_r - ev_n) <= 5e-4, (strain, ev_r, ev_n)
 
 
+@pytest.mark.slow
 def test_reproduce_on_the_relaxation_engine_says_so(tmp_path):
     """``reproduce --engine relaxation`` (bonded A and its K_s = K_n twin, 24 disks): every
     simulation run is the relaxation engine's, every recorded state relaxed to 1e-4, the

@@ -94,6 +94,7 @@ def _written(folder: Path) -> int:
     return total
 
 
+@pytest.mark.slow
 def test_sigkill_at_random_moments_then_resume_is_bit_identical(tmp_path, packing_file):
     """SIGKILLs at random moments of a run of both methods (VTK on) -- two while it
     starts, twelve at random increments each a random 0-40 ms into the next one --

@@ -199,6 +199,7 @@ def test_frictional_biaxial_path_stays_in_equilibrium_and_mobilises_friction():
     assert np.all(np.interp(levels, us_ratio, us_strain) < np.interp(levels, ratio, strain))
 
 
+@pytest.mark.slow
 def test_frictional_biaxial_failure_is_a_property_of_the_packing():
     """Stress-controlled to failure: the path ends with 'failure at stress ratio X',
     X being the peak of the recorded curve, every recorded state in equilibrium; and the
@@ -318,6 +319,7 @@ def test_yade_moduli_within_two_percent():
     assert all(us.moduli[k] > 1.1 * probes[k] for k in probes)
 
 
+@pytest.mark.slow
 def test_yade_triaxial_passes_its_peak_in_equilibrium():
     """The YADE packing's triaxial test (lateral 69 kPa held, axial strain control)
     through its first peak: the confinement removes YADE's shear stresses (4 % of the
@@ -535,6 +537,7 @@ def test_rotational_springs_in_loading_follow_their_moduli(which, request):
     assert np.abs(ss2.contact_state.moment - ss_a.contact_state.moment).max() <= 1e-3 * moved
 
 
+@pytest.mark.slow
 def test_rolling_springs_raise_the_frictional_peak():
     """Rolling resistance (Eq. 5-6 springs on frictional contacts) blocks the particle
     rolling by which a frictional disk assembly fails, so the peak stress ratio of
