@@ -102,6 +102,14 @@ def test_a_sweep_case_the_machine_cannot_finish_is_refused_when_the_file_is_read
     assert not (tmp_path / "out").exists()
 
 
+def test_a_study_with_more_particles_than_the_machine_can_generate_is_refused(tmp_path, capsys):
+    rc, _, err = cli_result(capsys, "reproduce", "--quick", "--particles", "10000000", "--quiet",
+                            "--out", tmp_path / "study")
+    assert rc == 2 and err.count("\n") == 1, err
+    assert "generating 10000000 spheres would need about" in err and "use fewer --particles" in err
+    assert not (tmp_path / "study").exists()
+
+
 # ---------------------------------------------------------------- --workers
 
 

@@ -701,6 +701,10 @@ def _check_output_folder(path: str, option: str) -> None:
 def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
+    if args.particles is not None:  # (packing C, spheres, is the dearest: as granmech pack estimates it)
+        from .generation import check_generation_cost
+
+        check_generation_cost(args.particles, 3, fix="use fewer --particles")
     if args.seeds is not None:  # the ensemble over seeds (checked before the output folder is made)
         from .ensemble import parse_seeds, reproduce_seeds, reproduce_seeds_sizes
 
