@@ -85,10 +85,24 @@ def test_the_refusal_names_what_is_short():
         check_generation_cost(2000, 3, memory=1000)
     with pytest.raises(GranmechError, match=r"about [0-9.]+ (s|min) of CPU time, beyond the limit of 1 s"):
         check_generation_cost(2000, 3, time_limit=1.0)
-    # the model grows with n in both dimensions
+    # the model grows with n, and compaction with friction is the dearer
     for dim in (2, 3):
-        a, beta, c, alpha = GENERATION_COST[dim]
-        assert a > 0 and beta >= 1 and c > 0 and alpha >= 1
+        for protocol in ("frictionless", "frictional"):
+            a, beta, c, alpha = GENERATION_COST[protocol][dim]
+            assert a > 0 and beta >= 1 and c > 0 and alpha >= 1
+        for n in (500, 2000, 8000, 10**5):
+            frictionless, frictional = (generation_cost(n, dim, p) for p in ("frictionless", "frictional"))
+            assert frictional.cpu_seconds > frictionless.cpu_seconds
+            assert frictional.memory_bytes >= frictionless.memory_bytes
+
+
+def test_a_frictional_compaction_is_estimated_as_one(tmp_path, capsys):
+    """30,000 spheres: within the hour frictionless, beyond it with friction."""
+    assert generation_cost(30_000, 3).cpu_seconds < GENERATION_TIME_LIMIT_S
+    rc, _, err = cli_result(capsys, "pack", *GLASS_BEADS, "--n", "30000", "--protocol", "frictional", "-o",
+                            tmp_path / "p.npz")
+    assert rc == 2 and "generating 30000 spheres by frictional compaction would need about" in err, err
+    assert "CPU time, beyond the limit of 1 h" in err
 
 
 def test_a_sweep_case_the_machine_cannot_finish_is_refused_when_the_file_is_read(tmp_path, capsys):

@@ -342,7 +342,7 @@ def _cmd_pack(args) -> int:
     if not args.force:  # (before any work: the estimate from the measured cost per particle)
         from .generation import check_generation_cost
 
-        check_generation_cost(n, dim)
+        check_generation_cost(n, dim, args.protocol or (pre.protocol if pre is not None else "frictionless"))
     import numpy as np
 
     spread = spec["polydispersity"]

@@ -1303,28 +1303,35 @@ def carry_state(law, contacts: ContactSet, radii: np.ndarray, result):
 
 
 # ------------------------------------------------------------------ cost estimate
-#: Measured cost of :func:`generate_packing`, by dimension: ``(a, beta, c, alpha)`` for
-#: a peak resident memory of ``a n^beta`` bytes above the interpreter's and a CPU time
-#: of ``c n^alpha`` seconds (one core; the wall time on an idle one).  Measured with
-#: ``benchmarks/bench_generation_cost.py`` on the 2-core development machine
-#: (2026-12-22, other jobs on the cores): VmHWM of /proc/self/status in a fresh process
+#: Measured cost of :func:`generate_packing`, by protocol and dimension:
+#: ``(a, beta, c, alpha)`` for a peak resident memory of ``a n^beta`` bytes above the
+#: interpreter's and a CPU time of ``c n^alpha`` seconds (one core; the wall time on an
+#: idle one).  Measured with ``benchmarks/bench_generation_cost.py`` on the 2-core
+#: development machine (2026-12-22): VmHWM of /proc/self/status in a fresh process
 #: that has generated a 60-particle packing first, then the measured one; user + sys
-#: CPU time; frictionless protocol, seed 0; one-size spheres (d = 0.6 mm, 69 kPa,
-#: G = 29 GPa, nu = 0.2, 15 degrees) and two-size disks (12.7 mm and 1/1.4 of it, half
-#: each, 17.25 kPa, G = 2.1 GPa, nu = 0.1).  Measured (n: peak above the interpreter,
-#: CPU time):
+#: CPU time; the first seed that generates (0, else 1, 2); one-size spheres
+#: (d = 0.6 mm, 69 kPa, G = 29 GPa, nu = 0.2, 15 degrees) and two-size disks (12.7 mm
+#: and 1/1.4 of it, half each, 17.25 kPa, G = 2.1 GPa, nu = 0.1).  Measured (n: peak
+#: above the interpreter, CPU time):
 #:
-#: * spheres: 500: 9.8 MB, 2.0 s; 2000: 82 MB, 33.5 s; 8000: 448 MB, 182.5 s;
-#: * disks:   500: 2.3 MB, 2.1 s; 2000: 12.7 MB, 7.8 s; 8000: 71 MB, 40.8 s.
+#: * frictionless, spheres: 500: 9.8 MB, 2.0 s; 2000: 82 MB, 33.5 s; 8000: 448 MB, 182.5 s;
+#: * frictionless, disks:   500: 2.3 MB, 2.1 s; 2000: 12.7 MB, 7.8 s; 8000: 71 MB, 40.8 s;
+#: * frictional, spheres:   500: 148 MB, 20.2 s; 2000: 192 MB, 142 s;
+#: * frictional, disks:     500: 25 MB, 19.2 s; 2000: 64 MB, 120 s.
 #:
 #: The power laws pass through the two largest sizes, the regime that extrapolates (up
 #: to ~2000 spheres one SuperLU factorization solves each Newton system, above it the
-#: nested dissection: the module docstring); they overestimate the smallest size (500
-#: spheres: 3.0x the time, 1.5x the memory).  The frictional protocol (the relaxation
-#: engine's compaction) is estimated with the same constants.  An hour of CPU time is
-#: about 92,000 spheres (8.8 GB) or 340,000 disks; 10 million spheres, 2.8 TB and 13
-#: days: an extrapolation over three decades, but far beyond either limit.
-GENERATION_COST = {2: (969.8, 1.2467, 8.767e-4, 1.1959), 3: (7458.0, 1.2243, 3.103e-3, 1.2220)}
+#: nested dissection: the module docstring); the frictionless ones overestimate the
+#: smallest size (500 spheres: 3.0x the time, 1.5x the memory).  The frictional peaks
+#: include the relaxation engine's start-up (the 500-particle peak is mostly that), so
+#: their memory is the larger of the frictionless law and the measured increase per
+#: particle from 500 to 2000 (29 kB a sphere, below the frictionless law above 450; 26 kB
+#: a disk, above it up to 620,000).  An hour of CPU time is about 92,000 spheres (8.8 GB)
+#: or 340,000 disks frictionless, 20,000 spheres or 26,000 disks frictional; 10 million
+#: spheres, 2.8 TB and 13 days: an extrapolation over three decades, far beyond either
+#: limit.
+GENERATION_COST = {"frictionless": {2: (969.8, 1.2467, 8.767e-4, 1.1959), 3: (7458.0, 1.2243, 3.103e-3, 1.2220)},
+                   "frictional": {2: (26.0e3, 1.0, 5.277e-3, 1.3197), 3: (7458.0, 1.2243, 3.200e-3, 1.4079)}}
 
 #: Generations estimated to run longer than this (CPU seconds; an hour) are refused
 #: unless forced (``granmech pack --force``)
@@ -1342,9 +1349,10 @@ class GenerationCost:
     cpu_seconds: float
 
 
-def generation_cost(n: int, dim: int) -> GenerationCost:
-    """The estimate of :data:`GENERATION_COST` for ``n`` particles (``dim`` 2 or 3)."""
-    a, beta, c, alpha = GENERATION_COST[dim]
+def generation_cost(n: int, dim: int, protocol: str = "frictionless") -> GenerationCost:
+    """The estimate of :data:`GENERATION_COST` for ``n`` particles (``dim`` 2 or 3) and
+    the generation ``protocol`` (:data:`PROTOCOLS`)."""
+    a, beta, c, alpha = GENERATION_COST[protocol][dim]
     return GenerationCost(int(n), int(dim), a * float(n) ** beta, c * float(n) ** alpha)
 
 
@@ -1397,7 +1405,8 @@ def _seconds_text(value: float) -> str:
     return f"{value:.2g} s"
 
 
-def check_generation_cost(n: int, dim: int, time_limit: float = GENERATION_TIME_LIMIT_S,
+def check_generation_cost(n: int, dim: int, protocol: str = "frictionless",
+                          time_limit: float = GENERATION_TIME_LIMIT_S,
                           memory: int | None = None,
                           fix: str = "use fewer particles, or add --force to start it anyway") -> GenerationCost:
     """Refuse, in one line with the estimates and the limits, a generation that the
@@ -1413,7 +1422,7 @@ def check_generation_cost(n: int, dim: int, time_limit: float = GENERATION_TIME_
     ------
     GranmechError
     """
-    cost = generation_cost(n, dim)
+    cost = generation_cost(n, dim, protocol)
     memory = available_memory() if memory is None else memory
     over = []
     if memory is not None and cost.memory_bytes > memory:
@@ -1424,6 +1433,7 @@ def check_generation_cost(n: int, dim: int, time_limit: float = GENERATION_TIME_
                     f"{_seconds_text(time_limit)}")
     if over:
         what = "disks" if dim == 2 else "spheres"
-        raise GranmechError(f"generating {n} {what} would need {'; and '.join(over)} (estimated from the measured "
+        how = " by frictional compaction" if protocol == "frictional" else ""
+        raise GranmechError(f"generating {n} {what}{how} would need {'; and '.join(over)} (estimated from the measured "
                             f"costs, granmech.generation.GENERATION_COST); {fix}")
     return cost

@@ -618,7 +618,7 @@ def _check_generation(spec: dict, law, values: dict) -> None:
         raise _bad(_where("protocol", values), "frictional compacts with friction: give a hertz-mindlin law with "
                    "a friction angle")
     try:  # (the estimate from the measured cost per particle: a case the machine cannot finish)
-        check_generation_cost(spec["n"], spec["dim"], fix="use fewer particles")
+        check_generation_cost(spec["n"], spec["dim"], spec["protocol"], fix="use fewer particles")
     except GranmechError as exc:
         raise _bad(_where("n", values), str(exc)) from None
     radii = make_radii(spec["n"], spec["dim"], spec["diameter"], spec["size_ratio"], spec["small_fraction"])
