@@ -2,7 +2,9 @@
 
 Facts: a 10-million-sphere ``pack`` is refused at once (well under a second, nothing
 generated, the estimate and the limit in its one line), ``--force`` lifts the refusal,
-the paper's and the tests' sizes are not refused; ``--workers`` beyond the usable cores
+the paper's and the tests' sizes are not refused, a frictional compaction is estimated
+as one, a sweep case or a study (``reproduce --particles``) beyond the machine is refused
+before anything runs; ``--workers`` beyond the usable cores
 is capped, with a note, by ``sweep`` and ``reproduce --seeds`` alike, and their help says
 so; generation says what it does before its first step; a sweep on a local cluster
 writes nothing on stderr but granmech's own lines, even when Dask warns (its warnings go
