@@ -91,7 +91,7 @@ def test_ctrl_c_at_random_moments_of_a_relaxation_run_ends_with_130_and_one_line
         '[packing]', 'file = "p.npz"',
         '[law]', 'name = "hertz-mindlin"', 'shear_modulus = 2.9e9', 'poisson_ratio = 0.2', 'friction_angle = 15.0',
         '[loading]', f'confinement = {json.dumps(float(abs(np.trace(res.stress)) / 3))}', 'control = "strain"',
-        'increment = 2e-4', 'max_axial_strain = 0.2', 'max_increments = 5000',
+        'increment = 5e-5', 'max_axial_strain = 0.2', 'max_increments = 50000',  # (never ends in the test)
         '[solver]', 'methods = ["simulation"]', 'engine = "relaxation"',
         '[output]', 'folder = "run"']) + "\n")
     rng = np.random.default_rng(5)
@@ -101,10 +101,11 @@ def test_ctrl_c_at_random_moments_of_a_relaxation_run_ends_with_130_and_one_line
                                 cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         hist = tmp_path / "run" / "simulation" / "history.csv"
         start = hist.read_text().count("\n") if hist.exists() else 0
-        deadline = time.time() + 120
+        deadline = time.time() + 600  # (a loaded machine: the interpreter, numba's cache)
         while proc.poll() is None and time.time() < deadline and (
                 not hist.exists() or hist.read_text().count("\n") < start + 2):
             time.sleep(0.01)
+        assert hist.exists() and hist.read_text().count("\n") >= start + 2, "the run wrote no increment in 600 s"
         time.sleep(float(rng.uniform(0.0, 0.6)))
         assert proc.poll() is None, "the run ended before it was interrupted"
         proc.send_signal(signal.SIGINT)

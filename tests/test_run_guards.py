@@ -87,12 +87,15 @@ def test_a_resume_started_while_the_run_works_is_refused_and_the_run_ends_intact
     first) while the first goes on; interrupted, it leaves one row per increment, and
     its resume ends the run."""
     config = tmp_path / "r.toml"
-    config.write_text(_toml(_raw(packing_file, "r", max_increments=100000, max_stress_ratio=50.0, increment=5.0)))
+    # (strain steps of 1e-7: the run cannot end, not even at a peak, while the test works)
+    config.write_text(_toml(_raw(packing_file, "r", control="strain", increment=1e-7, max_axial_strain=0.5,
+                                 max_stress_ratio=50.0, max_increments=10**7)))
     first = _cli(config)
     hist = tmp_path / "r" / "simulation" / "history.csv"
-    deadline = time.time() + 120
+    deadline = time.time() + 600  # (a loaded machine: the interpreter, numba's cache)
     while (not hist.exists() or hist.read_text().count("\n") < 3) and time.time() < deadline:
         time.sleep(0.02)
+    assert first.poll() is None, first.stderr.read().decode()
     for extra in ("--resume", "--overwrite"):
         second = subprocess.run([sys.executable, "-m", "granmech.cli", "run", str(config), "--quiet", extra],
                                 cwd=tmp_path, capture_output=True, text=True)
