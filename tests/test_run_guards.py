@@ -197,3 +197,20 @@ def test_a_kill_and_resume_leave_only_the_files_the_run_keeps(tmp_path, referenc
     assert (mdir / "history.csv").read_bytes() == (reference / "history.csv").read_bytes()
     a, b = _arrays(mdir / "increments" / "00010.npz"), _arrays(reference / "increments" / "00010.npz")
     assert all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_a_sweep_folder_another_process_works_in_is_refused_and_nothing_written(tmp_path):
+    from test_sweep import _grid, _write
+
+    from granmech.sweep import load_sweep, run_sweep
+
+    sweep = load_sweep(str(_write(tmp_path, _grid(pressures="[17.25e3]", seeds="[0]"))))
+    holder = _holding(Path(sweep.folder))
+    try:
+        for resume in (False, True):
+            with pytest.raises(GranmechError, match=rf"in use by another granmech process \(pid {holder.pid}"):
+                run_sweep(sweep, resume=resume)
+        assert os.listdir(sweep.folder) == []
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
