@@ -8,7 +8,6 @@ on it; a row edited to ``nan`` was silently dropped (stage 4 disappeared).
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import shutil
