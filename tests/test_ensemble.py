@@ -44,7 +44,8 @@ def test_reproduce_seeds_end_to_end_and_resume(tmp_path):
     """Two seeds of the quick study on 24-particle packings: each seed's own study and
     report, the ensemble table over both, and a resume that keeps both seeds untouched."""
     out = tmp_path / "ens"
-    args = ["reproduce", "--quick", "--particles", "24", "--seeds", "0-1", "--workers", "1", "--quiet",
+    # (two local workers: CI's two cores run the two seeds at once)
+    args = ["reproduce", "--quick", "--particles", "24", "--seeds", "0-1", "--workers", "2", "--quiet",
             "--out", str(out)]
     assert main(args) == 0
     result = json.loads((out / "ensemble.json").read_text())
@@ -67,7 +68,7 @@ def test_reproduce_seeds_end_to_end_and_resume(tmp_path):
     # round-off: the load step x (1 + 1e-13) leaves every ensemble verdict as it was
     from granmech.ensemble import reproduce_seeds
 
-    again = reproduce_seeds(str(tmp_path / "perturbed"), [0, 1], quick=True, particles=24, workers=1,
+    again = reproduce_seeds(str(tmp_path / "perturbed"), [0, 1], quick=True, particles=24, workers=2,
                             load_step_scale=1 + 1e-13)
     assert {(c["key"], c["packing"]): c["verdict"] for c in again["claims"]} == \
         {(c["key"], c["packing"]): c["verdict"] for c in result["claims"]}
