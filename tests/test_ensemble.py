@@ -93,7 +93,7 @@ def test_paper_z_study_spans_the_coordination_number_by_its_protocols(tmp_path):
     from granmech.claims import FAILS, HOLDS, UNDETERMINED
     from granmech.ensemble import paper_z, paper_z_html
 
-    r = paper_z(str(tmp_path / "z"), [0], quick=True, particles=40, workers=1, packings=("C", "A"),
+    r = paper_z(str(tmp_path / "z"), [0], quick=True, particles=40, workers=2, packings=("C", "A"),
                 values={"C": (0.0, 5.0, 15.0), "A": (1.0, 3.0, 5.0)})
     for letter, more_with_value in (("C", False), ("A", True)):
         res = r["packings"][letter]
