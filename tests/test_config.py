@@ -599,3 +599,15 @@ def test_the_configuration_page_is_the_declared_schema():
 
     page = (Path(__file__).resolve().parents[1] / "docs" / "configuration.md").read_text(encoding="utf-8")
     assert page.rstrip().endswith(describe_schema().rstrip())
+
+
+def test_an_inertial_number_of_a_dynamic_test_is_refused_with_the_reason():
+    """The relaxation engine approximates the quasi-static path; beyond I = 1e-3 the
+    loading is a dense flow (the grains' inertia shapes it), so the key's range ends
+    there and the refusal says why."""
+    from granmech.config import SCHEMA, check_value
+
+    key = SCHEMA["solver"]["inertial_number"]
+    assert check_value(key, 1e-3) == 1e-3 and check_value(key, 1.5e-4) == 1.5e-4
+    with pytest.raises(GranmechError, match=r"in \[1e-7, 1e-3\].*got 0.002; beyond 1e-3 .* not the quasi-static"):
+        check_value(key, 2e-3)

@@ -159,9 +159,9 @@ class Key:
 
 
 def _key(section: str, name: str, kind: str, doc: str, default: object = REQUIRED, range: str | None = None,
-         unit: str = "", choices: tuple = (), law: str | None = None) -> Key:
+         unit: str = "", choices: tuple = (), law: str | None = None, note: str = "") -> Key:
     return Key(section, name, kind, doc, default, Interval.parse(range) if range else None, unit, tuple(choices),
-               law)
+               law, note)
 
 
 _BY_TYPE = {"float": "number", "int": "integer", "bool": "boolean", "str": "choice"}
@@ -230,8 +230,10 @@ SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for sect
         _key("solver", "tolerance_relaxation", "number", "relaxation engine: largest unbalanced-force ratio "
              "(mean unbalanced force / mean contact force) and relative stress error of a recorded state",
              1e-4, "[1e-8, 1e-1]", "dimensionless"),
-        _key("solver", "inertial_number", "number", "relaxation engine: inertial number of the loading",
-             INERTIAL_NUMBER, "[1e-7, 1e-1]", "dimensionless"),
+        _key("solver", "inertial_number", "number", "relaxation engine: inertial number of the loading "
+             "(quasi-static at most 1e-3; beyond, the path is a dense flow, not a quasi-static one)",
+             INERTIAL_NUMBER, "[1e-7, 1e-3]", "dimensionless",
+             note="beyond 1e-3 the grains' inertia shapes the path: a dynamic test, not the quasi-static one"),
         _key("solver", "polish", "boolean", "relaxation engine: finish every recorded state by Newton to "
              "solver.tolerance", False),
     ),
