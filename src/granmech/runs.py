@@ -582,18 +582,13 @@ class _Writer:
             except ValueError:
                 continue
             kept.setdefault(int(r[0]), r)
-        on_file = set(files)
-        for index in sorted(on_file & set(kept)):
-            stored = _stored_row(_increment_path(self.mdir, index))
-            recorded = dict(zip(header, kept[index]))
-            if any(_csv_text(stored[k]) != recorded[k] for k in stored):
-                del kept[index]
-        missing = [k for k in range(1, last + 1) if k not in kept]
-        for index in missing:
-            if index in on_file and index not in kept:  # its file records it: no replay
-                ss_k, _ = load_state(_increment_path(self.mdir, index))
-                row = {**_stored_row(_increment_path(self.mdir, index)),
-                       **contact_fractions(self.start, ss_k, self.mu)}
+        for index in files[1:]:  # (an increment with a file: its row is the file's record)
+            path = _increment_path(self.mdir, index)
+            stored = _stored_row(path)
+            recorded = dict(zip(header, kept[index])) if index in kept else None
+            if recorded is None or any(_csv_text(stored[k]) != recorded[k] for k in stored):
+                ss_k, _ = load_state(path)
+                row = {**stored, **contact_fractions(self.start, ss_k, self.mu)}
                 kept[index] = [_csv_text(row[k]) for k in header]
         missing = [k for k in range(1, last + 1) if k not in kept]
         if missing:
