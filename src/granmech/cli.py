@@ -339,10 +339,11 @@ def _cmd_pack(args) -> int:
         raise GranmechError("--small-fraction does nothing without --size-ratio (the small/large diameter "
                             "ratio, in (0, 1)): every particle would have the same size")
     law, law_meta = _law_from_args(args, preset=pre)
+    protocol = args.protocol or (pre.protocol if pre is not None else "frictionless")
     if not args.force:  # (before any work: the estimate from the measured cost per particle)
         from .generation import check_generation_cost
 
-        check_generation_cost(n, dim, args.protocol or (pre.protocol if pre is not None else "frictionless"))
+        check_generation_cost(n, dim, protocol)
     import numpy as np
 
     spread = spec["polydispersity"]
@@ -352,7 +353,6 @@ def _cmd_pack(args) -> int:
                           rng=None if spread == 0 else np.random.default_rng(args.seed))
 
     radii = radii_of(n)
-    protocol = args.protocol or (pre.protocol if pre is not None else "frictionless")
     least = minimum_particles(dim, radii_of, phi0, protocol)  # (before any work, exactly for these sizes)
     if n < least:
         raise GranmechError(f"--n {n}: a periodic cell needs at least {least} of these particles (in the cell of "
