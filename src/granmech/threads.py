@@ -127,3 +127,63 @@ def environment_differences(recorded: dict | None, current: dict) -> list[str]:
         if version != now.get(name):
             out.append(f"{name} {version} (now {now.get(name)})")
     return out
+
+
+# ------------------------------------------------------------------ compiled kernels' threads
+#: What ``threads`` means when it is not given: every usable core (:func:`default_threads`)
+DEFAULT_THREADS = None
+
+
+def default_threads() -> int:
+    """The threads of the compiled kernels when none are asked for: every core this
+    process may run on (:func:`granmech.parallel.usable_cores`), at most numba's pool."""
+    from .parallel import usable_cores
+
+    return max(1, min(usable_cores(), _numba_pool()))
+
+
+def _numba_pool() -> int:
+    import numba
+
+    return int(numba.config.NUMBA_NUM_THREADS)
+
+
+def check_threads(threads, where: str = "threads") -> int:
+    """``threads`` as a count of kernel threads: None for :func:`default_threads`, else an
+    integer of at least 1 (refused otherwise, in one line); more than numba's pool
+    (``NUMBA_NUM_THREADS``, the cores at start-up) is capped to it."""
+    from .errors import GranmechError
+
+    if threads is None:
+        return default_threads()
+    if isinstance(threads, bool) or not isinstance(threads, (int,)) or threads < 1:
+        raise GranmechError(f"{where} must be a whole number of at least 1, got {threads!r}")
+    return min(int(threads), _numba_pool())
+
+
+class kernel_threads(contextlib.ContextDecorator):
+    """Context manager: the parallel compiled kernels (numba ``prange``: the relaxation
+    engine's force loop and integrator, generation's FIRE) run on ``threads`` threads
+    inside (None: :func:`default_threads`), and the caller's count is restored at the end.
+
+    The kernels' results do not depend on the count: every parallel loop writes its own
+    entries only (a contact's forces, a particle's sums gathered over its contacts in a
+    fixed order) and every sum over contacts or particles is taken in one fixed order, so
+    a run on 1, 2 or 16 threads gives the same bits.  numba's setting is per thread of the
+    process, so concurrent callers do not interfere."""
+
+    def __init__(self, threads=None):
+        self.threads = check_threads(threads)
+
+    def __enter__(self):
+        import numba
+
+        self._before = numba.get_num_threads()
+        numba.set_num_threads(self.threads)
+        return self
+
+    def __exit__(self, *exc):
+        import numba
+
+        numba.set_num_threads(self._before)
+        return False
