@@ -49,6 +49,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -64,7 +65,7 @@ from .mechanics.assembly import internal_forces, stress
 from .mechanics.kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor
 from .packing import Packing
 from .plausibility import check_packing
-from .threads import one_blas_thread
+from .threads import kernel_threads, one_blas_thread
 
 #: largest seed of a generated packing, declared once for the command line (--seed) and
 #: the run configuration (packing.seed): NumPy's ``default_rng`` takes any non-negative
@@ -284,15 +285,18 @@ def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
 
     The pairs of a neighbour list keep the periodic image they had at its rebuild
     (their centres move less than the skin between rebuilds), so a step is one pass
-    over the pairs and one scatter of the net forces, with no matrix inverse: the
+    over the pairs and one gather of the net forces, with no matrix inverse: the
     coordinates, the cell vectors and the image offsets are the columns of one (d, M)
     array that each step's stretch maps at once.  Particle and cell dofs share one
-    state vector; the d x d algebra is done on Python floats.  The pair work and the
-    velocity and position updates are compiled (:mod:`granmech.generation_kernels`),
-    with the floating-point operations of the NumPy formulation they replaced in the
-    same order (the net forces summed as ``np.bincount`` sums them), so the relaxation
-    is bit for bit what it was; the reductions that go to BLAS (the virial, the dot
-    products, the cell map) are still NumPy calls.
+    state vector.  The steps between two rebuilds run in compiled chunks
+    (:func:`granmech.generation_kernels.fire_run`, parallel on the threads of
+    :class:`granmech.threads.kernel_threads`; this function rebuilds the lists, reports
+    progress and notices Ctrl-C between chunks), with the floating-point operations of
+    the NumPy formulation they replaced in the same order -- the net forces summed as
+    ``np.bincount`` sums them, the virial, the dot products and the cell map as
+    OpenBLAS's Haswell kernels sum them -- so the relaxation is bit for bit what it was
+    on the development machine, and the same on any number of threads.  (The 2D
+    Hertz-Mindlin law and a generic law are evaluated here, in NumPy, once a step.)
 
     ``resume`` (a dict, filled on return) carries the velocities and the FIRE
     parameters over to a next call that continues from the returned state.
@@ -313,15 +317,10 @@ def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
     # step beyond the stability limit of the stiffest contacts (a stable relaxation
     # restarts some 25 times in 20,000 steps)
     dt, dt_max, dt_min = _FIRE["dt0"], _FIRE["dt_max" if harmonic else "law_dt_max"], 1e-4
-    restarts = []
     alpha0, f_inc, f_dec, f_alpha, n_min = _FIRE["alpha0"], 1.1, 0.5, _FIRE["f_alpha"], _FIRE["n_min"]
     alpha = alpha0
     mass_cell = _FIRE["mass_cell"] * n
     sq = math.sqrt(mass_cell)
-    sym = [(a * d + b, b * d + a, p_target if a == b else 0.0) for a in range(d) for b in range(d)]
-    diag = [a * d + a for a in range(d)]
-    eye = np.eye(d).ravel().tolist()
-    xt = np.ascontiguousarray(pos.T, dtype=float)  # (d, N)
     cell = np.array(cell, dtype=float)
     state_v = np.zeros(nd + dd)  # particle velocities (d, N), then the cell's
     since_neg = 0
@@ -332,107 +331,72 @@ def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
     if max_steps <= 0:
         return np.array(pos, dtype=float), cell, np.full((d, d), np.nan), 0
     max_move = 0.4 * skin
-    moved = math.inf  # bound on the largest displacement since the last rebuild
-    strained = 0.0  # bound on the cell change since the last rebuild, / (d |cell|)
-    vnorm = 0.0
-    cols = ref_x = ref_cell = None  # (set by the rebuild of step 0)
-    ref_size = 1.0
     state_f = np.zeros(nd + dd)  # net forces (d, N), then the cell's generalised forces
+    # the FIRE scalars and counters that go on from chunk to chunk (kernels.F_*, I_*)
+    fs = np.zeros(_kernels.F_S_ERR + dd)
+    fs[[_kernels.F_DT, _kernels.F_DT_MAX, _kernels.F_ALPHA]] = dt, dt_max, alpha
+    ints = np.zeros(5, dtype=np.int64)
+    ints[_kernels.I_SINCE_NEG] = since_neg
+    restarts = np.zeros(_kernels.N_RESTARTS, dtype=np.int64)
+    moves = np.empty(-(-n // _kernels._MOVE_BLOCK))
+    xt = np.ascontiguousarray(pos.T, dtype=float)  # (d, N)
+    cols = None
     next_report = time.perf_counter() + 1.0
-    for step in range(max_steps):
+    limit = 8  # steps a chunk: doubled or halved towards 0.05-0.2 s a call
+    code = _kernels.REBUILD
+    while True:
         check_interrupt()
-        if moved > max_move or d * strained > 0.019:
-            rebuild = moved == math.inf
-            if not rebuild:
-                moved = float(_kernels.largest_change(cols, ref_x, n))  # np.abs(xt - ref_x).max()
-                change = float(np.abs(cols[:, n:n + d] - ref_cell).max())
-                strained = change / (d * ref_size)
-                rebuild = moved > max_move or change > 0.02 * ref_size
-            if rebuild:
-                cell = np.array(cols[:, n:n + d]) if step else cell
-                pk = Packing.create(xt.T, radii, cell)
-                i, j, shift = candidate_pairs(pk, 2 * rmax + skin)
-                n_pairs = len(i)
-                images, image_of = _image_table(shift)
-                image_col = n + d + image_of
-                cols = np.concatenate([pk.positions.T, cell, cell @ images.T.astype(float)], axis=1)
-                xt = cols[:, :n]
-                rsum = radii[i] + radii[j]
-                kind, scale, pre = normal_force.compiled(i, j)
-                if kind < 0:
-                    pair_force = normal_force.pairs(i, j)
-                delta = np.empty((d, n_pairs))  # branch vectors
-                fvec = np.empty((d, n_pairs))  # force / |l| times l, on j
-                dist = np.empty(n_pairs)
-                ov = np.empty(n_pairs)
-                coef = np.empty(n_pairs)  # force / |l|
-                ref_x, ref_cell = xt.copy(), cell.copy()
-                ref_size = float(np.abs(cell).max())
-                vol = abs(float(np.linalg.det(cell)))
-                moved, strained = 0.0, 0.0
-        # the pair work (compiled; the net forces summed in the order of np.bincount)
-        if kind >= 0:
-            n_on = _kernels.pair_step(cols, i, j, image_col, rsum, kind, scale, pre, coef, delta, dist, ov,
-                                      fvec, state_f, n)
-        else:
-            _kernels.pair_geometry(cols, i, j, image_col, rsum, delta, dist, ov)
-            coef = np.array(pair_force(np.maximum(ov, 1e-300)), dtype=float)  # (a copy: overwritten)
-            n_on = _kernels.pair_forces(kind, 0.0, pre, coef, ov, dist, delta, fvec, i, j, state_f, n)
-        force = state_f[:nd]
-        vir = (fvec @ delta.T).ravel().tolist()  # sum_c (f/|l|) l (x) l
-        h = 0.5 / vol
-        s_err = [h * (vir[ab] + vir[ba]) - p for ab, ba, p in sym]  # sigma - p I
-        g = vol / sq
-        state_f[nd:] = [g * s for s in s_err]
-        mean_f = sum(vir[k] for k in diag) / (max(n_on, 1) * two_rmean)
-        ff = float(np.vdot(force, force))
-        f_lim = ftol * max(mean_f, 1e-300)
-        if (n_on > 0 and ff <= nd * f_lim * f_lim and max(map(abs, s_err)) <= stol * p_target
-                and max(force.max(), -force.min()) <= f_lim):
-            sig = np.array(s_err).reshape(d, d) + p_target * np.eye(d)
-            if resume is not None:
-                resume.update(v=state_v, dt=dt, alpha=alpha, since_neg=since_neg, dt_max=dt_max)
-            return np.ascontiguousarray(xt.T), np.array(cols[:, n:n + d]), sig, step
-        power = float(np.vdot(state_f, state_v))
-        if power > 0:
-            since_neg += 1
-            if since_neg > n_min:
-                dt = min(dt * f_inc, dt_max)
-                alpha *= f_alpha
-        else:
-            if not harmonic:
-                restarts.append(step)
-                if len(restarts) > 20:
-                    if step - restarts.pop(0) < 400:
-                        dt_max *= 0.9
-                        restarts.clear()
-            since_neg = 0
-            dt = max(dt * f_dec, dt_min)
-            alpha = alpha0
-            moved += 0.5 * dt * vnorm
-        # (restart: x -= dt/2 v, v = 0); v += dt f
-        _kernels.kick(cols, state_v, state_f, dt, 0.5 * dt, power <= 0, n)
-        vnorm = math.sqrt(float(np.vdot(state_v, state_v)))
-        fnorm = math.sqrt(ff + g * g * sum(s * s for s in s_err))
-        # (fnorm > 0: v = (1 - alpha) v + alpha |v| / |f| f); x += dt v
-        _kernels.mix_and_move(cols, state_v, state_f, 1 - alpha, alpha * vnorm / fnorm if fnorm > 0 else 0.0,
-                              fnorm > 0, dt, n)
-        moved += dt * vnorm  # |v|_inf <= |state_v|_2 <= vnorm
-        c = dt / sq
-        stretch = [min(max(c * w, -0.01), 0.01) for w in state_v[nd:].tolist()]
-        strained += max(map(abs, stretch))
-        grad = [e + s for e, s in zip(eye, stretch)]
-        vol *= _det(grad, d)
-        cols = np.array(grad).reshape(d, d) @ cols
-        xt = cols[:, :n]
+        if code == _kernels.REBUILD:
+            # a new neighbour list (at the first step: of the given cell)
+            cell = np.array(cols[:, n:n + d]) if cols is not None else cell
+            pk = Packing.create(xt.T, radii, cell)
+            i, j, shift = candidate_pairs(pk, 2 * rmax + skin)
+            n_pairs = len(i)
+            images, image_of = _image_table(shift)
+            image_col = n + d + image_of
+            cols = np.concatenate([pk.positions.T, cell, cell @ images.T.astype(float)], axis=1)
+            xt = cols[:, :n]
+            rsum = radii[i] + radii[j]
+            kind, scale, pre = normal_force.compiled(i, j)
+            if kind < 0:
+                pair_force = normal_force.pairs(i, j)
+            blocks = _kernels.gemm_blocks(n_pairs)
+            vpart = np.empty((len(blocks) - 1, dd))
+            counts = np.empty(len(blocks) - 1, dtype=np.int64)
+            lists = _kernels.pair_lists(i, j, n)
+            fvec = np.empty((d, n_pairs))  # force / |l| times l, on j
+            if kind < 0:  # (the law's forces from NumPy: the geometry is kept for them)
+                delta, dist, ov, coef = np.empty((d, n_pairs)), np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)
+            else:
+                delta, dist, ov, coef = np.empty((d, 0)), np.empty(0), np.empty(0), np.empty(0)
+            ref_x, ref_cell = xt.copy(), cell.copy()
+            fs[_kernels.F_REF_SIZE] = float(np.abs(cell).max())
+            fs[_kernels.F_VOL] = abs(float(np.linalg.det(cell)))
+            fs[_kernels.F_MOVED] = fs[_kernels.F_STRAINED] = 0.0
+        elif code == _kernels.NEED_FORCES:
+            coef[:] = pair_force(np.maximum(ov, 1e-300))
+        start = time.perf_counter()
+        code = _kernels.fire_run(cols, n, i, j, image_col, rsum, kind, scale, pre, coef, delta, dist, ov, fvec,
+                                 blocks, vpart, counts, *lists, state_v, state_f, ref_x, ref_cell, moves, restarts,
+                                 fs, ints, p_target, ftol, stol, max_steps, harmonic, sq, two_rmean, max_move, dt_min,
+                                 alpha0, f_inc, f_dec, f_alpha, n_min, limit,
+                                 n_pairs >= _kernels.PARALLEL_FROM and numba.get_num_threads() > 1)
+        if code == _kernels.CONVERGED or code == _kernels.MAX_STEPS:
+            break
+        if code == _kernels.CHUNK:
+            took = time.perf_counter() - start
+            limit = limit * 2 if took < 0.05 else (max(1, limit // 2) if took > 0.2 else limit)
+        # (also between a rebuild's chunks: a compaction far from jamming rebuilds often)
         if progress is not None and time.perf_counter() >= next_report:  # (every second)
             next_report = time.perf_counter() + 1.0
-            progress(f"structure: step {step}, reduced pressure "
-                     f"{p_target + sum(s_err[k] for k in diag) / d:.3e}")
-    sig = np.array(s_err).reshape(d, d) + p_target * np.eye(d)
+            s_err = fs[_kernels.F_S_ERR:]
+            progress(f"structure: step {int(ints[_kernels.I_STEP]) - 1}, reduced pressure "
+                     f"{p_target + sum(s_err[a * d + a] for a in range(d)) / d:.3e}")
+    sig = fs[_kernels.F_S_ERR:].reshape(d, d) + p_target * np.eye(d)
     if resume is not None:
-        resume.update(v=state_v, dt=dt, alpha=alpha, since_neg=since_neg, dt_max=dt_max)
-    return np.ascontiguousarray(xt.T), np.array(cols[:, n:n + d]), sig, max_steps
+        resume.update(v=state_v, dt=float(fs[_kernels.F_DT]), alpha=float(fs[_kernels.F_ALPHA]),
+                      since_neg=int(ints[_kernels.I_SINCE_NEG]), dt_max=float(fs[_kernels.F_DT_MAX]))
+    return np.ascontiguousarray(cols[:, :n].T), np.array(cols[:, n:n + d]), sig, int(ints[_kernels.I_STEP])
 
 
 # ------------------------------------------------------------------ Newton
@@ -1060,7 +1024,7 @@ PROTOCOLS = ("frictionless", "frictional")
 @one_blas_thread()
 def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, seed: int = 0,
                      initial_fraction: float | None = None, force_tolerance: float = 1e-9,
-                     progress=None, protocol: str = "frictionless") -> ConfinementResult:
+                     progress=None, protocol: str = "frictionless", threads: int | None = None) -> ConfinementResult:
     """Random periodic packing compressed isotropically to ``pressure`` under ``law``.
 
     ``protocol="frictional"`` (:func:`frictional_packing`) compacts with the law's
@@ -1079,6 +1043,9 @@ def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, 
         Confining stress (Pa).
     seed : int
         Same seed, same packing (bit for bit).
+    threads : int, optional
+        Threads of the compiled FIRE loop (:class:`granmech.threads.kernel_threads`;
+        default every usable core).  The packing is the same bits on any count.
 
     Returns
     -------
@@ -1092,22 +1059,24 @@ def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, 
         pressures a dense 2D packing may come out with a negative void ratio).
     """
     require(protocol in PROTOCOLS, f"unknown generation protocol {protocol!r}; use one of {', '.join(PROTOCOLS)}")
+    pool = kernel_threads(threads)  # (checked before any work)
     if progress is not None:  # (at once: the first steps of a large packing take a while)
         progress(f"placing {n} {'disks' if dim == 2 else 'spheres'} ({protocol} compaction)")
-    try:
-        if protocol == "frictional":
-            result = frictional_packing(n, dim, radii, law, pressure, seed, force_tolerance, progress)
-        else:
-            result = _generate_packing(n, dim, radii, law, pressure, seed, initial_fraction, force_tolerance,
-                                       progress)
-    except CellTooSmallError:
-        # contact detection reports the cell in the reduced units of the relaxation
-        # (lengths in mean diameters): say it in metres, with the cause and the fix
-        rmax = float(np.max(radii))
-        raise GranmechError(
-            f"{n} particles are too few for a periodic cell: during the compression the cell became "
-            f"narrower than {_MIN_CELL_IN_RADII * rmax:.3g} m, where a particle of radius {rmax:.3g} m would "
-            "meet its own periodic image; use more particles") from None
+    with pool:
+        try:
+            if protocol == "frictional":
+                result = frictional_packing(n, dim, radii, law, pressure, seed, force_tolerance, progress)
+            else:
+                result = _generate_packing(n, dim, radii, law, pressure, seed, initial_fraction, force_tolerance,
+                                           progress)
+        except CellTooSmallError:
+            # contact detection reports the cell in the reduced units of the relaxation
+            # (lengths in mean diameters): say it in metres, with the cause and the fix
+            rmax = float(np.max(radii))
+            raise GranmechError(
+                f"{n} particles are too few for a periodic cell: during the compression the cell became "
+                f"narrower than {_MIN_CELL_IN_RADII * rmax:.3g} m, where a particle of radius {rmax:.3g} m would "
+                "meet its own periodic image; use more particles") from None
     # what a reader of the packing file would refuse, refused here (the same check)
     check_packing(result.packing, "the generated packing", fix="lower the pressure or stiffen the contacts")
     return result
