@@ -366,7 +366,7 @@ def _cmd_pack(args) -> int:
         raise GranmechError("--protocol frictional compacts with friction: give a hertz-mindlin law with a "
                             "friction angle (and load the packing with any law in a run)")
     result = generate_packing(n, dim, radii, law, pressure, seed=args.seed, initial_fraction=phi0,
-                              progress=_progress(args.quiet), protocol=protocol)
+                              progress=_progress(args.quiet), protocol=protocol, threads=getattr(args, "threads", None))
     _end_progress(args.quiet)
     meta = {"preset": pre.name if pre else None, "seed": args.seed, "pressure": pressure, "law": law_meta,
             "generation_s": time.perf_counter() - t0}
@@ -617,11 +617,13 @@ def _check_config_file(path: str) -> None:
 
 
 def _with_overrides(config, args):
-    """The configuration with the command line's --engine and --tangential."""
+    """The configuration with the command line's --engine, --tangential and --threads."""
     import dataclasses
 
     if args.engine is not None:
         config = dataclasses.replace(config, engine=args.engine)
+    if getattr(args, "threads", None) is not None:
+        config = dataclasses.replace(config, threads=args.threads)
     if args.tangential is not None:
         if config.law_name != "hertz-mindlin":
             raise GranmechError(f"--tangential is a parameter of the hertz-mindlin law; the configuration's law is "
@@ -810,6 +812,24 @@ def _version() -> str:
         return __version__
 
 
+def _thread_count(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number of at least 1, got {text!r}")
+    return n
+
+
+def _threads_option(p, overriding: str | None = None) -> None:
+    """``--threads N``: the compiled loops' threads (granmech.threads.kernel_threads)."""
+    over = f", overriding {overriding}" if overriding else ""
+    p.add_argument("--threads", type=_thread_count, default=None, metavar="N",
+                   help=f"threads of the compiled loops{over} (default: every usable core; "
+                        "the results are the same bits on any count)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .contacts import DEFAULT_CONTACT_TOLERANCE
     from .parallel import usable_cores
@@ -864,6 +884,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "whose estimated CPU time exceeds an hour (estimates from measured costs: "
                         "granmech.generation.GENERATION_COST) (default: refuse it)")
     _add_law_arguments(p, "hertz-mindlin", "the preset's; required without --preset")
+    _threads_option(p)
     p.set_defaults(func=_cmd_pack)
 
     p = sub.add_parser("info", help="Table 1 quantities of a packing")
@@ -917,6 +938,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tangential", choices=TANGENTIAL_VARIANTS, default=None,
                    help="hertz-mindlin tangential stiffness, overriding law.tangential of the configuration "
                         "(default: the configuration's, else mindlin-deresiewicz, the paper's)")
+    _threads_option(p, "solver.threads of the configuration")
     p.set_defaults(func=_cmd_run, resumable="increments")
 
     p = sub.add_parser("analyze", help="tables and stage analyses of a run folder")

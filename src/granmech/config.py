@@ -236,6 +236,9 @@ SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for sect
              note="beyond 1e-3 the grains' inertia shapes the path: a dynamic test, not the quasi-static one"),
         _key("solver", "polish", "boolean", "relaxation engine: finish every recorded state by Newton to "
              "solver.tolerance", False),
+        _key("solver", "threads", "integer", "relaxation engine: threads of its compiled loops (absent: every "
+             "usable core; a packing of fewer than 2000 pairs per thread runs on fewer). The results are the "
+             "same bits on any count, so a resume may change it", None, "[1, inf)", "threads"),
     ),
     "output": (
         _key("output", "folder", "path", "folder the run is written to, relative to the configuration file"),
@@ -461,8 +464,9 @@ class RunConfig:
         ``[law]``: ``name`` and the law's parameters (floats, SI units).
     path : CompressionPath
         ``[loading]``.
-    methods, tolerance, max_iterations, engine, tolerance_relaxation, inertial_number, polish
-        ``[solver]``.
+    methods, tolerance, max_iterations, engine, tolerance_relaxation, inertial_number, polish, threads
+        ``[solver]`` (``threads`` is not compared, nor written to a run's config.json: the
+        results do not depend on it).
     folder, vtk, checkpoint_every
         ``[output]`` (``folder`` resolved against the configuration file's folder).
     rotational : RotationalSprings
@@ -489,6 +493,7 @@ class RunConfig:
     tolerance_relaxation: float = 1e-4
     inertial_number: float = INERTIAL_NUMBER
     polish: bool = False
+    threads: int | None = field(default=None, compare=False)
 
 
 def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
@@ -561,7 +566,8 @@ def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
     return RunConfig(packing_file, packing["preset"], packing["seed"], name, law_parameters, path,
                      tuple(solver["methods"]), solver["tolerance"], solver["max_iterations"],
                      os.path.join(base, output["folder"]), output["vtk"], raw, springs, output["checkpoint_every"],
-                     solver["engine"], solver["tolerance_relaxation"], solver["inertial_number"], solver["polish"])
+                     solver["engine"], solver["tolerance_relaxation"], solver["inertial_number"], solver["polish"],
+                     solver["threads"])
 
 
 def _shown_path(path: str) -> str:

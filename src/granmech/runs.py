@@ -502,7 +502,7 @@ def _run_locked(config: RunConfig, law, resume: bool, progress, overwrite: bool)
         if os.path.exists(status_file):
             os.remove(status_file)  # running again: unfinished until it ends
         solver = make_solver(law, method, config.engine, config.tolerance, config.max_iterations, config.rotational,
-                             config.tolerance_relaxation, config.inertial_number, config.polish)
+                             config.tolerance_relaxation, config.inertial_number, config.polish, config.threads)
         say = (lambda m, f=None, _meth=method: progress(f"[{_meth}] {m}", f)) if progress else None
         writer = _Writer(mdir, config.vtk, every, getattr(law, "friction_coefficient", None), say)
         try:

@@ -27,12 +27,12 @@ INERTIAL_NUMBER = 1.5e-4
 
 def make_solver(law, method: str, engine: str = "newton", tolerance: float = 1e-6, max_iterations: int = 30,
                 rotational=None, tolerance_relaxation: float = 1e-4, inertial_number: float = INERTIAL_NUMBER,
-                polish: bool = False):
+                polish: bool = False, threads: int | None = None):
     """The increment solver of ``method`` on ``engine`` (see the module docstring).
 
     ``tolerance`` and ``max_iterations`` are Newton's (and a polish's);
-    ``tolerance_relaxation``, ``inertial_number`` and ``polish`` the relaxation
-    engine's.
+    ``tolerance_relaxation``, ``inertial_number``, ``polish`` and ``threads`` (of its
+    compiled loops; None: every usable core) the relaxation engine's.
     """
     from .system import IncrementSolver
 
@@ -42,4 +42,4 @@ def make_solver(law, method: str, engine: str = "newton", tolerance: float = 1e-
     from .relaxation import RelaxationSolver
 
     return RelaxationSolver(law, tolerance=tolerance_relaxation, inertial_number=inertial_number, polish=polish,
-                            newton_tolerance=tolerance, rotational=rotational)
+                            newton_tolerance=tolerance, rotational=rotational, threads=threads)

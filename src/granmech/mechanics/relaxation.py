@@ -154,7 +154,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from ..contacts import candidate_pairs, contacts_from_pairs, match_pairs
 from ..contacts import _sorted_order  # the order of a ContactSet, as contacts_from_pairs sorts
@@ -164,7 +164,7 @@ from ..laws.base import ContactState
 from ..laws.kernels import (coulomb_return, coulomb_return3, increment_shear_stiffness,
                              increment_shear_stiffnesses, normal_force, update_contact, update_contact3)
 from ..packing import Packing
-from ..threads import one_blas_thread
+from ..threads import check_threads, kernel_threads, one_blas_thread
 from .engines import INERTIAL_NUMBER
 from .kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor, voigt_pairs
 from .assembly import stress
@@ -266,40 +266,45 @@ def _turns(dtheta, out):
     Exact (Rodrigues), so that a rigid rotation of the packing moves the material
     contact points with the pair and leaves no tangential approach.
     """
-    n = dtheta.shape[0]
+    for i in range(dtheta.shape[0]):
+        _turn1(i, dtheta, out)
+
+
+@njit(cache=True, inline="always")
+def _turn1(i, dtheta, out):
+    """Particle ``i``'s ``Rot(theta) - I`` (:func:`_turns`)."""
     d = out.shape[1]
-    for i in range(n):
-        if d == 2:
-            t = dtheta[i, 0]
-            if abs(t) < 1e-3:
-                t2 = t * t
-                c, s = 1.0 - 0.5 * t2 + t2 * t2 / 24.0, t * (1.0 - t2 / 6.0 + t2 * t2 / 120.0)
-            else:
-                c, s = math.cos(t), math.sin(t)
-            out[i, 0, 0] = c - 1.0
-            out[i, 0, 1] = -s
-            out[i, 1, 0] = s
-            out[i, 1, 1] = c - 1.0
-            continue
-        t0, t1, t2 = dtheta[i, 0], dtheta[i, 1], dtheta[i, 2]
-        t = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-        tt = t * t
-        if t < 1e-4:  # sin t / t and (1 - cos t) / t^2 by their series
-            a = 1.0 - tt / 6.0 + tt * tt / 120.0
-            b = 0.5 - tt / 24.0 + tt * tt / 720.0
+    if d == 2:
+        t = dtheta[i, 0]
+        if abs(t) < 1e-3:
+            t2 = t * t
+            c, s = 1.0 - 0.5 * t2 + t2 * t2 / 24.0, t * (1.0 - t2 / 6.0 + t2 * t2 / 120.0)
         else:
-            a = math.sin(t) / t
-            b = (1.0 - math.cos(t)) / tt
-        # Rot - I = a K + b K^2, K the cross-product matrix of theta, K^2 = theta theta^T - t^2 I
-        out[i, 0, 0] = b * (t0 * t0 - tt)
-        out[i, 0, 1] = -a * t2 + b * (t0 * t1)
-        out[i, 0, 2] = a * t1 + b * (t0 * t2)
-        out[i, 1, 0] = a * t2 + b * (t1 * t0)
-        out[i, 1, 1] = b * (t1 * t1 - tt)
-        out[i, 1, 2] = -a * t0 + b * (t1 * t2)
-        out[i, 2, 0] = -a * t1 + b * (t2 * t0)
-        out[i, 2, 1] = a * t0 + b * (t2 * t1)
-        out[i, 2, 2] = b * (t2 * t2 - tt)
+            c, s = math.cos(t), math.sin(t)
+        out[i, 0, 0] = c - 1.0
+        out[i, 0, 1] = -s
+        out[i, 1, 0] = s
+        out[i, 1, 1] = c - 1.0
+        return
+    t0, t1, t2 = dtheta[i, 0], dtheta[i, 1], dtheta[i, 2]
+    t = math.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    tt = t * t
+    if t < 1e-4:  # sin t / t and (1 - cos t) / t^2 by their series
+        a = 1.0 - tt / 6.0 + tt * tt / 120.0
+        b = 0.5 - tt / 24.0 + tt * tt / 720.0
+    else:
+        a = math.sin(t) / t
+        b = (1.0 - math.cos(t)) / tt
+    # Rot - I = a K + b K^2, K the cross-product matrix of theta, K^2 = theta theta^T - t^2 I
+    out[i, 0, 0] = b * (t0 * t0 - tt)
+    out[i, 0, 1] = -a * t2 + b * (t0 * t1)
+    out[i, 0, 2] = a * t1 + b * (t0 * t2)
+    out[i, 1, 0] = a * t2 + b * (t1 * t0)
+    out[i, 1, 1] = b * (t1 * t1 - tt)
+    out[i, 1, 2] = -a * t0 + b * (t1 * t2)
+    out[i, 2, 0] = -a * t1 + b * (t2 * t0)
+    out[i, 2, 1] = a * t0 + b * (t2 * t1)
+    out[i, 2, 2] = b * (t2 * t2 - tt)
 
 
 @njit(cache=True, inline="always")
@@ -359,153 +364,186 @@ def _carry_tangential(ft, l_old, c0, n, theta, i, j, out, n_old):
     return fs
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _pair3(c, kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, ft, fn, sliding, dtheta, turn,
+           trial, kt_inc, rate_form, pw, con):
+    """One pair of :func:`_forces3`: its contact law and history; writes only the pair's own
+    entries -- its history, ``pw[c]`` = (force on j (3), ``n x f_t`` (3), arms a_i, a_j,
+    ``|f|``) and ``con[c]`` (it carries a force) -- so pairs run in parallel."""
+    con[c] = False
+    c00, c01, c02 = cell[0, 0], cell[0, 1], cell[0, 2]
+    c10, c11, c12 = cell[1, 0], cell[1, 1], cell[1, 2]
+    c20, c21, c22 = cell[2, 0], cell[2, 1], cell[2, 2]
+    i, j = pi[c], pj[c]
+    q0, q1, q2 = ps[c, 0], ps[c, 1], ps[c, 2]
+    if q0 == 0 and q1 == 0 and q2 == 0:
+        h0 = h1 = h2 = 0.0  # (0.0 + cell[a, 0] * 0 + ... is +0.0)
+    else:
+        h0 = ((0.0 + c00 * q0) + c01 * q1) + c02 * q2
+        h1 = ((0.0 + c10 * q0) + c11 * q1) + c12 * q2
+        h2 = ((0.0 + c20 * q0) + c21 * q1) + c22 * q2
+    l0 = x[j, 0] - x[i, 0] + h0
+    l1 = x[j, 1] - x[i, 1] + h1
+    l2 = x[j, 2] - x[i, 2] + h2
+    dist2 = ((0.0 + l0 * l0) + l1 * l1) + l2 * l2
+    ri, rj = radii[i], radii[j]
+    rsum = ri + rj
+    if not bonded and dist2 > rsum * rsum * (1.0 + 1e-12):  # apart
+        _separate(c, active, fn, sliding, ft, trial, kt_inc)
+        return
+    dist = math.sqrt(dist2)
+    ov = rsum - dist
+    if not bonded and ov <= 0.0:
+        _separate(c, active, fn, sliding, ft, trial, kt_inc)
+        l_old[c, 0] = l0
+        l_old[c, 1] = l1
+        l_old[c, 2] = l2
+        ov_old[c] = ov
+        return
+    inv_dist = 1.0 / dist
+    n0 = l0 * inv_dist
+    n1 = l1 * inv_dist
+    n2 = l2 * inv_dist
+    r = 2.0 * ri * rj / rsum
+    ai = ri - 0.5 * ov
+    aj = rj - 0.5 * ov
+    if not active[c]:  # a new contact: its force from the overlap, no tangential force
+        f_n, t0, t1, t2, slide, lost = update_contact3(kind, p, 0.0, 0.0, 0.0, False, r, ov, 0.0, 0.0, 0.0,
+                                                       0.0, 0.0, 0.0, math.nan)
+        trial[c, 0] = t0
+        trial[c, 1] = t1
+        trial[c, 2] = t2
+    else:
+        # the trial tangential force (the force itself in rate form) carried with the
+        # pair (_carry_tangential)
+        e0, e1, e2 = l_old[c, 0], l_old[c, 1], l_old[c, 2]
+        if rate_form:
+            g0, g1, g2 = ft[c, 0], ft[c, 1], ft[c, 2]
+        else:
+            g0, g1, g2 = trial[c, 0], trial[c, 1], trial[c, 2]
+        fs = ((0.0 + g0 * g0) + g1 * g1) + g2 * g2
+        ln = ((0.0 + e0 * e0) + e1 * e1) + e2 * e2
+        inv = 1.0 / math.sqrt(ln)
+        m0 = e0 * inv
+        m1 = e1 * inv
+        m2 = e2 * inv
+        if fs == 0.0:
+            fs0 = 0.0
+            u0 = u1 = u2 = 0.0
+        else:
+            fs0 = math.sqrt(fs)
+            cc = ((0.0 + m0 * n0) + m1 * n1) + m2 * n2
+            k0 = m1 * n2 - m2 * n1
+            k1 = m2 * n0 - m0 * n2
+            k2 = m0 * n1 - m1 * n0
+            kv = (k0 * g0 + k1 * g1 + k2 * g2) / (1.0 + cc)
+            v0 = cc * g0 + (k1 * g2 - k2 * g1) + kv * k0
+            v1 = cc * g1 + (k2 * g0 - k0 * g2) + kv * k1
+            v2 = cc * g2 + (k0 * g1 - k1 * g0) + kv * k2
+            phi = 0.5 * ((dtheta[i, 0] + dtheta[j, 0]) * n0 + (dtheta[i, 1] + dtheta[j, 1]) * n1
+                         + (dtheta[i, 2] + dtheta[j, 2]) * n2)
+            if abs(phi) < 1e-3:
+                p2 = phi * phi
+                cp, sp = 1.0 - 0.5 * p2 + p2 * p2 / 24.0, phi * (1.0 - p2 / 6.0 + p2 * p2 / 120.0)
+            else:
+                cp, sp = math.cos(phi), math.sin(phi)
+            u0 = cp * v0 + sp * (n1 * v2 - n2 * v1)
+            u1 = cp * v1 + sp * (n2 * v0 - n0 * v2)
+            u2 = cp * v2 + sp * (n0 * v1 - n1 * v0)
+        # approach of the material contact points (_arm_change)
+        ai0 = ri - 0.5 * ov_old[c]
+        aj0 = rj - 0.5 * ov_old[c]
+        w0 = ai0 * (((0.0 + turn[i, 0, 0] * m0) + turn[i, 0, 1] * m1) + turn[i, 0, 2] * m2)
+        w1 = ai0 * (((0.0 + turn[i, 1, 0] * m0) + turn[i, 1, 1] * m1) + turn[i, 1, 2] * m2)
+        w2 = ai0 * (((0.0 + turn[i, 2, 0] * m0) + turn[i, 2, 1] * m1) + turn[i, 2, 2] * m2)
+        w0 += aj0 * (((0.0 + turn[j, 0, 0] * m0) + turn[j, 0, 1] * m1) + turn[j, 0, 2] * m2)
+        w1 += aj0 * (((0.0 + turn[j, 1, 0] * m0) + turn[j, 1, 1] * m1) + turn[j, 1, 2] * m2)
+        w2 += aj0 * (((0.0 + turn[j, 2, 0] * m0) + turn[j, 2, 1] * m1) + turn[j, 2, 2] * m2)
+        w0 = -(l0 - e0) + w0
+        w1 = -(l1 - e1) + w1
+        w2 = -(l2 - e2) + w2
+        dn_dot = ((0.0 + w0 * n0) + w1 * n1) + w2 * n2
+        w0 -= dn_dot * n0
+        w1 -= dn_dot * n1
+        w2 -= dn_dot * n2
+        f_n = normal_force(kind, p, ov, r)
+        kt = increment_shear_stiffness(kind, p, ov_old[c], fn[c], fs0, sliding[c], r) if rate_form else kt_inc[c]
+        o0 = u0 + kt * w0
+        o1 = u1 + kt * w1
+        o2 = u2 + kt * w2
+        trial[c, 0] = o0
+        trial[c, 1] = o1
+        trial[c, 2] = o2
+        f_n, t0, t1, t2, slide, lost = coulomb_return3(kind, p, f_n, o0, o1, o2, math.nan)
+    fn[c] = f_n
+    sliding[c] = slide
+    active[c] = not lost
+    ov_old[c] = ov
+    l_old[c, 0] = l0
+    l_old[c, 1] = l1
+    l_old[c, 2] = l2
+    ft[c, 0] = t0
+    ft[c, 1] = t1
+    ft[c, 2] = t2
+    if lost:
+        return
+    con[c] = True
+    fa0 = f_n * n0 + t0
+    fa1 = f_n * n1 + t1
+    fa2 = f_n * n2 + t2
+    pw[c, 0] = fa0
+    pw[c, 1] = fa1
+    pw[c, 2] = fa2
+    pw[c, 3] = n1 * t2 - n2 * t1
+    pw[c, 4] = n2 * t0 - n0 * t2
+    pw[c, 5] = n0 * t1 - n1 * t0
+    pw[c, 6] = ai
+    pw[c, 7] = aj
+    pw[c, 8] = math.sqrt(((0.0 + fa0 * fa0) + fa1 * fa1) + fa2 * fa2)
+
+
+#: Pairs per thread of the compiled loops (:func:`kernel_threads_for`): a parallel region
+#: costs a few microseconds on an idle machine, and up to a time slice (milliseconds) when
+#: another process holds a core, so a thread needs this much work per step to pay for it
+PAIRS_PER_THREAD = 2000
+
+
+@njit(cache=True, parallel=True)
 def _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, ft, fn, sliding,
-             dtheta, turn, force, torque, sig, has_contact, trial, kt_inc, rate_form):
-    """:func:`_forces` in 3D, a contact's vectors in scalars (registers), the same
-    floating-point operations in the same order (bit-identical results); also marks
-    ``has_contact`` (the particles of the active contacts).
+             dtheta, turn, force, torque, sig, has_contact, trial, kt_inc, rate_form, pw, con, adj_ptr, adj_c,
+             adj_j, fnorm):
+    """:func:`_forces` in 3D, a contact's vectors in scalars (registers); also marks
+    ``has_contact`` (the particles of the active contacts) and writes each particle's
+    ``|force|`` to ``fnorm``.
+
+    Race-free in parallel (numba ``prange``, on numba's threads in effect): each pair
+    writes its own entries (:func:`_pair3`), then each particle gathers its pairs'
+    forces and torques over its list ``adj_c[adj_ptr[k]:adj_ptr[k + 1]]`` (increasing
+    pair order, ``adj_j``: the particle is the pair's j), and the stress and the force
+    sum are summed over the pairs in their order: the same floating-point operations in
+    the same order as one serial loop over the pairs, so the results are bit-identical
+    whatever the thread count.
 
     A pair farther apart than ``1 + 1e-12`` times the sum of the radii, squared, is
     skipped before its square root (it cannot overlap: the rounded square root is
     monotone); its ``l_old``/``ov_old`` are not updated (only an active contact reads them).
     """
     n_pairs = pi.shape[0]
-    force[:, :] = 0.0
-    torque[:, :] = 0.0
-    has_contact[:] = False
-    c00, c01, c02 = cell[0, 0], cell[0, 1], cell[0, 2]
-    c10, c11, c12 = cell[1, 0], cell[1, 1], cell[1, 2]
-    c20, c21, c22 = cell[2, 0], cell[2, 1], cell[2, 2]
+    n_part = x.shape[0]
+    for c in prange(n_pairs):
+        _pair3(c, kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, ft, fn, sliding, dtheta,
+               turn, trial, kt_inc, rate_form, pw, con)
+    for k in prange(n_part):
+        _gather3(k, pw, con, adj_ptr, adj_c, adj_j, force, torque, has_contact, fnorm)
     s00 = s01 = s02 = s10 = s11 = s12 = s20 = s21 = s22 = 0.0
     total = 0.0
     n_active = 0
     for c in range(n_pairs):
-        i, j = pi[c], pj[c]
-        q0, q1, q2 = ps[c, 0], ps[c, 1], ps[c, 2]
-        if q0 == 0 and q1 == 0 and q2 == 0:
-            h0 = h1 = h2 = 0.0  # (0.0 + cell[a, 0] * 0 + ... is +0.0)
-        else:
-            h0 = ((0.0 + c00 * q0) + c01 * q1) + c02 * q2
-            h1 = ((0.0 + c10 * q0) + c11 * q1) + c12 * q2
-            h2 = ((0.0 + c20 * q0) + c21 * q1) + c22 * q2
-        l0 = x[j, 0] - x[i, 0] + h0
-        l1 = x[j, 1] - x[i, 1] + h1
-        l2 = x[j, 2] - x[i, 2] + h2
-        dist2 = ((0.0 + l0 * l0) + l1 * l1) + l2 * l2
-        ri, rj = radii[i], radii[j]
-        rsum = ri + rj
-        if not bonded and dist2 > rsum * rsum * (1.0 + 1e-12):  # apart
-            _separate(c, active, fn, sliding, ft, trial, kt_inc)
-            continue
-        dist = math.sqrt(dist2)
-        ov = rsum - dist
-        if not bonded and ov <= 0.0:
-            _separate(c, active, fn, sliding, ft, trial, kt_inc)
-            l_old[c, 0] = l0
-            l_old[c, 1] = l1
-            l_old[c, 2] = l2
-            ov_old[c] = ov
-            continue
-        inv_dist = 1.0 / dist
-        n0 = l0 * inv_dist
-        n1 = l1 * inv_dist
-        n2 = l2 * inv_dist
-        r = 2.0 * ri * rj / rsum
-        ai = ri - 0.5 * ov
-        aj = rj - 0.5 * ov
-        if not active[c]:  # a new contact: its force from the overlap, no tangential force
-            f_n, t0, t1, t2, slide, lost = update_contact3(kind, p, 0.0, 0.0, 0.0, False, r, ov, 0.0, 0.0, 0.0,
-                                                           0.0, 0.0, 0.0, math.nan)
-            trial[c, 0] = t0
-            trial[c, 1] = t1
-            trial[c, 2] = t2
-        else:
-            # the trial tangential force (the force itself in rate form) carried with the
-            # pair (_carry_tangential)
-            e0, e1, e2 = l_old[c, 0], l_old[c, 1], l_old[c, 2]
-            if rate_form:
-                g0, g1, g2 = ft[c, 0], ft[c, 1], ft[c, 2]
-            else:
-                g0, g1, g2 = trial[c, 0], trial[c, 1], trial[c, 2]
-            fs = ((0.0 + g0 * g0) + g1 * g1) + g2 * g2
-            ln = ((0.0 + e0 * e0) + e1 * e1) + e2 * e2
-            inv = 1.0 / math.sqrt(ln)
-            m0 = e0 * inv
-            m1 = e1 * inv
-            m2 = e2 * inv
-            if fs == 0.0:
-                fs0 = 0.0
-                u0 = u1 = u2 = 0.0
-            else:
-                fs0 = math.sqrt(fs)
-                cc = ((0.0 + m0 * n0) + m1 * n1) + m2 * n2
-                k0 = m1 * n2 - m2 * n1
-                k1 = m2 * n0 - m0 * n2
-                k2 = m0 * n1 - m1 * n0
-                kv = (k0 * g0 + k1 * g1 + k2 * g2) / (1.0 + cc)
-                v0 = cc * g0 + (k1 * g2 - k2 * g1) + kv * k0
-                v1 = cc * g1 + (k2 * g0 - k0 * g2) + kv * k1
-                v2 = cc * g2 + (k0 * g1 - k1 * g0) + kv * k2
-                phi = 0.5 * ((dtheta[i, 0] + dtheta[j, 0]) * n0 + (dtheta[i, 1] + dtheta[j, 1]) * n1
-                             + (dtheta[i, 2] + dtheta[j, 2]) * n2)
-                if abs(phi) < 1e-3:
-                    p2 = phi * phi
-                    cp, sp = 1.0 - 0.5 * p2 + p2 * p2 / 24.0, phi * (1.0 - p2 / 6.0 + p2 * p2 / 120.0)
-                else:
-                    cp, sp = math.cos(phi), math.sin(phi)
-                u0 = cp * v0 + sp * (n1 * v2 - n2 * v1)
-                u1 = cp * v1 + sp * (n2 * v0 - n0 * v2)
-                u2 = cp * v2 + sp * (n0 * v1 - n1 * v0)
-            # approach of the material contact points (_arm_change)
-            ai0 = ri - 0.5 * ov_old[c]
-            aj0 = rj - 0.5 * ov_old[c]
-            w0 = ai0 * (((0.0 + turn[i, 0, 0] * m0) + turn[i, 0, 1] * m1) + turn[i, 0, 2] * m2)
-            w1 = ai0 * (((0.0 + turn[i, 1, 0] * m0) + turn[i, 1, 1] * m1) + turn[i, 1, 2] * m2)
-            w2 = ai0 * (((0.0 + turn[i, 2, 0] * m0) + turn[i, 2, 1] * m1) + turn[i, 2, 2] * m2)
-            w0 += aj0 * (((0.0 + turn[j, 0, 0] * m0) + turn[j, 0, 1] * m1) + turn[j, 0, 2] * m2)
-            w1 += aj0 * (((0.0 + turn[j, 1, 0] * m0) + turn[j, 1, 1] * m1) + turn[j, 1, 2] * m2)
-            w2 += aj0 * (((0.0 + turn[j, 2, 0] * m0) + turn[j, 2, 1] * m1) + turn[j, 2, 2] * m2)
-            w0 = -(l0 - e0) + w0
-            w1 = -(l1 - e1) + w1
-            w2 = -(l2 - e2) + w2
-            dn_dot = ((0.0 + w0 * n0) + w1 * n1) + w2 * n2
-            w0 -= dn_dot * n0
-            w1 -= dn_dot * n1
-            w2 -= dn_dot * n2
-            f_n = normal_force(kind, p, ov, r)
-            kt = increment_shear_stiffness(kind, p, ov_old[c], fn[c], fs0, sliding[c], r) if rate_form else kt_inc[c]
-            o0 = u0 + kt * w0
-            o1 = u1 + kt * w1
-            o2 = u2 + kt * w2
-            trial[c, 0] = o0
-            trial[c, 1] = o1
-            trial[c, 2] = o2
-            f_n, t0, t1, t2, slide, lost = coulomb_return3(kind, p, f_n, o0, o1, o2, math.nan)
-        fn[c] = f_n
-        sliding[c] = slide
-        active[c] = not lost
-        ov_old[c] = ov
-        l_old[c, 0] = l0
-        l_old[c, 1] = l1
-        l_old[c, 2] = l2
-        ft[c, 0] = t0
-        ft[c, 1] = t1
-        ft[c, 2] = t2
-        if lost:
+        if not con[c]:
             continue
         n_active += 1
-        has_contact[i] = True
-        has_contact[j] = True
-        fa0 = f_n * n0 + t0
-        fa1 = f_n * n1 + t1
-        fa2 = f_n * n2 + t2
-        force[j, 0] += fa0
-        force[j, 1] += fa1
-        force[j, 2] += fa2
-        force[i, 0] -= fa0
-        force[i, 1] -= fa1
-        force[i, 2] -= fa2
+        l0, l1, l2 = l_old[c, 0], l_old[c, 1], l_old[c, 2]
+        fa0, fa1, fa2 = pw[c, 0], pw[c, 1], pw[c, 2]
         s00 += l0 * fa0
         s01 += l1 * fa0
         s02 += l2 * fa0
@@ -515,20 +553,70 @@ def _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old,
         s20 += l0 * fa2
         s21 += l1 * fa2
         s22 += l2 * fa2
-        total += math.sqrt(((0.0 + fa0 * fa0) + fa1 * fa1) + fa2 * fa2)
-        mt0 = n1 * t2 - n2 * t1
-        mt1 = n2 * t0 - n0 * t2
-        mt2 = n0 * t1 - n1 * t0
-        torque[i, 0] -= ai * mt0
-        torque[i, 1] -= ai * mt1
-        torque[i, 2] -= ai * mt2
-        torque[j, 0] -= aj * mt0
-        torque[j, 1] -= aj * mt1
-        torque[j, 2] -= aj * mt2
+        total += pw[c, 8]
     sig[0, 0], sig[0, 1], sig[0, 2] = s00, s01, s02
     sig[1, 0], sig[1, 1], sig[1, 2] = s10, s11, s12
     sig[2, 0], sig[2, 1], sig[2, 2] = s20, s21, s22
     return total, n_active
+
+
+@njit(cache=True, inline="always")
+def _gather3(k, pw, con, adj_ptr, adj_c, adj_j, force, torque, has_contact, fnorm):
+    """Particle ``k``'s force and torque: the sum over its pairs in increasing pair order
+    (a pair's force ``pw[c, :3]`` acts on j, minus it on i; the torque of each is minus
+    its arm times ``n x f_t``), as one serial loop over the pairs adds them."""
+    f0 = f1 = f2 = 0.0
+    m0 = m1 = m2 = 0.0
+    held = False
+    for e in range(adj_ptr[k], adj_ptr[k + 1]):
+        c = adj_c[e]
+        if not con[c]:
+            continue
+        held = True
+        if adj_j[e]:
+            f0 += pw[c, 0]
+            f1 += pw[c, 1]
+            f2 += pw[c, 2]
+            a = pw[c, 7]
+        else:
+            f0 -= pw[c, 0]
+            f1 -= pw[c, 1]
+            f2 -= pw[c, 2]
+            a = pw[c, 6]
+        m0 -= a * pw[c, 3]
+        m1 -= a * pw[c, 4]
+        m2 -= a * pw[c, 5]
+    force[k, 0], force[k, 1], force[k, 2] = f0, f1, f2
+    torque[k, 0], torque[k, 1], torque[k, 2] = m0, m1, m2
+    has_contact[k] = held
+    fnorm[k] = math.sqrt(((0.0 + f0 * f0) + f1 * f1) + f2 * f2) if held else 0.0
+
+
+@njit(cache=True)
+def _adjacency(pi, pj, n_part):
+    """Each particle's pairs, in increasing pair order (a pair whose i and j are the same
+    particle -- its periodic image -- listed as j, then as i: the serial loop's order).
+    Returns ``(ptr (N + 1,), pair (2P,), is_j (2P,))``, a counting sort in O(P)."""
+    n = pi.shape[0]
+    ptr = np.zeros(n_part + 1, dtype=np.int64)
+    for c in range(n):
+        ptr[pi[c] + 1] += 1
+        ptr[pj[c] + 1] += 1
+    for k in range(n_part):
+        ptr[k + 1] += ptr[k]
+    fill = ptr[:-1].copy()
+    pair = np.empty(2 * n, dtype=np.int64)
+    is_j = np.empty(2 * n, dtype=np.bool_)
+    for c in range(n):
+        e = fill[pj[c]]
+        pair[e] = c
+        is_j[e] = True
+        fill[pj[c]] += 1
+        e = fill[pi[c]]
+        pair[e] = c
+        is_j[e] = False
+        fill[pi[c]] += 1
+    return ptr, pair, is_j
 
 
 @njit(cache=True)
@@ -541,8 +629,11 @@ def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, 
     """
     n_part, d = x.shape
     if d == 3:
+        ptr, pair, is_j = _adjacency(pi, pj, n_part)
         return _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, ft, fn, sliding,
-                        dtheta, turn, force, torque, sig, np.zeros(n_part, dtype=np.bool_), trial, kt_inc, rate_form)
+                        dtheta, turn, force, torque, sig, np.zeros(n_part, dtype=np.bool_), trial, kt_inc, rate_form,
+                        np.empty((pi.shape[0], 9)), np.empty(pi.shape[0], dtype=np.bool_), ptr, pair, is_j,
+                        np.empty(n_part))
     n_pairs = pi.shape[0]
     force[:, :] = 0.0
     torque[:, :] = 0.0
@@ -637,6 +728,41 @@ def _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, 
     return total, n_active
 
 
+@njit(cache=True, inline="always")
+def _advance1(i, x, v, w, theta, dtheta, turn, force, torque, inv_mass, inv_inertia, keep, damping, de, origin,
+              speed):
+    """Particle ``i``'s step (:func:`_advance`)."""
+    d = x.shape[1]
+    vv = 0.0
+    for a in range(d):
+        v[i, a] = keep * v[i, a] + _damped(force[i, a], v[i, a], damping) * inv_mass[i]
+        vv += v[i, a] * v[i, a]
+    speed[i] = math.sqrt(vv)
+    for a in range(w.shape[1]):
+        w[i, a] = keep * w[i, a] + _damped(torque[i, a], w[i, a], damping) * inv_inertia[i]
+        dtheta[i, a] = w[i, a]
+        theta[i, a] += w[i, a]
+    _turn1(i, dtheta, turn)
+    for a in range(d):
+        f0 = 0.0
+        for b in range(d):
+            f0 += de[a, b] * (x[i, b] - origin[b])
+        x[i, a] -= f0
+    for a in range(d):
+        x[i, a] += v[i, a]
+
+
+@njit(cache=True, parallel=True)
+def _advance(x, v, w, theta, dtheta, turn, force, torque, inv_mass, inv_inertia, keep, damping, de, origin, speed):
+    """One step of every particle, in parallel (each writes its own entries): damped central differences (and, in a relaxation that creeps, a viscous
+    part: ``keep`` the factor kept of the velocities), the rotation increment's
+    ``Rot - I`` (:func:`_turns`), then the move: the affine ``(I - de)`` about the
+    origin, then the fluctuation.  ``speed[i]``: the particle's displacement this step."""
+    for i in prange(x.shape[0]):
+        _advance1(i, x, v, w, theta, dtheta, turn, force, torque, inv_mass, inv_inertia, keep, damping, de,
+                  origin, speed)
+
+
 @njit(cache=True)
 def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, pj, ps, bonded, active,
                ov_old, l_old, ft, fn, sliding, comps, stress_ctl, targets, remaining, stiffness, rate, beta, damping,
@@ -677,6 +803,12 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
     newcell = np.empty((d, d))
     inv_mass = 1.0 / mass
     inv_inertia = 1.0 / inertia
+    fnorm = np.zeros(n_part)
+    speed = np.zeros(n_part)
+    if d == 3:  # the parallel force loop's per-pair outputs and each particle's pairs
+        pw = np.empty((pi.shape[0], 9))
+        con = np.empty(pi.shape[0], dtype=np.bool_)
+        adj_ptr, adj_c, adj_j = _adjacency(pi, pj, n_part)
     for step in range(max_steps):
         if d == 2:
             vol = abs(cell[0, 0] * cell[1, 1] - cell[0, 1] * cell[1, 0])
@@ -687,7 +819,7 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
         if d == 3:
             total, n_active = _forces3(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, ft, fn,
                                        sliding, dtheta, turn, force, torque, sig, has_contact, trial, kt_inc,
-                                       rate_form)
+                                       rate_form, pw, con, adj_ptr, adj_c, adj_j, fnorm)
         else:
             total, n_active = _forces(kind, p, x, radii, cell, pi, pj, ps, bonded, active, ov_old, l_old, ft,
                                       fn, sliding, dtheta, turn, force, torque, sig, work, trial, kt_inc, rate_form)
@@ -696,6 +828,11 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
                 if active[c]:
                     has_contact[pi[c]] = True
                     has_contact[pj[c]] = True
+            for i in range(n_part):
+                s = 0.0
+                for a in range(d):
+                    s += force[i, a] * force[i, a]
+                fnorm[i] = math.sqrt(s)
         for a in range(d):
             for b in range(d):
                 sig_out[a, b] = 0.5 * (sig[a, b] + sig[b, a]) / vol
@@ -705,10 +842,7 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
         for i in range(n_part):
             if has_contact[i]:
                 held += 1
-                s = 0.0
-                for a in range(d):
-                    s += force[i, a] * force[i, a]
-                fsum += math.sqrt(s)
+                fsum += fnorm[i]
         mean_f = total / max(n_active, 1)
         unbalanced = (fsum / max(held, 1)) / mean_f if mean_f > 0 else math.inf
         s_err = 0.0
@@ -806,28 +940,11 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
                 commit[5] = 1.0
         # particles: damped central differences (and, in a relaxation that creeps, a
         # viscous part: commit[5] the factor kept of the velocities each step)
-        keep = commit[5]
+        _advance(x, v, w, theta, dtheta, turn, force, torque, inv_mass, inv_inertia, commit[5], damping, de,
+                 origin, speed)
         step_max = 0.0
         for i in range(n_part):
-            vv = 0.0
-            for a in range(d):
-                v[i, a] = keep * v[i, a] + _damped(force[i, a], v[i, a], damping) * inv_mass[i]
-                vv += v[i, a] * v[i, a]
-            step_max = max(step_max, math.sqrt(vv))
-            for a in range(rot):
-                w[i, a] = keep * w[i, a] + _damped(torque[i, a], w[i, a], damping) * inv_inertia[i]
-                dtheta[i, a] = w[i, a]
-                theta[i, a] += w[i, a]
-        _turns(dtheta, turn)
-        # move: affine (I - de) about the origin, then the fluctuation
-        for i in range(n_part):
-            for a in range(d):
-                f0 = 0.0
-                for b in range(d):
-                    f0 += de[a, b] * (x[i, b] - origin[b])
-                x[i, a] -= f0
-            for a in range(d):
-                x[i, a] += v[i, a]
+            step_max = max(step_max, speed[i])
         for a in range(d):
             for b in range(d):
                 s = 0.0
@@ -844,10 +961,18 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
     return _BUDGET, max_steps, unbalanced, s_err, used_rate, sig_out
 
 
-def _integrate_chunk(*args):
-    """:func:`_integrate`, with Ctrl-C noticed when the chunk ends (see
-    :mod:`granmech.interrupts`), never inside the compiled call."""
-    with compiled():
+def kernel_threads_for(threads, n_pairs: int) -> int:
+    """The threads the compiled loops run a packing of ``n_pairs`` pairs on: ``threads``
+    (None: every usable core, :func:`granmech.threads.default_threads`), but at most one
+    per :data:`PAIRS_PER_THREAD` pairs -- a smaller packing runs on fewer, or one."""
+    return max(1, min(check_threads(threads), n_pairs // PAIRS_PER_THREAD))
+
+
+def _integrate_chunk(threads, *args):
+    """:func:`_integrate` on :func:`kernel_threads_for` threads (its results do not depend
+    on them), with Ctrl-C noticed when the chunk ends (see :mod:`granmech.interrupts`),
+    never inside the compiled call."""
+    with kernel_threads(kernel_threads_for(threads, args[11].shape[0])), compiled():
         return _integrate(*args)
 
 
@@ -939,6 +1064,10 @@ class RelaxationSolver:
         ``"increment"`` (default): the contact law's increment is Newton's; ``"step"``: the
         law integrated step by step as explicit DEM codes do (contacts come off the cone
         in the relaxation; kept to measure it: benchmarks/bench_contact_states.py).
+    threads : int, optional
+        Threads of the compiled loops (default: every usable core; a packing of fewer
+        than :data:`PAIRS_PER_THREAD` pairs per thread runs on fewer).  The results are
+        the same bits on any count (:func:`_forces3`).
     """
 
     law: object
@@ -960,8 +1089,11 @@ class RelaxationSolver:
     viscous_after: int = VISCOUS_AFTER
     #: packings of at least this many particles run on a Morton-ordered copy
     spatial_order_from: int = SPATIAL_ORDER_FROM
+    #: threads of the compiled loops (None: every usable core; :func:`kernel_threads_for`)
+    threads: int | None = None
     method: str = "simulation"
     engine: str = "relaxation"
+
     def for_landing(self) -> "RelaxationSolver":
         """The engine that solves a path's last increment, the one sized to land on a
         stop criterion (:func:`granmech.loading.run_path`): this one relaxed to
@@ -991,6 +1123,7 @@ class RelaxationSolver:
         require(self.contact_law in ("increment", "step"),
                 f"contact_law must be 'increment' or 'step', got {self.contact_law!r}")
         require(self.commit_strain > 0, f"commit strain must be positive, got {self.commit_strain}")
+        check_threads(self.threads, "solver.threads")
         if self.rotational is not None and getattr(self.rotational, "active", False):
             raise GranmechError("the relaxation engine has no rotational springs (Eqs. 5-6); use "
                                 "engine = \"newton\"")
@@ -1025,8 +1158,8 @@ class RelaxationSolver:
         v = np.array(velocities, dtype=float)
         w = np.zeros((pk.n_particles, rotation_dofs(d)))
         energy = np.zeros((steps, 2))
-        _integrate_chunk(kind, params, x, v, w, np.zeros_like(w), np.ascontiguousarray(pk.radii, dtype=float), mass,
-                   inertia, np.array(pk.cell, dtype=float), np.array(pk.origin, dtype=float), i, j, shift, True,
+        _integrate_chunk(self.threads, kind, params, x, v, w, np.zeros_like(w),
+                         np.ascontiguousarray(pk.radii, dtype=float), mass, inertia, np.array(pk.cell, dtype=float), np.array(pk.origin, dtype=float), i, j, shift, True,
                    active, ov_old, l_old, ft, fn, sliding, voigt_pairs(d), np.zeros(n_sym, dtype=bool),
                    np.zeros(n_sym), np.zeros(n_sym), np.ones(n_sym), 0.0, 0.0, 0.0, -1.0, 1.0, steps, np.inf,
                    np.zeros(n_sym), True, energy, 1.0, SERVO_FOLLOW, trial, kt, False,
@@ -1162,7 +1295,7 @@ class RelaxationSolver:
         energy = np.zeros((0, 2))
         commit = np.array([self.commit_strain, 0.0, 0.0, 0.0, float(self.viscous_after), 1.0])
         while steps < MAX_STEPS:
-            status, k, unbalanced, s_err, used, sig = _integrate_chunk(
+            status, k, unbalanced, s_err, used, sig = _integrate_chunk(self.threads,
                 kind, params, x, v, w, theta, radii, mass, inertia, cell, origin, i, j, shift, self.bonded, active,
                 ov_old, l_old, ft, fn, sliding, voigt_pairs(d), stress_ctl, targets, remaining, stiffness, rate,
                 self.servo_gain,
@@ -1328,7 +1461,7 @@ class RelaxationSolver:
             now = 10.0 * rate if phase_one and mean < 0.01 * pressure else rate
             if phase_one:
                 remaining[:d] = now * chunk
-            status, k, unbalanced, s_err, _, sig = _integrate_chunk(
+            status, k, unbalanced, s_err, _, sig = _integrate_chunk(self.threads,
                 kind, params, x, v, w, theta, radii, mass, inertia, cell, origin, i, j, shift, self.bonded, active,
                 ov_old, l_old, ft, fn, sliding, voigt_pairs(d), stress_ctl, targets, remaining, stiffness, now,
                 self.servo_gain,
