@@ -58,6 +58,7 @@ from granmech.mechanics import relaxation
 from granmech.mechanics.kinematics import voigt_pairs
 from granmech.mechanics.relaxation import RelaxationSolver
 from granmech.mechanics.system import IncrementSolver, start_state
+from granmech.threads import kernel_threads
 from granmech.packing import Packing
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "yade"
@@ -234,12 +235,12 @@ def plain_step(x, v, w, radii, mass, inertia, cell, pi, pj, ps, ft, e_star, g_st
     return active
 
 
-def _best(fn, repeat):
+def _best(fn, repeat, clock=_cpu):
     out = []
     for _ in range(repeat):
-        t = _cpu()
+        t = clock()
         k = fn()
-        out.append((_cpu() - t) / k)
+        out.append((clock() - t) / k)
     return min(out)
 
 
@@ -282,11 +283,18 @@ def updates(args):
                 np.array([np.inf, 0.0, 0.0, 0.0, np.inf, 1.0]))
             return max(out[1], 1)
 
-        steps()
-        t_step = _best(steps, args.repeat)
-        # the force evaluation alone, after those steps (tangential forces carried: the
-        # generated packing has none, and a static one skips their carry)
-        t_force = _best(forces, args.repeat)
+        with kernel_threads(1):  # (per core: one thread)
+            steps()
+            t_step = _best(steps, args.repeat)
+            # the force evaluation alone, after those steps (tangential forces carried: the
+            # generated packing has none, and a static one skips their carry)
+            t_force = _best(forces, args.repeat)
+        # the parallel loops: wall time of a step on 1 and 2 threads (the same bits)
+        wall = {}
+        for threads in (1, 2):
+            with kernel_threads(threads):
+                steps()
+                wall[threads] = _best(steps, args.repeat, clock=time.perf_counter)
         n_step = int(active.sum())
         # the reference loop on the same pairs, from the same positions
         ftp = np.zeros((len(i), 3))
@@ -308,7 +316,8 @@ def updates(args):
               f"{n_step / t_step:.3g} contact updates/s/core (force evaluation alone {t_force * 1e6:.1f} us = "
               f"{n_c / t_force:.3g}/s); plain reference step {t_plain * 1e6:.1f} us = {got[0] / t_plain:.3g}/s "
               f"({got[0]} contacts); relaxation / plain time per contact "
-              f"{(t_step / n_step) / (t_plain / max(got[0], 1)):.2f}")
+              f"{(t_step / n_step) / (t_plain / max(got[0], 1)):.2f}; wall time of a step on 1 / 2 threads "
+              f"{wall[1] * 1e6:.1f} / {wall[2] * 1e6:.1f} us = {wall[1] / wall[2]:.2f}x")
 
 
 def preset_a(args):
