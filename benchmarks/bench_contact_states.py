@@ -34,7 +34,8 @@ from granmech.laws import HertzMindlin
 from granmech.loading import CompressionPath, DriverState, _control, run_path
 from granmech.mechanics import relaxation
 from granmech.mechanics.relaxation import RelaxationSolver
-from granmech.mechanics.system import IncrementSolver, start_state
+from granmech.mechanics.newton import IncrementSolver
+from granmech.mechanics.system import start_state
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "yade" / "yade_N100_13digits.spheres"
 LAW = HertzMindlin(29e9, 0.2, 15.0, tangential="no-slip")

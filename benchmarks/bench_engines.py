@@ -57,7 +57,8 @@ from granmech.loading import CompressionPath, run_path
 from granmech.mechanics import relaxation
 from granmech.mechanics.kinematics import voigt_pairs
 from granmech.mechanics.relaxation import RelaxationSolver
-from granmech.mechanics.system import IncrementSolver, start_state
+from granmech.mechanics.newton import IncrementSolver
+from granmech.mechanics.system import start_state
 from granmech.threads import kernel_threads
 from granmech.packing import Packing
 

@@ -55,7 +55,8 @@ from granmech.contacts import detect_contacts  # noqa: E402
 from granmech.laws import HertzMindlin, LinearBonded, contact_stiffness_matrices  # noqa: E402
 from granmech.mechanics.assembly import assemble  # noqa: E402
 from granmech.mechanics.solvers import factorize  # noqa: E402
-from granmech.mechanics.system import Control, IncrementSolver, start_state  # noqa: E402
+from granmech.mechanics.newton import IncrementSolver  # noqa: E402
+from granmech.mechanics.system import Control, start_state
 from granmech.packing import Packing  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "yade"

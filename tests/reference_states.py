@@ -30,7 +30,8 @@ from granmech.io import read_packing
 from granmech.laws import HertzMindlin, LinearBonded
 from granmech.loading import CompressionPath, run_path
 from granmech.mechanics.relaxation import RelaxationSolver
-from granmech.mechanics.system import IncrementSolver, start_state
+from granmech.mechanics.newton import IncrementSolver
+from granmech.mechanics.system import start_state
 from granmech.packing import Packing
 
 HERE = Path(__file__).resolve().parent

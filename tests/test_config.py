@@ -19,10 +19,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from granmech.config import (REQUIRED, SCHEMA, STOP_KEYS, RunConfig, canonical, check_path, config_from_dict,
-                             describe_schema, load_config)
+from granmech.config import SCHEMA, STOP_KEYS, RunConfig, canonical, config_from_dict, describe_schema, load_config
 from granmech.errors import GranmechError
-from granmech.loading import CompressionPath
+from granmech.loading import CompressionPath, check_path
+from granmech.schema import REQUIRED
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: the run configurations among the examples (sweep_*.toml are sweep files: tests/test_sweep.py)
@@ -605,7 +605,8 @@ def test_an_inertial_number_of_a_dynamic_test_is_refused_with_the_reason():
     """The relaxation engine approximates the quasi-static path; beyond I = 1e-3 the
     loading is a dense flow (the grains' inertia shapes it), so the key's range ends
     there and the refusal says why."""
-    from granmech.config import SCHEMA, check_value
+    from granmech.config import SCHEMA
+    from granmech.schema import check_value
 
     key = SCHEMA["solver"]["inertial_number"]
     assert check_value(key, 1e-3) == 1e-3 and check_value(key, 1.5e-4) == 1.5e-4

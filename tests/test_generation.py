@@ -371,7 +371,8 @@ def test_frictional_one_size_a_is_random_and_in_exact_equilibrium(preset_a):
     equilibrium at 17.25 kPa with its tangential forces inside the Coulomb cones, and
     looser than Table 1 says (e 0.25 against 0.117, Z 2.9 against 5.12:
     docs/conventions.md, "Packings A, B, C")."""
-    from granmech.mechanics.system import Control, IncrementSolver, start_state
+    from granmech.mechanics.newton import IncrementSolver
+    from granmech.mechanics.system import Control, start_state
 
     res = preset_a
     out = _carrying_order(res)

@@ -36,7 +36,8 @@ from granmech.lattices import hexagonal
 from granmech.loading import CompressionPath, run_path
 from granmech.mechanics.hypotheses import pair_moduli, particle_moduli
 from granmech.mechanics.local_fluctuations import loading_fields
-from granmech.mechanics.system import IncrementSolver, start_state
+from granmech.mechanics.newton import IncrementSolver
+from granmech.mechanics.system import start_state
 from granmech.packing import Packing
 from granmech.runs import config_from_dict, run
 

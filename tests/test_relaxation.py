@@ -16,7 +16,8 @@ from granmech.laws.base import ContactState
 from granmech.loading import CompressionPath, run_path
 from granmech.mechanics import relaxation
 from granmech.mechanics.relaxation import RelaxationSolver
-from granmech.mechanics.system import Control, IncrementSolver, start_state
+from granmech.mechanics.newton import IncrementSolver
+from granmech.mechanics.system import Control, start_state
 
 from test_simulation import DATA, bonded_2d  # noqa: F401  (a fixture)
 

@@ -328,7 +328,8 @@ def test_both_engines_land_on_either_stop_criterion_within_1e_6(engine, law, gen
     from conftest import bonded_law
     from granmech.loading import CompressionPath, run_path
     from granmech.mechanics.relaxation import RelaxationSolver
-    from granmech.mechanics.system import IncrementSolver, start_state
+    from granmech.mechanics.newton import IncrementSolver
+    from granmech.mechanics.system import start_state
 
     gen, contact_law = (gen2d_hm, hm_law(2)) if law == "hertz-mindlin" else (gen2d_bonded, bonded_law())
     solver = RelaxationSolver(contact_law) if engine == "relaxation" else IncrementSolver(contact_law, "simulation")
@@ -348,7 +349,7 @@ def test_an_untrustworthy_increment_stops_the_run_with_exit_1(tmp_path, packing_
     from dataclasses import replace
 
     from granmech import cli
-    from granmech.mechanics.system import IncrementSolver
+    from granmech.mechanics.newton import IncrementSolver
 
     step = IncrementSolver.step
     calls = []
@@ -581,7 +582,8 @@ def test_a_strain_limit_that_the_held_stresses_alone_pass_is_landed_on(gen2d_bon
 
     from granmech.laws import LinearBonded
     from granmech.loading import CompressionPath, _control, run_path
-    from granmech.mechanics.system import IncrementSolver, start_state
+    from granmech.mechanics.newton import IncrementSolver
+    from granmech.mechanics.system import start_state
 
     pk, cs, st = gen2d_bonded.packing, gen2d_bonded.contacts, gen2d_bonded.state
     law = LinearBonded(1.75e6, 8.8e5)

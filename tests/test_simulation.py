@@ -18,7 +18,8 @@ from granmech.lattices import face_centred_cubic, hexagonal
 from granmech.mechanics.assembly import assemble, internal_forces
 from granmech.mechanics.kinematics import particle_operators, macro_operator, rotation_dofs
 from granmech.mechanics.simulation import simulation_moduli
-from granmech.mechanics.system import Control, IncrementSolver, start_state
+from granmech.mechanics.newton import IncrementSolver
+from granmech.mechanics.system import Control, start_state
 from granmech.mechanics.uniform_strain import uniform_strain_moduli
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "yade"

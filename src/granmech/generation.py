@@ -1214,7 +1214,8 @@ def frictional_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float
 def _at_pressure(law, start, pressure: float, force_tolerance: float, info: dict) -> ConfinementResult:
     """One Newton increment of ``law`` from the state ``start`` to exact equilibrium at
     ``pressure I``, as a :class:`ConfinementResult` (rattlers: fewer than 2 contacts)."""
-    from .mechanics.system import Control, IncrementSolver
+    from .mechanics.newton import IncrementSolver
+    from .mechanics.system import Control
 
     dim = start.packing.dim
     _, labels, n_sym = macro_basis(dim)

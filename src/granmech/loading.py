@@ -15,14 +15,16 @@ Axial direction: y in 2D (d sigma_yy > 0, d sigma_xx = d sigma_xy = 0), z in 3D
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Callable
 
 import numpy as np
 
 from .errors import RunError
+from .schema import STRAIN_INCREMENTS, Interval, Key, _bad, _field_key, check_value
 from .mechanics.kinematics import macro_basis, macro_coordinates
-from .mechanics.system import Control, Increment, IncrementSolver, SystemState, stress_ratio
+from .mechanics.newton import IncrementSolver
+from .mechanics.system import Control, Increment, SystemState, stress_ratio
 from .threads import one_blas_thread
 
 
@@ -33,7 +35,7 @@ class CompressionPath:
     The fields are the keys of a run configuration's ``[loading]`` section: each
     field's metadata declares its range (``"(0, 1]"``: open or closed ends; a closed
     ``inf`` end admits ``inf``), unit and one-line description, and
-    :func:`granmech.config.check_path` checks them (from ``__post_init__``, so a path
+    :func:`check_path` checks them (from ``__post_init__``, so a path
     built in Python is checked as a configuration file is).
 
     Parameters
@@ -104,9 +106,51 @@ class CompressionPath:
         "doc": "lift the upper limit of increment (the confinement; a strain of 1e-2)"})
 
     def __post_init__(self):
-        from .config import check_path  # (granmech.config imports this module)
-
         check_path(self)
+
+
+#: the keys of ``[loading]`` in a configuration file: the fields of :class:`CompressionPath`
+#: (their metadata: range, unit, description)
+LOADING_KEYS = {f.name: _field_key(f) for f in fields(CompressionPath)}
+
+
+def _increment_key(control: str, confinement: float, allow_large: bool) -> Key:
+    """loading.increment as the control makes it: its unit and upper limit."""
+    key = LOADING_KEYS["increment"]
+    unit = "strain" if control == "strain" else "Pa"
+    if allow_large:
+        return replace(key, unit=unit)
+    if control == "strain":
+        return replace(key, range=STRAIN_INCREMENTS,
+                       unit='strain, with control = "strain"', note="allow_large_increment = true lifts the limit")
+    return replace(key, range=Interval.up_to(confinement), unit='Pa, at most the confinement, with control = "stress"',
+                   note="allow_large_increment = true lifts the limit")
+
+
+def check_loading(values: dict, origin: str = "config: ") -> dict:
+    """Every [loading] key of a complete set of values, then the rules between them."""
+    keys = LOADING_KEYS
+    out = {name: check_value(key, values[name], origin) for name, key in keys.items() if name != "increment"}
+    key = _increment_key(out["control"], out["confinement"], out["allow_large_increment"])
+    out["increment"] = check_value(key, values["increment"], origin)
+    if out["continue_post_peak"] and out["control"] == "strain":
+        raise _bad("loading.continue_post_peak", 'only with control = "stress" (under strain control the '
+                   "compression follows the post-peak response already); drop it, or set control = "
+                   '"stress"', origin)
+    return {name: out[name] for name in keys}
+
+
+def check_path(path: CompressionPath) -> None:
+    """Check a loading path against the schema of ``[loading]`` (its fields' metadata).
+
+    Called by ``CompressionPath.__post_init__``; messages name ``loading.<field>``
+    (the keys of a configuration file's ``[loading]``, :data:`LOADING_KEYS`).
+
+    Raises
+    ------
+    GranmechError
+    """
+    check_loading({f.name: getattr(path, f.name) for f in fields(path)}, origin="")
 
 
 @dataclass(frozen=True)

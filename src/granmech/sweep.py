@@ -39,9 +39,9 @@ import tempfile
 import time
 from dataclasses import dataclass, field, replace
 
-from .config import REQUIRED, Interval, Key, canonical, check_value, config_from_dict, read_toml
+from .config import canonical, config_from_dict, read_toml
 from .config import SCHEMA as RUN_SCHEMA
-from .config import _close, _show, _suggest  # (the run configuration's message helpers)
+from .schema import REQUIRED, Interval, Key, _close, _show, _suggest, check_value
 from .contacts import DEFAULT_CONTACT_TOLERANCE
 from .csvfiles import write_rows
 from .errors import GranmechError

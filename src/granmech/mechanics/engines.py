@@ -17,12 +17,10 @@ solved exactly by their Newton increment solver whichever engine a run names.
 from __future__ import annotations
 
 from ..errors import require
+from .newton import IncrementSolver
+from .relaxation import INERTIAL_NUMBER, RelaxationSolver
 
 ENGINES = ("newton", "relaxation")
-
-#: The relaxation engine's default inertial number of the loading (its accuracy and most
-#: of its steps: :mod:`granmech.mechanics.relaxation`, "Loading rate")
-INERTIAL_NUMBER = 1.5e-4
 
 
 def make_solver(law, method: str, engine: str = "newton", tolerance: float = 1e-6, max_iterations: int = 30,
@@ -34,12 +32,8 @@ def make_solver(law, method: str, engine: str = "newton", tolerance: float = 1e-
     ``tolerance_relaxation``, ``inertial_number``, ``polish`` and ``threads`` (of its
     compiled loops; None: every usable core) the relaxation engine's.
     """
-    from .system import IncrementSolver
-
     require(engine in ENGINES, f"unknown engine {engine!r}; use one of {', '.join(ENGINES)}")
     if engine == "newton" or method != "simulation":
         return IncrementSolver(law, method, tolerance, max_iterations, rotational=rotational)
-    from .relaxation import RelaxationSolver
-
     return RelaxationSolver(law, tolerance=tolerance_relaxation, inertial_number=inertial_number, polish=polish,
                             newton_tolerance=tolerance, rotational=rotational, threads=threads)

@@ -39,7 +39,8 @@ from ..threads import one_blas_thread
 from .local_fluctuations import pair_moduli, particle_moduli
 from .simulation import simulation_moduli
 from .static_hypothesis import static_moduli
-from .uniform_strain import ModuliResult, uniform_strain_moduli
+from .moduli import ModuliResult
+from .uniform_strain import uniform_strain_moduli
 
 
 def _uniform_strain(packing: Packing, contacts: ContactSet, state: ContactState, law,

@@ -43,8 +43,7 @@ from ..laws.base import ContactState, contact_stiffness_matrices
 from ..packing import Packing
 from .assembly import Assembly, assemble, diagonal_blocks, matrix_blocks
 from .kinematics import macro_basis, voigt_pairs
-from .moduli import condense, engineering_moduli
-from .uniform_strain import ModuliResult
+from .moduli import ModuliResult, condense, engineering_moduli
 
 #: Shift of the Jacobi-scaled local matrices (unit diagonal) before the stacked solves:
 #: removes the exact zero modes of a block (a rattler's rotation, the spin of a sphere

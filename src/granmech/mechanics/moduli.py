@@ -13,11 +13,23 @@ plane moduli of a unit-thickness layer (Pa).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..errors import GranmechError
 from .assembly import macro_stiffness
 from .kinematics import macro_basis
+
+
+@dataclass(frozen=True)
+class ModuliResult:
+    """Stiffness of a packing: C_ijkl (Pa), Voigt matrix (Pa) and engineering moduli."""
+
+    tensor: np.ndarray
+    voigt: np.ndarray
+    moduli: dict
+    method: str
 
 
 def condense(matrix: np.ndarray, n_keep: int) -> np.ndarray:

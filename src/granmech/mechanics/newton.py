@@ -251,7 +251,7 @@ class IncrementSolver:
         if self._local:
             # Phi of the tangent at the start of the increment, fixed through it: every
             # particle dof moves (dq = Phi a), none is balanced on its own
-            from .local_fluctuations import loading_fields  # (lazy: it imports system, which imports us)
+            from .local_fluctuations import loading_fields
 
             try:
                 fields = loading_fields(self.method, pk, cs, st0, self.law, springs)

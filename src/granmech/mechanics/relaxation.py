@@ -165,10 +165,13 @@ from ..laws.kernels import (coulomb_return, coulomb_return3, increment_shear_sti
                              increment_shear_stiffnesses, normal_force, update_contact, update_contact3)
 from ..packing import Packing
 from ..threads import check_threads, kernel_threads, one_blas_thread
-from .engines import INERTIAL_NUMBER
 from .kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor, voigt_pairs
 from .assembly import stress
 from .system import Control, Increment, SystemState, increment_contact_fractions, stress_ratio, stress_volume
+
+#: The default inertial number of the loading (its accuracy and most of its steps: see
+#: "Loading rate" above)
+INERTIAL_NUMBER = 1.5e-4
 
 #: Largest strain (any component) an increment may take without reaching its targets:
 #: beyond it, the packing cannot carry the stress-controlled targets (failure)

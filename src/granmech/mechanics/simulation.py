@@ -13,8 +13,9 @@ from ..errors import require
 from ..laws.base import ContactState
 from ..packing import Packing
 from .moduli import engineering_moduli
-from .system import Control, Increment, IncrementSolver, SystemState, relaxed_macro_stiffness, start_state
-from .uniform_strain import ModuliResult
+from .newton import IncrementSolver, relaxed_macro_stiffness
+from .system import Control, Increment, SystemState, start_state
+from .moduli import ModuliResult
 
 
 def simulation_moduli(packing: Packing, contacts: ContactSet, state: ContactState, law,

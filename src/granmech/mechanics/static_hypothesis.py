@@ -43,7 +43,7 @@ from .assembly import particle_loads
 from .kinematics import macro_basis
 from .local_fluctuations import voigt_tensor
 from .moduli import engineering_moduli
-from .uniform_strain import ModuliResult
+from .moduli import ModuliResult
 
 
 def stress_basis(dim: int) -> np.ndarray:

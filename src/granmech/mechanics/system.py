@@ -16,8 +16,8 @@ increments:
 This module holds what they share: the :class:`Control` of an increment, the
 :class:`SystemState` carried from one increment to the next, the :class:`Increment`
 record, and the bookkeeping of free dofs, rattlers and the stress volume.
-:class:`IncrementSolver` and :func:`relaxed_macro_stiffness` are re-exported from
-:mod:`~granmech.mechanics.newton`.
+:class:`~granmech.mechanics.newton.IncrementSolver` and
+:func:`~granmech.mechanics.newton.relaxed_macro_stiffness` are Newton's.
 """
 
 from __future__ import annotations
@@ -427,9 +427,3 @@ def fitted_strain(positions: np.ndarray, displacement: np.ndarray) -> np.ndarray
     grad = coef[1:].T  # du_a/dx_b
     return -0.5 * (grad + grad.T)
 
-
-# --------------------------------------------------------------------------- solver
-
-
-# the Newton engine (its module imports the shared parts above)
-from .newton import IncrementSolver, relaxed_macro_stiffness  # noqa: E402, F401

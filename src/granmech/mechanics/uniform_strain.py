@@ -42,24 +42,15 @@ from ..errors import GranmechError, require
 from ..laws.base import ContactState, contact_stiffness_matrices
 from ..packing import Packing
 from .assembly import stiffness_tensor
-from .moduli import engineering_moduli, voigt_stiffness
-from .system import Control, Increment, IncrementSolver, SystemState, start_state
+from .moduli import ModuliResult, engineering_moduli, voigt_stiffness
+from .newton import IncrementSolver
+from .system import Control, Increment, SystemState, start_state
 
 
 def tangent_matrices(law, state: ContactState, contacts: ContactSet, radii) -> np.ndarray:
     """K_ij of Eq. 4 for every contact at ``state``, shape (C, d, d)."""
     kn, kt = law.stiffness(state, contacts, radii)
     return contact_stiffness_matrices(kn, kt, contacts.normal)
-
-
-@dataclass(frozen=True)
-class ModuliResult:
-    """Stiffness of a packing: C_ijkl (Pa), Voigt matrix (Pa) and engineering moduli."""
-
-    tensor: np.ndarray
-    voigt: np.ndarray
-    moduli: dict
-    method: str
 
 
 def uniform_strain_moduli(packing: Packing, contacts: ContactSet, state: ContactState, law) -> ModuliResult:
