@@ -31,10 +31,10 @@ from granmech.analysis import contact_states
 from granmech.contacts import detect_contacts
 from granmech.io import read_packing
 from granmech.laws import HertzMindlin
-from granmech.loading import CompressionPath, DriverState, _control, run_path
-from granmech.mechanics import relaxation
-from granmech.mechanics.relaxation import RelaxationSolver
-from granmech.mechanics.newton import IncrementSolver
+from granmech.runs.loading import CompressionPath, DriverState, _control, run_path
+from granmech.engines import relaxation
+from granmech.engines.relaxation import RelaxationSolver
+from granmech.engines.newton import IncrementSolver
 from granmech.mechanics.system import start_state
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "yade" / "yade_N100_13digits.spheres"

@@ -50,16 +50,16 @@ import numpy as np
 from numba import njit
 
 from granmech.contacts import detect_contacts, match_pairs
-from granmech.generation import generate_packing, make_radii
+from granmech.generation.compaction import generate_packing, make_radii
 from granmech.io import read_packing
 from granmech.laws import HertzMindlin, make_law
-from granmech.loading import CompressionPath, run_path
-from granmech.mechanics import relaxation
+from granmech.runs.loading import CompressionPath, run_path
+from granmech.engines import relaxation
 from granmech.mechanics.kinematics import voigt_pairs
-from granmech.mechanics.relaxation import RelaxationSolver
-from granmech.mechanics.newton import IncrementSolver
+from granmech.engines.relaxation import RelaxationSolver
+from granmech.engines.newton import IncrementSolver
 from granmech.mechanics.system import start_state
-from granmech.threads import kernel_threads
+from granmech.runtime.threads import kernel_threads
 from granmech.packing import Packing
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "yade"
@@ -322,7 +322,7 @@ def updates(args):
 
 
 def preset_a(args):
-    from granmech.presets import get_preset
+    from granmech.generation.presets import get_preset
 
     pre = get_preset("A")
     law = make_law("hertz-mindlin", **pre.law_parameters("hertz-mindlin"))

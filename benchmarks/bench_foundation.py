@@ -41,14 +41,14 @@ from dataclasses import replace
 import numpy as np
 from scipy.spatial import cKDTree
 
-from granmech import generation
+from granmech.generation import compaction as generation
 from granmech.contacts import DEFAULT_CONTACT_TOLERANCE, detect_contacts
-from granmech.generation import generate_packing, make_radii
+from granmech.generation.compaction import generate_packing, make_radii
 from granmech.laws import make_law
 from granmech.laws.base import contact_stiffness_matrices
 from granmech.mechanics.assembly import stiffness_tensor
 from granmech.packing import Packing
-from granmech.presets import get_preset
+from granmech.generation.presets import get_preset
 
 ROWS = []
 
@@ -292,7 +292,7 @@ _PROFILED_SPLA = ("spsolve", "splu")
 def profile_generation(n=None, case="preset A"):
     """One instrumented generation: time per FIRE stage and per confinement attempt.
 
-    Wraps module-level functions of ``granmech.generation`` (and SciPy's ``spsolve``
+    Wraps module-level functions of ``granmech.generation.compaction`` (and SciPy's ``spsolve``
     and ``splu`` and the law class's ``normal_force``) for the duration of the run;
     nothing in generation.py changes, and the law object is the real one (generation
     may dispatch on its type).

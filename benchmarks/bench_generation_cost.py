@@ -8,7 +8,7 @@ d = 0.6 mm at 69 kPa, G = 29 GPa, nu = 0.2; two-size disks, 2D d = 12.7 mm and 1
 it at 17.25 kPa, G = 2.1 GPa, nu = 0.1; 15 degrees) and prints, as one JSON line, the
 peak resident set above the baseline and the process CPU time (user + sys) of the
 generation.  The fit is ``bytes = a n^beta`` and ``cpu_s = c n^alpha`` through the two
-largest sizes: :data:`granmech.generation.GENERATION_COST`.  About 10 minutes of CPU
+largest sizes: :data:`granmech.generation.compaction.GENERATION_COST`.  About 10 minutes of CPU
 (frictional, 500 and 2000: 5 minutes; a seed whose packing fails gives way to the next).
 
     python benchmarks/bench_generation_cost.py                   # 500, 2000, 8000, 2D and 3D
@@ -28,9 +28,9 @@ import sys
 CHILD = r"""
 import json, resource, sys, time
 import numpy as np
-from granmech.generation import generate_packing, make_radii
+from granmech.generation.compaction import generate_packing, make_radii
 from granmech.laws import HertzMindlin
-from granmech.threads import one_blas_thread
+from granmech.runtime.threads import one_blas_thread
 
 dim, n, seed, protocol = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4]
 d, p, law = ((0.6e-3, 69e3, HertzMindlin(29e9, 0.2, 15.0)) if dim == 3

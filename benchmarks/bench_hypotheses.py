@@ -40,8 +40,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from conftest import P2D, P3D, bonded_law, radii_for  # noqa: E402
 from granmech.contacts import detect_contacts  # noqa: E402
-from granmech.generation import generate_packing  # noqa: E402
-from granmech.mechanics.hypotheses import METHODS  # noqa: E402
+from granmech.generation.compaction import generate_packing  # noqa: E402
+from granmech.hypotheses.registry import METHODS  # noqa: E402
 from granmech.packing import Packing  # noqa: E402
 
 LOCAL = ("static", "particle", "pair")

@@ -2,7 +2,7 @@
 
 The paper's Table 1 gives packings A (276 one-size disks, Z 5.12, e 0.117), B (278
 two-size disks, Z 5.17, e 0.108) and C (spheres, Z 5.16, e 0.5).  The presets
-(``granmech.presets``) come out at the isostatic point of frictionless disks (Z ~ 4 over
+(``granmech.generation.presets``) come out at the isostatic point of frictionless disks (Z ~ 4 over
 the non-rattlers, e 0.18-0.20).  This script *measures* (it changes nothing in the
 library) which public parameter of the generation moves Z, and whether a packing that
 reaches Z >= 5.3 is still random or has ordered:
@@ -66,12 +66,12 @@ import numpy as np
 from scipy.special import sph_harm_y
 
 from granmech.contacts import detect_contacts
-from granmech.generation import carry_state, find_rattlers, generate_packing, make_radii
+from granmech.generation.compaction import carry_state, find_rattlers, generate_packing, make_radii
 from granmech.laws import make_law
 from granmech.order import local_psi6, packing_order
 from granmech.packing import Packing
-from granmech.presets import get_preset
-from granmech.report_info import packing_info
+from granmech.generation.presets import get_preset
+from granmech.study.report_info import packing_info
 
 DELTAS = (0.0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3)
 #: the coordination numbers at which the delta of each packing is interpolated: Table 1's

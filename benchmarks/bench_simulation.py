@@ -55,7 +55,7 @@ from granmech.contacts import detect_contacts  # noqa: E402
 from granmech.laws import HertzMindlin, LinearBonded, contact_stiffness_matrices  # noqa: E402
 from granmech.mechanics.assembly import assemble  # noqa: E402
 from granmech.mechanics.solvers import factorize  # noqa: E402
-from granmech.mechanics.newton import IncrementSolver  # noqa: E402
+from granmech.engines.newton import IncrementSolver  # noqa: E402
 from granmech.mechanics.system import Control, start_state
 from granmech.packing import Packing  # noqa: E402
 
@@ -109,9 +109,9 @@ def case_increment(quick: bool):
 
 
 def case_biaxial(quick: bool):
-    from granmech.generation import generate_packing, make_radii
-    from granmech.loading import CompressionPath, run_path
-    from granmech.presets import get_preset
+    from granmech.generation.compaction import generate_packing, make_radii
+    from granmech.runs.loading import CompressionPath, run_path
+    from granmech.generation.presets import get_preset
 
     pre = get_preset("A")
     law = HertzMindlin(pre.shear_modulus, pre.poisson_ratio, pre.friction_angle)
@@ -133,7 +133,7 @@ def case_biaxial(quick: bool):
 def _triaxial(ss, law, budget: float, tolerance: float):
     """Strain-controlled triaxial test (lateral stress held) for ``budget`` seconds:
     (seconds, axial strain reached, status)."""
-    from granmech.loading import CompressionPath, run_path
+    from granmech.runs.loading import CompressionPath, run_path
 
     path = CompressionPath(69e3, control="strain", increment=5e-4, max_axial_strain=0.05, initial_fraction=0.01,
                            min_fraction=1e-3, max_increments=100000)
@@ -171,7 +171,7 @@ def case_triaxial_yade(quick: bool, tolerance: float = 1e-6):
 
 
 def case_triaxial_1000(quick: bool, tolerance: float = 1e-6):
-    from granmech.generation import generate_packing, make_radii
+    from granmech.generation.compaction import generate_packing, make_radii
 
     n = 300 if quick else 1000
     law = HertzMindlin(29e9, 0.2, 15.0)
@@ -187,7 +187,7 @@ def _factorization_time(ss, law):
     """Seconds of one factorization of the particle tangent of ``ss`` (the free dofs,
     stabilised, as an increment factorizes it; the best of 20, or of 5 above 2000
     unknowns) and the number of unknowns."""
-    from granmech.mechanics.newton import _stabilised_free_block, free_particle_dofs
+    from granmech.engines.newton import _stabilised_free_block, free_particle_dofs
 
     pk, cs, st = ss.packing, ss.contacts, ss.contact_state
     kn, kt = law.stiffness(st, cs, pk.radii)
@@ -198,9 +198,9 @@ def _factorization_time(ss, law):
 
 
 def case_floor(quick: bool, tolerance: float = 1e-6):
-    from granmech.generation import generate_packing, make_radii
+    from granmech.generation.compaction import generate_packing, make_radii
     from granmech.io import read_packing
-    from granmech.loading import CompressionPath, DriverState, run_path
+    from granmech.runs.loading import CompressionPath, DriverState, run_path
 
     path_file = DATA / "yade_N100_13digits.spheres"
     if not path_file.exists():

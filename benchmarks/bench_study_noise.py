@@ -5,7 +5,7 @@ Runs ``reproduce --quick --seeds 0-7`` (``--seeds``) on ``--workers`` Dask worke
 the same ensemble with every load step x (1 + 1e-13) (``--perturb``), and prints, per
 statement, the two ensemble verdicts (and the per-seed verdicts that changed), the
 wall time of each ensemble, and the count of ensemble verdicts that moved.  BLAS
-threads are pinned by the library (``granmech.threads``), so 1 vs 2 threads is not a
+threads are pinned by the library (``granmech.runtime.threads``), so 1 vs 2 threads is not a
 question any more; ``--threads-check`` also reruns one seed's study with
 OPENBLAS_NUM_THREADS=2 in a subprocess and compares its claims.
 
@@ -25,7 +25,7 @@ import time
 
 
 def main(argv=None) -> int:
-    from granmech.ensemble import parse_seeds, reproduce_seeds
+    from granmech.ensembles.seeds import parse_seeds, reproduce_seeds
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True)
@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     if a.threads_check:
         folder = os.path.join(a.out, "threads2")
         env = dict(os.environ, OPENBLAS_NUM_THREADS="2")
-        code = ("import sys; from granmech.reproduce import reproduce; "
+        code = ("import sys; from granmech.study.reproduce import reproduce; "
                 f"reproduce({folder!r}, quick=True, particles={a.particles!r}, seed={seeds[0]})")
         subprocess.run([sys.executable, "-c", code], env=env, check=True)
         with open(os.path.join(folder, "summary.json"), encoding="utf-8") as fh:

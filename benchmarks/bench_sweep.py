@@ -74,8 +74,8 @@ folder = "trivial"
 
 def _cluster_start(workers: int) -> float:
     """Seconds to start (and have ready) the local cluster of a sweep on ``workers``
-    processes (granmech.sweep.DaskBackend's, started the same way)."""
-    from granmech.sweep import DaskBackend
+    processes (granmech.ensembles.sweep.DaskBackend's, started the same way)."""
+    from granmech.ensembles.sweep import DaskBackend
 
     t0 = time.perf_counter()
     client, cluster = DaskBackend(workers=workers)._client()
@@ -92,7 +92,7 @@ def _records(folder: str) -> list[dict]:
 
 
 def bench_efficiency(tmp: str, workers: int, n: int, pressures: list, seeds: list) -> dict:
-    from granmech.sweep import DaskBackend, load_sweep, run_case, run_sweep
+    from granmech.ensembles.sweep import DaskBackend, load_sweep, run_case, run_sweep
 
     path = os.path.join(tmp, "real.toml")
     with open(path, "w", encoding="utf-8") as fh:
@@ -140,7 +140,7 @@ def _children_cpu() -> float:
 
 def _trivial_sweep(tmp: str, name: str, count: int, workers: int) -> tuple[float, float, int]:
     """(wall time, the cases' own time, failures) of a sweep of ``count`` trivial cases."""
-    from granmech.sweep import DaskBackend, load_sweep, run_sweep
+    from granmech.ensembles.sweep import DaskBackend, load_sweep, run_sweep
 
     path = os.path.join(tmp, f"{name}.toml")
     with open(path, "w", encoding="utf-8") as fh:
@@ -154,7 +154,7 @@ def _trivial_sweep(tmp: str, name: str, count: int, workers: int) -> tuple[float
 
 
 def bench_overhead(tmp: str, workers: int, count: int) -> dict:
-    from granmech.generation import generate_packing, make_radii
+    from granmech.generation.compaction import generate_packing, make_radii
     from granmech.io import write_packing
     from granmech.laws import make_law
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granmech.generation import generate_packing, make_radii
+from granmech.generation.compaction import generate_packing, make_radii
 from granmech.laws import HertzMindlin, LinearBonded
 
 #: The YADE reference data (``data/yade/``, a copy of the project's shared reference

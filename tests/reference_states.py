@@ -28,9 +28,9 @@ import numpy as np
 from granmech.contacts import detect_contacts
 from granmech.io import read_packing
 from granmech.laws import HertzMindlin, LinearBonded
-from granmech.loading import CompressionPath, run_path
-from granmech.mechanics.relaxation import RelaxationSolver
-from granmech.mechanics.newton import IncrementSolver
+from granmech.runs.loading import CompressionPath, run_path
+from granmech.engines.relaxation import RelaxationSolver
+from granmech.engines.newton import IncrementSolver
 from granmech.mechanics.system import start_state
 from granmech.packing import Packing
 
@@ -59,7 +59,7 @@ CASES = [f"{law}-{dim}d-{engine}" for law in LAWS for dim in (2, 3) for engine i
 def _disks() -> Packing:
     path = FOLDER / "disks40.npz"
     if not path.exists():  # made once; the file is the reference from then on
-        from granmech.generation import generate_packing, make_radii
+        from granmech.generation.compaction import generate_packing, make_radii
 
         res = generate_packing(40, 2, make_radii(40, 2, 0.0127, 1 / 1.4, 0.5), LAWS["mindlin"](2), 17.25e3, seed=1)
         FOLDER.mkdir(parents=True, exist_ok=True)

@@ -10,7 +10,7 @@ import pytest
 from granmech.analysis import (contact_force_ratio, fabric_tensor, linear_fit, polar_histogram,
                                stress_deviation, zeta)
 from granmech.contacts import detect_contacts
-from granmech.generation import generate_packing, make_radii
+from granmech.generation.compaction import generate_packing, make_radii
 from granmech.laws import HertzMindlin
 from granmech.mechanics.assembly import particle_stress, stress
 
@@ -113,7 +113,8 @@ def test_analyze_run_tables_and_stages(tmp_path):
     from granmech.cli import main
     from granmech.io import write_packing
     from granmech.laws import LinearBonded
-    from granmech.runs import config_from_dict, run
+    from granmech.runs.config import config_from_dict
+    from granmech.runs.runner import run
 
     law = LinearBonded(1.75e6, 8.8e5)
     res = generate_packing(80, 2, make_radii(80, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=4)
@@ -166,7 +167,7 @@ def test_stage_ratios_are_read_off_the_curve_as_the_paper_marks_them():
     at 0.95 of failure (2.85, on the rising branch); confinement rows are not
     deviatoric.  A curve that only contracts (bonded) has no stage 3, and an unfinished
     one no stage 4."""
-    from granmech.run_analysis import STAGE4_FRACTION, stage_increments, stage_ratios
+    from granmech.study.run_analysis import STAGE4_FRACTION, stage_increments, stage_ratios
 
     assert STAGE4_FRACTION == 0.95
 
@@ -194,8 +195,9 @@ def test_stage_4_of_a_frictional_run_is_below_its_failure_by_both_methods(tmp_pa
 
     from granmech.io import write_packing
     from granmech.laws import HertzMindlin
-    from granmech.run_analysis import analyze_run
-    from granmech.runs import config_from_dict, run
+    from granmech.study.run_analysis import analyze_run
+    from granmech.runs.config import config_from_dict
+    from granmech.runs.runner import run
 
     law = HertzMindlin(2.1e9, 0.1, 15.0)
     res = generate_packing(60, 2, make_radii(60, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=6)

@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 
 from granmech.contacts import ContactSet
-from granmech.generation import generate_packing, make_radii
+from granmech.generation.compaction import generate_packing, make_radii
 from granmech.laws import LinearBonded, contact_stiffness_matrices
 from granmech.mechanics.assembly import assemble, free_block
 from granmech.mechanics.kinematics import macro_operator, particle_operators, rotation_dofs

@@ -580,7 +580,7 @@ def test_preset_name_in_lower_case_and_small_pack(capsys, tmp_path, monkeypatch)
 
 
 def test_version(capsys):
-    from granmech import __version__
+    from granmech.version import __version__
 
     rc, out, _ = run_cli(capsys, ["--version"])
     assert rc == 0

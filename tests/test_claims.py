@@ -1,4 +1,4 @@
-"""The verdict rules of granmech.claims on hand-made inputs, including the cases an
+"""The verdict rules of granmech.study.claims on hand-made inputs, including the cases an
 audit found judged too leniently."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from granmech import claims
-from granmech.claims import FAILS, HOLDS, NOT_TESTED, PARTLY, UNDETERMINED
+from granmech.study import claims
+from granmech.study.claims import FAILS, HOLDS, NOT_TESTED, PARTLY, UNDETERMINED
 
 # ---------------------------------------------------------------- generic rules
 

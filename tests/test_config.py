@@ -1,4 +1,4 @@
-"""The run configuration's schema (granmech.config): what it refuses, what it accepts.
+"""The run configuration's schema (granmech.runs.config): what it refuses, what it accepts.
 
 Every bad configuration is refused with one line naming the key, the allowed range and
 its unit; random documents (near the schema, random TOML, random bytes) raise nothing
@@ -19,10 +19,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from granmech.config import SCHEMA, STOP_KEYS, RunConfig, canonical, config_from_dict, describe_schema, load_config
+from granmech.runs.config import SCHEMA, STOP_KEYS, RunConfig, canonical, config_from_dict, describe_schema, load_config
 from granmech.errors import GranmechError
-from granmech.loading import CompressionPath, check_path
-from granmech.schema import REQUIRED
+from granmech.runs.loading import CompressionPath, check_path
+from granmech.runs.schema import REQUIRED
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: the run configurations among the examples (sweep_*.toml are sweep files: tests/test_sweep.py)
@@ -278,7 +278,8 @@ def test_keys_that_would_do_nothing_are_refused(tmp_path):
 
 
 def test_the_seed_bound_is_the_command_lines():
-    from granmech import cli, generation
+    from granmech import cli
+    from granmech.generation import compaction as generation
 
     assert cli.MAX_SEED == generation.MAX_SEED == SCHEMA["packing"]["seed"].range.high
     assert "packing.seed" in _refusal(_patched({"packing": {"seed": generation.MAX_SEED + 1}}))
@@ -379,8 +380,8 @@ def test_there_are_examples():
 
 
 def test_the_configurations_reproduce_builds_load(tmp_path):
-    from granmech.presets import get_preset
-    from granmech.reproduce import CASES, _loading
+    from granmech.generation.presets import get_preset
+    from granmech.study.reproduce import CASES, _loading
 
     pfile = tmp_path / "p.npz"
     pfile.write_bytes(b"")
@@ -595,7 +596,7 @@ def test_the_configuration_page_is_the_declared_schema():
     the declarations (regenerate it with the snippet in its first paragraph)."""
     from pathlib import Path
 
-    from granmech.config import describe_schema
+    from granmech.runs.config import describe_schema
 
     page = (Path(__file__).resolve().parents[1] / "docs" / "configuration.md").read_text(encoding="utf-8")
     assert page.rstrip().endswith(describe_schema().rstrip())
@@ -605,8 +606,8 @@ def test_an_inertial_number_of_a_dynamic_test_is_refused_with_the_reason():
     """The relaxation engine approximates the quasi-static path; beyond I = 1e-3 the
     loading is a dense flow (the grains' inertia shapes it), so the key's range ends
     there and the refusal says why."""
-    from granmech.config import SCHEMA
-    from granmech.schema import check_value
+    from granmech.runs.config import SCHEMA
+    from granmech.runs.schema import check_value
 
     key = SCHEMA["solver"]["inertial_number"]
     assert check_value(key, 1e-3) == 1e-3 and check_value(key, 1.5e-4) == 1.5e-4

@@ -75,8 +75,8 @@ def test_a_run_reports_the_contact_states_in_its_history_and_stages(tmp_path):
     ``contact_states`` at its stages."""
     from conftest import generate, hm_law
     from granmech.io import write_packing
-    from granmech.run_analysis import analyze_run
-    from granmech.runs import load_state
+    from granmech.study.run_analysis import analyze_run
+    from granmech.runs.runner import load_state
     from test_runs import _cli, _raw, _toml
 
     res = generate(2, 40, hm_law(2), seed=2)

@@ -1,4 +1,4 @@
-"""One convention for every CSV file granmech writes (granmech.csvfiles,
+"""One convention for every CSV file granmech writes (granmech.runtime.csvfiles,
 docs/conventions.md "CSV files"): a missing value is an empty cell, never ``nan``;
 floats with all their digits.  Checked on the cell itself and on each writer: a
 sweep's summary.csv (the interval of a single case), claims.csv and the study's
@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from granmech.csvfiles import cell, read_float, write_rows
+from granmech.runtime.csvfiles import cell, read_float, write_rows
 
 
 def _rows(path) -> list[dict]:
@@ -42,7 +42,7 @@ def test_a_missing_value_is_an_empty_cell_and_floats_keep_their_digits(tmp_path)
 
 def test_sweep_summary_leaves_the_interval_of_a_single_case_empty(tmp_path):
     """docs/sweep.md: std and ci95 are "empty for a single case" (they were written nan)."""
-    from granmech import sweep
+    from granmech.ensembles import sweep
 
     rows = [{"p": 1.0, "seed": s, "status": "ok", "x": v} for s, v in enumerate([1.0, 2.0])]
     rows += [{"p": 2.0, "seed": 0, "status": "ok", "x": 10.0}, {"p": 3.0, "seed": 0, "status": "error", "x": None}]
@@ -57,7 +57,8 @@ def test_sweep_summary_leaves_the_interval_of_a_single_case_empty(tmp_path):
 
 
 def test_claims_csv_and_ensemble_csv_leave_missing_figures_empty(tmp_path):
-    from granmech import ensemble, reproduce
+    from granmech.ensembles import seeds as ensemble
+    from granmech.study import reproduce
 
     claim = {f: "text" for f in reproduce.CLAIM_FIELDS} | {"figure": math.nan, "threshold": 0.1}
     reproduce._write_csv(str(tmp_path / "claims.csv"), list(reproduce.CLAIM_FIELDS),
@@ -78,7 +79,7 @@ def test_claims_csv_and_ensemble_csv_leave_missing_figures_empty(tmp_path):
 
 
 def test_a_figures_csv_leaves_a_missing_value_empty(tmp_path):
-    from granmech import figures
+    from granmech.study import figures
 
     records = {"uniform-strain": {"relative_difference": {"E_xx": 0.1, "G_xy": 0.2}},
                "particle": {"relative_difference": {"E_xx": 0.05}}}  # no G_xy
@@ -91,11 +92,12 @@ def test_a_figures_csv_leaves_a_missing_value_empty(tmp_path):
 def test_a_runs_history_and_stress_strain_have_no_missing_numbers(tmp_path):
     """history.csv and stress_strain.csv: every numeric cell a finite number (a run
     never records a non-finite state); the only empty cells are ``message`` (none)."""
-    from granmech.generation import generate_packing, make_radii
+    from granmech.generation.compaction import generate_packing, make_radii
     from granmech.io import write_packing
     from granmech.laws import LinearBonded
-    from granmech.run_analysis import analyze_run
-    from granmech.runs import config_from_dict, run
+    from granmech.study.run_analysis import analyze_run
+    from granmech.runs.config import config_from_dict
+    from granmech.runs.runner import run
 
     law = LinearBonded(1.75e6, 8.8e5)
     res = generate_packing(30, 2, make_radii(30, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=4)

@@ -7,13 +7,13 @@ of these tests, 8 stress increments (the tests make 5), every row differs (stres
 by up to 7e-5 relative, the strains by 1e-14), and on preset A over 15 increments
 stress_yy by 4 % and strain_xx by 28 % (friction amplifies round-off).  The library
 computes with one BLAS thread whatever ``OPENBLAS_NUM_THREADS`` says
-(:mod:`granmech.threads`), and a run folder records the environment a replay must
+(:mod:`granmech.runtime.threads`), and a run folder records the environment a replay must
 match.
 
 The same run is made four times: by the command line (which sets
 ``OPENBLAS_NUM_THREADS=1`` before numpy loads), from Python in a process with
 ``OPENBLAS_NUM_THREADS=2``, from Python in this process, and from Python with two
-threads and the pin's count (:data:`granmech.threads.BLAS_THREADS`) at 2 -- the
+threads and the pin's count (:data:`granmech.runtime.threads.BLAS_THREADS`) at 2 -- the
 library without the pin.  Without the pin the first two differ (checked by disabling
 it: the first test fails).
 """
@@ -32,10 +32,11 @@ import pytest
 
 import granmech
 from conftest import generate, hm_law
-from granmech import threads
+from granmech.runtime import threads
 from granmech.errors import RunError
 from granmech.io import write_packing
-from granmech.runs import config_from_dict, increment_files, materialize, run
+from granmech.runs.config import config_from_dict
+from granmech.runs.runner import increment_files, materialize, run
 
 HM = {"name": "hertz-mindlin", "shear_modulus": 2.1e9, "poisson_ratio": 0.1, "friction_angle": 15.0}
 #: kept increment files: 0, 1 and the last (5); 2..4 are replayed from 1
@@ -46,9 +47,10 @@ REPLAYED = 4
 #: prints the BLAS threads the process had outside the pin
 SCRIPT = """
 import json, sys
-import granmech.threads as threads
+import granmech.runtime.threads as threads
 threads.BLAS_THREADS = int(sys.argv[3])
-from granmech.runs import config_from_dict, run
+from granmech.runs.config import config_from_dict
+from granmech.runs.runner import run
 print(json.dumps({"outside": threads.blas_threads(), "blas": threads.environment()["blas"]}))
 run(config_from_dict(json.loads(sys.argv[1]), sys.argv[2]))
 """
@@ -69,7 +71,7 @@ def _env(**blas) -> dict:
 
 
 def _start(raw: dict, base: Path, pin: int) -> subprocess.Popen:
-    """``granmech.runs.run`` in a process with two BLAS threads, the pin at ``pin``."""
+    """``granmech.runs.runner.run`` in a process with two BLAS threads, the pin at ``pin``."""
     return subprocess.Popen([sys.executable, "-c", SCRIPT, json.dumps(raw), str(base), str(pin)],
                             env=_env(OPENBLAS_NUM_THREADS="2"), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)

@@ -1,4 +1,4 @@
-"""The study as an ensemble over seeds (granmech.ensemble): the seed list, the ensemble
+"""The study as an ensemble over seeds (granmech.ensembles.seeds): the seed list, the ensemble
 rule on hand-made verdicts, and ``reproduce --seeds`` end to end with its resume."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ import os
 
 import pytest
 
-from granmech.claims import FAILS, HOLDS, PARTLY, UNDETERMINED
+from granmech.study.claims import FAILS, HOLDS, PARTLY, UNDETERMINED
 from granmech.cli import main
-from granmech.ensemble import AGREEMENT, ensemble_verdict, parse_seeds
+from granmech.ensembles.seeds import AGREEMENT, ensemble_verdict, parse_seeds
 from granmech.errors import GranmechError
 
 
@@ -66,7 +66,7 @@ def test_reproduce_seeds_end_to_end_and_resume(tmp_path):
     # the ensemble options need --seeds
     assert main(["reproduce", "--quick", "--workers", "2", "--quiet", "--out", str(tmp_path / "x")]) != 0
     # round-off: the load step x (1 + 1e-13) leaves every ensemble verdict as it was
-    from granmech.ensemble import reproduce_seeds
+    from granmech.ensembles.seeds import reproduce_seeds
 
     again = reproduce_seeds(str(tmp_path / "perturbed"), [0, 1], quick=True, particles=24, workers=2,
                             load_step_scale=1 + 1e-13)
@@ -75,7 +75,7 @@ def test_reproduce_seeds_end_to_end_and_resume(tmp_path):
 
 
 def test_read_at_recovers_a_line_and_its_interval():
-    from granmech.ensemble import read_at
+    from granmech.ensembles.seeds import read_at
 
     z = [4.5, 5.0, 5.5, 6.0]
     value, half = read_at(z, [2 * x + 1 for x in z], 5.16)
@@ -90,8 +90,8 @@ def test_paper_z_study_spans_the_coordination_number_by_its_protocols(tmp_path):
     at a higher bonding pressure more (the protocols that span Z); each claim is read at
     the paper's Z by the fitted line, and its verdict is the side of the threshold that
     the line's interval lies on."""
-    from granmech.claims import FAILS, HOLDS, UNDETERMINED
-    from granmech.ensemble import paper_z, paper_z_html
+    from granmech.study.claims import FAILS, HOLDS, UNDETERMINED
+    from granmech.ensembles.seeds import paper_z, paper_z_html
 
     r = paper_z(str(tmp_path / "z"), [0], quick=True, particles=40, workers=2, packings=("C", "A"),
                 values={"C": (0.0, 5.0, 15.0), "A": (1.0, 3.0, 5.0)})
@@ -117,7 +117,7 @@ def test_sizes_of_an_ensemble_side_by_side(tmp_path, monkeypatch):
     """``--sizes paper,1000 --seeds ...``: one ensemble per size, each statement's ensemble
     verdict per size in one report, marked where the sizes disagree (the ensembles
     themselves stubbed: their assembly is tested above)."""
-    import granmech.ensemble as ens
+    import granmech.ensembles.seeds as ens
 
     calls = []
 
@@ -151,8 +151,8 @@ def test_report_figures_are_legible(tmp_path, monkeypatch):
     packings): every text at least figures.MIN_TEXT_PX once the report shows them."""
     import numpy as np
 
-    import granmech.ensemble as ens
-    from granmech import figures
+    import granmech.ensembles.seeds as ens
+    from granmech.study import figures
 
     shown = {}
     save = ens._save_png

@@ -25,11 +25,11 @@ import numpy as np
 import pytest
 
 from conftest import cli_result, hm_law
-from granmech import generation
+from granmech.generation import compaction as generation
 from granmech.errors import GranmechError
-from granmech.generation import (GENERATION_COST, GENERATION_TIME_LIMIT_S, check_generation_cost, generation_cost,
+from granmech.generation.compaction import (GENERATION_COST, GENERATION_TIME_LIMIT_S, check_generation_cost, generation_cost,
                                  make_radii)
-from granmech.parallel import local_workers, usable_cores
+from granmech.runtime.parallel import local_workers, usable_cores
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -139,7 +139,7 @@ def test_local_workers_are_at_most_the_usable_cores():
 
 
 def test_sweep_caps_workers_beyond_the_cores_with_a_note(tmp_path, capsys, monkeypatch):
-    from granmech import sweep as sweep_module
+    from granmech.ensembles import sweep as sweep_module
 
     seen = []
 
@@ -160,7 +160,7 @@ def test_sweep_caps_workers_beyond_the_cores_with_a_note(tmp_path, capsys, monke
 
 
 def test_reproduce_caps_workers_beyond_the_cores_with_a_note(tmp_path, capsys, monkeypatch):
-    from granmech import ensemble
+    from granmech.ensembles import seeds as ensemble
 
     seen = []
 

@@ -5,7 +5,7 @@ contacts never dilate, so there is no stage 3) and 30 spheres by the simulation 
 whose stages are rewritten to four distinct increments.  The CSV written beside each
 figure is checked against the run's own files and the analysis kernels.  Stage 1 is
 read from stages.json (the start state or the first increment, as
-:func:`granmech.run_analysis.choose_stages` decides); the increment fields at stage 1
+:func:`granmech.study.run_analysis.choose_stages` decides); the increment fields at stage 1
 are those of increment 1 either way.
 """
 
@@ -20,14 +20,15 @@ import sys
 import numpy as np
 import pytest
 
-from granmech import figures
+from granmech.study import figures
 from granmech.analysis import contact_force_ratio, linear_fit, polar_histogram, zeta
 from granmech.errors import GranmechError
-from granmech.generation import generate_packing, make_radii
+from granmech.generation.compaction import generate_packing, make_radii
 from granmech.io import write_packing
 from granmech.laws import LinearBonded
-from granmech.run_analysis import run_friction_coefficient
-from granmech.runs import config_from_dict, load_state, run
+from granmech.study.run_analysis import run_friction_coefficient
+from granmech.runs.config import config_from_dict
+from granmech.runs.runner import load_state, run
 
 KN, KS = 1.75e6, 8.8e5
 NAMES = ("fig2_stress_strain", "fig3a_contacts", "fig3b_normals", "fig4_displacements", "fig5_zeta",
@@ -111,7 +112,7 @@ def run2d(tmp_path_factory):
 def run3d(tmp_path_factory):
     """(run folder, files written by plot_run): 30 bonded spheres, simulation only, four
     distinct stages written into stages.json before plotting."""
-    from granmech.run_analysis import analyze_run
+    from granmech.study.run_analysis import analyze_run
 
     run_dir = _make_run(tmp_path_factory.mktemp("fig3d"), 3, ["simulation"], 4)
     analyze_run(run_dir)
@@ -302,7 +303,7 @@ def test_3d_single_method_run_four_stages_and_xz_plane(run3d):
 @pytest.mark.parametrize("analysed", [True, False], ids=["stages-json", "analyze-on-demand"])
 def test_missing_increment_file_is_recomputed_bit_for_bit(run2d, tmp_path, analysed):
     """An increment file the run did not keep is recomputed from the checkpoint before
-    it (granmech.runs.materialize) and equals the original exactly."""
+    it (granmech.runs.runner.materialize) and equals the original exactly."""
     src, _ = run2d
     run_dir = str(tmp_path / "copy")
     shutil.copytree(src, run_dir, ignore=shutil.ignore_patterns("figures"))
@@ -424,7 +425,7 @@ def test_contact_fractions_are_of_the_total_at_the_start(generated):
     from dataclasses import replace
 
     from granmech.mechanics.system import start_state
-    from granmech.runs import _active_keys, contact_fractions
+    from granmech.runs.runner import _active_keys, contact_fractions
 
     res, law = generated[(2, "hertz-mindlin")]
     ss = start_state(res.packing, res.contacts, res.state)
@@ -509,7 +510,7 @@ def test_shown_text_px_scales_a_wide_figure_down_to_the_report_column():
 def test_report_width_is_the_report_column():
     import re
 
-    from granmech.reproduce import _STYLE
+    from granmech.study.reproduce import _STYLE
 
     body = re.search(r"body\{[^}]*max-width:(\d+)px[^}]*padding:0 (\d+)px", _STYLE)
     assert figures.REPORT_WIDTH_PX == int(body.group(1)) - 2 * int(body.group(2))

@@ -12,10 +12,10 @@ import pytest
 from conftest import D2D, D3D, KN, KS, P2D, P3D, bonded_law, generate, hm_law
 from granmech.contacts import detect_contacts
 from granmech.errors import GranmechError
-from granmech.generation import find_rattlers, generate_packing, make_radii
+from granmech.generation.compaction import find_rattlers, generate_packing, make_radii
 from granmech.laws import make_law
 from granmech.mechanics.assembly import particle_loads, stress
-from granmech.presets import PRESETS, get_preset
+from granmech.generation.presets import PRESETS, get_preset
 from test_readme_figures import assert_preset_rows  # (docs/conventions.md's preset tables)
 
 KEYS = [(2, "bonded"), (3, "bonded"), (2, "hertz-mindlin"), (3, "hertz-mindlin")]
@@ -135,7 +135,7 @@ def test_generation_rejects_bad_input():
 
 @pytest.mark.parametrize("pressure", [-1e3, 0.0, float("nan")])
 def test_generation_validates_the_pressure_up_front(monkeypatch, pressure):
-    import granmech.generation as gen
+    import granmech.generation.compaction as gen
 
     def no_relaxation(*args, **kwargs):
         raise RuntimeError("the FIRE relaxation started before the input was validated")
@@ -226,7 +226,7 @@ def test_preset_c_generation(preset_c):
 def test_implausible_pressures_are_refused_before_generating(monkeypatch, dim, law, pressure, words):
     """Pressure against the contact stiffness, before any relaxation: 1e12 Pa is not
     'too few particles', 1e-30 Pa not 40 s then 'try another seed'."""
-    import granmech.generation as gen
+    import granmech.generation.compaction as gen
 
     def no_relaxation(*args, **kwargs):
         raise RuntimeError("the FIRE relaxation started before the pressure was checked")
@@ -242,7 +242,7 @@ def test_implausible_pressures_are_refused_before_generating(monkeypatch, dim, l
 def test_the_papers_presets_are_well_inside_the_plausible_overlaps():
     """The overlap scale of every preset and law is 20x or more above the lower end and
     9.5x or more below the upper end."""
-    from granmech.generation import OVERLAP_SCALE_RANGE, check_confinement, overlap_scale
+    from granmech.generation.compaction import OVERLAP_SCALE_RANGE, check_confinement, overlap_scale
     from granmech.laws import make_law
 
     low, high = OVERLAP_SCALE_RANGE
@@ -257,7 +257,7 @@ def test_the_papers_presets_are_well_inside_the_plausible_overlaps():
 
 @pytest.mark.parametrize("fixture", ["gen2d_bonded", "gen3d_bonded", "gen2d_hm", "gen3d_hm"])
 def test_the_overlap_scale_estimates_the_mean_overlap(request, fixture):
-    from granmech.generation import overlap_scale
+    from granmech.generation.compaction import overlap_scale
 
     res = request.getfixturevalue(fixture)
     law = bonded_law() if "bonded" in fixture else hm_law(res.packing.dim)
@@ -271,7 +271,7 @@ def test_the_overlap_scale_estimates_the_mean_overlap(request, fixture):
 def test_a_cell_too_small_during_the_compression_is_said_in_metres(monkeypatch):
     """generate_packing tells the contact detection's CellTooSmallError (in the reduced
     units of the relaxation) by its type, and says it in metres with the fix."""
-    import granmech.generation as gen
+    import granmech.generation.compaction as gen
     from granmech.errors import CellTooSmallError
 
     def shrunk(*args, **kwargs):
@@ -371,7 +371,7 @@ def test_frictional_one_size_a_is_random_and_in_exact_equilibrium(preset_a):
     equilibrium at 17.25 kPa with its tangential forces inside the Coulomb cones, and
     looser than Table 1 says (e 0.25 against 0.117, Z 2.9 against 5.12:
     docs/conventions.md, "Packings A, B, C")."""
-    from granmech.mechanics.newton import IncrementSolver
+    from granmech.engines.newton import IncrementSolver
     from granmech.mechanics.system import Control, start_state
 
     res = preset_a
@@ -417,7 +417,8 @@ def test_a_run_from_a_frictional_packing_file_keeps_its_tangential_forces(tmp_pa
     equilibrium at the pressure (no confinement increment needed); with another law the
     file's forces are not used."""
     from granmech.io import write_packing
-    from granmech.runs import _initial, config_from_dict
+    from granmech.runs.config import config_from_dict
+    from granmech.runs.runner import _initial
 
     pre = get_preset("A")
     params = pre.law_parameters("hertz-mindlin")
@@ -475,7 +476,7 @@ def _fire_state(dim, law_name, seed=0):
     """A dense random state in the reduced units of the relaxation (a sheared periodic
     cell, overlaps up to a large fraction of a diameter) and its neighbour list."""
     from granmech.contacts import candidate_pairs
-    from granmech.generation import _HARMONIC, _image_table, _ReducedForce
+    from granmech.generation.compaction import _HARMONIC, _image_table, _ReducedForce
     from granmech.packing import Packing
 
     rng = np.random.default_rng(seed)
@@ -513,7 +514,7 @@ def test_the_compiled_fire_step_is_the_numpy_step_bit_for_bit(dim, law_name):
     count of loaded pairs -- for the harmonic repulsion and the laws the kernels
     evaluate (linear; Hertz in 3D) and the one NumPy evaluates on their overlaps (Hertz
     in 2D), so that generated packings stay bit for bit what they were."""
-    from granmech import generation_kernels as kernels
+    from granmech.generation import kernels
 
     n, cols, i, j, image_col, rsum, force = _fire_state(dim, law_name)
     kind, scale, pre = force.compiled(i, j)
@@ -553,7 +554,7 @@ def test_the_compiled_fire_updates_are_the_numpy_updates_bit_for_bit():
     formulation: a restart (x -= dt/2 v, v = 0) and the kick (v += dt f), the mixing
     (v = (1 - alpha) v + alpha |v|/|f| f) and the move (x += dt v), and the largest
     displacement since the last rebuild."""
-    from granmech import generation_kernels as kernels
+    from granmech.generation import kernels
 
     rng = np.random.default_rng(5)
     n, d = 50, 3
@@ -589,7 +590,7 @@ def test_the_compiled_fire_updates_are_the_numpy_updates_bit_for_bit():
 
 
 def test_the_image_table_is_numpys_unique_of_the_rows():
-    from granmech.generation import _image_table
+    from granmech.generation.compaction import _image_table
 
     rng = np.random.default_rng(1)
     for d in (2, 3):
@@ -606,7 +607,7 @@ def test_the_image_table_is_numpys_unique_of_the_rows():
 # ----------------------------------------------------------------------------- the Newton solve of large packings
 def _newton_system_of(res, law, pressure):
     """The Newton system (matrix, rhs, nq, free) at a generated packing's equilibrium."""
-    from granmech.generation import _equilibrium, _newton_system
+    from granmech.generation.compaction import _equilibrium, _newton_system
 
     eq = _equilibrium(res.packing, law, pressure, res.rattlers.copy())
     mat, _, free, nq = _newton_system(eq, pressure)
@@ -659,7 +660,7 @@ def test_the_schur_complement_solve_is_the_direct_solve(monkeypatch, request, fi
     several levels of fronts), equals a dense LU solve of the whole system to 1e-10
     (relative); also with the particle block shifted to be indefinite (some fronts then
     eliminated by LU), and the same numbers when solved again."""
-    import granmech.generation as gen
+    import granmech.generation.compaction as gen
 
     monkeypatch.setattr(gen, "_DISSECTION_LEAF", 4)
     res = request.getfixturevalue(fixture)
@@ -693,7 +694,7 @@ def test_generation_by_dissection_is_in_exact_equilibrium_and_reproducible(monke
     to an exact equilibrium (unbalanced force <= 1e-9 of the mean contact force, the
     stress P I to 1e-9), bit for bit the same packing when run again, and the packing
     the whole-system SuperLU solve gives to round-off."""
-    import granmech.generation as gen
+    import granmech.generation.compaction as gen
 
     law = hm_law(3)
     reference = generate(3, 60, law, seed=1)

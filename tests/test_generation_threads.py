@@ -1,4 +1,4 @@
-"""Generation's compiled FIRE loop (granmech.generation_kernels.fire_run): the same
+"""Generation's compiled FIRE loop (granmech.generation.kernels.fire_run): the same
 packing, bit for bit, on one thread or two and by its serial or its parallel loops;
 its reductions are sums to round-off."""
 
@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from conftest import P2D, P3D, bonded_law, hm_law, radii_for
-from granmech import generation_kernels as kernels
+from granmech.generation import kernels
 from granmech.errors import GranmechError
-from granmech.generation import generate_packing
+from granmech.generation.compaction import generate_packing
 
 
 def _bits(res):

@@ -36,11 +36,11 @@ from granmech.lattices import face_centred_cubic, hexagonal, simple_cubic
 from granmech.laws import LinearBonded, RotationalSprings
 from granmech.laws.base import ContactState
 from granmech.mechanics.assembly import stress
-from granmech.mechanics.hypotheses import METHODS, estimate_moduli, method_names
+from granmech.hypotheses.registry import METHODS, estimate_moduli, method_names
 from granmech.mechanics.local_fluctuations import matrix_blocks, pair_moduli, particle_moduli, voigt_tensor
-from granmech.mechanics.simulation import simulation_moduli
-from granmech.mechanics.static_hypothesis import static_forces, static_imbalance, static_moduli
-from granmech.mechanics.uniform_strain import uniform_strain_moduli
+from granmech.hypotheses.simulation import simulation_moduli
+from granmech.hypotheses.static import static_forces, static_imbalance, static_moduli
+from granmech.hypotheses.uniform_strain import uniform_strain_moduli
 from granmech.packing import Packing
 
 LOCAL = ("particle", "pair")

@@ -1,4 +1,4 @@
-"""Ctrl-C anywhere ends a command with status 130 and one line (granmech.interrupts).
+"""Ctrl-C anywhere ends a command with status 130 and one line (granmech.runtime.interrupts).
 
 Before the fix, 7 of 12 Ctrl-C on a relaxation run ended in ``SystemError:
 CPUDispatcher(<function _integrate ...>) returned a result with an exception set``
@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from conftest import generate, hm_law
-from granmech import interrupts
+from granmech.runtime import interrupts
 from granmech.io import write_packing
 
 

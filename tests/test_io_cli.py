@@ -16,7 +16,7 @@ from granmech.laws import HertzMindlin
 from granmech.laws.base import ContactState
 from granmech.mechanics.assembly import stress
 from granmech.packing import Packing
-from granmech.report_info import packing_info
+from granmech.study.report_info import packing_info
 
 YADE_FILES = ["yade_N100_13digits.spheres", "yade_N100.spheres"]
 BONDED = ["--law", "bonded", "--kn", "1e6", "--ks", "5e5"]
@@ -437,12 +437,13 @@ def test_cli_valid_small_file_works(capsys, tmp_path):
 
 # ----------------------------------------------------------------------------- run, help, names
 def fake_runs(monkeypatch, tmp_path, behaviour):
-    """Replace granmech.runs by a stub: the CLI's part of `run` without a simulation."""
+    """Replace granmech.runs.runner (and the configuration loader) by a stub: the CLI's
+    part of `run` without a simulation."""
     import sys
     import types
 
     calls = []
-    stub = types.ModuleType("granmech.runs")
+    stub = types.ModuleType("granmech.runs.runner")
     stub.load_config = lambda path: types.SimpleNamespace(folder=str(tmp_path / "out"), path=path)
 
     def run(config, resume=False, overwrite=False, progress=None):
@@ -450,8 +451,9 @@ def fake_runs(monkeypatch, tmp_path, behaviour):
         return behaviour()
 
     stub.run = run
-    monkeypatch.setitem(sys.modules, "granmech.runs", stub)
-    monkeypatch.setattr("granmech.runs", stub, raising=False)
+    monkeypatch.setitem(sys.modules, "granmech.runs.runner", stub)
+    monkeypatch.setattr("granmech.runs.runner", stub, raising=False)
+    monkeypatch.setattr("granmech.runs.config.load_config", stub.load_config)
     config = tmp_path / "run.toml"
     config.write_text('[packing]\npreset = "A"\n')
     return calls, config

@@ -33,13 +33,14 @@ from granmech.contacts import detect_contacts
 from granmech.errors import GranmechError
 from granmech.io import write_packing
 from granmech.lattices import hexagonal
-from granmech.loading import CompressionPath, run_path
-from granmech.mechanics.hypotheses import pair_moduli, particle_moduli
+from granmech.runs.loading import CompressionPath, run_path
+from granmech.hypotheses.registry import pair_moduli, particle_moduli
 from granmech.mechanics.local_fluctuations import loading_fields
-from granmech.mechanics.newton import IncrementSolver
+from granmech.engines.newton import IncrementSolver
 from granmech.mechanics.system import start_state
 from granmech.packing import Packing
-from granmech.runs import config_from_dict, run
+from granmech.runs.config import config_from_dict
+from granmech.runs.runner import run
 
 LOCAL = ("particle", "pair")
 ESTIMATES = {"particle": particle_moduli, "pair": pair_moduli}

@@ -22,7 +22,7 @@ from granmech.io.lammps import (bounds_from_box, box_from_bounds, is_restricted,
                                 restricted, write_data, write_dump)
 from granmech.lattices import simple_cubic
 from granmech.mechanics.assembly import stress
-from granmech.mechanics.uniform_strain import uniform_strain_moduli
+from granmech.hypotheses.uniform_strain import uniform_strain_moduli
 from granmech.packing import Packing
 
 DATA = Path(__file__).resolve().parent / "data" / "lammps"

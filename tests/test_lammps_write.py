@@ -22,7 +22,7 @@ from granmech import io
 from granmech.contacts import detect_contacts
 from granmech.io import read_packing, write_packing
 from granmech.io.lammps import is_restricted, restricted, within_tilt_limits, write_data
-from granmech.mechanics.uniform_strain import uniform_strain_moduli
+from granmech.hypotheses.uniform_strain import uniform_strain_moduli
 from granmech.packing import Packing
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -350,7 +350,7 @@ def test_pack_help_names_both_output_formats(capsys):
 def test_the_run_configuration_lists_every_packing_extension():
     """packing.file's description comes from granmech.io.FORMATS (one source of
     truth), and docs/configuration.md shows it."""
-    from granmech.config import SCHEMA, describe_schema
+    from granmech.runs.config import SCHEMA, describe_schema
 
     doc = SCHEMA["packing"]["file"].doc
     for ext in io.FORMATS:

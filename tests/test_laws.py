@@ -407,7 +407,7 @@ def test_friction_angle_zero_uniform_strain_shear_modulus_is_normal_only(data_di
     computed by hand, and well below the 15 degree one (measured: 0.94e8 vs 2.54e8 Pa)."""
     from granmech.contacts import detect_contacts
     from granmech.io import read_packing
-    from granmech.mechanics.uniform_strain import uniform_strain_moduli
+    from granmech.hypotheses.uniform_strain import uniform_strain_moduli
 
     pk = read_packing(str(data_dir / "yade_N100_13digits.spheres")).packing
     cs = detect_contacts(pk)
@@ -430,8 +430,8 @@ def test_friction_angle_zero_simulation_moduli_are_a_relaxed_stiffness(data_dir)
     below the uniform-strain one (their difference is positive semi-definite)."""
     from granmech.contacts import detect_contacts
     from granmech.io import read_packing
-    from granmech.mechanics.simulation import simulation_moduli
-    from granmech.mechanics.uniform_strain import uniform_strain_moduli
+    from granmech.hypotheses.simulation import simulation_moduli
+    from granmech.hypotheses.uniform_strain import uniform_strain_moduli
 
     pk = read_packing(str(data_dir / "yade_N100_13digits.spheres")).packing
     cs = detect_contacts(pk)

@@ -64,7 +64,7 @@ def test_pack_n_of_one_size_disks_and_spheres(capsys, monkeypatch, tmp_path):
     out = tmp_path / "p.npz"
     for dim, n in ((2, disks), (3, spheres)):
         _refused(capsys, ["pack", "--dim", dim, "--n", n - 1, *PACK, "-o", out], n)
-        seen = _began(monkeypatch, "granmech.generation.generate_packing",
+        seen = _began(monkeypatch, "granmech.generation.compaction.generate_packing",
                       ["pack", "--dim", dim, "--n", n, *PACK, "-o", out])
         assert seen["args"][:2] == (n, dim)
     err = _refused(capsys, ["pack", "--dim", 2, "--n", least - 1, *PACK, "-o", out], least)
@@ -75,26 +75,26 @@ def test_pack_n_of_one_size_disks_and_spheres(capsys, monkeypatch, tmp_path):
 def test_pack_n_of_other_sizes_is_said_exactly(capsys, monkeypatch, tmp_path):
     """Two sizes 1:2, half each, and preset A's spread: the least count is computed for
     these sizes, stated in the refusal, and accepted."""
-    from granmech.generation import make_radii, minimum_particles
+    from granmech.generation.compaction import make_radii, minimum_particles
 
     two = minimum_particles(2, lambda m: make_radii(m, 2, 1e-3, 0.5, 0.5))
     out = tmp_path / "p.npz"
     options = ["pack", "--dim", 2, "--size-ratio", 0.5, "--small-fraction", 0.5, *PACK, "-o", out]
     err = _refused(capsys, [*options, "--n", two - 1], two)
     assert f"at least {two} of these particles" in err
-    _began(monkeypatch, "granmech.generation.generate_packing", [*options, "--n", two])
-    from granmech.presets import get_preset
+    _began(monkeypatch, "granmech.generation.compaction.generate_packing", [*options, "--n", two])
+    from granmech.generation.presets import get_preset
 
     pre = get_preset("A")
     a = minimum_particles(2, lambda m: pre.radii(0, m), pre.initial_fraction)
     assert a > 6  # (its start cell is denser than the default, its largest disk larger)
     _refused(capsys, ["pack", "--preset", "A", "--n", a - 1, "--quiet", "-o", out], a)
-    _began(monkeypatch, "granmech.generation.generate_packing", ["pack", "--preset", "A", "--n", a, "--quiet",
+    _began(monkeypatch, "granmech.generation.compaction.generate_packing", ["pack", "--preset", "A", "--n", a, "--quiet",
                                                                   "-o", out])
 
 
 def test_the_generators_own_refusal_states_a_count_that_it_accepts():
-    from granmech.generation import generate_packing, make_radii
+    from granmech.generation.compaction import generate_packing, make_radii
     from granmech.laws import make_law
 
     law = make_law("bonded", kn=1e6, ks=5e5)
@@ -111,16 +111,16 @@ def test_reproduce_particles(capsys, monkeypatch, tmp_path):
     least, disks, spheres = _stated("reproduce", "--particles",
                                     r"at least (\d+); the disks of A and B at least (\d+), the spheres of C at "
                                     r"least (\d+)")
-    from granmech.presets import STUDY_MIN_PARTICLES
+    from granmech.generation.presets import STUDY_MIN_PARTICLES
 
     assert (disks, spheres) == (STUDY_MIN_PARTICLES[2], STUDY_MIN_PARTICLES[3]) and least == min(disks, spheres)
     out = tmp_path / "study"
     _refused(capsys, ["reproduce", "--quick", "--particles", least - 1, "--quiet", "--out", out], least)
-    seen = _began(monkeypatch, "granmech.reproduce.reproduce",
+    seen = _began(monkeypatch, "granmech.study.reproduce.reproduce",
                   ["reproduce", "--quick", "--particles", least, "--quiet", "--out", out])
     assert seen["particles"] == least
     monkeypatch.undo()
-    from granmech.reproduce import reproduce
+    from granmech.study.reproduce import reproduce
 
     with pytest.raises(GranmechError, match=rf"--particles must be at least {least}\b"):
         reproduce(str(tmp_path / "api"), quick=True, particles=least - 1)
@@ -133,7 +133,7 @@ def test_reproduce_sizes(capsys, monkeypatch, tmp_path):
     fewer = ",".join(["paper"] + [str(1000 + k) for k in range(count - 2)])  # count - 1 sizes
     _refused(capsys, ["reproduce", "--sizes", fewer, "--quiet", "--out", out], count)
     sizes = ",".join(["paper", str(least)] + [str(1000 + k) for k in range(count - 2)])
-    seen = _began(monkeypatch, "granmech.reproduce.reproduce_sizes", ["reproduce", "--sizes", sizes, "--quiet",
+    seen = _began(monkeypatch, "granmech.study.reproduce.reproduce_sizes", ["reproduce", "--sizes", sizes, "--quiet",
                                                                       "--out", out])
     assert seen["args"][1] == [None, least] + [1000 + k for k in range(count - 2)]
 
@@ -145,7 +145,7 @@ def test_reproduce_seeds(capsys, monkeypatch, tmp_path):
     _refused(capsys, ["reproduce", "--seeds", fewer, "--quiet", "--out", out], least)
     _refused(capsys, ["reproduce", "--seeds", f"0-{most}", "--quiet", "--out", out], most)
     for text, count in ((f"0-{least - 1}", least), (f"0-{most - 1}", most)):
-        seen = _began(monkeypatch, "granmech.ensemble.reproduce_seeds", ["reproduce", "--seeds", text, "--quiet",
+        seen = _began(monkeypatch, "granmech.ensembles.seeds.reproduce_seeds", ["reproduce", "--seeds", text, "--quiet",
                                                                           "--out", out])
         assert len(seen["args"][1]) == count
 
@@ -155,8 +155,8 @@ def test_reproduce_seeds(capsys, monkeypatch, tmp_path):
 def test_the_studys_packings_generate_at_the_stated_minimum(letter):
     """``reproduce --particles N`` at the least N its help states: each letter's packing
     (its first case's, as the study makes it) is generated, C's spheres raised to theirs."""
-    from granmech.presets import STUDY_MIN_PARTICLES, get_preset
-    from granmech.reproduce import Case, _generate
+    from granmech.generation.presets import STUDY_MIN_PARTICLES, get_preset
+    from granmech.study.reproduce import Case, _generate
 
     least = min(STUDY_MIN_PARTICLES.values())
     pre, law, packing, contacts, state, info = _generate(Case(letter, "hertz-mindlin"), 0, least)

@@ -61,7 +61,9 @@ def _run(config_path: Path, engine: str | None = None) -> None:
     """What ``granmech run CONFIG [--engine ENGINE]`` does (``cli._cmd_run``)."""
     import dataclasses
 
-    from granmech.runs import load_config, run
+    from granmech.runs.config import load_config
+
+    from granmech.runs.runner import run
 
     config = load_config(str(config_path))
     if engine is not None:
@@ -71,7 +73,7 @@ def _run(config_path: Path, engine: str | None = None) -> None:
 
 
 def test_the_number_of_statements_is_the_registry_s():
-    from granmech import claims
+    from granmech.study import claims
 
     assert_quoted(f"{len(claims.ALL_CLAIMS) + len(claims.PAPER_CHECKS)} statements of the paper")
 
@@ -82,8 +84,8 @@ def test_the_yade_moduli_table_is_granmech_moduli_of_the_yade_packing():
 
     from granmech.io import read_packing
     from granmech.laws import HertzMindlin
-    from granmech.mechanics.simulation import simulation_moduli
-    from granmech.mechanics.uniform_strain import uniform_strain_moduli
+    from granmech.hypotheses.simulation import simulation_moduli
+    from granmech.hypotheses.uniform_strain import uniform_strain_moduli
     from test_simulation import _setup
 
     pf = read_packing(str(DATA_DIR / "yade_N100_13digits.spheres"))
@@ -171,13 +173,13 @@ def _e(x: float, digits: int) -> str:  # 4.29e-2
 
 def assert_preset_rows(label: str, result) -> None:
     """docs/conventions.md, "Packings A, B, C": the row ``label`` of its table of Table 1
-    quantities (what ``granmech pack`` prints: :func:`granmech.report_info.packing_info`)
+    quantities (what ``granmech pack`` prints: :func:`granmech.study.report_info.packing_info`)
     and of its table of order measures (:func:`granmech.order.packing_order` over the
     force-carrying contacts) are those of ``result``, a generation of seed 0, at the
     tables' precision.  Called by the tests of tests/test_generation.py that make these
     packings anyway, and by the slow test below for the others."""
     from granmech.order import packing_order
-    from granmech.report_info import packing_info
+    from granmech.study.report_info import packing_info
 
     text = _conventions()
     pk, contacts, state = result.packing, result.contacts, result.state
@@ -206,9 +208,9 @@ def assert_preset_rows(label: str, result) -> None:
 def test_the_presets_the_suite_does_not_generate_are_the_conventions_rows(label, name, law_name):
     """The rows of docs/conventions.md's preset tables that no other test generates:
     ``granmech pack --preset X --law L`` (seed 0), a few seconds each."""
-    from granmech.generation import generate_packing
+    from granmech.generation.compaction import generate_packing
     from granmech.laws import make_law
-    from granmech.presets import get_preset
+    from granmech.generation.presets import get_preset
 
     pre = get_preset(name)
     law = make_law(law_name, **pre.law_parameters(law_name))

@@ -9,14 +9,14 @@ import pytest
 from numba import njit
 
 from granmech.contacts import ContactSet, detect_contacts
-from granmech.generation import generate_packing, make_radii
+from granmech.generation.compaction import generate_packing, make_radii
 from granmech.io import read_packing
 from granmech.laws import HertzMindlin, LinearBonded, kernels
 from granmech.laws.base import ContactState
-from granmech.loading import CompressionPath, run_path
-from granmech.mechanics import relaxation
-from granmech.mechanics.relaxation import RelaxationSolver
-from granmech.mechanics.newton import IncrementSolver
+from granmech.runs.loading import CompressionPath, run_path
+from granmech.engines import relaxation
+from granmech.engines.relaxation import RelaxationSolver
+from granmech.engines.newton import IncrementSolver
 from granmech.mechanics.system import Control, start_state
 
 from test_simulation import DATA, bonded_2d  # noqa: F401  (a fixture)
@@ -289,7 +289,7 @@ def test_an_increment_on_a_morton_renumbered_copy_is_the_same_increment(bonded_d
     numbering, with the same contacts; the YADE packing (frictional) a state within the
     relaxation tolerance (its stick-slip amplifies the round-off of another summation
     order) with the same load-carrying contacts (those of round-off overlap come and go)."""
-    from granmech.mechanics.relaxation import _morton_order
+    from granmech.engines.relaxation import _morton_order
 
     pk, cs, st = bonded_disks
     for law, ss, control, tol in (
@@ -364,8 +364,8 @@ def test_relaxation_run_killed_and_resumed_is_bit_identical(tmp_path):
 
     from conftest import generate, hm_law
     from granmech.io import write_packing
-    from granmech.mechanics.engines import INERTIAL_NUMBER
-    from granmech.runs import increment_files
+    from granmech.engines.registry import INERTIAL_NUMBER
+    from granmech.runs.runner import increment_files
     from test_runs import _arrays, _cli, _raw, _rows, _toml, _written
 
     res = generate(2, 80, hm_law(2), seed=1)
@@ -403,7 +403,7 @@ def test_relaxation_run_killed_and_resumed_is_bit_identical(tmp_path):
     assert sorted(a) == sorted(b) and all(np.array_equal(a[key], b[key]) for key in a)
     # the analyses read a relaxation run as they read Newton's: stages at increments of
     # the history, their stress ratios on the recorded curve
-    from granmech.run_analysis import analyze_run
+    from granmech.study.run_analysis import analyze_run
 
     stages = analyze_run(str(tmp_path / "full"))["simulation"]
     by_increment = {int(r["increment"]): float(r["stress_ratio"]) for r in rows}
@@ -427,7 +427,7 @@ def test_relaxation_run_killed_and_resumed_is_bit_identical(tmp_path):
 ])
 def test_bad_engine_settings_name_their_key(tmp_path, section, key, value, match):
     from granmech.errors import GranmechError
-    from granmech.runs import config_from_dict
+    from granmech.runs.config import config_from_dict
 
     raw = {"packing": {"preset": "A"},
            "law": {"name": "hertz-mindlin", "shear_modulus": 2.1e9, "poisson_ratio": 0.1, "friction_angle": 15.0},
@@ -480,7 +480,7 @@ def test_reproduce_on_the_relaxation_engine_says_so(tmp_path):
     engine."""
     import csv
 
-    from granmech.reproduce import Case, reproduce
+    from granmech.study.reproduce import Case, reproduce
 
     out = tmp_path / "study"
     summary = reproduce(str(out), quick=True, particles=24, cases=(Case("A", "bonded"),), engine="relaxation")

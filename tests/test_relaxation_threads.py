@@ -1,4 +1,4 @@
-"""The relaxation engine's parallel loops (granmech.mechanics.relaxation._forces3,
+"""The relaxation engine's parallel loops (granmech.engines.relaxation._forces3,
 _advance): the same path, bit for bit, on one thread or two; solver.threads and
 --threads checked in one line."""
 
@@ -10,9 +10,9 @@ import pytest
 
 from conftest import cli_result
 from granmech.errors import GranmechError
-from granmech.loading import CompressionPath, run_path
-from granmech.mechanics import relaxation
-from granmech.mechanics.relaxation import RelaxationSolver
+from granmech.runs.loading import CompressionPath, run_path
+from granmech.engines import relaxation
+from granmech.engines.relaxation import RelaxationSolver
 from test_relaxation import GLASS, yade_state  # noqa: F401  (a fixture)
 
 
@@ -64,7 +64,7 @@ def test_the_solvers_thread_count_is_refused_in_one_line(bad):
 
 
 def test_solver_threads_in_a_configuration_is_checked(tmp_path):
-    from granmech.config import config_from_dict
+    from granmech.runs.config import config_from_dict
 
     (tmp_path / "p.npz").write_bytes(b"")  # (a file is all the schema asks for)
     base = {"packing": {"file": "p.npz"}, "law": {"name": "hertz-mindlin", "shear_modulus": 29e9,

@@ -16,8 +16,8 @@ import re
 import pytest
 
 from granmech.cli import main
-from granmech.csvfiles import read_float
-from granmech.reproduce import CASES, strain_difference
+from granmech.runtime.csvfiles import read_float
+from granmech.study.reproduce import CASES, strain_difference
 
 FIGURES = ("fig2_stress_strain", "fig3a_contacts", "fig3b_normals", "fig4_displacements", "fig5_zeta",
            "fig6_rotations", "fig7_lambda", "fig9_rho")
@@ -58,7 +58,7 @@ def test_tables_are_complete_and_finite(reproduced):
     # the bonded rows are the isotropic state the bonded tests start from: the preset's
     # confining stress (17.25 kPa for A and B, 69 kPa for C), not the geometry before the
     # bonded confinement
-    from granmech.presets import get_preset
+    from granmech.generation.presets import get_preset
 
     for r in table1:
         if r[1] == "granmech bonded":
@@ -383,8 +383,8 @@ def test_a_method_that_raises_is_recorded_with_its_reason(monkeypatch):
     from granmech.errors import GranmechError
     from granmech.io import read_packing
     from granmech.laws import make_law
-    from granmech.mechanics import hypotheses
-    from granmech.reproduce import GLASS_BEADS, _hypotheses_rows, hypotheses_moduli, yade_packing_path
+    from granmech.hypotheses import registry as hypotheses
+    from granmech.study.reproduce import GLASS_BEADS, _hypotheses_rows, hypotheses_moduli, yade_packing_path
 
     with yade_packing_path() as path:
         pk = read_packing(str(path)).packing
@@ -409,7 +409,7 @@ def test_a_method_that_raises_is_recorded_with_its_reason(monkeypatch):
 # ----------------------------------------------------------------------------- --sizes
 def test_sizes_are_parsed_and_bad_lists_refused_in_one_line():
     from granmech.errors import GranmechError
-    from granmech.reproduce import parse_sizes
+    from granmech.study.reproduce import parse_sizes
 
     assert parse_sizes("paper,1000") == [None, 1000]
     assert parse_sizes(" 200 , Paper ") == [200, None]
@@ -425,7 +425,7 @@ def test_the_sizes_report_puts_each_claims_verdicts_side_by_side(tmp_path, monke
     handed down as given) and tabulates each claim's verdict per size: a claim whose
     verdicts differ, or that one size lacks, is marked changed; sizes.csv has one row
     per claim and size."""
-    import granmech.reproduce as rp
+    import granmech.study.reproduce as rp
 
     verdicts = {None: {"a": "holds", "b": "partly"}, 1000: {"a": "holds", "b": "does not hold", "c": "holds"}}
     calls = []
@@ -466,7 +466,7 @@ def test_sizes_and_particles_exclude_each_other(tmp_path, capsys):
 def test_the_kinematic_section_does_not_call_a_capped_simulation_a_failure():
     """A simulation stopped by a strain cap did not fail: the section says so, and its
     last level is the simulation's largest stress ratio, not its failure."""
-    from granmech.reproduce import _kinematic_html
+    from granmech.study.reproduce import _kinematic_html
 
     kin = {"levels": [1.25, 1.4], "strain": {"simulation": [1e-4, 3e-4]},
            "gap": {"uniform-strain": [-0.4, -0.5], "particle": [-0.3, -0.45], "pair": [-0.2, -0.4]},

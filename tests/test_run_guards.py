@@ -21,14 +21,15 @@ import numpy as np
 import pytest
 
 from granmech.errors import GranmechError
-from granmech.locking import folder_lock
-from granmech.runs import config_from_dict, increment_files, run
+from granmech.runtime.locking import folder_lock
+from granmech.runs.config import config_from_dict
+from granmech.runs.runner import increment_files, run
 from test_runs import _arrays, _cli, _raw, _rows, _short, _toml, packing_file, reference  # noqa: F401
 
 
 def _holding(folder: Path) -> subprocess.Popen:
     """A second process that holds the lock on ``folder`` until it is killed."""
-    code = ("import sys, time; from granmech.locking import folder_lock\n"
+    code = ("import sys, time; from granmech.runtime.locking import folder_lock\n"
             "with folder_lock(sys.argv[1]):\n    print('locked', flush=True); time.sleep(600)\n")
     proc = subprocess.Popen([sys.executable, "-c", code, str(folder)], stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == "locked"
@@ -44,7 +45,7 @@ def test_a_folder_another_process_writes_is_refused_naming_it_and_a_kill_release
             with pytest.raises(GranmechError, match=rf"in use by another granmech process \(pid {holder.pid}"):
                 call()
         assert os.listdir(tmp_path / "run") == []  # nothing written
-        from granmech.run_analysis import analyze_run
+        from granmech.study.run_analysis import analyze_run
 
         with pytest.raises(GranmechError, match="in use by another granmech process"):
             analyze_run(str(tmp_path / "run"))
@@ -60,16 +61,16 @@ def test_the_lock_is_reentrant_within_a_process_and_a_refused_run_leaves_no_fold
     with folder_lock(str(tmp_path / "x")):
         with folder_lock(str(tmp_path / "x")):
             pass
-        proc = subprocess.run([sys.executable, "-c", "import sys; from granmech.locking import folder_lock\n"
+        proc = subprocess.run([sys.executable, "-c", "import sys; from granmech.runtime.locking import folder_lock\n"
                                "with folder_lock(sys.argv[1]): pass", str(tmp_path / "x")],
                               capture_output=True, text=True)
         assert proc.returncode == 1 and "in use by another granmech process" in proc.stderr
     # (released by the outermost block: another process may take it now)
-    proc = subprocess.run([sys.executable, "-c", "import sys; from granmech.locking import folder_lock\n"
+    proc = subprocess.run([sys.executable, "-c", "import sys; from granmech.runtime.locking import folder_lock\n"
                            "with folder_lock(sys.argv[1]): print('ok')", str(tmp_path / "x")],
                           capture_output=True, text=True)
     assert proc.stdout.strip() == "ok"
-    import granmech.runs as runs
+    import granmech.runs.runner as runs
 
     def refuse(*args, **kwargs):
         raise GranmechError("refused inside the locked run")
@@ -167,7 +168,7 @@ def test_analyze_refuses_a_history_with_a_gap_or_a_non_finite_number(tmp_path, r
         cells[2] = damage
         lines[6] = ",".join(cells)
     (mdir / "history.csv").write_text("".join(lines))
-    from granmech.run_analysis import analyze_run
+    from granmech.study.run_analysis import analyze_run
 
     with pytest.raises(GranmechError, match=match):
         analyze_run(str(copy))
@@ -180,7 +181,7 @@ def test_a_kill_and_resume_leave_only_the_files_the_run_keeps(tmp_path, referenc
     copy = tmp_path / "copy"
     shutil.copytree(reference.parent, copy)
     mdir = copy / "simulation"
-    from granmech.runs import materialize
+    from granmech.runs.runner import materialize
 
     for index in (6, 7):  # as if the session was killed at 7, after writing 7 and before removing 6
         materialize(str(mdir), index)
@@ -201,7 +202,7 @@ def test_a_kill_and_resume_leave_only_the_files_the_run_keeps(tmp_path, referenc
 def test_a_sweep_folder_another_process_works_in_is_refused_and_nothing_written(tmp_path):
     from test_sweep import _grid, _write
 
-    from granmech.sweep import load_sweep, run_sweep
+    from granmech.ensembles.sweep import load_sweep, run_sweep
 
     sweep = load_sweep(str(_write(tmp_path, _grid(pressures="[17.25e3]", seeds="[0]"))))
     holder = _holding(Path(sweep.folder))

@@ -24,7 +24,8 @@ import pytest
 from conftest import generate, hm_law
 from granmech.errors import GranmechError, RunError
 from granmech.io import write_packing
-from granmech.runs import config_from_dict, increment_files, load_state, run
+from granmech.runs.config import config_from_dict
+from granmech.runs.runner import increment_files, load_state, run
 
 HM = {"name": "hertz-mindlin", "shear_modulus": 2.1e9, "poisson_ratio": 0.1, "friction_angle": 15.0}
 
@@ -326,9 +327,9 @@ def test_both_engines_land_on_either_stop_criterion_within_1e_6(engine, law, gen
     0.05); its landing increments are relaxed to 1e-7 (``for_landing``).  (Newton on
     Hertz-Mindlin disks: the run-level test above.)"""
     from conftest import bonded_law
-    from granmech.loading import CompressionPath, run_path
-    from granmech.mechanics.relaxation import RelaxationSolver
-    from granmech.mechanics.newton import IncrementSolver
+    from granmech.runs.loading import CompressionPath, run_path
+    from granmech.engines.relaxation import RelaxationSolver
+    from granmech.engines.newton import IncrementSolver
     from granmech.mechanics.system import start_state
 
     gen, contact_law = (gen2d_hm, hm_law(2)) if law == "hertz-mindlin" else (gen2d_bonded, bonded_law())
@@ -349,7 +350,7 @@ def test_an_untrustworthy_increment_stops_the_run_with_exit_1(tmp_path, packing_
     from dataclasses import replace
 
     from granmech import cli
-    from granmech.mechanics.newton import IncrementSolver
+    from granmech.engines.newton import IncrementSolver
 
     step = IncrementSolver.step
     calls = []
@@ -380,7 +381,7 @@ def test_untrusted_names_each_reason(packing_file):
     from granmech.contacts import detect_contacts
     from granmech.io import read_packing
     from granmech.laws import HertzMindlin
-    from granmech.loading import untrusted
+    from granmech.runs.loading import untrusted
     from granmech.mechanics.system import Increment, start_state
 
     pf = read_packing(str(packing_file))
@@ -408,7 +409,7 @@ def test_untrusted_names_each_reason(packing_file):
 def test_checkpoints_are_kept_and_any_other_increment_is_recomputed_exactly(tmp_path, packing_file, reference):
     """With a checkpoint every 4, the files kept are 0, 1, 4, 8 and the last (10); every
     other increment recomputed from them equals the run that kept every file."""
-    from granmech.runs import materialize
+    from granmech.runs.runner import materialize
 
     assert increment_files(str(reference)) == [0, 1, 4, 8, 10]
     raw = _short(packing_file, "all", max_increments=10)
@@ -426,7 +427,7 @@ def test_checkpoints_are_kept_and_any_other_increment_is_recomputed_exactly(tmp_
 
 def test_analyze_of_an_unfinished_run_says_so_and_has_no_stage_4(tmp_path, packing_file, reference, capsys):
     from granmech import cli
-    from granmech.run_analysis import analyze_run, unfinished
+    from granmech.study.run_analysis import analyze_run, unfinished
 
     copy = tmp_path / "copy"
     shutil.copytree(reference.parent, copy)
@@ -549,7 +550,7 @@ def test_run_refuses_a_file_as_folder_and_torsion_of_disks(tmp_path, packing_fil
     (lambda h: h.write_text("a,b\n1,2\n"), "not a granmech history"),
 ])
 def test_analyze_of_a_damaged_history_is_one_line(tmp_path, reference, damage, match):
-    from granmech.run_analysis import analyze_run
+    from granmech.study.run_analysis import analyze_run
 
     copy = tmp_path / "copy"
     shutil.copytree(reference.parent, copy)
@@ -559,7 +560,7 @@ def test_analyze_of_a_damaged_history_is_one_line(tmp_path, reference, damage, m
 
 
 def test_analyze_names_methods_that_are_missing(tmp_path, reference):
-    from granmech.run_analysis import unfinished
+    from granmech.study.run_analysis import unfinished
 
     copy = tmp_path / "copy"
     shutil.copytree(reference.parent, copy)
@@ -581,8 +582,8 @@ def test_a_strain_limit_that_the_held_stresses_alone_pass_is_landed_on(gen2d_bon
     from dataclasses import replace
 
     from granmech.laws import LinearBonded
-    from granmech.loading import CompressionPath, _control, run_path
-    from granmech.mechanics.newton import IncrementSolver
+    from granmech.runs.loading import CompressionPath, _control, run_path
+    from granmech.engines.newton import IncrementSolver
     from granmech.mechanics.system import start_state
 
     pk, cs, st = gen2d_bonded.packing, gen2d_bonded.contacts, gen2d_bonded.state

@@ -11,16 +11,16 @@ import pytest
 import scipy.linalg
 
 from granmech.contacts import detect_contacts
-from granmech.generation import generate_packing, make_radii
+from granmech.generation.compaction import generate_packing, make_radii
 from granmech.io import read_packing
 from granmech.laws import HertzMindlin, LinearBonded, contact_stiffness_matrices
 from granmech.lattices import face_centred_cubic, hexagonal
 from granmech.mechanics.assembly import assemble, internal_forces
 from granmech.mechanics.kinematics import particle_operators, macro_operator, rotation_dofs
-from granmech.mechanics.simulation import simulation_moduli
-from granmech.mechanics.newton import IncrementSolver
+from granmech.hypotheses.simulation import simulation_moduli
+from granmech.engines.newton import IncrementSolver
 from granmech.mechanics.system import Control, start_state
-from granmech.mechanics.uniform_strain import uniform_strain_moduli
+from granmech.hypotheses.uniform_strain import uniform_strain_moduli
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "yade"
 BONDED = LinearBonded(1.75e6, 8.8e5)
@@ -170,7 +170,7 @@ def test_frictional_biaxial_path_stays_in_equilibrium_and_mobilises_friction():
     1.8 in 1 kPa steps: every increment converges (largest unbalanced force below 1e-6
     of the mean contact force), the lateral stress is held, friction is mobilised, and
     the uniform strain model is stiffer than the simulation at every stress level."""
-    from granmech.loading import CompressionPath, run_path
+    from granmech.runs.loading import CompressionPath, run_path
 
     law = HertzMindlin(2.1e9, 0.1, 15.0)
     res = generate_packing(80, 2, make_radii(80, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=6)
@@ -206,7 +206,7 @@ def test_frictional_biaxial_failure_is_a_property_of_the_packing():
     X being the peak of the recorded curve, every recorded state in equilibrium; and the
     peak does not depend on the increment size (1/10 and 1/20 of the confinement give
     peaks within 5 % of each other)."""
-    from granmech.loading import CompressionPath, run_path
+    from granmech.runs.loading import CompressionPath, run_path
 
     law = HertzMindlin(2.1e9, 0.1, 15.0)
     res = generate_packing(40, 2, make_radii(40, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=1)
@@ -252,7 +252,8 @@ def test_bonded_load_unload_returns_to_start(bonded_2d, method):
 @pytest.mark.parametrize("springs", [False, True], ids=["plain", "rotational-springs"])
 def test_resume_gives_the_same_result(tmp_path, bonded_2d, springs):
     from granmech.io import write_packing
-    from granmech.runs import config_from_dict, run
+    from granmech.runs.config import config_from_dict
+    from granmech.runs.runner import run
 
     pk, cs, st = bonded_2d
     write_packing(str(tmp_path / "p.npz"), pk, cs, st)
@@ -263,7 +264,7 @@ def test_resume_gives_the_same_result(tmp_path, bonded_2d, springs):
         raw["rotational"] = {"rolling": 0.1 * 1.75e6 * float(np.mean(pk.radii)) ** 2}
     run(config_from_dict(raw, str(tmp_path)))
     # interrupted run: Ctrl-C while the 4th increment is being written
-    import granmech.runs as runs_module
+    import granmech.runs.runner as runs_module
 
     original = runs_module._Writer.__call__
 
@@ -327,7 +328,7 @@ def test_yade_triaxial_passes_its_peak_in_equilibrium():
     pressure: its controller holds the normal stresses only), every increment is in
     equilibrium with the lateral and shear stresses held, and the stress ratio peaks
     near 2.07 and softens after it (the README's run continues to 5 %)."""
-    from granmech.loading import CompressionPath, run_path
+    from granmech.runs.loading import CompressionPath, run_path
 
     pf = read_packing(str(DATA / "yade_N100_13digits.spheres"))
     law = HertzMindlin(29e9, 0.2, 15.0)
@@ -362,7 +363,7 @@ def test_compression_holds_the_other_stresses_at_their_absolute_targets(method):
     differs from the target it balanced by O(strain increment x stress), which would
     add up along a path): one increment from the raw YADE state (shear stresses of
     2.8 kPa, normal ones 0.4 % off) lands on the targets."""
-    from granmech.loading import CompressionPath, DriverState, run_path
+    from granmech.runs.loading import CompressionPath, DriverState, run_path
 
     pf = read_packing(str(DATA / "yade_N100_13digits.spheres"))
     law = HertzMindlin(29e9, 0.2, 15.0)
@@ -545,7 +546,7 @@ def test_rolling_springs_raise_the_frictional_peak():
     the stress-controlled biaxial test rises (2.58 -> 4.92 on this packing), every
     increment still in equilibrium with the couples in the moment balance."""
     from granmech.laws import RotationalSprings
-    from granmech.loading import CompressionPath, run_path
+    from granmech.runs.loading import CompressionPath, run_path
 
     law = HertzMindlin(2.1e9, 0.1, 15.0)
     res = generate_packing(40, 2, make_radii(40, 2, 0.0127, 1 / 1.4, 0.5), law, 17.25e3, seed=1)
@@ -568,7 +569,8 @@ def test_vtk_series_holds_the_particles_contacts_and_stresses(tmp_path, bonded_2
     import xml.etree.ElementTree as ET
 
     from granmech.io import write_packing
-    from granmech.runs import config_from_dict, run
+    from granmech.runs.config import config_from_dict
+    from granmech.runs.runner import run
 
     pk, cs, st = bonded_2d
     write_packing(str(tmp_path / "p.npz"), pk, cs, st)
@@ -621,7 +623,7 @@ def test_line_search_finds_the_minimum_behind_a_closing_gap(monkeypatch):
     and ends at a point short of the kink instead."""
     import types
 
-    import granmech.mechanics.newton as newton
+    import granmech.engines.newton as newton
 
     kink, slope = 0.3, 1e6
 

@@ -1,4 +1,4 @@
-"""A study's folder has a run's contract (granmech.folders): refuse, resume, overwrite.
+"""A study's folder has a run's contract (granmech.runtime.folders): refuse, resume, overwrite.
 
 Before (measured on the landed code): ``reproduce`` on a folder of other files, or on a
 finished study, recomputed everything and overwrote report.html; an interrupted study
@@ -16,8 +16,8 @@ import pytest
 
 from granmech import cli
 from granmech.errors import GranmechError
-from granmech.folders import MARKER
-from granmech.reproduce import Case, reproduce
+from granmech.runtime.folders import MARKER
+from granmech.study.reproduce import Case, reproduce
 
 #: a minute of CPU in all (three small studies): run by ``python -m pytest --all`` (CI)
 pytestmark = pytest.mark.slow
@@ -117,7 +117,7 @@ def test_a_damaged_record_and_a_study_of_an_earlier_version_are_one_line(tmp_pat
 
 def test_a_study_another_process_works_in_is_refused(tmp_path):
     out = tmp_path / "busy"
-    code = ("import sys, time; from granmech.locking import folder_lock\n"
+    code = ("import sys, time; from granmech.runtime.locking import folder_lock\n"
             "with folder_lock(sys.argv[1]):\n    print('locked', flush=True); time.sleep(600)\n")
     proc = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True)
     try:
@@ -130,7 +130,7 @@ def test_a_study_another_process_works_in_is_refused(tmp_path):
 
 
 def test_the_cli_says_how_to_resume_an_interrupted_study(tmp_path, monkeypatch, capsys):
-    import granmech.reproduce as rep
+    import granmech.study.reproduce as rep
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt

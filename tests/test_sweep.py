@@ -22,9 +22,9 @@ from pathlib import Path
 import pytest
 
 from conftest import cli_result
-from granmech import sweep as sweep_module
+from granmech.ensembles import sweep as sweep_module
 from granmech.errors import GranmechError
-from granmech.sweep import (DaskBackend, SerialBackend, describe_sweep_schema, fit_power_law, load_sweep, lost_result,
+from granmech.ensembles.sweep import (DaskBackend, SerialBackend, describe_sweep_schema, fit_power_law, load_sweep, lost_result,
                             mean_ci95, run_case, run_sweep, summarize)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -357,7 +357,7 @@ def test_a_case_runs_its_loading_path_as_granmech_run_does(tmp_path):
 
 
 def test_dask_is_imported_by_the_sweep_only():
-    code = ("import sys, granmech.cli, granmech.sweep; granmech.cli.build_parser(); "
+    code = ("import sys, granmech.cli, granmech.ensembles.sweep; granmech.cli.build_parser(); "
             "assert not [m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')]")
     subprocess.run([sys.executable, "-c", code], check=True, env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
 
@@ -368,11 +368,11 @@ def test_docs_list_every_key_of_the_schema():
 
 def test_the_sweep_offers_every_hypothesis_with_the_same_numbers():
     """The sweep's method table is the hypotheses' registry: the same names, and each
-    call gives the moduli of :func:`granmech.mechanics.hypotheses.estimate_moduli`."""
-    from granmech.generation import generate_packing, make_radii
+    call gives the moduli of :func:`granmech.hypotheses.registry.estimate_moduli`."""
+    from granmech.generation.compaction import generate_packing, make_radii
     from granmech.laws import make_law
-    from granmech.mechanics.hypotheses import METHODS, estimate_moduli
-    from granmech.sweep import MODULI_METHODS
+    from granmech.hypotheses.registry import METHODS, estimate_moduli
+    from granmech.ensembles.sweep import MODULI_METHODS
     import numpy as np
 
     assert set(MODULI_METHODS) == set(METHODS)

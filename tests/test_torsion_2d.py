@@ -21,7 +21,7 @@ KN, KS = 1.75e6, 8.8e5
 
 
 def _packing(path, dim: int) -> str:
-    from granmech.generation import generate_packing, make_radii
+    from granmech.generation.compaction import generate_packing, make_radii
     from granmech.io import write_packing
 
     law = LinearBonded(KN, KS)
@@ -88,7 +88,7 @@ def test_run_and_moduli_accept_torsion_in_3d(tmp_path, capsys, monkeypatch):
 
 
 def test_a_sweep_gives_the_same_reason(tmp_path):
-    from granmech.sweep import load_sweep
+    from granmech.ensembles.sweep import load_sweep
 
     path = tmp_path / "sweep.toml"
     path.write_text("[base]\ndim = 2\nn = 36\ndiameter = 12.7e-3\nshear_modulus = 2.1e9\npoisson_ratio = 0.1\n"

@@ -23,7 +23,7 @@ from granmech.laws import LinearBonded
 from granmech.mechanics.assembly import macro_stiffness, stress
 from granmech.mechanics.kinematics import macro_basis
 from granmech.mechanics.moduli import condense, engineering_moduli, isotropic_moduli, voigt_stiffness
-from granmech.mechanics.uniform_strain import Control, UniformStrainModel, uniform_strain_moduli
+from granmech.hypotheses.uniform_strain import Control, UniformStrainModel, uniform_strain_moduli
 
 I2, I3 = np.eye(2), np.eye(3)
 

@@ -12,7 +12,7 @@ import os
 # factorizations, which OpenBLAS's threads slow down by 2x on a 2-core machine
 # (measured on the YADE triaxial test); set before numpy loads, so that OpenBLAS does
 # not start threads it would not use.  The results do not depend on it: the library
-# computes them with one BLAS thread whatever this says (granmech.threads).
+# computes them with one BLAS thread whatever this says (granmech.runtime.threads).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
@@ -23,10 +23,10 @@ import sys  # noqa: E402
 import time  # noqa: E402
 
 from .errors import GranmechError  # noqa: E402
-from .generation import MAX_SEED  # noqa: E402  (largest --seed, declared once: packing.seed has it too)
-from .generation import MIN_PARTICLES, make_radii, minimum_particles  # noqa: E402  (--n's limits)
+from .generation.compaction import MAX_SEED  # noqa: E402  (largest --seed, declared once: packing.seed has it too)
+from .generation.compaction import MIN_PARTICLES, make_radii, minimum_particles  # noqa: E402  (--n's limits)
 from .laws.hertz_mindlin import TANGENTIAL_VARIANTS  # noqa: E402
-from .mechanics.engines import ENGINES  # noqa: E402
+from .engines.registry import ENGINES  # noqa: E402
 
 LAW_CHOICES = ("bonded", "hertz-mindlin")
 #: the command-line flags of each law's parameters
@@ -305,12 +305,12 @@ PACK_SPEC = ("dim", "n", "diameter", "size_ratio", "small_fraction", "polydisper
 
 
 def _cmd_pack(args) -> int:
-    from .generation import generate_packing, make_radii, minimum_particles
+    from .generation.compaction import generate_packing, make_radii, minimum_particles
     from .io import write_packing
-    from .presets import get_preset
-    from .report_info import packing_info
+    from .generation.presets import get_preset
+    from .study.report_info import packing_info
 
-    from .generation import check_confinement
+    from .generation.compaction import check_confinement
 
     _check_npz_output(args.output)
     _check_output_file(args.output)
@@ -341,7 +341,7 @@ def _cmd_pack(args) -> int:
     law, law_meta = _law_from_args(args, preset=pre)
     protocol = args.protocol or (pre.protocol if pre is not None else "frictionless")
     if not args.force:  # (before any work: the estimate from the measured cost per particle)
-        from .generation import check_generation_cost
+        from .generation.compaction import check_generation_cost
 
         check_generation_cost(n, dim, protocol)
     import numpy as np
@@ -444,7 +444,7 @@ def _stored_state(pf, contacts):
 
 
 def _cmd_info(args) -> int:
-    from .report_info import packing_info
+    from .study.report_info import packing_info
 
     pf, contacts = _load(args.packing, args.contact_tolerance, args.frame)
     info = packing_info(pf.packing, contacts, _stored_state(pf, contacts))
@@ -474,8 +474,8 @@ def _check_moduli_options(args, dim: int) -> None:
 
 def _cmd_moduli(args) -> int:
     from .laws import RotationalSprings, check_overlaps
-    from .mechanics.hypotheses import SPRING_METHODS, estimate_moduli, method_names
-    from .report_info import packing_info
+    from .hypotheses.registry import SPRING_METHODS, estimate_moduli, method_names
+    from .study.report_info import packing_info
 
     names = method_names(args.method)  # (an unknown name: one line, before reading the file)
     several = args.method != "both" and len(names) > 1
@@ -598,7 +598,7 @@ def _cmd_demo(args) -> int:
 # ------------------------------------------------------------------ run
 def _check_config_file(path: str) -> None:
     """A run configuration must be a readable UTF-8 text file (the TOML parser's own
-    checks come after, in :func:`granmech.runs.load_config`)."""
+    checks come after, in :func:`granmech.runs.runner.load_config`)."""
     _check_input_file(path, "a TOML run configuration (e.g. run.toml)")
     try:
         with open(path, "rb") as fh:
@@ -637,7 +637,8 @@ def _cmd_run(args) -> int:
         raise GranmechError("--resume and --overwrite exclude each other: --resume continues the run in the "
                             "output folder, --overwrite replaces it; give one")
     _check_config_file(args.config)
-    from .runs import load_config, run
+    from .runs.config import load_config
+    from .runs.runner import run
 
     config = load_config(args.config)
     config = _with_overrides(config, args)
@@ -651,7 +652,7 @@ def _cmd_run(args) -> int:
 
 # ------------------------------------------------------------------ analyze
 def _cmd_analyze(args) -> int:
-    from .run_analysis import analyze_run, unfinished
+    from .study.run_analysis import analyze_run, unfinished
 
     if not os.path.exists(args.run_dir):
         raise GranmechError(f"no such run folder: {_shown(args.run_dir)}")
@@ -701,23 +702,23 @@ def _check_output_folder(path: str, option: str) -> None:
 
 
 def _cmd_reproduce(args) -> int:
-    from .reproduce import reproduce
+    from .study.reproduce import reproduce
 
     if args.particles is not None:  # (packing C, spheres, is the dearest: as granmech pack estimates it)
-        from .generation import check_generation_cost
+        from .generation.compaction import check_generation_cost
 
         check_generation_cost(args.particles, 3, fix="use fewer --particles")
     if args.seeds is not None:  # the ensemble over seeds (checked before the output folder is made)
-        from .ensemble import parse_seeds, reproduce_seeds, reproduce_seeds_sizes
+        from .ensembles.seeds import parse_seeds, reproduce_seeds, reproduce_seeds_sizes
 
         seeds = parse_seeds(args.seeds)
         if args.workers is not None and args.scheduler is None:
-            from .parallel import local_workers
+            from .runtime.parallel import local_workers
 
             args.workers, note = local_workers(args.workers)
             _note(note)
         if args.sizes is not None:
-            from .reproduce import parse_sizes
+            from .study.reproduce import parse_sizes
 
             if args.particles is not None or args.paper_z:
                 raise GranmechError("--sizes with --seeds names every size itself: leave out --particles and "
@@ -750,7 +751,7 @@ def _cmd_reproduce(args) -> int:
     if args.paper_z:
         raise GranmechError("--paper-z works on the seeds of an ensemble: give --seeds LIST (e.g. --seeds 0-3)")
     if args.sizes is not None:  # (checked before the output folder is made)
-        from .reproduce import parse_sizes, reproduce_sizes
+        from .study.reproduce import parse_sizes, reproduce_sizes
 
         if args.particles is not None:
             raise GranmechError("--sizes and --particles exclude each other: --sizes names every size, e.g. "
@@ -781,7 +782,7 @@ def _cmd_reproduce(args) -> int:
 def _cmd_sweep(args) -> int:
     """Run a sweep file's cases on dask.distributed; tables, figures and error bars."""
     from .errors import RunError
-    from .sweep import DaskBackend, load_sweep, run_sweep
+    from .ensembles.sweep import DaskBackend, load_sweep, run_sweep
 
     _check_input_file(args.sweep, "a TOML sweep file (e.g. examples/sweep_pressure.toml)")
     backend = DaskBackend(args.scheduler, args.workers)
@@ -807,7 +808,7 @@ def _version() -> str:
 
         return version("granmech")
     except (ImportError, PackageNotFoundError):
-        from . import __version__
+        from .version import __version__
 
         return __version__
 
@@ -823,7 +824,7 @@ def _thread_count(text: str) -> int:
 
 
 def _threads_option(p, overriding: str | None = None) -> None:
-    """``--threads N``: the compiled loops' threads (granmech.threads.kernel_threads)."""
+    """``--threads N``: the compiled loops' threads (granmech.runtime.threads.kernel_threads)."""
     over = f", overriding {overriding}" if overriding else ""
     p.add_argument("--threads", type=_thread_count, default=None, metavar="N",
                    help=f"threads of the compiled loops{over} (default: every usable core; "
@@ -832,9 +833,9 @@ def _threads_option(p, overriding: str | None = None) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     from .contacts import DEFAULT_CONTACT_TOLERANCE
-    from .parallel import usable_cores
-    from .ensemble import MAX_SEEDS, MIN_SEEDS
-    from .presets import STUDY_MIN_PARTICLES, STUDY_MIN_SIZES
+    from .runtime.parallel import usable_cores
+    from .ensembles.seeds import MAX_SEEDS, MIN_SEEDS
+    from .generation.presets import STUDY_MIN_PARTICLES, STUDY_MIN_SIZES
 
     parser = _Parser(prog="granmech", description="Micromechanics of granular solids "
                      "(Chang & Misra uniform strain theory and quasi-static simulation).")
@@ -882,7 +883,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true",
                    help="start a generation whose estimated memory exceeds what the machine has available, or "
                         "whose estimated CPU time exceeds an hour (estimates from measured costs: "
-                        "granmech.generation.GENERATION_COST) (default: refuse it)")
+                        "granmech.generation.compaction.GENERATION_COST) (default: refuse it)")
     _add_law_arguments(p, "hertz-mindlin", "the preset's; required without --preset")
     _threads_option(p)
     p.set_defaults(func=_cmd_pack)
@@ -1039,7 +1040,7 @@ def main(argv=None) -> int:
     """
     import warnings
 
-    from .interrupts import install, is_interrupt
+    from .runtime.interrupts import install, is_interrupt
 
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -265,7 +265,7 @@ def candidate_pairs(packing: Packing, cutoff: float):
 
     The pairs of an orthogonal periodic cell or a non-periodic box come in the order
     of SciPy's ``cKDTree.query_pairs`` (kept as it is: force sums over these pairs,
-    as in the FIRE relaxation of :mod:`granmech.generation`, depend on it); those of a
+    as in the FIRE relaxation of :mod:`granmech.generation.compaction`, depend on it); those of a
     sheared cell are sorted by (i, j, shift).
 
     Raises

@@ -6,6 +6,13 @@
   YADE's ``SpherePack.save`` (:mod:`granmech.io.yade`).
 * ``.dump``, ``.lammpstrj`` -- LAMMPS/LIGGGHTS ``dump custom`` files, one or more frames;
   ``.data`` -- LAMMPS ``atom_style sphere`` data files (:mod:`granmech.io.lammps`).
+
+What lives here: those formats (:mod:`~granmech.io.native`, :mod:`~granmech.io.yade`,
+:mod:`~granmech.io.lammps`), the ParaView series of a run (:mod:`~granmech.io.vtk`) and
+:func:`read_packing` / :func:`write_packing`, which choose by extension.
+
+May import: everything below, up to :mod:`granmech.laws` (layer 4 of
+``tests/test_architecture.py``; a packing file may hold a contact state).
 """
 
 from __future__ import annotations

@@ -6,6 +6,15 @@
 
 Optional rotational springs (Eqs. 5-6) are :class:`RotationalSprings`, off by default
 as in the paper.
+
+What lives here: :mod:`~granmech.laws.base` (the :class:`ContactState` and the
+interface of a law), :mod:`~granmech.laws.linear`, :mod:`~granmech.laws.hertz_mindlin`
+(Appendix I) and :mod:`~granmech.laws.kernels` (the compiled per-contact updates both
+engines call).
+
+May import: :mod:`granmech.errors`, :mod:`granmech.runtime` and the core
+(:mod:`granmech.packing`, :mod:`granmech.contacts`, ...) (layer 3 of
+``tests/test_architecture.py``).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Compiled contact-law kernels: one contact at a time, shared by both engines.
 
 The laws' array methods (:meth:`HertzMindlin.update`, :meth:`LinearBonded.update`) and
-the relaxation engine's step loop (:mod:`granmech.mechanics.relaxation`) call the same
+the relaxation engine's step loop (:mod:`granmech.engines.relaxation`) call the same
 scalar functions, compiled by numba, so that the Newton engine and the relaxation
 engine compute bit-identical forces from the same contact state and approach
 increment (a test checks it).

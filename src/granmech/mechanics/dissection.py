@@ -1,6 +1,6 @@
 """Nested dissection and a multifrontal factorization of sparse symmetric matrices.
 
-For the Newton systems of large 3D packings (:mod:`granmech.generation`): their
+For the Newton systems of large 3D packings (:mod:`granmech.generation.compaction`): their
 sparse factors fill in as ``n^(4/3)`` and need a nested-dissection order, and their
 matrices are often indefinite (a Newton iterate off a stable equilibrium), which
 CHOLMOD refuses.  The dissection cuts the periodic cell by planes

@@ -16,7 +16,7 @@ relative displacement of the centres only:
     d(l (x) F) = dl (x) F + l (x) dF
 
 so ``K_geo = Gamma L`` with ``Gamma = dg/dl`` per contact and ``L = dl/d(dofs)``.  It is
-the derivative of the residual that :class:`~granmech.mechanics.system.IncrementSolver`
+the derivative of the residual that :class:`~granmech.engines.newton.IncrementSolver`
 balances with ``geometric=True`` (forces on the deformed configuration, tangential
 forces rotated onto the new tangent planes); compressive forces make it negative along
 the transverse relative displacements (the softening of buckling force chains).  It

@@ -24,12 +24,46 @@ from .kinematics import macro_basis
 
 @dataclass(frozen=True)
 class ModuliResult:
-    """Stiffness of a packing: C_ijkl (Pa), Voigt matrix (Pa) and engineering moduli."""
+    """Stiffness of a packing: C_ijkl (Pa), Voigt matrix (Pa) and engineering moduli.
+
+    Attributes
+    ----------
+    tensor : ndarray, shape (d, d, d, d)
+        C_ijkl (Pa; 2D: per metre of thickness, the plane moduli of a unit layer).
+    voigt : ndarray, shape (3, 3) or (6, 6)
+        Voigt stiffness, orders ``xx yy xy`` / ``xx yy zz yz zx xy`` (engineering shears).
+    moduli : dict
+        :func:`engineering_moduli` by name (``E_xx``, ``G_xy``, ``nu_xy``...).
+    method : str
+        The hypothesis (``uniform-strain``, ``simulation``...).
+    """
 
     tensor: np.ndarray
     voigt: np.ndarray
     moduli: dict
     method: str
+
+    @property
+    def dim(self) -> int:
+        return self.tensor.shape[0]
+
+    @property
+    def E(self) -> np.ndarray:
+        """Young's moduli along the axes, ``(E_xx, E_yy[, E_zz])`` (Pa)."""
+        return np.array([self.moduli[f"E_{a * 2}"] for a in "xyz"[:self.dim]])
+
+    @property
+    def G(self) -> np.ndarray:
+        """Shear moduli, ``(G_xy,)`` in 2D, ``(G_yz, G_zx, G_xy)`` in 3D (Pa), the Voigt order."""
+        return np.array([self.moduli[f"G_{s}"] for s in (("xy",) if self.dim == 2 else ("yz", "zx", "xy"))])
+
+    @property
+    def nu(self) -> np.ndarray:
+        """Poisson's ratios ``nu[a, b]``: the strain along b per strain along a under a
+        uniaxial stress along a; NaN on the diagonal."""
+        d, axes = self.dim, "xyz"
+        return np.array([[np.nan if a == b else self.moduli[f"nu_{axes[a]}{axes[b]}"] for b in range(d)]
+                         for a in range(d)])
 
 
 def condense(matrix: np.ndarray, n_keep: int) -> np.ndarray:

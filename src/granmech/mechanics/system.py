@@ -8,16 +8,16 @@ cell).  The two methods differ only in which unknowns are free (the uniform stra
 model: no particle unknowns); the simulation method has two engines that take the same
 increments:
 
-* :mod:`granmech.mechanics.newton` -- :class:`IncrementSolver`, exact equilibrium by
+* :mod:`granmech.engines.newton` -- :class:`IncrementSolver`, exact equilibrium by
   Newton with the sparse tangent (the paper's static method, the reference);
-* :mod:`granmech.mechanics.relaxation` -- :class:`~granmech.mechanics.relaxation.
+* :mod:`granmech.engines.relaxation` -- :class:`~granmech.engines.relaxation.
   RelaxationSolver`, matrix-free damped dynamics to relaxed states.
 
 This module holds what they share: the :class:`Control` of an increment, the
 :class:`SystemState` carried from one increment to the next, the :class:`Increment`
 record, and the bookkeeping of free dofs, rattlers and the stress volume.
-:class:`~granmech.mechanics.newton.IncrementSolver` and
-:func:`~granmech.mechanics.newton.relaxed_macro_stiffness` are Newton's.
+:class:`~granmech.engines.newton.IncrementSolver` and
+:func:`~granmech.engines.newton.relaxed_macro_stiffness` are Newton's.
 """
 
 from __future__ import annotations

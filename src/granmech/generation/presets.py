@@ -38,7 +38,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .errors import GranmechError
+from ..errors import GranmechError
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ class Preset:
     ks: float
     initial_fraction: float | None
     table1: dict
-    #: generation protocol (granmech.generation.PROTOCOLS): "frictional" compacts with
+    #: generation protocol (granmech.generation.compaction.PROTOCOLS): "frictional" compacts with
     #: the preset's Hertz-Mindlin law (its friction), whatever law the packing is then
     #: loaded with
     protocol: str = "frictionless"
@@ -68,14 +68,14 @@ class Preset:
         """The preset's radii (m), shape (n,); a size spread is drawn with ``seed``."""
         import numpy as np
 
-        from .generation import make_radii
+        from .compaction import make_radii
 
         return make_radii(n or self.n_particles, self.dim, self.diameter, self.size_ratio, self.small_fraction,
                           self.polydispersity, rng=np.random.default_rng(seed) if self.polydispersity else None)
 
     def geometry_law(self):
         """The law the preset's packing is generated with under the frictional protocol."""
-        from .laws import make_law
+        from ..laws import make_law
 
         return make_law("hertz-mindlin", **self.law_parameters("hertz-mindlin"))
 
@@ -102,11 +102,11 @@ PRESETS = {
 #: Fewest particles of a packing when the study sets their number (``granmech reproduce
 #: --particles N``, each size of ``--sizes``), by dimension: the disks of A and B, the
 #: spheres of C; ``--particles`` takes the smaller, and a packing of the other
-#: dimension gets at least its own.  Measured with :func:`granmech.reproduce._generate`
+#: dimension gets at least its own.  Measured with :func:`granmech.study.reproduce._generate`
 #: (each letter's first case, Hertz-Mindlin): 16 disks of A and of B generate at every
 #: seed 0-11, 14 of B too; 8 of B meet their periodic images during the compression at
 #: every seed 0-3, 10 at seeds 1 and 3; A's start cell admits 10-13 disks by seed
-#: (:func:`granmech.generation.minimum_particles`), 16 at the widest of its 10 % size
+#: (:func:`granmech.generation.compaction.minimum_particles`), 16 at the widest of its 10 % size
 #: spread.  40 spheres of C generate at every seed 0-7 (the start cell alone admits 16;
 #: 40 make a cell 3.2 diameters wide, room for the runs' axial strain).
 STUDY_MIN_PARTICLES = {2: 16, 3: 40}

@@ -19,8 +19,8 @@ function (file NAME)      what                                                pa
 :func:`fig_hypotheses`      initial moduli of the hypotheses vs the simulation  (none)
 ========================  ==================================================  =========
 
-:func:`plot_run` draws all of them for a run folder (:mod:`granmech.runs`), from the
-tables and stages of :func:`granmech.run_analysis.analyze_run` (computed first when
+:func:`plot_run` draws all of them for a run folder (:mod:`granmech.runs.runner`), from the
+tables and stages of :func:`granmech.study.run_analysis.analyze_run` (computed first when
 missing) and the stored increments, into ``<run>/figures/`` by default.
 
 Conventions of the driver: axial is y in 2D and z in 3D; 3D vector fields and
@@ -49,10 +49,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .analysis import (contact_force_ratio, fabric_tensor, force_carrying, linear_fit, polar_histogram,
-                       rising_branch, stress_deviation, zeta)
-from .csvfiles import write_rows
-from .errors import GranmechError, require
+from ..analysis import (contact_force_ratio, fabric_tensor, force_carrying, linear_fit, polar_histogram, rising_branch,
+                        stress_deviation, zeta)
+from ..runtime.csvfiles import write_rows
+from ..errors import GranmechError, require
 from .run_analysis import analyze_run, read_stress_strain, run_friction_coefficient
 
 #: Resolution of the PNG files (dots per inch).
@@ -750,13 +750,13 @@ class _MethodRun:
 
     def path(self, index: int) -> str:
         """The increment file of ``index`` (recomputed from its checkpoint if the run did
-        not keep it: :func:`granmech.runs.materialize`)."""
-        from .runs import materialize
+        not keep it: :func:`granmech.runs.runner.materialize`)."""
+        from ..runs.runner import materialize
 
         return materialize(self.dir, index)
 
     def state(self, index: int):
-        from .runs import load_state
+        from ..runs.runner import load_state
 
         if index not in self._states:
             self._states[index] = load_state(self.path(index))[0]
@@ -807,7 +807,7 @@ class _MethodRun:
                 "tangential_force": ss.contact_state.tangential_force}
 
     def lambdas(self, index: int) -> np.ndarray:
-        from .mechanics.assembly import particle_stress
+        from ..mechanics.assembly import particle_stress
 
         ss = self.state(index)
         pk, cs, st = ss.packing, ss.contacts, ss.contact_state
@@ -857,7 +857,7 @@ def plot_run(run_dir: str, out_dir: str | None = None) -> list[str]:
     """Draw every figure of a run folder; returns the files written.
 
     Reads ``<method>/stress_strain.csv`` and ``<method>/stages.json`` (running
-    :func:`granmech.run_analysis.analyze_run` first when one is missing) and the
+    :func:`granmech.study.run_analysis.analyze_run` first when one is missing) and the
     stored increments of the stages.  Writes, each as .png, .svg and .csv:
     ``fig2_stress_strain``, ``fig3a_contacts``, ``fig3b_normals`` (stages 1 and 4),
     ``fig4_displacements``, ``fig5_zeta``, ``fig6_rotations``, ``fig7_lambda`` and
@@ -868,7 +868,7 @@ def plot_run(run_dir: str, out_dir: str | None = None) -> list[str]:
     Parameters
     ----------
     run_dir : str
-        A run folder (:mod:`granmech.runs`).
+        A run folder (:mod:`granmech.runs.runner`).
     out_dir : str, optional
         Where to write; default ``<run_dir>/figures``.
 
@@ -881,12 +881,12 @@ def plot_run(run_dir: str, out_dir: str | None = None) -> list[str]:
     ------
     GranmechError
         No such run folder, no method folders, or a stage's increment file missing;
-        a run folder another process writes (:func:`granmech.locking.folder_lock`:
+        a run folder another process writes (:func:`granmech.runtime.locking.folder_lock`:
         the figures may compute and keep a stage's increment file).
     """
     if not os.path.isdir(run_dir):
         return _plot_run(run_dir, out_dir)  # (its one-line error)
-    from .locking import folder_lock
+    from ..runtime.locking import folder_lock
 
     with folder_lock(run_dir, "run"):
         return _plot_run(run_dir, out_dir)

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .contacts import ContactSet
-from .generation import find_rattlers
-from .mechanics.assembly import stress
-from .packing import Packing
+from ..contacts import ContactSet
+from ..generation.compaction import find_rattlers
+from ..mechanics.assembly import stress
+from ..packing import Packing
 
 
 def packing_info(packing: Packing, contacts: ContactSet, state=None) -> dict:

@@ -15,22 +15,22 @@ Output folder::
     DIR/table3_moduli.csv      Table 3 (packing C) and the initial moduli of every case
     DIR/claims.csv             each claim, the measured figure, the verdict
     DIR/hypotheses_moduli.csv  "Beyond the paper": the initial moduli of every hypothesis
-                               (granmech.mechanics.hypotheses) per case and on two more
+                               (granmech.hypotheses.registry) per case and on two more
                                packings (glass beads; YADE's 100 spheres)
     DIR/summary.json           everything above as data
     DIR/packings/<case>.npz    the generated packings
-    DIR/runs/<case>/           the runs (see :mod:`granmech.runs`), with stress_strain.csv
-                               and stages.json per method (:mod:`granmech.run_analysis`)
+    DIR/runs/<case>/           the runs (see :mod:`granmech.runs.runner`), with stress_strain.csv
+                               and stages.json per method (:mod:`granmech.study.run_analysis`)
     DIR/figures/<case>/        every figure as PNG and SVG with the CSV behind it
     DIR/figures/beyond/        the hypotheses' moduli relative to the simulation's
 
 ``--quick`` takes coarser load increments (the same packings); ``particles``
 (``--particles 1000``: the claims at a representative size, about 18 minutes here)
 replaces the number of particles of every preset (at least
-:data:`granmech.presets.STUDY_MIN_PARTICLES`: 16 disks, 40 spheres); :func:`reproduce_sizes` (``--sizes
+:data:`granmech.generation.presets.STUDY_MIN_PARTICLES`: 16 disks, 40 spheres); :func:`reproduce_sizes` (``--sizes
 paper,1000``) runs the study at several sizes and puts each claim's verdicts side by
 side (``DIR/report.html``, ``sizes.csv``, ``sizes.json``; one folder per size);
-:mod:`granmech.ensemble` (``--seeds 0-7``) runs the study once per seed and judges each
+:mod:`granmech.ensembles.seeds` (``--seeds 0-7``) runs the study once per seed and judges each
 claim over the seeds, and (``--paper-z``) at the paper's coordination number.
 """
 
@@ -47,13 +47,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .analysis import rising_branch
+from ..analysis import rising_branch
 from .claims import PAPER as _PAPER
-from .errors import require
-from .presets import STUDY_MIN_PARTICLES, STUDY_MIN_SIZES
+from ..errors import require
+from ..generation.presets import STUDY_MIN_PARTICLES, STUDY_MIN_SIZES
 
 #: the paper's Table 3 (packing C, frictional contacts) in Pa: (uniform strain,
-#: simulation), from :data:`granmech.claims.PAPER` (printed in kPa)
+#: simulation), from :data:`granmech.study.claims.PAPER` (printed in kPa)
 PAPER_TABLE3 = {k: (1e3 * us, 1e3 * sim) for k, (us, sim) in _PAPER["table3"].items()}
 
 
@@ -121,11 +121,11 @@ def _generate(case: Case, seed: int, particles: int | None, progress=None, geome
     bonds (cement) formed under a pre-stress, which sets the bonded network's
     coordination number; the run's confinement then brings it to the preset's pressure
     (the bonds carry tension where they must)."""
-    from .contacts import detect_contacts
-    from .generation import generate_packing
-    from .laws import make_law
-    from .packing import Packing
-    from .presets import get_preset
+    from ..contacts import detect_contacts
+    from ..generation.compaction import generate_packing
+    from ..laws import make_law
+    from ..packing import Packing
+    from ..generation.presets import get_preset
     from .report_info import packing_info
 
     pre = get_preset(case.preset)
@@ -160,18 +160,18 @@ def _generate(case: Case, seed: int, particles: int | None, progress=None, geome
     else:
         pk, contacts = geometry
     if res is not None:  # the generated state, tangential forces included
-        from .generation import carry_state
+        from ..generation.compaction import carry_state
 
         state = carry_state(law, contacts, pk.radii, res)
         if compaction_friction is not None and compaction_friction < pre.friction_angle:
             # a force on the narrower compaction cone lies inside the case's: it sticks
-            from .laws.base import ContactState
+            from ..laws.base import ContactState
 
             state = ContactState(state.normal_force, state.tangential_force, np.zeros_like(state.sliding),
                                  state.lost, state.moment)
     else:
         state = law.initial_state(contacts, pk.radii)
-    from .order import packing_order
+    from ..order import packing_order
 
     info = packing_info(pk, contacts, state)
     info["order"] = packing_order(pk, contacts.subset(~state.lost))
@@ -183,10 +183,10 @@ def _generate(case: Case, seed: int, particles: int | None, progress=None, geome
 
 
 def isotropic_info(run_dir: str, method: str = "simulation") -> dict:
-    """:func:`granmech.report_info.packing_info` of a run's isotropic state: its stage 1
+    """:func:`granmech.study.report_info.packing_info` of a run's isotropic state: its stage 1
     (the end of the confinement, ``<method>/stages.json``)."""
     from .report_info import packing_info
-    from .runs import load_state, materialize
+    from ..runs.runner import load_state, materialize
 
     mdir = os.path.join(run_dir, method)
     index = int(_stages(run_dir, method)["1"]["increment"])
@@ -195,8 +195,8 @@ def isotropic_info(run_dir: str, method: str = "simulation") -> dict:
 
 
 def _moduli(pk, contacts, state, law) -> dict:
-    from .mechanics.simulation import simulation_moduli
-    from .mechanics.uniform_strain import uniform_strain_moduli
+    from ..hypotheses.simulation import simulation_moduli
+    from ..hypotheses.uniform_strain import uniform_strain_moduli
 
     us = uniform_strain_moduli(pk, contacts, state, law).moduli
     sim = simulation_moduli(pk, contacts, state, law).moduli
@@ -242,8 +242,8 @@ def strain_difference(ratio_a, strain_a, ratio_b, strain_b, low: float = 1.05):
 
 
 # ---------------------------------------------------------------- claims
-#: The claims table's groups, in the paper's order (keys of :data:`granmech.claims.ALL_CLAIMS`
-#: and :data:`granmech.claims.PAPER_CHECKS`; a key in none goes to the last group)
+#: The claims table's groups, in the paper's order (keys of :data:`granmech.study.claims.ALL_CLAIMS`
+#: and :data:`granmech.study.claims.PAPER_CHECKS`; a key in none goes to the last group)
 CLAIM_GROUPS = (
     ("Stress-strain curves and initial moduli (Figs. 2, 3a; Table 3)",
      ("bonded_within_10pct", "frictional_low_high_A", "frictional_low_high_B", "frictional_low_high_C",
@@ -282,8 +282,8 @@ def _group_of(key: str) -> str:
 
 
 def _read_json_file(path: str):
-    """A JSON file of a run folder, with one-line errors (:func:`granmech.runs._read_json`)."""
-    from .runs import _read_json
+    """A JSON file of a run folder, with one-line errors (:func:`granmech.runs.runner._read_json`)."""
+    from ..runs.runner import _read_json
 
     return _read_json(path)
 
@@ -291,7 +291,7 @@ def _read_json_file(path: str):
 def _stage_states(run_dir: str, method: str):
     """(stage, SystemState) of every stage in ``<method>/stages.json`` (state of the
     stage's increment, the file recomputed from its checkpoint if not kept)."""
-    from .runs import load_state, materialize
+    from ..runs.runner import load_state, materialize
 
     mdir = os.path.join(run_dir, method)
     for stage, item in sorted(_stages(run_dir, method).items()):
@@ -302,7 +302,7 @@ def _stage_states(run_dir: str, method: str):
 def _contact_data(ss, friction_coefficient) -> dict:
     """Per contact at one state: rho (Eq. 23; NaN where lost), the normal's angle
     atan2(n_y, n_x) (rad) and the sliding flags of the force-carrying contacts."""
-    from .analysis import contact_force_ratio
+    from ..analysis import contact_force_ratio
 
     cs, st = ss.contacts, ss.contact_state
     rho = contact_force_ratio(cs.normal, st.normal_force, st.tangential_force, friction_coefficient)
@@ -313,7 +313,7 @@ def _contact_data(ss, friction_coefficient) -> dict:
 def _particle_stress_average(ss) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 21's volume-weighted mean of the particle stresses (Eq. 20) and Eq. 13's
     stress of the same contact forces, at one state (Pa)."""
-    from .mechanics.assembly import particle_stress, stress
+    from ..mechanics.assembly import particle_stress, stress
 
     pk, cs, st = ss.packing, ss.contacts, ss.contact_state
     forces = st.forces(cs.normal)
@@ -347,7 +347,7 @@ def _curve_difference(run_dir: str) -> dict:
 
 def collect_measurements(runs: dict, moduli: dict, infos: dict | None = None,
                          ks_runs: dict | None = None) -> dict:
-    """The ``measurements`` dict of :func:`granmech.claims.evaluate` from the runs.
+    """The ``measurements`` dict of :func:`granmech.study.claims.evaluate` from the runs.
 
     Parameters
     ----------
@@ -356,7 +356,7 @@ def collect_measurements(runs: dict, moduli: dict, infos: dict | None = None,
     moduli : dict, case name -> {"uniform-strain": {...}, "simulation": {...}}
         The initial moduli (Pa).
     infos : dict, case name -> packing info, optional
-        :func:`granmech.report_info.packing_info` of each case's packing.
+        :func:`granmech.study.report_info.packing_info` of each case's packing.
     ks_runs : dict, K_s/K_n -> run folder of a bonded packing A, optional
         For "other values of K_s"; Table 2's own ratio is the case "A-bonded".
     """
@@ -404,7 +404,7 @@ _MISSING_STAGE = re.compile(r"([ABC]-(?:bonded|frictional)).*?(simulation|unifor
 
 def _stage_reason(runs: dict, case: str, method: str, stage: str) -> str | None:
     """Why stage ``stage`` of ``method`` in ``case`` is absent, in words (None if it is not)."""
-    from .runs import method_finished
+    from ..runs.runner import method_finished
 
     run_dir = runs.get(case)
     if run_dir is None:
@@ -463,8 +463,8 @@ def _record(c, runs: dict, source: str) -> dict:
 def evaluate_claims(runs: dict, moduli: dict, infos: dict | None = None, ks_runs: dict | None = None) -> list[dict]:
     """Every checkable statement of the paper with what we measured and a verdict.
 
-    :func:`granmech.claims.evaluate` on :func:`collect_measurements` of the runs, then
-    :func:`granmech.claims.check_paper` (the paper's own tables); one record per claim
+    :func:`granmech.study.claims.evaluate` on :func:`collect_measurements` of the runs, then
+    :func:`granmech.study.claims.check_paper` (the paper's own tables); one record per claim
     (:data:`CLAIM_FIELDS`, plus ``source`` -- "run" or "paper" -- and ``claim``, a
     short title), ordered by :data:`CLAIM_GROUPS`.  A "not tested" claim's note says
     why (a stage the runs did not reach is explained in words).
@@ -478,7 +478,7 @@ def evaluate_claims(runs: dict, moduli: dict, infos: dict | None = None, ks_runs
 
 
 def verdict_counts(claims: list[dict]) -> dict[str, int]:
-    """{verdict: number of claims} over the verdicts (:data:`granmech.claims.VERDICTS`)."""
+    """{verdict: number of claims} over the verdicts (:data:`granmech.study.claims.VERDICTS`)."""
     from .claims import VERDICTS
 
     return {v: sum(c["verdict"] == v for c in claims) for v in VERDICTS}
@@ -486,8 +486,8 @@ def verdict_counts(claims: list[dict]) -> dict[str, int]:
 
 # ---------------------------------------------------------------- tables
 def _write_csv(path: str, header: list[str], rows: list[list]) -> None:
-    """A table of the study; a missing value (None, NaN) is an empty cell (:mod:`granmech.csvfiles`)."""
-    from .csvfiles import write_rows
+    """A table of the study; a missing value (None, NaN) is an empty cell (:mod:`granmech.runtime.csvfiles`)."""
+    from ..runtime.csvfiles import write_rows
 
     write_rows(path, header, rows)
 
@@ -496,7 +496,7 @@ TABLE1_KEYS = ("n_particles", "n_contacts", "coordination_number", "area_or_volu
 
 
 def _diameters(preset: str) -> str:
-    from .presets import get_preset
+    from ..generation.presets import get_preset
 
     pre = get_preset(preset)
     if pre.size_ratio and pre.size_ratio != 1.0:
@@ -607,7 +607,7 @@ def _table1_html(summary: dict) -> str:
 
 def _order_html(summary: dict) -> str:
     """Order of each generated packing (granmech.order): random or crystalline."""
-    from .order import PSI6_CRYSTALLINE, Q6_CRYSTALLINE, crystalline_flag
+    from ..order import PSI6_CRYSTALLINE, Q6_CRYSTALLINE, crystalline_flag
 
     rows, flags = [], []
     for name, info in summary["packings"].items():
@@ -821,7 +821,7 @@ def _write_html(path: str, title: str, parts: list[str]) -> str:
 
 
 # ---------------------------------------------------------------- beyond the paper
-#: the hypotheses of :mod:`granmech.mechanics.hypotheses`, in the report's order (the
+#: the hypotheses of :mod:`granmech.hypotheses.registry`, in the report's order (the
 #: simulation is the reference of the relative differences)
 HYPOTHESES = ("uniform-strain", "static", "particle", "pair", "simulation")
 
@@ -856,8 +856,8 @@ def hypotheses_moduli(pk, contacts, state, law) -> dict:
         moduli) or, for a method that raised :class:`GranmechError` (``static`` with
         sliding contacts, a mechanism), ``{"error": "<its first line>", "seconds": t}``.
     """
-    from .errors import GranmechError
-    from .mechanics.hypotheses import estimate_moduli
+    from ..errors import GranmechError
+    from ..hypotheses.registry import estimate_moduli
 
     out = {}
     for method in HYPOTHESES:
@@ -898,12 +898,12 @@ def _beyond_packings(particles: int | None, seed: int, say) -> tuple[dict, dict]
     data), the law's initial state of its overlaps.  A packing that cannot be made or read
     has every method's record an error, not a failed study.
     """
-    from .contacts import detect_contacts
-    from .errors import GranmechError
-    from .generation import carry_state, generate_packing, make_radii
-    from .io import read_packing
-    from .laws import make_law
-    from .packing import Packing
+    from ..contacts import detect_contacts
+    from ..errors import GranmechError
+    from ..generation.compaction import carry_state, generate_packing, make_radii
+    from ..io import read_packing
+    from ..laws import make_law
+    from ..packing import Packing
 
     law = make_law("hertz-mindlin", **GLASS_BEADS)
     hyp, info = {}, {}
@@ -1215,8 +1215,8 @@ def _check_kept_packing(path: str, pk) -> None:
     """A resumed study's packing, generated again, must be the one its finished case
     used (generation is deterministic for a seed, with one BLAS thread): else the
     kept case and the rest of the study would not belong together."""
-    from .errors import GranmechError
-    from .io import read_packing
+    from ..errors import GranmechError
+    from ..io import read_packing
 
     try:
         stored = read_packing(path).packing
@@ -1238,7 +1238,8 @@ def _kept_figures(folder: str) -> list[str]:
 
 
 def _run_case(case_name: str, k: int, n: int, config_dict: dict, say, frac: float):
-    from .runs import config_from_dict, run
+    from ..runs.config import config_from_dict
+    from ..runs.runner import run
 
     def run_progress(message, fraction=None):
         say(f"[{k + 1}/{n}] {case_name}: {message}", frac + (fraction or 0.0) / n)
@@ -1322,14 +1323,14 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
     (:data:`KS_VARIATION`; ``runs/A-bonded-ks1``) for the paper's "other values of K_s"
     (when A-bonded is among the cases).
 
-    The folder's contract is a run's (:mod:`granmech.folders`): a folder of other files
+    The folder's contract is a run's (:mod:`granmech.runtime.folders`): a folder of other files
     is refused; one that holds a study is refused unless ``resume`` continues it (with
     the same settings; every finished case is kept as it is, bit for bit, and only the
     others computed) or ``overwrite`` replaces it.  The folder is locked while the
-    study works (:func:`granmech.locking.folder_lock`)."""
-    from . import __version__
-    from .folders import claim
-    from .locking import folder_lock
+    study works (:func:`granmech.runtime.locking.folder_lock`)."""
+    from ..version import __version__
+    from ..runtime.folders import claim
+    from ..runtime.locking import folder_lock
 
     require(particles is None or particles >= min(STUDY_MIN_PARTICLES.values()),
             f"--particles must be at least {min(STUDY_MIN_PARTICLES.values())}")
@@ -1350,10 +1351,10 @@ def _study(out: str, quick: bool, particles: int | None, seed: int, cases, progr
            load_step_scale: float, compaction_friction: dict | None, beyond: bool,
            bonding_pressure: dict | None) -> dict:
     """:func:`reproduce` in its claimed, locked folder."""
-    from . import __version__
+    from ..version import __version__
     from .figures import plot_run
-    from .folders import finished, mark_finished
-    from .io import write_packing
+    from ..runtime.folders import finished, mark_finished
+    from ..io import write_packing
     from .run_analysis import analyze_run
 
     say = progress or (lambda message, fraction=None: None)
@@ -1526,10 +1527,10 @@ PAPER_SIZE = "paper"
 
 def parse_sizes(text: str) -> list[int | None]:
     """``--sizes`` as a list: ``"paper,1000"`` -> ``[None, 1000]`` (None: the presets'
-    own numbers); at least :data:`~granmech.presets.STUDY_MIN_SIZES` distinct sizes, each
+    own numbers); at least :data:`~granmech.generation.presets.STUDY_MIN_SIZES` distinct sizes, each
     ``paper`` or a whole number of at least the smaller of
-    :data:`~granmech.presets.STUDY_MIN_PARTICLES`."""
-    from .errors import GranmechError
+    :data:`~granmech.generation.presets.STUDY_MIN_PARTICLES`."""
+    from ..errors import GranmechError
 
     least = min(STUDY_MIN_PARTICLES.values())
     sizes = []
@@ -1568,9 +1569,9 @@ def reproduce_sizes(out: str, sizes, quick: bool = False, seed: int = 0, progres
     ``overwrite``: the folder's contract of :func:`reproduce` (a resume continues each
     size's study, keeping its finished cases).
     """
-    from . import __version__
-    from .folders import claim
-    from .locking import folder_lock
+    from ..version import __version__
+    from ..runtime.folders import claim
+    from ..runtime.locking import folder_lock
 
     require(len(sizes) >= STUDY_MIN_SIZES, f"reproduce_sizes needs at least {STUDY_MIN_SIZES} sizes")
     say = progress or (lambda message, fraction=None: None)
@@ -1585,8 +1586,8 @@ def reproduce_sizes(out: str, sizes, quick: bool = False, seed: int = 0, progres
 
 def _sizes_study(out: str, sizes, quick: bool, seed: int, say, engine: str, t0: float, resume: bool) -> dict:
     """:func:`reproduce_sizes` in its claimed, locked folder."""
-    from . import __version__
-    from .folders import sub_flags
+    from ..version import __version__
+    from ..runtime.folders import sub_flags
 
     studies = {}
     for k, size in enumerate(sizes):

@@ -49,13 +49,13 @@ The measurements dict read by :func:`evaluate` (every key optional)::
 
     "curve_differences": {case: {"stress_ratio": (L,), "difference": (L,)}}
         (US - sim)/sim of the axial strain at equal stress ratio (fractions), e.g.
-        from :func:`granmech.reproduce.strain_difference`; case "A-bonded", ...
+        from :func:`granmech.study.reproduce.strain_difference`; case "A-bonded", ...
     "curves": {case: {method: {"increment", "axial_strain", "stress_ratio",
                "sliding_fraction", "lost_fraction"}}}
         the columns of ``stress_strain.csv`` (arrays), method "simulation" /
         "uniform-strain"
     "stages": {case: {method: stages.json}}
-        the stage summaries of :mod:`granmech.run_analysis` (keys "1"-"4", each with
+        the stage summaries of :mod:`granmech.study.run_analysis` (keys "1"-"4", each with
         "increment", "stress", "fabric", "zeta", "rotation_increment", "lambda",
         "rho" statistics)
     "moduli": {case: {method: {"E_xx", "E_yy", "E_zz", "G_xy"}}}     Pa
@@ -80,10 +80,10 @@ from functools import partial
 
 import numpy as np
 
-from .analysis import rising_branch
-from .uncertainty import (ABOVE, BELOW, BOOTSTRAP_SAMPLES, BOOTSTRAP_SEED, Z95, bootstrap, compare, fraction_error,
-                          slope_fit, trend)
-from .uncertainty import UNDETERMINED as UNDETERMINED_OUTCOME
+from ..analysis import rising_branch
+from ..uncertainty import (ABOVE, BELOW, BOOTSTRAP_SAMPLES, BOOTSTRAP_SEED, Z95, bootstrap, compare, fraction_error,
+                           slope_fit, trend)
+from ..uncertainty import UNDETERMINED as UNDETERMINED_OUTCOME
 
 HOLDS, PARTLY, FAILS, NOT_TESTED = "holds", "partly", "does not hold", "not tested"
 #: the difference a verdict rests on lies inside its noise (bootstrap or binomial
@@ -186,7 +186,7 @@ class Claim:
         Anything a reader needs beside the verdict (why not tested, caveats).
     figure : float
         The deciding figure: the one number the verdict turns on (NaN where there is
-        none), compared over seeds by the ensemble (:mod:`granmech.ensemble`).
+        none), compared over seeds by the ensemble (:mod:`granmech.ensembles.seeds`).
     threshold : float
         Where the deciding figure flips the verdict (NaN: none).
     holds_above : bool

@@ -33,18 +33,16 @@ second-order differences of the geometric update never accumulate.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..contacts import ContactSet
 from ..errors import GranmechError, require
 from ..laws.base import ContactState, contact_stiffness_matrices
 from ..packing import Packing
-from .assembly import stiffness_tensor
-from .moduli import ModuliResult, engineering_moduli, voigt_stiffness
-from .newton import IncrementSolver
-from .system import Control, Increment, SystemState, start_state
+from ..mechanics.assembly import stiffness_tensor
+from ..mechanics.moduli import ModuliResult, engineering_moduli, voigt_stiffness
+from ..engines.newton import IncrementSolver
+from ..mechanics.system import Control, Increment, SystemState, start_state
 
 
 def tangent_matrices(law, state: ContactState, contacts: ContactSet, radii) -> np.ndarray:
@@ -72,7 +70,7 @@ def uniform_strain_moduli(packing: Packing, contacts: ContactSet, state: Contact
 class UniformStrainModel:
     """Incremental nonlinear loading under the uniform strain hypothesis (Eqs. 14-16).
 
-    The shared :class:`~granmech.mechanics.system.IncrementSolver` with no particle
+    The shared :class:`~granmech.engines.newton.IncrementSolver` with no particle
     unknowns: the fluctuations are held at zero.
 
     Parameters
@@ -84,7 +82,7 @@ class UniformStrainModel:
     max_iterations : int
     geometric : bool
         Balance the stress on the deformed configuration of each increment (see
-        :class:`~granmech.mechanics.system.IncrementSolver`); off as in the paper.
+        :class:`~granmech.engines.newton.IncrementSolver`); off as in the paper.
     """
 
     def __init__(self, law, tolerance: float = 1e-9, max_iterations: int = 100, geometric: bool = False):

@@ -9,9 +9,9 @@ last bits.  A frictional path amplifies them: measured on preset A (Hertz-Mindli
 15 stress increments from 17.25 kPa), stress_yy differed by up to 4 % and strain_xx by
 28 % between one and two threads; on 80 disks, 8 increments, by round-off (1e-14 to
 1e-16, stress_xy 7e-5).  So every entry point that computes a recorded result --
-:func:`granmech.runs.run` and the replay :func:`granmech.runs.materialize`,
-:func:`granmech.loading.run_path`, the increment solvers' ``step`` and ``relax``,
-:func:`granmech.generation.generate_packing` and ``confine``, the moduli estimates --
+:func:`granmech.runs.runner.run` and the replay :func:`granmech.runs.runner.materialize`,
+:func:`granmech.runs.loading.run_path`, the increment solvers' ``step`` and ``relax``,
+:func:`granmech.generation.compaction.generate_packing` and ``confine``, the moduli estimates --
 runs under :class:`one_blas_thread`, whatever ``OPENBLAS_NUM_THREADS`` says: a run
 from Python is bit for bit the run of the command line.  One thread is also the
 faster on these many small factorizations (2x to 12x on a 2-core machine).
@@ -43,7 +43,7 @@ def _blas():
         try:
             from threadpoolctl import ThreadpoolController
         except ImportError:  # pragma: no cover - a declared dependency
-            from .errors import GranmechError
+            from ..errors import GranmechError
 
             raise GranmechError("threadpoolctl is not installed (granmech needs it to compute with one BLAS "
                                 "thread): pip install threadpoolctl") from None
@@ -102,7 +102,7 @@ def environment() -> dict:
     granmech, Python and the numerical libraries."""
     import platform
 
-    from . import __version__
+    from ..version import __version__
 
     versions = {"granmech": __version__, "python": platform.python_version()}
     for name in ("numpy", "scipy", "numba", "cholespy"):
@@ -136,7 +136,7 @@ DEFAULT_THREADS = None
 
 def default_threads() -> int:
     """The threads of the compiled kernels when none are asked for: every core this
-    process may run on (:func:`granmech.parallel.usable_cores`), at most numba's pool."""
+    process may run on (:func:`granmech.runtime.parallel.usable_cores`), at most numba's pool."""
     from .parallel import usable_cores
 
     return max(1, min(usable_cores(), _numba_pool()))
@@ -152,7 +152,7 @@ def check_threads(threads, where: str = "threads") -> int:
     """``threads`` as a count of kernel threads: None for :func:`default_threads`, else an
     integer of at least 1 (refused otherwise, in one line); more than numba's pool
     (``NUMBA_NUM_THREADS``, the cores at start-up) is capped to it."""
-    from .errors import GranmechError
+    from ..errors import GranmechError
 
     if threads is None:
         return default_threads()

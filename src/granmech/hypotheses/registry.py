@@ -19,11 +19,11 @@ only where the static forces are statically admissible (``docs/hypotheses.md``).
 
 Every entry of :data:`METHODS` is called as
 ``METHODS[name](packing, contacts, state, law, rotational=None)`` and returns a
-:class:`~granmech.mechanics.uniform_strain.ModuliResult`; :func:`estimate_moduli` adds
+:class:`~granmech.mechanics.moduli.ModuliResult`; :func:`estimate_moduli` adds
 the simulation's options.
 
 ``uniform-strain``, ``particle``, ``pair`` and ``simulation`` are also the kinematics of
-incremental loading paths (:class:`~granmech.mechanics.newton.IncrementSolver`, a run's
+incremental loading paths (:class:`~granmech.engines.newton.IncrementSolver`, a run's
 ``[solver] methods``): ``particle`` and ``pair`` as uniform strain plus their fields of
 each increment's start tangent
 (:func:`~granmech.mechanics.local_fluctuations.loading_fields`).
@@ -35,11 +35,11 @@ from ..contacts import ContactSet
 from ..errors import GranmechError
 from ..laws.base import ContactState
 from ..packing import Packing
-from ..threads import one_blas_thread
-from .local_fluctuations import pair_moduli, particle_moduli
+from ..runtime.threads import one_blas_thread
+from ..mechanics.local_fluctuations import pair_moduli, particle_moduli
 from .simulation import simulation_moduli
-from .static_hypothesis import static_moduli
-from .moduli import ModuliResult
+from .static import static_moduli
+from ..mechanics.moduli import ModuliResult
 from .uniform_strain import uniform_strain_moduli
 
 

@@ -2,14 +2,14 @@
 
 One packing is one draw: a verdict that another seed turns over says more about that
 packing than about the paper.  :func:`reproduce_seeds` runs the whole study
-(:func:`granmech.reproduce.reproduce`) once per seed, each into ``DIR/seed<k>/`` with its
-own report, on the sweep's backends (:class:`granmech.sweep.DaskBackend`: a
+(:func:`granmech.study.reproduce.reproduce`) once per seed, each into ``DIR/seed<k>/`` with its
+own report, on the sweep's backends (:class:`granmech.ensembles.sweep.DaskBackend`: a
 ``LocalCluster`` of ``--workers`` processes by default, or the scheduler at
-``--scheduler``; :class:`~granmech.sweep.SerialBackend` for one worker), and writes
+``--scheduler``; :class:`~granmech.ensembles.sweep.SerialBackend` for one worker), and writes
 
 * ``DIR/ensemble.csv`` -- per statement: the verdict of each seed, their frequencies,
   the deciding figure's mean and 95 % interval over the seeds (Student t,
-  :func:`granmech.sweep.mean_ci95`), its threshold, the ensemble verdict;
+  :func:`granmech.ensembles.sweep.mean_ci95`), its threshold, the ensemble verdict;
 * ``DIR/ensemble.json`` -- the same as data, with the settings;
 * ``DIR/report.html`` -- the table and a figure of each statement's deciding figure per
   seed against its threshold (``DIR/figures/ensemble.png``).
@@ -36,8 +36,8 @@ import time
 
 import numpy as np
 
-from .errors import GranmechError, require
-from .interrupts import raise_if_interrupt
+from ..errors import GranmechError, require
+from ..runtime.interrupts import raise_if_interrupt
 
 #: share of the seeds that must agree for an ensemble verdict
 AGREEMENT = 0.8
@@ -51,7 +51,7 @@ FIGURE_DPI = 110
 def parse_seeds(text: str) -> list[int]:
     """``--seeds`` as a list: ``"0-7"`` -> 0..7, ``"0,3,5-6"`` -> [0, 3, 5, 6]; at least
     :data:`MIN_SEEDS` distinct whole numbers, at most :data:`MAX_SEEDS`."""
-    from .generation import MAX_SEED
+    from ..generation.compaction import MAX_SEED
 
     seeds: list[int] = []
     for item in (t.strip() for t in str(text).split(",")):
@@ -79,7 +79,7 @@ def seed_folder(out: str, seed: int) -> str:
 
 
 def _settings(quick: bool, particles: int | None, engine: str, load_step_scale: float = 1.0) -> dict:
-    from . import __version__
+    from ..version import __version__
 
     return {"mode": "quick" if quick else "full", "particles": particles, "engine": engine, "version": __version__,
             "load_step_scale": float(load_step_scale)}
@@ -88,7 +88,7 @@ def _settings(quick: bool, particles: int | None, engine: str, load_step_scale: 
 def _backend(workers: int | None, scheduler: str | None, out: str):
     """The sweep's backend of the tasks: this process for one local worker, else Dask
     (a local cluster of ``workers``, default the usable cores, at most one per core:
-    :mod:`granmech.parallel`; or ``scheduler``), Dask's warnings recorded in
+    :mod:`granmech.runtime.parallel`; or ``scheduler``), Dask's warnings recorded in
     ``out/dask.log``."""
     from .sweep import DaskBackend, SerialBackend
 
@@ -114,7 +114,7 @@ def _finished(folder: str, settings: dict) -> dict | None:
 
 def _seed_task(task: dict) -> dict:
     """One seed's study (a Dask task: top-level, plain-data argument and result)."""
-    from .reproduce import reproduce
+    from ..study.reproduce import reproduce
 
     t0 = time.time()
     try:
@@ -142,7 +142,7 @@ def ensemble_verdict(verdicts: list[str], figures: list[float], threshold: float
     holds_above : bool
         The holding side of the threshold.
     """
-    from .claims import FAILS, HOLDS, UNDETERMINED, VERDICTS
+    from ..study.claims import FAILS, HOLDS, UNDETERMINED, VERDICTS
     from .sweep import mean_ci95
 
     n = len(verdicts)
@@ -175,7 +175,7 @@ def summarize(summaries: dict[int, dict]) -> list[dict]:
     """Per statement (key, packing), in the first seed's order: each seed's verdict and
     deciding figure, the frequencies, the figure's mean and 95 % interval, the ensemble
     verdict (:func:`ensemble_verdict`)."""
-    from .reproduce import by_statement
+    from ..study.reproduce import by_statement
     from .sweep import mean_ci95
 
     out = []
@@ -200,13 +200,13 @@ def reproduce_seeds(out: str, seeds: list[int], quick: bool = False, particles: 
                     at_paper_z: bool = False, overwrite: bool = False) -> dict:
     """The study once per seed (``out/seed<k>/``) and the ensemble report; returns the
     ensemble summary (also ``out/ensemble.json``).  See the module docstring;
-    ``load_step_scale``: :func:`granmech.reproduce.reproduce`'s round-off probe;
+    ``load_step_scale``: :func:`granmech.study.reproduce.reproduce`'s round-off probe;
     ``at_paper_z``: also the Z study of :func:`paper_z` (``out/paper_z/``, the report's
     section "At the paper's Z").  ``resume`` / ``overwrite``: the folder's contract of
-    :func:`granmech.reproduce.reproduce` (a resume keeps every finished seed and
+    :func:`granmech.study.reproduce.reproduce` (a resume keeps every finished seed and
     continues the others' studies, keeping their finished cases; it may add seeds)."""
-    from .folders import claim
-    from .locking import folder_lock
+    from ..runtime.folders import claim
+    from ..runtime.locking import folder_lock
 
     require(len(seeds) >= MIN_SEEDS, f"an ensemble needs at least {MIN_SEEDS} seeds")
     settings = _settings(quick, particles, engine, load_step_scale)
@@ -226,7 +226,7 @@ ENSEMBLE_FILES = ("paper_z", "figures", "ensemble.json", "ensemble.csv", "report
 def _ensemble(out: str, seeds: list[int], quick: bool, particles: int | None, engine: str, workers, scheduler,
               resume: bool, progress, load_step_scale: float, at_paper_z: bool, settings: dict) -> dict:
     """:func:`reproduce_seeds` in its claimed, locked folder."""
-    from .folders import sub_flags
+    from ..runtime.folders import sub_flags
     from .sweep import _clock
 
     say = progress or (lambda message, fraction=None: None)
@@ -287,11 +287,11 @@ def reproduce_seeds_sizes(out: str, sizes, seeds: list[int], quick: bool = False
     """The ensemble at several sizes (``--sizes paper,1000 --seeds 0-3``): one ensemble
     per size in ``out/<label>/`` (:func:`reproduce_seeds`) and ``out/report.html`` with
     each statement's ensemble verdict and deciding figure per size side by side."""
-    from . import __version__
-    from .folders import claim
-    from .locking import folder_lock
-    from .presets import STUDY_MIN_SIZES
-    from .reproduce import size_label
+    from ..version import __version__
+    from ..runtime.folders import claim
+    from ..runtime.locking import folder_lock
+    from ..generation.presets import STUDY_MIN_SIZES
+    from ..study.reproduce import size_label
 
     require(len(sizes) >= STUDY_MIN_SIZES, f"--sizes needs at least {STUDY_MIN_SIZES} sizes")
     labels = [size_label(size) for size in sizes]
@@ -305,8 +305,8 @@ def reproduce_seeds_sizes(out: str, sizes, seeds: list[int], quick: bool = False
 def _sizes_ensemble(out: str, sizes, seeds, quick: bool, engine: str, workers, scheduler, resume: bool,
                     progress) -> dict:
     """:func:`reproduce_seeds_sizes` in its claimed, locked folder."""
-    from .folders import sub_flags
-    from .reproduce import size_label
+    from ..runtime.folders import sub_flags
+    from ..study.reproduce import size_label
 
     say = progress or (lambda message, fraction=None: None)
     t0 = time.time()
@@ -321,7 +321,7 @@ def _sizes_ensemble(out: str, sizes, seeds, quick: bool, engine: str, workers, s
         results[label] = reproduce_seeds(os.path.join(out, label), seeds, quick=quick, particles=size, engine=engine,
                                          workers=workers, scheduler=scheduler, resume=again, progress=scaled,
                                          overwrite=replace_it)
-    from .reproduce import by_statement
+    from ..study.reproduce import by_statement
 
     labels = list(results)
     claims = []
@@ -341,7 +341,7 @@ def _sizes_ensemble(out: str, sizes, seeds, quick: bool, engine: str, workers, s
 
 
 def _write_sizes_report(out: str, comparison: dict) -> str:
-    from .reproduce import _write_html, side_by_side_rows
+    from ..study.reproduce import _write_html, side_by_side_rows
 
     labels = comparison["sizes"]
     changed = sum(c["changed"] for c in comparison["claims"])
@@ -399,7 +399,7 @@ PAPER_Z_2D = ("No random packing of disks with the paper's frictional contacts r
 def _z_task(task: dict) -> dict:
     """One point of the Z study: one packing made by its protocol at ``task["value"]``,
     its cases by both methods (a Dask task)."""
-    from .reproduce import Case, reproduce
+    from ..study.reproduce import Case, reproduce
 
     t0 = time.time()
     spec = PAPER_Z_PROTOCOLS[task["packing"]]
@@ -424,7 +424,7 @@ def _z_task(task: dict) -> dict:
 def read_at(z: list[float], y: list[float], z0: float) -> tuple[float, float]:
     """The least-squares line of ``y`` on ``z`` read at ``z0``: (value, half width of the
     95 % interval of the line there, sqrt(s^2 (1/n + (z0 - mean z)^2 / Sxx)) x 1.96)."""
-    from .uncertainty import Z95
+    from ..uncertainty import Z95
 
     zs, ys = np.asarray(z, dtype=float), np.asarray(y, dtype=float)
     ok = np.isfinite(zs) & np.isfinite(ys)
@@ -441,7 +441,7 @@ def read_at(z: list[float], y: list[float], z0: float) -> tuple[float, float]:
 
 
 def _verdict_at(value: float, half: float, threshold: float, holds_above: bool) -> str:
-    from .claims import FAILS, HOLDS, UNDETERMINED
+    from ..study.claims import FAILS, HOLDS, UNDETERMINED
 
     if not (np.isfinite(value) and np.isfinite(half)):
         return UNDETERMINED
@@ -470,8 +470,8 @@ def paper_z(out: str, seeds: list[int], quick: bool = False, particles: int | No
     threshold that interval lies on (undetermined where it straddles it).  A point whose
     packing cannot be brought to equilibrium is reported and left out.  Returns the
     result (also ``out/paper_z.json``)."""
-    from .claims import PAPER
-    from .folders import sub_flags
+    from ..study.claims import PAPER
+    from ..runtime.folders import sub_flags
 
     say = progress or (lambda message, fraction=None: None)
     os.makedirs(out, exist_ok=True)
@@ -578,7 +578,7 @@ def _save_png(fig, out: str, name: str) -> str:
 
 def paper_z_html(result: dict) -> str:
     """The report's section "At the paper's Z": per packing, one sentence per claim."""
-    from .reproduce import _VERDICT_CLASS, _embed
+    from ..study.reproduce import _VERDICT_CLASS, _embed
 
     parts = ["<h2>At the paper's Z</h2>",
              "<p>Each packing's coordination number is spanned by a declared protocol (docs/conventions.md, \"At "
@@ -619,15 +619,15 @@ def paper_z_html(result: dict) -> str:
 
 
 def _flag(info: dict) -> str | None:
-    from .order import crystalline_flag
+    from ..order import crystalline_flag
 
     return crystalline_flag(info.get("order") or {})
 
 
 def _write_tables(out: str, result: dict) -> None:
     """ensemble.csv; a missing value (a seed without the statement, no deciding figure)
-    is an empty cell (:mod:`granmech.csvfiles`)."""
-    from .csvfiles import write_rows
+    is an empty cell (:mod:`granmech.runtime.csvfiles`)."""
+    from ..runtime.csvfiles import write_rows
 
     seeds = result["seeds"]
     write_rows(os.path.join(out, "ensemble.csv"),
@@ -672,8 +672,8 @@ def _figure(out: str, result: dict) -> str | None:
 
 
 def _write_report(out: str, result: dict, figure: str | None) -> str:
-    from .claims import PACKING_DIFFERENCE
-    from .reproduce import _VERDICT_CLASS, _embed, _quote_cells, _write_html
+    from ..study.claims import PACKING_DIFFERENCE
+    from ..study.reproduce import _VERDICT_CLASS, _embed, _quote_cells, _write_html
 
     seeds = result["seeds"]
     counts: dict[str, int] = {}

@@ -1,9 +1,9 @@
 """The engines of the simulation method, and the one place a path's solver is built.
 
-* ``newton`` -- :class:`~granmech.mechanics.system.IncrementSolver`: every increment in
+* ``newton`` -- :class:`~granmech.engines.newton.IncrementSolver`: every increment in
   exact static equilibrium (Eqs. 32-33) with a sparse tangent; the paper's method and
   the reference.
-* ``relaxation`` -- :class:`~granmech.mechanics.relaxation.RelaxationSolver`:
+* ``relaxation`` -- :class:`~granmech.engines.relaxation.RelaxationSolver`:
   matrix-free damped dynamics with scaled masses to a relaxed state; for long
   frictional paths on large packings.
 

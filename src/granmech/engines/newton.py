@@ -69,15 +69,15 @@ from ..contacts import ContactSet, detect_contacts, refresh_geometry
 from ..errors import GranmechError, require
 from ..laws.base import ContactState, contact_stiffness_matrices
 from ..packing import Packing
-from .assembly import assemble, free_block, internal_forces, macro_stiffness, stiffness_tensor, stress
-from .kinematics import (macro_basis, macro_coordinates, macro_operator, particle_operators,
-                         rotation_dofs, strain_tensor)
-from ..threads import one_blas_thread
-from .solvers import NotPositiveDefinite, Singular, factorize, factorize_general
-from .system import (NEAR_GAP, Control, Increment, SystemState, _particle_blocks, _stress_tensor,  # noqa: F401
-                     boundary_areas, fitted_strain, free_particle_dofs, held_particles, increment_contact_fractions,
-                     local_mechanism_stabiliser,
-                     rigid_body_gauge, stress_ratio, stress_volume, METHODS)
+from ..mechanics.assembly import assemble, free_block, internal_forces, macro_stiffness, stiffness_tensor, stress
+from ..mechanics.kinematics import (macro_basis, macro_coordinates, macro_operator, particle_operators, rotation_dofs,
+                                    strain_tensor)
+from ..runtime.threads import one_blas_thread
+from ..mechanics.solvers import NotPositiveDefinite, Singular, factorize, factorize_general
+from ..mechanics.system import (NEAR_GAP, Control, Increment, SystemState, _stress_tensor,
+                                boundary_areas, fitted_strain, free_particle_dofs,
+                                increment_contact_fractions, local_mechanism_stabiliser, rigid_body_gauge,
+                                stress_ratio, stress_volume, METHODS)
 
 #: The kinematic hypotheses a path takes besides the paper's two methods: uniform
 #: strain plus the fluctuation field of each increment's start tangent
@@ -251,7 +251,7 @@ class IncrementSolver:
         if self._local:
             # Phi of the tangent at the start of the increment, fixed through it: every
             # particle dof moves (dq = Phi a), none is balanced on its own
-            from .local_fluctuations import loading_fields
+            from ..mechanics.local_fluctuations import loading_fields
 
             try:
                 fields = loading_fields(self.method, pk, cs, st0, self.law, springs)
@@ -463,7 +463,7 @@ class IncrementSolver:
     def _with_geometric(asm, cs: ContactSet, state: ContactState):
         """``asm`` plus the geometric stiffness of the forces of ``state`` (on the start
         configuration: the tangent of the ``geometric`` residual to first order)."""
-        from .geometric import with_geometric_stiffness
+        from ..mechanics.geometric import with_geometric_stiffness
 
         active = ~state.lost
         return with_geometric_stiffness(asm, cs, np.where(active, state.normal_force, 0.0),
@@ -788,7 +788,7 @@ def _reduced_factor(asm, fields: np.ndarray, free_e: np.ndarray, damping: float 
     by a pseudo-inverse.  ``damping`` adds ``damping * metric`` to the diagonal, the
     amplitudes' metric ``(Phi^2)^T metric_q`` (or the diagonal itself).
     """
-    from .local_fluctuations import RITZ_RCOND
+    from ..mechanics.local_fluctuations import RITZ_RCOND
 
     kaa = fields.T @ (asm.particle @ fields)
     kae = fields.T @ asm.coupling[:, free_e]

@@ -11,7 +11,7 @@ into one folder.  Like ``granmech run`` it
 * records, in ``granmech_output.json``, its kind, its settings and the parts that are
   finished, so that a resume keeps every finished part as it is, bit for bit.
 
-The folder is locked while it is worked on (:func:`granmech.locking.folder_lock`,
+The folder is locked while it is worked on (:func:`granmech.runtime.locking.folder_lock`,
 taken by the caller).
 """
 
@@ -21,7 +21,7 @@ import json
 import os
 import shutil
 
-from .errors import GranmechError
+from ..errors import GranmechError
 
 __all__ = ["MARKER", "claim", "mark_finished", "finished", "sub_flags"]
 

@@ -4,8 +4,8 @@ A key (:class:`Key`) is declared once -- its type, its range (an :class:`Interva
 open or closed ends), its unit, its default and a one-line description -- and
 :func:`check_value` checks a value against it with a one-line message that names the
 key, the allowed values and the value given.  The run configuration
-(:mod:`granmech.config`), the loading path (:mod:`granmech.loading`, whose
-dataclass fields carry their keys' metadata) and the sweep files (:mod:`granmech.sweep`)
+(:mod:`granmech.runs.config`), the loading path (:mod:`granmech.runs.loading`, whose
+dataclass fields carry their keys' metadata) and the sweep files (:mod:`granmech.ensembles.sweep`)
 are declared with it.  Imports only :mod:`granmech.errors`.
 """
 
@@ -18,7 +18,7 @@ import numbers
 import re
 from dataclasses import MISSING, dataclass
 
-from .errors import GranmechError
+from ..errors import GranmechError
 
 #: the value types of keys
 KINDS = ("number", "integer", "boolean", "choice", "path", "methods")

@@ -1,7 +1,7 @@
 """Loading paths: isotropic confinement, then biaxial (2D) or triaxial (3D) compression.
 
 A path is driven increment by increment by one of the two methods' solvers
-(:class:`~granmech.mechanics.system.IncrementSolver`).  Increments adapt: a step that
+(:class:`~granmech.engines.newton.IncrementSolver`).  Increments adapt: a step that
 does not converge is halved and retried (down to ``min_fraction`` of the nominal
 size); a step that converges in few iterations lets the next one grow back to the
 nominal size.  When a stress-controlled compression cannot be continued at the
@@ -20,12 +20,12 @@ from typing import Callable
 
 import numpy as np
 
-from .errors import RunError
+from ..errors import RunError
 from .schema import STRAIN_INCREMENTS, Interval, Key, _bad, _field_key, check_value
-from .mechanics.kinematics import macro_basis, macro_coordinates
-from .mechanics.newton import IncrementSolver
-from .mechanics.system import Control, Increment, SystemState, stress_ratio
-from .threads import one_blas_thread
+from ..mechanics.kinematics import macro_basis, macro_coordinates
+from ..engines.newton import IncrementSolver
+from ..mechanics.system import Control, Increment, SystemState, stress_ratio
+from ..runtime.threads import one_blas_thread
 
 
 @dataclass(frozen=True)
@@ -67,7 +67,7 @@ class CompressionPath:
     max_relaxations : int
         How many times a path may pass a step that has no static solution nearby by
         a rearrangement of the network
-        (:meth:`~granmech.mechanics.system.IncrementSolver.relax`) before it ends.
+        (:meth:`~granmech.engines.newton.IncrementSolver.relax`) before it ends.
     allow_large_increment : bool
         Lift the upper limit of ``increment`` (the confinement, or a strain of 1e-2):
         an increment that large is almost always a mistake of units.
@@ -202,7 +202,7 @@ def _control(path: CompressionPath, ds: DriverState, ss: SystemState, tolerance:
 #: Relative distance to a stop criterion within which a path has landed on it: the
 #: last increment is sized so that the stress ratio or axial strain ends there, by
 #: both engines (the relaxation engine solves that increment to a tighter tolerance:
-#: :meth:`~granmech.mechanics.relaxation.RelaxationSolver.for_landing`).
+#: :meth:`~granmech.engines.relaxation.RelaxationSolver.for_landing`).
 LANDING_TOLERANCE = 1e-6
 
 #: Most re-solves of the last increment to land it on a stop criterion.

@@ -2,13 +2,13 @@
 
 A run is configured by a TOML file (``granmech run CONFIG.toml``) with the sections
 ``[packing]``, ``[law]``, ``[rotational]``, ``[loading]``, ``[solver]`` and ``[output]``.
-Every key is declared once here as a :class:`~granmech.schema.Key` -- its type, its range (with open or
+Every key is declared once here as a :class:`~granmech.runs.schema.Key` -- its type, its range (with open or
 closed ends), its unit, its default and a one-line description -- except the keys of
-``[loading]``, which are the fields of :class:`~granmech.loading.CompressionPath`
+``[loading]``, which are the fields of :class:`~granmech.runs.loading.CompressionPath`
 (their metadata carries range, unit and description).  The loader, the error messages
 and the documentation (:func:`describe_schema`) all come from these declarations;
-:meth:`CompressionPath.__post_init__ <granmech.loading.CompressionPath>` calls the same
-validator (:func:`granmech.loading.check_path`), so a path built in Python is checked as a file is.
+:meth:`CompressionPath.__post_init__ <granmech.runs.loading.CompressionPath>` calls the same
+validator (:func:`granmech.runs.loading.check_path`), so a path built in Python is checked as a file is.
 
 Every problem is a :class:`~granmech.errors.GranmechError` of one line that names the
 key, the allowed values (range and unit) and the value given::
@@ -37,16 +37,16 @@ import os
 import tomllib
 from dataclasses import dataclass, field
 
-from .errors import GranmechError
-from .schema import (REQUIRED, Interval, Key, _bad, _key, _missing, _name, _quoted, _show, _suggest, _close,
-                     check_value)
-from .generation import MAX_SEED
-from .io import describe_extensions
-from .laws import LAWS, RotationalSprings, make_law
+from ..engines.newton import PATH_METHODS
+from ..engines.registry import ENGINES, INERTIAL_NUMBER, make_solver
+from ..errors import GranmechError
+from ..generation.compaction import MAX_SEED
+from ..io import describe_extensions
+from ..laws import LAWS, RotationalSprings, make_law
+from ..laws.hertz_mindlin import TANGENTIAL_VARIANTS
 from .loading import LOADING_KEYS, CompressionPath, check_loading
-from .laws.hertz_mindlin import TANGENTIAL_VARIANTS
-from .mechanics.engines import ENGINES, INERTIAL_NUMBER
-from .mechanics.newton import PATH_METHODS  # (loaded with .loading's system)
+from .schema import (REQUIRED, Interval, Key, _bad, _close, _key, _missing, _name, _quoted, _show, _suggest,
+                     check_value)
 
 #: the keys a resumed run may change (its stop criteria); every other key of a resumed
 #: run's configuration must be the one it started with
@@ -361,6 +361,18 @@ def canonical(config: RunConfig) -> dict:
     }
 
 
+def make_run_solver(solver: dict, law, method: str, rotational=None, threads: int | None = None):
+    """The increment solver of ``method`` from a ``[solver]`` section: the one builder of
+    a run's solver, for a run (:func:`canonical`'s section of its RunConfig) and for the
+    replay of a run folder (its ``config.json``).  Absent keys take the schema's
+    defaults; ``threads`` is not a key of the section (the results do not depend on it).
+    """
+    value = {name: solver.get(name, key.default) for name, key in SCHEMA["solver"].items() if name != "methods"}
+    return make_solver(law, method, str(value["engine"]), float(value["tolerance"]), int(value["max_iterations"]),
+                       rotational, float(value["tolerance_relaxation"]), float(value["inertial_number"]),
+                       bool(value["polish"]), threads)
+
+
 def _cell(text: str) -> str:
     return text.replace("|", "\\|")
 
@@ -413,4 +425,5 @@ def describe_schema() -> str:
     return "\n".join(rows + rules) + "\n"
 
 
-__all__ = ["RunConfig", "load_config", "config_from_dict", "canonical", "describe_schema", "STOP_KEYS", "SCHEMA"]
+__all__ = ["RunConfig", "load_config", "config_from_dict", "canonical", "describe_schema", "make_run_solver",
+           "STOP_KEYS", "SCHEMA"]

@@ -1,9 +1,9 @@
 """The relaxation engine: matrix-free quasi-static steps of the simulation method.
 
-Beside Newton (:class:`~granmech.mechanics.system.IncrementSolver`, the paper's static
+Beside Newton (:class:`~granmech.engines.newton.IncrementSolver`, the paper's static
 method and the exact reference), this engine follows long frictional paths on large
 packings.  It takes the same increments of a path (the driver of
-:mod:`granmech.loading` calls its :meth:`RelaxationSolver.step` as it calls Newton's),
+:mod:`granmech.runs.loading` calls its :meth:`RelaxationSolver.step` as it calls Newton's),
 with the same :class:`~granmech.mechanics.system.Control`, the same contact laws
 (their compiled kernels, :mod:`granmech.laws.kernels`) and the same
 :class:`~granmech.mechanics.system.SystemState`; an increment ends in a *relaxed*
@@ -159,15 +159,15 @@ from numba import njit, prange
 from ..contacts import candidate_pairs, contacts_from_pairs, match_pairs
 from ..contacts import _sorted_order  # the order of a ContactSet, as contacts_from_pairs sorts
 from ..errors import GranmechError, require
-from ..interrupts import compiled
+from ..runtime.interrupts import compiled
 from ..laws.base import ContactState
-from ..laws.kernels import (coulomb_return, coulomb_return3, increment_shear_stiffness,
-                             increment_shear_stiffnesses, normal_force, update_contact, update_contact3)
+from ..laws.kernels import (coulomb_return, coulomb_return3, increment_shear_stiffness, increment_shear_stiffnesses,
+                            normal_force, update_contact, update_contact3)
 from ..packing import Packing
-from ..threads import check_threads, kernel_threads, one_blas_thread
-from .kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor, voigt_pairs
-from .assembly import stress
-from .system import Control, Increment, SystemState, increment_contact_fractions, stress_ratio, stress_volume
+from ..runtime.threads import check_threads, kernel_threads, one_blas_thread
+from ..mechanics.kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor, voigt_pairs
+from ..mechanics.assembly import stress
+from ..mechanics.system import Control, Increment, SystemState, increment_contact_fractions, stress_ratio, stress_volume
 
 #: The default inertial number of the loading (its accuracy and most of its steps: see
 #: "Loading rate" above)
@@ -966,14 +966,14 @@ def _integrate(kind, p, x, v, w, theta, radii, mass, inertia, cell, origin, pi, 
 
 def kernel_threads_for(threads, n_pairs: int) -> int:
     """The threads the compiled loops run a packing of ``n_pairs`` pairs on: ``threads``
-    (None: every usable core, :func:`granmech.threads.default_threads`), but at most one
+    (None: every usable core, :func:`granmech.runtime.threads.default_threads`), but at most one
     per :data:`PAIRS_PER_THREAD` pairs -- a smaller packing runs on fewer, or one."""
     return max(1, min(check_threads(threads), n_pairs // PAIRS_PER_THREAD))
 
 
 def _integrate_chunk(threads, *args):
     """:func:`_integrate` on :func:`kernel_threads_for` threads (its results do not depend
-    on them), with Ctrl-C noticed when the chunk ends (see :mod:`granmech.interrupts`),
+    on them), with Ctrl-C noticed when the chunk ends (see :mod:`granmech.runtime.interrupts`),
     never inside the compiled call."""
     with kernel_threads(kernel_threads_for(threads, args[11].shape[0])), compiled():
         return _integrate(*args)
@@ -1099,18 +1099,18 @@ class RelaxationSolver:
 
     def for_landing(self) -> "RelaxationSolver":
         """The engine that solves a path's last increment, the one sized to land on a
-        stop criterion (:func:`granmech.loading.run_path`): this one relaxed to
+        stop criterion (:func:`granmech.runs.loading.run_path`): this one relaxed to
         :data:`LANDING_RELAXATION`.  At the path's tolerance (1e-4) a state meets its
         stress targets to a tenth of it, so its stress ratio is off by up to 2e-5 and a
         stress-controlled strain by as much: the last increment could not land within
-        the driver's 1e-6 (:data:`granmech.loading.LANDING_TOLERANCE`).  A polished
+        the driver's 1e-6 (:data:`granmech.runs.loading.LANDING_TOLERANCE`).  A polished
         state is Newton's, in equilibrium to ``newton_tolerance`` already."""
         if self.polish or self.tolerance <= LANDING_RELAXATION:
             return self
         return replace(self, tolerance=LANDING_RELAXATION)
 
     #: held stresses are taken back to their absolute targets at every increment
-    #: (:func:`granmech.loading._control`), however small their drift
+    #: (:func:`granmech.runs.loading._control`), however small their drift
     drift_tolerance: float = 0.0
     #: the driver grows a halved step again after an increment of at most a third of
     #: ``max_iterations`` iterations: a relaxation increment reports its steps, and
@@ -1403,7 +1403,7 @@ class RelaxationSolver:
                 max_steps: int = 20_000_000) -> SystemState:
         """Compress a loose periodic packing to the isotropic ``pressure`` (Pa) with this law.
 
-        The generation protocol of frictional packings (:func:`granmech.generation.
+        The generation protocol of frictional packings (:func:`granmech.generation.compaction.
         generate_packing`, ``protocol="frictional"``): the cell shrinks isotropically at
         the loading rate of ``inertial_number`` (its shape held) until the mean stress
         reaches ``pressure``, then every stress component is servo-controlled to

@@ -1,6 +1,6 @@
 """Analyses of a finished run folder (``granmech analyze RUN_DIR``): tables and stages.
 
-For every method folder of a run (see :mod:`granmech.runs`) this writes
+For every method folder of a run (see :mod:`granmech.runs.runner`) this writes
 
 * ``stress_strain.csv`` -- axial strain, stress ratio, volumetric strain, fractions of
   contacts sliding and lost per increment (Figs. 2, 3a; see :func:`contact_evolution`);
@@ -27,12 +27,12 @@ import os
 
 import numpy as np
 
-from .analysis import contact_force_ratio, contact_states, fabric_tensor, force_carrying, stress_deviation, zeta
-from .errors import GranmechError
-from .locking import folder_lock
-from .mechanics.assembly import particle_stress
-from .runs import increment_files, load_state, materialize, method_finished
-from .uncertainty import bootstrap, mean_std_intervals
+from ..analysis import contact_force_ratio, contact_states, fabric_tensor, force_carrying, stress_deviation, zeta
+from ..errors import GranmechError
+from ..runtime.locking import folder_lock
+from ..mechanics.assembly import particle_stress
+from ..runs.runner import increment_files, load_state, materialize, method_finished
+from ..uncertainty import bootstrap, mean_std_intervals
 
 
 #: History columns the analyses read (besides the stress and strain components)
@@ -95,7 +95,7 @@ def _history(method_dir: str) -> list[dict]:
 
 def _run_config(run_dir: str) -> dict:
     """The run's ``config.json`` ({} if it has none), read with one-line errors."""
-    from .runs import _read_json
+    from ..runs.runner import _read_json
 
     path = os.path.join(run_dir, "config.json")
     return _read_json(path) if os.path.exists(path) else {}
@@ -201,7 +201,7 @@ def contact_evolution(method_dir: str, rows: list[dict]) -> tuple[np.ndarray, np
     carrying force in the start state.  Lost: those that carry none at the increment
     (lost contacts that separate leave the contact list, so this is counted by contact
     keys).  Sliding: the contacts carrying force that slide.  Runs write both as
-    history columns (:func:`granmech.runs.contact_fractions`); runs of older versions,
+    history columns (:func:`granmech.runs.runner.contact_fractions`); runs of older versions,
     which kept every increment file, are counted from the files.
     """
     if rows and "sliding_of_start" in rows[0]:
@@ -335,8 +335,8 @@ def probe_field(mdir: str, index: int, fraction: float = PROBE_FRACTION) -> str 
     """
     from dataclasses import replace
 
-    from .loading import _control
-    from .runs import _read_json, _save_state, _solver_and_path
+    from ..runs.loading import _control
+    from ..runs.runner import _read_json, _save_state, _solver_and_path
 
     path = os.path.join(mdir, "probes", f"{int(index):05d}_f{float(fraction):g}.npz")
     if os.path.exists(path):
@@ -365,9 +365,9 @@ def initial_moduli(run_dir: str) -> dict | None:
     """Initial moduli of a run's start state by both methods (Table 3), with
     ``(US - sim)/sim``; written to ``RUN_DIR/initial_moduli.json``.  None when the run
     has no stored start state or no law in its ``config.json``."""
-    from .laws import make_law
-    from .mechanics.simulation import simulation_moduli
-    from .mechanics.uniform_strain import uniform_strain_moduli
+    from ..laws import make_law
+    from ..hypotheses.simulation import simulation_moduli
+    from ..hypotheses.uniform_strain import uniform_strain_moduli
 
     starts = [os.path.join(run_dir, m, "increments", "00000.npz") for m in sorted(os.listdir(run_dir))]
     starts = [p for p in starts if os.path.exists(p)]

@@ -54,18 +54,18 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import generation_kernels as _kernels
-from .contacts import ContactSet, candidate_pairs, contacts_from_pairs, detect_contacts, match_pairs
-from .errors import CellTooSmallError, GranmechError, require
-from .interrupts import check as check_interrupt, compiled
-from .laws import effective_radius
-from .laws.base import ContactState
-from .mechanics import dissection as _dissect
-from .mechanics.assembly import internal_forces, stress
-from .mechanics.kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor
-from .packing import Packing
-from .plausibility import check_packing
-from .threads import kernel_threads, one_blas_thread
+from . import kernels as _kernels
+from ..contacts import ContactSet, candidate_pairs, contacts_from_pairs, detect_contacts, match_pairs
+from ..errors import CellTooSmallError, GranmechError, require
+from ..runtime.interrupts import check as check_interrupt, compiled
+from ..laws import effective_radius
+from ..laws.base import ContactState
+from ..mechanics import dissection as _dissect
+from ..mechanics.assembly import internal_forces, stress
+from ..mechanics.kinematics import macro_basis, macro_coordinates, rotation_dofs, strain_tensor
+from ..packing import Packing
+from ..plausibility import check_packing
+from ..runtime.threads import kernel_threads, one_blas_thread
 
 #: largest seed of a generated packing, declared once for the command line (--seed) and
 #: the run configuration (packing.seed): NumPy's ``default_rng`` takes any non-negative
@@ -128,7 +128,7 @@ class _ReducedForce:
         self.kind = "harmonic" if law is None else "generic"
         if law is None:
             return
-        from .laws import HertzMindlin, LinearBonded
+        from ..laws import HertzMindlin, LinearBonded
 
         if type(law) is LinearBonded:
             self.kind = "linear"
@@ -268,7 +268,7 @@ def _image_table(shift):
 
 def _fire_barostat(*args, **kwargs):
     """:func:`_fire_steps`, with Ctrl-C noticed between its steps, never inside a
-    compiled call (:mod:`granmech.interrupts`)."""
+    compiled call (:mod:`granmech.runtime.interrupts`)."""
     with compiled():
         return _fire_steps(*args, **kwargs)
 
@@ -289,8 +289,8 @@ def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
     coordinates, the cell vectors and the image offsets are the columns of one (d, M)
     array that each step's stretch maps at once.  Particle and cell dofs share one
     state vector.  The steps between two rebuilds run in compiled chunks
-    (:func:`granmech.generation_kernels.fire_run`, parallel on the threads of
-    :class:`granmech.threads.kernel_threads`; this function rebuilds the lists, reports
+    (:func:`granmech.generation.kernels.fire_run`, parallel on the threads of
+    :class:`granmech.runtime.threads.kernel_threads`; this function rebuilds the lists, reports
     progress and notices Ctrl-C between chunks), with the floating-point operations of
     the NumPy formulation they replaced in the same order -- the net forces summed as
     ``np.bincount`` sums them, the virial, the dot products and the cell map as
@@ -1044,7 +1044,7 @@ def generate_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float, 
     seed : int
         Same seed, same packing (bit for bit).
     threads : int, optional
-        Threads of the compiled FIRE loop (:class:`granmech.threads.kernel_threads`;
+        Threads of the compiled FIRE loop (:class:`granmech.runtime.threads.kernel_threads`;
         default every usable core).  The packing is the same bits on any count.
 
     Returns
@@ -1182,14 +1182,14 @@ def frictional_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float
 
     Protocol: random sequential addition at a solid fraction of 0.4 (2D) or 0.3 (3D);
     isotropic compaction and relaxation by the relaxation engine with the frictional
-    law (:meth:`~granmech.mechanics.relaxation.RelaxationSolver.compact`, inertial number
+    law (:meth:`~granmech.engines.relaxation.RelaxationSolver.compact`, inertial number
     1e-3); then one Newton increment at ``pressure I`` brings the relaxed state to exact
     static equilibrium (``force_tolerance``) with its tangential forces.  Friction keeps
     touching particles from sliding into a lattice: 276 one-size disks at 15 degrees
     come out random (|psi6| 0.02-0.34, no 5-degree normal bin above 21 %, seeds 0-5),
     looser than a frictionless packing (e 0.23-0.26, Z 2.9-3.2).
     """
-    from .mechanics.relaxation import RelaxationSolver
+    from ..engines.relaxation import RelaxationSolver
 
     require(dim in (2, 3), f"dimension must be 2 or 3, got {dim}")
     require(math.isfinite(pressure) and pressure > 0, f"confining pressure must be positive (Pa), got {pressure}")
@@ -1214,8 +1214,8 @@ def frictional_packing(n: int, dim: int, radii: np.ndarray, law, pressure: float
 def _at_pressure(law, start, pressure: float, force_tolerance: float, info: dict) -> ConfinementResult:
     """One Newton increment of ``law`` from the state ``start`` to exact equilibrium at
     ``pressure I``, as a :class:`ConfinementResult` (rattlers: fewer than 2 contacts)."""
-    from .mechanics.newton import IncrementSolver
-    from .mechanics.system import Control
+    from ..engines.newton import IncrementSolver
+    from ..mechanics.system import Control
 
     dim = start.packing.dim
     _, labels, n_sym = macro_basis(dim)
@@ -1405,5 +1405,5 @@ def check_generation_cost(n: int, dim: int, protocol: str = "frictionless",
         what = "disks" if dim == 2 else "spheres"
         how = " by frictional compaction" if protocol == "frictional" else ""
         raise GranmechError(f"generating {n} {what}{how} would need {'; and '.join(over)} (estimated from the measured "
-                            f"costs, granmech.generation.GENERATION_COST); {fix}")
+                            f"costs, granmech.generation.compaction.GENERATION_COST); {fix}")
     return cost

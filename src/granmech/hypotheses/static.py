@@ -39,11 +39,11 @@ from ..contacts import ContactSet
 from ..errors import GranmechError, require
 from ..laws.base import ContactState, contact_stiffness_matrices
 from ..packing import Packing
-from .assembly import particle_loads
-from .kinematics import macro_basis
-from .local_fluctuations import voigt_tensor
-from .moduli import engineering_moduli
-from .moduli import ModuliResult
+from ..mechanics.assembly import particle_loads
+from ..mechanics.kinematics import macro_basis
+from ..mechanics.local_fluctuations import voigt_tensor
+from ..mechanics.moduli import engineering_moduli
+from ..mechanics.moduli import ModuliResult
 
 
 def stress_basis(dim: int) -> np.ndarray:

@@ -21,7 +21,7 @@ import os
 import threading
 from contextlib import contextmanager
 
-from .errors import GranmechError
+from ..errors import GranmechError
 
 try:
     import fcntl

@@ -1,7 +1,7 @@
 """The computer simulation method (Appendix I, Eqs. 32-33): quasi-static equilibrium of
 every particle with a sparse global stiffness matrix.
 
-Built on the shared :class:`~granmech.mechanics.system.IncrementSolver`; the relaxed
+Built on the shared :class:`~granmech.engines.newton.IncrementSolver`; the relaxed
 (initial) moduli are the Schur complement of the assembled stiffness onto the
 macroscopic strain: the uniform-strain stiffness minus the non-affine correction.
 """
@@ -12,10 +12,10 @@ from ..contacts import ContactSet
 from ..errors import require
 from ..laws.base import ContactState
 from ..packing import Packing
-from .moduli import engineering_moduli
-from .newton import IncrementSolver, relaxed_macro_stiffness
-from .system import Control, Increment, SystemState, start_state
-from .moduli import ModuliResult
+from ..mechanics.moduli import engineering_moduli
+from ..engines.newton import IncrementSolver, relaxed_macro_stiffness
+from ..mechanics.system import Control, Increment, SystemState, start_state
+from ..mechanics.moduli import ModuliResult
 
 
 def simulation_moduli(packing: Packing, contacts: ContactSet, state: ContactState, law,

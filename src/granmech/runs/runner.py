@@ -1,6 +1,6 @@
 """Runs of a loading path from a TOML configuration, written increment by increment.
 
-Configuration (``granmech run CONFIG.toml``): see :mod:`granmech.config` (every key
+Configuration (``granmech run CONFIG.toml``): see :mod:`granmech.runs.config` (every key
 with its type, range, unit and default) and ``examples/``.
 
 Output folder:
@@ -21,7 +21,7 @@ Output folder:
   when every increment was kept;
 * ``<method>/segments.json`` -- the stop criteria in force from each increment on
   (a resume may change them, and only them), and the ``environment`` that computed
-  the increments from there (:func:`granmech.threads.environment`: the BLAS thread
+  the increments from there (:func:`granmech.runtime.threads.environment`: the BLAS thread
   count and the library versions; a session in another starts a segment): what a
   replay must match.  Folders of earlier versions have no ``environment``;
 * ``<method>/status.json`` -- written when the method's path has ended (a stop
@@ -34,7 +34,7 @@ interruption (Ctrl-C, a kill), the history and final state of an uninterrupted r
 bit for bit.  A resume also repairs a history cut short or edited by hand: every row
 that is missing, not finite, or differs from its increment file is computed again
 from the increment file before it and checked against the next one.  One process
-writes a run folder at a time (:mod:`granmech.locking`): a second ``run``,
+writes a run folder at a time (:mod:`granmech.runtime.locking`): a second ``run``,
 ``--resume``, ``--overwrite`` or ``analyze`` of it is refused, naming the first.
 """
 
@@ -48,25 +48,22 @@ from dataclasses import asdict, replace
 
 import numpy as np
 
-from .analysis import contact_states
-from .config import STOP_KEYS, RunConfig, canonical, config_from_dict, load_config  # noqa: F401
-from .contacts import ContactSet, contact_geometry, detect_contacts
-from .errors import GranmechError, RunError, require
-from .laws import RotationalSprings, check_torsion, make_law
-from .laws.base import ContactState
+from ..analysis import contact_states
+from .config import STOP_KEYS, RunConfig, canonical, config_from_dict, make_run_solver
+from ..contacts import ContactSet, contact_geometry, detect_contacts
+from ..errors import GranmechError, RunError, require
+from ..laws import RotationalSprings, check_torsion, make_law
+from ..laws.base import ContactState
 from .loading import CompressionPath, DriverState, run_path
-from .locking import folder_lock
-from .mechanics.assembly import particle_stress
-from .mechanics.kinematics import macro_basis
-from .mechanics.engines import make_solver
-from .mechanics.newton import PATH_METHODS as METHODS  # (every method's folder)
-from .mechanics.system import Increment, SystemState
-from .packing import Packing
-from .threads import environment, environment_differences, one_blas_thread
+from ..runtime.locking import folder_lock
+from ..mechanics.assembly import particle_stress
+from ..mechanics.kinematics import macro_basis
+from ..engines.newton import PATH_METHODS as METHODS  # (every method's folder)
+from ..mechanics.system import Increment, SystemState
+from ..packing import Packing
+from ..runtime.threads import environment, environment_differences, one_blas_thread
 
-# the configuration of a run is declared in granmech.config; re-exported here
-__all__ = ["RunConfig", "load_config", "config_from_dict", "run", "load_state", "materialize",
-           "method_finished", "increment_files", "contact_fractions"]
+__all__ = ["run", "load_state", "materialize", "method_finished", "increment_files", "contact_fractions"]
 
 
 # ---------------------------------------------------------------- state files
@@ -375,23 +372,23 @@ def _same_law(pf, config: RunConfig) -> bool:
 def _dimension(config: RunConfig) -> int:
     """The dimension of the run's packing: its preset's, or its file's."""
     if config.packing_file:
-        from .io import read_packing
+        from ..io import read_packing
 
         return read_packing(config.packing_file).packing.dim
-    from .presets import get_preset
+    from ..generation.presets import get_preset
 
     return get_preset(config.preset).dim
 
 
 def _initial(config: RunConfig, law, progress=None):
     if config.packing_file:
-        from .io import read_packing
+        from ..io import read_packing
 
         pf = read_packing(config.packing_file)
         packing = pf.packing
     else:
-        from .generation import generate_packing
-        from .presets import get_preset
+        from ..generation.compaction import generate_packing
+        from ..generation.presets import get_preset
 
         pre = get_preset(config.preset)
         radii = pre.radii(config.seed)
@@ -402,7 +399,7 @@ def _initial(config: RunConfig, law, progress=None):
     packing = Packing.create(packing.positions, packing.radii, packing.cell, packing.periodic, packing.origin,
                              wrap=True)
     contacts = detect_contacts(packing)
-    from .generation import carry_state
+    from ..generation.compaction import carry_state
 
     if not config.packing_file and maker == law:  # the generated state, tangential forces included
         return packing, contacts, carry_state(law, contacts, packing.radii, res)
@@ -422,7 +419,7 @@ def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool 
     ``resume`` nor ``overwrite`` is set, or when a resume changes more than the stop
     criteria; :class:`~granmech.errors.RunError` when an increment cannot be trusted
     (after writing the increments before it and the method's ``status.json``).
-    The run folder is locked while the run works (:func:`granmech.locking.folder_lock`):
+    The run folder is locked while the run works (:func:`granmech.runtime.locking.folder_lock`):
     a second process on it is refused, naming the first.
     """
     require(not (resume and overwrite), "--resume continues a run and --overwrite replaces it: give one")
@@ -443,7 +440,7 @@ def run(config: RunConfig, resume: bool = False, progress=None, overwrite: bool 
 
 def _run_locked(config: RunConfig, law, resume: bool, progress, overwrite: bool) -> dict:
     """:func:`run`, with the run folder locked."""
-    from .mechanics.system import start_state
+    from ..mechanics.system import start_state
 
     if _holds_run(config.folder):
         if overwrite:
@@ -501,8 +498,7 @@ def _run_locked(config: RunConfig, law, resume: bool, progress, overwrite: bool)
             continue
         if os.path.exists(status_file):
             os.remove(status_file)  # running again: unfinished until it ends
-        solver = make_solver(law, method, config.engine, config.tolerance, config.max_iterations, config.rotational,
-                             config.tolerance_relaxation, config.inertial_number, config.polish, config.threads)
+        solver = make_run_solver(canonical(config)["solver"], law, method, config.rotational, config.threads)
         say = (lambda m, f=None, _meth=method: progress(f"[{_meth}] {m}", f)) if progress else None
         writer = _Writer(mdir, config.vtk, every, getattr(law, "friction_coefficient", None), say)
         try:
@@ -684,7 +680,7 @@ class _Writer:
             self._series()
 
     def _frame(self, ss: SystemState, displacement, index: int) -> None:
-        from .io import vtk
+        from ..io import vtk
 
         vdir = os.path.join(self.mdir, "vtk")
         os.makedirs(vdir, exist_ok=True)
@@ -696,7 +692,7 @@ class _Writer:
         vtk.write_contacts(os.path.join(vdir, f"contacts_{index:05d}.vtp"), pk.positions, cs, st)
 
     def _series(self) -> None:
-        from .io import vtk
+        from ..io import vtk
 
         vdir = os.path.join(self.mdir, "vtk")
         for kind in ("particles", "contacts"):
@@ -812,12 +808,8 @@ def _solver_and_path(stored: dict, method: str):
     law = make_law(law_cfg.pop("name"), **law_cfg)
     rot = stored.get("rotational", {})
     springs = RotationalSprings(float(rot.get("torsional", 0.0)), float(rot.get("rolling", 0.0)))
-    solver_cfg = stored.get("solver", {})
-    solver = make_solver(law, method, str(solver_cfg.get("engine", "newton")), float(solver_cfg.get("tolerance", 1e-6)),
-                         int(solver_cfg.get("max_iterations", 30)), springs,
-                         float(solver_cfg.get("tolerance_relaxation", 1e-4)),
-                         # (a run folder written before the key existed ran at 1e-4)
-                         float(solver_cfg.get("inertial_number", 1e-4)), bool(solver_cfg.get("polish", False)))
+    # (a run folder written before solver.inertial_number existed ran at 1e-4)
+    solver = make_run_solver({"inertial_number": 1e-4, **stored.get("solver", {})}, law, method, springs)
     return solver, CompressionPath(**{k: (float(v) if v in ("inf", "-inf") else v)
                                       for k, v in stored["loading"].items()})
 

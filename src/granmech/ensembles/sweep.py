@@ -1,7 +1,7 @@
 """Ensembles: a grid of packings x seeds, their Table 1 quantities and moduli, with error bars.
 
 ``granmech sweep SWEEP.toml`` runs every case of a sweep file -- one packing generated
-(or read), its Table 1 quantities (:func:`granmech.report_info.packing_info`), its
+(or read), its Table 1 quantities (:func:`granmech.study.report_info.packing_info`), its
 moduli by the chosen methods and, optionally, a loading path -- as one task each on
 ``dask.distributed``, then writes one row per case and, per grid point, the mean, the
 sample standard deviation and the Student-t 95 % confidence interval over the seeds.
@@ -39,19 +39,19 @@ import tempfile
 import time
 from dataclasses import dataclass, field, replace
 
-from .config import canonical, config_from_dict, read_toml
-from .config import SCHEMA as RUN_SCHEMA
-from .schema import REQUIRED, Interval, Key, _close, _show, _suggest, check_value
-from .contacts import DEFAULT_CONTACT_TOLERANCE
-from .csvfiles import write_rows
-from .errors import GranmechError
-from .interrupts import raise_if_interrupt
-from .locking import folder_lock
-from .generation import MAX_SEED
-from .io import describe_extensions
-from .laws import TORSION_IN_2D
-from .mechanics.hypotheses import METHODS, estimate_moduli
-from .mechanics.hypotheses import SPRING_METHODS as ACTING
+from ..runs.config import canonical, config_from_dict, read_toml
+from ..runs.config import SCHEMA as RUN_SCHEMA
+from ..runs.schema import REQUIRED, Interval, Key, _close, _show, _suggest, check_value
+from ..contacts import DEFAULT_CONTACT_TOLERANCE
+from ..runtime.csvfiles import write_rows
+from ..errors import GranmechError
+from ..runtime.interrupts import raise_if_interrupt
+from ..runtime.locking import folder_lock
+from ..generation.compaction import MAX_SEED
+from ..io import describe_extensions
+from ..laws import TORSION_IN_2D
+from ..hypotheses.registry import METHODS, estimate_moduli
+from ..hypotheses.registry import SPRING_METHODS as ACTING
 
 ORIGIN = "sweep: "
 
@@ -59,10 +59,10 @@ ORIGIN = "sweep: "
 
 
 def _estimate(method: str):
-    """The sweep's call of one method of :mod:`granmech.mechanics.hypotheses`."""
+    """The sweep's call of one method of :mod:`granmech.hypotheses.registry`."""
 
     def moduli(packing, contacts, state, law, options: dict):
-        from .laws import RotationalSprings
+        from ..laws import RotationalSprings
 
         springs = RotationalSprings(options["torsional"], options["rolling"])
         return estimate_moduli(packing, contacts, state, law, method,
@@ -73,9 +73,9 @@ def _estimate(method: str):
 
 
 #: The moduli methods of a sweep: name -> ``fn(packing, contacts, state, law, options)``
-#: returning a :class:`~granmech.mechanics.uniform_strain.ModuliResult` (``options``:
+#: returning a :class:`~granmech.mechanics.moduli.ModuliResult` (``options``:
 #: the case's ``rolling``, ``torsional``, ``geometric``): the hypotheses of
-#: :data:`granmech.mechanics.hypotheses.METHODS`.
+#: :data:`granmech.hypotheses.registry.METHODS`.
 MODULI_METHODS = {m: _estimate(m) for m in METHODS}
 #: the methods the rotational springs act in, in the registry's order
 SPRING_METHODS = tuple(m for m in METHODS if m in ACTING)
@@ -84,7 +84,7 @@ SPRING_METHODS = tuple(m for m in METHODS if m in ACTING)
 #: Voigt-average bulk and shear moduli K, G (Pa) and their ratio G/K
 MODULI = ("E_xx", "E_yy", "E_zz", "G_yz", "G_zx", "G_xy", "nu_xy", "nu_xz", "nu_yx", "nu_yz", "nu_zx", "nu_zy",
           "K", "G", "G/K")
-#: the Table 1 columns (:func:`granmech.report_info.packing_info`)
+#: the Table 1 columns (:func:`granmech.study.report_info.packing_info`)
 TABLE1 = ("n_particles", "dim", "periodic", "n_contacts", "n_contact_pairs", "coordination_number",
           "mechanical_coordination_number", "area_or_volume", "void_ratio", "rattlers", "mean_stress")
 #: the columns of a loading path, ``run:<method>:<quantity>``
@@ -502,7 +502,7 @@ def _where(name: str, values: dict) -> str:
 def _file_facts(path: str, files: dict) -> dict:
     """The digest, dimension and recorded law of a packing file (read once)."""
     if path not in files:
-        from .io import read_packing
+        from ..io import read_packing
 
         with open(path, "rb") as fh:
             digest = hashlib.sha256(fh.read()).hexdigest()
@@ -518,8 +518,8 @@ def _case_config(given: dict, values: dict, seed, run_table, base_dir: str, file
     ``given``: the [base] values with this grid point's over them; ``values``: the grid
     point (for the messages: a grid key is named with its value).
     """
-    from .laws import make_law
-    from .presets import get_preset
+    from ..laws import make_law
+    from ..generation.presets import get_preset
 
     path = None
     if "packing" in given:
@@ -612,7 +612,7 @@ def _check_generation(spec: dict, law, values: dict) -> None:
     """The checks ``granmech pack`` makes before it generates anything."""
     import numpy as np
 
-    from .generation import check_confinement, check_generation_cost, make_radii
+    from ..generation.compaction import check_confinement, check_generation_cost, make_radii
 
     if spec["protocol"] == "frictional" and not (0 < getattr(law, "friction_coefficient", math.inf) < math.inf):
         raise _bad(_where("protocol", values), "frictional compacts with friction: give a hertz-mindlin law with "
@@ -630,7 +630,7 @@ def _check_generation(spec: dict, law, values: dict) -> None:
 
 def _run_config(run_table: dict, values: dict, law_meta: dict, packing: dict, moduli: dict, dim: int,
                 base_dir: str) -> dict:
-    """The loading path of a case: a run configuration checked by granmech.config,
+    """The loading path of a case: a run configuration checked by granmech.runs.config,
     resolved (every default written out), less the sections the case supplies."""
     raw = {section: dict(table) if isinstance(table, dict) else table for section, table in run_table.items()}
     for name, value in values.items():
@@ -664,7 +664,7 @@ def _version() -> str:
 
         return version("granmech")
     except Exception:  # noqa: BLE001 -- not installed: the source's version
-        from . import __version__
+        from ..version import __version__
 
         return __version__
 
@@ -701,7 +701,7 @@ def _case_packing(config: dict, path: str | None, law):
     import numpy as np
 
     if "generate" in config["packing"]:
-        from .generation import generate_packing, make_radii
+        from ..generation.compaction import generate_packing, make_radii
 
         g = config["packing"]["generate"]
         rng = None if g["polydispersity"] == 0 else np.random.default_rng(g["seed"])
@@ -710,9 +710,9 @@ def _case_packing(config: dict, path: str | None, law):
         res = generate_packing(g["n"], g["dim"], radii, law, g["pressure"], seed=g["seed"],
                                initial_fraction=g["initial_fraction"], protocol=g["protocol"])
         return res.packing, res.contacts, res.state
-    from .contacts import detect_contacts
-    from .io import read_packing
-    from .laws import check_overlaps
+    from ..contacts import detect_contacts
+    from ..io import read_packing
+    from ..laws import check_overlaps
 
     pf = read_packing(path)
     contacts = detect_contacts(pf.packing, config["packing"]["contact_tolerance"])
@@ -735,7 +735,7 @@ def moduli_columns(method: str, result) -> dict:
     GranmechError
         When a modulus is not finite (the packing is a mechanism).
     """
-    from .mechanics.moduli import isotropic_moduli
+    from ..mechanics.moduli import isotropic_moduli
 
     iso = isotropic_moduli(result.voigt)
     moduli = {**result.moduli, "K": iso["bulk"], "G": iso["shear"], "G/K": iso["shear"] / iso["bulk"]}
@@ -747,8 +747,8 @@ def moduli_columns(method: str, result) -> dict:
 
 
 def _case_values(config: dict, path: str | None) -> dict:
-    from .laws import make_law
-    from .report_info import packing_info
+    from ..laws import make_law
+    from ..study.report_info import packing_info
 
     law = make_law(config["law"]["name"], **config["law"]["parameters"])
     packing, contacts, state = _case_packing(config, path, law)
@@ -766,8 +766,8 @@ def _loading_path(packing, contacts, state, config: dict) -> dict:
     """Run the case's loading path as ``granmech run`` does (in a temporary folder) and
     keep, per method, its peak stress ratio, the axial strain there, its increments and
     its status."""
-    from .io import write_packing
-    from .runs import run
+    from ..io import write_packing
+    from ..runs.runner import run
 
     with tempfile.TemporaryDirectory(prefix="granmech-sweep-") as tmp:
         write_packing(os.path.join(tmp, "packing.npz"), packing, contacts, state, {"law": config["law"]})
@@ -824,7 +824,7 @@ class DaskBackend:
         the packing files at the same paths).
     workers : int, optional
         Worker processes of the local cluster (default: the usable cores), at most one
-        per usable core (:func:`granmech.parallel.local_workers`: more are capped to
+        per usable core (:func:`granmech.runtime.parallel.local_workers`: more are capped to
         the cores, and ``note`` says so).
     start_method : {"fork", "spawn", "forkserver"}, optional
         How the local cluster starts its workers (Dask's
@@ -841,7 +841,7 @@ class DaskBackend:
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None, start_method: str | None = None,
                  log: str | None = None):
-        from .parallel import local_workers
+        from ..runtime.parallel import local_workers
 
         if scheduler is not None and workers is not None:
             raise GranmechError("--workers sizes the local cluster; the scheduler at --scheduler has its own "
@@ -1158,7 +1158,7 @@ def run_sweep(sweep: Sweep, backend=None, resume: bool = False, progress=None) -
     GranmechError
         A folder with a sweep in it and no ``resume``, or a resume whose sweep file
         changes a finished case's configuration, or a folder another process works in
-        (:func:`granmech.locking.folder_lock`).
+        (:func:`granmech.runtime.locking.folder_lock`).
     """
     if os.path.exists(sweep.folder) and not os.path.isdir(sweep.folder):
         raise GranmechError(f"output.folder {os.path.normpath(sweep.folder)} is a file, not a folder")
@@ -1242,7 +1242,7 @@ def _columns(rows: list[dict], tail=("wall_s", "version", "case", "config")) -> 
 
 def _write_csv(path: str, rows: list[dict], columns: list[str]) -> None:
     """``rows`` (dicts) as a CSV table of ``columns``, written atomically; a missing
-    value (a key absent, None or NaN) is an empty cell (:mod:`granmech.csvfiles`)."""
+    value (a key absent, None or NaN) is an empty cell (:mod:`granmech.runtime.csvfiles`)."""
     write_rows(path, columns, ([row.get(c) for c in columns] for row in rows), atomic=True)
 
 

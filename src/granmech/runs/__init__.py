@@ -1,0 +1,11 @@
+"""Runs: a loading path from a TOML configuration, written increment by increment.
+
+What lives here: :mod:`~granmech.runs.schema` (declared keys and their one validator),
+:mod:`~granmech.runs.loading` (:class:`CompressionPath` and the driver
+:func:`run_path`: isotropic confinement, then biaxial/triaxial compression),
+:mod:`~granmech.runs.config` (the ``[packing]`` ... ``[output]`` schema of a run and its
+loader) and :mod:`~granmech.runs.runner` (:func:`run`: a run folder, resume, replay).
+
+May import: everything below, up to :mod:`granmech.generation` (layer 9 of
+``tests/test_architecture.py``).
+"""
