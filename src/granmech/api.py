@@ -1,0 +1,330 @@
+"""granmech's Python API: plain functions and small objects over NumPy arrays and pandas
+DataFrames, for notebooks and scripts (the conventions of ASE and MDAnalysis).
+
+    >>> import granmech
+    >>> res = granmech.generate_packing("C", n=60, seed=1)          # doctest: +SKIP
+    >>> m = granmech.moduli(res, "hertz-mindlin", shear_modulus=29e9, poisson_ratio=0.2,
+    ...                     friction_angle=15.0, method="simulation")  # doctest: +SKIP
+    >>> m.E, m.G                                                    # doctest: +SKIP
+
+Every function is what a command of ``granmech`` does (the same checks, the same
+one-line :class:`~granmech.errors.GranmechError` for a bad input): ``read_packing``
+(``info``), ``generate_packing`` (``pack``), ``moduli`` (``moduli``), ``run`` and
+``open_run`` (``run``, ``analyze``), ``reproduce`` and ``sweep``.  Units are SI
+throughout; 2D quantities are per metre of thickness.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import GranmechError
+
+__all__ = ["read_packing", "generate_packing", "moduli", "run", "open_run", "Run", "reproduce", "sweep"]
+
+
+# ------------------------------------------------------------------ packings
+def read_packing(path: str, frame: int | None = None):
+    """A packing file: ``.npz`` (granmech's), YADE text, LAMMPS/LIGGGHTS dump or data file.
+
+    Parameters
+    ----------
+    path : str
+        The format is chosen from the extension (:data:`granmech.io.FORMATS`).
+    frame : int, optional
+        The frame of a dump with several (default: the last).
+
+    Returns
+    -------
+    granmech.io.native.PackingFile
+        ``.packing`` (:class:`~granmech.packing.Packing`), ``.state`` (the stored contact
+        state, if any), ``.metadata``.
+    """
+    from .io import read_packing as _read
+
+    return _read(os.fspath(path), frame)
+
+
+def generate_packing(preset: str | None = None, *, n: int | None = None, seed: int = 0, dim: int | None = None,
+                     diameter: float | None = None, size_ratio: float = 1.0, small_fraction: float = 0.0,
+                     pressure: float | None = None, law=None, threads: int | None = None, progress=None):
+    """A random periodic packing at an isotropic confining stress.
+
+    Parameters
+    ----------
+    preset : {'A', 'B', 'C'}, optional
+        One of the paper's packings (Table 1), its sizes, pressure and protocol; ``n``
+        overrides its number of particles.  Without a preset give ``n``, ``dim``,
+        ``diameter`` (m; of the large particles), ``pressure`` (Pa) and ``law``, and
+        for two sizes ``size_ratio`` (small/large diameter, in (0, 1]) and
+        ``small_fraction`` (number fraction of small particles): one-size disks pack
+        into a crystal.
+    seed : int
+        Same seed, same packing (bit for bit).
+    law : contact law, optional
+        Its normal force-overlap relation compacts the packing (default: the preset's
+        geometry law; required without a preset).
+    threads : int, optional
+        Threads of the compiled loops (default every usable core; the same bits on any).
+
+    Returns
+    -------
+    granmech.generation.compaction.ConfinementResult
+        ``.packing``, ``.contacts``, ``.state``, ``.stress`` (Pa), ``.rattlers``.
+    """
+    from .generation.compaction import generate_packing as _generate, make_radii
+    from .generation.presets import get_preset
+
+    if preset is not None:
+        pre = get_preset(str(preset).upper())
+        count = pre.n_particles if n is None else int(n)
+        return _generate(count, pre.dim, pre.radii(seed=seed, n=count), law or pre.geometry_law(),
+                         pre.pressure if pressure is None else pressure, seed=seed,
+                         initial_fraction=pre.initial_fraction, protocol=pre.protocol, threads=threads,
+                         progress=progress)
+    missing = [k for k, v in (("n", n), ("dim", dim), ("diameter", diameter), ("pressure", pressure),
+                              ("law", law)) if v is None]
+    if missing:
+        raise GranmechError(f"generate_packing: give a preset ('A', 'B' or 'C'), or all of n, dim, diameter, "
+                            f"pressure and law (missing: {', '.join(missing)})")
+    radii = make_radii(int(n), int(dim), float(diameter), float(size_ratio), float(small_fraction))
+    return _generate(int(n), int(dim), radii, law, float(pressure), seed=seed, threads=threads, progress=progress)
+
+
+def _law(law, parameters: dict):
+    """A law object from an object or a name and its parameters."""
+    from .laws import make_law
+
+    if isinstance(law, str):
+        return make_law(law, **parameters)
+    if parameters:
+        raise GranmechError(f"law parameters ({', '.join(parameters)}) go with a law's name, not a law object")
+    if not hasattr(law, "stiffness"):
+        raise GranmechError(f"law must be a contact law or its name ('bonded', 'hertz-mindlin'), got {law!r}")
+    return law
+
+
+def _packing_parts(packing, contacts, state, law, tolerance):
+    """(packing, contacts, state) from a Packing, a PackingFile or a ConfinementResult:
+    the contacts detected (unless given), the state the file stores for exactly these
+    contacts under the same law (as ``granmech moduli`` takes it), else the law's
+    initial state (the normal forces of the overlaps)."""
+    from .contacts import DEFAULT_CONTACT_TOLERANCE, detect_contacts
+    from .laws import check_overlaps
+    from .packing import Packing
+
+    pk = packing if isinstance(packing, Packing) else getattr(packing, "packing", None)
+    if not isinstance(pk, Packing):
+        raise GranmechError(f"expected a Packing, a packing file (read_packing) or a generated packing "
+                            f"(generate_packing), got {type(packing).__name__}")
+    if contacts is None:
+        contacts = detect_contacts(pk, DEFAULT_CONTACT_TOLERANCE if tolerance is None else tolerance)
+    if contacts.n_contacts == 0:
+        raise GranmechError("the packing has no contacts (a larger contact tolerance?)")
+    check_overlaps(contacts, pk.radii, law.name)
+    if state is None:
+        stored, keys = getattr(packing, "state", None), getattr(packing, "contact_keys", None)
+        meta = getattr(packing, "metadata", None) or {}
+        same = (stored is not None and keys is not None and keys.shape == contacts.keys().shape
+                and np.array_equal(keys, contacts.keys()) and meta.get("law", {}).get("name") == law.name)
+        state = stored if same else law.initial_state(contacts, pk.radii)
+    return pk, contacts, state
+
+
+def moduli(packing, law, method: str = "uniform-strain", *, contacts=None, state=None, rotational=None,
+           contact_tolerance: float | None = None, **law_parameters):
+    """The initial moduli of a packing under one micromechanical hypothesis.
+
+    Parameters
+    ----------
+    packing : Packing, PackingFile or ConfinementResult
+        What :func:`read_packing` or :func:`generate_packing` returns, or a
+        :class:`~granmech.packing.Packing`; a stored contact state of the same law is
+        used, otherwise the law's initial state on the detected contacts.
+    law : contact law or str
+        A law object, or its name (``"bonded"``, ``"hertz-mindlin"``) with its parameters
+        as keywords (``kn``, ``ks`` in N/m; ``shear_modulus`` Pa, ``poisson_ratio``,
+        ``friction_angle`` degrees).
+    method : str
+        ``uniform-strain`` (the paper's model, Eq. 8), ``simulation`` (every particle in
+        equilibrium, Eqs. 32-33), ``particle``, ``pair``, ``static`` (docs/hypotheses.md).
+    contacts, state : optional
+        The contact set and state to take the tangent at.
+    rotational : RotationalSprings, optional
+        Contact couples (Eqs. 5-6).
+
+    Returns
+    -------
+    granmech.mechanics.moduli.ModuliResult
+        ``.tensor`` C_ijkl (Pa, shape (d, d, d, d)), ``.voigt`` (Pa), ``.E``, ``.G``,
+        ``.nu`` and ``.moduli`` (the engineering moduli by name).
+    """
+    from .hypotheses.registry import estimate_moduli
+
+    the_law = _law(law, law_parameters)
+    pk, cs, st = _packing_parts(packing, contacts, state, the_law, contact_tolerance)
+    return estimate_moduli(pk, cs, st, the_law, method, rotational=rotational)
+
+
+# ------------------------------------------------------------------ runs
+def run(config, *, base: str = ".", resume: bool = False, overwrite: bool = False, threads: int | None = None,
+        progress=None) -> Run:
+    """Run a loading path from a configuration; returns the finished run (:class:`Run`).
+
+    Parameters
+    ----------
+    config : str, dict or RunConfig
+        A TOML file (``granmech run CONFIG.toml``), the same sections as a dict (paths
+        relative to ``base``), or a :class:`~granmech.runs.config.RunConfig`.
+    resume, overwrite : bool
+        As ``granmech run --resume`` / ``--overwrite``.
+    threads : int, optional
+        The relaxation engine's threads (``solver.threads``).
+    """
+    import dataclasses
+
+    from .runs.config import RunConfig, config_from_dict, load_config
+    from .runs.runner import run as _run
+
+    if isinstance(config, (str, os.PathLike)):
+        cfg = load_config(os.fspath(config))
+    elif isinstance(config, dict):
+        cfg = config_from_dict(config, os.fspath(base))
+    elif isinstance(config, RunConfig):
+        cfg = config
+    else:
+        raise GranmechError(f"config must be a TOML file, a dict of its sections or a RunConfig, "
+                            f"got {type(config).__name__}")
+    if threads is not None:
+        cfg = dataclasses.replace(cfg, threads=threads)
+    _run(cfg, resume=resume, progress=progress, overwrite=overwrite)
+    return open_run(cfg.folder)
+
+
+@dataclass(frozen=True)
+class Run:
+    """A run folder (:func:`open_run`): its configuration, history, stages and states.
+
+    Attributes
+    ----------
+    folder : str
+    methods : tuple of str
+        The methods the run followed the path with (``simulation``, ``uniform-strain``...),
+        one sub-folder each.
+    config : dict
+        The fully resolved configuration (``config.json``).
+    """
+
+    folder: str
+    methods: tuple
+    config: dict
+
+    @property
+    def history(self):
+        """Every increment of every method, one row each: a pandas DataFrame with the
+        columns of ``history.csv`` (stresses Pa, strains, fractions) after ``method``."""
+        import pandas as pd
+
+        frames = []
+        for method in self.methods:
+            frame = pd.read_csv(os.path.join(self.folder, method, "history.csv"))
+            frame.insert(0, "method", method)
+            frames.append(frame)
+        return pd.concat(frames, ignore_index=True)
+
+    @property
+    def stages(self):
+        """The stages 1-4 of the paper's figures, as ``granmech analyze`` defines them:
+        their stress ratios read once off the simulation's curve (the first method's
+        where there is none; :func:`~granmech.study.run_analysis.stage_ratios`), then
+        each method's first increment at them (stage 1: the isotropic state, the end of
+        the confinement).  A DataFrame of ``method``, ``stage``, ``target_stress_ratio``,
+        ``increment`` and the ``stress_ratio`` reached there."""
+        import pandas as pd
+
+        from .mechanics.system import stress_ratio
+        from .runs.runner import method_finished
+        from .study.run_analysis import _history, stage_increments, stage_ratios
+
+        reference = "simulation" if "simulation" in self.methods else self.methods[0]
+        ref_dir = os.path.join(self.folder, reference)
+        ratios = stage_ratios(_history(ref_dir), method_finished(ref_dir) is not None)
+        rows = []
+        for method in self.methods:
+            history = _history(os.path.join(self.folder, method))
+            reached = {int(r["increment"]): float(r["stress_ratio"]) for r in history}
+            for stage, index in stage_increments(history, ratios).items():
+                ratio = reached[index] if index in reached else stress_ratio(self.state(index, method).stress)
+                rows.append((method, int(stage), float(ratios[stage]), int(index), ratio))
+        return pd.DataFrame(rows, columns=["method", "stage", "target_stress_ratio", "increment", "stress_ratio"])
+
+    def state(self, increment: int, method: str | None = None):
+        """The system state after ``increment`` (recomputed from the checkpoint before
+        it where the run did not keep it, bit for bit): positions, contacts, contact
+        state, stress (Pa), strain, rotations (:class:`~granmech.mechanics.system.SystemState`).
+        ``method`` may be left out when the run has one."""
+        from .runs.runner import load_state, materialize
+
+        if method is None:
+            if len(self.methods) != 1:
+                raise GranmechError(f"{self.folder}: the run has the methods {', '.join(self.methods)}; "
+                                    "say which (method=...)")
+            method = self.methods[0]
+        if method not in self.methods:
+            raise GranmechError(f"{self.folder}: no method {method!r} (the run has {', '.join(self.methods)})")
+        index = int(increment)
+        return load_state(materialize(os.path.join(self.folder, method), index))[0]
+
+
+def open_run(folder: str) -> Run:
+    """A run folder written by :func:`run` or ``granmech run``.
+
+    Raises
+    ------
+    GranmechError
+        For a folder that is not a run's.
+    """
+    from .study.run_analysis import _methods
+
+    folder = os.fspath(folder)
+    if not os.path.isdir(folder):
+        raise GranmechError(f"no such run folder: {folder}")
+    methods, _ = _methods(folder)
+    if not methods:
+        raise GranmechError(f"{os.path.normpath(folder)} is not a granmech run folder (no <method>/increments): "
+                            "give the output folder of granmech run")
+    path = os.path.join(folder, "config.json")
+    config = {}
+    if os.path.exists(path):
+        with open(path, encoding="utf-8") as fh:
+            config = json.load(fh)
+    return Run(folder, tuple(methods), config)
+
+
+# ------------------------------------------------------------------ the study, ensembles
+def reproduce(out: str, *, quick: bool = False, particles: int | None = None, seed: int = 0, engine: str = "auto",
+              resume: bool = False, overwrite: bool = False, progress=None) -> dict:
+    """The whole study (every table and figure of the paper, the claims' verdicts) into
+    ``out``, as ``granmech reproduce``; returns its summary (``out/summary.json``;
+    the report is ``out/report.html``)."""
+    from .study.reproduce import reproduce as _reproduce
+
+    return _reproduce(os.fspath(out), quick=quick, particles=particles, seed=seed, engine=engine, resume=resume,
+                      overwrite=overwrite, progress=progress)
+
+
+def sweep(path: str, *, workers: int | None = None, scheduler: str | None = None, resume: bool = False,
+          progress=None):
+    """A sweep file's cases on Dask (``granmech sweep``): a local cluster of ``workers``
+    processes, or the scheduler at ``scheduler``; returns the outcome (``.total``,
+    ``.computed``, ``.failed``, ``.files``)."""
+    from .ensembles.sweep import DaskBackend, load_sweep, run_sweep
+
+    spec = load_sweep(os.fspath(path))
+    backend = DaskBackend(scheduler, workers)
+    backend.log = os.path.join(spec.folder, "dask.log")
+    return run_sweep(spec, backend, resume=resume, progress=progress)
