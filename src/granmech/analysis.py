@@ -102,7 +102,7 @@ def contact_force_ratio(normal: np.ndarray, normal_force: np.ndarray, tangential
     convention (``normal`` from i to j, ``f`` the force on j) that is
     ``f_s = -f_t . (e_z x n)`` -- the same value seen from either particle.  Under
     compression along Y a contact whose normal lies in the first quadrant then has a
-    negative shear force, as the paper states.  In 3D f_s = |f_t| (no sign).  Lost
+    negative shear force, as the paper states.  In 3D ``f_s = |f_t|`` (no sign).  Lost
     contacts (f_n <= 0) give NaN.
 
     Returns
@@ -123,7 +123,7 @@ def contact_force_ratio(normal: np.ndarray, normal_force: np.ndarray, tangential
 
 
 #: Mobilisation at or above which a contact counts as on the Coulomb cone in the
-#: explicit DEM codes' statistics (YADE's triaxial curves: |f_t| >= 0.999 f_n tan phi)
+#: explicit DEM codes' statistics (YADE's triaxial curves: ``|f_t| >= 0.999 f_n tan phi``)
 AT_CONE = 0.999
 
 #: Bins of the mobilisation histogram on [0, 1] (the last one holds 1)
@@ -133,7 +133,7 @@ MOBILISATION_BINS = 10
 def mobilisation(normal_force: np.ndarray, tangential_force: np.ndarray, friction_coefficient: float) -> np.ndarray:
     """``|f_t| / (mu f_n)`` of every contact (docs/conventions.md, "Contact states").
 
-    1 on the Coulomb cone, 0 without tangential force; |rho| of Eq. 23 (rho keeps
+    1 on the Coulomb cone, 0 without tangential force; ``|rho|`` of Eq. 23 (rho keeps
     the sign of Fig. 8 in 2D).  Contacts without a normal force give NaN.
 
     Returns

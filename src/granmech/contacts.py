@@ -48,7 +48,7 @@ class ContactSet:
     normal : ndarray, shape (C, d)
         Unit normals, from i to j.
     overlap : ndarray, shape (C,)
-        R_i + R_j - |l| (m); slightly negative for touching-within-tolerance pairs.
+        ``R_i + R_j - |l|`` (m); slightly negative for touching-within-tolerance pairs.
     arm_i, arm_j : ndarray, shape (C,)
         Distances from the centroids to the contact point (m).
     n_particles : int
@@ -74,7 +74,7 @@ class ContactSet:
 
     @property
     def length(self) -> np.ndarray:
-        """|l_c| (m), shape (C,)."""
+        """``|l_c|`` (m), shape (C,)."""
         return np.linalg.norm(self.branch, axis=1)
 
     @property

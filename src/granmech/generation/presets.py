@@ -15,13 +15,13 @@ out of the generation, reporting them beside Table 1:
 
 * **A** -- 276 disks of mean diameter 12.7 mm with a 10 % spread of diameters (uniform,
   relative standard deviation 0.1), 17.25 kPa, frictionless FIRE compaction: random
-  (|psi6| 0.07-0.33, largest 5-degree normal bin 11-17 %, seeds 0-5), e ~ 0.19, Z ~ 3.8.
+  (``|psi6|`` 0.07-0.33, largest 5-degree normal bin 11-17 %, seeds 0-5), e ~ 0.19, Z ~ 3.8.
   The paper's disks are one-size, and no random packing of one-size disks comes close
   to Table 1 (e 0.117, Z 5.12): quenched without friction they order into one
-  hexagonal crystal (|psi6| ~ 0.96; ``polydispersity=0``), compacted with their 15-degree
+  hexagonal crystal (``|psi6|`` ~ 0.96; ``polydispersity=0``), compacted with their 15-degree
   friction (``protocol="frictional"``) they are random but loose and marginal (e ~ 0.25,
   Z ~ 3.0; the bonded network on them is at its rigidity threshold).  The size spread
-  is the smallest tried that keeps every seed random (5 %: seed 0 has |psi6| 0.82)
+  is the smallest tried that keeps every seed random (5 %: seed 0 has ``|psi6|`` 0.82)
   (docs/conventions.md, "Packings A, B, C").
 * **B** -- 278 two-size disks: 12.7 mm and 12.7/1.4 = 9.07 mm, half of each by number
   (Table 1 gives only 12.7 mm; the ratio 1.4 is the usual choice that prevents

@@ -10,7 +10,7 @@ by moment balance (the skew stress increment is zero).
 * :class:`UniformStrainModel` -- the incremental nonlinear driver of Eqs. 14-16.
 
 Iteration within an increment (Eq. 14)
--------------------------------------
+--------------------------------------
 The paper iterates with an initial-stress method: the excess tangential force of
 sliding contacts is converted to an unbalanced stress (Eq. 13) and applied back.
 granmech solves the same residual -- target stress minus the stress of the updated

@@ -73,7 +73,7 @@ class ContactState:
                             None if self.moment is None else self.moment[mask])
 
     def rotated_to(self, normal: np.ndarray) -> "ContactState":
-        """Tangential forces carried onto the tangent planes of new ``normal``s.
+        """Tangential forces carried onto the tangent planes of the new normals ``normal``.
 
         The tangential force is projected onto the new plane and rescaled to keep its
         magnitude (the usual rotation of the contact frame between increments).

@@ -8,7 +8,7 @@ tangent is ``k_n = 2 E* sqrt(R* delta) = C1 f_n^(1/3)`` with
 ``C1 = [3 r G^2/(1-nu)^2]^(1/3)`` -- exactly Eqs. 28 and 30 (a test checks this).
 
 Disks, per unit thickness (Eqs. 24-27) -- the dimensional decision
------------------------------------------------------------------
+------------------------------------------------------------------
 Eq. 24 as printed, ``(1-nu)/(pi G) [2 ln(2r/A) - 1]``, has units of 1/Pa: it is a
 **compliance** (metre of approach per N/m of line load), not a stiffness.  granmech
 reads it as the *tangent compliance* of the two-disk contact, ``d delta / d f_n``, and
