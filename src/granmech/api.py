@@ -108,11 +108,11 @@ def _law(law, parameters: dict):
     return law
 
 
-def _packing_parts(packing, contacts, state, law, tolerance):
-    """(packing, contacts, state) from a Packing, a PackingFile or a ConfinementResult:
-    the contacts detected (unless given), the state the file stores for exactly these
-    contacts under the same law (as ``granmech moduli`` takes it), else the law's
-    initial state (the normal forces of the overlaps)."""
+def tangent_state(packing, contacts, state, law, tolerance=None):
+    """(packing, contacts, state) of a Packing, a PackingFile or a ConfinementResult, at
+    which :func:`moduli` and ``granmech moduli`` take the tangent: the contacts detected
+    (unless given), the state the file stores for exactly these contacts under the same
+    law, else the law's initial state (the normal forces of the overlaps)."""
     from .contacts import DEFAULT_CONTACT_TOLERANCE, detect_contacts
     from .laws import check_overlaps
     from .packing import Packing
@@ -166,7 +166,7 @@ def moduli(packing, law, method: str = "uniform-strain", *, contacts=None, state
     from .hypotheses.registry import estimate_moduli
 
     the_law = _law(law, law_parameters)
-    pk, cs, st = _packing_parts(packing, contacts, state, the_law, contact_tolerance)
+    pk, cs, st = tangent_state(packing, contacts, state, the_law, contact_tolerance)
     return estimate_moduli(pk, cs, st, the_law, method, rotational=rotational)
 
 

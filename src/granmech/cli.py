@@ -473,7 +473,8 @@ def _check_moduli_options(args, dim: int) -> None:
 
 
 def _cmd_moduli(args) -> int:
-    from .laws import RotationalSprings, check_overlaps
+    from .api import tangent_state
+    from .laws import RotationalSprings
     from .hypotheses.registry import SPRING_METHODS, estimate_moduli, method_names
     from .study.report_info import packing_info
 
@@ -496,10 +497,7 @@ def _cmd_moduli(args) -> int:
         raise GranmechError(f"--geometric acts in the simulation method only: the {', '.join(estimates)} "
                             "estimate(s) need a symmetric tangent; drop --geometric or use --method simulation")
     law, law_meta = _law_from_args(args, pf.metadata)
-    check_overlaps(contacts, pf.packing.radii, law.name)
-    state = _stored_state(pf, contacts)
-    if state is None or pf.metadata.get("law", {}).get("name") != law.name:
-        state = law.initial_state(contacts, pf.packing.radii)
+    _, contacts, state = tangent_state(pf, contacts, None, law)
 
     info = packing_info(pf.packing, contacts, state)
 
