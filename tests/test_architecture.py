@@ -148,3 +148,23 @@ def test_the_checker_sees_a_cycle_and_an_upward_import():
 def test_every_package_says_what_lives_there_and_what_it_may_import(package):
     doc = ast.get_docstring(ast.parse(MODULES[package].read_text(encoding="utf-8"))) or ""
     assert "What lives here" in doc and "May import" in doc, package
+
+
+#: no module over this many lines (issue 26: rooms a newcomer can read) ...
+MAX_LINES = 800
+#: ... except these, each waiting for its split, at most its present length (a ratchet:
+#: a split lowers or removes its entry; none may grow, and no other may pass the limit)
+OVERSIZED = {
+    "study.claims": 1821, "study.reproduce": 1724, "engines.relaxation": 1528, "ensembles.sweep": 1455,
+    "generation.compaction": 1409, "study.figures": 1079, "cli": 1079, "io.lammps": 939, "engines.newton": 915,
+    "runs.runner": 819,
+}
+
+
+def test_no_module_grows_past_the_limit():
+    over = {m: len(p.read_text(encoding="utf-8").splitlines()) for m, p in MODULES.items()}
+    grown = [f"granmech.{m}: {n} lines (limit {OVERSIZED.get(m, MAX_LINES)})" for m, n in sorted(over.items())
+             if n > OVERSIZED.get(m, MAX_LINES)]
+    assert not grown, "\n".join(grown)
+    stale = [m for m, limit in OVERSIZED.items() if over.get(m, 0) <= MAX_LINES]
+    assert not stale, f"split already: drop {stale} from OVERSIZED"
