@@ -168,3 +168,38 @@ def test_no_module_grows_past_the_limit():
     assert not grown, "\n".join(grown)
     stale = [m for m, limit in OVERSIZED.items() if over.get(m, 0) <= MAX_LINES]
     assert not stale, f"split already: drop {stale} from OVERSIZED"
+
+
+#: no function over this many lines, docstring included (issue 26) -- except the compiled
+#: kernels (numba: their structure is documented where they are) ...
+MAX_FUNCTION_LINES = 80
+#: ... and these, each at most its present length until it is split (a ratchet)
+LONG_FUNCTIONS = {
+    "engines.newton:step": 263, "cli:build_parser": 186, "study.reproduce:_study": 171, "io.lammps:read_data": 125,
+    "generation.compaction:_fire_steps": 124, "study.claims:_inputs": 122, "runs.loading:run_path": 107,
+    "study.figures:fig9_rho": 107, "engines.relaxation:compact": 95, "ensembles.sweep:_case_config": 94,
+    "engines.relaxation:step": 92, "io.yade:read": 90, "cli:_cmd_moduli": 86, "cli:_cmd_pack": 85,
+    "study.figures:fig2_stress_strain": 83, "generation.compaction:_solve_by_dissection": 81,
+}
+
+
+def _function_lengths() -> dict[str, int]:
+    out = {}
+    for module, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            if any("jit" in ast.unparse(d) for d in node.decorator_list):
+                continue
+            key = f"{module}:{node.name}"
+            out[key] = max(out.get(key, 0), node.end_lineno - node.lineno + 1)
+    return out
+
+
+def test_no_function_grows_past_the_limit():
+    lengths = _function_lengths()
+    grown = [f"granmech.{k}: {n} lines (limit {LONG_FUNCTIONS.get(k, MAX_FUNCTION_LINES)})"
+             for k, n in sorted(lengths.items()) if n > LONG_FUNCTIONS.get(k, MAX_FUNCTION_LINES)]
+    assert not grown, "\n".join(grown)
+    stale = [k for k in LONG_FUNCTIONS if lengths.get(k, 0) <= MAX_FUNCTION_LINES]
+    assert not stale, f"split already: drop {stale} from LONG_FUNCTIONS"
