@@ -903,10 +903,16 @@ class DaskBackend:
 
 def _without_warnings(fn, task):
     """``fn(task)`` in a worker, its Python warnings not shown (a worker's stderr is the
-    terminal's; every result a task returns is checked for finiteness)."""
+    terminal's; every result a task returns is checked for finiteness), its compiled
+    loops on one thread: the workers are the parallelism (one process a core), and a
+    parallel loop whose threads wait for cores the other workers hold is many times
+    slower (measured: 100 spheres, 9 s instead of 0.25 s).  The results are the same
+    bits on any thread count."""
     import warnings
 
-    with warnings.catch_warnings():
+    from ..runtime.threads import kernel_threads
+
+    with warnings.catch_warnings(), kernel_threads(1):
         warnings.simplefilter("ignore")
         return fn(task)
 

@@ -342,6 +342,7 @@ def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
     xt = np.ascontiguousarray(pos.T, dtype=float)  # (d, N)
     cols = None
     next_report = time.perf_counter() + 1.0
+    pool = numba.get_num_threads()  # (the caller's: generate_packing(threads=))
     limit = 8  # steps a chunk: doubled or halved towards 0.05-0.2 s a call
     code = _kernels.REBUILD
     while True:
@@ -376,11 +377,13 @@ def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
         elif code == _kernels.NEED_FORCES:
             coef[:] = pair_force(np.maximum(ov, 1e-300))
         start = time.perf_counter()
-        code = _kernels.fire_run(cols, n, i, j, image_col, rsum, kind, scale, pre, coef, delta, dist, ov, fvec,
-                                 blocks, vpart, counts, *lists, state_v, state_f, ref_x, ref_cell, moves, restarts,
-                                 fs, ints, p_target, ftol, stol, max_steps, harmonic, sq, two_rmean, max_move, dt_min,
-                                 alpha0, f_inc, f_dec, f_alpha, n_min, limit,
-                                 n_pairs >= _kernels.PARALLEL_FROM and numba.get_num_threads() > 1)
+        # at most one thread per PARALLEL_FROM pairs (as the relaxation engine's loops)
+        with kernel_threads(max(1, min(pool, n_pairs // _kernels.PARALLEL_FROM))):
+            code = _kernels.fire_run(cols, n, i, j, image_col, rsum, kind, scale, pre, coef, delta, dist, ov, fvec,
+                                     blocks, vpart, counts, *lists, state_v, state_f, ref_x, ref_cell, moves,
+                                     restarts, fs, ints, p_target, ftol, stol, max_steps, harmonic, sq, two_rmean,
+                                     max_move, dt_min, alpha0, f_inc, f_dec, f_alpha, n_min, limit,
+                                     n_pairs >= _kernels.PARALLEL_FROM)
         if code == _kernels.CONVERGED or code == _kernels.MAX_STEPS:
             break
         if code == _kernels.CHUNK:

@@ -276,7 +276,8 @@ def fma(typingctx, a, b, c):
 GEMM_Q, GEMM_UNROLL_M = 256, 4
 
 #: pairs from which a FIRE step runs its loops in parallel (below, serially: a parallel
-#: region costs more than it saves); the results are the same either way (read by
+#: region costs more than it saves), on at most one thread per this many pairs; the
+#: results are the same either way (read by
 #: :func:`granmech.generation.compaction._fire_steps` at each call, not frozen into the kernel)
 PARALLEL_FROM = 2000
 
