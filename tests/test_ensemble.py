@@ -8,7 +8,7 @@ import os
 
 import pytest
 
-from granmech.study.claims import FAILS, HOLDS, PARTLY, UNDETERMINED
+from granmech.study.claims.statements import FAILS, HOLDS, PARTLY, UNDETERMINED
 from granmech.cli import main
 from granmech.ensembles.seeds import AGREEMENT, ensemble_verdict, parse_seeds
 from granmech.errors import GranmechError
@@ -90,7 +90,7 @@ def test_paper_z_study_spans_the_coordination_number_by_its_protocols(tmp_path):
     at a higher bonding pressure more (the protocols that span Z); each claim is read at
     the paper's Z by the fitted line, and its verdict is the side of the threshold that
     the line's interval lies on."""
-    from granmech.study.claims import FAILS, HOLDS, UNDETERMINED
+    from granmech.study.claims.statements import FAILS, HOLDS, UNDETERMINED
     from granmech.ensembles.seeds import paper_z, paper_z_html
 
     r = paper_z(str(tmp_path / "z"), [0], quick=True, particles=40, workers=2, packings=("C", "A"),

@@ -142,7 +142,7 @@ def ensemble_verdict(verdicts: list[str], figures: list[float], threshold: float
     holds_above : bool
         The holding side of the threshold.
     """
-    from ..study.claims import FAILS, HOLDS, UNDETERMINED, VERDICTS
+    from ..study.claims.statements import FAILS, HOLDS, UNDETERMINED, VERDICTS
     from .sweep import mean_ci95
 
     n = len(verdicts)
@@ -441,7 +441,7 @@ def read_at(z: list[float], y: list[float], z0: float) -> tuple[float, float]:
 
 
 def _verdict_at(value: float, half: float, threshold: float, holds_above: bool) -> str:
-    from ..study.claims import FAILS, HOLDS, UNDETERMINED
+    from ..study.claims.statements import FAILS, HOLDS, UNDETERMINED
 
     if not (np.isfinite(value) and np.isfinite(half)):
         return UNDETERMINED
@@ -470,7 +470,7 @@ def paper_z(out: str, seeds: list[int], quick: bool = False, particles: int | No
     threshold that interval lies on (undetermined where it straddles it).  A point whose
     packing cannot be brought to equilibrium is reported and left out.  Returns the
     result (also ``out/paper_z.json``)."""
-    from ..study.claims import PAPER
+    from ..study.claims.statements import PAPER
     from ..runtime.folders import sub_flags
 
     say = progress or (lambda message, fraction=None: None)
@@ -672,7 +672,7 @@ def _figure(out: str, result: dict) -> str | None:
 
 
 def _write_report(out: str, result: dict, figure: str | None) -> str:
-    from ..study.claims import PACKING_DIFFERENCE
+    from ..study.claims.statements import PACKING_DIFFERENCE
     from ..study.reproduce import _VERDICT_CLASS, _embed, _quote_cells, _write_html
 
     seeds = result["seeds"]

@@ -48,12 +48,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..analysis import rising_branch
-from .claims import PAPER as _PAPER
+from .claims.statements import PAPER as _PAPER
 from ..errors import require
 from ..generation.presets import STUDY_MIN_PARTICLES, STUDY_MIN_SIZES
 
 #: the paper's Table 3 (packing C, frictional contacts) in Pa: (uniform strain,
-#: simulation), from :data:`granmech.study.claims.PAPER` (printed in kPa)
+#: simulation), from :data:`granmech.study.claims.statements.PAPER` (printed in kPa)
 PAPER_TABLE3 = {k: (1e3 * us, 1e3 * sim) for k, (us, sim) in _PAPER["table3"].items()}
 
 
@@ -450,7 +450,7 @@ def _reason(note: str, runs: dict) -> str:
 
 
 def _record(c, runs: dict, source: str) -> dict:
-    from .claims import NOT_TESTED
+    from .claims.statements import NOT_TESTED
 
     note = _reason(c.note, runs) if c.verdict == NOT_TESTED else c.note
     short = c.quote if len(c.quote) <= 90 else c.quote[:87].rsplit(" ", 1)[0] + " ..."
@@ -478,8 +478,8 @@ def evaluate_claims(runs: dict, moduli: dict, infos: dict | None = None, ks_runs
 
 
 def verdict_counts(claims: list[dict]) -> dict[str, int]:
-    """{verdict: number of claims} over the verdicts (:data:`granmech.study.claims.VERDICTS`)."""
-    from .claims import VERDICTS
+    """{verdict: number of claims} over the verdicts (:data:`granmech.study.claims.statements.VERDICTS`)."""
+    from .claims.statements import VERDICTS
 
     return {v: sum(c["verdict"] == v for c in claims) for v in VERDICTS}
 
@@ -508,7 +508,7 @@ def _diameters(preset: str) -> str:
 def _table1_rows(infos: dict) -> list[list]:
     """Table 1: per packing the paper's row (claims.PAPER, as printed) and ours per case
     (diameter in m; rattlers counted)."""
-    from .claims import PAPER
+    from .claims.statements import PAPER
 
     rows = []
     for preset in ("A", "B", "C"):
@@ -524,7 +524,7 @@ def _table1_rows(infos: dict) -> list[list]:
 def _table3_rows(moduli: dict) -> list[list]:
     """Table 3 (Pa): per case and modulus the paper's values (packing C, frictional),
     ours, and the relative differences (US - sim)/sim of both."""
-    from .claims import table3_relative_differences
+    from .claims.statements import table3_relative_differences
 
     paper_rel = table3_relative_differences()
     rows = []
@@ -586,7 +586,7 @@ def _sci(x: float, unit: str = "") -> str:
 
 
 def _table1_html(summary: dict) -> str:
-    from .claims import PAPER
+    from .claims.statements import PAPER
 
     head = ["packing", "source", "particle diameter (m)", "particles", "contacts N = Σ C_n",
             "coordination number", "area (m²) / volume (m³)", "void ratio", "rattlers", "mean stress (Pa)"]
@@ -637,7 +637,7 @@ def _order_html(summary: dict) -> str:
 
 
 def _table3_html(summary: dict) -> str:
-    from .claims import PAPER
+    from .claims.statements import PAPER
 
     head = ["case", "modulus", "paper: uniform strain (kPa)", "paper: simulation (kPa)", "paper: (US - sim)/sim",
             "granmech: uniform strain (kPa)", "granmech: simulation (kPa)", "granmech: (US - sim)/sim"]
@@ -1497,7 +1497,7 @@ def _study(out: str, quick: bool, particles: int | None, seed: int, cases, progr
                ["case", "modulus", "paper_uniform_strain_Pa", "paper_simulation_Pa", "uniform_strain_Pa",
                 "simulation_Pa", "relative_difference", "paper_relative_difference"], table3)
     _write_csv(os.path.join(out, "claims.csv"), list(CLAIM_FIELDS), [[c[f] for f in CLAIM_FIELDS] for c in claims])
-    from .claims import table3_relative_differences
+    from .claims.statements import table3_relative_differences
 
     friction_case = Case("A", "hertz-mindlin")
     probe = _loading(friction_case, 1.0, quick, case_engine(friction_case, engine))
