@@ -58,11 +58,11 @@ def test_sweep_summary_leaves_the_interval_of_a_single_case_empty(tmp_path):
 
 def test_claims_csv_and_ensemble_csv_leave_missing_figures_empty(tmp_path):
     from granmech.ensembles import seeds as ensemble
-    from granmech.study import reproduce
+    from granmech.study import measurements, report
 
-    claim = {f: "text" for f in reproduce.CLAIM_FIELDS} | {"figure": math.nan, "threshold": 0.1}
-    reproduce._write_csv(str(tmp_path / "claims.csv"), list(reproduce.CLAIM_FIELDS),
-                         [[claim[f] for f in reproduce.CLAIM_FIELDS]])
+    claim = {f: "text" for f in measurements.CLAIM_FIELDS} | {"figure": math.nan, "threshold": 0.1}
+    report._write_csv(str(tmp_path / "claims.csv"), list(measurements.CLAIM_FIELDS),
+                      [[claim[f] for f in measurements.CLAIM_FIELDS]])
     row = _rows(tmp_path / "claims.csv")[0]
     assert row["figure"] == "" and row["threshold"] == "0.1"
     result = {"seeds": [0, 1], "claims": [{"key": "k", "packing": "A", "verdict": "undetermined", "reason": "r",

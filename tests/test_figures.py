@@ -510,9 +510,9 @@ def test_shown_text_px_scales_a_wide_figure_down_to_the_report_column():
 def test_report_width_is_the_report_column():
     import re
 
-    from granmech.study.reproduce import _STYLE
+    from granmech.study.pages import STYLE
 
-    body = re.search(r"body\{[^}]*max-width:(\d+)px[^}]*padding:0 (\d+)px", _STYLE)
+    body = re.search(r"body\{[^}]*max-width:(\d+)px[^}]*padding:0 (\d+)px", STYLE)
     assert figures.REPORT_WIDTH_PX == int(body.group(1)) - 2 * int(body.group(2))
 
 

@@ -133,7 +133,7 @@ def test_reproduce_sizes(capsys, monkeypatch, tmp_path):
     fewer = ",".join(["paper"] + [str(1000 + k) for k in range(count - 2)])  # count - 1 sizes
     _refused(capsys, ["reproduce", "--sizes", fewer, "--quiet", "--out", out], count)
     sizes = ",".join(["paper", str(least)] + [str(1000 + k) for k in range(count - 2)])
-    seen = _began(monkeypatch, "granmech.study.reproduce.reproduce_sizes", ["reproduce", "--sizes", sizes, "--quiet",
+    seen = _began(monkeypatch, "granmech.study.sizes.reproduce_sizes", ["reproduce", "--sizes", sizes, "--quiet",
                                                                       "--out", out])
     assert seen["args"][1] == [None, least] + [1000 + k for k in range(count - 2)]
 

@@ -17,7 +17,8 @@ import pytest
 
 from granmech.cli import main
 from granmech.runtime.csvfiles import read_float
-from granmech.study.reproduce import CASES, strain_difference
+from granmech.study.reproduce import CASES
+from granmech.study.measurements import strain_difference
 
 FIGURES = ("fig2_stress_strain", "fig3a_contacts", "fig3b_normals", "fig4_displacements", "fig5_zeta",
            "fig6_rotations", "fig7_lambda", "fig9_rho")
@@ -384,7 +385,7 @@ def test_a_method_that_raises_is_recorded_with_its_reason(monkeypatch):
     from granmech.io import read_packing
     from granmech.laws import make_law
     from granmech.hypotheses import registry as hypotheses
-    from granmech.study.reproduce import GLASS_BEADS, _hypotheses_rows, hypotheses_moduli, yade_packing_path
+    from granmech.study.beyond import GLASS_BEADS, _hypotheses_rows, hypotheses_moduli, yade_packing_path
 
     with yade_packing_path() as path:
         pk = read_packing(str(path)).packing
@@ -409,7 +410,7 @@ def test_a_method_that_raises_is_recorded_with_its_reason(monkeypatch):
 # ----------------------------------------------------------------------------- --sizes
 def test_sizes_are_parsed_and_bad_lists_refused_in_one_line():
     from granmech.errors import GranmechError
-    from granmech.study.reproduce import parse_sizes
+    from granmech.study.sizes import parse_sizes
 
     assert parse_sizes("paper,1000") == [None, 1000]
     assert parse_sizes(" 200 , Paper ") == [200, None]
@@ -425,7 +426,7 @@ def test_the_sizes_report_puts_each_claims_verdicts_side_by_side(tmp_path, monke
     handed down as given) and tabulates each claim's verdict per size: a claim whose
     verdicts differ, or that one size lacks, is marked changed; sizes.csv has one row
     per claim and size."""
-    import granmech.study.reproduce as rp
+    from granmech.study import measurements, sizes
 
     verdicts = {None: {"a": "holds", "b": "partly"}, 1000: {"a": "holds", "b": "does not hold", "c": "holds"}}
     calls = []
@@ -434,11 +435,11 @@ def test_the_sizes_report_puts_each_claims_verdicts_side_by_side(tmp_path, monke
         calls.append((out, particles, quick, seed, engine))
         claims = [{"key": k, "packing": "A", "quote": f"claim {k}", "group": "g", "where": "p. 1", "verdict": v,
                    "measured": f"{k} at {particles}", "rule": "r"} for k, v in verdicts[particles].items()]
-        return {"claims": claims, "verdict_counts": rp.verdict_counts(claims),
+        return {"claims": claims, "verdict_counts": measurements.verdict_counts(claims),
                 "packings": {"A-frictional": {"n_particles": particles or 276}}}
 
-    monkeypatch.setattr(rp, "reproduce", fake)
-    comparison = rp.reproduce_sizes(str(tmp_path), [None, 1000], quick=True, seed=3)
+    monkeypatch.setattr(sizes, "reproduce", fake)
+    comparison = sizes.reproduce_sizes(str(tmp_path), [None, 1000], quick=True, seed=3)
     assert [c[:2] for c in calls] == [(str(tmp_path / "paper"), None), (str(tmp_path / "n1000"), 1000)]
     assert all(c[2:] == (True, 3, "auto") for c in calls)
     by_key = {c["key"]: c for c in comparison["claims"]}
@@ -466,7 +467,7 @@ def test_sizes_and_particles_exclude_each_other(tmp_path, capsys):
 def test_the_kinematic_section_does_not_call_a_capped_simulation_a_failure():
     """A simulation stopped by a strain cap did not fail: the section says so, and its
     last level is the simulation's largest stress ratio, not its failure."""
-    from granmech.study.reproduce import _kinematic_html
+    from granmech.study.beyond import _kinematic_html
 
     kin = {"levels": [1.25, 1.4], "strain": {"simulation": [1e-4, 3e-4]},
            "gap": {"uniform-strain": [-0.4, -0.5], "particle": [-0.3, -0.45], "pair": [-0.2, -0.4]},

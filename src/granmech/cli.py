@@ -716,7 +716,7 @@ def _cmd_reproduce(args) -> int:
             args.workers, note = local_workers(args.workers)
             _note(note)
         if args.sizes is not None:
-            from .study.reproduce import parse_sizes
+            from .study.sizes import parse_sizes
 
             if args.particles is not None or args.paper_z:
                 raise GranmechError("--sizes with --seeds names every size itself: leave out --particles and "
@@ -749,7 +749,7 @@ def _cmd_reproduce(args) -> int:
     if args.paper_z:
         raise GranmechError("--paper-z works on the seeds of an ensemble: give --seeds LIST (e.g. --seeds 0-3)")
     if args.sizes is not None:  # (checked before the output folder is made)
-        from .study.reproduce import parse_sizes, reproduce_sizes
+        from .study.sizes import parse_sizes, reproduce_sizes
 
         if args.particles is not None:
             raise GranmechError("--sizes and --particles exclude each other: --sizes names every size, e.g. "

@@ -175,7 +175,7 @@ def summarize(summaries: dict[int, dict]) -> list[dict]:
     """Per statement (key, packing), in the first seed's order: each seed's verdict and
     deciding figure, the frequencies, the figure's mean and 95 % interval, the ensemble
     verdict (:func:`ensemble_verdict`)."""
-    from ..study.reproduce import by_statement
+    from ..study.sizes import by_statement
     from .sweep import mean_ci95
 
     out = []
@@ -291,7 +291,7 @@ def reproduce_seeds_sizes(out: str, sizes, seeds: list[int], quick: bool = False
     from ..runtime.folders import claim
     from ..runtime.locking import folder_lock
     from ..generation.presets import STUDY_MIN_SIZES
-    from ..study.reproduce import size_label
+    from ..study.sizes import size_label
 
     require(len(sizes) >= STUDY_MIN_SIZES, f"--sizes needs at least {STUDY_MIN_SIZES} sizes")
     labels = [size_label(size) for size in sizes]
@@ -306,7 +306,7 @@ def _sizes_ensemble(out: str, sizes, seeds, quick: bool, engine: str, workers, s
                     progress) -> dict:
     """:func:`reproduce_seeds_sizes` in its claimed, locked folder."""
     from ..runtime.folders import sub_flags
-    from ..study.reproduce import size_label
+    from ..study.sizes import size_label
 
     say = progress or (lambda message, fraction=None: None)
     t0 = time.time()
@@ -321,7 +321,7 @@ def _sizes_ensemble(out: str, sizes, seeds, quick: bool, engine: str, workers, s
         results[label] = reproduce_seeds(os.path.join(out, label), seeds, quick=quick, particles=size, engine=engine,
                                          workers=workers, scheduler=scheduler, resume=again, progress=scaled,
                                          overwrite=replace_it)
-    from ..study.reproduce import by_statement
+    from ..study.sizes import by_statement
 
     labels = list(results)
     claims = []
@@ -341,7 +341,8 @@ def _sizes_ensemble(out: str, sizes, seeds, quick: bool, engine: str, workers, s
 
 
 def _write_sizes_report(out: str, comparison: dict) -> str:
-    from ..study.reproduce import _write_html, side_by_side_rows
+    from ..study.pages import write_html
+    from ..study.sizes import side_by_side_rows
 
     labels = comparison["sizes"]
     changed = sum(c["changed"] for c in comparison["claims"])
@@ -364,7 +365,7 @@ def _write_sizes_report(out: str, comparison: dict) -> str:
 
     parts += side_by_side_rows(comparison["claims"], labels, cell)
     parts.append("</table>")
-    return _write_html(os.path.join(out, "report.html"), "granmech: the ensemble at several sizes", parts)
+    return write_html(os.path.join(out, "report.html"), "granmech: the ensemble at several sizes", parts)
 
 
 # ---------------------------------------------------------------- at the paper's Z
@@ -578,7 +579,7 @@ def _save_png(fig, out: str, name: str) -> str:
 
 def paper_z_html(result: dict) -> str:
     """The report's section "At the paper's Z": per packing, one sentence per claim."""
-    from ..study.reproduce import _VERDICT_CLASS, _embed
+    from ..study.pages import VERDICT_CLASS, embed
 
     parts = ["<h2>At the paper's Z</h2>",
              "<p>Each packing's coordination number is spanned by a declared protocol (docs/conventions.md, \"At "
@@ -596,7 +597,7 @@ def paper_z_html(result: dict) -> str:
         claims = "".join(
             f"<tr><td><code>{html.escape(c['key'])}</code></td><td>{c['value']:.3g} ± {c['half_width']:.2g}</td>"
             f"<td>{'>' if c['holds_above'] else '<'} {c['threshold']:.3g}</td>"
-            f"<td class='verdict {_VERDICT_CLASS.get(c['verdict'], '')}'>{html.escape(c['verdict'])}</td></tr>"
+            f"<td class='verdict {VERDICT_CLASS.get(c['verdict'], '')}'>{html.escape(c['verdict'])}</td></tr>"
             for c in r["claims"])
         rows = "".join(
             f"<tr><td>{p['value']:g}</td><td>{p['seed']}</td><td>{p['z']:.3f}</td><td>{p['z_mechanical']:.3f}</td>"
@@ -614,7 +615,7 @@ def paper_z_html(result: dict) -> str:
                 f"{p['value']:g}, seed {p['seed']}: {html.escape(str(p['error']))}" for p in r["failed"]) + "</p>")
     parts.append(f"<p><b>Packings A and B with frictional contacts.</b> {html.escape(result['two_d'])}</p>")
     if result.get("figure"):
-        parts.append(_embed(result["figure"]))
+        parts.append(embed(result["figure"]))
     return "".join(parts)
 
 
@@ -673,7 +674,7 @@ def _figure(out: str, result: dict) -> str | None:
 
 def _write_report(out: str, result: dict, figure: str | None) -> str:
     from ..study.claims.statements import PACKING_DIFFERENCE
-    from ..study.reproduce import _VERDICT_CLASS, _embed, _quote_cells, _write_html
+    from ..study.pages import VERDICT_CLASS, embed, quote_cells, write_html
 
     seeds = result["seeds"]
     counts: dict[str, int] = {}
@@ -695,7 +696,7 @@ def _write_report(out: str, result: dict, figure: str | None) -> str:
         "another verdict gives that verdict; anything else is <i>undetermined</i>, and the reason names what keeps "
         "it so. Within each seed a verdict is already judged against its bootstrap noise "
         "(docs/conventions.md, \"Verdicts are measurements\").</p>",
-        "<p class='counts'>" + " ".join(f"<span class='{_VERDICT_CLASS.get(v, '')}'>{n} {html.escape(v)}</span>"
+        "<p class='counts'>" + " ".join(f"<span class='{VERDICT_CLASS.get(v, '')}'>{n} {html.escape(v)}</span>"
                                         for v, n in sorted(counts.items())) + "</p>",
     ]
     if crystalline:
@@ -709,7 +710,7 @@ def _write_report(out: str, result: dict, figure: str | None) -> str:
                  "</th><th class='quote'>the paper says</th><th class='packing'>packing</th><th>seeds</th>"
                  "<th>deciding figure: mean [95 %] (threshold)</th><th class='rule'>reason</th></tr>")
     for c in result["claims"]:
-        cells = " ".join(f"<span class='{_VERDICT_CLASS.get(c['verdicts'][s], '')}' title='seed {s}'>"
+        cells = " ".join(f"<span class='{VERDICT_CLASS.get(c['verdicts'][s], '')}' title='seed {s}'>"
                          f"{html.escape(c['verdicts'][s][:4])}</span>" for s in seeds)
         fig_text = "—"
         if np.isfinite(c["figure_mean"]):
@@ -718,18 +719,18 @@ def _write_report(out: str, result: dict, figure: str | None) -> str:
                 fig_text += f" (the paper: {c['threshold']:.3g})"
             elif np.isfinite(c["threshold"]):
                 fig_text += f" ({'>' if c['holds_above'] else '<'} {c['threshold']:.3g} holds)"
-        parts.append(f"<tr><td class='verdict {_VERDICT_CLASS.get(c['verdict'], '')}'>{html.escape(c['verdict'])}"
-                     f"</td>{_quote_cells(c)}<td>{cells}</td><td>{html.escape(fig_text)}</td>"
+        parts.append(f"<tr><td class='verdict {VERDICT_CLASS.get(c['verdict'], '')}'>{html.escape(c['verdict'])}"
+                     f"</td>{quote_cells(c)}<td>{cells}</td><td>{html.escape(fig_text)}</td>"
                      f"<td class='rule'>{html.escape(c['reason'])}</td></tr>")
     parts.append("</table>")
     if figure:
-        parts.append("<h2>Deciding figures per seed</h2>" + _embed(figure))
+        parts.append("<h2>Deciding figures per seed</h2>" + embed(figure))
     if result.get("paper_z"):
         parts.append(paper_z_html(result["paper_z"]))
     else:
         parts.append("<h2>At the paper's Z</h2><p>Not run (<code>--paper-z</code>). " + html.escape(PAPER_Z_2D)
                      + "</p>")
-    return _write_html(os.path.join(out, "report.html"), "granmech: the claims over seeds", parts)
+    return write_html(os.path.join(out, "report.html"), "granmech: the claims over seeds", parts)
 
 
 __all__ = ["AGREEMENT", "PAPER_Z_PROTOCOLS", "ensemble_verdict", "paper_z", "parse_seeds", "read_at", "reproduce_seeds",
