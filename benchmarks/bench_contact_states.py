@@ -32,7 +32,7 @@ from granmech.contacts import detect_contacts
 from granmech.io import read_packing
 from granmech.laws import HertzMindlin
 from granmech.runs.loading import CompressionPath, DriverState, _control, run_path
-from granmech.engines import relaxation
+from granmech.engines import relaxation_integrator
 from granmech.engines.relaxation import RelaxationSolver
 from granmech.engines.newton import IncrementSolver
 from granmech.mechanics.system import start_state
@@ -113,7 +113,7 @@ def compare(newton, relaxed) -> dict:
 
 def diagnose(start, strain: float, increment: float, inertial: float):
     """The step-by-step law: contacts on the cone at the end of each increment's loading and after it."""
-    real = relaxation._integrate
+    real = relaxation_integrator._integrate
     log = []
 
     def at_cone(args):
@@ -128,7 +128,7 @@ def diagnose(start, strain: float, increment: float, inertial: float):
             first = list(args)
             first[29], first[31] = -1.0, min(int(math.ceil(np.abs(remaining).max() / rate)) + 1, max_steps)
             out = real(*first)
-            if out[0] == relaxation._REBUILD or np.any(remaining != 0):
+            if out[0] == relaxation_integrator._REBUILD or np.any(remaining != 0):
                 return out
             log.append(("loaded", *at_cone(args)))
             args[31] = max_steps - out[1]
@@ -136,16 +136,16 @@ def diagnose(start, strain: float, increment: float, inertial: float):
             res = (res[0], res[1] + out[1]) + tuple(res[2:])
         else:
             res = real(*args)
-        if res[0] == relaxation._CONVERGED:
+        if res[0] == relaxation_integrator._CONVERGED:
             log.append(("relaxed", *at_cone(args)))
         return res
 
-    relaxation._integrate = wrapped
+    relaxation_integrator._integrate = wrapped
     try:
         eng = RelaxationSolver(LAW, inertial_number=inertial, contact_law="step")
         run_path(eng, start, CompressionPath(69e3, control="strain", increment=increment, max_axial_strain=strain))
     finally:
-        relaxation._integrate = real
+        relaxation_integrator._integrate = real
     return log
 
 

@@ -54,7 +54,7 @@ from granmech.generation.compaction import generate_packing, make_radii
 from granmech.io import read_packing
 from granmech.laws import HertzMindlin, make_law
 from granmech.runs.loading import CompressionPath, run_path
-from granmech.engines import relaxation
+from granmech.engines import relaxation, relaxation_forces, relaxation_integrator
 from granmech.mechanics.kinematics import voigt_pairs
 from granmech.engines.relaxation import RelaxationSolver
 from granmech.engines.newton import IncrementSolver
@@ -261,13 +261,13 @@ def updates(args):
         radii = np.ascontiguousarray(pk.radii)
         call = (kind, p, x, radii, pk.cell.copy(), i, j, shift, False, active, ov_old, l_old, ft, fn, sliding,
                 dtheta, turn, force, torque, sig, work, trial, kt, False)
-        relaxation._forces(*call)
+        relaxation_forces._forces(*call)
         n_c = int(active.sum())
         reps = max(3, int(3e6 / len(i)))
 
         def forces():
             for _ in range(reps):
-                relaxation._forces(*call)
+                relaxation_forces._forces(*call)
             return reps
 
         # whole steps: the cell held, no convergence test (the state of the pairs above)
@@ -276,7 +276,7 @@ def updates(args):
         ns = 6
 
         def steps():
-            out = relaxation._integrate(
+            out = relaxation_integrator._integrate(
                 kind, p, x, v, w, th, radii, mass, inertia, pk.cell.copy(), pk.origin.copy(), i, j, shift, False,
                 active, ov_old, l_old, ft, fn, sliding, voigt_pairs(3), np.zeros(ns, dtype=bool), np.zeros(ns),
                 np.zeros(ns), np.ones(ns), 0.0, 0.5, 0.5, -1.0, skin, reps, 1e-2, np.zeros(ns), False,

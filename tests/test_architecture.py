@@ -155,7 +155,7 @@ MAX_LINES = 800
 #: ... except these, each waiting for its split, at most its present length (a ratchet:
 #: a split lowers or removes its entry; none may grow, and no other may pass the limit)
 OVERSIZED = {
-    "engines.relaxation": 1528, "ensembles.sweep": 1461,
+    "ensembles.sweep": 1461,
     "generation.compaction": 1412, "study.figures": 1079, "cli": 1079, "io.lammps": 939, "engines.newton": 915,
     "runs.runner": 819,
 }

@@ -14,7 +14,7 @@ from granmech.io import read_packing
 from granmech.laws import HertzMindlin, LinearBonded, kernels
 from granmech.laws.base import ContactState
 from granmech.runs.loading import CompressionPath, run_path
-from granmech.engines import relaxation
+from granmech.engines import relaxation_forces
 from granmech.engines.relaxation import RelaxationSolver
 from granmech.engines.newton import IncrementSolver
 from granmech.mechanics.system import Control, start_state
@@ -59,7 +59,7 @@ def _one_by_one(kind, p, overlap0, fs0, sliding0, r, dn, dt, ft0, pieces=False):
     for k in range(c):
         fn0 = kernels.normal_force(kind, p, overlap0[k], r[k]) if kind != kernels.BONDED else 0.0
         if not pieces:
-            fn[k], sliding[k], lost[k] = relaxation.update_contact(kind, p, overlap0[k], fn0, fs0[k], sliding0[k],
+            fn[k], sliding[k], lost[k] = relaxation_forces.update_contact(kind, p, overlap0[k], fn0, fs0[k], sliding0[k],
                                                                    r[k], overlap0[k] + dn[k], dt[k], ft0[k], np.nan,
                                                                    ft[k])
             continue
@@ -78,7 +78,7 @@ def test_both_engines_get_bit_identical_forces_from_one_state_and_approach(dim, 
     """Newton's law update (the laws' array method) and the relaxation engine's step
     loop call one compiled kernel: from the same contact state and approach increment
     the forces agree bit for bit -- sticking, sliding and separating contacts alike."""
-    assert relaxation.update_contact is kernels.update_contact
+    assert relaxation_forces.update_contact is kernels.update_contact
     rng = np.random.default_rng(dim)
     c = 400
     radii = rng.uniform(2e-4, 4e-4, 2 * c)
@@ -224,13 +224,13 @@ def test_rigid_rotation_changes_no_contact_force(dim, bonded_disks, yade_confine
     force, torque, sig = np.zeros((n, dim)), np.zeros((n, rot)), np.zeros((dim, dim))
     dtheta = np.tile(axis * step_angle, (n, 1))
     turn = np.zeros((n, dim, dim))
-    relaxation._turns(dtheta, turn)
+    relaxation_forces._turns(dtheta, turn)
     work = np.zeros((6, dim))
     for k in range(1, steps + 1):
         q = rotation(k * step_angle)
         x = pk.positions @ q.T
         cell = q @ pk.cell
-        relaxation._forces(kind, p, x, pk.radii, cell, i, j, shift, False, active, ov_old, l_old, ft, fn, sliding,
+        relaxation_forces._forces(kind, p, x, pk.radii, cell, i, j, shift, False, active, ov_old, l_old, ft, fn, sliding,
                            dtheta, turn, force, torque, sig, work, trial, kt, False)
     q = rotation(angle)
     on = active.copy()

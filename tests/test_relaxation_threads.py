@@ -1,4 +1,4 @@
-"""The relaxation engine's parallel loops (granmech.engines.relaxation._forces3,
+"""The relaxation engine's parallel loops (granmech.engines.relaxation_forces._forces3,
 _advance): the same path, bit for bit, on one thread or two; solver.threads and
 --threads checked in one line."""
 
@@ -11,7 +11,7 @@ import pytest
 from conftest import cli_result
 from granmech.errors import GranmechError
 from granmech.runs.loading import CompressionPath, run_path
-from granmech.engines import relaxation
+from granmech.engines import relaxation_integrator
 from granmech.engines.relaxation import RelaxationSolver
 from test_relaxation import GLASS, yade_state  # noqa: F401  (a fixture)
 
@@ -28,11 +28,11 @@ def paths(yade_state):  # noqa: F811  (test_relaxation's fixture, imported)
     threads, every pair count parallel (PAIRS_PER_THREAD = 1)."""
     assert numba.config.NUMBA_NUM_THREADS >= 2  # (CI's two cores: otherwise 2 would mean 1)
     mp = pytest.MonkeyPatch()
-    mp.setattr(relaxation, "PAIRS_PER_THREAD", 1)
+    mp.setattr(relaxation_integrator, "PAIRS_PER_THREAD", 1)
     try:
         out = {}
         for threads in (1, 2):
-            assert relaxation.kernel_threads_for(threads, len(yade_state.contacts.i) + 100) == threads
+            assert relaxation_integrator.kernel_threads_for(threads, len(yade_state.contacts.i) + 100) == threads
             ss, ds, records = run_path(RelaxationSolver(GLASS, threads=threads), yade_state,
                                        CompressionPath(69e3, control="strain", increment=1e-4, max_axial_strain=3e-4))
             assert ds.status.startswith("reached axial strain")
@@ -51,10 +51,10 @@ def test_one_and_two_threads_give_the_same_bits(paths):
 
 
 def test_small_packings_run_on_fewer_threads():
-    assert relaxation.kernel_threads_for(2, 3999) == 1
-    assert relaxation.kernel_threads_for(2, 4000) == 2
-    assert relaxation.kernel_threads_for(1, 10**6) == 1
-    assert relaxation.kernel_threads_for(2, 0) == 1
+    assert relaxation_integrator.kernel_threads_for(2, 3999) == 1
+    assert relaxation_integrator.kernel_threads_for(2, 4000) == 2
+    assert relaxation_integrator.kernel_threads_for(1, 10**6) == 1
+    assert relaxation_integrator.kernel_threads_for(2, 0) == 1
 
 
 @pytest.mark.parametrize("bad", [0, -2, 1.5, True, "2"])

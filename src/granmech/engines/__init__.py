@@ -3,8 +3,9 @@
 What lives here: :mod:`~granmech.engines.newton` (:class:`IncrementSolver`: every
 increment in exact static equilibrium, Eqs. 32-33, by Newton with the sparse tangent;
 it solves the kinematic hypotheses' increments too), :mod:`~granmech.engines.relaxation`
-(:class:`RelaxationSolver`: matrix-free damped dynamics to relaxed states, its compiled
-force loop and integrator) and :mod:`~granmech.engines.registry` (:func:`make_solver`,
+(:class:`RelaxationSolver`: matrix-free damped dynamics to relaxed states) with its
+compiled kernels, :mod:`~granmech.engines.relaxation_forces` (the force pass) and
+:mod:`~granmech.engines.relaxation_integrator` (the damped time loop), and :mod:`~granmech.engines.registry` (:func:`make_solver`,
 the one place a path's solver is built).
 
 May import: the core (:mod:`granmech.packing`, :mod:`granmech.contacts`, ...),
