@@ -75,7 +75,7 @@ folder = "trivial"
 def _cluster_start(workers: int) -> float:
     """Seconds to start (and have ready) the local cluster of a sweep on ``workers``
     processes (granmech.ensembles.sweep.DaskBackend's, started the same way)."""
-    from granmech.ensembles.sweep import DaskBackend
+    from granmech.ensembles.tasks import DaskBackend
 
     t0 = time.perf_counter()
     client, cluster = DaskBackend(workers=workers)._client()
@@ -92,7 +92,9 @@ def _records(folder: str) -> list[dict]:
 
 
 def bench_efficiency(tmp: str, workers: int, n: int, pressures: list, seeds: list) -> dict:
-    from granmech.ensembles.sweep import DaskBackend, load_sweep, run_case, run_sweep
+    from granmech.ensembles.tasks import DaskBackend, run_case
+    from granmech.ensembles.sweep_file import load_sweep
+    from granmech.ensembles.sweep import run_sweep
 
     path = os.path.join(tmp, "real.toml")
     with open(path, "w", encoding="utf-8") as fh:
@@ -140,7 +142,9 @@ def _children_cpu() -> float:
 
 def _trivial_sweep(tmp: str, name: str, count: int, workers: int) -> tuple[float, float, int]:
     """(wall time, the cases' own time, failures) of a sweep of ``count`` trivial cases."""
-    from granmech.ensembles.sweep import DaskBackend, load_sweep, run_sweep
+    from granmech.ensembles.tasks import DaskBackend
+    from granmech.ensembles.sweep_file import load_sweep
+    from granmech.ensembles.sweep import run_sweep
 
     path = os.path.join(tmp, f"{name}.toml")
     with open(path, "w", encoding="utf-8") as fh:

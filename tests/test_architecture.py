@@ -155,8 +155,7 @@ MAX_LINES = 800
 #: ... except these, each waiting for its split, at most its present length (a ratchet:
 #: a split lowers or removes its entry; none may grow, and no other may pass the limit)
 OVERSIZED = {
-    "ensembles.sweep": 1461,
-    "generation.compaction": 1412, "study.figures": 1079, "cli": 1079, "io.lammps": 939, "engines.newton": 915,
+    "generation.compaction": 1412, "study.figures": 1079, "cli": 1076, "io.lammps": 939, "engines.newton": 915,
     "runs.runner": 819,
 }
 
@@ -177,7 +176,7 @@ MAX_FUNCTION_LINES = 80
 LONG_FUNCTIONS = {
     "engines.newton:step": 263, "cli:build_parser": 186, "study.reproduce:_study": 171, "io.lammps:read_data": 125,
     "generation.compaction:_fire_steps": 127, "study.claims:_inputs": 122, "runs.loading:run_path": 107,
-    "study.figures:fig9_rho": 107, "engines.relaxation:compact": 95, "ensembles.sweep:_case_config": 94,
+    "study.figures:fig9_rho": 107, "engines.relaxation:compact": 95, "ensembles.sweep_file:_case_config": 94,
     "engines.relaxation:step": 92, "io.yade:read": 90, "cli:_cmd_moduli": 86, "cli:_cmd_pack": 85,
     "study.figures:fig2_stress_strain": 83, "generation.compaction:_solve_by_dissection": 81,
 }

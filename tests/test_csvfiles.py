@@ -43,10 +43,11 @@ def test_a_missing_value_is_an_empty_cell_and_floats_keep_their_digits(tmp_path)
 def test_sweep_summary_leaves_the_interval_of_a_single_case_empty(tmp_path):
     """docs/sweep.md: std and ci95 are "empty for a single case" (they were written nan)."""
     from granmech.ensembles import sweep
+    from granmech.ensembles import statistics
 
     rows = [{"p": 1.0, "seed": s, "status": "ok", "x": v} for s, v in enumerate([1.0, 2.0])]
     rows += [{"p": 2.0, "seed": 0, "status": "ok", "x": 10.0}, {"p": 3.0, "seed": 0, "status": "error", "x": None}]
-    summary = sweep.summarize(rows, ["p"])
+    summary = statistics.summarize(rows, ["p"])
     path = str(tmp_path / "summary.csv")
     sweep._write_csv(path, summary, sweep._columns(summary, tail=()))
     out = {r["p"]: r for r in _rows(path)}

@@ -202,7 +202,8 @@ def test_a_kill_and_resume_leave_only_the_files_the_run_keeps(tmp_path, referenc
 def test_a_sweep_folder_another_process_works_in_is_refused_and_nothing_written(tmp_path):
     from test_sweep import _grid, _write
 
-    from granmech.ensembles.sweep import load_sweep, run_sweep
+    from granmech.ensembles.sweep_file import load_sweep
+    from granmech.ensembles.sweep import run_sweep
 
     sweep = load_sweep(str(_write(tmp_path, _grid(pressures="[17.25e3]", seeds="[0]"))))
     holder = _holding(Path(sweep.folder))

@@ -23,9 +23,12 @@ import pytest
 
 from conftest import cli_result
 from granmech.ensembles import sweep as sweep_module
+from granmech.ensembles import tasks
 from granmech.errors import GranmechError
-from granmech.ensembles.sweep import (DaskBackend, SerialBackend, describe_sweep_schema, fit_power_law, load_sweep, lost_result,
-                            mean_ci95, run_case, run_sweep, summarize)
+from granmech.ensembles.tasks import DaskBackend, SerialBackend, lost_result, run_case
+from granmech.ensembles.sweep import describe_sweep_schema, run_sweep
+from granmech.ensembles.statistics import fit_power_law, mean_ci95, summarize
+from granmech.ensembles.sweep_file import load_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -240,7 +243,7 @@ def test_a_failing_case_is_recorded_and_not_fatal(tmp_path, capsys, monkeypatch)
     text = _grid(pressures="[17.25e3]", seeds="[0]").replace("pressure = [17.25e3]", "pressure = [17.25e3]\n"
                                                              "n = [36, 3]").replace("n = 36\n", "")
     path = _write(tmp_path, text)
-    monkeypatch.setattr(sweep_module, "DaskBackend", lambda *args: SerialBackend())
+    monkeypatch.setattr(tasks, "DaskBackend", lambda *args: SerialBackend())
     rc, out, err = cli_result(capsys, "sweep", path, "--quiet")
     assert rc == 1
     assert err.count("\n") == 1 and err.startswith("granmech: error: 1 of 2 cases failed (first: 3 particles are "
@@ -372,7 +375,7 @@ def test_the_sweep_offers_every_hypothesis_with_the_same_numbers():
     from granmech.generation.compaction import generate_packing, make_radii
     from granmech.laws import make_law
     from granmech.hypotheses.registry import METHODS, estimate_moduli
-    from granmech.ensembles.sweep import MODULI_METHODS
+    from granmech.ensembles.sweep_file import MODULI_METHODS
     import numpy as np
 
     assert set(MODULI_METHODS) == set(METHODS)

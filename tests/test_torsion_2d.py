@@ -88,7 +88,7 @@ def test_run_and_moduli_accept_torsion_in_3d(tmp_path, capsys, monkeypatch):
 
 
 def test_a_sweep_gives_the_same_reason(tmp_path):
-    from granmech.ensembles.sweep import load_sweep
+    from granmech.ensembles.sweep_file import load_sweep
 
     path = tmp_path / "sweep.toml"
     path.write_text("[base]\ndim = 2\nn = 36\ndiameter = 12.7e-3\nshear_modulus = 2.1e9\npoisson_ratio = 0.1\n"

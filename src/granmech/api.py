@@ -318,13 +318,19 @@ def reproduce(out: str, *, quick: bool = False, particles: int | None = None, se
 
 
 def sweep(path: str, *, workers: int | None = None, scheduler: str | None = None, resume: bool = False,
-          progress=None):
+          progress=None, note=None):
     """A sweep file's cases on Dask (``granmech sweep``): a local cluster of ``workers``
     processes, or the scheduler at ``scheduler``; returns the outcome (``.total``,
-    ``.computed``, ``.failed``, ``.files``)."""
-    from .ensembles.sweep import DaskBackend, load_sweep, run_sweep
+    ``.computed``, ``.failed``, ``.files``).  ``note(text)``, if given, hears a note on the
+    workers (e.g. more asked for than there are cores); Dask's own messages go to the
+    sweep folder's ``dask.log``, never to stderr."""
+    from .ensembles.sweep import run_sweep
+    from .ensembles.sweep_file import load_sweep
+    from .ensembles.tasks import DaskBackend
 
-    spec = load_sweep(os.fspath(path))
     backend = DaskBackend(scheduler, workers)
+    spec = load_sweep(os.fspath(path))
     backend.log = os.path.join(spec.folder, "dask.log")
+    if note is not None and getattr(backend, "note", ""):
+        note(backend.note)
     return run_sweep(spec, backend, resume=resume, progress=progress)

@@ -779,15 +779,12 @@ def _cmd_reproduce(args) -> int:
 # ------------------------------------------------------------------ sweep
 def _cmd_sweep(args) -> int:
     """Run a sweep file's cases on dask.distributed; tables, figures and error bars."""
+    from .api import sweep
     from .errors import RunError
-    from .ensembles.sweep import DaskBackend, load_sweep, run_sweep
 
     _check_input_file(args.sweep, "a TOML sweep file (e.g. examples/sweep_pressure.toml)")
-    backend = DaskBackend(args.scheduler, args.workers)
-    sweep = load_sweep(args.sweep)
-    backend.log = os.path.join(sweep.folder, "dask.log")  # (Dask's warnings: never on stderr)
-    _note(getattr(backend, "note", ""))
-    outcome = run_sweep(sweep, backend, resume=args.resume, progress=_progress(args.quiet))
+    outcome = sweep(args.sweep, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                    progress=_progress(args.quiet), note=_note)
     _end_progress(args.quiet)
     print(f"{outcome.total} cases: {outcome.computed} computed, {outcome.skipped} finished before, "
           f"{outcome.failed} failed ({outcome.seconds:.1f} s)")

@@ -90,7 +90,7 @@ def _backend(workers: int | None, scheduler: str | None, out: str):
     (a local cluster of ``workers``, default the usable cores, at most one per core:
     :mod:`granmech.runtime.parallel`; or ``scheduler``), Dask's warnings recorded in
     ``out/dask.log``."""
-    from .sweep import DaskBackend, SerialBackend
+    from .tasks import DaskBackend, SerialBackend
 
     if scheduler is None and workers == 1:
         return SerialBackend()
@@ -143,7 +143,7 @@ def ensemble_verdict(verdicts: list[str], figures: list[float], threshold: float
         The holding side of the threshold.
     """
     from ..study.claims.statements import FAILS, HOLDS, UNDETERMINED, VERDICTS
-    from .sweep import mean_ci95
+    from .statistics import mean_ci95
 
     n = len(verdicts)
     # the most frequent verdict; a tie broken by the order of VERDICTS (not by hashing)
@@ -176,7 +176,7 @@ def summarize(summaries: dict[int, dict]) -> list[dict]:
     deciding figure, the frequencies, the figure's mean and 95 % interval, the ensemble
     verdict (:func:`ensemble_verdict`)."""
     from ..study.sizes import by_statement
-    from .sweep import mean_ci95
+    from .statistics import mean_ci95
 
     out = []
     for first, per in by_statement({seed: summary["claims"] for seed, summary in summaries.items()}):

@@ -45,8 +45,8 @@ from ..io import describe_extensions
 from ..laws import LAWS, RotationalSprings, make_law
 from ..laws.hertz_mindlin import TANGENTIAL_VARIANTS
 from .loading import LOADING_KEYS, CompressionPath, check_loading
-from .schema import (REQUIRED, Interval, Key, _bad, _close, _key, _missing, _name, _quoted, _show, _suggest,
-                     check_value)
+from .schema import (REQUIRED, Interval, Key, _bad, _key, _missing, _name, _quoted, check_value, closest_name,
+                     show_value, suggest_name)
 
 #: the keys a resumed run may change (its stop criteria); every other key of a resumed
 #: run's configuration must be the one it started with
@@ -130,12 +130,12 @@ SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for sect
 def _table(raw: dict, section: str, origin: str) -> dict:
     value = raw.get(section, {})
     if not isinstance(value, dict):
-        raise _bad(section, f"must be a table ([{section}]), got {_show(value)}", origin)
+        raise _bad(section, f"must be a table ([{section}]), got {show_value(value)}", origin)
     for name in value:
         if name not in SCHEMA[section]:
-            fix = _suggest(name, SCHEMA[section])
+            fix = suggest_name(name, SCHEMA[section])
             owners = [other for other, keys in SCHEMA.items() if name in keys]
-            if owners and not _close(name, SCHEMA[section]):
+            if owners and not closest_name(name, SCHEMA[section]):
                 fix = f"{_name(name)} is a key of [{owners[0]}]"
             raise _bad(f"{section}.{_name(name)}", f"unknown key in [{section}]; {fix}", origin)
     return value
@@ -217,11 +217,11 @@ def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
     """
     origin = "config: "
     if not isinstance(raw, dict):
-        raise GranmechError(f"config: must be a table of sections ({', '.join(SCHEMA)}), got {_show(raw)}")
+        raise GranmechError(f"config: must be a table of sections ({', '.join(SCHEMA)}), got {show_value(raw)}")
     for section in raw:
         if section not in SCHEMA:
             owners = [s for s, keys in SCHEMA.items() if section in keys]
-            fix = f"a key of [{owners[0]}], not a section" if owners else _suggest(section, SCHEMA)
+            fix = f"a key of [{owners[0]}], not a section" if owners else suggest_name(section, SCHEMA)
             raise _bad(_name(section), f"unknown section; {fix}")
     tables = {section: _table(raw, section, origin) for section in SCHEMA}
 
@@ -237,7 +237,7 @@ def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
         packing_file = os.path.join(base, packing["file"])
         if not os.path.isfile(packing_file):
             reason = "is a directory, not a packing file" if os.path.isdir(packing_file) else "no such file"
-            raise _bad("packing.file", f"{reason}: {_show(packing_file)}")
+            raise _bad("packing.file", f"{reason}: {show_value(packing_file)}")
 
     law_table = tables["law"]
     name = check_value(SCHEMA["law"]["name"], law_table["name"]) if "name" in law_table else None
@@ -275,7 +275,7 @@ def config_from_dict(raw: dict, base: str = ".") -> RunConfig:
 
 
 def _shown_path(path: str) -> str:
-    return path if path.isprintable() else _show(path)
+    return path if path.isprintable() else show_value(path)
 
 
 def load_config(path: str) -> RunConfig:
@@ -400,9 +400,9 @@ def describe_schema() -> str:
             elif key.default is None:
                 default = "—"
             elif isinstance(key.default, tuple):
-                default = _show(list(key.default))
+                default = show_value(list(key.default))
             else:
-                default = _show(key.default)
+                default = show_value(key.default)
             doc = (f"({key.law} law) " if key.law else "") + key.doc
             rows.append("| " + " | ".join(_cell(c) for c in (
                 f"`{key.path}`", kind_names[key.kind], allowed, key.unit or "—", default, doc)) + " |")

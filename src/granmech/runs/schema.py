@@ -151,7 +151,7 @@ def _number(x: float) -> str:
     return "inf" if x == math.inf else "-inf" if x == -math.inf else f"{x:.6g}"
 
 
-def _show(value: object, depth: int = 0) -> str:
+def show_value(value: object, depth: int = 0) -> str:
     """A value as TOML would write it, on one line and short."""
     if depth > 2:
         return "..."
@@ -165,10 +165,11 @@ def _show(value: object, depth: int = 0) -> str:
     elif isinstance(value, float):
         text = repr(value)
     elif isinstance(value, (list, tuple)):
-        text = "[" + ", ".join(_show(v, depth + 1) for v in list(value)[:6]) + (", ...]" if len(value) > 6 else "]")
+        text = ("[" + ", ".join(show_value(v, depth + 1) for v in list(value)[:6])
+                + (", ...]" if len(value) > 6 else "]"))
     elif isinstance(value, dict):
         items = list(value.items())[:6]
-        text = "{" + ", ".join(f"{_name(k)} = {_show(v, depth + 1)}" for k, v in items) + "}"
+        text = "{" + ", ".join(f"{_name(k)} = {show_value(v, depth + 1)}" for k, v in items) + "}"
     else:
         iso = getattr(value, "isoformat", None)  # TOML dates and times
         text = iso() if callable(iso) else "None" if value is None else f"<{type(value).__name__}>"
@@ -179,14 +180,14 @@ def _name(name: object) -> str:
     """A key or section name, quoted where TOML would quote it."""
     if isinstance(name, str) and re.fullmatch(r"[A-Za-z0-9_-]+", name):
         return name
-    return _show(str(name))
+    return show_value(str(name))
 
 
 def _bad(where: str, problem: str, origin: str = "config: ") -> GranmechError:
     return GranmechError(f"{origin}{where}: {problem}")
 
 
-def _close(name: object, candidates) -> str | None:
+def closest_name(name: object, candidates) -> str | None:
     """The candidate ``name`` is most likely a misspelling of (case aside), or None."""
     lower = {str(c).lower(): c for c in candidates}
     text = str(name).strip().lower()
@@ -196,8 +197,8 @@ def _close(name: object, candidates) -> str | None:
     return lower[close[0]] if close else None
 
 
-def _suggest(name: object, candidates, quote=str) -> str:
-    close = _close(name, candidates)
+def suggest_name(name: object, candidates, quote=str) -> str:
+    close = closest_name(name, candidates)
     return f"did you mean {quote(close)}?" if close else f"use one of {', '.join(map(quote, candidates))}"
 
 
@@ -254,8 +255,8 @@ def check_value(key: Key, value: object, origin: str = "config: ") -> object:
         if isinstance(value, str) and value in key.choices:
             return value
         problem = "must be " + _expected(key)
-        if isinstance(value, str) and _close(value, key.choices):
-            hint = _suggest(value, key.choices, json.dumps)
+        if isinstance(value, str) and closest_name(value, key.choices):
+            hint = suggest_name(value, key.choices, json.dumps)
     elif key.kind == "path":
         if isinstance(value, str) and value and "\0" not in value:
             return value
@@ -272,7 +273,7 @@ def check_value(key: Key, value: object, origin: str = "config: ") -> object:
             problem = "must be " + _expected(key)
     else:  # pragma: no cover - a declaration error
         raise AssertionError(f"unknown kind {key.kind!r} of {key.path}")
-    raise _bad(key.path, f"{problem}, got {_show(value)}" + (f"; {hint}" if hint else ""), origin)
+    raise _bad(key.path, f"{problem}, got {show_value(value)}" + (f"; {hint}" if hint else ""), origin)
 
 
 def _missing(key: Key, origin: str = "config: ") -> GranmechError:
