@@ -66,7 +66,8 @@ import numpy as np
 from scipy.special import sph_harm_y
 
 from granmech.contacts import detect_contacts
-from granmech.generation.compaction import carry_state, find_rattlers, generate_packing, make_radii
+from granmech.generation.compaction import carry_state, generate_packing, make_radii
+from granmech.generation.confinement import find_rattlers
 from granmech.laws import make_law
 from granmech.order import local_psi6, packing_order
 from granmech.packing import Packing

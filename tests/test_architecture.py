@@ -139,7 +139,7 @@ def test_the_checker_sees_a_cycle_and_an_upward_import():
     """(The checks above could not fail if the import reader missed imports.)"""
     assert "mechanics.system" in GRAPH["engines.newton"]  # a module-level relative import
     # a deferred import inside a function is read too: the CLI's commands import lazily
-    assert any(t.startswith("study.") for t in GRAPH["cli"])
+    assert any(t.startswith("study.") for t in GRAPH["cli.commands"])
     assert _layer("engines.newton") > _layer("mechanics.system")
 
 
@@ -155,7 +155,7 @@ MAX_LINES = 800
 #: ... except these, each waiting for its split, at most its present length (a ratchet:
 #: a split lowers or removes its entry; none may grow, and no other may pass the limit)
 OVERSIZED = {
-    "generation.compaction": 1412, "study.figures": 1079, "cli": 1076, "io.lammps": 939, "engines.newton": 915,
+    "study.figures": 1079, "io.lammps": 939, "engines.newton": 915,
     "runs.runner": 819,
 }
 
@@ -175,10 +175,10 @@ MAX_FUNCTION_LINES = 80
 #: ... and these, each at most its present length until it is split (a ratchet)
 LONG_FUNCTIONS = {
     "engines.newton:step": 263, "cli:build_parser": 186, "study.reproduce:_study": 171, "io.lammps:read_data": 125,
-    "generation.compaction:_fire_steps": 127, "study.claims:_inputs": 122, "runs.loading:run_path": 107,
+    "generation.fire:_fire_steps": 127, "study.claims:_inputs": 122, "runs.loading:run_path": 107,
     "study.figures:fig9_rho": 107, "engines.relaxation:compact": 95, "ensembles.sweep_file:_case_config": 94,
-    "engines.relaxation:step": 92, "io.yade:read": 90, "cli:_cmd_moduli": 86, "cli:_cmd_pack": 85,
-    "study.figures:fig2_stress_strain": 83, "generation.compaction:_solve_by_dissection": 81,
+    "engines.relaxation:step": 92, "io.yade:read": 90, "cli.commands:_cmd_moduli": 86,
+    "study.figures:fig2_stress_strain": 83, "generation.confinement:_solve_by_dissection": 81,
 }
 
 

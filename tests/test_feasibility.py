@@ -26,9 +26,11 @@ import pytest
 
 from conftest import cli_result, hm_law
 from granmech.generation import compaction as generation
+from granmech.generation import fire
 from granmech.errors import GranmechError
-from granmech.generation.compaction import (GENERATION_COST, GENERATION_TIME_LIMIT_S, check_generation_cost, generation_cost,
-                                 make_radii)
+from granmech.generation.feasibility import (GENERATION_COST, GENERATION_TIME_LIMIT_S, check_generation_cost,
+                                             generation_cost)
+from granmech.generation.compaction import make_radii
 from granmech.runtime.parallel import local_workers, usable_cores
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -213,7 +215,7 @@ def test_generation_says_what_it_does_before_any_work(protocol):
 
 
 def test_the_pack_reporter_shows_its_first_message_at_once(capsys):
-    from granmech.cli import _progress
+    from granmech.cli.options import _progress
 
     report = _progress(False)
     report("placing 10 disks (frictionless compaction)")
@@ -227,7 +229,7 @@ def test_fire_reports_every_second(monkeypatch):
     monkeypatch.setattr(generation.time, "perf_counter", lambda: next(clock))
     messages = []
     radii = make_radii(40, 2, 1.0, 1.0 / 1.4, 0.5)
-    generation._fire_barostat(np.random.default_rng(0).uniform(0, 6, (40, 2)), radii / 2 / radii.mean(),
+    fire._fire_barostat(np.random.default_rng(0).uniform(0, 6, (40, 2)), radii / 2 / radii.mean(),
                               np.eye(2) * 6.0, 1e-2, ftol=1e-3, max_steps=30, progress=messages.append)
     assert 5 <= len(messages) <= 15 and all(m.startswith("structure: step ") for m in messages)
 

@@ -12,7 +12,8 @@ import pytest
 from conftest import D2D, D3D, KN, KS, P2D, P3D, bonded_law, generate, hm_law
 from granmech.contacts import detect_contacts
 from granmech.errors import GranmechError
-from granmech.generation.compaction import find_rattlers, generate_packing, make_radii
+from granmech.generation.confinement import find_rattlers
+from granmech.generation.compaction import generate_packing, make_radii
 from granmech.laws import make_law
 from granmech.mechanics.assembly import particle_loads, stress
 from granmech.generation.presets import PRESETS, get_preset
@@ -242,7 +243,7 @@ def test_implausible_pressures_are_refused_before_generating(monkeypatch, dim, l
 def test_the_papers_presets_are_well_inside_the_plausible_overlaps():
     """The overlap scale of every preset and law is 20x or more above the lower end and
     9.5x or more below the upper end."""
-    from granmech.generation.compaction import OVERLAP_SCALE_RANGE, check_confinement, overlap_scale
+    from granmech.generation.feasibility import OVERLAP_SCALE_RANGE, check_confinement, overlap_scale
     from granmech.laws import make_law
 
     low, high = OVERLAP_SCALE_RANGE
@@ -257,7 +258,7 @@ def test_the_papers_presets_are_well_inside_the_plausible_overlaps():
 
 @pytest.mark.parametrize("fixture", ["gen2d_bonded", "gen3d_bonded", "gen2d_hm", "gen3d_hm"])
 def test_the_overlap_scale_estimates_the_mean_overlap(request, fixture):
-    from granmech.generation.compaction import overlap_scale
+    from granmech.generation.feasibility import overlap_scale
 
     res = request.getfixturevalue(fixture)
     law = bonded_law() if "bonded" in fixture else hm_law(res.packing.dim)
@@ -476,7 +477,7 @@ def _fire_state(dim, law_name, seed=0):
     """A dense random state in the reduced units of the relaxation (a sheared periodic
     cell, overlaps up to a large fraction of a diameter) and its neighbour list."""
     from granmech.contacts import candidate_pairs
-    from granmech.generation.compaction import _HARMONIC, _image_table, _ReducedForce
+    from granmech.generation.fire import _HARMONIC, _image_table, _ReducedForce
     from granmech.packing import Packing
 
     rng = np.random.default_rng(seed)
@@ -590,7 +591,7 @@ def test_the_compiled_fire_updates_are_the_numpy_updates_bit_for_bit():
 
 
 def test_the_image_table_is_numpys_unique_of_the_rows():
-    from granmech.generation.compaction import _image_table
+    from granmech.generation.fire import _image_table
 
     rng = np.random.default_rng(1)
     for d in (2, 3):
@@ -607,7 +608,7 @@ def test_the_image_table_is_numpys_unique_of_the_rows():
 # ----------------------------------------------------------------------------- the Newton solve of large packings
 def _newton_system_of(res, law, pressure):
     """The Newton system (matrix, rhs, nq, free) at a generated packing's equilibrium."""
-    from granmech.generation.compaction import _equilibrium, _newton_system
+    from granmech.generation.confinement import _equilibrium, _newton_system
 
     eq = _equilibrium(res.packing, law, pressure, res.rattlers.copy())
     mat, _, free, nq = _newton_system(eq, pressure)

@@ -75,7 +75,8 @@ def test_pack_n_of_one_size_disks_and_spheres(capsys, monkeypatch, tmp_path):
 def test_pack_n_of_other_sizes_is_said_exactly(capsys, monkeypatch, tmp_path):
     """Two sizes 1:2, half each, and preset A's spread: the least count is computed for
     these sizes, stated in the refusal, and accepted."""
-    from granmech.generation.compaction import make_radii, minimum_particles
+    from granmech.generation.compaction import make_radii
+    from granmech.generation.feasibility import minimum_particles
 
     two = minimum_particles(2, lambda m: make_radii(m, 2, 1e-3, 0.5, 0.5))
     out = tmp_path / "p.npz"

@@ -49,50 +49,115 @@ def read_packing(path: str, frame: int | None = None):
     return _read(os.fspath(path), frame)
 
 
+def _packing_spec(preset, given: dict, law, name):
+    """(preset or None, the sizes and pressure with the given values over the preset's,
+    the law): the part of :func:`generate_packing` that reads its arguments."""
+    from .generation.presets import get_preset
+
+    pre = get_preset(str(preset).upper()) if preset is not None else None
+    if pre is not None:
+        spec = {"dim": pre.dim, "n": pre.n_particles, "diameter": pre.diameter, "size_ratio": pre.size_ratio,
+                "small_fraction": pre.small_fraction, "pressure": pre.pressure, "polydispersity": pre.polydispersity}
+        law = law if law is not None else pre.geometry_law()
+    else:
+        needed = ("n", "dim", "diameter", "pressure") + (("law",) if law is None else ())
+        missing = [k for k in needed if (law if k == "law" else given[k]) is None]
+        if missing:
+            raise GranmechError(f"give {name('preset')} 'A', 'B' or 'C', or all of "
+                                f"{', '.join(map(name, needed[:-1]))} and {name(needed[-1])} "
+                                f"(missing: {', '.join(map(name, missing))})")
+        spec = {"size_ratio": 1.0, "small_fraction": 0.0, "polydispersity": 0.0}
+    spec.update({k: v for k, v in given.items() if v is not None})  # explicit values override the preset
+    ratio, frac = float(spec["size_ratio"]), float(spec["small_fraction"])
+    if given["size_ratio"] is not None and ratio != 1.0 and given["small_fraction"] is None and frac == 0.0:
+        raise GranmechError(f"{name('size_ratio')} does nothing without {name('small_fraction')} (the number "
+                            "fraction of small particles, in [0, 1])")
+    if given["small_fraction"] is not None and frac != 0.0 and given["size_ratio"] is None and ratio == 1.0:
+        raise GranmechError(f"{name('small_fraction')} does nothing without {name('size_ratio')} (the small/large "
+                            "diameter ratio, in (0, 1)): every particle would have the same size")
+    return pre, spec, law
+
+
 def generate_packing(preset: str | None = None, *, n: int | None = None, seed: int = 0, dim: int | None = None,
-                     diameter: float | None = None, size_ratio: float = 1.0, small_fraction: float = 0.0,
-                     pressure: float | None = None, law=None, threads: int | None = None, progress=None):
-    """A random periodic packing at an isotropic confining stress.
+                     diameter: float | None = None, size_ratio: float | None = None,
+                     small_fraction: float | None = None, polydispersity: float | None = None,
+                     pressure: float | None = None, law=None, protocol: str | None = None, check_cost: bool = True,
+                     threads: int | None = None, progress=None, option=None):
+    """A random periodic packing at an isotropic confining stress (``granmech pack``).
 
     Parameters
     ----------
     preset : {'A', 'B', 'C'}, optional
-        One of the paper's packings (Table 1), its sizes, pressure and protocol; ``n``
-        overrides its number of particles.  Without a preset give ``n``, ``dim``,
-        ``diameter`` (m; of the large particles), ``pressure`` (Pa) and ``law``, and
-        for two sizes ``size_ratio`` (small/large diameter, in (0, 1]) and
+        One of the paper's packings (Table 1): its sizes, pressure and protocol; any
+        other argument given overrides the preset's.  Without a preset give ``n``,
+        ``dim``, ``diameter`` (m; of the large particles), ``pressure`` (Pa) and ``law``,
+        and for two sizes ``size_ratio`` (small/large diameter, in (0, 1)) and
         ``small_fraction`` (number fraction of small particles): one-size disks pack
-        into a crystal.
+        into a crystal.  ``polydispersity``: a uniform spread of the diameters.
     seed : int
         Same seed, same packing (bit for bit).
     law : contact law, optional
         Its normal force-overlap relation compacts the packing (default: the preset's
         geometry law; required without a preset).
+    protocol : {'frictionless', 'frictional'}, optional
+        Default: the preset's, else frictionless; 'frictional' needs a law with friction.
+    check_cost : bool
+        Refuse a generation estimated past an hour or the memory (before any work).
     threads : int, optional
         Threads of the compiled loops (default every usable core; the same bits on any).
+    option : callable, optional
+        How a message names a parameter (default: its keyword; the CLI: its flag).
 
     Returns
     -------
-    granmech.generation.compaction.ConfinementResult
-        ``.packing``, ``.contacts``, ``.state``, ``.stress`` (Pa), ``.rattlers``.
-    """
-    from .generation.compaction import generate_packing as _generate, make_radii
-    from .generation.presets import get_preset
+    granmech.generation.confinement.ConfinementResult
+        ``.packing``, ``.contacts``, ``.state``, ``.stress`` (Pa), ``.rattlers``;
+        ``.info["spec"]`` the resolved sizes, pressure and protocol.
 
-    if preset is not None:
-        pre = get_preset(str(preset).upper())
-        count = pre.n_particles if n is None else int(n)
-        return _generate(count, pre.dim, pre.radii(seed=seed, n=count), law or pre.geometry_law(),
-                         pre.pressure if pressure is None else pressure, seed=seed,
-                         initial_fraction=pre.initial_fraction, protocol=pre.protocol, threads=threads,
-                         progress=progress)
-    missing = [k for k, v in (("n", n), ("dim", dim), ("diameter", diameter), ("pressure", pressure),
-                              ("law", law)) if v is None]
-    if missing:
-        raise GranmechError(f"generate_packing: give a preset ('A', 'B' or 'C'), or all of n, dim, diameter, "
-                            f"pressure and law (missing: {', '.join(missing)})")
-    radii = make_radii(int(n), int(dim), float(diameter), float(size_ratio), float(small_fraction))
-    return _generate(int(n), int(dim), radii, law, float(pressure), seed=seed, threads=threads, progress=progress)
+    Raises
+    ------
+    GranmechError
+        One line, before any work: a missing or contradictory size, too few particles
+        for a periodic cell, a pressure the law cannot hold, a frictional protocol
+        without friction, a generation past the time or memory limit.
+    """
+    import numpy as np
+
+    from .generation.compaction import generate_packing as _generate, make_radii
+    from .generation.feasibility import check_confinement, check_generation_cost, minimum_particles
+
+    name = option or (lambda key: key)
+    given = {"dim": dim, "n": n, "diameter": diameter, "size_ratio": size_ratio, "small_fraction": small_fraction,
+             "polydispersity": polydispersity, "pressure": pressure}
+    pre, spec, law = _packing_spec(preset, given, law, name)
+    dim, n, diameter, pressure = int(spec["dim"]), int(spec["n"]), float(spec["diameter"]), float(spec["pressure"])
+    ratio, frac, spread = float(spec["size_ratio"]), float(spec["small_fraction"]), float(spec["polydispersity"])
+    protocol = protocol or (pre.protocol if pre is not None else "frictionless")
+    if check_cost:  # (before any work: the estimate from the measured cost per particle)
+        check_generation_cost(n, dim, protocol)
+
+    def radii_of(count: int):
+        return make_radii(count, dim, diameter, ratio, frac, spread,
+                          rng=None if spread == 0 else np.random.default_rng(seed))
+
+    radii = radii_of(n)
+    phi0 = pre.initial_fraction if pre is not None else None
+    least = minimum_particles(dim, radii_of, phi0, protocol)  # (before any work, exactly for these sizes)
+    if n < least:
+        raise GranmechError(f"{name('n')} {n}: a periodic cell needs at least {least} of these particles (in the "
+                            "cell of fewer a particle would meet its own periodic image)")
+    # the pressure against the contact stiffness, before any work (the same check as the
+    # generation's, with the mean diameter)
+    check_confinement(law, pressure, 2.0 * float(np.mean(radii)), dim,
+                      what=name("pressure") if given["pressure"] is not None or pre is None
+                      else f"preset {pre.name}'s pressure")
+    if protocol == "frictional" and not (0 < getattr(law, "friction_coefficient", np.inf) < np.inf):
+        raise GranmechError(f"{name('protocol')} frictional compacts with friction: give a hertz-mindlin law "
+                            "with a friction angle (and load the packing with any law in a run)")
+    result = _generate(n, dim, radii, law, pressure, seed=seed, initial_fraction=phi0, progress=progress,
+                       protocol=protocol, threads=threads)
+    result.info["spec"] = dict(spec, preset=pre.name if pre is not None else None, protocol=protocol, seed=seed)
+    return result
 
 
 def _law(law, parameters: dict):

@@ -583,7 +583,8 @@ def _check_generation(spec: dict, law, values: dict) -> None:
     """The checks ``granmech pack`` makes before it generates anything."""
     import numpy as np
 
-    from ..generation.compaction import check_confinement, check_generation_cost, make_radii
+    from ..generation.feasibility import check_confinement, check_generation_cost
+    from ..generation.compaction import make_radii
 
     if spec["protocol"] == "frictional" and not (0 < getattr(law, "friction_coefficient", math.inf) < math.inf):
         raise _bad(_where("protocol", values), "frictional compacts with friction: give a hertz-mindlin law with "

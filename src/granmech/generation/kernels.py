@@ -1,6 +1,6 @@
 """Compiled work of one step of the FIRE relaxation of :mod:`granmech.generation.compaction`.
 
-Each step of :func:`granmech.generation.compaction._fire_barostat` needs, for the pairs of its
+Each step of :func:`granmech.generation.fire._fire_barostat` needs, for the pairs of its
 neighbour list, the branch vectors ``l = x_j - x_i + (image offset)``, their lengths,
 the overlaps, the normal forces divided by the lengths and the net force on every
 particle (:func:`pair_step`), then FIRE's velocity and position updates (:func:`kick`,

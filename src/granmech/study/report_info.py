@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..contacts import ContactSet
-from ..generation.compaction import find_rattlers
+from ..generation.confinement import find_rattlers
 from ..mechanics.assembly import stress
 from ..packing import Packing
 

@@ -1,0 +1,7 @@
+"""``python -m granmech.cli``: the ``granmech`` command."""
+
+import sys
+
+from . import main
+
+sys.exit(main())
