@@ -187,13 +187,14 @@ def _factorization_time(ss, law):
     """Seconds of one factorization of the particle tangent of ``ss`` (the free dofs,
     stabilised, as an increment factorizes it; the best of 20, or of 5 above 2000
     unknowns) and the number of unknowns."""
-    from granmech.engines.newton import _stabilised_free_block, free_particle_dofs
+    from granmech.engines.newton_algebra import stabilised_free_block
+    from granmech.engines.newton import free_particle_dofs
 
     pk, cs, st = ss.packing, ss.contacts, ss.contact_state
     kn, kt = law.stiffness(st, cs, pk.radii)
     asm = assemble(cs, contact_stiffness_matrices(kn, kt, cs.normal), pk.volume)
     _, free = free_particle_dofs(cs, kn, kt, pk.periodic)
-    kqq = _stabilised_free_block(asm, free)
+    kqq = stabilised_free_block(asm, free)
     return best(lambda: factorize(kqq), repeat=20 if len(free) < 2000 else 5)[0], len(free)
 
 

@@ -154,10 +154,7 @@ def test_every_package_says_what_lives_there_and_what_it_may_import(package):
 MAX_LINES = 800
 #: ... except these, each waiting for its split, at most its present length (a ratchet:
 #: a split lowers or removes its entry; none may grow, and no other may pass the limit)
-OVERSIZED = {
-    "study.figures": 1079, "io.lammps": 939, "engines.newton": 915,
-    "runs.runner": 819,
-}
+OVERSIZED: dict[str, int] = {}
 
 
 def test_no_module_grows_past_the_limit():
@@ -174,10 +171,10 @@ def test_no_module_grows_past_the_limit():
 MAX_FUNCTION_LINES = 80
 #: ... and these, each at most its present length until it is split (a ratchet)
 LONG_FUNCTIONS = {
-    "engines.newton:step": 263, "cli:build_parser": 186, "study.reproduce:_study": 171, "io.lammps:read_data": 125,
-    "generation.fire:_fire_steps": 127, "study.claims:_inputs": 122, "runs.loading:run_path": 107,
+    "engines.newton:step": 263, "study.reproduce:_study": 171, "io.lammps_data:read_data": 125,
+    "generation.fire:_fire_steps": 127, "runs.loading:run_path": 107,
     "study.figures:fig9_rho": 107, "engines.relaxation:compact": 95, "ensembles.sweep_file:_case_config": 94,
-    "engines.relaxation:step": 92, "io.yade:read": 90, "cli.commands:_cmd_moduli": 86,
+    "engines.relaxation:step": 92, "io.yade:read": 90,
     "study.figures:fig2_stress_strain": 83, "generation.confinement:_solve_by_dissection": 81,
 }
 

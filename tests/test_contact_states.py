@@ -76,7 +76,7 @@ def test_a_run_reports_the_contact_states_in_its_history_and_stages(tmp_path):
     from conftest import generate, hm_law
     from granmech.io import write_packing
     from granmech.study.run_analysis import analyze_run
-    from granmech.runs.runner import load_state
+    from granmech.runs.folder import load_state
     from test_runs import _cli, _raw, _toml
 
     res = generate(2, 40, hm_law(2), seed=2)

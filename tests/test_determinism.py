@@ -36,7 +36,9 @@ from granmech.runtime import threads
 from granmech.errors import RunError
 from granmech.io import write_packing
 from granmech.runs.config import config_from_dict
-from granmech.runs.runner import increment_files, materialize, run
+from granmech.runs.folder import increment_files
+from granmech.runs.replay import materialize
+from granmech.runs.runner import run
 
 HM = {"name": "hertz-mindlin", "shear_modulus": 2.1e9, "poisson_ratio": 0.1, "friction_angle": 15.0}
 #: kept increment files: 0, 1 and the last (5); 2..4 are replayed from 1

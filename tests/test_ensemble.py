@@ -148,17 +148,17 @@ def test_a_tie_is_reported_the_same_in_every_process():
 
 def test_report_figures_are_legible(tmp_path, monkeypatch):
     """The ensemble report's figures (31 statements over 8 seeds; the Z study of three
-    packings): every text at least figures.MIN_TEXT_PX once the report shows them."""
+    packings): every text at least plotting.MIN_TEXT_PX once the report shows them."""
     import numpy as np
 
     import granmech.ensembles.seeds as ens
-    from granmech.study import figures
+    from granmech.study import plotting
 
     shown = {}
     save = ens._save_png
 
     def spy(fig, out, name):
-        shown[name] = figures.shown_text_px(fig, dpi=ens.FIGURE_DPI)
+        shown[name] = plotting.shown_text_px(fig, dpi=ens.FIGURE_DPI)
         return save(fig, out, name)
 
     monkeypatch.setattr(ens, "_save_png", spy)
@@ -174,5 +174,5 @@ def test_report_figures_are_legible(tmp_path, monkeypatch):
                 for letter in "ABC"}
     ens._z_figure(str(tmp_path), {"packings": packings})
     assert sorted(shown) == ["ensemble", "paper_z"]
-    assert {name: round(px, 1) for name, px in shown.items() if not px >= figures.MIN_TEXT_PX} == {}
+    assert {name: round(px, 1) for name, px in shown.items() if not px >= plotting.MIN_TEXT_PX} == {}
     assert np.all(np.isfinite(list(shown.values())))

@@ -20,7 +20,7 @@ import sys
 import numpy as np
 import pytest
 
-from granmech.study import figures
+from granmech.study import figures, plotting, run_figures
 from granmech.analysis import contact_force_ratio, linear_fit, polar_histogram, zeta
 from granmech.errors import GranmechError
 from granmech.generation.compaction import generate_packing, make_radii
@@ -28,7 +28,8 @@ from granmech.io import write_packing
 from granmech.laws import LinearBonded
 from granmech.study.run_analysis import run_friction_coefficient
 from granmech.runs.config import config_from_dict
-from granmech.runs.runner import load_state, run
+from granmech.runs.folder import load_state
+from granmech.runs.runner import run
 
 KN, KS = 1.75e6, 8.8e5
 NAMES = ("fig2_stress_strain", "fig3a_contacts", "fig3b_normals", "fig4_displacements", "fig5_zeta",
@@ -80,7 +81,7 @@ def _increment(run_dir: str, method: str, index: int):
 
 
 #: run folder -> figure name -> its smallest text shown in the report (px), recorded by
-#: the fixtures while plot_run draws (figures.shown_text_px)
+#: the fixtures while plot_run draws (plotting.shown_text_px)
 SHOWN: dict[str, dict[str, float]] = {}
 
 
@@ -90,12 +91,12 @@ def _plot_run_recorded(run_dir: str, out_dir: str | None = None) -> list[str]:
     shown = SHOWN.setdefault(run_dir, {})
 
     def spy(fig, out, name, header, rows):
-        shown[name] = figures.shown_text_px(fig)
+        shown[name] = plotting.shown_text_px(fig)
         return save(fig, out, name, header, rows)
 
     figures._save = spy
     try:
-        return figures.plot_run(run_dir, out_dir)
+        return run_figures.plot_run(run_dir, out_dir)
     finally:
         figures._save = save
 
@@ -303,7 +304,7 @@ def test_3d_single_method_run_four_stages_and_xz_plane(run3d):
 @pytest.mark.parametrize("analysed", [True, False], ids=["stages-json", "analyze-on-demand"])
 def test_missing_increment_file_is_recomputed_bit_for_bit(run2d, tmp_path, analysed):
     """An increment file the run did not keep is recomputed from the checkpoint before
-    it (granmech.runs.runner.materialize) and equals the original exactly."""
+    it (granmech.runs.replay.materialize) and equals the original exactly."""
     src, _ = run2d
     run_dir = str(tmp_path / "copy")
     shutil.copytree(src, run_dir, ignore=shutil.ignore_patterns("figures"))
@@ -313,7 +314,7 @@ def test_missing_increment_file_is_recomputed_bit_for_bit(run2d, tmp_path, analy
     with np.load(path) as z:
         original = {k: z[k] for k in z.files}
     os.remove(path)
-    figures.plot_run(run_dir)
+    run_figures.plot_run(run_dir)
     with np.load(path) as z:
         assert sorted(z.files) == sorted(original)
         for key, value in original.items():
@@ -335,15 +336,15 @@ def test_missing_increment_that_cannot_be_recomputed_is_a_clear_error(run2d, tmp
     with open(hist, "w", newline="") as fh:
         csv.writer(fh).writerows(rows)
     with pytest.raises(GranmechError, match="increment 3 recomputed"):
-        figures.plot_run(run_dir)
+        run_figures.plot_run(run_dir)
     assert not os.path.exists(os.path.join(run_dir, "figures"))  # fails before drawing anything
 
 
 def test_plot_run_needs_a_run_folder(tmp_path):
     with pytest.raises(GranmechError, match="no such run folder"):
-        figures.plot_run(str(tmp_path / "nowhere"))
+        run_figures.plot_run(str(tmp_path / "nowhere"))
     with pytest.raises(GranmechError, match="no method folders"):
-        figures.plot_run(str(tmp_path))
+        run_figures.plot_run(str(tmp_path))
 
 
 def test_figure_functions_reject_inconsistent_arrays(tmp_path):
@@ -425,11 +426,11 @@ def test_contact_fractions_are_of_the_total_at_the_start(generated):
     from dataclasses import replace
 
     from granmech.mechanics.system import start_state
-    from granmech.runs.runner import _active_keys, contact_fractions
+    from granmech.runs.folder import active_keys, contact_fractions
 
     res, law = generated[(2, "hertz-mindlin")]
     ss = start_state(res.packing, res.contacts, res.state)
-    start = _active_keys(ss.contacts, ss.contact_state)
+    start = active_keys(ss.contacts, ss.contact_state)
     st = ss.contact_state
     c = len(st.lost)
     lost = np.zeros(c, dtype=bool)
@@ -440,7 +441,7 @@ def test_contact_fractions_are_of_the_total_at_the_start(generated):
     out = contact_fractions(start, later)
     n_start = len(start)
     assert out["sliding_of_start"] == pytest.approx((sliding & ~(lost | st.lost)).sum() / n_start)
-    assert out["lost_since_start"] == pytest.approx(len(start - _active_keys(later.contacts, later.contact_state))
+    assert out["lost_since_start"] == pytest.approx(len(start - active_keys(later.contacts, later.contact_state))
                                                     / n_start)
 
 
@@ -500,11 +501,11 @@ def test_shown_text_px_scales_a_wide_figure_down_to_the_report_column():
 
     narrow = Figure(figsize=(4, 3))
     narrow.text(0.5, 0.5, "a", fontsize=12)
-    assert figures.shown_text_px(narrow) == pytest.approx(12 * figures.DPI / 72)  # shown at its own size
-    wide = Figure(figsize=(2 * figures.REPORT_WIDTH_PX / figures.DPI, 3))
+    assert plotting.shown_text_px(narrow) == pytest.approx(12 * plotting.DPI / 72)  # shown at its own size
+    wide = Figure(figsize=(2 * plotting.REPORT_WIDTH_PX / plotting.DPI, 3))
     wide.text(0.5, 0.5, "a", fontsize=12)
     wide.text(0.1, 0.1, " ", fontsize=2)  # empty: not shown
-    assert figures.shown_text_px(wide) == pytest.approx(6 * figures.DPI / 72)  # scaled by one half
+    assert plotting.shown_text_px(wide) == pytest.approx(6 * plotting.DPI / 72)  # scaled by one half
 
 
 def test_report_width_is_the_report_column():
@@ -513,7 +514,7 @@ def test_report_width_is_the_report_column():
     from granmech.study.pages import STYLE
 
     body = re.search(r"body\{[^}]*max-width:(\d+)px[^}]*padding:0 (\d+)px", STYLE)
-    assert figures.REPORT_WIDTH_PX == int(body.group(1)) - 2 * int(body.group(2))
+    assert plotting.REPORT_WIDTH_PX == int(body.group(1)) - 2 * int(body.group(2))
 
 
 @pytest.mark.parametrize("which", ["run2d", "run3d"])
@@ -523,7 +524,7 @@ def test_every_figure_of_a_run_is_legible_in_the_report(which, request):
     run_dir, _ = request.getfixturevalue(which)
     shown = SHOWN[run_dir]
     assert sorted(shown) == sorted(NAMES)
-    assert {name: round(px, 1) for name, px in shown.items() if px < figures.MIN_TEXT_PX} == {}
+    assert {name: round(px, 1) for name, px in shown.items() if px < plotting.MIN_TEXT_PX} == {}
 
 
 def test_figures_of_the_study_report_are_legible(tmp_path, monkeypatch):
@@ -547,6 +548,6 @@ def test_figures_of_the_study_report_are_legible(tmp_path, monkeypatch):
     kinematic = {m: {"increment": np.arange(6), "axial_strain": f * strain, "stress_ratio": 1 + 100 * strain}
                  for m, f in (("simulation", 1.0), ("uniform-strain", 0.3), ("particle", 0.5), ("pair", 0.7))}
     figures.fig_kinematic_curves(kinematic, out)
-    shown = {name: figures.shown_text_px(fig) for name, fig in drawn.items()}
+    shown = {name: plotting.shown_text_px(fig) for name, fig in drawn.items()}
     assert sorted(shown) == ["fig2_stress_strain", "fig9_rho", "hypotheses_moduli", "kinematic_curves"]
-    assert {name: round(px, 1) for name, px in shown.items() if px < figures.MIN_TEXT_PX} == {}
+    assert {name: round(px, 1) for name, px in shown.items() if px < plotting.MIN_TEXT_PX} == {}

@@ -661,7 +661,7 @@ def test_the_schur_complement_solve_is_the_direct_solve(monkeypatch, request, fi
     several levels of fronts), equals a dense LU solve of the whole system to 1e-10
     (relative); also with the particle block shifted to be indefinite (some fronts then
     eliminated by LU), and the same numbers when solved again."""
-    import granmech.generation.compaction as gen
+    import granmech.generation.confinement as gen
 
     monkeypatch.setattr(gen, "_DISSECTION_LEAF", 4)
     res = request.getfixturevalue(fixture)
@@ -695,7 +695,7 @@ def test_generation_by_dissection_is_in_exact_equilibrium_and_reproducible(monke
     to an exact equilibrium (unbalanced force <= 1e-9 of the mean contact force, the
     stress P I to 1e-9), bit for bit the same packing when run again, and the packing
     the whole-system SuperLU solve gives to round-off."""
-    import granmech.generation.compaction as gen
+    import granmech.generation.confinement as gen
 
     law = hm_law(3)
     reference = generate(3, 60, law, seed=1)

@@ -73,7 +73,8 @@ def test_relaxed_moduli_with_geometric_stiffness_predict_the_geometric_increment
     without it are off by the geometric effect (O(overlap / branch) of the stiffness)."""
     from granmech.laws import LinearBonded
     from granmech.mechanics.kinematics import macro_coordinates
-    from granmech.engines.newton import IncrementSolver, relaxed_macro_stiffness
+    from granmech.engines.newton import IncrementSolver
+    from granmech.hypotheses.simulation import relaxed_macro_stiffness
     from granmech.mechanics.system import Control, start_state
 
     res = request.getfixturevalue(which)

@@ -18,8 +18,9 @@ from conftest import cli_result, generate, hm_law
 from granmech.contacts import detect_contacts
 from granmech.errors import GranmechError
 from granmech.io import read_packing, write_packing
-from granmech.io.lammps import (bounds_from_box, box_from_bounds, is_restricted, read_data, read_dump,
-                                restricted, write_data, write_dump)
+from granmech.io.lammps_box import bounds_from_box, box_from_bounds, is_restricted, restricted
+from granmech.io.lammps_data import read_data, write_data
+from granmech.io.lammps import read_dump, write_dump
 from granmech.lattices import simple_cubic
 from granmech.mechanics.assembly import stress
 from granmech.hypotheses.uniform_strain import uniform_strain_moduli

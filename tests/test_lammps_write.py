@@ -21,7 +21,8 @@ from conftest import cli_result, generate, hm_law
 from granmech import io
 from granmech.contacts import detect_contacts
 from granmech.io import read_packing, write_packing
-from granmech.io.lammps import is_restricted, restricted, within_tilt_limits, write_data
+from granmech.io.lammps_box import is_restricted, restricted, within_tilt_limits
+from granmech.io.lammps_data import write_data
 from granmech.hypotheses.uniform_strain import uniform_strain_moduli
 from granmech.packing import Packing
 

@@ -365,7 +365,7 @@ def test_relaxation_run_killed_and_resumed_is_bit_identical(tmp_path):
     from conftest import generate, hm_law
     from granmech.io import write_packing
     from granmech.engines.registry import INERTIAL_NUMBER
-    from granmech.runs.runner import increment_files
+    from granmech.runs.folder import increment_files
     from test_runs import _arrays, _cli, _raw, _rows, _toml, _written
 
     res = generate(2, 80, hm_law(2), seed=1)

@@ -23,7 +23,8 @@ import pytest
 from granmech.errors import GranmechError
 from granmech.runtime.locking import folder_lock
 from granmech.runs.config import config_from_dict
-from granmech.runs.runner import increment_files, run
+from granmech.runs.folder import increment_files
+from granmech.runs.runner import run
 from test_runs import _arrays, _cli, _raw, _rows, _short, _toml, packing_file, reference  # noqa: F401
 
 
@@ -75,7 +76,7 @@ def test_the_lock_is_reentrant_within_a_process_and_a_refused_run_leaves_no_fold
     def refuse(*args, **kwargs):
         raise GranmechError("refused inside the locked run")
 
-    monkeypatch.setattr(runs, "_atomic_json", refuse)  # (the first write of a new run)
+    monkeypatch.setattr(runs, "write_json_atomic", refuse)  # (the first write of a new run)
     with pytest.raises(GranmechError, match="refused inside"):
         run(config_from_dict(_short(packing_file, "fresh", max_increments=3), str(tmp_path)))
     assert not (tmp_path / "fresh").exists()  # (the folder the lock made is gone again)
@@ -181,7 +182,7 @@ def test_a_kill_and_resume_leave_only_the_files_the_run_keeps(tmp_path, referenc
     copy = tmp_path / "copy"
     shutil.copytree(reference.parent, copy)
     mdir = copy / "simulation"
-    from granmech.runs.runner import materialize
+    from granmech.runs.replay import materialize
 
     for index in (6, 7):  # as if the session was killed at 7, after writing 7 and before removing 6
         materialize(str(mdir), index)

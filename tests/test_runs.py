@@ -25,7 +25,8 @@ from conftest import generate, hm_law
 from granmech.errors import GranmechError, RunError
 from granmech.io import write_packing
 from granmech.runs.config import config_from_dict
-from granmech.runs.runner import increment_files, load_state, run
+from granmech.runs.folder import increment_files, load_state
+from granmech.runs.runner import run
 
 HM = {"name": "hertz-mindlin", "shear_modulus": 2.1e9, "poisson_ratio": 0.1, "friction_angle": 15.0}
 
@@ -409,7 +410,7 @@ def test_untrusted_names_each_reason(packing_file):
 def test_checkpoints_are_kept_and_any_other_increment_is_recomputed_exactly(tmp_path, packing_file, reference):
     """With a checkpoint every 4, the files kept are 0, 1, 4, 8 and the last (10); every
     other increment recomputed from them equals the run that kept every file."""
-    from granmech.runs.runner import materialize
+    from granmech.runs.replay import materialize
 
     assert increment_files(str(reference)) == [0, 1, 4, 8, 10]
     raw = _short(packing_file, "all", max_increments=10)

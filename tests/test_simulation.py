@@ -264,9 +264,9 @@ def test_resume_gives_the_same_result(tmp_path, bonded_2d, springs):
         raw["rotational"] = {"rolling": 0.1 * 1.75e6 * float(np.mean(pk.radii)) ** 2}
     run(config_from_dict(raw, str(tmp_path)))
     # interrupted run: Ctrl-C while the 4th increment is being written
-    import granmech.runs.runner as runs_module
+    import granmech.runs.writer as runs_module
 
-    original = runs_module._Writer.__call__
+    original = runs_module.Writer.__call__
 
     def interrupting(self, ss, rec, ds):
         if ds.index == 4:
@@ -274,12 +274,12 @@ def test_resume_gives_the_same_result(tmp_path, bonded_2d, springs):
         original(self, ss, rec, ds)
 
     raw_b = dict(raw, output={"folder": "part"})
-    runs_module._Writer.__call__ = interrupting
+    runs_module.Writer.__call__ = interrupting
     try:
         with pytest.raises(KeyboardInterrupt):
             run(config_from_dict(raw_b, str(tmp_path)))
     finally:
-        runs_module._Writer.__call__ = original
+        runs_module.Writer.__call__ = original
     assert sorted(os.listdir(tmp_path / "part" / "simulation" / "increments"))[-1] == "00003.npz"
     run(config_from_dict(raw_b, str(tmp_path)), resume=True)
 
@@ -646,6 +646,6 @@ def test_line_search_finds_the_minimum_behind_a_closing_gap(monkeypatch):
     t, evaluations = search()
     assert abs(derivative(t)) <= 0.25 and evaluations < 40
     assert kink < t < kink + 1.25 / slope
-    monkeypatch.setattr(newton, "_LS_GUARD", 0.0)
+    monkeypatch.setattr(newton, "LS_GUARD", 0.0)
     t_plain, evaluations_plain = search()
     assert evaluations_plain == 40 and abs(derivative(t_plain)) > 0.25

@@ -312,7 +312,7 @@ class Run:
         import pandas as pd
 
         from .mechanics.system import stress_ratio
-        from .runs.runner import method_finished
+        from .runs.folder import method_finished
         from .study.run_analysis import _history, stage_increments, stage_ratios
 
         reference = "simulation" if "simulation" in self.methods else self.methods[0]
@@ -332,7 +332,8 @@ class Run:
         it where the run did not keep it, bit for bit): positions, contacts, contact
         state, stress (Pa), strain, rotations (:class:`~granmech.mechanics.system.SystemState`).
         ``method`` may be left out when the run has one."""
-        from .runs.runner import load_state, materialize
+        from .runs.folder import load_state
+        from .runs.replay import materialize
 
         if method is None:
             if len(self.methods) != 1:

@@ -36,7 +36,7 @@ from .packing import Packing
 #: (Hertz needs delta << R; the bonded law's branch vectors are the radii sums) is lost.
 #:
 #: Chosen against what :mod:`granmech.generation.compaction` makes: its plausible mean overlap
-#: (:data:`granmech.generation.compaction.OVERLAP_SCALE_RANGE`) ends at 0.1 of the diameter, and
+#: (:data:`granmech.generation.feasibility.OVERLAP_SCALE_RANGE`) ends at 0.1 of the diameter, and
 #: the largest overlap of a generated packing is 2.6-3.3 times the mean (measured, at
 #: that end: 80 spheres, bonded, one size or two sizes 1:2, P d/k_n = 0.09-0.099:
 #: largest 0.126 and 0.134 of the smaller diameter; 80 disks, P/k_n = 0.099, two sizes

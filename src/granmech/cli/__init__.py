@@ -38,19 +38,26 @@ from .options import (MAX_CONTACT_TOLERANCE, MAX_DIAMETER, MIN_DIAMETER, _add_la
                       _positive, _seed, _shown, _threads_option, _version)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from ..contacts import DEFAULT_CONTACT_TOLERANCE
-    from ..runtime.parallel import usable_cores
-    from ..ensembles.seeds import MAX_SEEDS, MIN_SEEDS
-    from ..generation.presets import STUDY_MIN_PARTICLES, STUDY_MIN_SIZES
+#: the help of --contact-tolerance
+TOLERANCE_HELP = ("relative gap below which two particles touch: |l| <= (R_i + R_j)(1 + tol), "
+                  f"dimensionless, in [0, {MAX_CONTACT_TOLERANCE:g}] (default: %(default)g)")
 
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``granmech`` parser: one subparser per command, each built by its ``_<command>_parser``."""
     parser = _Parser(prog="granmech", description="Micromechanics of granular solids "
                      "(Chang & Misra uniform strain theory and quasi-static simulation).")
     parser.add_argument("--version", action="version", version=f"granmech {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    tolerance_help = ("relative gap below which two particles touch: |l| <= (R_i + R_j)(1 + tol), "
-                      f"dimensionless, in [0, {MAX_CONTACT_TOLERANCE:g}] (default: %(default)g)")
+    for add in (_pack_parser, _info_parser, _moduli_parser, _run_parser, _analyze_parser, _reproduce_parser,
+                _sweep_parser, _demo_parser):
+        add(sub)
+    parser.commands = dict(sub.choices)  # (for the help an unknown option points to)
+    return parser
 
+
+def _pack_parser(sub) -> None:
+    """``granmech pack``: generate a packing."""
     p = sub.add_parser("pack", help="generate a packing at an isotropic confining stress")
     p.add_argument("--preset", type=str.upper, choices=("A", "B", "C"),
                    help="the paper's packing A, B or C (Table 1; explicit options override it) (default: none)")
@@ -90,10 +97,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true",
                    help="start a generation whose estimated memory exceeds what the machine has available, or "
                         "whose estimated CPU time exceeds an hour (estimates from measured costs: "
-                        "granmech.generation.compaction.GENERATION_COST) (default: refuse it)")
+                        "granmech.generation.feasibility.GENERATION_COST) (default: refuse it)")
     _add_law_arguments(p, "hertz-mindlin", "the preset's; required without --preset")
     _threads_option(p)
     p.set_defaults(func=_cmd_pack)
+
+
+def _info_parser(sub) -> None:
+    """``granmech info``: a packing's Table 1 quantities."""
+    from ..contacts import DEFAULT_CONTACT_TOLERANCE
 
     p = sub.add_parser("info", help="Table 1 quantities of a packing")
     p.add_argument("packing", help="packing file: .npz, YADE text .spheres/.txt/.dat, or LAMMPS dump "
@@ -104,8 +116,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="print JSON (n_contact_pairs: contact pairs; n_contacts: Table 1's count, "
                         "the sum over particles, 2 x pairs) (default: text)")
     p.add_argument("--contact-tolerance", type=_contact_tolerance, default=DEFAULT_CONTACT_TOLERANCE,
-                   help=tolerance_help)
+                   help=TOLERANCE_HELP)
     p.set_defaults(func=_cmd_info)
+
+
+def _moduli_parser(sub) -> None:
+    """``granmech moduli``: a packing's stiffness and initial moduli."""
+    from ..contacts import DEFAULT_CONTACT_TOLERANCE
 
     p = sub.add_parser("moduli", help="stiffness tensor and initial moduli of a packing")
     p.add_argument("packing", help="packing file: .npz, YADE text .spheres/.txt/.dat, or LAMMPS dump "
@@ -120,7 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: %(default)s)")
     p.add_argument("--json", action="store_true", help="print JSON (default: a table)")
     p.add_argument("--contact-tolerance", type=_contact_tolerance, default=DEFAULT_CONTACT_TOLERANCE,
-                   help=tolerance_help)
+                   help=TOLERANCE_HELP)
     p.add_argument("--rolling", type=_non_negative, default=0.0, metavar="G_R",
                    help="rotational springs (Eqs. 5-6): rolling stiffness, N m/rad (2D: per metre); "
                         "they act in the simulation method only (default: %(default)s)")
@@ -133,6 +150,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_law_arguments(p, "the packing file's, else hertz-mindlin", "the packing file's, if it records one")
     p.set_defaults(func=_cmd_moduli)
 
+
+def _run_parser(sub) -> None:
+    """``granmech run``: a loading path from a configuration."""
     p = sub.add_parser("run", help="run a loading path from a TOML configuration")
     p.add_argument("config", help="TOML run configuration file")
     p.add_argument("--resume", action="store_true",
@@ -149,10 +169,20 @@ def build_parser() -> argparse.ArgumentParser:
     _threads_option(p, "solver.threads of the configuration")
     p.set_defaults(func=_cmd_run, resumable="increments")
 
+
+def _analyze_parser(sub) -> None:
+    """``granmech analyze``: a run folder's tables and stages."""
     p = sub.add_parser("analyze", help="tables and stage analyses of a run folder")
     p.add_argument("run_dir", help="output folder of 'granmech run'")
     p.add_argument("--json", action="store_true", help="print JSON (default: text)")
     p.set_defaults(func=_cmd_analyze)
+
+
+def _reproduce_parser(sub) -> None:
+    """``granmech reproduce``: the paper's study."""
+    from ..ensembles.seeds import MAX_SEEDS, MIN_SEEDS
+    from ..generation.presets import STUDY_MIN_PARTICLES, STUDY_MIN_SIZES
+    from ..runtime.parallel import usable_cores
 
     p = sub.add_parser("reproduce", help="the paper's whole study: packings A, B, C, bonded and frictional, both "
                        "methods; figures, tables and report.html")
@@ -201,6 +231,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
     p.set_defaults(func=_cmd_reproduce, resumable="cases")
 
+
+def _sweep_parser(sub) -> None:
+    """``granmech sweep``: an ensemble on Dask."""
+    from ..runtime.parallel import usable_cores
+
     p = sub.add_parser("sweep", help="ensembles: a grid of packings x seeds on dask.distributed; Table 1 "
                        "quantities and moduli with 95 %% confidence intervals, tables and figures")
     p.add_argument("sweep", help="TOML sweep file ([base], [grid], [output]; see docs/sweep.md)")
@@ -215,6 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
     p.set_defaults(func=_cmd_sweep, resumable="cases")
 
+
+def _demo_parser(sub) -> None:
+    """``granmech demo``: the built-in example."""
     p = sub.add_parser("demo", help="built-in example (packing C, initial moduli by both methods)")
     p.add_argument("--seed", type=_seed, default=0,
                    help=f"random seed, a whole number from 0 to {MAX_SEED} (default: %(default)s)")
@@ -222,8 +260,6 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where to write the packing, granmech's .npz (default: a new temporary folder)")
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
     p.set_defaults(func=_cmd_demo)
-    parser.commands = dict(sub.choices)  # (for the help an unknown option points to)
-    return parser
 
 
 def _stdout_to_devnull() -> None:

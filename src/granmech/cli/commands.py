@@ -42,7 +42,7 @@ def _cmd_pack(args) -> int:
             "law": law_meta, "generation_s": time.perf_counter() - t0}
     write_packing(args.output, result.packing, result.contacts, result.state, meta)
     if os.path.splitext(args.output)[1].lower() == ".data":  # (on stderr: --json keeps stdout JSON)
-        from ..io.lammps import is_restricted
+        from ..io.lammps_box import is_restricted
 
         turned = "" if is_restricted(result.packing.cell) else (
             ", the packing rotated rigidly into LAMMPS's restricted triclinic form (the rotation is in its header)")
@@ -209,6 +209,12 @@ def _cmd_moduli(args) -> int:
     if args.json:
         print(json.dumps(out))
         return 0
+    _print_moduli(args, law, info, results, out, several)
+    return 0
+
+
+def _print_moduli(args, law, info: dict, results: list, out: dict, several: bool) -> None:
+    """The moduli of ``granmech moduli`` as a table, with the differences to the simulation."""
     print(f"{_shown(args.packing)}: {law.name} law, {info['n_particles']} particles, "
           f"{info['n_contact_pairs']} contact pairs")
     header = "  modulus " + "".join(f"{r.method:>18s}" for r in results)
@@ -227,7 +233,6 @@ def _cmd_moduli(args) -> int:
             line += "".join(f"{100 * out['methods'][r.method]['relative_difference'][k]:+26.2f} %"
                             for r in compared)
         print(line)
-    return 0
 
 
 # ------------------------------------------------------------------ demo

@@ -18,7 +18,7 @@ cell).  The two methods differ only in which unknowns are free:
   field ``dq = Phi a``, Phi built once per increment from the tangent at its start
   and held fixed through its iterations; the unknowns are the amplitudes ``a`` and
   the strain, solved on the reduced (Galerkin) system ``[Phi; I]^T K [Phi; I]``
-  (:func:`_reduced_factor`).  Skew strain, contact set and status as in uniform
+  (:func:`reduced_factor`).  Skew strain, contact set and status as in uniform
   strain.  See ``docs/hypotheses.md``, "Loading paths with the kinematic hypotheses".
 
 Iterations (the paper used the initial-stress method: a constant stiffness, excess
@@ -69,15 +69,17 @@ from ..contacts import ContactSet, detect_contacts, refresh_geometry
 from ..errors import GranmechError, require
 from ..laws.base import ContactState, contact_stiffness_matrices
 from ..packing import Packing
-from ..mechanics.assembly import assemble, free_block, internal_forces, macro_stiffness, stiffness_tensor, stress
+from ..mechanics.assembly import assemble, internal_forces, macro_stiffness, stiffness_tensor, stress
 from ..mechanics.kinematics import (macro_basis, macro_coordinates, macro_operator, particle_operators, rotation_dofs,
                                     strain_tensor)
 from ..runtime.threads import one_blas_thread
-from ..mechanics.solvers import NotPositiveDefinite, Singular, factorize, factorize_general
-from ..mechanics.system import (NEAR_GAP, Control, Increment, SystemState, _stress_tensor,
-                                boundary_areas, fitted_strain, free_particle_dofs,
-                                increment_contact_fractions, local_mechanism_stabiliser, rigid_body_gauge,
+from ..mechanics.solvers import NotPositiveDefinite, Singular
+from ..mechanics.system import (NEAR_GAP, Control, Increment, SystemState, _stress_tensor, boundary_areas,
+                                fitted_strain, free_particle_dofs, increment_contact_fractions, rigid_body_gauge,
                                 stress_ratio, stress_volume, METHODS)
+from .newton_algebra import (LS_GUARD, factorize_tangent, line_search_offset, project_on_fields, reduced_factor,
+                             stabilised_free_block, weights_of_fields)
+
 
 #: The kinematic hypotheses a path takes besides the paper's two methods: uniform
 #: strain plus the fluctuation field of each increment's start tangent
@@ -258,7 +260,7 @@ class IncrementSolver:
             except GranmechError as exc:
                 return origin, self._failed(origin, 0, np.inf, str(exc))
             free_q = np.arange(n * nd)
-            field_weights = _field_weights(fields, n, nd, d, float(radii.mean()))
+            field_weights = weights_of_fields(fields, n, nd, d, float(radii.mean()))
         q = np.zeros(n * nd)
         mu = float(getattr(self.law, "friction_coefficient", np.inf))
         frictional = np.isfinite(mu)
@@ -281,7 +283,7 @@ class IncrementSolver:
             scale = float(np.dot(pload, load)) / max(float(np.dot(pload, pload)), 1e-300)
             if 0.0 < scale < 10.0:
                 if fields is not None:  # (last increment's fluctuations, in this one's fields)
-                    pq = _project(fields, pq, n, nd, d, float(radii.mean()))
+                    pq = project_on_fields(fields, pq, n, nd, d, float(radii.mean()))
                 q[free_q] = pq[free_q] * scale
                 e = np.where(free_e, pe * scale, e)
         mean_radius = float(radii.mean())
@@ -456,7 +458,7 @@ class IncrementSolver:
             return None
         if (np.abs(dq[translation]).max(initial=0.0) > reach_q or np.abs(de).max(initial=0.0) > reach_e):
             return None
-        q_t, e_t = _offset(q, e, free_q, free_e, dq, de, 1.0)
+        q_t, e_t = line_search_offset(q, e, free_q, free_e, dq, de, 1.0)
         return q_t, e_t, evaluate(q_t, e_t, free_q)
 
     @staticmethod
@@ -477,7 +479,7 @@ class IncrementSolver:
         With the sliding limits ``cap`` fixed the energy is convex, so its derivative
         along the direction, ``phi'(t) = -r(t) . d``, is non-decreasing in t: the
         step brackets the root and refines it by regula falsi (Illinois) until
-        ``|phi'(t)| <= eta |phi'(0)|``, each new point kept :data:`_LS_GUARD` of the
+        ``|phi'(t)| <= eta |phi'(0)|``, each new point kept :data:`LS_GUARD` of the
         bracket away from its ends.  (Where a gap closes along the step, phi' jumps
         from about phi'(0) to 10^2-10^8 times -phi'(0) within a small fraction of
         it; unguarded, the interpolated points crowd one end of the bracket: most
@@ -532,7 +534,7 @@ class IncrementSolver:
                 t = 0.5 * (t_lo + t_hi)
             else:
                 t = t_lo - g_lo * width / (g_hi - g_lo)
-            t = min(max(t, t_lo + _LS_GUARD * width), t_hi - _LS_GUARD * width)
+            t = min(max(t, t_lo + LS_GUARD * width), t_hi - LS_GUARD * width)
         return (t_lo, q_lo, e_lo, False, trial_lo) if t_lo > 0 else None
 
     @one_blas_thread()
@@ -605,10 +607,10 @@ class IncrementSolver:
         definiteness); non-symmetric ones a sparse LU.  ``damping`` adds
         ``damping * metric`` to the diagonal (Levenberg-Marquardt).  With ``fields``
         (a hypothesis' Phi; ``free_q`` then every dof) the reduced system of the
-        amplitudes instead (:func:`_reduced_factor`).
+        amplitudes instead (:func:`reduced_factor`).
         """
         if fields is not None:
-            return _reduced_factor(asm, fields, free_e, damping, metric_q, metric_e)(r_q, r_e)
+            return reduced_factor(asm, fields, free_e, damping, metric_q, metric_e)(r_q, r_e)
         return self._factor(asm, free_q, free_e, damping, metric_q, metric_e)(r_q, r_e)
 
     def _factor(self, asm, free_q, free_e, damping: float = 0.0, metric_q=None, metric_e=None):
@@ -621,10 +623,10 @@ class IncrementSolver:
                 return lambda r_q, r_e: (np.zeros(0), np.zeros(0))
             pinv = np.linalg.pinv(kee, rcond=1e-12)
             return lambda r_q, r_e: (np.zeros(0), pinv @ r_e)
-        kqq = _stabilised_free_block(asm, free_q)
+        kqq = stabilised_free_block(asm, free_q)
         if damping > 0:
             kqq = kqq + damping * sp.diags(kqq.diagonal() if metric_q is None else metric_q)
-        solve = _factorize_tangent(kqq, asm.symmetric, self.backend)
+        solve = factorize_tangent(kqq, asm.symmetric, self.backend)
         if not free_e.any():
             def apply_q(r_q, r_e):
                 x_q = solve(r_q)
@@ -769,147 +771,3 @@ def _concat_states(a: ContactState, b: ContactState) -> ContactState:
         moment = cat([np.zeros((len(s.normal_force), rot)) if s.moment is None else s.moment for s in (a, b)])
     return ContactState(cat([a.normal_force, b.normal_force]), cat([a.tangential_force, b.tangential_force]),
                         cat([a.sliding, b.sliding]), cat([a.lost, b.lost]), moment)
-
-
-def _reduced_factor(asm, fields: np.ndarray, free_e: np.ndarray, damping: float = 0.0, metric_q=None,
-                    metric_e=None):
-    """The reduced system of a hypothesis' increment; ``apply(r_q, r_e) -> (dq, de)``.
-
-    With the particle dofs ``dq = Phi da`` (``fields``, shape (N*nd, m)) the tangent on
-    the amplitudes and the free strain components is the Galerkin projection
-
-        [[Phi^T K_qq Phi, Phi^T K_qe], [K_eq Phi, K_ee]]   (at most 2 d^2 square),
-
-    solved against ``[Phi^T r_q; r_e]``; ``dq = Phi da`` is returned.  Jacobi-scaled;
-    a symmetric tangent by its eigen-decomposition (negative eigenvalues:
-    :class:`NotPositiveDefinite`), directions below :data:`RITZ_RCOND` of the largest
-    eigenvalue dropped as in the Ritz estimate (:class:`Singular` where the residual
-    has a component along them: no equilibrium in the subspace); a non-symmetric one
-    by a pseudo-inverse.  ``damping`` adds ``damping * metric`` to the diagonal, the
-    amplitudes' metric ``(Phi^2)^T metric_q`` (or the diagonal itself).
-    """
-    from ..mechanics.local_fluctuations import RITZ_RCOND
-
-    kaa = fields.T @ (asm.particle @ fields)
-    kae = fields.T @ asm.coupling[:, free_e]
-    kea = asm.coupling_eq_t[:, free_e].T @ fields
-    kee = asm.macro[np.ix_(free_e, free_e)]
-    matrix = np.block([[kaa, kae], [kea, kee]])
-    if damping > 0:
-        metric = np.concatenate([np.diag(kaa) if metric_q is None else (fields**2).T @ metric_q,
-                                 np.diag(kee) if metric_e is None else metric_e])
-        matrix = matrix + damping * np.diag(metric)
-    diag = np.abs(np.diag(matrix))
-    scale = np.divide(1.0, np.sqrt(diag), out=np.zeros_like(diag), where=diag > 0)
-    scaled = matrix * scale[:, None] * scale[None, :]
-    m = fields.shape[1]
-    if asm.symmetric:
-        values, vectors = np.linalg.eigh(0.5 * (scaled + scaled.T))
-        top = float(values.max(initial=0.0))
-        if values.size and values.min() < -1e-10 * top:
-            raise NotPositiveDefinite("reduced tangent not positive definite")
-        keep = values > RITZ_RCOND * top
-        inverse = (vectors[:, keep] / values[keep]) @ vectors[:, keep].T
-        null = vectors[:, ~keep]
-    else:
-        inverse = np.linalg.pinv(scaled, rcond=RITZ_RCOND)
-        null = None
-    if not np.all(np.isfinite(inverse)):
-        raise Singular("non-finite reduced solution")
-
-    def apply(r_q, r_e):
-        rhs = scale * np.concatenate([fields.T @ r_q, r_e])
-        if null is not None and null.size and np.abs(null.T @ rhs).max() > 1e-8 * max(np.abs(rhs).max(), 1e-300):
-            raise Singular("no equilibrium in the subspace of the fields (a mechanism)")
-        x = scale * (inverse @ rhs)
-        return fields @ x[:m], x[m:]
-
-    return apply
-
-
-def _field_weights(fields: np.ndarray, n: int, nd: int, d: int, mean_radius: float) -> np.ndarray:
-    """Per column of Phi, ``sum |Phi|`` with rotations times the mean radius: the
-    projected residual ``Phi^T r`` over ``mean force x weights`` is a weighted mean of
-    the particles' relative imbalances (shape (m,); at least 1e-300)."""
-    arm = np.where(np.arange(nd) < d, 1.0, mean_radius)
-    return np.maximum(np.einsum("pkm,k->m", np.abs(fields.reshape(n, nd, -1)), arm), 1e-300)
-
-
-def _project(fields: np.ndarray, q: np.ndarray, n: int, nd: int, d: int, mean_radius: float) -> np.ndarray:
-    """The part of ``q`` in ``span(fields)`` (least squares, rotations times the mean
-    radius): the last increment's fluctuations as a predictor in this one's fields."""
-    if fields.shape[1] == 0:
-        return np.zeros_like(q)
-    arm = np.tile(np.where(np.arange(nd) < d, 1.0, mean_radius), n)
-    amplitudes, *_ = np.linalg.lstsq(fields * arm[:, None], q * arm, rcond=None)
-    return fields @ amplitudes
-
-
-def _stabilised_free_block(asm, free: np.ndarray) -> sp.csr_matrix:
-    """K_qq on the dofs ``free``, its particles' local zero modes stabilised
-    (:func:`local_mechanism_stabiliser`)."""
-    stabiliser = local_mechanism_stabiliser(asm.particle, asm.n_particles, asm.dofs_per_particle)
-    return free_block(asm.particle, free, stabiliser)
-
-
-def _factorize_tangent(kqq: sp.spmatrix, symmetric: bool, backend: str | None):
-    """``solve(b)``: Cholesky for a symmetric tangent (raises NotPositiveDefinite), LU
-    otherwise (raises Singular)."""
-    return factorize(kqq, backend) if symmetric else factorize_general(kqq)
-
-
-#: The line search's interpolated step is kept this fraction of the bracket away from
-#: its ends (see IncrementSolver._line_search)
-_LS_GUARD = 0.1
-
-
-def _offset(q, e, free_q, free_e, dq, de, t):
-    q_t = q.copy()
-    q_t[free_q] += t * dq
-    e_t = e.copy()
-    e_t[free_e] += t * de
-    return q_t, e_t
-
-
-# --------------------------------------------------------------------------- moduli
-@one_blas_thread()
-def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_state: ContactState, law,
-                            backend: str | None = None, rotational=None, geometric: bool = False) -> np.ndarray:
-    """V C_relaxed on the symmetric components: K_ee - K_eq K_qq^-1 K_qe (Schur complement).
-
-    The uniform strain stiffness minus the non-affine correction from relaxing the
-    particle translations and rotations (fluctuations) at fixed macroscopic strain.
-
-    ``rotational`` (a :class:`~granmech.laws.RotationalSprings`) adds the contact
-    couples of Eqs. 5-6 (G_ij on the relative rotation, Eq. 2) to the particle block.
-    ``geometric`` adds the geometric stiffness of the contact forces
-    (:mod:`~granmech.mechanics.geometric`; off by default, as in the paper): the
-    tangent is then non-symmetric, and so is the returned stiffness, which relates
-    increments of ``V sigma`` to the strain.
-
-    Returns
-    -------
-    relaxed : ndarray, shape (n_sym, n_sym)
-        Voigt stiffness (Pa) times the volume.
-    tensor : ndarray, shape (d, d, d, d)
-        The uniform-strain C_ijkl of the same assembly (Eq. 8, Pa).
-    """
-    _, _, n_sym = macro_basis(packing.dim)
-    kn, kt = law.stiffness(contact_state, contacts, packing.radii)
-    kmat = contact_stiffness_matrices(kn, kt, contacts.normal)
-    gmat = rotational.matrices(contacts.normal) if rotational is not None and rotational.active else None
-    asm = assemble(contacts, kmat, packing.volume, gmat)
-    if geometric:
-        asm = IncrementSolver._with_geometric(asm, contacts, contact_state)
-    held, free = free_particle_dofs(contacts, kn, kt, packing.periodic, gmat is not None)
-    require(held.any(), "no particle is held by its contacts: the packing carries no load")
-    kee = asm.macro[:n_sym, :n_sym]
-    kqe = asm.coupling[free][:, :n_sym]
-    keq = asm.coupling_eq_t[free][:, :n_sym].T
-    try:
-        solve = _factorize_tangent(_stabilised_free_block(asm, free), asm.symmetric, backend)
-    except (NotPositiveDefinite, Singular):
-        raise GranmechError("the particle stiffness matrix is singular: the packing has a mechanism "
-                            "(floating particles or clusters); moduli by simulation are undefined") from None
-    schur = kee - keq @ solve(kqe)
-    return (0.5 * (schur + schur.T) if asm.symmetric else schur), asm.tensor

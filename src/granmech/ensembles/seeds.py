@@ -5,7 +5,7 @@ packing than about the paper.  :func:`reproduce_seeds` runs the whole study
 (:func:`granmech.study.reproduce.reproduce`) once per seed, each into ``DIR/seed<k>/`` with its
 own report, on the sweep's backends (:class:`granmech.ensembles.sweep.DaskBackend`: a
 ``LocalCluster`` of ``--workers`` processes by default, or the scheduler at
-``--scheduler``; :class:`~granmech.ensembles.sweep.SerialBackend` for one worker), and writes
+``--scheduler``; :class:`~granmech.ensembles.tasks.SerialBackend` for one worker), and writes
 
 * ``DIR/ensemble.csv`` -- per statement: the verdict of each seed, their frequencies,
   the deciding figure's mean and 95 % interval over the seeds (Student t,

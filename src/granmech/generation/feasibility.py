@@ -302,5 +302,5 @@ def check_generation_cost(n: int, dim: int, protocol: str = "frictionless",
         what = "disks" if dim == 2 else "spheres"
         how = " by frictional compaction" if protocol == "frictional" else ""
         raise GranmechError(f"generating {n} {what}{how} would need {'; and '.join(over)} (estimated from the measured "
-                            f"costs, granmech.generation.compaction.GENERATION_COST); {fix}")
+                            f"costs, granmech.generation.feasibility.GENERATION_COST); {fix}")
     return cost

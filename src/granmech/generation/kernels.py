@@ -278,7 +278,7 @@ GEMM_Q, GEMM_UNROLL_M = 256, 4
 #: pairs from which a FIRE step runs its loops in parallel (below, serially: a parallel
 #: region costs more than it saves), on at most one thread per this many pairs; the
 #: results are the same either way (read by
-#: :func:`granmech.generation.compaction._fire_steps` at each call, not frozen into the kernel)
+#: :func:`granmech.generation.fire._fire_steps` at each call, not frozen into the kernel)
 PARALLEL_FROM = 2000
 
 #: particles of a block of the parallel largest-displacement search
@@ -554,7 +554,7 @@ def fire_run(cols, n, i, j, image_col, rsum, kind, scale, pre, coef, delta, dist
              p_target, ftol, stol, max_steps, harmonic, sq, two_rmean, max_move, dt_min, alpha0, f_inc, f_dec,
              f_alpha, n_min, limit, par):
     """Up to ``limit`` steps of the FIRE relaxation of
-    :func:`granmech.generation.compaction._fire_steps` (the loop there, step for step), on the
+    :func:`granmech.generation.fire._fire_steps` (the loop there, step for step), on the
     neighbour list of its last rebuild; returns why it stopped (:data:`CHUNK` ...).
 
     The state that goes on from call to call is in the arrays: ``cols``, ``state_v``,

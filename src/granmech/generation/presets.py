@@ -106,7 +106,7 @@ PRESETS = {
 #: (each letter's first case, Hertz-Mindlin): 16 disks of A and of B generate at every
 #: seed 0-11, 14 of B too; 8 of B meet their periodic images during the compression at
 #: every seed 0-3, 10 at seeds 1 and 3; A's start cell admits 10-13 disks by seed
-#: (:func:`granmech.generation.compaction.minimum_particles`), 16 at the widest of its 10 % size
+#: (:func:`granmech.generation.feasibility.minimum_particles`), 16 at the widest of its 10 % size
 #: spread.  40 spheres of C generate at every seed 0-7 (the start cell alone admits 16;
 #: 40 make a cell 3.2 diameters wide, room for the runs' axial strain).
 STUDY_MIN_PARTICLES = {2: 16, 3: 40}

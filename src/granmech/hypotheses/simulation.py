@@ -8,14 +8,63 @@ macroscopic strain: the uniform-strain stiffness minus the non-affine correction
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..contacts import ContactSet
-from ..errors import require
-from ..laws.base import ContactState
+from ..engines.newton import IncrementSolver
+from ..engines.newton_algebra import factorize_tangent, stabilised_free_block
+from ..errors import GranmechError, require
+from ..laws.base import ContactState, contact_stiffness_matrices
+from ..mechanics.assembly import assemble
+from ..mechanics.kinematics import macro_basis
+from ..mechanics.moduli import ModuliResult, engineering_moduli
+from ..mechanics.solvers import NotPositiveDefinite, Singular
+from ..mechanics.system import Control, Increment, SystemState, free_particle_dofs, start_state
 from ..packing import Packing
-from ..mechanics.moduli import engineering_moduli
-from ..engines.newton import IncrementSolver, relaxed_macro_stiffness
-from ..mechanics.system import Control, Increment, SystemState, start_state
-from ..mechanics.moduli import ModuliResult
+from ..runtime.threads import one_blas_thread
+
+
+@one_blas_thread()
+def relaxed_macro_stiffness(packing: Packing, contacts: ContactSet, contact_state: ContactState, law,
+                            backend: str | None = None, rotational=None, geometric: bool = False) -> np.ndarray:
+    """V C_relaxed on the symmetric components: K_ee - K_eq K_qq^-1 K_qe (Schur complement).
+
+    The uniform strain stiffness minus the non-affine correction from relaxing the
+    particle translations and rotations (fluctuations) at fixed macroscopic strain.
+
+    ``rotational`` (a :class:`~granmech.laws.RotationalSprings`) adds the contact
+    couples of Eqs. 5-6 (G_ij on the relative rotation, Eq. 2) to the particle block.
+    ``geometric`` adds the geometric stiffness of the contact forces
+    (:mod:`~granmech.mechanics.geometric`; off by default, as in the paper): the
+    tangent is then non-symmetric, and so is the returned stiffness, which relates
+    increments of ``V sigma`` to the strain.
+
+    Returns
+    -------
+    relaxed : ndarray, shape (n_sym, n_sym)
+        Voigt stiffness (Pa) times the volume.
+    tensor : ndarray, shape (d, d, d, d)
+        The uniform-strain C_ijkl of the same assembly (Eq. 8, Pa).
+    """
+    _, _, n_sym = macro_basis(packing.dim)
+    kn, kt = law.stiffness(contact_state, contacts, packing.radii)
+    kmat = contact_stiffness_matrices(kn, kt, contacts.normal)
+    gmat = rotational.matrices(contacts.normal) if rotational is not None and rotational.active else None
+    asm = assemble(contacts, kmat, packing.volume, gmat)
+    if geometric:
+        asm = IncrementSolver._with_geometric(asm, contacts, contact_state)
+    held, free = free_particle_dofs(contacts, kn, kt, packing.periodic, gmat is not None)
+    require(held.any(), "no particle is held by its contacts: the packing carries no load")
+    kee = asm.macro[:n_sym, :n_sym]
+    kqe = asm.coupling[free][:, :n_sym]
+    keq = asm.coupling_eq_t[free][:, :n_sym].T
+    try:
+        solve = factorize_tangent(stabilised_free_block(asm, free), asm.symmetric, backend)
+    except (NotPositiveDefinite, Singular):
+        raise GranmechError("the particle stiffness matrix is singular: the packing has a mechanism "
+                            "(floating particles or clusters); moduli by simulation are undefined") from None
+    schur = kee - keq @ solve(kqe)
+    return (0.5 * (schur + schur.T) if asm.symmetric else schur), asm.tensor
 
 
 def simulation_moduli(packing: Packing, contacts: ContactSet, state: ContactState, law,

@@ -8,7 +8,9 @@
   ``.data`` -- LAMMPS ``atom_style sphere`` data files (:mod:`granmech.io.lammps`).
 
 What lives here: those formats (:mod:`~granmech.io.native`, :mod:`~granmech.io.yade`,
-:mod:`~granmech.io.lammps`), the ParaView series of a run (:mod:`~granmech.io.vtk`) and
+:mod:`~granmech.io.lammps` for the dumps, with :mod:`~granmech.io.lammps_data` for the
+data files and :mod:`~granmech.io.lammps_box` for what both share: units, boxes, checks),
+the ParaView series of a run (:mod:`~granmech.io.vtk`) and
 :func:`read_packing` / :func:`write_packing`, which choose by extension.
 
 May import: everything below, up to :mod:`granmech.laws` (layer 4 of

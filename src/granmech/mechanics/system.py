@@ -17,7 +17,7 @@ This module holds what they share: the :class:`Control` of an increment, the
 :class:`SystemState` carried from one increment to the next, the :class:`Increment`
 record, and the bookkeeping of free dofs, rattlers and the stress volume.
 :class:`~granmech.engines.newton.IncrementSolver` and
-:func:`~granmech.engines.newton.relaxed_macro_stiffness` are Newton's.
+:func:`~granmech.hypotheses.simulation.relaxed_macro_stiffness` are Newton's.
 """
 
 from __future__ import annotations

@@ -9,9 +9,9 @@ last bits.  A frictional path amplifies them: measured on preset A (Hertz-Mindli
 15 stress increments from 17.25 kPa), stress_yy differed by up to 4 % and strain_xx by
 28 % between one and two threads; on 80 disks, 8 increments, by round-off (1e-14 to
 1e-16, stress_xy 7e-5).  So every entry point that computes a recorded result --
-:func:`granmech.runs.runner.run` and the replay :func:`granmech.runs.runner.materialize`,
+:func:`granmech.runs.runner.run` and the replay :func:`granmech.runs.replay.materialize`,
 :func:`granmech.runs.loading.run_path`, the increment solvers' ``step`` and ``relax``,
-:func:`granmech.generation.compaction.generate_packing` and ``confine``, the moduli estimates --
+:func:`granmech.generation.compaction.generate_packing` and ``confinement.confine``, the moduli estimates --
 runs under :class:`one_blas_thread`, whatever ``OPENBLAS_NUM_THREADS`` says: a run
 from Python is bit for bit the run of the command line.  One thread is also the
 faster on these many small factorizations (2x to 12x on a 2-core machine).

@@ -7,7 +7,10 @@ makes every table and figure of the paper at its stages), :mod:`~granmech.study.
 :mod:`~granmech.study.report` and :mod:`~granmech.study.pages` (the tables and the
 self-contained ``report.html``), :mod:`~granmech.study.beyond` (the other hypotheses on
 the same packings), :mod:`~granmech.study.sizes` (the study at several sizes),
-:mod:`~granmech.study.figures`, :mod:`~granmech.study.run_analysis` (``granmech analyze``:
+:mod:`~granmech.study.figures` (one function per figure of the paper) with
+:mod:`~granmech.study.plotting` (their shared machinery) and
+:mod:`~granmech.study.run_figures` (every figure of a run folder),
+:mod:`~granmech.study.run_analysis` (``granmech analyze``:
 a run folder's tables and stages) and :mod:`~granmech.study.report_info` (the Table 1
 quantities of a packing).
 

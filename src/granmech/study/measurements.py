@@ -99,16 +99,17 @@ def _group_of(key: str) -> str:
 
 
 def _read_json_file(path: str):
-    """A JSON file of a run folder, with one-line errors (:func:`granmech.runs.runner._read_json`)."""
-    from ..runs.runner import _read_json
+    """A JSON file of a run folder, with one-line errors (:func:`granmech.runs.folder.read_json`)."""
+    from ..runs.folder import read_json
 
-    return _read_json(path)
+    return read_json(path)
 
 
 def _stage_states(run_dir: str, method: str):
     """(stage, SystemState) of every stage in ``<method>/stages.json`` (state of the
     stage's increment, the file recomputed from its checkpoint if not kept)."""
-    from ..runs.runner import load_state, materialize
+    from ..runs.folder import load_state
+    from ..runs.replay import materialize
 
     mdir = os.path.join(run_dir, method)
     for stage, item in sorted(_stages(run_dir, method).items()):
@@ -221,7 +222,7 @@ _MISSING_STAGE = re.compile(r"([ABC]-(?:bonded|frictional)).*?(simulation|unifor
 
 def _stage_reason(runs: dict, case: str, method: str, stage: str) -> str | None:
     """Why stage ``stage`` of ``method`` in ``case`` is absent, in words (None if it is not)."""
-    from ..runs.runner import method_finished
+    from ..runs.folder import method_finished
 
     run_dir = runs.get(case)
     if run_dir is None:

@@ -180,7 +180,8 @@ def isotropic_info(run_dir: str, method: str = "simulation") -> dict:
     """:func:`granmech.study.report_info.packing_info` of a run's isotropic state: its stage 1
     (the end of the confinement, ``<method>/stages.json``)."""
     from .report_info import packing_info
-    from ..runs.runner import load_state, materialize
+    from ..runs.folder import load_state
+    from ..runs.replay import materialize
 
     mdir = os.path.join(run_dir, method)
     index = int(_stages(run_dir, method)["1"]["increment"])
@@ -320,7 +321,7 @@ def _study(out: str, quick: bool, particles: int | None, seed: int, cases, progr
            bonding_pressure: dict | None) -> dict:
     """:func:`reproduce` in its claimed, locked folder."""
     from ..version import __version__
-    from .figures import plot_run
+    from .run_figures import plot_run
     from ..runtime.folders import finished, mark_finished
     from ..io import write_packing
     from .run_analysis import analyze_run

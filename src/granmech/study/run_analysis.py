@@ -31,7 +31,8 @@ from ..analysis import contact_force_ratio, contact_states, fabric_tensor, force
 from ..errors import GranmechError
 from ..runtime.locking import folder_lock
 from ..mechanics.assembly import particle_stress
-from ..runs.runner import increment_files, load_state, materialize, method_finished
+from ..runs.folder import increment_files, load_state, method_finished
+from ..runs.replay import materialize
 from ..uncertainty import bootstrap, mean_std_intervals
 
 
@@ -95,10 +96,10 @@ def _history(method_dir: str) -> list[dict]:
 
 def _run_config(run_dir: str) -> dict:
     """The run's ``config.json`` ({} if it has none), read with one-line errors."""
-    from ..runs.runner import _read_json
+    from ..runs.folder import read_json
 
     path = os.path.join(run_dir, "config.json")
-    return _read_json(path) if os.path.exists(path) else {}
+    return read_json(path) if os.path.exists(path) else {}
 
 
 def _methods(run_dir: str) -> tuple[list[str], list[str]]:
@@ -201,7 +202,7 @@ def contact_evolution(method_dir: str, rows: list[dict]) -> tuple[np.ndarray, np
     carrying force in the start state.  Lost: those that carry none at the increment
     (lost contacts that separate leave the contact list, so this is counted by contact
     keys).  Sliding: the contacts carrying force that slide.  Runs write both as
-    history columns (:func:`granmech.runs.runner.contact_fractions`); runs of older versions,
+    history columns (:func:`granmech.runs.folder.contact_fractions`); runs of older versions,
     which kept every increment file, are counted from the files.
     """
     if rows and "sliding_of_start" in rows[0]:
@@ -336,20 +337,21 @@ def probe_field(mdir: str, index: int, fraction: float = PROBE_FRACTION) -> str 
     from dataclasses import replace
 
     from ..runs.loading import _control
-    from ..runs.runner import _read_json, _save_state, _solver_and_path
+    from ..runs.folder import read_json, save_state
+    from ..runs.replay import solver_and_path
 
     path = os.path.join(mdir, "probes", f"{int(index):05d}_f{float(fraction):g}.npz")
     if os.path.exists(path):
         return path
     run_dir, method = os.path.split(os.path.normpath(mdir))
-    solver, cfg = _solver_and_path(_read_json(os.path.join(run_dir, "config.json")), method)
+    solver, cfg = solver_and_path(read_json(os.path.join(run_dir, "config.json")), method)
     ss, ds = load_state(materialize(mdir, int(index)))
     probe = replace(ds, phase="compression", step_fraction=float(fraction))
     nxt, rec = solver.step(ss, _control(cfg, probe, ss, getattr(solver, "drift_tolerance", solver.tolerance)))
     if not rec.converged:
         return None
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    _save_state(path, nxt, replace(probe, index=ds.index + 1), rec)
+    save_state(path, nxt, replace(probe, index=ds.index + 1), rec)
     return path
 
 

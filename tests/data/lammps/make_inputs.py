@@ -7,7 +7,7 @@
   G = 29 GPa, nu = 0.2, 69 kPa), whose generated cell is general triclinic: the data
   file has ``avec bvec cvec abc origin`` lines (LAMMPS 17Apr2024 and later).
 * ``restricted.data``: the same packing turned into LAMMPS's restricted triclinic form
-  (``granmech.io.lammps.restricted``), readable by any LAMMPS.
+  (``granmech.io.lammps_box.restricted``), readable by any LAMMPS.
 * ``disks.data``: a granmech 2D packing, 60 disks
   (``generate(2, 60, hm_law(2), seed=3)``), for LAMMPS ``dimension 2``.
 * ``orthogonal.data``: YADE's reference packing data/yade/yade_N100_13digits.spheres
@@ -28,8 +28,8 @@ sys.path.insert(0, str(TESTS))
 
 from conftest import generate, hm_law  # noqa: E402
 from granmech.io import read_packing, write_packing  # noqa: E402
-from granmech.io.lammps import write_data  # noqa: E402
-from granmech.io.lammps import restricted  # noqa: E402
+from granmech.io.lammps_data import write_data  # noqa: E402
+from granmech.io.lammps_box import restricted  # noqa: E402
 
 
 def main() -> None:
@@ -38,7 +38,7 @@ def main() -> None:
     turned, rotation = restricted(res.packing)
     write_packing(str(HERE / "restricted.data"), turned)
     np.savetxt(HERE / "restricted_rotation.txt", rotation, fmt="%.17g",
-               header="rotation Q^T from packing.data's axes to restricted.data's (granmech.io.lammps.restricted)")
+               header="rotation Q^T from packing.data's axes to restricted.data's (granmech.io.lammps_box.restricted)")
     disks = generate(2, 60, hm_law(2), 3)
     write_packing(str(HERE / "disks.data"), disks.packing)
     yade = read_packing(str(TESTS.parent / "data" / "yade" / "yade_N100_13digits.spheres"))

@@ -62,7 +62,7 @@ The measurements dict read by :func:`evaluate` (every key optional)::
 
     "curve_differences": {case: {"stress_ratio": (L,), "difference": (L,)}}
         (US - sim)/sim of the axial strain at equal stress ratio (fractions), e.g.
-        from :func:`granmech.study.reproduce.strain_difference`; case "A-bonded", ...
+        from :func:`granmech.study.measurements.strain_difference`; case "A-bonded", ...
     "curves": {case: {method: {"increment", "axial_strain", "stress_ratio",
                "sliding_fraction", "lost_fraction"}}}
         the columns of ``stress_strain.csv`` (arrays), method "simulation" /
@@ -270,6 +270,15 @@ def _inputs_stage_claim(m: Mapping, key: str, case: str) -> dict:
 
 def _inputs(m: Mapping, key: str) -> dict:
     """The keyword arguments of claim ``key`` from the measurements (raises Missing)."""
+    for reader in (_curve_inputs, _field_inputs):
+        found = reader(m, key)
+        if found is not None:
+            return found
+    raise KeyError(f"no inputs known for claim {key!r}")
+
+
+def _curve_inputs(m: Mapping, key: str) -> dict | None:
+    """:func:`_inputs` of the statements about the curves, moduli and packings (None: not one)."""
     if key == "bonded_within_10pct":
         table = _get(m, "curve_differences")
         diffs = {c.split("-")[0]: np.asarray(_get(table, c, "difference"), dtype=float)
@@ -292,6 +301,37 @@ def _inputs(m: Mapping, key: str) -> dict:
             info = m.get("packing_info", {}).get("A-frictional", {})
             out["n_contacts"] = info.get("n_contact_pairs")
         return out
+    if key == "coordination_number_A":
+        for case in ("A-bonded", "A-frictional"):
+            try:
+                return {"coordination_number": _get(m, "packing_info", case, "coordination_number")}
+            except Missing:
+                continue
+        raise Missing("measurements['packing_info']['A-bonded' or 'A-frictional']['coordination_number']")
+    if key == "other_packings_similar":
+        verdicts: dict[str, dict] = {}
+        for packing in ("A", "B", "C"):
+            judged = {}
+            for claim_key in STAGE_CLAIMS:
+                if claim_key == "rotation_std_increases" and packing == "C":
+                    continue  # 3-d rotations are stored as magnitudes: not the signed 2-d field of Fig. 6
+                try:
+                    judged[claim_key] = ALL_CLAIMS[claim_key](**_inputs_stage_claim(m, claim_key,
+                                                                                   f"{packing}-frictional")).verdict
+                except Missing:
+                    continue
+            if judged:
+                verdicts[packing] = judged
+        if "A" not in verdicts or len(verdicts) < 2:
+            raise Missing("measurements['stages'] of A-frictional and of B- or C-frictional (simulation)")
+        return {"verdicts": verdicts}
+    if key == "ks_range_similar":
+        return {"max_difference_by_ratio": _get(m, "ks_variation")}
+    return None
+
+
+def _field_inputs(m: Mapping, key: str) -> dict | None:
+    """:func:`_inputs` of the statements about a stage's fields (None: not one)."""
     if key in ("minor_direction_contacts_disappear", "stress_axis_material_axis", "zeta_std_increases",
                "fit_good_stage2_worse_3_4", "lambda_spread_increases", "rotation_std_increases"):
         return _inputs_stage_claim(m, key, "A-frictional")
@@ -306,13 +346,6 @@ def _inputs(m: Mapping, key: str) -> dict:
         return {"means": _stage_values(st, "rotation_increment", "mean", name),
                 "stds": _stage_values(st, "rotation_increment", "std", name),
                 "mean_se": _stage_se(st, "rotation_increment", "mean")}
-    if key == "coordination_number_A":
-        for case in ("A-bonded", "A-frictional"):
-            try:
-                return {"coordination_number": _get(m, "packing_info", case, "coordination_number")}
-            except Missing:
-                continue
-        raise Missing("measurements['packing_info']['A-bonded' or 'A-frictional']['coordination_number']")
     if key == "zeta_mean_near_zero":
         st, name = _stages_of(m, "A-frictional")
         return {"means": _stage_values(st, "zeta", "mean", name), "mean_se": _stage_se(st, "zeta", "mean")}
@@ -370,26 +403,7 @@ def _inputs(m: Mapping, key: str) -> dict:
         return {"rho_bonded": _get(_contact_arrays(m, "A-bonded", "simulation", "3"), "rho"),
                 "rho_frictional": _get(_contact_arrays(m, "A-frictional", "simulation", "3"), "rho"),
                 "friction_coefficient": mu}
-    if key == "other_packings_similar":
-        verdicts: dict[str, dict] = {}
-        for packing in ("A", "B", "C"):
-            judged = {}
-            for claim_key in STAGE_CLAIMS:
-                if claim_key == "rotation_std_increases" and packing == "C":
-                    continue  # 3-d rotations are stored as magnitudes: not the signed 2-d field of Fig. 6
-                try:
-                    judged[claim_key] = ALL_CLAIMS[claim_key](**_inputs_stage_claim(m, claim_key,
-                                                                                   f"{packing}-frictional")).verdict
-                except Missing:
-                    continue
-            if judged:
-                verdicts[packing] = judged
-        if "A" not in verdicts or len(verdicts) < 2:
-            raise Missing("measurements['stages'] of A-frictional and of B- or C-frictional (simulation)")
-        return {"verdicts": verdicts}
-    if key == "ks_range_similar":
-        return {"max_difference_by_ratio": _get(m, "ks_variation")}
-    raise KeyError(f"no inputs known for claim {key!r}")
+    return None
 
 
 def evaluate(measurements: Mapping) -> list[Claim]:
