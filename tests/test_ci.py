@@ -29,7 +29,7 @@ def _readme_test_command() -> str:
 
 def test_ci_runs_exactly_the_readmes_test_command():
     command = _readme_test_command()
-    assert command == 'pip install ".[test]" && python -m pytest --all'
+    assert command == 'pip install ".[test]" && python -m pytest --all -n auto --dist loadfile'
     lines = [line.strip() for line in (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()]
     assert command in lines
 
@@ -46,7 +46,8 @@ def test_ci_fails_when_pytest_collects_nothing(tmp_path, pytest_status, expected
     proc = subprocess.run(["bash", str(tmp_path / ".ci" / "run")], capture_output=True, text=True,
                           env={**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}"})
     assert proc.returncode == expected, proc.stderr
-    assert (tmp_path / "calls").read_text().splitlines() == ["pip install .[test]", "python -m pytest --all"]
+    assert (tmp_path / "calls").read_text().splitlines() == ["pip install .[test]",
+                                                                "python -m pytest --all -n auto --dist loadfile"]
     if pytest_status == 5:
         assert proc.stderr == "ci: failed: pytest collected no tests (exit status 5), so nothing was tested\n"
     else:
