@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 
 import numpy as np
 import pytest
@@ -151,4 +152,8 @@ def test_the_stages_are_on_the_curve_in_order(finished_run):
 
 def open_again_equal(run) -> bool:
     again = granmech.open_run(run.folder)
-    return again.methods == run.methods and again.config == run.config
+    # how each method ended: what the run returned, and its status.json
+    for method, status in run.statuses.items():
+        with open(os.path.join(run.folder, method, "status.json"), encoding="utf-8") as fh:
+            assert json.load(fh)["status"] == status
+    return again.methods == run.methods and again.config == run.config and again.statuses == run.statuses

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -237,7 +237,7 @@ def moduli(packing, law, method: str = "uniform-strain", *, contacts=None, state
 
 # ------------------------------------------------------------------ runs
 def run(config, *, base: str = ".", resume: bool = False, overwrite: bool = False, threads: int | None = None,
-        progress=None) -> Run:
+        engine: str | None = None, tangential: str | None = None, progress=None, option=None) -> Run:
     """Run a loading path from a configuration; returns the finished run (:class:`Run`).
 
     Parameters
@@ -247,8 +247,11 @@ def run(config, *, base: str = ".", resume: bool = False, overwrite: bool = Fals
         relative to ``base``), or a :class:`~granmech.runs.config.RunConfig`.
     resume, overwrite : bool
         As ``granmech run --resume`` / ``--overwrite``.
-    threads : int, optional
-        The relaxation engine's threads (``solver.threads``).
+    threads, engine, tangential : optional
+        Override the configuration's ``solver.threads`` (the compiled loops' threads),
+        ``solver.engine`` and the hertz-mindlin ``law.tangential``.
+    option : callable, optional
+        How a message names a parameter (default: its keyword; the CLI: its flag).
     """
     import dataclasses
 
@@ -264,10 +267,18 @@ def run(config, *, base: str = ".", resume: bool = False, overwrite: bool = Fals
     else:
         raise GranmechError(f"config must be a TOML file, a dict of its sections or a RunConfig, "
                             f"got {type(config).__name__}")
+    if engine is not None:
+        cfg = dataclasses.replace(cfg, engine=engine)
     if threads is not None:
         cfg = dataclasses.replace(cfg, threads=threads)
-    _run(cfg, resume=resume, progress=progress, overwrite=overwrite)
-    return open_run(cfg.folder)
+    if tangential is not None:
+        if cfg.law_name != "hertz-mindlin":
+            name = option or (lambda key: key)
+            raise GranmechError(f"{name('tangential')} is a parameter of the hertz-mindlin law; the "
+                                f"configuration's law is {cfg.law_name}")
+        cfg = dataclasses.replace(cfg, law_parameters={**cfg.law_parameters, "tangential": tangential})
+    statuses = _run(cfg, resume=resume, progress=progress, overwrite=overwrite)
+    return Run(os.fspath(cfg.folder), tuple(sorted(statuses)), _config_json(cfg.folder), dict(statuses))
 
 
 @dataclass(frozen=True)
@@ -282,11 +293,15 @@ class Run:
         one sub-folder each.
     config : dict
         The fully resolved configuration (``config.json``).
+    statuses : dict
+        How each method's path ended (its ``status.json``), "unfinished" where it has
+        not.
     """
 
     folder: str
     methods: tuple
     config: dict
+    statuses: dict = field(default_factory=dict)
 
     @property
     def history(self):
@@ -363,24 +378,119 @@ def open_run(folder: str) -> Run:
     if not methods:
         raise GranmechError(f"{os.path.normpath(folder)} is not a granmech run folder (no <method>/increments): "
                             "give the output folder of granmech run")
+    from .runs.folder import method_finished
+
+    config = _config_json(folder)
+    statuses = {m: (method_finished(os.path.join(folder, m)) or {}).get("status", "unfinished") for m in methods}
+    return Run(folder, tuple(methods), config, statuses)
+
+
+def _config_json(folder: str) -> dict:
+    """A run folder's ``config.json`` ({} where there is none)."""
     path = os.path.join(folder, "config.json")
-    config = {}
-    if os.path.exists(path):
-        with open(path, encoding="utf-8") as fh:
-            config = json.load(fh)
-    return Run(folder, tuple(methods), config)
+    if not os.path.exists(path):
+        return {}
+    with open(path, encoding="utf-8") as fh:
+        return json.load(fh)
 
 
 # ------------------------------------------------------------------ the study, ensembles
-def reproduce(out: str, *, quick: bool = False, particles: int | None = None, seed: int = 0, engine: str = "auto",
-              resume: bool = False, overwrite: bool = False, progress=None) -> dict:
+def reproduce(out: str, *, quick: bool = False, particles: int | None = None, seed: int = 0, seeds=None, sizes=None,
+              paper_z: bool = False, workers: int | None = None, scheduler: str | None = None, engine: str = "auto",
+              resume: bool = False, overwrite: bool = False, progress=None, note=None, option=None) -> dict:
     """The whole study (every table and figure of the paper, the claims' verdicts) into
-    ``out``, as ``granmech reproduce``; returns its summary (``out/summary.json``;
-    the report is ``out/report.html``)."""
+    ``out``, as ``granmech reproduce``; the report is ``out/report.html``.
+
+    Parameters
+    ----------
+    seeds : str or iterable of int, optional
+        The study as an ensemble, one study per seed ("0-7", or [0, 1, 2]), on a local
+        Dask cluster of ``workers`` processes or at ``scheduler``; with ``paper_z``, also
+        at the paper's coordination number.
+    sizes : str or iterable, optional
+        The study at several sizes ("paper,1000", or [None, 1000]: None the presets').
+    particles : int, optional
+        This many particles in every packing.
+    note, option : callable, optional
+        ``note(text)`` hears a note (workers capped to the cores); ``option(key)`` names
+        a parameter in messages (default: its keyword; the CLI: its flag).
+
+    Returns
+    -------
+    dict
+        The study's summary (``out/summary.json``: ``"claims"``, ``"report"``, ...); with
+        ``seeds`` the ensemble's (each claim's verdict frequencies), with ``sizes`` the
+        comparison by size (``"claims"``, ``"sizes"``).
+    """
+    from .runtime.folders import make_output_folder
+
+    name = option or (lambda key: key)
+    out = os.fspath(out)
+    if particles is not None:  # (packing C, spheres, is the dearest: as granmech pack estimates it)
+        from .generation.feasibility import check_generation_cost
+
+        check_generation_cost(particles, 3, fix=f"use fewer {name('particles')}")
+    if seeds is not None:
+        return _reproduce_seeds(out, seeds, sizes, quick, particles, paper_z, workers, scheduler, engine, resume,
+                                overwrite, progress, note, name)
+    for key, value in (("workers", workers), ("scheduler", scheduler)):
+        if value is not None:
+            raise GranmechError(f"{name(key)} runs the seeds of an ensemble: give {name('seeds')} LIST (e.g. "
+                                f"{name('seeds')} 0-7)")
+    if paper_z:
+        raise GranmechError(f"{name('paper_z')} works on the seeds of an ensemble: give {name('seeds')} LIST (e.g. "
+                            f"{name('seeds')} 0-3)")
+    if sizes is not None:  # (checked before the output folder is made)
+        from .study.sizes import reproduce_sizes
+
+        if particles is not None:
+            raise GranmechError(f"{name('sizes')} and {name('particles')} exclude each other: {name('sizes')} names "
+                                f"every size, e.g. {name('sizes')} paper,1000")
+        sizes = _sizes(sizes)
+        make_output_folder(out, name("out"))
+        return reproduce_sizes(out, sizes, quick=quick, seed=seed, progress=progress, engine=engine, resume=resume,
+                               overwrite=overwrite)
     from .study.reproduce import reproduce as _reproduce
 
-    return _reproduce(os.fspath(out), quick=quick, particles=particles, seed=seed, engine=engine, resume=resume,
-                      overwrite=overwrite, progress=progress)
+    make_output_folder(out, name("out"))
+    return _reproduce(out, quick=quick, particles=particles, seed=seed, progress=progress, engine=engine,
+                      resume=resume, overwrite=overwrite)
+
+
+def _sizes(sizes) -> list:
+    """``sizes`` of :func:`reproduce` as a list (None: the presets' numbers), checked."""
+    from .study.sizes import parse_sizes
+
+    if not isinstance(sizes, str):
+        sizes = ",".join("paper" if s is None else str(s) for s in sizes)
+    return parse_sizes(sizes)
+
+
+def _reproduce_seeds(out, seeds, sizes, quick, particles, paper_z, workers, scheduler, engine, resume, overwrite,
+                     progress, note, name) -> dict:
+    """:func:`reproduce` over seeds (and sizes): the ensemble of :mod:`granmech.ensembles.seeds`."""
+    from .ensembles.seeds import parse_seeds, reproduce_seeds, reproduce_seeds_sizes
+    from .runtime.folders import make_output_folder
+
+    seeds = parse_seeds(seeds if isinstance(seeds, str) else ",".join(str(s) for s in seeds))
+    if workers is not None and scheduler is None:
+        from .runtime.parallel import local_workers
+
+        workers, capped = local_workers(workers)
+        if note is not None and capped:
+            note(capped)
+    if sizes is not None:
+        if particles is not None or paper_z:
+            raise GranmechError(f"{name('sizes')} with {name('seeds')} names every size itself: leave out "
+                                f"{name('particles')} and {name('paper_z')}")
+        sizes = _sizes(sizes)
+        make_output_folder(out, name("out"))
+        return reproduce_seeds_sizes(out, sizes, seeds, quick=quick, engine=engine, workers=workers,
+                                     scheduler=scheduler, resume=resume, progress=progress, overwrite=overwrite)
+    make_output_folder(out, name("out"))
+    return reproduce_seeds(out, seeds, quick=quick, particles=particles, engine=engine, workers=workers,
+                           scheduler=scheduler, resume=resume, progress=progress, at_paper_z=paper_z,
+                           overwrite=overwrite)
 
 
 def sweep(path: str, *, workers: int | None = None, scheduler: str | None = None, resume: bool = False,

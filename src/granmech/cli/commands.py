@@ -289,37 +289,20 @@ def _check_config_file(path: str) -> None:
                             "configuration")
 
 
-def _with_overrides(config, args):
-    """The configuration with the command line's --engine, --tangential and --threads."""
-    import dataclasses
-
-    if args.engine is not None:
-        config = dataclasses.replace(config, engine=args.engine)
-    if getattr(args, "threads", None) is not None:
-        config = dataclasses.replace(config, threads=args.threads)
-    if args.tangential is not None:
-        if config.law_name != "hertz-mindlin":
-            raise GranmechError(f"--tangential is a parameter of the hertz-mindlin law; the configuration's law is "
-                                f"{config.law_name}")
-        config = dataclasses.replace(config, law_parameters={**config.law_parameters, "tangential": args.tangential})
-    return config
-
-
 def _cmd_run(args) -> int:
+    from ..api import run
+
     if args.resume and args.overwrite:
         raise GranmechError("--resume and --overwrite exclude each other: --resume continues the run in the "
                             "output folder, --overwrite replaces it; give one")
     _check_config_file(args.config)
-    from ..runs.config import load_config
-    from ..runs.runner import run
-
-    config = load_config(args.config)
-    config = _with_overrides(config, args)
-    statuses = run(config, resume=args.resume, overwrite=args.overwrite, progress=_progress(args.quiet))
+    done = run(args.config, resume=args.resume, overwrite=args.overwrite, threads=getattr(args, "threads", None),
+               engine=args.engine, tangential=args.tangential, progress=_progress(args.quiet),
+               option=lambda key: f"--{key}")
     _end_progress(args.quiet)
-    for method, status in statuses.items():
+    for method, status in done.statuses.items():
         print(f"{method}: {status}")
-    print(f"results in {_shown(config.folder)}")
+    print(f"results in {_shown(done.folder)}")
     return 0
 
 
@@ -360,94 +343,28 @@ def _cmd_analyze(args) -> int:
 
 
 # ------------------------------------------------------------------ reproduce
-def _check_output_folder(path: str, option: str) -> None:
-    if not path:
-        raise GranmechError(f"{option} needs a folder name, e.g. {option} results")
-    shown = _shown(path)
-    if os.path.exists(path) and not os.path.isdir(path):
-        raise GranmechError(f"{option} {shown}: is a file, not a folder; give a folder (it is created if missing)")
-    try:
-        os.makedirs(path, exist_ok=True)
-    except OSError as exc:
-        raise GranmechError(f"cannot create the folder {shown}: {_os_reason(exc)}") from None
-    if not os.access(path, os.W_OK):
-        raise GranmechError(f"cannot write in {shown}: permission denied")
-
-
 def _cmd_reproduce(args) -> int:
-    from ..study.reproduce import reproduce
+    from ..api import reproduce
 
-    if args.particles is not None:  # (packing C, spheres, is the dearest: as granmech pack estimates it)
-        from ..generation.feasibility import check_generation_cost
-
-        check_generation_cost(args.particles, 3, fix="use fewer --particles")
-    if args.seeds is not None:  # the ensemble over seeds (checked before the output folder is made)
-        from ..ensembles.seeds import parse_seeds, reproduce_seeds, reproduce_seeds_sizes
-
-        seeds = parse_seeds(args.seeds)
-        if args.workers is not None and args.scheduler is None:
-            from ..runtime.parallel import local_workers
-
-            args.workers, note = local_workers(args.workers)
-            _note(note)
-        if args.sizes is not None:
-            from ..study.sizes import parse_sizes
-
-            if args.particles is not None or args.paper_z:
-                raise GranmechError("--sizes with --seeds names every size itself: leave out --particles and "
-                                    "--paper-z")
-            sizes = parse_sizes(args.sizes)
-            _check_output_folder(args.out, "--out")
-            comparison = reproduce_seeds_sizes(args.out, sizes, seeds, quick=args.quick, engine=args.engine,
-                                               workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                                               progress=_progress(args.quiet), overwrite=args.overwrite)
-            _end_progress(args.quiet)
-            for c in comparison["claims"]:
-                verdicts = ", ".join(f"{label} {c['by_size'].get(label, {}).get('verdict', '-')}"
-                                     for label in comparison["sizes"])
-                print(f"{'≠' if c['changed'] else ' '} {c['key']} ({c['packing']}): {verdicts}")
-            print(f"report: {_shown(comparison['report'])} ({comparison['seconds']:.0f} s)")
-            return 0
-        _check_output_folder(args.out, "--out")
-        result = reproduce_seeds(args.out, seeds, quick=args.quick, particles=args.particles, engine=args.engine,
-                                 workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                                 progress=_progress(args.quiet), at_paper_z=args.paper_z, overwrite=args.overwrite)
-        _end_progress(args.quiet)
+    result = reproduce(args.out, quick=args.quick, particles=args.particles, seed=args.seed, seeds=args.seeds,
+                       sizes=args.sizes, paper_z=args.paper_z, workers=args.workers, scheduler=args.scheduler,
+                       engine=args.engine, resume=args.resume, overwrite=args.overwrite,
+                       progress=_progress(args.quiet), note=_note, option=lambda key: "--" + key.replace("_", "-"))
+    _end_progress(args.quiet)
+    if args.sizes is not None:
+        for c in result["claims"]:
+            by = ({label: c["by_size"].get(label, {}).get("verdict", "-") for label in result["sizes"]}
+                  if args.seeds is not None else {label: c["verdicts"].get(label, "-") for label in result["sizes"]})
+            verdicts = ", ".join(f"{label} {v}" for label, v in by.items())
+            print(f"{'≠' if c['changed'] else ' '} {c['key']} ({c['packing']}): {verdicts}")
+    elif args.seeds is not None:
         for c in result["claims"]:
             freq = ", ".join(f"{n} {v}" for v, n in c["frequencies"].items())
             print(f"- {c['verdict']:>13s}: {c['key']} ({c['packing']}) -- {freq}; {c['reason']}")
-        print(f"report: {_shown(result['report'])} ({result['seconds']:.0f} s)")
-        return 0
-    for option in ("workers", "scheduler"):
-        if getattr(args, option) is not None:
-            raise GranmechError(f"--{option} runs the seeds of an ensemble: give --seeds LIST (e.g. --seeds 0-7)")
-    if args.paper_z:
-        raise GranmechError("--paper-z works on the seeds of an ensemble: give --seeds LIST (e.g. --seeds 0-3)")
-    if args.sizes is not None:  # (checked before the output folder is made)
-        from ..study.sizes import parse_sizes, reproduce_sizes
-
-        if args.particles is not None:
-            raise GranmechError("--sizes and --particles exclude each other: --sizes names every size, e.g. "
-                                "--sizes paper,1000")
-        sizes = parse_sizes(args.sizes)
-    _check_output_folder(args.out, "--out")
-    if args.sizes is not None:
-        comparison = reproduce_sizes(args.out, sizes, quick=args.quick, seed=args.seed,
-                                     progress=_progress(args.quiet), engine=args.engine, resume=args.resume,
-                                     overwrite=args.overwrite)
-        _end_progress(args.quiet)
-        for c in comparison["claims"]:
-            verdicts = ", ".join(f"{label} {c['verdicts'].get(label, '-')}" for label in comparison["sizes"])
-            print(f"{'≠' if c['changed'] else ' '} {c['key']} ({c['packing']}): {verdicts}")
-        print(f"report: {_shown(comparison['report'])} ({comparison['seconds']:.0f} s)")
-        return 0
-    summary = reproduce(args.out, quick=args.quick, particles=args.particles, seed=args.seed,
-                        progress=_progress(args.quiet), engine=args.engine, resume=args.resume,
-                        overwrite=args.overwrite)
-    _end_progress(args.quiet)
-    for claim in summary["claims"]:
-        print(f"- {claim['verdict']:>13s}: {claim['claim']} -- measured: {claim['measured']}")
-    print(f"report: {_shown(summary['report'])} ({summary['seconds']:.0f} s)")
+    else:
+        for claim in result["claims"]:
+            print(f"- {claim['verdict']:>13s}: {claim['claim']} -- measured: {claim['measured']}")
+    print(f"report: {_shown(result['report'])} ({result['seconds']:.0f} s)")
     return 0
 
 

@@ -13,6 +13,8 @@ import sys
 import time
 
 from ..errors import GranmechError
+from ..runtime.folders import os_reason as _os_reason
+from ..runtime.folders import shown_path as _shown
 from ..generation.compaction import MAX_SEED
 
 
@@ -218,20 +220,6 @@ def _law_from_args(args, metadata: dict | None = None, preset=None):
 
 
 # ------------------------------------------------------------------ paths
-def _shown(path: str) -> str:
-    """A path as printed: normalised, and relative to the working folder if shorter."""
-    path = os.path.normpath(str(path))
-    try:
-        rel = os.path.relpath(path)
-    except ValueError:  # another drive (Windows)
-        return path
-    return rel if len(rel) < len(path) and not rel.startswith("..") else path
-
-
-def _os_reason(exc: OSError) -> str:
-    return exc.strerror or str(exc)
-
-
 def _check_output_file(path: str, option: str = "-o") -> None:
     """Refuse an output file that cannot be written, before any work is done.
 

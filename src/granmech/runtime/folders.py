@@ -23,7 +23,8 @@ import shutil
 
 from ..errors import GranmechError
 
-__all__ = ["MARKER", "claim", "mark_finished", "finished", "sub_flags"]
+__all__ = ["MARKER", "claim", "mark_finished", "finished", "sub_flags", "shown_path", "os_reason",
+           "make_output_folder"]
 
 #: The record of an output folder: kind, settings, finished parts
 MARKER = "granmech_output.json"
@@ -141,3 +142,36 @@ def sub_flags(folder: str, resume: bool) -> tuple[bool, bool]:
     started (it has its record), started afresh otherwise."""
     again = resume and os.path.exists(os.path.join(folder, MARKER))
     return again, not again
+
+
+def shown_path(path) -> str:
+    """A path as a message shows it: normalised, and relative to the working folder if
+    shorter."""
+    path = os.path.normpath(str(path))
+    try:
+        rel = os.path.relpath(path)
+    except ValueError:  # another drive (Windows)
+        return path
+    return rel if len(rel) < len(path) and not rel.startswith("..") else path
+
+
+def os_reason(exc: OSError) -> str:
+    """The reason of an OSError in words ("Permission denied")."""
+    return exc.strerror or str(exc)
+
+
+def make_output_folder(path: str, option: str) -> None:
+    """Create the output folder ``path`` (named ``option`` in messages) if missing, or
+    raise a one-line GranmechError: no name, a file in its place, not creatable, not
+    writable."""
+    if not path:
+        raise GranmechError(f"{option} needs a folder name, e.g. {option} results")
+    shown = shown_path(path)
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise GranmechError(f"{option} {shown}: is a file, not a folder; give a folder (it is created if missing)")
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        raise GranmechError(f"cannot create the folder {shown}: {os_reason(exc)}") from None
+    if not os.access(path, os.W_OK):
+        raise GranmechError(f"cannot write in {shown}: permission denied")
