@@ -173,9 +173,9 @@ MAX_FUNCTION_LINES = 80
 LONG_FUNCTIONS = {
     "engines.newton:step": 263, "study.reproduce:_study": 171, "io.lammps_data:read_data": 125,
     "generation.fire:_fire_steps": 127, "runs.loading:run_path": 107,
-    "study.figures:fig9_rho": 107, "engines.relaxation:compact": 95, "ensembles.sweep_file:_case_config": 94,
+    "engines.relaxation:compact": 95, "ensembles.sweep_file:_case_config": 94,
     "engines.relaxation:step": 92, "io.yade:read": 90,
-    "study.figures:fig2_stress_strain": 83, "generation.confinement:_solve_by_dissection": 81,
+    "generation.confinement:_solve_by_dissection": 81,
 }
 
 

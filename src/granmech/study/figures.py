@@ -59,6 +59,30 @@ def _curves(curves: Mapping, keys: tuple[str, ...], what: str) -> dict[str, list
     return {m: _arrays(c, keys, f"{what}: {m}") for m, c in curves.items()}
 
 
+def _mark_stages(ratio_ax, primary, marks: Mapping[str, int]) -> None:
+    """Fig. 2's stage marks on the primary curve ``(increment, axial, ratio, volumetric)``."""
+    inc, ea, ratio, _ = primary
+    placed = []
+    for label, index in marks.items():
+        hit = np.flatnonzero(inc == index)
+        if hit.size:
+            point = (100 * ea[int(hit[0])], ratio[int(hit[0])])
+        elif index == 0:
+            point = (0.0, 1.0)  # the isotropic start, before the first increment
+        else:
+            continue
+        ratio_ax.plot(*point, "k+", markersize=9)
+        placed.append((label, point))
+    # each label above its stage, on a leader line, staggered so that stages crowded
+    # at small strains (a stiff start) stay legible
+    x_end = max((p[0] for _, p in placed), default=0.0)
+    for n, (label, point) in enumerate(placed):
+        right = x_end > 0 and point[0] > 0.6 * x_end
+        ratio_ax.annotate(label, point, textcoords="offset points", ha="right" if right else "left",
+                          va="bottom", xytext=(-14 if right else 14, 14 + 13 * n), fontsize=9,
+                          arrowprops={"arrowstyle": "-", "color": "0.4", "linewidth": 0.7})
+
+
 def fig2_stress_strain(curves: Mapping[str, Mapping], out_dir: str, *, dim: int = 2,
                        marks: Mapping[str, int] | None = None) -> list[str]:
     """Fig. 2: stress ratio and volumetric strain against axial strain, every method.
@@ -95,26 +119,7 @@ def fig2_stress_strain(curves: Mapping[str, Mapping], out_dir: str, *, dim: int 
         rows += [[method, int(i), 100 * a, r, 100 * v] for i, a, r, v in zip(inc, ea, ratio, ev)]
     primary = "simulation" if "simulation" in data else next(iter(data))
     if marks:
-        inc, ea, ratio, _ = data[primary]
-        placed = []
-        for label, index in marks.items():
-            hit = np.flatnonzero(inc == index)
-            if hit.size:
-                point = (100 * ea[int(hit[0])], ratio[int(hit[0])])
-            elif index == 0:
-                point = (0.0, 1.0)  # the isotropic start, before the first increment
-            else:
-                continue
-            ratio_ax.plot(*point, "k+", markersize=9)
-            placed.append((label, point))
-        # each label above its stage, on a leader line, staggered so that stages crowded
-        # at small strains (a stiff start) stay legible
-        x_end = max((p[0] for _, p in placed), default=0.0)
-        for n, (label, point) in enumerate(placed):
-            right = x_end > 0 and point[0] > 0.6 * x_end
-            ratio_ax.annotate(label, point, textcoords="offset points", ha="right" if right else "left",
-                              va="bottom", xytext=(-14 if right else 14, 14 + 13 * n), fontsize=9,
-                              arrowprops={"arrowstyle": "-", "color": "0.4", "linewidth": 0.7})
+        _mark_stages(ratio_ax, data[primary], marks)
     # a curve that runs far past the primary one (the uniform strain model hardening
     # without failure) would squeeze it against the axis: show the primary's range
     # and say where the other ends
@@ -441,6 +446,44 @@ def _signed(value: float) -> str:
     return sign + (f"{abs(value):g}" if exponent <= 2 else f"10$^{{{exponent}}}$")
 
 
+def _rho_panel(ax, label: str, theta, rho, ref, ref_entry: Mapping, levels, limits, dim: int, method: str,
+               reference_method: str) -> list:
+    """One stage's polar panel of :func:`fig9_rho` (``ref``: the reference's (theta, rho)
+    or None); returns its CSV rows."""
+    circle = np.linspace(0, 2 * np.pi, 181)
+    rows = []
+    for level in levels:
+        ax.plot(circle, np.full_like(circle, rho_radius(level)), color="0.5", linewidth=0.7,
+                linestyle="--" if abs(level) <= 1 else ":")
+    ok = np.isfinite(rho)
+    ax.plot(np.concatenate([theta[ok], theta[ok] + np.pi]), np.tile(rho_radius(rho[ok]), 2), "o",
+            markersize=2.5, color="C0", label=method)
+    rows += [[method, label, c, np.degrees(theta[c]), rho[c]] for c in np.flatnonzero(ok)]
+    title = f"{label}\n{int(ok.sum())} of {len(rho)} contacts with $f_n > 0$"
+    if ok.any():  # (a contact sliding on the Coulomb cone is at |rho| = 1 up to round-off)
+        title += (f", {int(np.sum(np.abs(rho[ok]) > 1 + 1e-9))} with |ρ| > 1\n"
+                  f"ρ from {rho[ok].min() + 0.0:.3g} to {rho[ok].max() + 0.0:.3g}")
+    if ref is not None:
+        rt, rr = ref
+        rok = np.isfinite(rr)
+        both_t = np.concatenate([rt[rok], rt[rok] + np.pi])
+        ax.plot(both_t, np.tile(rho_radius(rr[rok]), 2), ".", color="C3", markersize=3, label=reference_method)
+        rows += [[reference_method, label, c, np.degrees(rt[c]), rr[c]] for c in np.flatnonzero(rok)]
+        inc = ref_entry.get("increment")
+        if inc is not None:
+            title += f"; {reference_method}: increment {inc}"
+    ax.set_rlim(*limits)
+    ax.set_rticks([float(rho_radius(v)) for v in levels], [_signed(v) for v in levels], fontsize="x-small")
+    for tick in ax.get_yticklabels():  # legible over the points
+        tick.set_bbox({"facecolor": "white", "alpha": 0.75, "edgecolor": "none", "pad": 0.6})
+    ax.yaxis.set_zorder(4)
+    ax.yaxis.grid(False)  # the circles drawn above stand for it
+    ax.set_rlabel_position(112.5)
+    _direction_ticks(ax, dim)
+    ax.set_title(title, fontsize="small")
+    return rows
+
+
 def fig9_rho(contacts: Mapping[str, Mapping], out_dir: str, *, friction_coefficient: float | None = None,
              reference: Mapping[str, Mapping] | None = None, method: str = "simulation",
              reference_method: str = "uniform-strain") -> list[str]:
@@ -501,38 +544,10 @@ def fig9_rho(contacts: Mapping[str, Mapping], out_dir: str, *, friction_coeffici
     decades = [10.0 ** k for k in range(1, 9)]
     levels = [v for v in (*(-d for d in decades[::-1]), -1.0, 0.0, 1.0, *decades)
               if lo + 0.3 < rho_radius(v) < hi - 0.15 or abs(v) <= 1]
-    circle = np.linspace(0, 2 * np.pi, 181)
     rows = []
     for ax, (label, (theta, rho)) in zip(axes.flat, data.items()):
-        for level in levels:
-            ax.plot(circle, np.full_like(circle, rho_radius(level)), color="0.5", linewidth=0.7,
-                    linestyle="--" if abs(level) <= 1 else ":")
-        ok = np.isfinite(rho)
-        ax.plot(np.concatenate([theta[ok], theta[ok] + np.pi]), np.tile(rho_radius(rho[ok]), 2), "o",
-                markersize=2.5, color="C0", label=method)
-        rows += [[method, label, c, np.degrees(theta[c]), rho[c]] for c in np.flatnonzero(ok)]
-        title = f"{label}\n{int(ok.sum())} of {len(rho)} contacts with $f_n > 0$"
-        if ok.any():  # (a contact sliding on the Coulomb cone is at |rho| = 1 up to round-off)
-            title += (f", {int(np.sum(np.abs(rho[ok]) > 1 + 1e-9))} with |ρ| > 1\n"
-                      f"ρ from {rho[ok].min() + 0.0:.3g} to {rho[ok].max() + 0.0:.3g}")
-        if label in ref:
-            rt, rr = ref[label]
-            rok = np.isfinite(rr)
-            both_t = np.concatenate([rt[rok], rt[rok] + np.pi])
-            ax.plot(both_t, np.tile(rho_radius(rr[rok]), 2), ".", color="C3", markersize=3, label=reference_method)
-            rows += [[reference_method, label, c, np.degrees(rt[c]), rr[c]] for c in np.flatnonzero(rok)]
-            inc = reference[label].get("increment")
-            if inc is not None:
-                title += f"; {reference_method}: increment {inc}"
-        ax.set_rlim(lo, hi)
-        ax.set_rticks([float(rho_radius(v)) for v in levels], [_signed(v) for v in levels], fontsize="x-small")
-        for tick in ax.get_yticklabels():  # legible over the points
-            tick.set_bbox({"facecolor": "white", "alpha": 0.75, "edgecolor": "none", "pad": 0.6})
-        ax.yaxis.set_zorder(4)
-        ax.yaxis.grid(False)  # the circles drawn above stand for it
-        ax.set_rlabel_position(112.5)
-        _direction_ticks(ax, dim)
-        ax.set_title(title, fontsize="small")
+        rows += _rho_panel(ax, label, theta, rho, ref.get(label), reference.get(label, {}), levels, (lo, hi), dim,
+                           method, reference_method)
     for ax in list(axes.flat)[len(data):]:
         ax.set_visible(False)
     handles, labels = axes.flat[0].get_legend_handles_labels()
