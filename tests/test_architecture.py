@@ -174,8 +174,7 @@ LONG_FUNCTIONS = {
     "engines.newton:step": 263, "study.reproduce:_study": 171, "io.lammps_data:read_data": 125,
     "generation.fire:_fire_steps": 127, "runs.loading:run_path": 107,
     "engines.relaxation:compact": 95, "ensembles.sweep_file:_case_config": 94,
-    "engines.relaxation:step": 92, "io.yade:read": 90,
-    "generation.confinement:_solve_by_dissection": 81,
+    "engines.relaxation:step": 92,
 }
 
 

@@ -246,9 +246,8 @@ def _solve_by_dissection(mat: sp.spmatrix, rhs: np.ndarray, nq: int, frac: np.nd
 
     Parameters
     ----------
-    mat : sparse matrix, shape (nq + n_sym, nq + n_sym)
-        Symmetric (to round-off: its symmetric part is factorized).
-    rhs : ndarray, shape (nq + n_sym,)
+    mat, rhs : sparse matrix, shape (nq + n_sym, nq + n_sym); ndarray, shape (nq + n_sym,)
+        The system, symmetric to round-off (its symmetric part is factorized).
     nq : int
         Translation unknowns, ``d`` per particle, first in ``mat``.
     frac : ndarray, shape (nq / d, d)

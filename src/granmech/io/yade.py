@@ -26,15 +26,9 @@ HEADER = "##PERIODIC::"
 HSIZE = "# hSize"
 
 
-def read(path) -> PackingFile:
-    try:
-        with open(path, "r", encoding="utf-8-sig") as fh:  # -sig: a leading BOM is not data
-            lines = fh.read().splitlines()
-    except UnicodeDecodeError as exc:
-        raise GranmechError(f"{path} is not a UTF-8 text file (byte {exc.start} is {exc.object[exc.start]:#04x}); "
-                            "a YADE sphere list is text: x y z r per line") from None
-    except OSError as exc:
-        raise GranmechError(f"cannot read {path}: {exc.strerror or exc}") from None
+def _parse(path, lines: list[str]):
+    """The lines of a YADE sphere list: (the ##PERIODIC:: lengths or None, the hSize cell
+    or None, the rows of numbers); a garbled header or row is a one-line error."""
     lengths = None
     hsize = None
     rows = []
@@ -70,6 +64,19 @@ def read(path) -> PackingFile:
             rows.append([float(v) for v in text.split()])
         except ValueError:
             raise GranmechError(f"{path}:{number}: not a list of numbers: {text!r}") from None
+    return lengths, hsize, rows
+
+
+def read(path) -> PackingFile:
+    try:
+        with open(path, "r", encoding="utf-8-sig") as fh:  # -sig: a leading BOM is not data
+            lines = fh.read().splitlines()
+    except UnicodeDecodeError as exc:
+        raise GranmechError(f"{path} is not a UTF-8 text file (byte {exc.start} is {exc.object[exc.start]:#04x}); "
+                            "a YADE sphere list is text: x y z r per line") from None
+    except OSError as exc:
+        raise GranmechError(f"cannot read {path}: {exc.strerror or exc}") from None
+    lengths, hsize, rows = _parse(path, lines)
     if not rows:
         raise GranmechError(f"{path}: no particles found")
     widths = {len(r) for r in rows}
