@@ -463,18 +463,7 @@ class RelaxationSolver:
         origin = np.array(pk0.origin, dtype=float)
         history = self._history_of(ss)
         bonds = (cs0.i, cs0.j, cs0.shift)
-        # large packings: the increment runs on a copy renumbered along a Morton curve
-        perm = _morton_order(pk0) if pk0.n_particles >= self.spatial_order_from else None
-        if perm is None:
-            pk_run = pk0
-        else:
-            new_of_old = np.empty_like(perm)
-            new_of_old[perm] = np.arange(len(perm))
-            h_i, h_j, h_shift, h_ft, h_l, h_trial = _renumber(new_of_old, history[0], history[1], history[2],
-                                                              history[3], history[8], history[9])
-            history = (h_i, h_j, h_shift, h_ft) + tuple(history[4:8]) + (h_l, h_trial, history[10])
-            bonds = tuple(_renumber(new_of_old, *bonds))
-            pk_run = Packing.create(pk0.positions[perm], pk0.radii[perm], cell, origin=origin, wrap=False)
+        perm, pk_run, history, bonds = self._spatially_ordered(pk0, history, bonds, cell, origin)
         radii = np.ascontiguousarray(pk_run.radii, dtype=float)
         x = np.array(pk_run.positions, dtype=float)
         rot = rotation_dofs(d)
@@ -525,12 +514,7 @@ class RelaxationSolver:
             i, j, shift, ft, l_old = _renumber(perm, i, j, shift, ft, l_old)
         pk_new = Packing.create(x, radii, cell, origin=origin, wrap=False)
         if status != _CONVERGED:
-            why = ("the strain ran past {:g} without reaching the targets: no quasi-static state near".format(
-                RUNAWAY_STRAIN) if status == _RUNAWAY else f"not relaxed within {MAX_STEPS} steps")
-            rec = Increment(ss.stress, ss.strain, 1.0 - pk0.volume / ss.initial_volume, stress_ratio(ss.stress),
-                            0.0, 0.0, steps, float(unbalanced), False,
-                            f"failure at stress ratio {stress_ratio(ss.stress):.4g}: {why}")
-            return ss, rec
+            return ss, self._not_relaxed(ss, status, steps, unbalanced)
         nxt, rec = self._record(ss, pk_new, i, j, shift, ft, fn, sliding, active, theta, strain_acc, steps,
                                 float(unbalanced), float(s_err))
         rec = replace(rec, inertial_number=float(used * dmean * math.sqrt(rho / mean_p)),
@@ -539,6 +523,30 @@ class RelaxationSolver:
             polished, rec = self._polish(nxt, rec, ctl, targets, stress_ctl, n_sym)
             return (ss if polished is None else polished), rec
         return nxt, rec
+
+    def _spatially_ordered(self, pk0: Packing, history: tuple, bonds: tuple, cell, origin):
+        """(perm or None, the packing the increment runs on, its history, its bonds): a large
+        packing runs on a copy renumbered along a Morton curve (:func:`_morton_order`)."""
+        perm = _morton_order(pk0) if pk0.n_particles >= self.spatial_order_from else None
+        if perm is None:
+            return None, pk0, history, bonds
+        new_of_old = np.empty_like(perm)
+        new_of_old[perm] = np.arange(len(perm))
+        h_i, h_j, h_shift, h_ft, h_l, h_trial = _renumber(new_of_old, history[0], history[1], history[2],
+                                                          history[3], history[8], history[9])
+        history = (h_i, h_j, h_shift, h_ft) + tuple(history[4:8]) + (h_l, h_trial, history[10])
+        bonds = tuple(_renumber(new_of_old, *bonds))
+        pk_run = Packing.create(pk0.positions[perm], pk0.radii[perm], cell, origin=origin, wrap=False)
+        return perm, pk_run, history, bonds
+
+    @staticmethod
+    def _not_relaxed(ss: SystemState, status: int, steps: int, unbalanced: float) -> Increment:
+        """The record of an increment that did not relax: the path fails at the state before it."""
+        why = ("the strain ran past {:g} without reaching the targets: no quasi-static state near".format(
+            RUNAWAY_STRAIN) if status == _RUNAWAY else f"not relaxed within {MAX_STEPS} steps")
+        return Increment(ss.stress, ss.strain, 1.0 - ss.packing.volume / ss.initial_volume, stress_ratio(ss.stress),
+                         0.0, 0.0, steps, float(unbalanced), False,
+                         f"failure at stress ratio {stress_ratio(ss.stress):.4g}: {why}")
 
     def _servo_stiffness(self, ss: SystemState, n_sym: int) -> np.ndarray:
         """Uniform-strain stiffness of each stress component to its own strain (Pa)."""
@@ -614,15 +622,11 @@ class RelaxationSolver:
         the loading rate of ``inertial_number`` (its shape held) until the mean stress
         reaches ``pressure``, then every stress component is servo-controlled to
         ``pressure I`` until the state is relaxed to ``tolerance``.  Masses are floored at
-        the stiffness of four contacts at that pressure, so that the first contacts of a
-        loose packing are integrated stably.  Friction acts throughout: particles that
-        touch cannot slide past each other freely, so one-size disks do not order into a
-        crystal as they do under frictionless compaction (docs/conventions.md).
+        the stiffness of four contacts at that pressure (the first contacts of a loose
+        packing integrated stably).  Friction acts throughout: one-size disks do not order
+        into a crystal as under frictionless compaction (docs/conventions.md).
 
-        Returns
-        -------
-        SystemState
-            The relaxed state (stress of Eq. 13, tangential forces carried).
+        Returns the relaxed :class:`SystemState` (stress of Eq. 13, tangential forces carried).
         """
         require(packing.periodic, "compaction needs a periodic cell")
         require(math.isfinite(pressure) and pressure > 0, f"pressure must be positive (Pa), got {pressure}")
@@ -630,13 +634,7 @@ class RelaxationSolver:
         _, _, n_sym = macro_basis(d)
         kind, params = self.law.kernel_parameters(d)
         radii = np.ascontiguousarray(packing.radii, dtype=float)
-        dmean = 2.0 * float(radii.mean())
-        fn_ref = pressure * dmean ** (d - 1)
-        k_ref = float(self.law.normal_stiffness(np.array([fn_ref]), np.array([0.5 * dmean]), d)[0])
-        kt_ratio = self.law.ks / self.law.kn if self.bonded else self.law.stiffness_ratio
-        floor = 4.0 * (1.0 + kt_ratio) * k_ref * self.mass_scale
-        rho = floor / float(np.mean(packing.particle_volumes))
-        rate = self.inertial_number / (dmean * math.sqrt(rho / pressure))
+        floor, rate = self._compaction_scales(packing, pressure)
         skin = 0.3 * float(radii.max())
         cutoff = 2.0 * float(radii.max()) + skin
         x = np.array(packing.positions, dtype=float)
@@ -692,6 +690,23 @@ class RelaxationSolver:
         if status != _CONVERGED:
             raise GranmechError(f"compaction to {pressure:.6g} Pa did not relax within {max_steps} steps")
         pk = Packing.create(x, radii, cell, origin=origin, wrap=False)
+        return self._compacted(pk, pairs, theta, strain_acc, steps, unbalanced, s_err)
+
+    def _compaction_scales(self, packing: Packing, pressure: float) -> tuple[float, float]:
+        """(mass floor, loading rate) of :meth:`compact`: the stiffness of four contacts at
+        ``pressure``, and the rate of its inertial number with that density."""
+        d = packing.dim
+        dmean = 2.0 * float(np.mean(packing.radii))
+        fn_ref = pressure * dmean ** (d - 1)
+        k_ref = float(self.law.normal_stiffness(np.array([fn_ref]), np.array([0.5 * dmean]), d)[0])
+        kt_ratio = self.law.ks / self.law.kn if self.bonded else self.law.stiffness_ratio
+        floor = 4.0 * (1.0 + kt_ratio) * k_ref * self.mass_scale
+        rho = floor / float(np.mean(packing.particle_volumes))
+        return floor, self.inertial_number / (dmean * math.sqrt(rho / pressure))
+
+    def _compacted(self, pk: Packing, pairs, theta, strain_acc, steps: int, unbalanced, s_err) -> SystemState:
+        """The relaxed state of :meth:`compact` (its strain and rotations from itself: zero)."""
+        d, n, rot = pk.dim, pk.n_particles, rotation_dofs(pk.dim)
         cs0 = contacts_from_pairs(pk, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64),
                                   np.zeros((0, d), dtype=np.int64), keep_all=True)
         start = SystemState(pk, cs0, ContactState.zeros(0, d), np.zeros((d, d)), np.zeros((d, d)), pk.volume,
