@@ -173,7 +173,6 @@ MAX_FUNCTION_LINES = 80
 LONG_FUNCTIONS = {
     "engines.newton:step": 263, "study.reproduce:_study": 171, "io.lammps_data:read_data": 125,
     "generation.fire:_fire_steps": 127, "runs.loading:run_path": 107,
-    "ensembles.sweep_file:_case_config": 94,
 }
 
 

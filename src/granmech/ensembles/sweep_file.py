@@ -483,6 +483,66 @@ def _file_facts(path: str, files: dict) -> dict:
     return files[path]
 
 
+def _file_packing(given: dict, values: dict, base_dir: str, files: dict):
+    """A case's packing read from base.packing: (its absolute path, dim, the packing
+    entry of the configuration, the law's name, the law parameters the file records)."""
+    extra = [k for k in GENERATION_KEYS if k in given]
+    if extra:
+        raise _bad(_where(extra[0], values), "a packing file is read, not generated: drop it, or drop "
+                   "base.packing")
+    path = os.path.join(base_dir, given["packing"])
+    if not os.path.isfile(path):
+        raise _bad(_where("packing", values), f"no such file: {path}")
+    try:
+        facts = _file_facts(path, files)
+    except GranmechError as exc:
+        raise _bad(_where("packing", values), str(exc)) from None
+    dim = facts["dim"]
+    packing = {"file": given["packing"], "sha256": facts["sha256"], "contact_tolerance": given.get(
+        "contact_tolerance", DEFAULT_CONTACT_TOLERANCE)}
+    law_name = given.get("law") or facts["law"].get("name") or "hertz-mindlin"
+    stored = facts["law"].get("parameters") if facts["law"].get("name") == law_name else None
+    defaults = stored if isinstance(stored, dict) else {}
+    return path, dim, packing, law_name, defaults
+
+
+def _generated_packing(given: dict, values: dict, seed):
+    """A case's packing generated from the preset and the generation keys: (dim, the
+    packing entry of the configuration, the law's name, the preset's law parameters)."""
+    from ..generation.presets import get_preset
+
+    if "contact_tolerance" in given:
+        raise _bad(_where("contact_tolerance", values), "only with base.packing (a generated packing's "
+                   "contacts are its own)")
+    preset = get_preset(given["preset"]) if "preset" in given else None
+    spec = {} if preset is None else {
+        "dim": preset.dim, "n": preset.n_particles, "diameter": preset.diameter, "size_ratio": preset.size_ratio,
+        "small_fraction": preset.small_fraction, "pressure": preset.pressure, "protocol": preset.protocol,
+        "polydispersity": getattr(preset, "polydispersity", 0.0)}
+    spec.update({k: given[k] for k in GENERATION_KEYS if k in given and k not in ("preset", "seed")})
+    for name in ("dim", "n", "diameter", "pressure"):
+        if name not in spec:
+            key = BASE_KEYS[name]
+            raise _bad(key.path, f"missing; give {'an integer' if key.kind == 'integer' else 'a number'} in "
+                       f"{key.range} ({key.unit}), or base.preset")
+    spec.setdefault("size_ratio", 1.0)
+    spec.setdefault("small_fraction", 0.0)
+    spec.setdefault("polydispersity", 0.0)
+    spec.setdefault("protocol", "frictionless")
+    if "size_ratio" in given and spec["size_ratio"] != 1.0 and spec["small_fraction"] == 0.0:
+        raise _bad(_where("size_ratio", values), "does nothing without small_fraction (the number fraction of "
+                   "small particles)")
+    if "small_fraction" in given and spec["small_fraction"] != 0.0 and spec["size_ratio"] == 1.0:
+        raise _bad(_where("small_fraction", values), "does nothing without size_ratio (the small/large "
+                   "diameter ratio): every particle would have the same size")
+    dim = spec["dim"]
+    packing = {"generate": {**spec, "initial_fraction": preset.initial_fraction if preset else None,
+                            "seed": seed}}
+    law_name = given.get("law") or "hertz-mindlin"
+    defaults = preset.law_parameters(law_name) if preset else {}
+    return dim, packing, law_name, defaults
+
+
 def _case_config(given: dict, values: dict, seed, run_table, base_dir: str, files: dict) -> tuple[dict, str | None]:
     """The full configuration of one case (and its packing file's absolute path).
 
@@ -490,57 +550,12 @@ def _case_config(given: dict, values: dict, seed, run_table, base_dir: str, file
     point (for the messages: a grid key is named with its value).
     """
     from ..laws import make_law
-    from ..generation.presets import get_preset
 
-    path = None
     if "packing" in given:
-        extra = [k for k in GENERATION_KEYS if k in given]
-        if extra:
-            raise _bad(_where(extra[0], values), "a packing file is read, not generated: drop it, or drop "
-                       "base.packing")
-        path = os.path.join(base_dir, given["packing"])
-        if not os.path.isfile(path):
-            raise _bad(_where("packing", values), f"no such file: {path}")
-        try:
-            facts = _file_facts(path, files)
-        except GranmechError as exc:
-            raise _bad(_where("packing", values), str(exc)) from None
-        dim = facts["dim"]
-        packing = {"file": given["packing"], "sha256": facts["sha256"], "contact_tolerance": given.get(
-            "contact_tolerance", DEFAULT_CONTACT_TOLERANCE)}
-        law_name = given.get("law") or facts["law"].get("name") or "hertz-mindlin"
-        stored = facts["law"].get("parameters") if facts["law"].get("name") == law_name else None
-        defaults = stored if isinstance(stored, dict) else {}
+        path, dim, packing, law_name, defaults = _file_packing(given, values, base_dir, files)
     else:
-        if "contact_tolerance" in given:
-            raise _bad(_where("contact_tolerance", values), "only with base.packing (a generated packing's "
-                       "contacts are its own)")
-        preset = get_preset(given["preset"]) if "preset" in given else None
-        spec = {} if preset is None else {
-            "dim": preset.dim, "n": preset.n_particles, "diameter": preset.diameter, "size_ratio": preset.size_ratio,
-            "small_fraction": preset.small_fraction, "pressure": preset.pressure, "protocol": preset.protocol,
-            "polydispersity": getattr(preset, "polydispersity", 0.0)}
-        spec.update({k: given[k] for k in GENERATION_KEYS if k in given and k not in ("preset", "seed")})
-        for name in ("dim", "n", "diameter", "pressure"):
-            if name not in spec:
-                key = BASE_KEYS[name]
-                raise _bad(key.path, f"missing; give {'an integer' if key.kind == 'integer' else 'a number'} in "
-                           f"{key.range} ({key.unit}), or base.preset")
-        spec.setdefault("size_ratio", 1.0)
-        spec.setdefault("small_fraction", 0.0)
-        spec.setdefault("polydispersity", 0.0)
-        spec.setdefault("protocol", "frictionless")
-        if "size_ratio" in given and spec["size_ratio"] != 1.0 and spec["small_fraction"] == 0.0:
-            raise _bad(_where("size_ratio", values), "does nothing without small_fraction (the number fraction of "
-                       "small particles)")
-        if "small_fraction" in given and spec["small_fraction"] != 0.0 and spec["size_ratio"] == 1.0:
-            raise _bad(_where("small_fraction", values), "does nothing without size_ratio (the small/large "
-                       "diameter ratio): every particle would have the same size")
-        dim = spec["dim"]
-        packing = {"generate": {**spec, "initial_fraction": preset.initial_fraction if preset else None,
-                                "seed": seed}}
-        law_name = given.get("law") or "hertz-mindlin"
-        defaults = preset.law_parameters(law_name) if preset else {}
+        path = None
+        dim, packing, law_name, defaults = _generated_packing(given, values, seed)
     own = [k for k in BASE_KEYS.values() if k.law == law_name]
     other = next((k for k in BASE_KEYS.values() if k.law not in (None, law_name) and k.name in given), None)
     if other is not None:
