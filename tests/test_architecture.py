@@ -172,7 +172,7 @@ MAX_FUNCTION_LINES = 80
 #: ... and these, each at most its present length until it is split (a ratchet)
 LONG_FUNCTIONS = {
     "engines.newton:step": 263, "study.reproduce:_study": 171, "io.lammps_data:read_data": 125,
-    "generation.fire:_fire_steps": 127, "runs.loading:run_path": 107,
+    "generation.fire:_fire_steps": 127,
 }
 
 

@@ -304,17 +304,11 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
     """
     ds = ds or DriverState(step_fraction=path.initial_fraction)
     records: list[Increment] = []
-    d = ss.packing.dim
-    ax = d - 1
     cohesionless = np.isfinite(getattr(solver.law, "friction_coefficient", np.inf))
     landing = LANDING_TOLERANCE
     work = "steps" if getattr(solver, "engine", "newton") == "relaxation" else "iterations"
 
-    start = np.asarray(ss.stress)
-    mean = float(np.trace(start)) / d
-    if not (np.all(np.isfinite(start)) and mean > 1e-9 * path.confinement):
-        raise RunError(f"the start state carries no compressive stress under this contact law (mean stress "
-                       f"{mean:.3g} Pa): the particles do not overlap, or the law is not the packing's")
+    _check_start(ss, path)
 
     def accept(ss_new: SystemState, rec: Increment, ds_new: DriverState) -> None:
         reason = untrusted(ss_new, rec, solver.tolerance, cohesionless, ss.strain)
@@ -326,25 +320,13 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
             on_increment(ss_new, rec, ds_new)
 
     while ds.phase != "done":
-        reached = limit_reached(path, ds, ss, landing)
-        if reached is not None:
-            ds = replace(ds, status=reached)
+        stop = _stop_before(path, ds, ss, landing)
+        if stop is not None:
+            ds = replace(ds, status=stop)
             break
-        if ds.index >= path.max_increments:
-            # paused, not done: a resume with a larger max_increments carries on
-            ds = replace(ds, status=f"stopped: {path.max_increments} increments")
-            break
-        if ds.phase == "confinement":
-            off = np.abs(ss.stress - path.confinement * np.eye(d)).max()
-            if off <= 1e-6 * path.confinement:
-                ds = replace(ds, phase="compression", step_fraction=path.initial_fraction)
-                continue
-            if ds.confinement_done >= path.confinement_steps:
-                if off > 1e-3 * path.confinement:
-                    raise RunError(f"the confinement ended {off:.4g} Pa away from the isotropic "
-                                   f"{path.confinement:.6g} Pa after {path.confinement_steps} steps")
-                ds = replace(ds, phase="compression", step_fraction=path.initial_fraction)
-                continue
+        if ds.phase == "confinement" and _confinement_ended(path, ds, ss):
+            ds = replace(ds, phase="compression", step_fraction=path.initial_fraction)
+            continue
         ctl = _control(path, ds, ss, getattr(solver, "drift_tolerance", solver.tolerance))
         nxt, rec = solver.step(ss, ctl)
         if rec.converged and ds.phase != "confinement" and _overshoot(path, nxt) > landing:
@@ -377,24 +359,72 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
             ds = replace(ds, phase="done", status=rec.message if ds.phase != "post-peak"
                          else f"post-peak: {rec.message}")
             break
-        ds = replace(ds, index=ds.index + 1)
-        if ds.phase == "confinement":
-            ds = replace(ds, confinement_done=ds.confinement_done + 1)
-        elif rec.iterations <= solver.max_iterations // 3 and ds.step_fraction < 1.0:
-            ds = replace(ds, step_fraction=min(1.0, ds.step_fraction * 2))
+        ds = _advanced(ds, rec, solver.max_iterations)
         accept(nxt, rec, ds)
         ss = nxt
         if progress:
-            done = 0.0
-            if ds.phase in ("compression", "post-peak"):
-                if np.isfinite(path.max_stress_ratio) and path.max_stress_ratio > 1:
-                    done = max(done, (rec.stress_ratio - 1) / (path.max_stress_ratio - 1))
-                if np.isfinite(path.max_axial_strain) and path.max_axial_strain > 0:
-                    done = max(done, rec.strain[ax, ax] / path.max_axial_strain)
-                done = max(done, ds.index / path.max_increments)
-            progress(f"{ds.phase} increment {ds.index}: stress ratio {rec.stress_ratio:.3f}, "
-                     f"axial strain {rec.strain[ax, ax]:.4%}, {rec.iterations} {work}", min(done, 1.0))
+            _report(progress, path, ds, rec, work)
     return ss, ds, records
+
+
+def _stop_before(path: CompressionPath, ds: DriverState, ss: SystemState, landing: float) -> str | None:
+    """The status the path stops with before its next increment (a stop criterion
+    reached, or ``max_increments``), or None."""
+    reached = limit_reached(path, ds, ss, landing)
+    if reached is not None:
+        return reached
+    if ds.index >= path.max_increments:
+        # paused, not done: a resume with a larger max_increments carries on
+        return f"stopped: {path.max_increments} increments"
+    return None
+
+
+def _advanced(ds: DriverState, rec: Increment, max_iterations: int) -> DriverState:
+    """The driver state after an accepted increment: counted, and the step doubled
+    (back to at most 1) where it converged in a third of the iterations."""
+    ds = replace(ds, index=ds.index + 1)
+    if ds.phase == "confinement":
+        return replace(ds, confinement_done=ds.confinement_done + 1)
+    if rec.iterations <= max_iterations // 3 and ds.step_fraction < 1.0:
+        return replace(ds, step_fraction=min(1.0, ds.step_fraction * 2))
+    return ds
+
+
+def _check_start(ss: SystemState, path: CompressionPath) -> None:
+    """A path starts from a state that carries a compressive stress (RunError if not)."""
+    start = np.asarray(ss.stress)
+    mean = float(np.trace(start)) / ss.packing.dim
+    if not (np.all(np.isfinite(start)) and mean > 1e-9 * path.confinement):
+        raise RunError(f"the start state carries no compressive stress under this contact law (mean stress "
+                       f"{mean:.3g} Pa): the particles do not overlap, or the law is not the packing's")
+
+
+def _confinement_ended(path: CompressionPath, ds: DriverState, ss: SystemState) -> bool:
+    """Whether the confinement is over: at the isotropic stress, or after its steps (a
+    RunError if these ended away from it)."""
+    off = np.abs(ss.stress - path.confinement * np.eye(ss.packing.dim)).max()
+    if off <= 1e-6 * path.confinement:
+        return True
+    if ds.confinement_done >= path.confinement_steps:
+        if off > 1e-3 * path.confinement:
+            raise RunError(f"the confinement ended {off:.4g} Pa away from the isotropic "
+                           f"{path.confinement:.6g} Pa after {path.confinement_steps} steps")
+        return True
+    return False
+
+
+def _report(progress, path: CompressionPath, ds: DriverState, rec: Increment, work: str) -> None:
+    """The progress line of an increment, with the fraction of the path done."""
+    ax = rec.strain.shape[0] - 1
+    done = 0.0
+    if ds.phase in ("compression", "post-peak"):
+        if np.isfinite(path.max_stress_ratio) and path.max_stress_ratio > 1:
+            done = max(done, (rec.stress_ratio - 1) / (path.max_stress_ratio - 1))
+        if np.isfinite(path.max_axial_strain) and path.max_axial_strain > 0:
+            done = max(done, rec.strain[ax, ax] / path.max_axial_strain)
+        done = max(done, ds.index / path.max_increments)
+    progress(f"{ds.phase} increment {ds.index}: stress ratio {rec.stress_ratio:.3f}, "
+             f"axial strain {rec.strain[ax, ax]:.4%}, {rec.iterations} {work}", min(done, 1.0))
 
 
 def _land(solver: IncrementSolver, path: CompressionPath, ds: DriverState, ss: SystemState,
