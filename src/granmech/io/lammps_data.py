@@ -28,36 +28,9 @@ def _strip_comment(text: str) -> tuple[str, str]:
     return body.strip(), comment.strip()
 
 
-def read_data(path, dimension: int | None = None) -> PackingFile:
-    """Read a LAMMPS ``atom_style sphere`` (LIGGGHTS ``granular``) data file.
-
-    Parameters
-    ----------
-    path : str
-    dimension : {2, 3}, optional
-        Override the 2D rule of the module's docstring.
-
-    Returns
-    -------
-    PackingFile
-        A **periodic** packing (a data file does not record the boundary; see the module
-        docstring), atoms sorted by id; metadata ``{"source": "lammps-data"}``.
-
-    Raises
-    ------
-    GranmechError
-        For a file that is not such a data file, a missing or short Atoms section, a
-        value that is not a number, or a box that does not hold the atoms.
-    """
-    _check_dimension(path, dimension)
-    try:
-        with open(path, "rb") as fh:
-            raw_lines = fh.read().split(b"\n")
-    except OSError as exc:
-        raise GranmechError(f"cannot read {path}: {exc.strerror or exc}") from None
-    lines = [(k + 1, _decode(path, k + 1, raw)) for k, raw in enumerate(raw_lines)]
-    if not lines or not any(text.strip() for _, text in lines):
-        raise GranmechError(f"{path}: empty file; a LAMMPS data file starts with a title line and a header")
+def _read_header(path, lines: list) -> tuple[int, int, Box]:
+    """A data file's header: (the index of the first section's line, the number of
+    atoms, the box); ``lines`` are (line number, text)."""
     n_atoms = None
     bounds = np.full((3, 2), np.nan)
     tilt = None
@@ -104,7 +77,12 @@ def read_data(path, dimension: int | None = None) -> PackingFile:
                          [0.0, 0.0, bounds[2, 1] - bounds[2, 0]]])
     box = Box(origin, cell, (True, True, True), "")
     _check_box(path, 1, box)
-    # the Atoms section
+    return k, n_atoms, box
+
+
+def _read_atoms(path, lines: list, k: int, n_atoms: int):
+    """The Atoms section from line index ``k`` on: (ids, line numbers, positions (n, 3),
+    diameters), every line checked."""
     while k < len(lines):
         number, text = lines[k]
         body, comment = _strip_comment(text)
@@ -150,6 +128,41 @@ def read_data(path, dimension: int | None = None) -> PackingFile:
         coords[count] = values[1:]
         numbers[count] = number
         count += 1
+    return ids, numbers, coords, diameters
+
+
+def read_data(path, dimension: int | None = None) -> PackingFile:
+    """Read a LAMMPS ``atom_style sphere`` (LIGGGHTS ``granular``) data file.
+
+    Parameters
+    ----------
+    path : str
+    dimension : {2, 3}, optional
+        Override the 2D rule of the module's docstring.
+
+    Returns
+    -------
+    PackingFile
+        A **periodic** packing (a data file does not record the boundary; see the module
+        docstring), atoms sorted by id; metadata ``{"source": "lammps-data"}``.
+
+    Raises
+    ------
+    GranmechError
+        For a file that is not such a data file, a missing or short Atoms section, a
+        value that is not a number, or a box that does not hold the atoms.
+    """
+    _check_dimension(path, dimension)
+    try:
+        with open(path, "rb") as fh:
+            raw_lines = fh.read().split(b"\n")
+    except OSError as exc:
+        raise GranmechError(f"cannot read {path}: {exc.strerror or exc}") from None
+    lines = [(k + 1, _decode(path, k + 1, raw)) for k, raw in enumerate(raw_lines)]
+    if not lines or not any(text.strip() for _, text in lines):
+        raise GranmechError(f"{path}: empty file; a LAMMPS data file starts with a title line and a header")
+    k, n_atoms, box = _read_header(path, lines)
+    ids, numbers, coords, diameters = _read_atoms(path, lines, k, n_atoms)
     dim = _dimension_of(coords, box, True, dimension)
     packing = _packing(path, "", ids, numbers, coords, diameters / 2.0, box, False, False, dim)
     return PackingFile(packing, metadata={"source": "lammps-data"})
