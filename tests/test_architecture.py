@@ -172,7 +172,6 @@ MAX_FUNCTION_LINES = 80
 #: ... and these, each at most its present length until it is split (a ratchet)
 LONG_FUNCTIONS = {
     "engines.newton:step": 263, "study.reproduce:_study": 171,
-    "generation.fire:_fire_steps": 127,
 }
 
 

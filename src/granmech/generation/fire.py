@@ -2,12 +2,28 @@
 :mod:`granmech.generation.compaction` (the soft harmonic repulsion in reduced units, then
 the chosen law's normal force at the target stress), on the compiled kernels of
 :mod:`granmech.generation.kernels`.
+
+Structure of :func:`_fire_steps`.  The pairs of a neighbour list keep the periodic image
+they had at its rebuild (their centres move less than the skin between rebuilds), so a
+step is one pass over the pairs and one gather of the net forces, with no matrix
+inverse: the coordinates, the cell vectors and the image offsets are the columns of one
+(d, M) array that each step's stretch maps at once (:func:`_neighbour_lists` builds it).
+Particle and cell dofs share one state vector.  The steps between two rebuilds run in
+compiled chunks (:func:`granmech.generation.kernels.fire_run`, parallel on the threads
+of :class:`granmech.runtime.threads.kernel_threads`; :func:`_fire_steps` rebuilds the
+lists, reports progress and notices Ctrl-C between chunks), with the floating-point
+operations of the NumPy formulation they replaced in the same order -- the net forces
+summed as ``np.bincount`` sums them, the virial, the dot products and the cell map as
+OpenBLAS's Haswell kernels sum them -- so the relaxation is bit for bit what it was on
+the development machine, and the same on any number of threads.  (The 2D Hertz-Mindlin
+law and a generic law are evaluated in NumPy, once a step.)
 """
 
 from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -182,6 +198,79 @@ def _fire_barostat(*args, **kwargs):
         return _fire_steps(*args, **kwargs)
 
 
+@dataclass
+class _Lists:
+    """A neighbour list of :func:`_fire_steps` and the work arrays of its chunks."""
+
+    cols: np.ndarray  # (d, N + d + images): coordinates, cell vectors, image offsets
+    i: np.ndarray
+    j: np.ndarray
+    n_pairs: int
+    image_col: np.ndarray
+    rsum: np.ndarray
+    kind: int
+    scale: object
+    pre: object
+    pair_force: object
+    blocks: np.ndarray
+    vpart: np.ndarray
+    counts: np.ndarray
+    lists: tuple
+    fvec: np.ndarray
+    delta: np.ndarray
+    dist: np.ndarray
+    ov: np.ndarray
+    coef: np.ndarray
+    ref_x: np.ndarray
+    ref_cell: np.ndarray
+
+
+def _neighbour_lists(xt, cell, radii, cutoff: float, normal_force) -> _Lists:
+    """The pairs within ``cutoff`` of the particles at ``xt`` (d, N) in ``cell``, each at
+    its periodic image, in the columns layout of :func:`granmech.generation.kernels.fire_run`."""
+    d, n = xt.shape
+    pk = Packing.create(xt.T, radii, cell)
+    i, j, shift = candidate_pairs(pk, cutoff)
+    n_pairs = len(i)
+    images, image_of = _image_table(shift)
+    image_col = n + d + image_of
+    cols = np.concatenate([pk.positions.T, cell, cell @ images.T.astype(float)], axis=1)
+    kind, scale, pre = normal_force.compiled(i, j)
+    pair_force = normal_force.pairs(i, j) if kind < 0 else None
+    blocks = _kernels.gemm_blocks(n_pairs)
+    if kind < 0:  # (the law's forces from NumPy: the geometry is kept for them)
+        delta, dist, ov, coef = np.empty((d, n_pairs)), np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)
+    else:
+        delta, dist, ov, coef = np.empty((d, 0)), np.empty(0), np.empty(0), np.empty(0)
+    return _Lists(cols, i, j, n_pairs, image_col, radii[i] + radii[j], kind, scale, pre, pair_force, blocks,
+                  np.empty((len(blocks) - 1, d * d)), np.empty(len(blocks) - 1, dtype=np.int64),
+                  _kernels.pair_lists(i, j, n), np.empty((d, n_pairs)),  # (fvec: force / |l| times l, on j)
+                  delta, dist, ov, coef, cols[:, :n].copy(), cell.copy())
+
+
+def _fire_start(n: int, d: int, harmonic: bool, resume: dict | None):
+    """The velocities (d N + d d: the particles', then the cell's) and the FIRE scalars
+    and counters that go on from chunk to chunk (kernels.F_*, I_*) at the start of
+    :func:`_fire_steps`: fresh, or those ``resume`` carries over."""
+    # with the chosen law, a larger time step is tried, and lowered by 10% whenever
+    # FIRE restarts (power <= 0) more than 20 times in 400 steps: the signature of a
+    # step beyond the stability limit of the stiffest contacts (a stable relaxation
+    # restarts some 25 times in 20,000 steps)
+    dt, dt_max = _FIRE["dt0"], _FIRE["dt_max" if harmonic else "law_dt_max"]
+    alpha = _FIRE["alpha0"]
+    state_v = np.zeros(n * d + d * d)
+    since_neg = 0
+    if resume:
+        dt_max = resume.get("dt_max", dt_max)
+        if "v" in resume:
+            state_v, dt, alpha, since_neg = resume["v"].copy(), resume["dt"], resume["alpha"], resume["since_neg"]
+    fs = np.zeros(_kernels.F_S_ERR + d * d)
+    fs[[_kernels.F_DT, _kernels.F_DT_MAX, _kernels.F_ALPHA]] = dt, dt_max, alpha
+    ints = np.zeros(5, dtype=np.int64)
+    ints[_kernels.I_SINCE_NEG] = since_neg
+    return state_v, fs, ints
+
+
 def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
                 normal_force=_HARMONIC, stol=1e-3, resume=None):
     """FIRE 2.0 relaxation of positions and cell shape at isotropic stress ``p_target``.
@@ -192,20 +281,7 @@ def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
     forces such that the typical contact stiffness is 1 (``normal_force``, a
     :class:`_ReducedForce`, harmonic by default).
 
-    The pairs of a neighbour list keep the periodic image they had at its rebuild
-    (their centres move less than the skin between rebuilds), so a step is one pass
-    over the pairs and one gather of the net forces, with no matrix inverse: the
-    coordinates, the cell vectors and the image offsets are the columns of one (d, M)
-    array that each step's stretch maps at once.  Particle and cell dofs share one
-    state vector.  The steps between two rebuilds run in compiled chunks
-    (:func:`granmech.generation.kernels.fire_run`, parallel on the threads of
-    :class:`granmech.runtime.threads.kernel_threads`; this function rebuilds the lists, reports
-    progress and notices Ctrl-C between chunks), with the floating-point operations of
-    the NumPy formulation they replaced in the same order -- the net forces summed as
-    ``np.bincount`` sums them, the virial, the dot products and the cell map as
-    OpenBLAS's Haswell kernels sum them -- so the relaxation is bit for bit what it was
-    on the development machine, and the same on any number of threads.  (The 2D
-    Hertz-Mindlin law and a generic law are evaluated here, in NumPy, once a step.)
+    The structure of the loop is described in the module docstring.
 
     ``resume`` (a dict, filled on return) carries the velocities and the FIRE
     parameters over to a next call that continues from the returned state.
@@ -221,31 +297,15 @@ def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
     skin = 0.3 * rmax
     two_rmean = 2.0 * radii.mean()
     harmonic = normal_force.kind == "harmonic"
-    # with the chosen law, a larger time step is tried, and lowered by 10% whenever
-    # FIRE restarts (power <= 0) more than 20 times in 400 steps: the signature of a
-    # step beyond the stability limit of the stiffest contacts (a stable relaxation
-    # restarts some 25 times in 20,000 steps)
-    dt, dt_max, dt_min = _FIRE["dt0"], _FIRE["dt_max" if harmonic else "law_dt_max"], 1e-4
+    dt_min = 1e-4
     alpha0, f_inc, f_dec, f_alpha, n_min = _FIRE["alpha0"], 1.1, 0.5, _FIRE["f_alpha"], _FIRE["n_min"]
-    alpha = alpha0
-    mass_cell = _FIRE["mass_cell"] * n
-    sq = math.sqrt(mass_cell)
+    sq = math.sqrt(_FIRE["mass_cell"] * n)
     cell = np.array(cell, dtype=float)
-    state_v = np.zeros(nd + dd)  # particle velocities (d, N), then the cell's
-    since_neg = 0
-    if resume:
-        dt_max = resume.get("dt_max", dt_max)
-        if "v" in resume:
-            state_v, dt, alpha, since_neg = resume["v"].copy(), resume["dt"], resume["alpha"], resume["since_neg"]
+    state_v, fs, ints = _fire_start(n, d, harmonic, resume)
     if max_steps <= 0:
         return np.array(pos, dtype=float), cell, np.full((d, d), np.nan), 0
     max_move = 0.4 * skin
     state_f = np.zeros(nd + dd)  # net forces (d, N), then the cell's generalised forces
-    # the FIRE scalars and counters that go on from chunk to chunk (kernels.F_*, I_*)
-    fs = np.zeros(_kernels.F_S_ERR + dd)
-    fs[[_kernels.F_DT, _kernels.F_DT_MAX, _kernels.F_ALPHA]] = dt, dt_max, alpha
-    ints = np.zeros(5, dtype=np.int64)
-    ints[_kernels.I_SINCE_NEG] = since_neg
     restarts = np.zeros(_kernels.N_RESTARTS, dtype=np.int64)
     moves = np.empty(-(-n // _kernels._MOVE_BLOCK))
     xt = np.ascontiguousarray(pos.T, dtype=float)  # (d, N)
@@ -259,40 +319,21 @@ def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
         if code == _kernels.REBUILD:
             # a new neighbour list (at the first step: of the given cell)
             cell = np.array(cols[:, n:n + d]) if cols is not None else cell
-            pk = Packing.create(xt.T, radii, cell)
-            i, j, shift = candidate_pairs(pk, 2 * rmax + skin)
-            n_pairs = len(i)
-            images, image_of = _image_table(shift)
-            image_col = n + d + image_of
-            cols = np.concatenate([pk.positions.T, cell, cell @ images.T.astype(float)], axis=1)
-            xt = cols[:, :n]
-            rsum = radii[i] + radii[j]
-            kind, scale, pre = normal_force.compiled(i, j)
-            if kind < 0:
-                pair_force = normal_force.pairs(i, j)
-            blocks = _kernels.gemm_blocks(n_pairs)
-            vpart = np.empty((len(blocks) - 1, dd))
-            counts = np.empty(len(blocks) - 1, dtype=np.int64)
-            lists = _kernels.pair_lists(i, j, n)
-            fvec = np.empty((d, n_pairs))  # force / |l| times l, on j
-            if kind < 0:  # (the law's forces from NumPy: the geometry is kept for them)
-                delta, dist, ov, coef = np.empty((d, n_pairs)), np.empty(n_pairs), np.empty(n_pairs), np.empty(n_pairs)
-            else:
-                delta, dist, ov, coef = np.empty((d, 0)), np.empty(0), np.empty(0), np.empty(0)
-            ref_x, ref_cell = xt.copy(), cell.copy()
+            nl = _neighbour_lists(xt, cell, radii, 2 * rmax + skin, normal_force)
+            cols, xt = nl.cols, nl.cols[:, :n]
             fs[_kernels.F_REF_SIZE] = float(np.abs(cell).max())
             fs[_kernels.F_VOL] = abs(float(np.linalg.det(cell)))
             fs[_kernels.F_MOVED] = fs[_kernels.F_STRAINED] = 0.0
         elif code == _kernels.NEED_FORCES:
-            coef[:] = pair_force(np.maximum(ov, 1e-300))
+            nl.coef[:] = nl.pair_force(np.maximum(nl.ov, 1e-300))
         start = time.perf_counter()
         # at most one thread per PARALLEL_FROM pairs (as the relaxation engine's loops)
-        with kernel_threads(max(1, min(pool, n_pairs // _kernels.PARALLEL_FROM))):
-            code = _kernels.fire_run(cols, n, i, j, image_col, rsum, kind, scale, pre, coef, delta, dist, ov, fvec,
-                                     blocks, vpart, counts, *lists, state_v, state_f, ref_x, ref_cell, moves,
-                                     restarts, fs, ints, p_target, ftol, stol, max_steps, harmonic, sq, two_rmean,
-                                     max_move, dt_min, alpha0, f_inc, f_dec, f_alpha, n_min, limit,
-                                     n_pairs >= _kernels.PARALLEL_FROM)
+        with kernel_threads(max(1, min(pool, nl.n_pairs // _kernels.PARALLEL_FROM))):
+            code = _kernels.fire_run(cols, n, nl.i, nl.j, nl.image_col, nl.rsum, nl.kind, nl.scale, nl.pre, nl.coef,
+                                     nl.delta, nl.dist, nl.ov, nl.fvec, nl.blocks, nl.vpart, nl.counts, *nl.lists,
+                                     state_v, state_f, nl.ref_x, nl.ref_cell, moves, restarts, fs, ints, p_target,
+                                     ftol, stol, max_steps, harmonic, sq, two_rmean, max_move, dt_min, alpha0, f_inc,
+                                     f_dec, f_alpha, n_min, limit, nl.n_pairs >= _kernels.PARALLEL_FROM)
         if code == _kernels.CONVERGED or code == _kernels.MAX_STEPS:
             break
         if code == _kernels.CHUNK:
