@@ -171,7 +171,7 @@ def test_no_module_grows_past_the_limit():
 MAX_FUNCTION_LINES = 80
 #: ... and these, each at most its present length until it is split (a ratchet)
 LONG_FUNCTIONS = {
-    "engines.newton:step": 263, "study.reproduce:_study": 171,
+    "engines.newton:step": 263,
 }
 
 

@@ -40,7 +40,7 @@ import json
 import math
 import os
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -316,158 +316,211 @@ def reproduce(out: str, quick: bool = False, particles: int | None = None, seed:
                       beyond, bonding_pressure)
 
 
+@dataclass
+class _Tally:
+    """What the study gathers case by case: the parts of its summary and report."""
+
+    infos: dict = field(default_factory=dict)
+    moduli: dict = field(default_factory=dict)
+    runs: dict = field(default_factory=dict)
+    figures: dict = field(default_factory=dict)
+    ks_runs: dict = field(default_factory=dict)
+    engines: dict = field(default_factory=dict)
+    hypotheses: dict = field(default_factory=dict)  # "Beyond the paper": every hypothesis's initial moduli
+    run_rows: list = field(default_factory=list)
+    t_hypotheses: float = 0.0
+    geometries: dict = field(default_factory=dict)  # one packing per letter: its first case generates it
+    kinematic: dict | None = None  # the kinematic hypotheses' curves on packing A frictional
+    slot: int = 0  # the runs started so far (the progress fraction)
+    n: int = 1  # the runs in all
+
+
 def _study(out: str, quick: bool, particles: int | None, seed: int, cases, progress, engine: str,
            load_step_scale: float, compaction_friction: dict | None, beyond: bool,
            bonding_pressure: dict | None) -> dict:
     """:func:`reproduce` in its claimed, locked folder."""
-    from ..version import __version__
-    from .run_figures import plot_run
-    from ..runtime.folders import finished, mark_finished
-    from ..io import write_packing
-    from .run_analysis import analyze_run
-
     say = progress or (lambda message, fraction=None: None)
     t0 = time.time()
     for sub in ("packings", "runs", "figures"):
         os.makedirs(os.path.join(out, sub), exist_ok=True)
-    infos, moduli, runs, figures, run_rows, ks_runs, engines = {}, {}, {}, {}, [], {}, {}
-    hypotheses, t_hypotheses = {}, 0.0  # "Beyond the paper": every hypothesis's initial moduli
     names = [c.name for c in cases]
-    n = len(cases) + ("A-bonded" in names) + (KINEMATIC_CASE in names)
-    geometries = {}  # one packing per letter: the first case of a letter generates it
-    kinematic = None  # the kinematic hypotheses' curves on packing A frictional
-    slot = 0  # the runs started so far (the progress fraction)
+    st = _Tally(n=len(cases) + ("A-bonded" in names) + (KINEMATIC_CASE in names))
     for case in cases:
-        k, slot = slot, slot + 1
-        frac = k / n
-        t_case = time.time()
-        done = finished(out, case.name)  # (a resume: the case is kept as it is)
-        say(f"[{k + 1}/{n}] {case.name}: " + ("finished before: kept" if done is not None else
-                                                "the packing of " + case.preset if case.preset in geometries
-                                                else "generating the packing"), frac)
-        bonding = (bonding_pressure or {}).get(case.preset) if case.law == "bonded" else None
-        pre, law, pk, contacts, state, info = _generate(
-            case, seed, particles, geometry=None if bonding is not None else geometries.get(case.preset),
-            compaction_friction=(compaction_friction or {}).get(case.preset), bonding_pressure=bonding)
-        if bonding is None:
-            geometries.setdefault(case.preset, (pk, contacts))
-        infos[case.name] = info
-        pfile = os.path.join(out, "packings", f"{case.name}.npz")
-        if done is None:
-            write_packing(pfile, pk, contacts, state, {"law": {"name": law.name, **pre.law_parameters(case.law)}})
-        else:
-            _check_kept_packing(pfile, pk)
-        moduli[case.name] = _moduli(pk, contacts, state, law)
-        t_h = time.time()
-        hypotheses[case.name] = hypotheses_moduli(pk, contacts, state, law)
-        t_hypotheses += time.time() - t_h
-        run_dir = os.path.join(out, "runs", case.name)
-        loading = _loading(case, pre.pressure, quick, case_engine(case, engine))
-        loading["increment"] *= float(load_step_scale)
-        config = {"packing": {"file": os.path.abspath(pfile)},
-                  "law": {"name": case.law, **pre.law_parameters(case.law)},
-                  "loading": loading,
-                  "solver": {"methods": ["simulation", "uniform-strain"], "engine": case_engine(case, engine)},
-                  "output": {"folder": os.path.abspath(run_dir)}}
-        if case_engine(case, engine) == "relaxation":
-            # every increment kept: the stage analyses would otherwise recompute a stage's
-            # increment from the checkpoint before it, up to 24 relaxed increments
-            config["output"]["checkpoint_every"] = 1
-        friction_case = os.path.join(out, "runs", f"{case.preset}-frictional", "stages.json")
-        ratios = None
-        if case.law == "bonded" and os.path.exists(friction_case):
-            ratios = _read_json_file(friction_case)["stress_ratios"]
-        case_rows = []
-        if done is None:
-            statuses = _run_case(case.name, k, n, config, say, frac)
-            analyze_run(run_dir, ratios=ratios)
-            case_rows += _run_rows(case.name, run_dir, statuses, loading, time.time() - t_case)
-            written = plot_run(run_dir, os.path.join(out, "figures", case.name))
-        else:
-            statuses = done["statuses"]
-            written = _kept_figures(os.path.join(out, "figures", case.name))
-        if case.law == "bonded":
-            # Table 1's row of a bonded case: the isotropic state its tests start from (the
-            # run's own confinement under the bonded law), not the geometry before it
-            infos[case.name] = {**isotropic_info(run_dir), "order": info["order"], "protocol": info["protocol"]}
-        runs[case.name] = run_dir
-        engines[case.name] = case_engine(case, engine)
-        figures[case.name] = {os.path.splitext(os.path.basename(f))[0]: f for f in written if f.endswith(".png")}
-        hyp_statuses = {}
-        if case.name == KINEMATIC_CASE:
-            # the kinematic hypotheses' paths on the same packing and loading, to a little
-            # past the simulation's failure (they harden on without a peak)
-            t_case = time.time()
-            k, slot = slot, slot + 1
-            name = f"{case.name}-hypotheses"
-            hyp_dir = os.path.join(out, "runs", name)
-            curves = {m: _curve(run_dir, m) for m in ("simulation", "uniform-strain")}
-            if done is None:
-                say(f"[{k + 1}/{n}] {name}: the kinematic hypotheses particle and pair", k / n)
-                top = kinematic_stress_ratio(float(curves["simulation"]["stress_ratio"].max()))
-                config = {**config, "loading": {**loading, "max_stress_ratio": top},
-                          "solver": {"methods": list(KINEMATIC_METHODS), "engine": "newton"},
-                          "output": {"folder": os.path.abspath(hyp_dir)}}
-                hyp_statuses = _run_case(name, k, n, config, say, k / n)
-                analyze_run(hyp_dir, ratios=_read_json_file(os.path.join(run_dir, "stages.json"))["stress_ratios"])
-                case_rows += _run_rows(name, hyp_dir, hyp_statuses, config["loading"], time.time() - t_case,
-                                       KINEMATIC_METHODS)
-            else:
-                hyp_statuses = done["hypotheses_statuses"]
-            curves.update({m: _curve(hyp_dir, m) for m in KINEMATIC_METHODS})
-            kinematic = kinematic_curves(curves, {**statuses, **hyp_statuses})
-            if done is None:
-                from .figures import fig_kinematic_curves
+        _study_case(out, case, st, quick, particles, seed, engine, load_step_scale,
+                    (compaction_friction or {}).get(case.preset),
+                    (bonding_pressure or {}).get(case.preset) if case.law == "bonded" else None, say)
+    extra_info = _study_beyond(out, st, particles, seed, beyond, say)
+    say("claims, tables and report", 1.0)
+    return _study_summary(out, st, t0, quick, particles, seed, engine, load_step_scale, extra_info)
 
-                fig_kinematic_curves(curves, os.path.join(out, "figures", "beyond"), dim=pre.dim,
-                                     failed=statuses["simulation"].startswith("failure"))
-        if case.name == "A-bonded":
-            # the same packing with K_s = K_n ("other values of K_s ranging from 0.5K_n to K_n")
-            t_case = time.time()
-            k, slot = slot, slot + 1
-            name = f"A-bonded-ks{KS_VARIATION:g}"
-            ks_dir = os.path.join(out, "runs", name)
-            if done is None:
-                say(f"[{k + 1}/{n}] {name}: the bonded packing A with K_s = {KS_VARIATION:g} K_n", k / n)
-                law_ks = {**pre.law_parameters(case.law), "ks": KS_VARIATION * pre.law_parameters(case.law)["kn"]}
-                config = {**config, "law": {"name": case.law, **law_ks},
-                          "output": {"folder": os.path.abspath(ks_dir)}}
-                ks_statuses = _run_case(name, k, n, config, say, k / n)
-                analyze_run(ks_dir, ratios=ratios)
-                case_rows += _run_rows(name, ks_dir, ks_statuses, loading, time.time() - t_case)
-            ks_runs[KS_VARIATION] = ks_dir
-            engines[name] = case_engine(case, engine)
-        if done is None:  # (the case, its figures and its extra runs are all written: kept by a resume)
-            mark_finished(out, case.name, {"statuses": statuses, "hypotheses_statuses": hyp_statuses,
-                                           "run_rows": case_rows})
-        else:
-            case_rows = done["run_rows"]
-        run_rows += case_rows
+
+def _study_case(out: str, case: Case, st: _Tally, quick: bool, particles, seed: int, engine: str,
+                load_step_scale: float, compaction_friction, bonding, say) -> None:
+    """One case of the study: its packing, moduli, runs, analyses and figures (kept as
+    they are where a resume finds the case finished)."""
+    from ..io import write_packing
+    from ..runtime.folders import finished, mark_finished
+    from .run_analysis import analyze_run
+    from .run_figures import plot_run
+
+    k, st.slot = st.slot, st.slot + 1
+    n, frac = st.n, k / st.n
+    t_case = time.time()
+    done = finished(out, case.name)  # (a resume: the case is kept as it is)
+    say(f"[{k + 1}/{n}] {case.name}: " + ("finished before: kept" if done is not None else
+                                            "the packing of " + case.preset if case.preset in st.geometries
+                                            else "generating the packing"), frac)
+    pre, law, pk, contacts, state, info = _generate(
+        case, seed, particles, geometry=None if bonding is not None else st.geometries.get(case.preset),
+        compaction_friction=compaction_friction, bonding_pressure=bonding)
+    if bonding is None:
+        st.geometries.setdefault(case.preset, (pk, contacts))
+    st.infos[case.name] = info
+    pfile = os.path.join(out, "packings", f"{case.name}.npz")
+    if done is None:
+        write_packing(pfile, pk, contacts, state, {"law": {"name": law.name, **pre.law_parameters(case.law)}})
+    else:
+        _check_kept_packing(pfile, pk)
+    st.moduli[case.name] = _moduli(pk, contacts, state, law)
     t_h = time.time()
-    extra, extra_info = _beyond_packings(particles, seed, say) if beyond else ({}, {})
-    hypotheses.update(extra)
-    _write_csv(os.path.join(out, "hypotheses_moduli.csv"),
-               ["case", "method", "modulus", "value_Pa", "relative_difference_to_simulation", "error"],
-               _hypotheses_rows(hypotheses))
+    st.hypotheses[case.name] = hypotheses_moduli(pk, contacts, state, law)
+    st.t_hypotheses += time.time() - t_h
+    run_dir = os.path.join(out, "runs", case.name)
+    loading = _loading(case, pre.pressure, quick, case_engine(case, engine))
+    loading["increment"] *= float(load_step_scale)
+    config = {"packing": {"file": os.path.abspath(pfile)},
+              "law": {"name": case.law, **pre.law_parameters(case.law)},
+              "loading": loading,
+              "solver": {"methods": ["simulation", "uniform-strain"], "engine": case_engine(case, engine)},
+              "output": {"folder": os.path.abspath(run_dir)}}
+    if case_engine(case, engine) == "relaxation":
+        # every increment kept: the stage analyses would otherwise recompute a stage's
+        # increment from the checkpoint before it, up to 24 relaxed increments
+        config["output"]["checkpoint_every"] = 1
+    friction_case = os.path.join(out, "runs", f"{case.preset}-frictional", "stages.json")
+    ratios = None
+    if case.law == "bonded" and os.path.exists(friction_case):
+        ratios = _read_json_file(friction_case)["stress_ratios"]
+    case_rows = []
+    if done is None:
+        statuses = _run_case(case.name, k, n, config, say, frac)
+        analyze_run(run_dir, ratios=ratios)
+        case_rows += _run_rows(case.name, run_dir, statuses, loading, time.time() - t_case)
+        written = plot_run(run_dir, os.path.join(out, "figures", case.name))
+    else:
+        statuses = done["statuses"]
+        written = _kept_figures(os.path.join(out, "figures", case.name))
+    if case.law == "bonded":
+        # Table 1's row of a bonded case: the isotropic state its tests start from (the
+        # run's own confinement under the bonded law), not the geometry before it
+        st.infos[case.name] = {**isotropic_info(run_dir), "order": info["order"], "protocol": info["protocol"]}
+    st.runs[case.name] = run_dir
+    st.engines[case.name] = case_engine(case, engine)
+    st.figures[case.name] = {os.path.splitext(os.path.basename(f))[0]: f for f in written if f.endswith(".png")}
+    hyp_statuses = {}
+    if case.name == KINEMATIC_CASE:
+        hyp_statuses = _kinematic_runs(out, case, st, done, config, loading, run_dir, statuses, pre.dim, say,
+                                       case_rows)
+    if case.name == "A-bonded":
+        _ks_run(out, case, st, done, config, loading, ratios, pre, case_engine(case, engine), say, case_rows)
+    if done is None:  # (the case, its figures and its extra runs are all written: kept by a resume)
+        mark_finished(out, case.name, {"statuses": statuses, "hypotheses_statuses": hyp_statuses,
+                                       "run_rows": case_rows})
+    else:
+        case_rows = done["run_rows"]
+    st.run_rows += case_rows
+
+
+def _kinematic_runs(out: str, case: Case, st: _Tally, done, config: dict, loading: dict, run_dir: str,
+                    statuses: dict, dim: int, say, case_rows: list) -> dict:
+    """The kinematic hypotheses' paths on the case's packing and loading, to a little past
+    the simulation's failure (they harden on without a peak); returns their statuses."""
+    from .run_analysis import analyze_run
+
+    t_case = time.time()
+    k, st.slot = st.slot, st.slot + 1
+    n = st.n
+    name = f"{case.name}-hypotheses"
+    hyp_dir = os.path.join(out, "runs", name)
+    curves = {m: _curve(run_dir, m) for m in ("simulation", "uniform-strain")}
+    if done is None:
+        say(f"[{k + 1}/{n}] {name}: the kinematic hypotheses particle and pair", k / n)
+        top = kinematic_stress_ratio(float(curves["simulation"]["stress_ratio"].max()))
+        config = {**config, "loading": {**loading, "max_stress_ratio": top},
+                  "solver": {"methods": list(KINEMATIC_METHODS), "engine": "newton"},
+                  "output": {"folder": os.path.abspath(hyp_dir)}}
+        hyp_statuses = _run_case(name, k, n, config, say, k / n)
+        analyze_run(hyp_dir, ratios=_read_json_file(os.path.join(run_dir, "stages.json"))["stress_ratios"])
+        case_rows += _run_rows(name, hyp_dir, hyp_statuses, config["loading"], time.time() - t_case,
+                               KINEMATIC_METHODS)
+    else:
+        hyp_statuses = done["hypotheses_statuses"]
+    curves.update({m: _curve(hyp_dir, m) for m in KINEMATIC_METHODS})
+    st.kinematic = kinematic_curves(curves, {**statuses, **hyp_statuses})
+    if done is None:
+        from .figures import fig_kinematic_curves
+
+        fig_kinematic_curves(curves, os.path.join(out, "figures", "beyond"), dim=dim,
+                             failed=statuses["simulation"].startswith("failure"))
+    return hyp_statuses
+
+
+def _ks_run(out: str, case: Case, st: _Tally, done, config: dict, loading: dict, ratios, pre, engine: str, say,
+            case_rows: list) -> None:
+    """The bonded packing A again with K_s = K_n ("other values of K_s ranging from 0.5K_n
+    to K_n")."""
+    from .run_analysis import analyze_run
+
+    t_case = time.time()
+    k, st.slot = st.slot, st.slot + 1
+    n = st.n
+    name = f"A-bonded-ks{KS_VARIATION:g}"
+    ks_dir = os.path.join(out, "runs", name)
+    if done is None:
+        say(f"[{k + 1}/{n}] {name}: the bonded packing A with K_s = {KS_VARIATION:g} K_n", k / n)
+        law_ks = {**pre.law_parameters(case.law), "ks": KS_VARIATION * pre.law_parameters(case.law)["kn"]}
+        config = {**config, "law": {"name": case.law, **law_ks}, "output": {"folder": os.path.abspath(ks_dir)}}
+        ks_statuses = _run_case(name, k, n, config, say, k / n)
+        analyze_run(ks_dir, ratios=ratios)
+        case_rows += _run_rows(name, ks_dir, ks_statuses, loading, time.time() - t_case)
+    st.ks_runs[KS_VARIATION] = ks_dir
+    st.engines[name] = engine
+
+
+def _study_beyond(out: str, st: _Tally, particles, seed: int, beyond: bool, say) -> dict:
+    """"Beyond the paper": the hypotheses' moduli on two more packings, their table and
+    figure; returns those packings' Table 1 quantities."""
     from .figures import fig_hypotheses
 
+    t_h = time.time()
+    extra, extra_info = _beyond_packings(particles, seed, say) if beyond else ({}, {})
+    st.hypotheses.update(extra)
+    _write_csv(os.path.join(out, "hypotheses_moduli.csv"),
+               ["case", "method", "modulus", "value_Pa", "relative_difference_to_simulation", "error"],
+               _hypotheses_rows(st.hypotheses))
     labels = {k: f"{k} ({i['n_particles']} spheres)" for k, i in extra_info.items()}
-    shown = {labels.get(k, k): hypotheses[k] for k in HYPOTHESES_FIGURE if k in hypotheses}
+    shown = {labels.get(k, k): st.hypotheses[k] for k in HYPOTHESES_FIGURE if k in st.hypotheses}
     if shown:  # (a study of some cases only may have none of the figure's)
         fig_hypotheses(shown, os.path.join(out, "figures", "beyond"))
-    t_hypotheses += time.time() - t_h
-    say("claims, tables and report", 1.0)
-    claims = evaluate_claims(runs, moduli, infos, ks_runs)
-    table1 = _table1_rows(infos)
-    table3 = _table3_rows(moduli)
+    st.t_hypotheses += time.time() - t_h
+    return extra_info
+
+
+def _study_summary(out: str, st: _Tally, t0: float, quick: bool, particles, seed: int, engine: str,
+                   load_step_scale: float, extra_info: dict) -> dict:
+    """The claims, the tables, ``summary.json`` and the report of a study."""
+    from ..version import __version__
+    from .claims.statements import table3_relative_differences
+
+    claims = evaluate_claims(st.runs, st.moduli, st.infos, st.ks_runs)
+    table1 = _table1_rows(st.infos)
+    table3 = _table3_rows(st.moduli)
     _write_csv(os.path.join(out, "table1_packings.csv"),
                ["packing", "source", "diameter_m", *TABLE1_KEYS, "rattlers", "mean_stress_Pa"], table1)
     _write_csv(os.path.join(out, "table3_moduli.csv"),
                ["case", "modulus", "paper_uniform_strain_Pa", "paper_simulation_Pa", "uniform_strain_Pa",
                 "simulation_Pa", "relative_difference", "paper_relative_difference"], table3)
     _write_csv(os.path.join(out, "claims.csv"), list(CLAIM_FIELDS), [[c[f] for f in CLAIM_FIELDS] for c in claims])
-    from .claims.statements import table3_relative_differences
-
     friction_case = Case("A", "hertz-mindlin")
     probe = _loading(friction_case, 1.0, quick, case_engine(friction_case, engine))
     limits = {"quick": quick, "particles": particles,
@@ -476,14 +529,14 @@ def _study(out: str, quick: bool, particles: int | None, seed: int, cases, progr
               "max_axial_strain": probe["max_axial_strain"], "generation": "see docs/conventions.md, Packings"}
     summary = {"mode": "quick" if quick else "full", "seconds": time.time() - t0, "version": __version__,
                "load_step_scale": float(load_step_scale),
-               "engine": engine, "engines": engines,
+               "engine": engine, "engines": st.engines,
                "date": time.strftime("%Y-%m-%d %H:%M:%S"), "particles": particles, "seed": seed,
                "table1": table1, "table3": table3, "table3_paper_relative": table3_relative_differences(),
-               "claims": claims, "verdict_counts": verdict_counts(claims), "runs": run_rows, "limits": limits,
-               "moduli": moduli, "packings": infos,
-               "hypotheses": hypotheses, "hypotheses_packings": extra_info, "hypotheses_seconds": t_hypotheses,
-               "hypotheses_verdicts": hypotheses_verdicts(hypotheses), "kinematic_curves": kinematic}
+               "claims": claims, "verdict_counts": verdict_counts(claims), "runs": st.run_rows, "limits": limits,
+               "moduli": st.moduli, "packings": st.infos,
+               "hypotheses": st.hypotheses, "hypotheses_packings": extra_info, "hypotheses_seconds": st.t_hypotheses,
+               "hypotheses_verdicts": hypotheses_verdicts(st.hypotheses), "kinematic_curves": st.kinematic}
     with open(os.path.join(out, "summary.json"), "w", encoding="utf-8") as fh:
         json.dump(summary, fh, indent=1, default=float)
-    summary["report"] = write_report(out, summary, figures)
+    summary["report"] = write_report(out, summary, st.figures)
     return summary
