@@ -170,9 +170,7 @@ def test_no_module_grows_past_the_limit():
 #: kernels (numba: their structure is documented where they are) ...
 MAX_FUNCTION_LINES = 80
 #: ... and these, each at most its present length until it is split (a ratchet)
-LONG_FUNCTIONS = {
-    "engines.newton:step": 263,
-}
+LONG_FUNCTIONS: dict[str, int] = {}
 
 
 def _function_lengths() -> dict[str, int]:

@@ -79,6 +79,7 @@ from ..mechanics.system import (NEAR_GAP, Control, Increment, SystemState, _stre
                                 stress_ratio, stress_volume, METHODS)
 from .newton_algebra import (LS_GUARD, factorize_tangent, line_search_offset, project_on_fields, reduced_factor,
                              stabilised_free_block, weights_of_fields)
+from .newton_records import IncrementData, Iterate, concat_contacts, concat_states, row_keys, state_record
 
 
 #: The kinematic hypotheses a path takes besides the paper's two methods: uniform
@@ -199,6 +200,19 @@ class IncrementSolver:
         that energy (Levenberg-Marquardt damped where the tangent is singular: a
         particle whose contacts all slide) is searched for the minimum along it
         (the directional derivative is monotone there), and the limits are updated.
+        The increment's fixed data are an :class:`IncrementData` (:meth:`_increment`), its
+        start the secant predictor (:meth:`_predicted`), the iterations :meth:`_iterate`,
+        on two levels.  With the sliding limits ``cap`` frozen, Newton steps with a line
+        search minimise the convex energy of the increment (robust: mechanisms, contacts
+        lost and regained, stick/slip switches).  When that has converged (or after
+        ``inner_steps`` steps) the limits are set to mu f_n of the iterate, and Newton
+        with the exact tangent is tried, kept while it at least halves the residual
+        (quadratic once the status has settled).  The first iterate is evaluated with
+        the true law, its limits mu f_n then frozen: the exact Newton step is tried
+        first (from the secant predictor it usually converges directly), the frozen
+        problem is the fall-back.  (Freezing the limits of the start of the increment
+        instead, and converging that problem first, took 1.5x the iterations on preset
+        A's biaxial test and 2.7x on the YADE triaxial.)
         """
         origin = ss
         if self.detect_new_contacts:
@@ -206,6 +220,32 @@ class IncrementSolver:
             # increment as lost contacts: a particle that moves meets its neighbours
             # within the increment, not only at its end
             ss = self._with_near_pairs(ss)
+        inc = self._increment(ss, control, origin)
+        if isinstance(inc, Increment):  # (no increment to iterate: the reason)
+            return origin, inc
+        q, e, load = self._predicted(inc, ss, partial)
+        out = self._iterate(inc, origin, q, e, partial)
+        if isinstance(out, Increment):
+            return origin, out
+        q, e, cur, it, converged = out
+        n, nd, st0 = inc.n, inc.nd, inc.st0
+        if partial and not converged:
+            nxt, rec = self._advance(ss, cur.state, q.reshape(n, nd), e, inc.held, it, cur.residual, cur.config)
+            return nxt, replace(rec, converged=False, message="rearrangement step")
+        if not converged:
+            return origin, self._failed(origin, it, cur.residual, f"no equilibrium after {self.max_iterations} iterations")
+        new = cur.state
+        kept = origin.contacts.n_contacts
+        newly_lost = float(np.mean((new.lost & ~st0.lost)[:kept])) if kept else 0.0
+        if newly_lost > self.max_lost_per_increment and not partial:
+            return origin, self._failed(origin, it, cur.residual, f"the contact network jumped ({100 * newly_lost:.1f}% "
+                                        "of the contacts lost in one increment)")
+        nxt, rec = self._advance(ss, new, q.reshape(n, nd), e, inc.held, it, cur.residual, cur.config)
+        return replace(nxt, predictor=(q, e, load)), rec
+
+    def _increment(self, ss: SystemState, control: Control, origin: SystemState):
+        """The fixed data of one increment from ``ss`` (an :class:`IncrementData`), or the
+        record of why there is none to iterate."""
         pk, cs, st0 = ss.packing, ss.contacts, ss.contact_state
         d, n = pk.dim, pk.n_particles
         nd = d + rotation_dofs(d)
@@ -229,19 +269,16 @@ class IncrementSolver:
             f_ext[:, :d] = -areas @ sig_target  # F_p = -sigma a_p (sigma symmetric)
             free_e = np.zeros_like(free_e)
             e = np.zeros_like(e)
-        f_ext = f_ext.ravel()
-
-        b_i, b_j = particle_operators(cs.contact_vector_i, cs.contact_vector_j)
-        b_e = macro_operator(cs.branch)
         springs = self._springs
+        g_spring = m_start = None
         if springs is not None:  # G_ij of Eq. 6 and the couples at the start (Eq. 5)
             g_spring = springs.matrices(cs.normal)
             m_start = st0.moment if st0.moment is not None else np.zeros((cs.n_contacts, rotation_dofs(d)))
-        couple_k = (lambda state: None if springs is None else np.where(state.lost[:, None, None], 0.0, g_spring))
+        gauge = None
         if self.method == "simulation":
             held, free_q = self._free_dofs(st0, cs, radii, pk.periodic)
             if not held.any():
-                return origin, self._failed(origin, 0, np.inf, "no particle is held by its contacts")
+                return self._failed(origin, 0, np.inf, "no particle is held by its contacts")
             # the dofs fixed against rigid-body motion, kept for the whole increment
             gauge = (rigid_body_gauge(pk.positions, np.flatnonzero(held), nd) if finite
                      else np.setdiff1d(np.flatnonzero(np.repeat(held, nd)), free_q))
@@ -249,7 +286,7 @@ class IncrementSolver:
         else:
             held = np.zeros(n, dtype=bool)
             free_q = np.zeros(0, dtype=np.int64)
-        fields = None
+        fields = field_weights = None
         if self._local:
             # Phi of the tangent at the start of the increment, fixed through it: every
             # particle dof moves (dq = Phi a), none is balanced on its own
@@ -258,17 +295,32 @@ class IncrementSolver:
             try:
                 fields = loading_fields(self.method, pk, cs, st0, self.law, springs)
             except GranmechError as exc:
-                return origin, self._failed(origin, 0, np.inf, str(exc))
+                return self._failed(origin, 0, np.inf, str(exc))
             free_q = np.arange(n * nd)
             field_weights = weights_of_fields(fields, n, nd, d, float(radii.mean()))
+        b_i, b_j = particle_operators(cs.contact_vector_i, cs.contact_vector_j)
+        return IncrementData(ss, ctl, d, n, nd, vol, radii, free_e, target, e, stress_scale, f_ext.ravel(), b_i, b_j,
+                          macro_operator(cs.branch), g_spring, m_start, held, free_q, gauge, fields, field_weights,
+                          float(getattr(self.law, "friction_coefficient", np.inf)))
+
+    def _couple_k(self, inc: IncrementData, state: ContactState):
+        """The rotational springs' G_ij of the contacts not lost (None without springs)."""
+        return None if inc.g_spring is None else np.where(state.lost[:, None, None], 0.0, inc.g_spring)
+
+    def _predicted(self, inc: IncrementData, ss: SystemState, partial: bool):
+        """(q, e, load): the start of the iterations -- the last increment's solution
+        scaled to this control (the secant predictor), else zero fluctuations -- and the
+        control in stress units; sets the increment's damping metric and reach."""
+        cs, st0, radii, vol, ctl = ss.contacts, inc.st0, inc.radii, inc.vol, inc.ctl
+        n, nd, d = inc.n, inc.nd, inc.d
         q = np.zeros(n * nd)
-        mu = float(getattr(self.law, "friction_coefficient", np.inf))
-        frictional = np.isfinite(mu)
+        e = inc.e0.copy()
+        frictional = np.isfinite(inc.mu)
         # the elastic (all-stick) tangent: its diagonal is the damping metric of
         # frictional increments (for bonded contacts, whose tangent never changes, the
         # tangent's own diagonal), its macroscopic block the moduli of the load
         k_elastic = self._tangent(st0, cs, radii, False)[2]
-        elastic = assemble(cs, k_elastic, vol, couple_k(st0)) if frictional else None
+        elastic = assemble(cs, k_elastic, vol, self._couple_k(inc, st0)) if frictional else None
         macro_diag = np.diag(elastic.macro if frictional else
                              macro_stiffness(stiffness_tensor(cs.branch, k_elastic, vol), vol))
         # the control increment in stress units (Pa): stress components as they are,
@@ -282,73 +334,67 @@ class IncrementSolver:
             pq, pe, pload = ss.predictor
             scale = float(np.dot(pload, load)) / max(float(np.dot(pload, pload)), 1e-300)
             if 0.0 < scale < 10.0:
-                if fields is not None:  # (last increment's fluctuations, in this one's fields)
-                    pq = project_on_fields(fields, pq, n, nd, d, float(radii.mean()))
-                q[free_q] = pq[free_q] * scale
-                e = np.where(free_e, pe * scale, e)
-        mean_radius = float(radii.mean())
-        kinds_all = np.arange(n * nd) % nd
-
-        def evaluate(q, e, free_q, cap=None):
-            """Contact update, residuals on the free dofs and the relative residual.
-
-            The approach of the contacts comes from the kinematics of the start of the
-            increment (B).  With ``geometric`` the forces are balanced on the *deformed*
-            configuration (branch vectors, arms, normals and volume of the trial
-            state); otherwise on the start configuration (small-strain increment).
-            """
-            qq = q.reshape(n, nd)
-            approach = (np.einsum("cda,ca->cd", b_i, qq[cs.i]) + np.einsum("cda,ca->cd", b_j, qq[cs.j])
-                        + b_e @ e)
-            state = self.law.update(st0, cs, radii, approach, cap=cap)
-            if springs is not None:  # Eq. 5 on the relative rotation (Eq. 2); none where lost
-                turn = np.einsum("crs,cs->cr", g_spring, qq[cs.i, d:] - qq[cs.j, d:])
-                state = replace(state, moment=np.where(state.lost[:, None], 0.0, m_start + turn))
-            if self.geometric:
-                config = self._configure(ss, qq, e)
-                cs_new, vol_new = config[1], config[0].volume
-                state_new = state.rotated_to(cs_new.normal)
-            else:
-                config, cs_new, vol_new, state_new = None, cs, vol, state
-            g_q, g_e = internal_forces(cs_new, state_new.forces(cs_new.normal), vol_new, state_new.moment)
-            r_q = (f_ext - g_q)[free_q]
-            r_e = (vol_new * target - g_e)[free_e]
-            active = ~state.lost
-            fmean = float(np.abs(state.normal_force[active]).mean()) if active.any() else 1.0
-            if fields is not None:  # projected (Galerkin) balance of the particles
-                res_f = float(np.max(np.abs(fields.T @ r_q) / (fmean * field_weights), initial=0.0))
-            else:
-                kinds = kinds_all[free_q]
-                res_f = max(np.abs(r_q[kinds < d]).max(initial=0.0) / fmean,
-                            np.abs(r_q[kinds >= d]).max(initial=0.0) / (fmean * mean_radius))
-            res_s = float(np.abs(r_e).max(initial=0.0)) / (vol_new * stress_scale)
-            return _Iterate(state, approach, r_q, r_e, max(res_f, res_s), config)
-
-        metric_q = metric_e = None  # the damping metric (see k_elastic above)
-        if frictional:
+                if inc.fields is not None:  # (last increment's fluctuations, in this one's fields)
+                    pq = project_on_fields(inc.fields, pq, n, nd, d, float(radii.mean()))
+                q[inc.free_q] = pq[inc.free_q] * scale
+                e = np.where(inc.free_e, pe * scale, e)
+        if frictional:  # the damping metric (see k_elastic above)
             diag_q, diag_e = elastic.particle.diagonal(), macro_diag
-            metric_q = np.maximum(diag_q, 1e-12 * max(diag_q.max(initial=0), 1e-300))
-            metric_e = np.maximum(diag_e, 1e-12 * max(diag_e.max(), 1e-300))
+            inc.metric_q = np.maximum(diag_q, 1e-12 * max(diag_q.max(initial=0), 1e-300))
+            inc.metric_e = np.maximum(diag_e, 1e-12 * max(diag_e.max(), 1e-300))
         # how far one increment may reach: a particle moves at most 2 % of the mean
         # radius, the strain at most what changes the stress by its own level
         # elastically (beyond, the linearised contact geometry of an increment, with
         # its fixed contact list, no longer describes the network)
         # (bonded contacts never change: their increment is one linear solve, any size)
-        reach_q = 0.02 * mean_radius if frictional else np.inf
-        reach_e = stress_scale * vol / max(float(metric_e.max()), 1e-300) if frictional else np.inf
-        on = (lambda metric, free: None if metric is None else metric[free])  # the metric on free dofs
-        # Iterations on two levels.  With the sliding limits ``cap`` frozen, Newton
-        # steps with a line search minimise the convex energy of the increment
-        # (robust: mechanisms, contacts lost and regained, stick/slip switches).  When
-        # that has converged (or after ``inner_steps`` steps) the limits are set to
-        # mu f_n of the iterate, and Newton with the exact tangent is tried, kept while
-        # it at least halves the residual (quadratic once the status has settled).
-        # The first iterate is evaluated with the true law, its limits mu f_n then
-        # frozen: the exact Newton step is tried first (from the secant predictor it
-        # usually converges directly), the frozen problem is the fall-back.  (Freezing
-        # the limits of the start of the increment instead, and converging that
-        # problem first, took 1.5x the iterations on preset A's biaxial test and 2.7x
-        # on the YADE triaxial.)
+        inc.reach_q = 0.02 * float(radii.mean()) if frictional else np.inf
+        inc.reach_e = inc.stress_scale * vol / max(float(inc.metric_e.max()), 1e-300) if frictional else np.inf
+        return q, e, load
+
+    def _evaluate(self, inc: IncrementData, q, e, free_q, cap=None) -> Iterate:
+        """Contact update, residuals on the free dofs and the relative residual.
+
+        The approach of the contacts comes from the kinematics of the start of the
+        increment (B).  With ``geometric`` the forces are balanced on the *deformed*
+        configuration (branch vectors, arms, normals and volume of the trial
+        state); otherwise on the start configuration (small-strain increment).
+        """
+        ss, cs, st0, n, nd, d, vol = inc.ss, inc.ss.contacts, inc.st0, inc.n, inc.nd, inc.d, inc.vol
+        qq = q.reshape(n, nd)
+        approach = (np.einsum("cda,ca->cd", inc.b_i, qq[cs.i]) + np.einsum("cda,ca->cd", inc.b_j, qq[cs.j])
+                    + inc.b_e @ e)
+        state = self.law.update(st0, cs, inc.radii, approach, cap=cap)
+        if inc.g_spring is not None:  # Eq. 5 on the relative rotation (Eq. 2); none where lost
+            turn = np.einsum("crs,cs->cr", inc.g_spring, qq[cs.i, d:] - qq[cs.j, d:])
+            state = replace(state, moment=np.where(state.lost[:, None], 0.0, inc.m_start + turn))
+        if self.geometric:
+            config = self._configure(ss, qq, e)
+            cs_new, vol_new = config[1], config[0].volume
+            state_new = state.rotated_to(cs_new.normal)
+        else:
+            config, cs_new, vol_new, state_new = None, cs, vol, state
+        g_q, g_e = internal_forces(cs_new, state_new.forces(cs_new.normal), vol_new, state_new.moment)
+        r_q = (inc.f_ext - g_q)[free_q]
+        r_e = (vol_new * inc.target - g_e)[inc.free_e]
+        active = ~state.lost
+        fmean = float(np.abs(state.normal_force[active]).mean()) if active.any() else 1.0
+        if inc.fields is not None:  # projected (Galerkin) balance of the particles
+            res_f = float(np.max(np.abs(inc.fields.T @ r_q) / (fmean * inc.field_weights), initial=0.0))
+        else:
+            kinds = inc.kinds_all[free_q]
+            res_f = max(np.abs(r_q[kinds < d]).max(initial=0.0) / fmean,
+                        np.abs(r_q[kinds >= d]).max(initial=0.0) / (fmean * inc.mean_radius))
+        res_s = float(np.abs(r_e).max(initial=0.0)) / (vol_new * inc.stress_scale)
+        return Iterate(state, approach, r_q, r_e, max(res_f, res_s), config)
+
+    def _iterate(self, inc: IncrementData, origin: SystemState, q, e, partial: bool):
+        """The iterations of one increment from ``(q, e)`` (their two levels: :meth:`step`):
+        ``(q, e, the last iterate, iterations, converged)``, or the record of a failure."""
+        def evaluate(q, e, free_q, cap=None):
+            return self._evaluate(inc, q, e, free_q, cap)
+
+        mu, frictional = inc.mu, np.isfinite(inc.mu)
+        free_q = inc.free_q
         cur = evaluate(q, e, free_q)
         cap = mu * cur.state.normal_force if frictional else None
         fresh = True  # cap is mu f_n of the iterate: cur is the true residual
@@ -356,10 +402,10 @@ class IncrementSolver:
         inner = 0
         it = 0
         converged = False
-        translation = kinds_all[free_q] < d
+        translation = inc.kinds_all[free_q] < inc.d
         for it in range(1, self.max_iterations + 2):
             if not np.isfinite(cur.residual):
-                return origin, self._failed(origin, it, cur.residual, "iterations diverged")
+                return self._failed(origin, it, cur.residual, "iterations diverged")
             if not fresh and (cur.residual <= 0.5 * self.tolerance or inner >= (4 if partial else self.inner_steps)):
                 cap, inner, fresh = mu * cur.state.normal_force, 0, True
                 cur = evaluate(q, e, free_q, cap)
@@ -371,52 +417,39 @@ class IncrementSolver:
             if self.method == "simulation" and it > 1:
                 # particles that lost every contact in this iteration are frozen (they
                 # carry no force); rattlers that a closing gap has loaded are freed
-                _, free_now = self._free_dofs(cur.state, cs, radii, pk.periodic)
-                free_now = free_now[~np.isin(free_now, gauge)]
+                _, free_now = self._free_dofs(cur.state, inc.ss.contacts, inc.radii, inc.ss.packing.periodic)
+                free_now = free_now[~np.isin(free_now, inc.gauge)]
                 if free_now.size != free_q.size or not np.array_equal(free_now, free_q):
                     free_q = free_now
                     if free_q.size == 0:
-                        return origin, self._failed(origin, it, cur.residual, "the iterations lost every contact")
-                    translation = kinds_all[free_q] < d
+                        return self._failed(origin, it, cur.residual, "the iterations lost every contact")
+                    translation = inc.kinds_all[free_q] < inc.d
                     cur = evaluate(q, e, free_q, cap)
             # sliding contacts can leave mechanisms (a disk whose contacts all slide
             # spins freely; two such disks can counter-rotate like gears): a floor on
             # the damping keeps their steps finite, the line search sizes them
             floor = 1e-8 if cur.state.sliding.any() else 0.0
             if frictional and fresh:
-                trial = self._exact_newton(evaluate, st0, cs, radii, vol, cur, q, e, free_q, free_e,
-                                           max(damping, floor), metric_q, metric_e, translation,
-                                           reach_q, reach_e, couple_k(cur.state), fields)
+                trial = self._exact_newton(evaluate, inc.st0, inc.ss.contacts, inc.radii, inc.vol, cur, q, e, free_q,
+                                           inc.free_e, max(damping, floor), inc.metric_q, inc.metric_e, translation,
+                                           inc.reach_q, inc.reach_e, self._couple_k(inc, cur.state), inc.fields)
                 if trial is not None and trial[2].residual < 0.5 * cur.residual:
                     q, e, cur = trial
                     cap = mu * cur.state.normal_force
                     continue
             inner += 1
             fresh = not frictional
-            asm = assemble(cs, self.law.increment_tangent(st0, cs, radii, cur.approach, cap=cap), vol,
-                           couple_k(cur.state))
-            if self.geometric and not frictional:  # (frictional: in the exact tangent only)
-                asm = self._with_geometric(asm, cs, cur.state)
-            try:
-                dq, de = self._solve(asm, free_q, free_e, cur.r_q, cur.r_e, max(damping, floor),
-                                     on(metric_q, free_q), on(metric_e, free_e), fields)
-                if not -(cur.r_q @ dq + cur.r_e @ de) < 0:
-                    raise Singular("not a descent direction")
-            except (NotPositiveDefinite, Singular):
-                # a mechanism of the sliding network (or, under stress control, of the
-                # cell): damp the step as Levenberg-Marquardt does
-                if damping >= 1e3:
-                    return origin, self._failed(origin, it, cur.residual, "the tangent stiffness lost positive definiteness")
+            step = self._damped_step(inc, evaluate, origin, it, cur, q, e, free_q, cap, max(damping, floor),
+                                     translation)
+            if isinstance(step, Increment):
+                return step
+            if step is None:  # (a mechanism: damp more, as Levenberg-Marquardt does)
                 damping = max(10.0 * damping, 1e-6)
                 continue
-            found = self._line_search(evaluate, q, e, free_q, free_e, dq, de, cur, cap, reach_q, reach_e,
-                                      translation)
-            if found is None:
-                return origin, self._failed(origin, it, cur.residual, "the tangent is not a descent direction")
-            t, q_t, e_t, beyond, trial = found
+            t, q_t, e_t, beyond, trial = step
             if beyond:
                 if not partial:
-                    return origin, replace(self._failed(
+                    return replace(self._failed(
                         origin, it, cur.residual, "no equilibrium near the start of the increment (the load "
                         "exceeds what the contact network carries, or it must rearrange)"), unstable=True)
                 q, e = q_t, e_t
@@ -429,21 +462,36 @@ class IncrementSolver:
             cur = trial if trial is not None else evaluate(q, e, free_q, cap)
         if converged or it > self.max_iterations:
             it -= 1  # the last pass only tested convergence
-        if partial and not converged:
-            if not fresh:
-                cur = evaluate(q, e, free_q)
-            nxt, rec = self._advance(ss, cur.state, q.reshape(n, nd), e, held, it, cur.residual, cur.config)
-            return nxt, replace(rec, converged=False, message="rearrangement step")
-        if not converged:
-            return origin, self._failed(origin, it, cur.residual, f"no equilibrium after {self.max_iterations} iterations")
-        new = cur.state
-        kept = origin.contacts.n_contacts
-        newly_lost = float(np.mean((new.lost & ~st0.lost)[:kept])) if kept else 0.0
-        if newly_lost > self.max_lost_per_increment and not partial:
-            return origin, self._failed(origin, it, cur.residual, f"the contact network jumped ({100 * newly_lost:.1f}% "
-                                    "of the contacts lost in one increment)")
-        nxt, rec = self._advance(ss, new, q.reshape(n, nd), e, held, it, cur.residual, cur.config)
-        return replace(nxt, predictor=(q, e, load)), rec
+        if partial and not converged and not fresh:
+            cur = evaluate(q, e, free_q)
+        return q, e, cur, it, converged
+
+    def _damped_step(self, inc: IncrementData, evaluate, origin, it: int, cur: Iterate, q, e, free_q, cap,
+                     damping: float, translation):
+        """One damped Newton step of the frozen-limits problem and its line search: the
+        search's result, None for a mechanism (damp more), or the record of a failure."""
+        cs = inc.ss.contacts
+        asm = assemble(cs, self.law.increment_tangent(inc.st0, cs, inc.radii, cur.approach, cap=cap), inc.vol,
+                       self._couple_k(inc, cur.state))
+        if self.geometric and not np.isfinite(inc.mu):  # (frictional: in the exact tangent only)
+            asm = self._with_geometric(asm, cs, cur.state)
+        on = (lambda metric, free: None if metric is None else metric[free])  # the metric on free dofs
+        try:
+            dq, de = self._solve(asm, free_q, inc.free_e, cur.r_q, cur.r_e, damping,
+                                 on(inc.metric_q, free_q), on(inc.metric_e, inc.free_e), inc.fields)
+            if not -(cur.r_q @ dq + cur.r_e @ de) < 0:
+                raise Singular("not a descent direction")
+        except (NotPositiveDefinite, Singular):
+            # a mechanism of the sliding network (or, under stress control, of the
+            # cell): damp the step as Levenberg-Marquardt does
+            if damping >= 1e3:
+                return self._failed(origin, it, cur.residual, "the tangent stiffness lost positive definiteness")
+            return None
+        found = self._line_search(evaluate, q, e, free_q, inc.free_e, dq, de, cur, cap, inc.reach_q, inc.reach_e,
+                                  translation)
+        if found is None:
+            return self._failed(origin, it, cur.residual, "the tangent is not a descent direction")
+        return found
 
     def _exact_newton(self, evaluate, st0, cs, radii, vol, cur, q, e, free_q, free_e, damping,
                       metric_q, metric_e, translation, reach_q, reach_e, couples=None, fields=None):
@@ -588,7 +636,7 @@ class IncrementSolver:
         # (the contact fractions of the whole rearrangement, from its start: one definition)
         sliding, lost, new = increment_contact_fractions(start.contacts, start.contact_state, ss.contacts,
                                                          ss.contact_state)
-        summary = replace(_state_record(ss, steps, residual, True, f"rearrangement ({steps} steps)"),
+        summary = replace(state_record(ss, steps, residual, True, f"rearrangement ({steps} steps)"),
                           sliding_fraction=sliding, lost_fraction=lost, new_fraction=new,
                           displacement=ss.packing.positions - start.packing.positions,
                           rotation=ss.rotation - start.rotation, held=np.ones(ss.packing.n_particles, dtype=bool))
@@ -658,7 +706,7 @@ class IncrementSolver:
         return apply
 
     def _failed(self, ss: SystemState, it: int, residual: float, why: str) -> Increment:
-        return _state_record(ss, it, residual, False, f"failure at stress ratio {stress_ratio(ss.stress):.4g}: {why}")
+        return state_record(ss, it, residual, False, f"failure at stress ratio {stress_ratio(ss.stress):.4g}: {why}")
 
     def _configure(self, ss: SystemState, q: np.ndarray, e: np.ndarray):
         """The deformed configuration of an increment: (packing, contacts, dw, eps_sym).
@@ -707,18 +755,18 @@ class IncrementSolver:
     def _with_near_pairs(self, ss: SystemState) -> SystemState:
         """``ss`` with the pairs of gap below ``NEAR_GAP (R_i + R_j)`` added as lost contacts."""
         found = detect_contacts(ss.packing, tolerance=NEAR_GAP)
-        extra = ~np.isin(_row_keys(found.keys()), _row_keys(ss.contacts.keys()))
+        extra = ~np.isin(row_keys(found.keys()), row_keys(ss.contacts.keys()))
         if not extra.any():
             return ss
         add = found.subset(extra)
         st_add = self.law.initial_state(add, ss.packing.radii)
-        return replace(ss, contacts=_concat_contacts(ss.contacts, add, ss.packing.n_particles),
-                       contact_state=_concat_states(ss.contact_state, st_add))
+        return replace(ss, contacts=concat_contacts(ss.contacts, add, ss.packing.n_particles),
+                       contact_state=concat_states(ss.contact_state, st_add))
 
     def _update_contact_set(self, pk: Packing, cs: ContactSet, st: ContactState):
         """Add contacts whose gap closed; drop lost contacts that have separated."""
         found = detect_contacts(pk)
-        old_id, new_id = _row_keys(cs.keys()), _row_keys(found.keys())
+        old_id, new_id = row_keys(cs.keys()), row_keys(found.keys())
         keep_old = ~st.lost | np.isin(old_id, new_id)
         is_new = ~np.isin(new_id, old_id[keep_old])
         if not is_new.any() and keep_old.all():
@@ -726,48 +774,4 @@ class IncrementSolver:
         cs_keep, st_keep = cs.subset(keep_old), st.subset(keep_old)
         cs_add = found.subset(is_new)
         st_add = self.law.initial_state(cs_add, pk.radii)
-        return _concat_contacts(cs_keep, cs_add, pk.n_particles), _concat_states(st_keep, st_add)
-
-
-def _state_record(ss: SystemState, iterations: int, residual: float, converged: bool, message: str) -> Increment:
-    """The record of a state as it stands (a failed increment, a rearrangement)."""
-    c = ss.contacts.n_contacts
-    return Increment(ss.stress, ss.strain, 1.0 - ss.packing.volume / ss.initial_volume, stress_ratio(ss.stress),
-                     float(ss.contact_state.sliding.mean()) if c else 0.0,
-                     float(ss.contact_state.lost.mean()) if c else 0.0,
-                     iterations, residual, converged, message)
-
-
-@dataclass(frozen=True)
-class _Iterate:
-    """One evaluation of an increment: contact state, approach, residuals."""
-
-    state: ContactState
-    approach: np.ndarray
-    r_q: np.ndarray
-    r_e: np.ndarray
-    residual: float
-    config: tuple | None
-
-
-def _row_keys(keys: np.ndarray) -> np.ndarray:
-    """One hashable row per contact key (for set membership of whole rows)."""
-    keys = np.ascontiguousarray(keys, dtype=np.int64)  # one dtype, whatever the source of the set
-    return keys.view(np.dtype((np.void, keys.dtype.itemsize * keys.shape[1]))).ravel()
-
-
-def _concat_contacts(a: ContactSet, b: ContactSet, n_particles: int) -> ContactSet:
-    cat = np.concatenate
-    return ContactSet(cat([a.i, b.i]), cat([a.j, b.j]), cat([a.shift, b.shift]), cat([a.branch, b.branch]),
-                      cat([a.normal, b.normal]), cat([a.overlap, b.overlap]), cat([a.arm_i, b.arm_i]),
-                      cat([a.arm_j, b.arm_j]), n_particles)
-
-
-def _concat_states(a: ContactState, b: ContactState) -> ContactState:
-    cat = np.concatenate
-    moment = None
-    if a.moment is not None or b.moment is not None:  # contacts without couples: zero couples
-        rot = (a.moment if a.moment is not None else b.moment).shape[1]
-        moment = cat([np.zeros((len(s.normal_force), rot)) if s.moment is None else s.moment for s in (a, b)])
-    return ContactState(cat([a.normal_force, b.normal_force]), cat([a.tangential_force, b.tangential_force]),
-                        cat([a.sliding, b.sliding]), cat([a.lost, b.lost]), moment)
+        return concat_contacts(cs_keep, cs_add, pk.n_particles), concat_states(st_keep, st_add)
