@@ -10,6 +10,7 @@
 What lives here: those formats (:mod:`~granmech.io.native`, :mod:`~granmech.io.yade`,
 :mod:`~granmech.io.lammps` for the dumps, with :mod:`~granmech.io.lammps_data` for the
 data files and :mod:`~granmech.io.lammps_box` for what both share: units, boxes, checks),
+:mod:`~granmech.io.dem_run` (a DEM run's dump series as a sequence of states, streamed),
 the ParaView series of a run (:mod:`~granmech.io.vtk`) and
 :func:`read_packing` / :func:`write_packing`, which choose by extension.
 

@@ -1,0 +1,202 @@
+"""A DEM run as a sequence of states: the frames of LAMMPS dump series, streamed.
+
+A run of LAMMPS (or LIGGGHTS) that a user already has is two series of frames:
+
+* the particles: a ``dump custom`` file of many frames (``id``, positions, ``radius`` or
+  ``diameter``; the format of :mod:`granmech.io.lammps`), read by
+  :func:`particle_frames`, one frame at a time, each sorted by atom id;
+* the contacts: a ``dump local`` file of ``compute pair/local`` (with the ids of
+  ``compute property/local patom1 patom2``), read by :func:`contact_frames`.  Its
+  columns are found by name (LAMMPS's ``dump_modify colname``; :data:`CONTACT_COLUMNS`):
+  ``id1 id2`` the two atoms, ``fnx fny fnz`` the normal part of the force on ``id1``
+  (pair/local's ``fx fy fz``), ``ftx fty ftz`` its tangential part (pair granular's
+  ``p1 p2 p3``), ``dx dy dz`` the separation ``x_1 - x_2`` with its periodic image
+  (``p10 p11 p12``).  ``tests/data/lammps_run/in.triaxial`` holds the commands.
+
+An entry of the contact dump is a contact when it has a force or a separation:
+``compute pair/local`` lists every pair of the neighbour list within the force cut-off,
+touching or not, and pair granular gives a pair that does not touch neither (about half
+the entries of the committed run).  Only the two files' own numbers are used, so nothing is recomputed from a contact law:
+the stress of a frame (:func:`contact_stress`, Eq. 13) is the sum over the dumped
+contacts of the separation times the force, over the box volume -- LAMMPS's pair virial.
+Two traps of the LAMMPS side, measured on the committed run (``tests/test_dem_run.py``):
+pair/local's ``fx fy fz`` alone (without the tangential ``p1 p2 p3``) give a stress
+1.5-3 % off the pressure tensor; and a frame dumped at the end of a running step holds
+forces that pair/local recomputed after ``fix deform`` moved the box (1e-4 off the
+step's virial) -- a frame dumped after ``run 0 post no`` holds exactly the forces of the
+printed pressure (to 1e-16).
+
+Units: the dumps' own (SI for ``units si``; the particle dump's ``ITEM: UNITS`` converts
+lengths); forces N, lengths m, stresses Pa.  Frames are read one at a time (the file is
+scanned once for where each frame starts): a run of any length streams.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import GranmechError
+from ..packing import Packing
+from .lammps import _Cursor, _frame_starts, _read_box, _read_frame, _segment, _units_item
+from .lammps_box import _dimension_of, _packing, _whole
+
+#: the columns of a contact dump, by role: LAMMPS names them with dump_modify colname
+CONTACT_COLUMNS = {"ids": ("id1", "id2"), "normal_force": ("fnx", "fny", "fnz"),
+                   "tangential_force": ("ftx", "fty", "ftz"), "separation": ("dx", "dy", "dz")}
+
+
+@dataclass(frozen=True)
+class ParticleFrame:
+    """One frame of a particle dump: its timestep, the atom ids (sorted) and the packing
+    (positions m, radii m, the box as the cell), atom k of the packing being ``ids[k]``."""
+
+    index: int
+    timestep: int
+    ids: np.ndarray
+    packing: Packing
+
+
+@dataclass(frozen=True)
+class ContactFrame:
+    """One frame of a contact dump (C contacts): atom ids ``id1``, ``id2`` (C,), the
+    normal and tangential parts of the force on ``id1`` (C, 3) N, the separation
+    ``x_1 - x_2`` (C, 3) m, the volume of the box, m^3, and the number of entries of the
+    frame (pairs within the neighbour list's cut-off, touching or not: ``entries >= C``)."""
+
+    index: int
+    timestep: int
+    id1: np.ndarray
+    id2: np.ndarray
+    normal_force: np.ndarray
+    tangential_force: np.ndarray
+    separation: np.ndarray
+    volume: float
+    entries: int
+
+
+def _starts(path, what: str):
+    try:
+        starts, size = _frame_starts(path)
+    except OSError as exc:
+        raise GranmechError(f"cannot read {path}: {exc.strerror or exc}") from None
+    if not starts:
+        raise GranmechError(f"{path}: no 'ITEM: TIMESTEP' line: not a LAMMPS {what}")
+    return starts, size
+
+
+def _frame_lines(path, starts, size, k):
+    end = starts[k + 1][0] if k + 1 < len(starts) else size
+    return _segment(path, starts[k][0], end, starts[k][1])
+
+
+def particle_frames(path, dimension: int | None = None) -> Iterator[ParticleFrame]:
+    """The frames of a ``dump custom`` file, in order, one at a time.
+
+    Raises
+    ------
+    GranmechError
+        One line naming the file and line: a frame that cannot be read (see
+        :func:`granmech.io.lammps.read_dump`), timesteps that do not increase, or a frame
+        whose atom ids are not the first frame's (particles are matched by id).
+    """
+    starts, size = _starts(path, "dump (written by dump custom)")
+    count = len(starts)
+    units = _units_item(path, _segment(path, 0, starts[0][0], 1))
+    first_ids, last_step = None, None
+    for k in range(count):
+        where = f" (frame {k} of {count})"
+        step, ids, numbers, coords, radii, box, scaled, unwrapped, has_z = _read_frame(
+            path, _frame_lines(path, starts, size, k), where, units)
+        if last_step is not None and step <= last_step:
+            raise GranmechError(f"{path}:{starts[k][1]}: timestep {step} after {last_step}{where}: the frames are "
+                                "not in the order of the run (two runs appended to one file?)")
+        dim = _dimension_of(coords if not scaled else box.origin + coords @ box.cell.T, box, has_z, dimension)
+        packing = _packing(path, where, ids, numbers, coords, radii, box, scaled, unwrapped, dim)
+        ids = np.sort(ids)
+        if first_ids is None:
+            first_ids = ids
+        elif ids.shape != first_ids.shape or not np.array_equal(ids, first_ids):
+            gone = np.setdiff1d(first_ids, ids)
+            new = np.setdiff1d(ids, first_ids)
+            what = (f"atom {gone[0]} of the first frame is missing" if gone.size
+                    else f"atom {new[0]} is not in the first frame")
+            raise GranmechError(f"{path}:{starts[k][1]}: {what}{where}: the particles are matched by id from frame "
+                                "to frame, and a run that deletes or inserts atoms cannot be")
+        last_step = step
+        yield ParticleFrame(k, step, ids, packing)
+
+
+def contact_frames(path, columns: dict | None = None) -> Iterator[ContactFrame]:
+    """The frames of a ``dump local`` file of contacts, in order, one at a time.
+
+    ``columns`` maps the roles of :data:`CONTACT_COLUMNS` to the dump's own column names
+    (default: those names).  Raises GranmechError (one line, file and line) for a
+    missing column, a value that is not a number, a truncated frame, or timesteps that do
+    not increase.
+    """
+    names = {**CONTACT_COLUMNS, **(columns or {})}
+    starts, size = _starts(path, "dump local (written by dump local)")
+    count = len(starts)
+    last_step = None
+    for k in range(count):
+        where = f" (frame {k} of {count})"
+        cursor = _Cursor(path, _frame_lines(path, starts, size, k), where)
+        cursor.item("TIMESTEP")
+        number, text = cursor.next("the timestep")
+        step = _whole(path, number, text, "the timestep")
+        if last_step is not None and step <= last_step:
+            raise GranmechError(f"{path}:{number}: timestep {step} after {last_step}{where}: the frames are not in "
+                                "the order of the run")
+        cursor.item("NUMBER OF ENTRIES")
+        number, text = cursor.next("the number of entries")
+        n = _whole(path, number, text, "the number of entries", minimum=0)
+        box = _read_box(cursor)
+        number, rest = cursor.item("ENTRIES")
+        found = rest.split()
+        index = {name: c for c, name in enumerate(found)}
+        missing = [c for role in names.values() for c in role if c not in index]
+        if missing:
+            raise GranmechError(f"{path}:{number}: no column {missing[0]!r} in ITEM: ENTRIES ({' '.join(found)[:100]})"
+                                f"{where}; name the columns with dump_modify colname: "
+                                f"{' '.join(c for role in names.values() for c in role)} (docs/dem.md)")
+        rows = [text for _, text in cursor.lines[cursor.k:cursor.k + n]]
+        if len(rows) < n or any(r.startswith("ITEM:") for r in rows):
+            last = cursor.lines[-1][0] if cursor.lines else number
+            raise GranmechError(f"{path}:{last}: the frame ends before its {n} entries{where}; the file is "
+                                "truncated (a run stopped while writing it?)")
+        try:
+            table = np.array([r.split() for r in rows], dtype=float).reshape(n, len(found))
+        except ValueError:
+            raise GranmechError(f"{path}:{number + 1}-{number + n}: an entry is not {len(found)} numbers{where}") \
+                from None
+        if not np.all(np.isfinite(table)):
+            raise GranmechError(f"{path}: NaN or infinite value among the entries{where}")
+
+        def cols(role):
+            return table[:, [index[c] for c in names[role]]]
+
+        # compute pair/local lists every pair of the neighbour list within the force
+        # cut-off, touching or not: pair granular's single() gives a pair that does not
+        # touch no force and no separation (on the committed run, half the entries)
+        sep, fn, ft = cols("separation"), cols("normal_force"), cols("tangential_force")
+        touching = np.any(sep != 0, axis=1) | np.any(fn != 0, axis=1) | np.any(ft != 0, axis=1)
+        ids = cols("ids").astype(np.int64)[touching]
+        last_step = step
+        yield ContactFrame(k, step, ids[:, 0], ids[:, 1], fn[touching], ft[touching], sep[touching],
+                           abs(float(np.linalg.det(box.cell))), n)
+
+
+def contact_stress(frame: ContactFrame) -> np.ndarray:
+    """The stress of a frame's contact forces (Eq. 13), Pa, compression positive, (3, 3):
+    ``sigma_ab = (1/V) sum_c s_a f_b`` with ``s`` the separation ``x_1 - x_2`` and ``f``
+    the whole force on atom 1 (normal and tangential parts) -- LAMMPS's pair virial over
+    the volume, ``compute pressure NULL pair``."""
+    force = frame.normal_force + frame.tangential_force
+    return np.einsum("ca,cb->ab", frame.separation, force) / frame.volume
+
+
+__all__ = ["CONTACT_COLUMNS", "ContactFrame", "ParticleFrame", "contact_frames", "contact_stress",
+           "particle_frames"]

@@ -1,0 +1,138 @@
+"""A DEM run read as a sequence of states (issue 27): the real LAMMPS run of
+tests/data/lammps_run (200 Hertz-Mindlin spheres, a drained triaxial test, 10 frames;
+in.triaxial made it), its particle and contact dumps against LAMMPS's own pressure."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from granmech.errors import GranmechError
+from granmech.io import read_packing
+from granmech.io.dem_run import contact_frames, contact_stress, particle_frames
+
+RUN = Path(__file__).resolve().parent / "data" / "lammps_run"
+MU = 0.268  # in.triaxial's friction coefficient
+
+
+def _pressure():
+    """LAMMPS's pair pressure tensor per frame: step, pxx pyy pzz pxy pxz pyz (Pa)."""
+    return np.loadtxt(RUN / "pressure.txt", comments="step")
+
+
+def _voigt(s):
+    return np.array([s[0, 0], s[1, 1], s[2, 2], s[0, 1], s[0, 2], s[1, 2]])
+
+
+def test_the_stress_of_the_dumped_contacts_is_lammps_pressure_tensor():
+    """Eq. 13 over the dumped contacts (normal and tangential parts of the force) equals
+    compute pressure NULL pair to 1e-9 at every frame; pair/local's fx fy fz alone (the
+    normal part) would be 1 % or more off once the contacts carry shear."""
+    pressure = _pressure()
+    frames = list(contact_frames(RUN / "contacts.dump"))
+    assert [f.timestep for f in frames] == pressure[:, 0].astype(int).tolist()
+    for frame, row in zip(frames, pressure):
+        scale = np.abs(row[1:4]).max()
+        assert np.abs(_voigt(contact_stress(frame)) - row[1:]).max() <= 1e-9 * scale, frame.timestep
+        naive = np.einsum("ca,cb->ab", frame.separation, frame.normal_force) / frame.volume
+        if frame.index > 0:
+            assert np.abs(_voigt(naive) - row[1:]).max() >= 1e-2 * scale, frame.timestep
+
+
+def test_particles_are_matched_by_id_and_the_contacts_join_them_across_the_periodic_cell():
+    """Every frame holds the same 200 atom ids; every contact's separation is x_1 - x_2
+    of that frame's positions plus a whole lattice vector of its cell (the two files
+    agree, frame by frame), and shorter than the sum of the two radii (touching)."""
+    particles = list(particle_frames(RUN / "run.dump"))
+    contacts = list(contact_frames(RUN / "contacts.dump"))
+    assert len(particles) == len(contacts) == 10
+    assert all(np.array_equal(p.ids, np.arange(1, 201)) for p in particles)
+    for p, c in zip(particles, contacts):
+        assert p.timestep == c.timestep
+        assert np.isclose(p.packing.volume, c.volume, rtol=1e-14)
+        k1, k2 = np.searchsorted(p.ids, c.id1), np.searchsorted(p.ids, c.id2)
+        assert np.array_equal(p.ids[k1], c.id1) and np.array_equal(p.ids[k2], c.id2)
+        x = p.packing.positions
+        images = np.linalg.solve(p.packing.cell, (c.separation - (x[k1] - x[k2])).T).T
+        assert np.abs(images - np.round(images)).max() < 1e-9
+        radii = p.packing.radii
+        assert np.all(np.linalg.norm(c.separation, axis=1) < radii[k1] + radii[k2])
+
+
+def test_the_first_frame_is_the_packing_the_single_frame_reader_gives():
+    first = next(particle_frames(RUN / "run.dump"))
+    alone = read_packing(str(RUN / "run.dump"), frame=0).packing
+    np.testing.assert_array_equal(first.packing.positions, alone.positions)
+    np.testing.assert_array_equal(first.packing.cell, alone.cell)
+    np.testing.assert_array_equal(first.packing.radii, alone.radii)
+
+
+def test_the_tangential_forces_obey_coulomb_and_the_contacts_slide_as_the_test_goes_on():
+    """|f_t| <= mu |f_n| on every dumped contact (the roles of the columns are right), none
+    sliding at the isotropic start, a fifth of them at the Coulomb limit later."""
+    sliding = []
+    for frame in contact_frames(RUN / "contacts.dump"):
+        fn = np.linalg.norm(frame.normal_force, axis=1)
+        ft = np.linalg.norm(frame.tangential_force, axis=1)
+        assert np.all(ft <= MU * fn * (1 + 1e-12))
+        # the normal part is along the separation (a few unloading contacts in tension:
+        # the tsuji damping of in.triaxial), the tangential part across it (to the
+        # rotation of the contact plane within a step: LAMMPS projects the tangential
+        # history on the plane of the half step)
+        unit = frame.separation / np.linalg.norm(frame.separation, axis=1)[:, None]
+        along = np.einsum("ca,ca->c", frame.normal_force, unit)
+        assert np.abs(np.abs(along) - fn).max() <= 1e-12 * fn.max()
+        assert np.mean(along < 0) < 0.05
+        assert np.abs(np.einsum("ca,ca->c", frame.tangential_force, unit)).max() <= 1e-5 * max(ft.max(), 1e-300)
+        sliding.append(float(np.mean(ft >= MU * fn * (1 - 1e-9))))
+    assert sliding[0] == 0.0
+    assert min(sliding[1:]) > 0.15
+
+
+# ---------------------------------------------------------------- bad files
+def _copy(tmp_path, name, edit):
+    text = (RUN / name).read_text()
+    path = tmp_path / name
+    path.write_text(edit(text))
+    return path
+
+
+def _error(iterator) -> str:
+    with pytest.raises(GranmechError) as info:
+        for _ in iterator:
+            pass
+    message = str(info.value)
+    assert "\n" not in message
+    return message
+
+
+def test_a_contact_dump_without_the_named_columns_is_refused_with_the_names_to_give(tmp_path):
+    path = _copy(tmp_path, "contacts.dump", lambda t: t.replace(" ftx fty ftz ", " c_pl[5] c_pl[6] c_pl[7] "))
+    message = _error(contact_frames(path))
+    assert "no column 'ftx'" in message and "dump_modify colname" in message and ":9:" in message
+
+
+def test_a_truncated_last_frame_is_reported_as_such(tmp_path):
+    path = _copy(tmp_path, "contacts.dump", lambda t: t[:len(t) - 2000])
+    message = _error(contact_frames(path))
+    assert "truncated" in message and "frame 9 of 10" in message
+    path = _copy(tmp_path, "run.dump", lambda t: t[:len(t) - 3000])
+    message = _error(particle_frames(path))
+    assert "truncated" in message and "frame 9 of 10" in message
+
+
+def test_frames_out_of_order_and_atoms_that_change_are_refused(tmp_path):
+    path = _copy(tmp_path, "run.dump", lambda t: t.replace("ITEM: TIMESTEP\n50000\n", "ITEM: TIMESTEP\n10\n"))
+    assert "not in the order of the run" in _error(particle_frames(path))
+    # atom 7 renumbered 777 in the third frame
+    def renumber(text):
+        head, sep, rest = text.partition("ITEM: TIMESTEP\n50000\n")
+        lines = rest.split("\n")
+        k = next(i for i, line in enumerate(lines) if line.startswith("7 "))
+        lines[k] = "777" + lines[k][1:]
+        return head + sep + "\n".join(lines)
+    path = _copy(tmp_path, "run.dump", renumber)
+    message = _error(particle_frames(path))
+    assert "atom 7 of the first frame is missing" in message and "frame 2 of 10" in message
