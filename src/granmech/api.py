@@ -121,8 +121,6 @@ def generate_packing(preset: str | None = None, *, n: int | None = None, seed: i
         for a periodic cell, a pressure the law cannot hold, a frictional protocol
         without friction, a generation past the time or memory limit.
     """
-    import numpy as np
-
     from .generation.compaction import generate_packing as _generate, make_radii
     from .generation.feasibility import check_confinement, check_generation_cost, minimum_particles
 
@@ -173,33 +171,6 @@ def _law(law, parameters: dict):
     return law
 
 
-def tangent_state(packing, contacts, state, law, tolerance=None):
-    """(packing, contacts, state) of a Packing, a PackingFile or a ConfinementResult, at
-    which :func:`moduli` and ``granmech moduli`` take the tangent: the contacts detected
-    (unless given), the state the file stores for exactly these contacts under the same
-    law, else the law's initial state (the normal forces of the overlaps)."""
-    from .contacts import DEFAULT_CONTACT_TOLERANCE, detect_contacts
-    from .laws import check_overlaps
-    from .packing import Packing
-
-    pk = packing if isinstance(packing, Packing) else getattr(packing, "packing", None)
-    if not isinstance(pk, Packing):
-        raise GranmechError(f"expected a Packing, a packing file (read_packing) or a generated packing "
-                            f"(generate_packing), got {type(packing).__name__}")
-    if contacts is None:
-        contacts = detect_contacts(pk, DEFAULT_CONTACT_TOLERANCE if tolerance is None else tolerance)
-    if contacts.n_contacts == 0:
-        raise GranmechError("the packing has no contacts (a larger contact tolerance?)")
-    check_overlaps(contacts, pk.radii, law.name)
-    if state is None:
-        stored, keys = getattr(packing, "state", None), getattr(packing, "contact_keys", None)
-        meta = getattr(packing, "metadata", None) or {}
-        same = (stored is not None and keys is not None and keys.shape == contacts.keys().shape
-                and np.array_equal(keys, contacts.keys()) and meta.get("law", {}).get("name") == law.name)
-        state = stored if same else law.initial_state(contacts, pk.radii)
-    return pk, contacts, state
-
-
 def moduli(packing, law, method: str = "uniform-strain", *, contacts=None, state=None, rotational=None,
            contact_tolerance: float | None = None, **law_parameters):
     """The initial moduli of a packing under one micromechanical hypothesis.
@@ -228,7 +199,7 @@ def moduli(packing, law, method: str = "uniform-strain", *, contacts=None, state
         ``.tensor`` C_ijkl (Pa, shape (d, d, d, d)), ``.voigt`` (Pa), ``.E``, ``.G``,
         ``.nu`` and ``.moduli`` (the engineering moduli by name).
     """
-    from .hypotheses.registry import estimate_moduli
+    from .hypotheses.registry import estimate_moduli, tangent_state
 
     the_law = _law(law, law_parameters)
     pk, cs, st = tangent_state(packing, contacts, state, the_law, contact_tolerance)

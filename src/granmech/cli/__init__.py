@@ -31,7 +31,7 @@ from ..errors import GranmechError  # noqa: E402
 from ..generation.compaction import MAX_SEED, make_radii  # noqa: E402  (largest --seed, declared once)
 from ..generation.feasibility import MIN_PARTICLES, minimum_particles  # noqa: E402  (--n's limits)
 from ..laws.hertz_mindlin import TANGENTIAL_VARIANTS  # noqa: E402
-from .commands import (_cmd_analyze, _cmd_demo, _cmd_info, _cmd_moduli, _cmd_pack, _cmd_reproduce,  # noqa: E402
+from .commands import (_cmd_analyze, _cmd_analyze_dem, _cmd_demo, _cmd_info, _cmd_moduli, _cmd_pack, _cmd_reproduce,  # noqa: E402
                        _cmd_run, _cmd_sweep)
 from .options import (MAX_CONTACT_TOLERANCE, MAX_DIAMETER, MIN_DIAMETER, _add_law_arguments,  # noqa: E402
                       _contact_tolerance, _end_progress, _in_range, _integer, _non_negative, _os_reason, _Parser,
@@ -49,8 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
                      "(Chang & Misra uniform strain theory and quasi-static simulation).")
     parser.add_argument("--version", action="version", version=f"granmech {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for add in (_pack_parser, _info_parser, _moduli_parser, _run_parser, _analyze_parser, _reproduce_parser,
-                _sweep_parser, _demo_parser):
+    for add in (_pack_parser, _info_parser, _moduli_parser, _run_parser, _analyze_parser, _analyze_dem_parser,
+                _reproduce_parser, _sweep_parser, _demo_parser):
         add(sub)
     parser.commands = dict(sub.choices)  # (for the help an unknown option points to)
     return parser
@@ -176,6 +176,20 @@ def _analyze_parser(sub) -> None:
     p.add_argument("run_dir", help="output folder of 'granmech run'")
     p.add_argument("--json", action="store_true", help="print JSON (default: text)")
     p.set_defaults(func=_cmd_analyze)
+
+
+def _analyze_dem_parser(sub) -> None:
+    """``granmech analyze-dem``: a LAMMPS/LIGGGHTS run analysed the paper's way."""
+    p = sub.add_parser("analyze-dem", help="a LAMMPS/LIGGGHTS run's stress-strain path from its dumps, beside the "
+                       "uniform strain model driven along the same strain path")
+    p.add_argument("dump", help="the run's dump custom file (id, x y z, radius; many frames: docs/dem.md)")
+    p.add_argument("--contacts", required=True, metavar="LOCAL_DUMP",
+                   help="its dump local of compute pair/local, at the same steps, columns named id1 id2 fnx fny fnz "
+                        "ftx fty ftz dx dy dz (dump_modify colname; docs/dem.md) (required)")
+    p.add_argument("--out", required=True, help="output folder, created if missing (required)")
+    p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
+    _add_law_arguments(p, "hertz-mindlin", "required: the run's contact law")
+    p.set_defaults(func=_cmd_analyze_dem)
 
 
 def _reproduce_parser(sub) -> None:

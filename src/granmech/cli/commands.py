@@ -143,7 +143,7 @@ def _check_moduli_options(args, dim: int) -> None:
 
 
 def _cmd_moduli(args) -> int:
-    from ..api import tangent_state
+    from ..hypotheses.registry import tangent_state
     from ..laws import RotationalSprings
     from ..hypotheses.registry import SPRING_METHODS, estimate_moduli, method_names
     from ..study.report_info import packing_info
@@ -339,6 +339,26 @@ def _cmd_analyze(args) -> int:
             diff = json.load(fh)["relative_difference"]
         print("initial moduli (initial_moduli.json), (US - sim)/sim: "
               + ", ".join(f"{k} {100 * v:+.1f}%" for k, v in diff.items() if not k.startswith("nu")))
+    return 0
+
+
+# ------------------------------------------------------------------ analyze-dem
+def _cmd_analyze_dem(args) -> int:
+    from ..runtime.folders import make_output_folder
+    from ..study.dem_analysis import analyze_dem
+
+    _check_input_file(args.dump, "a LAMMPS dump custom file of the run")
+    _check_input_file(args.contacts, "a LAMMPS dump local file of the run's contacts")
+    law, _ = _law_from_args(args)
+    make_output_folder(args.out, "--out")
+    result = analyze_dem(args.dump, args.contacts, args.out, law, progress=_progress(args.quiet))
+    _end_progress(args.quiet)
+    last_dem, last_us = result["dem"][-1], result["uniform_strain"][-1]
+    print(f"{result['frames']} frames; at the last (axial strain {last_dem['axial_strain']:.4%}): stress ratio "
+          f"{last_dem['stress_ratio']:.4g} (DEM), {last_us['stress_ratio']:.4g} (uniform strain); sliding "
+          f"{last_dem['sliding_fraction']:.1%}, lost {last_dem['lost_fraction']:.1%} of the first frame's contacts")
+    for path in result["files"]:
+        print(f"wrote {_shown(path)}")
     return 0
 
 

@@ -31,6 +31,8 @@ each increment's start tangent
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..contacts import ContactSet
 from ..errors import GranmechError
 from ..laws.base import ContactState
@@ -133,5 +135,33 @@ def estimate_moduli(packing: Packing, contacts: ContactSet, state: ContactState,
     return METHODS[method](packing, contacts, state, law, rotational=rotational)
 
 
-__all__ = ["GROUPS", "METHODS", "SPRING_METHODS", "estimate_moduli", "method_names", "pair_moduli",
+def tangent_state(packing, contacts, state, law, tolerance=None):
+    """(packing, contacts, state) of a Packing, a PackingFile or a ConfinementResult, at
+    which :func:`granmech.api.moduli` and ``granmech moduli`` take the tangent: the contacts detected
+    (unless given), the state the file stores for exactly these contacts under the same
+    law, else the law's initial state (the normal forces of the overlaps)."""
+    from ..contacts import DEFAULT_CONTACT_TOLERANCE, detect_contacts
+    from ..laws import check_overlaps
+    from ..packing import Packing
+
+    pk = packing if isinstance(packing, Packing) else getattr(packing, "packing", None)
+    if not isinstance(pk, Packing):
+        raise GranmechError(f"expected a Packing, a packing file (read_packing) or a generated packing "
+                            f"(generate_packing), got {type(packing).__name__}")
+    if contacts is None:
+        contacts = detect_contacts(pk, DEFAULT_CONTACT_TOLERANCE if tolerance is None else tolerance)
+    if contacts.n_contacts == 0:
+        raise GranmechError("the packing has no contacts (a larger contact tolerance?)")
+    check_overlaps(contacts, pk.radii, law.name)
+    if state is None:
+        stored, keys = getattr(packing, "state", None), getattr(packing, "contact_keys", None)
+        meta = getattr(packing, "metadata", None) or {}
+        same = (stored is not None and keys is not None and keys.shape == contacts.keys().shape
+                and np.array_equal(keys, contacts.keys()) and meta.get("law", {}).get("name") == law.name)
+        state = stored if same else law.initial_state(contacts, pk.radii)
+    return pk, contacts, state
+
+
+
+__all__ = ["GROUPS", "tangent_state", "METHODS", "SPRING_METHODS", "estimate_moduli", "method_names", "pair_moduli",
            "particle_moduli", "static_moduli"]

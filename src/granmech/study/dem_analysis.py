@@ -1,0 +1,190 @@
+"""The paper's questions on a DEM run (``granmech analyze-dem``): its stress-strain path
+from its own dumps, and the uniform strain model driven along the same strain path.
+
+A run of LAMMPS (or LIGGGHTS) is read as two series of frames
+(:mod:`granmech.io.dem_run`): the particles (matched by id from frame to frame) and the
+contacts (the forces as dumped).  Per frame:
+
+* the stress of the dumped contact forces (Eq. 13; LAMMPS's pair pressure tensor);
+* the macroscopic strain from the box: the increment between two frames is
+  ``-(sym(C_k C_{k-1}^-1) - I)`` (compression positive; ``C`` the cell, the box's edge
+  vectors as columns), summed over the frames as a run of granmech sums its increments;
+* the sliding fraction (contacts with ``|f_t| >= mu |f_n|``, to 1e-9) and the lost
+  fraction (the first frame's contact pairs no longer touching);
+* the uniform strain model's stress (Eqs. 7-16) after the same strain increments, from
+  the first frame's packing with the given law (its initial state: the normal forces of
+  the overlaps, as ``granmech moduli`` takes a packing), every strain component
+  prescribed: where it departs from the DEM's stress is where uniform strain fails.
+
+Output folder::
+
+    DIR/stress_strain.csv                the DEM, one row per frame: the columns of a
+                                         granmech run's stress_strain.csv, the timestep
+                                         and the six stresses (Pa; the shear ones as
+                                         LAMMPS's pressure tensor: (1/V) sum s_a f_b,
+                                         a before b in x, y, z)
+    DIR/uniform-strain/stress_strain.csv the uniform strain model along the same path
+
+Frames are streamed: one particle frame and one contact frame are in memory at a time.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import os
+
+import numpy as np
+
+from ..errors import GranmechError
+from ..io.dem_run import contact_frames, contact_stress, particle_frames
+from ..mechanics.kinematics import macro_basis
+from ..mechanics.system import Control, start_state, stress_ratio
+
+#: the columns of both tables: a granmech run's stress_strain.csv, then these
+COLUMNS = ("increment", "axial_strain", "stress_ratio", "volumetric_strain", "sliding_fraction", "lost_fraction",
+           "timestep", "stress_xx", "stress_yy", "stress_zz", "stress_yz", "stress_zx", "stress_xy")
+#: a contact slides at the Coulomb limit to this relative tolerance
+SLIDING_TOLERANCE = 1e-9
+#: the uniform strain model follows a frame's strain in steps of at most this (any
+#: component), halved down to MIN_STEP_STRAIN where one does not converge
+MAX_STEP_STRAIN = 1e-4
+MIN_STEP_STRAIN = 1e-7
+
+
+def strain_increment(cell_before: np.ndarray, cell_after: np.ndarray) -> np.ndarray:
+    """The small strain of a box change, compression positive, (d, d): ``-(sym(F) - I)``
+    with ``F = C_after C_before^-1`` (the cells' edge vectors as columns)."""
+    f = cell_after @ np.linalg.inv(cell_before)
+    return -(0.5 * (f + f.T) - np.eye(f.shape[0]))
+
+
+def _control(d_strain: np.ndarray) -> Control:
+    """Every symmetric strain component prescribed (engineering shear), the rotations free."""
+    dim = d_strain.shape[0]
+    basis, labels, n_sym = macro_basis(dim)
+    values = {}
+    for k, label in enumerate(labels[:n_sym]):
+        a, b = "xyz".index(label[0]), "xyz".index(label[1])
+        values[label] = d_strain[a, b] * (1.0 if a == b else 2.0)
+    return Control.mixed(dim, {}, values)
+
+
+def _follow(solver, ss, d_strain: np.ndarray, frame: int):
+    """The uniform strain model's state after the strain ``d_strain``, taken in steps of at
+    most :data:`MAX_STEP_STRAIN` (any component), a step halved where it does not converge
+    (an increment of the model reaches only so far from its start state)."""
+    parts = max(1, int(np.ceil(np.abs(d_strain).max() / MAX_STEP_STRAIN)))
+    queue = [d_strain / parts] * parts
+    while queue:
+        step = queue.pop(0)
+        nxt, rec = solver.step(ss, _control(step))
+        if rec.converged:
+            ss = nxt
+        elif np.abs(step).max() > MIN_STEP_STRAIN:
+            queue[:0] = [0.5 * step, 0.5 * step]
+        else:
+            raise GranmechError(f"the uniform strain model does not follow the strain of frame {frame} (steps of "
+                                f"{np.abs(step).max():.2g} do not converge): {rec.message}")
+    return ss
+
+
+def _row(index: int, timestep: int, stress: np.ndarray, strain: np.ndarray, sliding: float, lost: float) -> dict:
+    d = stress.shape[0]
+    full = np.zeros((3, 3))
+    full[:d, :d] = stress
+    return {"increment": index, "axial_strain": float(strain[d - 1, d - 1]), "stress_ratio": stress_ratio(stress),
+            "volumetric_strain": float(np.trace(strain)), "sliding_fraction": sliding, "lost_fraction": lost,
+            "timestep": timestep, "stress_xx": full[0, 0], "stress_yy": full[1, 1], "stress_zz": full[2, 2],
+            "stress_yz": full[1, 2], "stress_zx": full[0, 2], "stress_xy": full[0, 1]}
+
+
+def _write(path: str, rows: list[dict]) -> str:
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(COLUMNS)
+        for r in rows:
+            writer.writerow([repr(float(r[c])) if isinstance(r[c], float) else r[c] for c in COLUMNS])
+    return path
+
+
+def _pairs(frame) -> set:
+    return set(zip(np.minimum(frame.id1, frame.id2).tolist(), np.maximum(frame.id1, frame.id2).tolist()))
+
+
+def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | None = None,
+                progress=None) -> dict:
+    """The DEM run's stress-strain table and the uniform strain model along its path.
+
+    Parameters
+    ----------
+    particles, contacts : str
+        The ``dump custom`` and ``dump local`` files of one run (:mod:`granmech.io.dem_run`).
+    out : str
+        The output folder (module docstring).
+    law : contact law
+        The uniform strain model's law (its friction coefficient also decides which of
+        the DEM's contacts slide).
+    columns : dict, optional
+        The contact dump's column names (:data:`granmech.io.dem_run.CONTACT_COLUMNS`).
+
+    Returns
+    -------
+    dict
+        ``"frames"``, ``"files"``, the rows of both tables (``"dem"``, ``"uniform_strain"``)
+        and the DEM's strain tensor at each frame (``"strains"``, (d, d) each).
+    """
+    from ..hypotheses.registry import tangent_state
+    from ..engines.newton import IncrementSolver
+
+    say = progress or (lambda message, fraction=None: None)
+    mu = float(getattr(law, "friction_coefficient", np.inf))
+    dem_rows, us_rows, strains = [], [], []
+    first_pairs, cell_before, strain, ss, solver = None, None, None, None, None
+    frames = itertools.zip_longest(particle_frames(particles), contact_frames(contacts, columns))
+    for pf, cf in frames:
+        if pf is None or cf is None:  # (never a silently partial answer)
+            more, fewer = (contacts, particles) if pf is None else (particles, contacts)
+            raise GranmechError(f"{fewer} ends at frame {len(dem_rows) - 1}, {more} goes on: the two dumps must "
+                                "hold the same frames")
+        if pf.timestep != cf.timestep:
+            raise GranmechError(f"{contacts}: frame {cf.index} is timestep {cf.timestep}, {particles}'s frame "
+                                f"{pf.index} is {pf.timestep}: the two dumps must be written at the same steps")
+        unknown = np.setdiff1d(np.concatenate([cf.id1, cf.id2]), pf.ids)
+        if unknown.size:
+            raise GranmechError(f"{contacts}: frame {cf.index} has a contact of atom {unknown[0]}, which "
+                                f"{particles} does not hold: the contact dump is not this run's")
+        d = pf.packing.dim
+        stress = contact_stress(cf)[:d, :d]
+        fn = np.linalg.norm(cf.normal_force, axis=1)
+        ft = np.linalg.norm(cf.tangential_force, axis=1)
+        sliding = float(np.mean(ft >= mu * fn * (1 - SLIDING_TOLERANCE))) if fn.size and np.isfinite(mu) else 0.0
+        pairs = _pairs(cf)
+        if first_pairs is None:
+            first_pairs, strain = pairs, np.zeros((d, d))
+            pk, cs, state = tangent_state(pf.packing, None, None, law)
+            solver = IncrementSolver(law, method="uniform-strain")
+            ss = start_state(pk, cs, state)
+        else:
+            d_strain = strain_increment(cell_before, pf.packing.cell)
+            strain = strain + d_strain
+            ss = _follow(solver, ss, d_strain, pf.index)
+        lost = float(len(first_pairs - pairs)) / max(len(first_pairs), 1)
+        dem_rows.append(_row(pf.index, pf.timestep, stress, strain, sliding, lost))
+        strains.append(strain)
+        us_sliding = float(ss.contact_state.sliding.mean()) if ss.contacts.n_contacts else 0.0
+        us_lost = float(ss.contact_state.lost.mean()) if ss.contacts.n_contacts else 0.0
+        us_rows.append(_row(pf.index, pf.timestep, np.asarray(ss.stress), np.asarray(ss.strain), us_sliding,
+                            us_lost))
+        cell_before = pf.packing.cell
+        say(f"frame {pf.index}: timestep {pf.timestep}, stress ratio {dem_rows[-1]['stress_ratio']:.3f} (DEM), "
+            f"{us_rows[-1]['stress_ratio']:.3f} (uniform strain)")
+    if not dem_rows:
+        raise GranmechError(f"{particles}: no frame")
+    files = [_write(os.path.join(out, "stress_strain.csv"), dem_rows),
+             _write(os.path.join(out, "uniform-strain", "stress_strain.csv"), us_rows)]
+    return {"frames": len(dem_rows), "files": files, "dem": dem_rows, "uniform_strain": us_rows, "strains": strains}
+
+
+__all__ = ["COLUMNS", "analyze_dem", "strain_increment"]

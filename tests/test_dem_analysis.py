@@ -1,0 +1,130 @@
+"""granmech analyze-dem (issue 27): the committed LAMMPS run's stress-strain path from its
+dumps, and the uniform strain model driven along the same strain path."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import cli_result
+from granmech.hypotheses.registry import tangent_state
+from granmech.errors import GranmechError
+from granmech.io.dem_run import particle_frames
+from granmech.io.lammps import write_dump
+from granmech.laws import make_law
+from granmech.laws.base import contact_stiffness_matrices
+from granmech.mechanics.assembly import stiffness_tensor
+from granmech.mechanics.system import start_state
+from granmech.study.dem_analysis import analyze_dem
+
+RUN = Path(__file__).resolve().parent / "data" / "lammps_run"
+HM = ["--shear-modulus", "29e9", "--poisson-ratio", "0.2", "--friction-angle", "15"]
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _tensor(row):
+    xx, yy, zz, yz, zx, xy = (float(row[f"stress_{c}"]) for c in ("xx", "yy", "zz", "yz", "zx", "xy"))
+    return np.array([[xx, xy, zx], [xy, yy, yz], [zx, yz, zz]])
+
+
+def test_the_command_writes_the_dem_path_as_lammps_measured_it(tmp_path, capsys):
+    """One row per frame; the stresses are LAMMPS's pair pressure tensor (pressure.txt,
+    to 1e-9), the frames' timesteps its; the sliding fraction grows from none."""
+    rc, out, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", RUN / "contacts.dump",
+                              "--out", tmp_path / "dem", *HM, "--quiet")
+    assert rc == 0, err
+    assert "10 frames" in out and "stress_strain.csv" in out
+    rows = _rows(tmp_path / "dem" / "stress_strain.csv")
+    pressure = np.loadtxt(RUN / "pressure.txt", comments="step")
+    assert [int(r["timestep"]) for r in rows] == pressure[:, 0].astype(int).tolist()
+    assert [int(r["increment"]) for r in rows] == list(range(10))
+    for r, p in zip(rows, pressure):
+        ours = np.array([float(r[f"stress_{c}"]) for c in ("xx", "yy", "zz", "xy", "zx", "yz")])
+        assert np.abs(ours - p[1:]).max() <= 1e-9 * np.abs(p[1:4]).max()
+        assert float(r["stress_ratio"]) == pytest.approx(p[3] / p[1], rel=1e-12)
+    assert float(rows[0]["sliding_fraction"]) == 0.0 and float(rows[0]["lost_fraction"]) == 0.0
+    assert min(float(r["sliding_fraction"]) for r in rows[1:]) > 0.15
+    # the axial strain: 0.5 % a frame (fix deform z erate -10/s, 25,000 steps of 2e-8 s)
+    assert [float(r["axial_strain"]) for r in rows] == pytest.approx([0.005 * k for k in range(10)], abs=2e-4)
+
+
+def test_the_uniform_strain_model_follows_the_dem_strain_path_exactly(tmp_path):
+    """The model's strain tensor after each frame is the DEM's (every component prescribed,
+    the shear ones engineering in the control), and it starts at the DEM's stress (the
+    packing granmech generated at 69 kPa, LAMMPS's Hertz law the same as granmech's)."""
+    law = make_law("hertz-mindlin", shear_modulus=29e9, poisson_ratio=0.2, friction_angle=15.0)
+    result = analyze_dem(RUN / "run.dump", RUN / "contacts.dump", str(tmp_path), law)
+    us = _rows(tmp_path / "uniform-strain" / "stress_strain.csv")
+    assert len(us) == 10
+    for k, strain in enumerate(result["strains"]):
+        assert float(us[k]["axial_strain"]) == pytest.approx(strain[2, 2], abs=1e-13)
+        assert float(us[k]["volumetric_strain"]) == pytest.approx(np.trace(strain), abs=1e-13)
+    dem0, us0 = _tensor(result["dem"][0]), _tensor(us[0])
+    assert np.abs(us0 - dem0).max() <= 1e-6 * 69e3
+    # uniform strain is far stiffer than the DEM (no fluctuations): the paper's point
+    assert float(us[-1]["stress_ratio"]) > 3 * float(result["dem"][-1]["stress_ratio"])
+
+
+def _affine_run(tmp_path, strain):
+    """A two-frame 'run': the committed run's first frame, then the same particles mapped
+    by the uniform strain (compression positive) ``strain`` (3, 3), with frame 0's contact
+    entries twice (the model reads only their frames' steps)."""
+    first = next(particle_frames(RUN / "run.dump")).packing
+    f = np.eye(3) - strain
+    from granmech.packing import Packing
+
+    mapped = Packing.create(first.positions @ f.T, first.radii, f @ first.cell, first.periodic, f @ first.origin,
+                            wrap=False)
+    a, b = tmp_path / "a.dump", tmp_path / "b.dump"
+    write_dump(str(a), first, timestep=0)
+    write_dump(str(b), mapped, timestep=10)
+    (tmp_path / "run.dump").write_text(a.read_text() + b.read_text())
+    text = (RUN / "contacts.dump").read_text()
+    block = text[:text.index("ITEM: TIMESTEP", 10)]
+    (tmp_path / "contacts.dump").write_text(block + block.replace("ITEM: TIMESTEP\n0\n", "ITEM: TIMESTEP\n10\n", 1))
+    return tmp_path / "run.dump", tmp_path / "contacts.dump"
+
+
+def test_a_small_affine_strain_gives_the_stiffness_tensor_by_hand(tmp_path):
+    """On bonded contacts the uniform strain model's stress after a small strain (1e-8,
+    every component, shear too) is sigma_0 + C : epsilon, C of Eq. 8 from the first
+    frame's contacts (to the geometric change of one step, 1e-8)."""
+    rng = np.random.default_rng(3)
+    strain = rng.uniform(-1e-8, 1e-8, (3, 3))
+    strain = 0.5 * (strain + strain.T)
+    particles, contacts = _affine_run(tmp_path, strain)
+    law = make_law("bonded", kn=1.75e6, ks=8.8e5)
+    result = analyze_dem(particles, contacts, str(tmp_path / "out"), law)
+    np.testing.assert_allclose(result["strains"][1], strain, rtol=1e-6, atol=1e-20)
+    pk, cs, st = tangent_state(next(particle_frames(particles)).packing, None, None, law)
+    kn, kt = law.stiffness(st, cs, pk.radii)
+    c = stiffness_tensor(cs.branch, contact_stiffness_matrices(kn, kt, cs.normal), pk.volume)
+    expected = np.einsum("ijkl,kl->ij", c, result["strains"][1])
+    got = _tensor(result["uniform_strain"][1]) - start_state(pk, cs, st).stress
+    # (the table holds sigma_ab for a <= b, as LAMMPS's pressure tensor: Eq. 13 of contact
+    # forces is not symmetric where they carry shear, nor is C : epsilon)
+    upper = np.triu_indices(3)
+    assert np.abs(got[upper] - expected[upper]).max() <= 1e-6 * np.abs(expected).max()
+
+
+def test_dumps_of_different_runs_or_lengths_are_refused_in_one_line(tmp_path, capsys):
+    law = make_law("hertz-mindlin", shear_modulus=29e9, poisson_ratio=0.2, friction_angle=15.0)
+    text = (RUN / "contacts.dump").read_text()
+    cut = tmp_path / "short.dump"
+    cut.write_text(text[:text.index("ITEM: TIMESTEP\n125000\n")])
+    with pytest.raises(GranmechError, match=r"ends at frame 4, .* goes on: the two dumps must hold the same frames"):
+        analyze_dem(RUN / "run.dump", cut, str(tmp_path / "o1"), law)
+    other = tmp_path / "other.dump"
+    other.write_text(text.replace("\n1 55 107 ", "\n1 555 107 ", 1))
+    with pytest.raises(GranmechError, match="atom 555, which .* does not hold: the contact dump is not this run's"):
+        analyze_dem(RUN / "run.dump", other, str(tmp_path / "o2"), law)
+    rc, _, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", RUN / "run.dump",
+                            "--out", tmp_path / "o3", *HM, "--quiet")
+    assert rc == 2 and err.count("\n") == 1 and "NUMBER OF ENTRIES" in err
