@@ -128,3 +128,31 @@ def test_dumps_of_different_runs_or_lengths_are_refused_in_one_line(tmp_path, ca
     rc, _, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", RUN / "run.dump",
                             "--out", tmp_path / "o3", *HM, "--quiet")
     assert rc == 2 and err.count("\n") == 1 and "NUMBER OF ENTRIES" in err
+
+
+def test_the_first_frame_gives_what_reading_it_as_a_packing_gives(tmp_path):
+    """first_frame.json: the Table 1 quantities and the initial moduli of every hypothesis
+    are those of granmech info / granmech moduli on the dump's frame 0 (to 1e-12); the
+    report embeds the figure of both curves."""
+    import json
+
+    import granmech
+
+    law = make_law("hertz-mindlin", shear_modulus=29e9, poisson_ratio=0.2, friction_angle=15.0)
+    analyze_dem(RUN / "run.dump", RUN / "contacts.dump", str(tmp_path), law)
+    first = json.loads((tmp_path / "first_frame.json").read_text())
+    frame0 = granmech.read_packing(str(RUN / "run.dump"), frame=0)
+    for method, moduli in first["moduli"].items():
+        direct = granmech.moduli(frame0, law, method).moduli
+        assert moduli.keys() == direct.keys()
+        for key, value in direct.items():
+            assert moduli[key] == pytest.approx(value, rel=1e-12, abs=1e-12), (method, key)
+    from granmech.study.report_info import packing_info
+
+    pk, cs, st = tangent_state(frame0, None, None, law)
+    info = packing_info(pk, cs, st)
+    for key in ("n_particles", "n_contact_pairs", "coordination_number", "void_ratio", "rattlers"):
+        assert first["packing"][key] == pytest.approx(info[key], rel=1e-12)
+    report = (tmp_path / "report.html").read_text()
+    assert report.count("data:image/png;base64,") == 1 and "uniform strain" in report
+    assert (tmp_path / "figures" / "fig2_stress_strain.csv").exists()

@@ -24,6 +24,11 @@ Output folder::
                                          LAMMPS's pressure tensor: (1/V) sum s_a f_b,
                                          a before b in x, y, z)
     DIR/uniform-strain/stress_strain.csv the uniform strain model along the same path
+    DIR/first_frame.json                 the first frame read as a packing: its Table 1
+                                         quantities and its initial moduli by every
+                                         hypothesis of granmech moduli --method all (Pa)
+    DIR/report.html                      the curves of both (figures/fig2_stress_strain.*),
+                                         the first frame's Table 1 row and moduli
 
 Frames are streamed: one particle frame and one contact frame are in memory at a time.
 """
@@ -141,7 +146,7 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
     say = progress or (lambda message, fraction=None: None)
     mu = float(getattr(law, "friction_coefficient", np.inf))
     dem_rows, us_rows, strains = [], [], []
-    first_pairs, cell_before, strain, ss, solver = None, None, None, None, None
+    first_pairs, cell_before, strain, ss, solver, first = None, None, None, None, None, None
     frames = itertools.zip_longest(particle_frames(particles), contact_frames(contacts, columns))
     for pf, cf in frames:
         if pf is None or cf is None:  # (never a silently partial answer)
@@ -162,7 +167,7 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
         sliding = float(np.mean(ft >= mu * fn * (1 - SLIDING_TOLERANCE))) if fn.size and np.isfinite(mu) else 0.0
         pairs = _pairs(cf)
         if first_pairs is None:
-            first_pairs, strain = pairs, np.zeros((d, d))
+            first_pairs, strain, first = pairs, np.zeros((d, d)), pf.packing
             pk, cs, state = tangent_state(pf.packing, None, None, law)
             solver = IncrementSolver(law, method="uniform-strain")
             ss = start_state(pk, cs, state)
@@ -184,7 +189,73 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
         raise GranmechError(f"{particles}: no frame")
     files = [_write(os.path.join(out, "stress_strain.csv"), dem_rows),
              _write(os.path.join(out, "uniform-strain", "stress_strain.csv"), us_rows)]
-    return {"frames": len(dem_rows), "files": files, "dem": dem_rows, "uniform_strain": us_rows, "strains": strains}
+    result = {"frames": len(dem_rows), "files": files, "dem": dem_rows, "uniform_strain": us_rows,
+              "strains": strains}
+    result.update(_first_frame(first, law))
+    files.append(_write_json(os.path.join(out, "first_frame.json"),
+                             {"packing": result["packing"], "moduli": result["moduli"]}))
+    files += _report(out, particles, contacts, law, result)
+    return result
+
+
+def _first_frame(first, law) -> dict:
+    """The first frame read as a packing: its Table 1 quantities and its initial moduli by
+    every hypothesis of ``granmech moduli --method all`` (Pa), at the tangent the command
+    takes (the law's initial state on the detected contacts)."""
+    from ..hypotheses.registry import METHODS, estimate_moduli, tangent_state
+    from .report_info import packing_info
+
+    pk, cs, state = tangent_state(first, None, None, law)
+    moduli = {}
+    for method in METHODS:
+        try:
+            moduli[method] = dict(estimate_moduli(pk, cs, state, law, method).moduli)
+        except GranmechError as exc:  # (a hypothesis that has no answer here says why)
+            moduli[method] = {"error": str(exc)}
+    return {"packing": packing_info(pk, cs, state), "moduli": moduli}
+
+
+def _write_json(path: str, value) -> str:
+    import json
+
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(value, fh, indent=1, default=float)
+    return path
+
+
+def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[str]:
+    """``DIR/report.html``: the curves of the run and of uniform strain (Fig. 2 of the
+    paper's kind), the first frame's Table 1 row and moduli; the figure's files."""
+    import html
+
+    from .figures import fig2_stress_strain
+    from .pages import embed, html_table, write_html
+
+    keys = ("increment", "axial_strain", "stress_ratio", "volumetric_strain")
+    curves = {name: {k: np.array([r[k] for r in rows]) for k in keys}
+              for name, rows in (("DEM", result["dem"]), ("uniform-strain", result["uniform_strain"]))}
+    dim = result["packing"].get("dim", 3)
+    figure = fig2_stress_strain(curves, os.path.join(out, "figures"), dim=dim,
+                                title="The DEM run (dashed) and uniform strain along its strain path (symbols)")
+    info = result["packing"]
+    table1 = html_table(["particles", "contact pairs", "coordination number", "void ratio", "rattlers"],
+                        [[info["n_particles"], info["n_contact_pairs"], info["coordination_number"],
+                          info["void_ratio"], info["rattlers"]]])
+    names = sorted({k for m in result["moduli"].values() for k in m if k != "error"})
+    shown = [k for k in ("E_xx", "E_yy", "E_zz", "G_yz", "G_zx", "G_xy") if k in names]
+    rows = [[method] + ([m["error"]] + [""] * (len(shown) - 1) if "error" in m else [m[k] / 1e6 for k in shown])
+            for method, m in result["moduli"].items()]
+    last_dem, last_us = result["dem"][-1], result["uniform_strain"][-1]
+    parts = [f"<h1>granmech analyze-dem</h1><p>{html.escape(os.path.basename(particles))} and "
+             f"{html.escape(os.path.basename(contacts))}: {result['frames']} frames, {law.name} law for the "
+             f"uniform strain model.  At the last frame (axial strain {100 * last_dem['axial_strain']:.3g} %) the "
+             f"stress ratio is {last_dem['stress_ratio']:.4g} in the run and {last_us['stress_ratio']:.4g} under "
+             f"uniform strain; {100 * last_dem['sliding_fraction']:.3g} % of the run's contacts slide.</p>",
+             "<h2>Stress-strain path: the run and uniform strain along its strain</h2>", embed(figure[0]),
+             "<h2>The first frame as a packing (Table 1)</h2>", table1,
+             "<h2>Initial moduli of the first frame by hypothesis (MPa)</h2>",
+             html_table(["method", *shown], rows)]
+    return [*figure, write_html(os.path.join(out, "report.html"), "granmech analyze-dem", parts)]
 
 
 __all__ = ["COLUMNS", "analyze_dem", "strain_increment"]

@@ -84,7 +84,8 @@ def _mark_stages(ratio_ax, primary, marks: Mapping[str, int]) -> None:
 
 
 def fig2_stress_strain(curves: Mapping[str, Mapping], out_dir: str, *, dim: int = 2,
-                       marks: Mapping[str, int] | None = None) -> list[str]:
+                       marks: Mapping[str, int] | None = None,
+                       title: str = "Stress-strain behaviour (symbols: uniform strain, line: simulation)") -> list[str]:
     """Fig. 2: stress ratio and volumetric strain against axial strain, every method.
 
     Parameters
@@ -99,6 +100,8 @@ def fig2_stress_strain(curves: Mapping[str, Mapping], out_dir: str, *, dim: int 
     marks : mapping label -> increment, optional
         Increments marked (e.g. the stages) on the simulation's curve, or the first
         method's when there is no simulation.
+    title : str
+        The figure's title (the default names the paper's two methods).
 
     Returns
     -------
@@ -144,7 +147,7 @@ def fig2_stress_strain(curves: Mapping[str, Mapping], out_dir: str, *, dim: int 
     for ax in (ratio_ax, vol_ax):
         ax.legend(fontsize="small")
         ax.grid(alpha=0.3)
-    fig.suptitle("Stress-strain behaviour (symbols: uniform strain, line: simulation)")
+    fig.suptitle(title)
     header = ["method", "increment", "axial_strain_percent", "stress_ratio", "volumetric_strain_percent"]
     return _save(fig, out_dir, "fig2_stress_strain", header, rows)
 
