@@ -156,3 +156,22 @@ def test_the_first_frame_gives_what_reading_it_as_a_packing_gives(tmp_path):
     report = (tmp_path / "report.html").read_text()
     assert report.count("data:image/png;base64,") == 1 and "uniform strain" in report
     assert (tmp_path / "figures" / "fig2_stress_strain.csv").exists()
+
+
+def test_an_output_folder_another_process_works_in_is_refused(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "busy"
+    code = ("import sys, time; from granmech.runtime.locking import folder_lock\n"
+            "with folder_lock(sys.argv[1]):\n    print('locked', flush=True); time.sleep(600)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True)
+    law = make_law("hertz-mindlin", shear_modulus=29e9, poisson_ratio=0.2, friction_angle=15.0)
+    try:
+        assert proc.stdout.readline().strip() == "locked"
+        with pytest.raises(GranmechError, match=rf"in use by another granmech process \(pid {proc.pid}"):
+            analyze_dem(RUN / "run.dump", RUN / "contacts.dump", str(out), law)
+        assert sorted(p.name for p in out.iterdir()) == []  # (nothing written)
+    finally:
+        proc.kill()
+        proc.wait()

@@ -140,8 +140,15 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
         ``"frames"``, ``"files"``, the rows of both tables (``"dem"``, ``"uniform_strain"``)
         and the DEM's strain tensor at each frame (``"strains"``, (d, d) each).
     """
-    from ..hypotheses.registry import tangent_state
+    from ..runtime.locking import folder_lock
+
+    with folder_lock(os.fspath(out), "DEM analysis"):  # (one writer: a second process is refused)
+        return _analyze_dem(os.fspath(particles), os.fspath(contacts), os.fspath(out), law, columns, progress)
+
+
+def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress) -> dict:
     from ..engines.newton import IncrementSolver
+    from ..hypotheses.registry import tangent_state
 
     say = progress or (lambda message, fraction=None: None)
     mu = float(getattr(law, "friction_coefficient", np.inf))
