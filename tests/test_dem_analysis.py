@@ -153,6 +153,15 @@ def test_the_first_frame_gives_what_reading_it_as_a_packing_gives(tmp_path):
     info = packing_info(pk, cs, st)
     for key in ("n_particles", "n_contact_pairs", "coordination_number", "void_ratio", "rattlers"):
         assert first["packing"][key] == pytest.approx(info[key], rel=1e-12)
+    # the run's own contacts at frame 0 are those granmech detects on the frame
+    frames = _rows(tmp_path / "frames.csv")
+    assert int(frames[0]["contacts"]) == info["n_contact_pairs"]
+    assert float(frames[0]["coordination_number"]) == pytest.approx(info["coordination_number"], rel=1e-12)
+    assert abs(float(frames[0]["rho_mean"])) < 1e-12  # (no shear at the isotropic start)
+    # compression along z: the contact normals turn towards it, Z falls
+    assert all(float(f["fabric_axial_over_lateral"]) > 1.3 for f in frames[1:])
+    assert float(frames[0]["fabric_axial_over_lateral"]) == pytest.approx(1.0, abs=0.1)
+    assert all(float(f["coordination_number"]) < 0.8 * info["coordination_number"] for f in frames[1:])
     report = (tmp_path / "report.html").read_text()
     assert report.count("data:image/png;base64,") == 1 and "uniform strain" in report
     assert (tmp_path / "figures" / "fig2_stress_strain.csv").exists()

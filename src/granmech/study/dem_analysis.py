@@ -24,6 +24,9 @@ Output folder::
                                          LAMMPS's pressure tensor: (1/V) sum s_a f_b,
                                          a before b in x, y, z)
     DIR/uniform-strain/stress_strain.csv the uniform strain model along the same path
+    DIR/frames.csv                       the contact network of each frame: contacts,
+                                         coordination number, the fabric's axial over
+                                         lateral component, rho (Eq. 23) statistics
     DIR/first_frame.json                 the first frame read as a packing: its Table 1
                                          quantities and its initial moduli by every
                                          hypothesis of granmech moduli --method all (Pa)
@@ -49,6 +52,9 @@ from ..mechanics.system import Control, start_state, stress_ratio
 #: the columns of both tables: a granmech run's stress_strain.csv, then these
 COLUMNS = ("increment", "axial_strain", "stress_ratio", "volumetric_strain", "sliding_fraction", "lost_fraction",
            "timestep", "stress_xx", "stress_yy", "stress_zz", "stress_yz", "stress_zx", "stress_xy")
+#: the columns of frames.csv: the contact network of each frame
+FRAME_COLUMNS = ("increment", "timestep", "contacts", "coordination_number", "fabric_axial_over_lateral", "rho_mean",
+                 "rho_std", "rho_iqr", "tension_fraction")
 #: a contact slides at the Coulomb limit to this relative tolerance
 SLIDING_TOLERANCE = 1e-9
 #: the uniform strain model follows a frame's strain in steps of at most this (any
@@ -104,14 +110,39 @@ def _row(index: int, timestep: int, stress: np.ndarray, strain: np.ndarray, slid
             "stress_yz": full[1, 2], "stress_zx": full[0, 2], "stress_xy": full[0, 1]}
 
 
-def _write(path: str, rows: list[dict]) -> str:
+def _write(path: str, rows: list[dict], columns=COLUMNS) -> str:
     os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(path, "w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh)
-        writer.writerow(COLUMNS)
+        writer.writerow(columns)
         for r in rows:
-            writer.writerow([repr(float(r[c])) if isinstance(r[c], float) else r[c] for c in COLUMNS])
+            writer.writerow([repr(float(r[c])) if isinstance(r[c], float) else r[c] for c in columns])
     return path
+
+
+def _frame_row(pf, cf, mu: float) -> dict:
+    """The contact network of a frame: contacts, coordination number, the fabric's axial
+    over lateral component (Fig. 3b's anisotropy), rho of Eq. 23 (mean, standard
+    deviation, interquartile range) and the share of contacts in tension (damping)."""
+    from ..analysis import contact_force_ratio, fabric_tensor
+
+    d = pf.packing.dim
+    c = len(cf.id1)
+    row = {"increment": pf.index, "timestep": pf.timestep, "contacts": c,
+           "coordination_number": 2.0 * c / pf.packing.n_particles}
+    if c == 0:
+        return {**row, **{k: float("nan") for k in FRAME_COLUMNS[4:]}}
+    unit = -cf.separation[:, :d] / np.linalg.norm(cf.separation[:, :d], axis=1)[:, None]  # from atom 1 to 2
+    force = -(cf.normal_force + cf.tangential_force)[:, :d]  # on atom 2 (granmech's convention)
+    fn = np.einsum("ca,ca->c", force, unit)
+    rho = contact_force_ratio(unit, fn, force - fn[:, None] * unit, mu if np.isfinite(mu) else None)
+    ok = rho[np.isfinite(rho)]
+    fabric = fabric_tensor(unit)
+    q25, q75 = np.percentile(ok, [25, 75]) if ok.size else (np.nan, np.nan)
+    return {**row, "fabric_axial_over_lateral": float(fabric[d - 1, d - 1] / fabric[0, 0]),
+            "rho_mean": float(ok.mean()) if ok.size else float("nan"),
+            "rho_std": float(ok.std()) if ok.size else float("nan"), "rho_iqr": float(q75 - q25),
+            "tension_fraction": float(np.mean(fn < 0))}
 
 
 def _pairs(frame) -> set:
@@ -152,7 +183,7 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
 
     say = progress or (lambda message, fraction=None: None)
     mu = float(getattr(law, "friction_coefficient", np.inf))
-    dem_rows, us_rows, strains = [], [], []
+    dem_rows, us_rows, strains, frame_rows = [], [], [], []
     first_pairs, cell_before, strain, ss, solver, first = None, None, None, None, None, None
     frames = itertools.zip_longest(particle_frames(particles), contact_frames(contacts, columns))
     for pf, cf in frames:
@@ -183,6 +214,7 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
             strain = strain + d_strain
             ss = _follow(solver, ss, d_strain, pf.index)
         lost = float(len(first_pairs - pairs)) / max(len(first_pairs), 1)
+        frame_rows.append(_frame_row(pf, cf, mu))
         dem_rows.append(_row(pf.index, pf.timestep, stress, strain, sliding, lost))
         strains.append(strain)
         us_sliding = float(ss.contact_state.sliding.mean()) if ss.contacts.n_contacts else 0.0
@@ -195,9 +227,10 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
     if not dem_rows:
         raise GranmechError(f"{particles}: no frame")
     files = [_write(os.path.join(out, "stress_strain.csv"), dem_rows),
-             _write(os.path.join(out, "uniform-strain", "stress_strain.csv"), us_rows)]
+             _write(os.path.join(out, "uniform-strain", "stress_strain.csv"), us_rows),
+             _write(os.path.join(out, "frames.csv"), frame_rows, FRAME_COLUMNS)]
     result = {"frames": len(dem_rows), "files": files, "dem": dem_rows, "uniform_strain": us_rows,
-              "strains": strains}
+              "strains": strains, "contacts": frame_rows}
     result.update(_first_frame(first, law))
     files.append(_write_json(os.path.join(out, "first_frame.json"),
                              {"packing": result["packing"], "moduli": result["moduli"]}))
@@ -259,10 +292,15 @@ def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[
              f"stress ratio is {last_dem['stress_ratio']:.4g} in the run and {last_us['stress_ratio']:.4g} under "
              f"uniform strain; {100 * last_dem['sliding_fraction']:.3g} % of the run's contacts slide.</p>",
              "<h2>Stress-strain path: the run and uniform strain along its strain</h2>", embed(figure[0]),
+             "<h2>The contact network, frame by frame</h2><p>rho of Eq. 23; fabric: the contact-normal "
+             "fabric tensor's axial over lateral component (frames.csv).</p>",
+             html_table(["frame", "timestep", "contacts", "Z", "fabric axial/lateral", "rho mean", "rho IQR"],
+                        [[r["increment"], r["timestep"], r["contacts"], r["coordination_number"],
+                          r["fabric_axial_over_lateral"], r["rho_mean"], r["rho_iqr"]] for r in result["contacts"]]),
              "<h2>The first frame as a packing (Table 1)</h2>", table1,
              "<h2>Initial moduli of the first frame by hypothesis (MPa)</h2>",
              html_table(["method", *shown], rows)]
     return [*figure, write_html(os.path.join(out, "report.html"), "granmech analyze-dem", parts)]
 
 
-__all__ = ["COLUMNS", "analyze_dem", "strain_increment"]
+__all__ = ["COLUMNS", "FRAME_COLUMNS", "analyze_dem", "strain_increment"]
