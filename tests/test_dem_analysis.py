@@ -184,3 +184,19 @@ def test_an_output_folder_another_process_works_in_is_refused(tmp_path):
     finally:
         proc.kill()
         proc.wait()
+
+
+def test_the_command_reads_a_liggghts_contact_dump_by_its_keywords(tmp_path, capsys):
+    from test_dem_run import _liggghts_file
+
+    path = _liggghts_file(tmp_path, ["pos", "id", "force"])
+    rc, _, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", path, "--liggghts", "pos,id,force",
+                            "--out", tmp_path / "l", *HM, "--quiet")
+    assert rc == 0, err
+    rc, _, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", RUN / "contacts.dump",
+                            "--out", tmp_path / "m", *HM, "--quiet")
+    assert rc == 0, err
+    ours, lammps = _rows(tmp_path / "l" / "stress_strain.csv"), _rows(tmp_path / "m" / "stress_strain.csv")
+    for a, b in zip(ours, lammps):
+        assert _tensor(a) == pytest.approx(_tensor(b), rel=1e-9, abs=1e-9 * 69e3)
+        assert float(a["sliding_fraction"]) == float(b["sliding_fraction"])

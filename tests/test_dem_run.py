@@ -136,3 +136,53 @@ def test_frames_out_of_order_and_atoms_that_change_are_refused(tmp_path):
     path = _copy(tmp_path, "run.dump", renumber)
     message = _error(particle_frames(path))
     assert "atom 7 of the first frame is missing" in message and "frame 2 of 10" in message
+
+
+# ---------------------------------------------------------------- LIGGGHTS
+def _liggghts_file(tmp_path, keywords):
+    """The committed run's contacts written in the layout LIGGGHTS documents for
+    ``compute cpgl all pair/gran/local <keywords>`` dumped as ``dump local ... c_cpgl[*]``
+    (no LIGGGHTS wheel or package exists to make a real one): blocks in its fixed order
+    pos, id, force (or force_normal, force_tangential), the positions wrapped into the
+    box as LIGGGHTS keeps them, the id block's third value the periodicity flag."""
+    out = []
+    texts = (RUN / "contacts.dump").read_text().split("ITEM: TIMESTEP\n")[1:]
+    for p, c, text in zip(particle_frames(RUN / "run.dump"), contact_frames(RUN / "contacts.dump"), texts):
+        x = p.packing.positions
+        k1, k2 = np.searchsorted(p.ids, c.id1), np.searchsorted(p.ids, c.id2)
+        direct = x[k1] - x[k2]
+        flag = (np.abs(direct - c.separation).max(axis=1) > 1e-12).astype(float)
+        blocks = [x[k1], x[k2], np.c_[c.id1, c.id2, flag]]
+        blocks += ([c.normal_force + c.tangential_force] if "force" in keywords
+                   else [c.normal_force, c.tangential_force])
+        table = np.hstack(blocks)
+        # a pair within the cut-off that does not touch: positions, no force
+        ghost = np.r_[x[0], x[1], [1, 2, 0], np.zeros(table.shape[1] - 9)]
+        table = np.vstack([table, ghost])
+        cols = " ".join(f"c_cpgl[{k + 1}]" for k in range(table.shape[1]))
+        header = text.split("\n")[3:7]  # (this frame's ITEM: BOX BOUNDS and its three lines)
+        out.append(f"ITEM: TIMESTEP\n{c.timestep}\nITEM: NUMBER OF ENTRIES\n{len(table)}\n" + "\n".join(header)
+                   + f"\nITEM: ENTRIES {cols}\n"
+                   + "\n".join(" ".join(repr(float(v)) for v in row) for row in table) + "\n")
+    path = tmp_path / "liggghts.dump"
+    path.write_text("".join(out))
+    return path
+
+
+@pytest.mark.parametrize("keywords", ["pos id force_normal force_tangential", "force pos id"])
+def test_a_liggghts_contact_dump_in_its_documented_layout_gives_the_same_stress(tmp_path, keywords):
+    path = _liggghts_file(tmp_path, keywords.split())
+    pressure = _pressure()
+    frames = list(contact_frames(path, liggghts=keywords.split()))
+    reference = list(contact_frames(RUN / "contacts.dump"))
+    for frame, ref, row in zip(frames, reference, pressure):
+        assert len(frame.id1) == len(ref.id1)  # (the pair that does not touch left out)
+        np.testing.assert_allclose(frame.separation, ref.separation, rtol=0, atol=1e-15)
+        assert np.abs(_voigt(contact_stress(frame)) - row[1:]).max() <= 1e-9 * np.abs(row[1:4]).max()
+
+
+def test_a_liggghts_layout_without_the_needed_keywords_is_refused(tmp_path):
+    path = _liggghts_file(tmp_path, ["force"])
+    assert "needs the keywords pos, id and force" in _error(contact_frames(path, liggghts=["pos", "force"]))
+    assert "history" in _error(contact_frames(path, liggghts=["pos", "id", "force", "history"]))
+    assert "make 15" in _error(contact_frames(path, liggghts=["pos", "id", "force", "torque"]))

@@ -186,6 +186,10 @@ def _analyze_dem_parser(sub) -> None:
     p.add_argument("--contacts", required=True, metavar="LOCAL_DUMP",
                    help="its dump local of compute pair/local, at the same steps, columns named id1 id2 fnx fny fnz "
                         "ftx fty ftz dx dy dz (dump_modify colname; docs/dem.md) (required)")
+    p.add_argument("--liggghts", metavar="KEYWORDS",
+                   help="the contact dump is LIGGGHTS's: the keywords of its compute pair/gran/local, e.g. "
+                        "pos,id,force_normal,force_tangential (its c_ID[k] columns in LIGGGHTS's documented order) "
+                        "(default: a LAMMPS dump with named columns)")
     p.add_argument("--out", required=True, help="output folder, created if missing (required)")
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
     _add_law_arguments(p, "hertz-mindlin", "required: the run's contact law")

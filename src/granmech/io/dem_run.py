@@ -33,6 +33,7 @@ scanned once for where each frame starts): a run of any length streams.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -46,6 +47,12 @@ from .lammps_box import _dimension_of, _packing, _whole
 #: the columns of a contact dump, by role: LAMMPS names them with dump_modify colname
 CONTACT_COLUMNS = {"ids": ("id1", "id2"), "normal_force": ("fnx", "fny", "fnz"),
                    "tangential_force": ("ftx", "fty", "ftz"), "separation": ("dx", "dy", "dz")}
+
+#: LIGGGHTS's compute pair/gran/local: its keywords and their widths, in the order of its
+#: output whatever the order given (its documentation, doc/compute_pair_gran_local.txt)
+LIGGGHTS_KEYWORDS = (("pos", 6), ("vel", 6), ("id", 3), ("force", 3), ("force_normal", 3),
+                     ("force_tangential", 3), ("torque", 3))
+_COMPUTE_COLUMN = re.compile(r"^c_([^\[\]]+)\[(\d+)\]$")
 
 
 @dataclass(frozen=True)
@@ -129,15 +136,21 @@ def particle_frames(path, dimension: int | None = None) -> Iterator[ParticleFram
         yield ParticleFrame(k, step, ids, packing)
 
 
-def contact_frames(path, columns: dict | None = None) -> Iterator[ContactFrame]:
+def contact_frames(path, columns: dict | None = None, liggghts=None) -> Iterator[ContactFrame]:
     """The frames of a ``dump local`` file of contacts, in order, one at a time.
 
     ``columns`` maps the roles of :data:`CONTACT_COLUMNS` to the dump's own column names
-    (default: those names).  Raises GranmechError (one line, file and line) for a
-    missing column, a value that is not a number, a truncated frame, or timesteps that do
-    not increase.
+    (default: those names).  ``liggghts``: the keywords of a LIGGGHTS ``compute
+    pair/gran/local`` whose ``c_ID[k]`` columns the dump holds instead (among
+    :data:`LIGGGHTS_KEYWORDS`; ``pos`` and ``id`` needed, and ``force`` or
+    ``force_normal`` with ``force_tangential``): the separation is that of the two
+    positions across the periodic cell (the nearest image), a total ``force`` is split
+    along it.  Raises GranmechError (one line, file and line) for a missing column, a
+    value that is not a number, a truncated frame, or timesteps that do not increase.
     """
-    names = {**CONTACT_COLUMNS, **(columns or {})}
+    if liggghts is not None:
+        liggghts = _liggghts_layout(path, liggghts)
+    names = {"ids": ("id:0", "id:1")} if liggghts is not None else {**CONTACT_COLUMNS, **(columns or {})}
     starts, size = _starts(path, "dump local (written by dump local)")
     count = len(starts)
     last_step = None
@@ -156,6 +169,8 @@ def contact_frames(path, columns: dict | None = None) -> Iterator[ContactFrame]:
         box = _read_box(cursor)
         number, rest = cursor.item("ENTRIES")
         found = rest.split()
+        if liggghts is not None:
+            found = _liggghts_names(path, number, found, liggghts, where)
         index = {name: c for c, name in enumerate(found)}
         missing = [c for role in names.values() for c in role if c not in index]
         if missing:
@@ -181,12 +196,72 @@ def contact_frames(path, columns: dict | None = None) -> Iterator[ContactFrame]:
         # compute pair/local lists every pair of the neighbour list within the force
         # cut-off, touching or not: pair granular's single() gives a pair that does not
         # touch no force and no separation (on the committed run, half the entries)
-        sep, fn, ft = cols("separation"), cols("normal_force"), cols("tangential_force")
-        touching = np.any(sep != 0, axis=1) | np.any(fn != 0, axis=1) | np.any(ft != 0, axis=1)
+        if liggghts is not None:
+            sep, fn, ft = _liggghts_vectors(table, index, liggghts, box)
+        else:
+            sep, fn, ft = cols("separation"), cols("normal_force"), cols("tangential_force")
+        touching = np.any(fn != 0, axis=1) | np.any(ft != 0, axis=1)
+        if liggghts is None:  # (LAMMPS: a touching pair has a separation; LIGGGHTS gives every pair's positions)
+            touching |= np.any(sep != 0, axis=1)
         ids = cols("ids").astype(np.int64)[touching]
         last_step = step
         yield ContactFrame(k, step, ids[:, 0], ids[:, 1], fn[touching], ft[touching], sep[touching],
                            abs(float(np.linalg.det(box.cell))), n)
+
+
+def _liggghts_layout(path, keywords) -> tuple:
+    words = [keywords] if isinstance(keywords, str) else list(keywords)
+    words = [w.strip() for part in words for w in str(part).split(",") if w.strip()]
+    known = dict(LIGGGHTS_KEYWORDS)
+    bad = [w for w in words if w not in known]
+    if bad:
+        raise GranmechError(f"{path}: compute pair/gran/local keyword {bad[0]!r} is not one granmech reads "
+                            f"({', '.join(known)}; history, contactArea and the others not)")
+    chosen = tuple(k for k, _ in LIGGGHTS_KEYWORDS if k in words)
+    if not ({"pos", "id"} <= set(chosen) and ("force" in chosen or {"force_normal", "force_tangential"} <= set(chosen))):
+        raise GranmechError(f"{path}: compute pair/gran/local needs the keywords pos, id and force (or force_normal "
+                            "and force_tangential) for granmech to place the contacts and their forces")
+    return chosen
+
+
+def _liggghts_names(path, number, found: list, keywords: tuple, where: str) -> list:
+    """The LIGGGHTS compute's ``c_ID[k]`` columns renamed by role (the others kept)."""
+    matches = [(c, _COMPUTE_COLUMN.match(name)) for c, name in enumerate(found)]
+    ids = {m.group(1) for _, m in matches if m}
+    widths = dict(LIGGGHTS_KEYWORDS)
+    need = sum(widths[k] for k in keywords)
+    if len(ids) != 1:
+        raise GranmechError(f"{path}:{number}: expected the c_ID[1] ... c_ID[{need}] columns of one compute "
+                            f"pair/gran/local in ITEM: ENTRIES ({' '.join(found)[:100]}){where}")
+    cols = sorted((int(m.group(2)), c) for c, m in matches if m)
+    if [k for k, _ in cols] != list(range(1, need + 1)):
+        raise GranmechError(f"{path}:{number}: the compute's columns are c_{ids.pop()}[{cols[0][0]}] to "
+                            f"[{cols[-1][0]}], but the keywords {' '.join(keywords)} make {need}{where}")
+    roles = []
+    for k in keywords:
+        roles += [f"{k}:{j}" for j in range(widths[k])]
+    renamed = list(found)
+    for (_, c), role in zip(cols, roles):
+        renamed[c] = role
+    return renamed
+
+
+def _liggghts_vectors(table: np.ndarray, index: dict, keywords: tuple, box):
+    """(separation, normal, tangential force) of LIGGGHTS columns: the separation of the
+    two positions at the nearest periodic image, the forces on the first particle."""
+    def block(key, start, width=3):
+        return table[:, [index[f"{key}:{j}"] for j in range(start, start + width)]]
+
+    sep = block("pos", 0) - block("pos", 3)
+    frac = np.linalg.solve(box.cell, sep.T).T
+    frac -= np.round(frac) * np.array(box.periodic, dtype=float)  # (the nearest image across a periodic box)
+    sep = frac @ box.cell.T
+    if "force_normal" in keywords and "force_tangential" in keywords:
+        return sep, block("force_normal", 0), block("force_tangential", 0)
+    force = block("force", 0)
+    unit = sep / np.maximum(np.linalg.norm(sep, axis=1), 1e-300)[:, None]
+    normal = np.einsum("ca,ca->c", force, unit)[:, None] * unit
+    return sep, normal, force - normal
 
 
 def contact_stress(frame: ContactFrame) -> np.ndarray:
@@ -198,5 +273,5 @@ def contact_stress(frame: ContactFrame) -> np.ndarray:
     return np.einsum("ca,cb->ab", frame.separation, force) / frame.volume
 
 
-__all__ = ["CONTACT_COLUMNS", "ContactFrame", "ParticleFrame", "contact_frames", "contact_stress",
+__all__ = ["CONTACT_COLUMNS", "LIGGGHTS_KEYWORDS", "ContactFrame", "ParticleFrame", "contact_frames", "contact_stress",
            "particle_frames"]

@@ -150,7 +150,7 @@ def _pairs(frame) -> set:
 
 
 def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | None = None,
-                progress=None) -> dict:
+                progress=None, liggghts=None) -> dict:
     """The DEM run's stress-strain table and the uniform strain model along its path.
 
     Parameters
@@ -164,6 +164,9 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
         the DEM's contacts slide).
     columns : dict, optional
         The contact dump's column names (:data:`granmech.io.dem_run.CONTACT_COLUMNS`).
+    liggghts : sequence of str, optional
+        The keywords of the LIGGGHTS ``compute pair/gran/local`` the contact dump holds
+        instead (:func:`granmech.io.dem_run.contact_frames`).
 
     Returns
     -------
@@ -174,10 +177,11 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
     from ..runtime.locking import folder_lock
 
     with folder_lock(os.fspath(out), "DEM analysis"):  # (one writer: a second process is refused)
-        return _analyze_dem(os.fspath(particles), os.fspath(contacts), os.fspath(out), law, columns, progress)
+        return _analyze_dem(os.fspath(particles), os.fspath(contacts), os.fspath(out), law, columns, progress,
+                            liggghts)
 
 
-def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress) -> dict:
+def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress, liggghts) -> dict:
     from ..engines.newton import IncrementSolver
     from ..hypotheses.registry import tangent_state
 
@@ -185,7 +189,7 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
     mu = float(getattr(law, "friction_coefficient", np.inf))
     dem_rows, us_rows, strains, frame_rows = [], [], [], []
     first_pairs, cell_before, strain, ss, solver, first = None, None, None, None, None, None
-    frames = itertools.zip_longest(particle_frames(particles), contact_frames(contacts, columns))
+    frames = itertools.zip_longest(particle_frames(particles), contact_frames(contacts, columns, liggghts))
     for pf, cf in frames:
         if pf is None or cf is None:  # (never a silently partial answer)
             more, fewer = (contacts, particles) if pf is None else (particles, contacts)
