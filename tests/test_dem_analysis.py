@@ -200,3 +200,20 @@ def test_the_command_reads_a_liggghts_contact_dump_by_its_keywords(tmp_path, cap
     for a, b in zip(ours, lammps):
         assert _tensor(a) == pytest.approx(_tensor(b), rel=1e-9, abs=1e-9 * 69e3)
         assert float(a["sliding_fraction"]) == float(b["sliding_fraction"])
+
+
+def test_an_affine_displacement_field_has_no_zeta(tmp_path):
+    """zeta (Eqs. 18-19) measures the departure of the displacement field from its linear
+    fit: between two frames related by a uniform strain it is zero (to round-off), and the
+    field is the strain's, -epsilon x (compression positive), periodic images and all."""
+    from granmech.study.dem_analysis import displacement_between
+
+    strain = np.array([[-2e-4, 1e-4, 0.0], [1e-4, -2e-4, 5e-5], [0.0, 5e-5, 1e-3]])
+    particles, contacts = _affine_run(tmp_path, strain)
+    law = make_law("bonded", kn=1.75e6, ks=8.8e5)
+    analyze_dem(particles, contacts, str(tmp_path / "out"), law)
+    frames = _rows(tmp_path / "out" / "frames.csv")
+    assert frames[0]["zeta_std"] == "nan"
+    assert abs(float(frames[1]["zeta_std"])) < 1e-6 and abs(float(frames[1]["zeta_mean"])) < 1e-6
+    a, b = (f.packing for f in particle_frames(particles))
+    np.testing.assert_allclose(displacement_between(a, b), -a.positions @ strain.T, rtol=0, atol=1e-15)

@@ -26,7 +26,9 @@ Output folder::
     DIR/uniform-strain/stress_strain.csv the uniform strain model along the same path
     DIR/frames.csv                       the contact network of each frame: contacts,
                                          coordination number, the fabric's axial over
-                                         lateral component, rho (Eq. 23) statistics
+                                         lateral component, rho (Eq. 23) statistics; and
+                                         zeta (Eqs. 18-19) of the displacement field
+                                         from the frame before
     DIR/first_frame.json                 the first frame read as a packing: its Table 1
                                          quantities and its initial moduli by every
                                          hypothesis of granmech moduli --method all (Pa)
@@ -54,7 +56,7 @@ COLUMNS = ("increment", "axial_strain", "stress_ratio", "volumetric_strain", "sl
            "timestep", "stress_xx", "stress_yy", "stress_zz", "stress_yz", "stress_zx", "stress_xy")
 #: the columns of frames.csv: the contact network of each frame
 FRAME_COLUMNS = ("increment", "timestep", "contacts", "coordination_number", "fabric_axial_over_lateral", "rho_mean",
-                 "rho_std", "rho_iqr", "tension_fraction")
+                 "rho_std", "rho_iqr", "tension_fraction", "zeta_mean", "zeta_std")
 #: a contact slides at the Coulomb limit to this relative tolerance
 SLIDING_TOLERANCE = 1e-9
 #: the uniform strain model follows a frame's strain in steps of at most this (any
@@ -120,6 +122,28 @@ def _write(path: str, rows: list[dict], columns=COLUMNS) -> str:
     return path
 
 
+def displacement_between(before, after) -> np.ndarray:
+    """The displacement of every particle from one frame to the next (N, d), m: from its
+    position in ``before`` to its nearest periodic image in ``after`` (the box's
+    deformation included, so the field holds its affine part)."""
+    s0, s1 = before.fractional_positions, after.fractional_positions
+    ds = s1 - s0
+    if before.periodic:
+        ds -= np.round(ds)
+    return (s0 + ds) @ after.cell.T - s0 @ before.cell.T
+
+
+def _zeta_stats(before, after) -> dict:
+    """zeta of Eqs. 18-19 over the frame's displacement field (from the frame before):
+    its mean and standard deviation, %; NaN at the first frame."""
+    from ..analysis import zeta
+
+    if before is None:
+        return {"zeta_mean": float("nan"), "zeta_std": float("nan")}
+    z = zeta(before.positions, displacement_between(before, after))
+    return {"zeta_mean": float(z.mean()), "zeta_std": float(z.std())}
+
+
 def _frame_row(pf, cf, mu: float) -> dict:
     """The contact network of a frame: contacts, coordination number, the fabric's axial
     over lateral component (Fig. 3b's anisotropy), rho of Eq. 23 (mean, standard
@@ -131,7 +155,7 @@ def _frame_row(pf, cf, mu: float) -> dict:
     row = {"increment": pf.index, "timestep": pf.timestep, "contacts": c,
            "coordination_number": 2.0 * c / pf.packing.n_particles}
     if c == 0:
-        return {**row, **{k: float("nan") for k in FRAME_COLUMNS[4:]}}
+        return {**row, **{k: float("nan") for k in FRAME_COLUMNS[4:9]}}
     unit = -cf.separation[:, :d] / np.linalg.norm(cf.separation[:, :d], axis=1)[:, None]  # from atom 1 to 2
     force = -(cf.normal_force + cf.tangential_force)[:, :d]  # on atom 2 (granmech's convention)
     fn = np.einsum("ca,ca->c", force, unit)
@@ -188,7 +212,7 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
     say = progress or (lambda message, fraction=None: None)
     mu = float(getattr(law, "friction_coefficient", np.inf))
     dem_rows, us_rows, strains, frame_rows = [], [], [], []
-    first_pairs, cell_before, strain, ss, solver, first = None, None, None, None, None, None
+    first_pairs, cell_before, strain, ss, solver, first, previous = None, None, None, None, None, None, None
     frames = itertools.zip_longest(particle_frames(particles), contact_frames(contacts, columns, liggghts))
     for pf, cf in frames:
         if pf is None or cf is None:  # (never a silently partial answer)
@@ -218,7 +242,8 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
             strain = strain + d_strain
             ss = _follow(solver, ss, d_strain, pf.index)
         lost = float(len(first_pairs - pairs)) / max(len(first_pairs), 1)
-        frame_rows.append(_frame_row(pf, cf, mu))
+        frame_rows.append({**_frame_row(pf, cf, mu), **_zeta_stats(previous, pf.packing)})
+        previous = pf.packing
         dem_rows.append(_row(pf.index, pf.timestep, stress, strain, sliding, lost))
         strains.append(strain)
         us_sliding = float(ss.contact_state.sliding.mean()) if ss.contacts.n_contacts else 0.0
@@ -297,14 +322,17 @@ def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[
              f"uniform strain; {100 * last_dem['sliding_fraction']:.3g} % of the run's contacts slide.</p>",
              "<h2>Stress-strain path: the run and uniform strain along its strain</h2>", embed(figure[0]),
              "<h2>The contact network, frame by frame</h2><p>rho of Eq. 23; fabric: the contact-normal "
-             "fabric tensor's axial over lateral component (frames.csv).</p>",
-             html_table(["frame", "timestep", "contacts", "Z", "fabric axial/lateral", "rho mean", "rho IQR"],
+             "fabric tensor's axial over lateral component; zeta (Eqs. 18-19) of the displacement field from "
+             "the frame before (frames.csv).</p>",
+             html_table(["frame", "timestep", "contacts", "Z", "fabric axial/lateral", "rho mean", "rho IQR",
+                         "zeta std (%)"],
                         [[r["increment"], r["timestep"], r["contacts"], r["coordination_number"],
-                          r["fabric_axial_over_lateral"], r["rho_mean"], r["rho_iqr"]] for r in result["contacts"]]),
+                          r["fabric_axial_over_lateral"], r["rho_mean"], r["rho_iqr"], r["zeta_std"]]
+                         for r in result["contacts"]]),
              "<h2>The first frame as a packing (Table 1)</h2>", table1,
              "<h2>Initial moduli of the first frame by hypothesis (MPa)</h2>",
              html_table(["method", *shown], rows)]
     return [*figure, write_html(os.path.join(out, "report.html"), "granmech analyze-dem", parts)]
 
 
-__all__ = ["COLUMNS", "FRAME_COLUMNS", "analyze_dem", "strain_increment"]
+__all__ = ["COLUMNS", "FRAME_COLUMNS", "analyze_dem", "displacement_between", "strain_increment"]
