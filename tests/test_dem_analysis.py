@@ -217,3 +217,19 @@ def test_an_affine_displacement_field_has_no_zeta(tmp_path):
     assert abs(float(frames[1]["zeta_std"])) < 1e-6 and abs(float(frames[1]["zeta_mean"])) < 1e-6
     a, b = (f.packing for f in particle_frames(particles))
     np.testing.assert_allclose(displacement_between(a, b), -a.positions @ strain.T, rtol=0, atol=1e-15)
+
+
+def test_the_dumped_stress_is_compared_with_the_codes_own_pressure_where_given(tmp_path, capsys):
+    rc, _, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", RUN / "contacts.dump",
+                            "--pressure", RUN / "pressure.txt", "--out", tmp_path / "p", *HM, "--quiet")
+    assert rc == 0, err
+    frames = _rows(tmp_path / "p" / "frames.csv")
+    assert all(float(f["pressure_difference"]) <= 1e-9 for f in frames)
+    assert "the dumped forces are those of the code's stress" in (tmp_path / "p" / "report.html").read_text()
+    # a frame whose step the file lacks: one line
+    lines = (RUN / "pressure.txt").read_text().splitlines()
+    short = tmp_path / "short.txt"
+    short.write_text("\n".join(line for line in lines if not line.startswith("75000 ")) + "\n")
+    rc, _, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", RUN / "contacts.dump",
+                            "--pressure", short, "--out", tmp_path / "q", *HM, "--quiet")
+    assert rc == 2 and err.count("\n") == 1 and "no line for timestep 75000" in err

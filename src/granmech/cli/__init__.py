@@ -190,6 +190,9 @@ def _analyze_dem_parser(sub) -> None:
                    help="the contact dump is LIGGGHTS's: the keywords of its compute pair/gran/local, e.g. "
                         "pos,id,force_normal,force_tangential (its c_ID[k] columns in LIGGGHTS's documented order) "
                         "(default: a LAMMPS dump with named columns)")
+    p.add_argument("--pressure", metavar="FILE",
+                   help="the code's own pressure tensor to compare with, lines of step pxx pyy pzz pxy pxz pyz (Pa), "
+                        "e.g. LAMMPS's compute pressure NULL pair written by fix print (default: none)")
     p.add_argument("--out", required=True, help="output folder, created if missing (required)")
     p.add_argument("--quiet", action="store_true", help="no progress display (default: progress on stderr)")
     _add_law_arguments(p, "hertz-mindlin", "required: the run's contact law")

@@ -351,8 +351,10 @@ def _cmd_analyze_dem(args) -> int:
     _check_input_file(args.contacts, "a LAMMPS dump local file of the run's contacts")
     law, _ = _law_from_args(args)
     make_output_folder(args.out, "--out")
+    if args.pressure is not None:
+        _check_input_file(args.pressure, "a text file of the code's pressure tensor (step pxx pyy pzz pxy pxz pyz)")
     result = analyze_dem(args.dump, args.contacts, args.out, law, progress=_progress(args.quiet),
-                         liggghts=args.liggghts)
+                         liggghts=args.liggghts, pressure=args.pressure)
     _end_progress(args.quiet)
     last_dem, last_us = result["dem"][-1], result["uniform_strain"][-1]
     print(f"{result['frames']} frames; at the last (axial strain {last_dem['axial_strain']:.4%}): stress ratio "

@@ -56,7 +56,7 @@ COLUMNS = ("increment", "axial_strain", "stress_ratio", "volumetric_strain", "sl
            "timestep", "stress_xx", "stress_yy", "stress_zz", "stress_yz", "stress_zx", "stress_xy")
 #: the columns of frames.csv: the contact network of each frame
 FRAME_COLUMNS = ("increment", "timestep", "contacts", "coordination_number", "fabric_axial_over_lateral", "rho_mean",
-                 "rho_std", "rho_iqr", "tension_fraction", "zeta_mean", "zeta_std")
+                 "rho_std", "rho_iqr", "tension_fraction", "zeta_mean", "zeta_std", "pressure_difference")
 #: a contact slides at the Coulomb limit to this relative tolerance
 SLIDING_TOLERANCE = 1e-9
 #: the uniform strain model follows a frame's strain in steps of at most this (any
@@ -133,6 +133,19 @@ def displacement_between(before, after) -> np.ndarray:
     return (s0 + ds) @ after.cell.T - s0 @ before.cell.T
 
 
+def _pressure_difference(pressure: dict | None, step: int, stress: np.ndarray) -> float:
+    """max |sigma - p| over the six components (LAMMPS's order xx yy zz xy xz yz) relative
+    to the largest normal p, of a frame; NaN without a pressure file."""
+    if pressure is None:
+        return float("nan")
+    if step not in pressure:
+        raise GranmechError(f"the pressure file has no line for timestep {step} (a frame of the dumps): write it "
+                            "at the dumps' steps")
+    p = pressure[step]
+    ours = np.array([stress[0, 0], stress[1, 1], stress[2, 2], stress[0, 1], stress[0, 2], stress[1, 2]])
+    return float(np.abs(ours - p).max() / max(np.abs(p[:3]).max(), 1e-300))
+
+
 def _zeta_stats(before, after) -> dict:
     """zeta of Eqs. 18-19 over the frame's displacement field (from the frame before):
     its mean and standard deviation, %; NaN at the first frame."""
@@ -174,7 +187,7 @@ def _pairs(frame) -> set:
 
 
 def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | None = None,
-                progress=None, liggghts=None) -> dict:
+                progress=None, liggghts=None, pressure: str | None = None) -> dict:
     """The DEM run's stress-strain table and the uniform strain model along its path.
 
     Parameters
@@ -191,6 +204,11 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
     liggghts : sequence of str, optional
         The keywords of the LIGGGHTS ``compute pair/gran/local`` the contact dump holds
         instead (:func:`granmech.io.dem_run.contact_frames`).
+    pressure : str, optional
+        The code's own pressure tensor, a text file of lines ``step pxx pyy pzz pxy pxz
+        pyz`` (Pa; e.g. LAMMPS's ``compute pressure NULL pair`` by ``fix print``): each
+        frame's dumped-contact stress is compared with it (frames.csv's
+        ``pressure_difference``, relative to the largest normal stress).
 
     Returns
     -------
@@ -202,10 +220,31 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
 
     with folder_lock(os.fspath(out), "DEM analysis"):  # (one writer: a second process is refused)
         return _analyze_dem(os.fspath(particles), os.fspath(contacts), os.fspath(out), law, columns, progress,
-                            liggghts)
+                            liggghts, _pressure_table(pressure) if pressure is not None else None)
 
 
-def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress, liggghts) -> dict:
+def _pressure_table(path) -> dict:
+    """{step: (pxx, pyy, pzz, pxy, pxz, pyz)} of a pressure file (lines that are not seven
+    numbers -- a title, comments -- are skipped)."""
+    table = {}
+    try:
+        with open(path, encoding="utf-8") as fh:
+            for line in fh:
+                words = line.split()
+                try:
+                    values = [float(w) for w in words]
+                except ValueError:
+                    continue
+                if len(values) == 7 and values[0] == int(values[0]):
+                    table[int(values[0])] = np.array(values[1:])
+    except OSError as exc:
+        raise GranmechError(f"cannot read {path}: {exc.strerror or exc}") from None
+    if not table:
+        raise GranmechError(f"{path}: no line of seven numbers (step pxx pyy pzz pxy pxz pyz): not a pressure file")
+    return table
+
+
+def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress, liggghts, pressure) -> dict:
     from ..engines.newton import IncrementSolver
     from ..hypotheses.registry import tangent_state
 
@@ -242,7 +281,8 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
             strain = strain + d_strain
             ss = _follow(solver, ss, d_strain, pf.index)
         lost = float(len(first_pairs - pairs)) / max(len(first_pairs), 1)
-        frame_rows.append({**_frame_row(pf, cf, mu), **_zeta_stats(previous, pf.packing)})
+        frame_rows.append({**_frame_row(pf, cf, mu), **_zeta_stats(previous, pf.packing),
+                           "pressure_difference": _pressure_difference(pressure, pf.timestep, contact_stress(cf))})
         previous = pf.packing
         dem_rows.append(_row(pf.index, pf.timestep, stress, strain, sliding, lost))
         strains.append(strain)
@@ -292,6 +332,17 @@ def _write_json(path: str, value) -> str:
     return path
 
 
+def _pressure_sentence(frames: list[dict]) -> str:
+    diffs = [f["pressure_difference"] for f in frames if np.isfinite(f["pressure_difference"])]
+    if not diffs:
+        return "<p>No pressure file given: the stress is that of the dumped contacts alone.</p>"
+    worst = max(diffs)
+    verdict = ("the dumped forces are those of the code's stress" if worst <= 1e-9 else
+               "more than round-off: were the frames dumped at the end of a running step (docs/dem.md)?")
+    return (f"<p>The stress of the dumped contacts against the code's own pressure tensor: largest relative "
+            f"difference {worst:.2g} over {len(diffs)} frames ({verdict}).</p>")
+
+
 def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[str]:
     """``DIR/report.html``: the curves of the run and of uniform strain (Fig. 2 of the
     paper's kind), the first frame's Table 1 row and moduli; the figure's files."""
@@ -320,6 +371,7 @@ def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[
              f"uniform strain model.  At the last frame (axial strain {100 * last_dem['axial_strain']:.3g} %) the "
              f"stress ratio is {last_dem['stress_ratio']:.4g} in the run and {last_us['stress_ratio']:.4g} under "
              f"uniform strain; {100 * last_dem['sliding_fraction']:.3g} % of the run's contacts slide.</p>",
+             _pressure_sentence(result["contacts"]),
              "<h2>Stress-strain path: the run and uniform strain along its strain</h2>", embed(figure[0]),
              "<h2>The contact network, frame by frame</h2><p>rho of Eq. 23; fabric: the contact-normal "
              "fabric tensor's axial over lateral component; zeta (Eqs. 18-19) of the displacement field from "
