@@ -103,15 +103,20 @@ def _pack_parser(sub) -> None:
     p.set_defaults(func=_cmd_pack)
 
 
+def _packing_arguments(p) -> None:
+    """The packing file and its frame, of ``info`` and ``moduli``."""
+    p.add_argument("packing", help="packing file: .npz, YADE text .spheres/.txt/.dat, or LAMMPS dump "
+                   ".dump/.lammpstrj or data file .data")
+    p.add_argument("--frame", type=_integer(-(2**63)), metavar="N", help="frame of a LAMMPS dump: 0 the first, "
+                   "negative from the end, -1 the last (default: the last)")
+
+
 def _info_parser(sub) -> None:
     """``granmech info``: a packing's Table 1 quantities."""
     from ..contacts import DEFAULT_CONTACT_TOLERANCE
 
     p = sub.add_parser("info", help="Table 1 quantities of a packing")
-    p.add_argument("packing", help="packing file: .npz, YADE text .spheres/.txt/.dat, or LAMMPS dump "
-                   ".dump/.lammpstrj or data file .data")
-    p.add_argument("--frame", type=_integer(-(2**63)), metavar="N", help="frame of a LAMMPS dump: 0 the first, "
-                   "negative from the end, -1 the last (default: the last)")
+    _packing_arguments(p)
     p.add_argument("--json", action="store_true",
                    help="print JSON (n_contact_pairs: contact pairs; n_contacts: Table 1's count, "
                         "the sum over particles, 2 x pairs) (default: text)")
@@ -125,10 +130,7 @@ def _moduli_parser(sub) -> None:
     from ..contacts import DEFAULT_CONTACT_TOLERANCE
 
     p = sub.add_parser("moduli", help="stiffness tensor and initial moduli of a packing")
-    p.add_argument("packing", help="packing file: .npz, YADE text .spheres/.txt/.dat, or LAMMPS dump "
-                   ".dump/.lammpstrj or data file .data")
-    p.add_argument("--frame", type=_integer(-(2**63)), metavar="N", help="frame of a LAMMPS dump: 0 the first, "
-                   "negative from the end, -1 the last (default: the last)")
+    _packing_arguments(p)
     p.add_argument("--method", default="uniform-strain", metavar="METHOD[,METHOD...]",
                    help="uniform-strain (Eq. 8), static (forces from the stress through the fabric), particle "
                         "(each particle relaxed alone), pair (each contacting pair relaxed alone), simulation "
