@@ -233,3 +233,14 @@ def test_the_dumped_stress_is_compared_with_the_codes_own_pressure_where_given(t
     rc, _, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", RUN / "contacts.dump",
                             "--pressure", short, "--out", tmp_path / "q", *HM, "--quiet")
     assert rc == 2 and err.count("\n") == 1 and "no line for timestep 75000" in err
+
+
+def test_the_particle_stresses_average_to_the_frame_stress_and_spread_with_loading(tmp_path):
+    """Eq. 21 on the run's own contacts: the volume-weighted mean of the particle stresses
+    (Eq. 20) is the frame's stress to round-off; Lambda_zz (Eq. 22) spreads as the axial
+    load grows (the paper's "increasingly heterogeneous")."""
+    law = make_law("hertz-mindlin", shear_modulus=29e9, poisson_ratio=0.2, friction_angle=15.0)
+    analyze_dem(RUN / "run.dump", RUN / "contacts.dump", str(tmp_path), law)
+    frames = _rows(tmp_path / "frames.csv")
+    assert all(float(f["particle_stress_mean_difference"]) < 1e-12 for f in frames)
+    assert all(float(f["lambda_zz_std"]) > 1.5 * float(frames[0]["lambda_zz_std"]) for f in frames[1:])

@@ -28,7 +28,8 @@ Output folder::
                                          coordination number, the fabric's axial over
                                          lateral component, rho (Eq. 23) statistics; and
                                          zeta (Eqs. 18-19) of the displacement field
-                                         from the frame before
+                                         from the frame before; the spread of the particle
+                                         stresses' Lambda (Eq. 22) and Eq. 21's check
     DIR/first_frame.json                 the first frame read as a packing: its Table 1
                                          quantities and its initial moduli by every
                                          hypothesis of granmech moduli --method all (Pa)
@@ -56,7 +57,10 @@ COLUMNS = ("increment", "axial_strain", "stress_ratio", "volumetric_strain", "sl
            "timestep", "stress_xx", "stress_yy", "stress_zz", "stress_yz", "stress_zx", "stress_xy")
 #: the columns of frames.csv: the contact network of each frame
 FRAME_COLUMNS = ("increment", "timestep", "contacts", "coordination_number", "fabric_axial_over_lateral", "rho_mean",
-                 "rho_std", "rho_iqr", "tension_fraction", "zeta_mean", "zeta_std", "pressure_difference")
+                 "rho_std", "rho_iqr", "tension_fraction", "zeta_mean", "zeta_std", "lambda_xx_std", "lambda_yy_std",
+                 "lambda_zz_std", "lambda_xy_std", "particle_stress_mean_difference", "pressure_difference")
+#: the components of Lambda (Eq. 22) whose spread frames.csv gives
+LAMBDA_COMPONENTS = ((0, 0), (1, 1), (2, 2), (0, 1))
 #: a contact slides at the Coulomb limit to this relative tolerance
 SLIDING_TOLERANCE = 1e-9
 #: the uniform strain model follows a frame's strain in steps of at most this (any
@@ -144,6 +148,46 @@ def _pressure_difference(pressure: dict | None, step: int, stress: np.ndarray) -
     p = pressure[step]
     ours = np.array([stress[0, 0], stress[1, 1], stress[2, 2], stress[0, 1], stress[0, 2], stress[1, 2]])
     return float(np.abs(ours - p).max() / max(np.abs(p[:3]).max(), 1e-300))
+
+
+def frame_contacts(pf, cf):
+    """A frame's dumped contacts as a granmech :class:`~granmech.contacts.ContactSet` (in
+    the dump's order; i the first atom, j the second at the periodic image the dump's
+    separation says) and the forces on j, (C, d) N."""
+    from ..contacts import ContactSet
+
+    pk, d = pf.packing, pf.packing.dim
+    i, j = np.searchsorted(pf.ids, cf.id1), np.searchsorted(pf.ids, cf.id2)
+    branch = -cf.separation[:, :d]  # (from i to j)
+    shift = np.rint(np.linalg.solve(pk.cell, (branch - (pk.positions[j] - pk.positions[i])).T).T).astype(np.int64)
+    dist = np.linalg.norm(branch, axis=1)
+    overlap = pk.radii[i] + pk.radii[j] - dist
+    cs = ContactSet(i, j, shift, branch, branch / dist[:, None], overlap, pk.radii[i] - 0.5 * overlap,
+                    pk.radii[j] - 0.5 * overlap, pk.n_particles)
+    return cs, -(cf.normal_force + cf.tangential_force)[:, :d]
+
+
+def _lambda_stats(pf, cf, stress: np.ndarray) -> dict:
+    """Lambda of Eq. 22 over the force-carrying particles of a frame (the standard
+    deviation of each component) and Eq. 21's check: the volume-weighted mean of the
+    particle stresses (Eq. 20) against the frame's stress, relative to its largest."""
+    from ..analysis import force_carrying, stress_deviation
+    from ..mechanics.assembly import particle_stress
+
+    d = pf.packing.dim
+    keys = [f"lambda_{'xyz'[a]}{'xyz'[b]}_std" for a, b in LAMBDA_COMPONENTS]
+    if len(cf.id1) == 0:
+        return {**{k: float("nan") for k in keys}, "particle_stress_mean_difference": float("nan")}
+    cs, force = frame_contacts(pf, cf)
+    pk = pf.packing
+    ps = particle_stress(cs, force, pk.particle_volumes, pk.void_ratio)
+    mean = np.einsum("n,nab->ab", pk.particle_volumes * (1.0 + pk.void_ratio), ps) / pk.volume
+    carrying = force_carrying(cs.i, cs.j, np.zeros(len(cs.i), dtype=bool), pk.n_particles)
+    lam = stress_deviation(ps, stress)[carrying]
+    out = {k: (float(lam[:, a, b].std()) if max(a, b) < d else float("nan"))
+           for k, (a, b) in zip(keys, LAMBDA_COMPONENTS)}
+    out["particle_stress_mean_difference"] = float(np.abs(mean - stress).max() / np.abs(stress).max())
+    return out
 
 
 def _zeta_stats(before, after) -> dict:
@@ -282,6 +326,7 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
             ss = _follow(solver, ss, d_strain, pf.index)
         lost = float(len(first_pairs - pairs)) / max(len(first_pairs), 1)
         frame_rows.append({**_frame_row(pf, cf, mu), **_zeta_stats(previous, pf.packing),
+                           **_lambda_stats(pf, cf, stress),
                            "pressure_difference": _pressure_difference(pressure, pf.timestep, contact_stress(cf))})
         previous = pf.packing
         dem_rows.append(_row(pf.index, pf.timestep, stress, strain, sliding, lost))
@@ -375,16 +420,16 @@ def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[
              "<h2>Stress-strain path: the run and uniform strain along its strain</h2>", embed(figure[0]),
              "<h2>The contact network, frame by frame</h2><p>rho of Eq. 23; fabric: the contact-normal "
              "fabric tensor's axial over lateral component; zeta (Eqs. 18-19) of the displacement field from "
-             "the frame before (frames.csv).</p>",
+             "the frame before; Lambda (Eq. 22) of the particle stresses (frames.csv).</p>",
              html_table(["frame", "timestep", "contacts", "Z", "fabric axial/lateral", "rho mean", "rho IQR",
-                         "zeta std (%)"],
+                         "zeta std (%)", "Lambda axial std"],
                         [[r["increment"], r["timestep"], r["contacts"], r["coordination_number"],
-                          r["fabric_axial_over_lateral"], r["rho_mean"], r["rho_iqr"], r["zeta_std"]]
-                         for r in result["contacts"]]),
+                          r["fabric_axial_over_lateral"], r["rho_mean"], r["rho_iqr"], r["zeta_std"],
+                          r[f"lambda_{'xyz'[dim - 1] * 2}_std"]] for r in result["contacts"]]),
              "<h2>The first frame as a packing (Table 1)</h2>", table1,
              "<h2>Initial moduli of the first frame by hypothesis (MPa)</h2>",
              html_table(["method", *shown], rows)]
     return [*figure, write_html(os.path.join(out, "report.html"), "granmech analyze-dem", parts)]
 
 
-__all__ = ["COLUMNS", "FRAME_COLUMNS", "analyze_dem", "displacement_between", "strain_increment"]
+__all__ = ["COLUMNS", "FRAME_COLUMNS", "analyze_dem", "displacement_between", "frame_contacts", "strain_increment"]
