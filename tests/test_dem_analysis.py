@@ -244,3 +244,24 @@ def test_the_particle_stresses_average_to_the_frame_stress_and_spread_with_loadi
     frames = _rows(tmp_path / "frames.csv")
     assert all(float(f["particle_stress_mean_difference"]) < 1e-12 for f in frames)
     assert all(float(f["lambda_zz_std"]) > 1.5 * float(frames[0]["lambda_zz_std"]) for f in frames[1:])
+
+
+def test_the_kinematic_hypotheses_follow_the_path_until_they_fail_and_say_where(tmp_path, capsys):
+    """--methods uniform-strain,particle,pair: each hypothesis in its own folder; one that
+    finds no equilibrium near its state stops there (its rows end, the reason recorded):
+    failure is data, the analysis goes on."""
+    rc, out, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", RUN / "contacts.dump",
+                              "--methods", "uniform-strain,particle,pair", "--out", tmp_path / "k", *HM, "--quiet")
+    assert rc == 0, err
+    rows = {m: _rows(tmp_path / "k" / m / "stress_strain.csv") for m in ("uniform-strain", "particle", "pair")}
+    assert len(rows["uniform-strain"]) == 10
+    assert 1 < len(rows["pair"]) <= len(rows["particle"]) < 10
+    assert "particle: stress ratio" in out and "fails before frame" in out
+    # at the first frame, every hypothesis starts from the same state
+    assert len({r[0]["stress_xx"] for r in rows.values()}) == 1
+    # relaxing particles or pairs makes a softer answer than uniform strain (the paper's order)
+    k = len(rows["pair"]) - 1
+    assert float(rows["pair"][k]["stress_ratio"]) <= float(rows["uniform-strain"][k]["stress_ratio"])
+    rc, _, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", RUN / "contacts.dump",
+                            "--methods", "simulation", "--out", tmp_path / "s", *HM, "--quiet")
+    assert rc == 2 and err.count("\n") == 1 and "cannot follow a run's strain path" in err

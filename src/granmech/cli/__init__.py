@@ -192,6 +192,9 @@ def _analyze_dem_parser(sub) -> None:
                    help="the contact dump is LIGGGHTS's: the keywords of its compute pair/gran/local, e.g. "
                         "pos,id,force_normal,force_tangential (its c_ID[k] columns in LIGGGHTS's documented order) "
                         "(default: a LAMMPS dump with named columns)")
+    p.add_argument("--methods", default="uniform-strain", metavar="METHOD[,METHOD...]",
+                   help="the hypotheses driven along the run's strain path: uniform-strain, particle, pair, "
+                        "comma-separated (one folder each) (default: %(default)s)")
     p.add_argument("--pressure", metavar="FILE",
                    help="the code's own pressure tensor to compare with, lines of step pxx pyy pzz pxy pxz pyz (Pa), "
                         "e.g. LAMMPS's compute pressure NULL pair written by fix print (default: none)")

@@ -353,13 +353,17 @@ def _cmd_analyze_dem(args) -> int:
     make_output_folder(args.out, "--out")
     if args.pressure is not None:
         _check_input_file(args.pressure, "a text file of the code's pressure tensor (step pxx pyy pzz pxy pxz pyz)")
+    methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     result = analyze_dem(args.dump, args.contacts, args.out, law, progress=_progress(args.quiet),
-                         liggghts=args.liggghts, pressure=args.pressure)
+                         liggghts=args.liggghts, pressure=args.pressure, methods=methods)
     _end_progress(args.quiet)
-    last_dem, last_us = result["dem"][-1], result["uniform_strain"][-1]
+    last_dem = result["dem"][-1]
     print(f"{result['frames']} frames; at the last (axial strain {last_dem['axial_strain']:.4%}): stress ratio "
-          f"{last_dem['stress_ratio']:.4g} (DEM), {last_us['stress_ratio']:.4g} (uniform strain); sliding "
-          f"{last_dem['sliding_fraction']:.1%}, lost {last_dem['lost_fraction']:.1%} of the first frame's contacts")
+          f"{last_dem['stress_ratio']:.4g} (DEM); sliding {last_dem['sliding_fraction']:.1%}, lost "
+          f"{last_dem['lost_fraction']:.1%} of the first frame's contacts")
+    for method, rows in result["paths"].items():
+        print(f"  {method}: stress ratio {rows[-1]['stress_ratio']:.4g} at frame {len(rows) - 1}; "
+              f"{result['status'][method]}")
     for path in result["files"]:
         print(f"wrote {_shown(path)}")
     return 0

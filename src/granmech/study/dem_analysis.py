@@ -88,9 +88,11 @@ def _control(d_strain: np.ndarray) -> Control:
 
 
 def _follow(solver, ss, d_strain: np.ndarray, frame: int):
-    """The uniform strain model's state after the strain ``d_strain``, taken in steps of at
-    most :data:`MAX_STEP_STRAIN` (any component), a step halved where it does not converge
-    (an increment of the model reaches only so far from its start state)."""
+    """A hypothesis's state after the strain ``d_strain``, taken in steps of at most
+    :data:`MAX_STEP_STRAIN` (any component), a step halved where it does not converge (an
+    increment reaches only so far from its start state); ``(state, None)``, or ``(the
+    state it reached, why it stops)`` where even the smallest step does not converge (the
+    path fails there, as a run's does: failure is data)."""
     parts = max(1, int(np.ceil(np.abs(d_strain).max() / MAX_STEP_STRAIN)))
     queue = [d_strain / parts] * parts
     while queue:
@@ -101,9 +103,9 @@ def _follow(solver, ss, d_strain: np.ndarray, frame: int):
         elif np.abs(step).max() > MIN_STEP_STRAIN:
             queue[:0] = [0.5 * step, 0.5 * step]
         else:
-            raise GranmechError(f"the uniform strain model does not follow the strain of frame {frame} (steps of "
-                                f"{np.abs(step).max():.2g} do not converge): {rec.message}")
-    return ss
+            return ss, (f"fails before frame {frame} (steps of {np.abs(step).max():.2g} do not converge): "
+                        f"{rec.message}")
+    return ss, None
 
 
 def _row(index: int, timestep: int, stress: np.ndarray, strain: np.ndarray, sliding: float, lost: float) -> dict:
@@ -231,7 +233,7 @@ def _pairs(frame) -> set:
 
 
 def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | None = None,
-                progress=None, liggghts=None, pressure: str | None = None) -> dict:
+                progress=None, liggghts=None, pressure: str | None = None, methods=("uniform-strain",)) -> dict:
     """The DEM run's stress-strain table and the uniform strain model along its path.
 
     Parameters
@@ -254,17 +256,27 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
         frame's dumped-contact stress is compared with it (frames.csv's
         ``pressure_difference``, relative to the largest normal stress).
 
+    methods : sequence of str
+        The hypotheses driven along the run's strain path (:data:`PATH_METHODS`; default
+        the uniform strain model alone), one folder each.
+
     Returns
     -------
     dict
-        ``"frames"``, ``"files"``, the rows of both tables (``"dem"``, ``"uniform_strain"``)
+        ``"frames"``, ``"files"``, the rows of the tables (``"dem"``, ``"paths"`` by method,
+        ``"uniform_strain"`` that of uniform strain)
         and the DEM's strain tensor at each frame (``"strains"``, (d, d) each).
     """
     from ..runtime.locking import folder_lock
 
+    methods = tuple(dict.fromkeys(methods))
+    bad = [m for m in methods if m not in PATH_METHODS]
+    if bad or not methods:
+        raise GranmechError(f"method {bad[0] if bad else ''!r} cannot follow a run's strain path: give one or more of "
+                            f"{', '.join(PATH_METHODS)}")
     with folder_lock(os.fspath(out), "DEM analysis"):  # (one writer: a second process is refused)
         return _analyze_dem(os.fspath(particles), os.fspath(contacts), os.fspath(out), law, columns, progress,
-                            liggghts, _pressure_table(pressure) if pressure is not None else None)
+                            liggghts, _pressure_table(pressure) if pressure is not None else None, methods)
 
 
 def _pressure_table(path) -> dict:
@@ -288,27 +300,46 @@ def _pressure_table(path) -> dict:
     return table
 
 
-def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress, liggghts, pressure) -> dict:
+#: the hypotheses that follow a run's strain path (every strain component prescribed).
+#: The simulation method is not among them: Newton along a DEM run's strain, every step
+#: halved where the network rearranges, ran past 10 minutes on the committed 200 spheres
+PATH_METHODS = ("uniform-strain", "particle", "pair")
+
+
+def _check_frames(pf, cf, particles: str, contacts: str, done: int) -> None:
+    """The two dumps' frames belong together (one line each way they do not)."""
+    if pf is None or cf is None:  # (never a silently partial answer)
+        more, fewer = (contacts, particles) if pf is None else (particles, contacts)
+        raise GranmechError(f"{fewer} ends at frame {done - 1}, {more} goes on: the two dumps must hold the same "
+                            "frames")
+    if pf.timestep != cf.timestep:
+        raise GranmechError(f"{contacts}: frame {cf.index} is timestep {cf.timestep}, {particles}'s frame "
+                            f"{pf.index} is {pf.timestep}: the two dumps must be written at the same steps")
+    unknown = np.setdiff1d(np.concatenate([cf.id1, cf.id2]), pf.ids)
+    if unknown.size:
+        raise GranmechError(f"{contacts}: frame {cf.index} has a contact of atom {unknown[0]}, which "
+                            f"{particles} does not hold: the contact dump is not this run's")
+
+
+def _state_row(pf, ss) -> dict:
+    """A path method's row at a frame: its stress, strain and contact fractions."""
+    c = ss.contacts.n_contacts
+    return _row(pf.index, pf.timestep, np.asarray(ss.stress), np.asarray(ss.strain),
+                float(ss.contact_state.sliding.mean()) if c else 0.0, float(ss.contact_state.lost.mean()) if c else 0.0)
+
+
+def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress, liggghts, pressure,
+                 methods=("uniform-strain",)) -> dict:
     from ..engines.newton import IncrementSolver
     from ..hypotheses.registry import tangent_state
 
     say = progress or (lambda message, fraction=None: None)
     mu = float(getattr(law, "friction_coefficient", np.inf))
-    dem_rows, us_rows, strains, frame_rows = [], [], [], []
-    first_pairs, cell_before, strain, ss, solver, first, previous = None, None, None, None, None, None, None
-    frames = itertools.zip_longest(particle_frames(particles), contact_frames(contacts, columns, liggghts))
-    for pf, cf in frames:
-        if pf is None or cf is None:  # (never a silently partial answer)
-            more, fewer = (contacts, particles) if pf is None else (particles, contacts)
-            raise GranmechError(f"{fewer} ends at frame {len(dem_rows) - 1}, {more} goes on: the two dumps must "
-                                "hold the same frames")
-        if pf.timestep != cf.timestep:
-            raise GranmechError(f"{contacts}: frame {cf.index} is timestep {cf.timestep}, {particles}'s frame "
-                                f"{pf.index} is {pf.timestep}: the two dumps must be written at the same steps")
-        unknown = np.setdiff1d(np.concatenate([cf.id1, cf.id2]), pf.ids)
-        if unknown.size:
-            raise GranmechError(f"{contacts}: frame {cf.index} has a contact of atom {unknown[0]}, which "
-                                f"{particles} does not hold: the contact dump is not this run's")
+    dem_rows, strains, frame_rows = [], [], []
+    paths, status = {m: [] for m in methods}, {}
+    first_pairs, cell_before, strain, states, first, previous = None, None, None, None, None, None
+    for pf, cf in itertools.zip_longest(particle_frames(particles), contact_frames(contacts, columns, liggghts)):
+        _check_frames(pf, cf, particles, contacts, len(dem_rows))
         d = pf.packing.dim
         stress = contact_stress(cf)[:d, :d]
         fn = np.linalg.norm(cf.normal_force, axis=1)
@@ -317,34 +348,37 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
         pairs = _pairs(cf)
         if first_pairs is None:
             first_pairs, strain, first = pairs, np.zeros((d, d)), pf.packing
-            pk, cs, state = tangent_state(pf.packing, None, None, law)
-            solver = IncrementSolver(law, method="uniform-strain")
-            ss = start_state(pk, cs, state)
+            start = start_state(*tangent_state(pf.packing, None, None, law))
+            states = {m: (IncrementSolver(law, method=m), start) for m in methods}
         else:
             d_strain = strain_increment(cell_before, pf.packing.cell)
             strain = strain + d_strain
-            ss = _follow(solver, ss, d_strain, pf.index)
+            for m in [m for m in states if m not in status]:
+                solver, ss = states[m]
+                ss, why = _follow(solver, ss, d_strain, pf.index)
+                states[m] = (solver, ss)
+                if why is not None:
+                    status[m] = why
         lost = float(len(first_pairs - pairs)) / max(len(first_pairs), 1)
         frame_rows.append({**_frame_row(pf, cf, mu), **_zeta_stats(previous, pf.packing),
                            **_lambda_stats(pf, cf, stress),
                            "pressure_difference": _pressure_difference(pressure, pf.timestep, contact_stress(cf))})
-        previous = pf.packing
+        previous, cell_before = pf.packing, pf.packing.cell
         dem_rows.append(_row(pf.index, pf.timestep, stress, strain, sliding, lost))
         strains.append(strain)
-        us_sliding = float(ss.contact_state.sliding.mean()) if ss.contacts.n_contacts else 0.0
-        us_lost = float(ss.contact_state.lost.mean()) if ss.contacts.n_contacts else 0.0
-        us_rows.append(_row(pf.index, pf.timestep, np.asarray(ss.stress), np.asarray(ss.strain), us_sliding,
-                            us_lost))
-        cell_before = pf.packing.cell
+        for m, (_, ss) in states.items():
+            if m not in status:
+                paths[m].append(_state_row(pf, ss))
         say(f"frame {pf.index}: timestep {pf.timestep}, stress ratio {dem_rows[-1]['stress_ratio']:.3f} (DEM), "
-            f"{us_rows[-1]['stress_ratio']:.3f} (uniform strain)")
+            + ", ".join(f"{paths[m][-1]['stress_ratio']:.3f} ({m})" for m in methods if m not in status))
     if not dem_rows:
         raise GranmechError(f"{particles}: no frame")
-    files = [_write(os.path.join(out, "stress_strain.csv"), dem_rows),
-             _write(os.path.join(out, "uniform-strain", "stress_strain.csv"), us_rows),
-             _write(os.path.join(out, "frames.csv"), frame_rows, FRAME_COLUMNS)]
-    result = {"frames": len(dem_rows), "files": files, "dem": dem_rows, "uniform_strain": us_rows,
-              "strains": strains, "contacts": frame_rows}
+    files = [_write(os.path.join(out, "stress_strain.csv"), dem_rows)]
+    files += [_write(os.path.join(out, m, "stress_strain.csv"), rows) for m, rows in paths.items()]
+    files.append(_write(os.path.join(out, "frames.csv"), frame_rows, FRAME_COLUMNS))
+    result = {"frames": len(dem_rows), "files": files, "dem": dem_rows, "paths": paths,
+              "status": {m: status.get(m, "followed every frame") for m in methods},
+              "uniform_strain": paths.get("uniform-strain"), "strains": strains, "contacts": frame_rows}
     result.update(_first_frame(first, law))
     files.append(_write_json(os.path.join(out, "first_frame.json"),
                              {"packing": result["packing"], "moduli": result["moduli"]}))
@@ -398,10 +432,10 @@ def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[
 
     keys = ("increment", "axial_strain", "stress_ratio", "volumetric_strain")
     curves = {name: {k: np.array([r[k] for r in rows]) for k in keys}
-              for name, rows in (("DEM", result["dem"]), ("uniform-strain", result["uniform_strain"]))}
+              for name, rows in (("DEM", result["dem"]), *result["paths"].items())}
     dim = result["packing"].get("dim", 3)
     figure = fig2_stress_strain(curves, os.path.join(out, "figures"), dim=dim,
-                                title="The DEM run (dashed) and uniform strain along its strain path (symbols)")
+                                title="The DEM run (dashed) and the hypotheses along its strain path")
     info = result["packing"]
     table1 = html_table(["particles", "contact pairs", "coordination number", "void ratio", "rattlers"],
                         [[info["n_particles"], info["n_contact_pairs"], info["coordination_number"],
@@ -410,14 +444,18 @@ def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[
     shown = [k for k in ("E_xx", "E_yy", "E_zz", "G_yz", "G_zx", "G_xy") if k in names]
     rows = [[method] + ([m["error"]] + [""] * (len(shown) - 1) if "error" in m else [m[k] / 1e6 for k in shown])
             for method, m in result["moduli"].items()]
-    last_dem, last_us = result["dem"][-1], result["uniform_strain"][-1]
+    last_dem = result["dem"][-1]
+    last = ", ".join(f"{rows[-1]['stress_ratio']:.4g} under {m}" + ("" if len(rows) == result["frames"] else
+                                                                   f" (at frame {len(rows) - 1}, where it failed)")
+                     for m, rows in result["paths"].items())
     parts = [f"<h1>granmech analyze-dem</h1><p>{html.escape(os.path.basename(particles))} and "
              f"{html.escape(os.path.basename(contacts))}: {result['frames']} frames, {law.name} law for the "
              f"uniform strain model.  At the last frame (axial strain {100 * last_dem['axial_strain']:.3g} %) the "
-             f"stress ratio is {last_dem['stress_ratio']:.4g} in the run and {last_us['stress_ratio']:.4g} under "
-             f"uniform strain; {100 * last_dem['sliding_fraction']:.3g} % of the run's contacts slide.</p>",
+             f"stress ratio is {last_dem['stress_ratio']:.4g} in the run, {last}; "
+             f"{100 * last_dem['sliding_fraction']:.3g} % of the run's contacts slide.</p>",
+             "<p>" + "; ".join(f"{html.escape(m)}: {html.escape(s)}" for m, s in result["status"].items()) + ".</p>",
              _pressure_sentence(result["contacts"]),
-             "<h2>Stress-strain path: the run and uniform strain along its strain</h2>", embed(figure[0]),
+             "<h2>Stress-strain path: the run and the hypotheses along its strain</h2>", embed(figure[0]),
              "<h2>The contact network, frame by frame</h2><p>rho of Eq. 23; fabric: the contact-normal "
              "fabric tensor's axial over lateral component; zeta (Eqs. 18-19) of the displacement field from "
              "the frame before; Lambda (Eq. 22) of the particle stresses (frames.csv).</p>",
@@ -432,4 +470,4 @@ def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[
     return [*figure, write_html(os.path.join(out, "report.html"), "granmech analyze-dem", parts)]
 
 
-__all__ = ["COLUMNS", "FRAME_COLUMNS", "analyze_dem", "displacement_between", "frame_contacts", "strain_increment"]
+__all__ = ["COLUMNS", "FRAME_COLUMNS", "PATH_METHODS", "analyze_dem", "displacement_between", "frame_contacts", "strain_increment"]
