@@ -450,7 +450,7 @@ def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[
                      for m, rows in result["paths"].items())
     parts = [f"<h1>granmech analyze-dem</h1><p>{html.escape(os.path.basename(particles))} and "
              f"{html.escape(os.path.basename(contacts))}: {result['frames']} frames, {law.name} law for the "
-             f"uniform strain model.  At the last frame (axial strain {100 * last_dem['axial_strain']:.3g} %) the "
+             f"hypotheses.  At the last frame (axial strain {100 * last_dem['axial_strain']:.3g} %) the "
              f"stress ratio is {last_dem['stress_ratio']:.4g} in the run, {last}; "
              f"{100 * last_dem['sliding_fraction']:.3g} % of the run's contacts slide.</p>",
              "<p>" + "; ".join(f"{html.escape(m)}: {html.escape(s)}" for m, s in result["status"].items()) + ".</p>",
