@@ -163,7 +163,7 @@ def test_the_first_frame_gives_what_reading_it_as_a_packing_gives(tmp_path):
     assert float(frames[0]["fabric_axial_over_lateral"]) == pytest.approx(1.0, abs=0.1)
     assert all(float(f["coordination_number"]) < 0.8 * info["coordination_number"] for f in frames[1:])
     report = (tmp_path / "report.html").read_text()
-    assert report.count("data:image/png;base64,") == 1 and "uniform strain" in report
+    assert report.count("data:image/png;base64,") == 1 and "under uniform-strain" in report
     assert (tmp_path / "figures" / "fig2_stress_strain.csv").exists()
 
 
@@ -265,3 +265,25 @@ def test_the_kinematic_hypotheses_follow_the_path_until_they_fail_and_say_where(
     rc, _, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", RUN / "contacts.dump",
                             "--methods", "simulation", "--out", tmp_path / "s", *HM, "--quiet")
     assert rc == 2 and err.count("\n") == 1 and "cannot follow a run's strain path" in err
+
+
+def test_a_series_of_one_file_per_frame_is_the_same_run(tmp_path, capsys):
+    """LAMMPS's ``dump ... run.*.dump`` writes one file per frame, the timestep for the
+    *: the pattern reads them in the order of their steps (not of their names: 100000
+    before 25000 as text) and gives the single file's analysis."""
+    for name in ("run", "contacts"):
+        text = (RUN / f"{name}.dump").read_text()
+        for block in text.split("ITEM: TIMESTEP\n")[1:]:
+            step = int(block.split("\n", 1)[0])
+            (tmp_path / f"{name}.{step}.dump").write_text("ITEM: TIMESTEP\n" + block)
+    rc, _, err = cli_result(capsys, "analyze-dem", str(tmp_path / "run.*.dump"), "--contacts",
+                            str(tmp_path / "contacts.*.dump"), "--out", tmp_path / "series", *HM, "--quiet")
+    assert rc == 0, err
+    rc, _, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", RUN / "contacts.dump",
+                            "--out", tmp_path / "single", *HM, "--quiet")
+    assert rc == 0, err
+    for table in ("stress_strain.csv", "frames.csv", "uniform-strain/stress_strain.csv"):
+        assert (tmp_path / "series" / table).read_text() == (tmp_path / "single" / table).read_text()
+    rc, _, err = cli_result(capsys, "analyze-dem", str(tmp_path / "nothing.*.dump"), "--contacts",
+                            RUN / "contacts.dump", "--out", tmp_path / "none", *HM, "--quiet")
+    assert rc == 2 and err.count("\n") == 1 and "no file matches" in err

@@ -184,7 +184,8 @@ def _analyze_dem_parser(sub) -> None:
     """``granmech analyze-dem``: a LAMMPS/LIGGGHTS run analysed the paper's way."""
     p = sub.add_parser("analyze-dem", help="a LAMMPS/LIGGGHTS run's stress-strain path from its dumps, beside the "
                        "uniform strain model driven along the same strain path")
-    p.add_argument("dump", help="the run's dump custom file (id, x y z, radius; many frames: docs/dem.md)")
+    p.add_argument("dump", help="the run's dump custom file (id, x y z, radius; many frames: docs/dem.md), or a "
+                   "quoted pattern of one file per frame, 'run.*.dump' (the * LAMMPS's timestep)")
     p.add_argument("--contacts", required=True, metavar="LOCAL_DUMP",
                    help="its dump local of compute pair/local, at the same steps, columns named id1 id2 fnx fny fnz "
                         "ftx fty ftz dx dy dz (dump_modify colname; docs/dem.md) (required)")

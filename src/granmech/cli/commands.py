@@ -347,8 +347,10 @@ def _cmd_analyze_dem(args) -> int:
     from ..runtime.folders import make_output_folder
     from ..study.dem_analysis import analyze_dem
 
-    _check_input_file(args.dump, "a LAMMPS dump custom file of the run")
-    _check_input_file(args.contacts, "a LAMMPS dump local file of the run's contacts")
+    for path, what in ((args.dump, "a LAMMPS dump custom file of the run"),
+                       (args.contacts, "a LAMMPS dump local file of the run's contacts")):
+        if "*" not in path:  # (a one-file-per-frame series, run.*.dump, is checked as it is read)
+            _check_input_file(path, what)
     law, _ = _law_from_args(args)
     make_output_folder(args.out, "--out")
     if args.pressure is not None:

@@ -99,8 +99,43 @@ def _frame_lines(path, starts, size, k):
     return _segment(path, starts[k][0], end, starts[k][1])
 
 
+def series_files(path) -> list:
+    """The files of a dump series: ``path`` itself, or, where it holds a ``*`` (LAMMPS's
+    one file per frame: ``dump ... run.*.dump`` writes the timestep there), every file it
+    matches, in the order of the numbers the ``*`` stands for."""
+    import glob
+    import os
+
+    path = os.fspath(path)
+    if "*" not in path:
+        return [path]
+    head, _, tail = path.partition("*")
+    numbered = []
+    for name in glob.glob(path):
+        middle = name[len(head):len(name) - len(tail)] if tail else name[len(head):]
+        if not middle.isdigit():
+            raise GranmechError(f"{name} matches {path} but its '*' is {middle!r}, not a timestep: give a pattern "
+                                "whose * is the number LAMMPS writes")
+        numbered.append((int(middle), name))
+    if not numbered:
+        raise GranmechError(f"no file matches {path}")
+    return [name for _, name in sorted(numbered)]
+
+
+def _frames_of(path, what: str) -> list:
+    """(file, frame starts, file size, index in the file, length units) of every frame of a
+    file or of a one-file-per-frame series (:func:`series_files`), in order."""
+    frames = []
+    for name in series_files(path):
+        starts, size = _starts(name, what)
+        units = _units_item(name, _segment(name, 0, starts[0][0], 1))
+        frames += [(name, starts, size, k, units) for k in range(len(starts))]
+    return frames
+
+
 def particle_frames(path, dimension: int | None = None) -> Iterator[ParticleFrame]:
-    """The frames of a ``dump custom`` file, in order, one at a time.
+    """The frames of a ``dump custom`` file (or of a one-file-per-frame series,
+    ``run.*.dump``: :func:`series_files`), in order, one at a time.
 
     Raises
     ------
@@ -109,16 +144,15 @@ def particle_frames(path, dimension: int | None = None) -> Iterator[ParticleFram
         :func:`granmech.io.lammps.read_dump`), timesteps that do not increase, or a frame
         whose atom ids are not the first frame's (particles are matched by id).
     """
-    starts, size = _starts(path, "dump (written by dump custom)")
-    count = len(starts)
-    units = _units_item(path, _segment(path, 0, starts[0][0], 1))
+    frames = _frames_of(path, "dump (written by dump custom)")
+    count = len(frames)
     first_ids, last_step = None, None
-    for k in range(count):
+    for k, (path, starts, size, at, units) in enumerate(frames):
         where = f" (frame {k} of {count})"
         step, ids, numbers, coords, radii, box, scaled, unwrapped, has_z = _read_frame(
-            path, _frame_lines(path, starts, size, k), where, units)
+            path, _frame_lines(path, starts, size, at), where, units)
         if last_step is not None and step <= last_step:
-            raise GranmechError(f"{path}:{starts[k][1]}: timestep {step} after {last_step}{where}: the frames are "
+            raise GranmechError(f"{path}:{starts[at][1]}: timestep {step} after {last_step}{where}: the frames are "
                                 "not in the order of the run (two runs appended to one file?)")
         dim = _dimension_of(coords if not scaled else box.origin + coords @ box.cell.T, box, has_z, dimension)
         packing = _packing(path, where, ids, numbers, coords, radii, box, scaled, unwrapped, dim)
@@ -130,14 +164,15 @@ def particle_frames(path, dimension: int | None = None) -> Iterator[ParticleFram
             new = np.setdiff1d(ids, first_ids)
             what = (f"atom {gone[0]} of the first frame is missing" if gone.size
                     else f"atom {new[0]} is not in the first frame")
-            raise GranmechError(f"{path}:{starts[k][1]}: {what}{where}: the particles are matched by id from frame "
+            raise GranmechError(f"{path}:{starts[at][1]}: {what}{where}: the particles are matched by id from frame "
                                 "to frame, and a run that deletes or inserts atoms cannot be")
         last_step = step
         yield ParticleFrame(k, step, ids, packing)
 
 
 def contact_frames(path, columns: dict | None = None, liggghts=None) -> Iterator[ContactFrame]:
-    """The frames of a ``dump local`` file of contacts, in order, one at a time.
+    """The frames of a ``dump local`` file of contacts (or of a series, ``contacts.*.dump``),
+    in order, one at a time.
 
     ``columns`` maps the roles of :data:`CONTACT_COLUMNS` to the dump's own column names
     (default: those names).  ``liggghts``: the keywords of a LIGGGHTS ``compute
@@ -151,12 +186,12 @@ def contact_frames(path, columns: dict | None = None, liggghts=None) -> Iterator
     if liggghts is not None:
         liggghts = _liggghts_layout(path, liggghts)
     names = {"ids": ("id:0", "id:1")} if liggghts is not None else {**CONTACT_COLUMNS, **(columns or {})}
-    starts, size = _starts(path, "dump local (written by dump local)")
-    count = len(starts)
+    frames = _frames_of(path, "dump local (written by dump local)")
+    count = len(frames)
     last_step = None
-    for k in range(count):
+    for k, (path, starts, size, at, _) in enumerate(frames):
         where = f" (frame {k} of {count})"
-        cursor = _Cursor(path, _frame_lines(path, starts, size, k), where)
+        cursor = _Cursor(path, _frame_lines(path, starts, size, at), where)
         cursor.item("TIMESTEP")
         number, text = cursor.next("the timestep")
         step = _whole(path, number, text, "the timestep")
@@ -274,4 +309,4 @@ def contact_stress(frame: ContactFrame) -> np.ndarray:
 
 
 __all__ = ["CONTACT_COLUMNS", "LIGGGHTS_KEYWORDS", "ContactFrame", "ParticleFrame", "contact_frames", "contact_stress",
-           "particle_frames"]
+           "particle_frames", "series_files"]
