@@ -51,6 +51,36 @@ def test_an_interrupt_inside_a_compiled_block_is_raised_when_it_ends(installed):
     assert reached == ["end of block"]
 
 
+def test_an_interrupt_while_an_increment_file_is_written_comes_after_the_file(installed, tmp_path, monkeypatch):
+    """The increment file is the commit point: a Ctrl-C inside its zip write (it had left a
+    half-open archive whose cleanup raised ValueError over the interrupt: exit 1 and a
+    traceback, caught by the random-moment test below) is raised once the file is whole
+    and in place."""
+    from granmech.mechanics.system import Increment, start_state
+    from granmech.runs.folder import load_state, save_state
+    from granmech.runs.loading import DriverState
+
+    res = generate(2, 40, hm_law(2), seed=1)
+    ss = start_state(res.packing, res.contacts, res.state)
+    d = ss.packing.dim
+    rec = Increment(ss.stress, np.zeros((d, d)), 0.0, 1.0, 0.0, 0.0, 0, 0.0, True, "")
+    real = np.savez_compressed
+
+    def interrupted(*args, **kwargs):
+        _sigint_self()
+        time.sleep(0.01)  # (the signal arrives in the middle of the write)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(np, "savez_compressed", interrupted)
+    path = str(tmp_path / "00000.npz")
+    with pytest.raises(KeyboardInterrupt):
+        save_state(path, ss, DriverState(), rec)
+    monkeypatch.setattr(np, "savez_compressed", real)
+    back, _ = load_state(path)
+    np.testing.assert_array_equal(back.packing.positions, ss.packing.positions)
+    assert not os.path.exists(path + ".tmp")
+
+
 def test_check_raises_a_noted_interrupt_at_once_and_nested_blocks_wait_for_the_outermost(installed):
     steps = []
     with pytest.raises(KeyboardInterrupt):

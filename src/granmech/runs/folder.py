@@ -17,6 +17,7 @@ from ..analysis import contact_states
 from .config import RunConfig
 from ..contacts import ContactSet, contact_geometry
 from ..errors import GranmechError
+from ..runtime.interrupts import compiled
 from ..laws.base import ContactState
 from .loading import DriverState
 from ..mechanics.kinematics import macro_basis
@@ -64,9 +65,13 @@ def save_state(path: str, ss: SystemState, ds: DriverState, rec: Increment) -> N
     if rec.rotation is not None:
         arrays["increment_rotation"] = rec.rotation
     tmp = path + ".tmp"
-    with open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
-    os.replace(tmp, path)
+    # the commit point of an increment, whole or not at all: a Ctrl-C while it is written
+    # (inside zipfile, it left a half-open archive whose cleanup raised ValueError over the
+    # interrupt: exit 1 and a traceback) is raised once the file is in place
+    with compiled():
+        with open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+        os.replace(tmp, path)
 
 
 def load_state(path: str) -> tuple[SystemState, DriverState]:
