@@ -20,5 +20,8 @@ def test_the_docs_build_without_a_warning_and_document_the_api(tmp_path):
                  "granmech.mechanics.moduli.ModuliResult.E", "granmech.engines.newton.IncrementSolver"):
         assert f'id="{name}"' in api, name
     assert "Eq. 8" in api  # (the paper's equation numbers come along)
-    for page in ("conventions", "configuration", "formats", "hypotheses", "sweep"):
+    for page in ("conventions", "configuration", "formats", "hypotheses", "sweep", "dem"):
         assert (tmp_path / f"{page}.html").exists(), page
+    # the DEM page's figure, drawn from the committed LAMMPS run at build time
+    assert "dem-1.png" in (tmp_path / "dem.html").read_text(encoding="utf-8")
+    assert (tmp_path / "_images" / "dem-1.png").stat().st_size > 10_000
