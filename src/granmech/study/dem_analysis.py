@@ -169,18 +169,19 @@ def frame_contacts(pf, cf):
     return cs, -(cf.normal_force + cf.tangential_force)[:, :d]
 
 
-def _lambda_stats(pf, cf, stress: np.ndarray) -> dict:
-    """Lambda of Eq. 22 over the force-carrying particles of a frame (the standard
-    deviation of each component) and Eq. 21's check: the volume-weighted mean of the
+def _lambda_stats(pf, contacts, stress: np.ndarray) -> dict:
+    """Lambda of Eq. 22 over the force-carrying particles of a frame (``contacts``: its
+    :func:`frame_contacts`, None where it has none; the standard deviation of each
+    component) and Eq. 21's check: the volume-weighted mean of the
     particle stresses (Eq. 20) against the frame's stress, relative to its largest."""
     from ..analysis import force_carrying, stress_deviation
     from ..mechanics.assembly import particle_stress
 
     d = pf.packing.dim
     keys = [f"lambda_{'xyz'[a]}{'xyz'[b]}_std" for a, b in LAMBDA_COMPONENTS]
-    if len(cf.id1) == 0:
+    if contacts is None:
         return {**{k: float("nan") for k in keys}, "particle_stress_mean_difference": float("nan")}
-    cs, force = frame_contacts(pf, cf)
+    cs, force = contacts
     pk = pf.packing
     ps = particle_stress(cs, force, pk.particle_volumes, pk.void_ratio)
     mean = np.einsum("n,nab->ab", pk.particle_volumes * (1.0 + pk.void_ratio), ps) / pk.volume
@@ -203,20 +204,21 @@ def _zeta_stats(before, after) -> dict:
     return {"zeta_mean": float(z.mean()), "zeta_std": float(z.std())}
 
 
-def _frame_row(pf, cf, mu: float) -> dict:
-    """The contact network of a frame: contacts, coordination number, the fabric's axial
-    over lateral component (Fig. 3b's anisotropy), rho of Eq. 23 (mean, standard
-    deviation, interquartile range) and the share of contacts in tension (damping)."""
+def _frame_row(pf, contacts, mu: float) -> dict:
+    """The contact network of a frame (``contacts``: its :func:`frame_contacts`, None
+    where it has none): contacts, coordination number, the fabric's axial over lateral
+    component (Fig. 3b's anisotropy), rho of Eq. 23 (mean, standard deviation,
+    interquartile range) and the share of contacts in tension (damping)."""
     from ..analysis import contact_force_ratio, fabric_tensor
 
     d = pf.packing.dim
-    c = len(cf.id1)
+    c = 0 if contacts is None else contacts[0].n_contacts
     row = {"increment": pf.index, "timestep": pf.timestep, "contacts": c,
            "coordination_number": 2.0 * c / pf.packing.n_particles}
-    if c == 0:
+    if contacts is None:
         return {**row, **{k: float("nan") for k in FRAME_COLUMNS[4:9]}}
-    unit = -cf.separation[:, :d] / np.linalg.norm(cf.separation[:, :d], axis=1)[:, None]  # from atom 1 to 2
-    force = -(cf.normal_force + cf.tangential_force)[:, :d]  # on atom 2 (granmech's convention)
+    cs, force = contacts  # (normals from atom 1 to 2; the forces on atom 2: granmech's convention)
+    unit = cs.normal
     fn = np.einsum("ca,ca->c", force, unit)
     rho = contact_force_ratio(unit, fn, force - fn[:, None] * unit, mu if np.isfinite(mu) else None)
     ok = rho[np.isfinite(rho)]
@@ -341,7 +343,9 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
     for pf, cf in itertools.zip_longest(particle_frames(particles), contact_frames(contacts, columns, liggghts)):
         _check_frames(pf, cf, particles, contacts, len(dem_rows))
         d = pf.packing.dim
-        stress = contact_stress(cf)[:d, :d]
+        full_stress = contact_stress(cf)
+        stress = full_stress[:d, :d]
+        contacts_k = frame_contacts(pf, cf) if len(cf.id1) else None
         fn = np.linalg.norm(cf.normal_force, axis=1)
         ft = np.linalg.norm(cf.tangential_force, axis=1)
         sliding = float(np.mean(ft >= mu * fn * (1 - SLIDING_TOLERANCE))) if fn.size and np.isfinite(mu) else 0.0
@@ -360,9 +364,9 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
                 if why is not None:
                     status[m] = why
         lost = float(len(first_pairs - pairs)) / max(len(first_pairs), 1)
-        frame_rows.append({**_frame_row(pf, cf, mu), **_zeta_stats(previous, pf.packing),
-                           **_lambda_stats(pf, cf, stress),
-                           "pressure_difference": _pressure_difference(pressure, pf.timestep, contact_stress(cf))})
+        frame_rows.append({**_frame_row(pf, contacts_k, mu), **_zeta_stats(previous, pf.packing),
+                           **_lambda_stats(pf, contacts_k, stress),
+                           "pressure_difference": _pressure_difference(pressure, pf.timestep, full_stress)})
         previous, cell_before = pf.packing, pf.packing.cell
         dem_rows.append(_row(pf.index, pf.timestep, stress, strain, sliding, lost))
         strains.append(strain)
