@@ -56,8 +56,7 @@ def _packing_spec(preset, given: dict, law, name):
 
     pre = get_preset(str(preset).upper()) if preset is not None else None
     if pre is not None:
-        spec = {"dim": pre.dim, "n": pre.n_particles, "diameter": pre.diameter, "size_ratio": pre.size_ratio,
-                "small_fraction": pre.small_fraction, "pressure": pre.pressure, "polydispersity": pre.polydispersity}
+        spec = pre.spec()
         law = law if law is not None else pre.geometry_law()
     else:
         needed = ("n", "dim", "diameter", "pressure") + (("law",) if law is None else ())

@@ -515,10 +515,7 @@ def _generated_packing(given: dict, values: dict, seed):
         raise _bad(_where("contact_tolerance", values), "only with base.packing (a generated packing's "
                    "contacts are its own)")
     preset = get_preset(given["preset"]) if "preset" in given else None
-    spec = {} if preset is None else {
-        "dim": preset.dim, "n": preset.n_particles, "diameter": preset.diameter, "size_ratio": preset.size_ratio,
-        "small_fraction": preset.small_fraction, "pressure": preset.pressure, "protocol": preset.protocol,
-        "polydispersity": getattr(preset, "polydispersity", 0.0)}
+    spec = {} if preset is None else preset.spec()
     spec.update({k: given[k] for k in GENERATION_KEYS if k in given and k not in ("preset", "seed")})
     for name in ("dim", "n", "diameter", "pressure"):
         if name not in spec:

@@ -73,6 +73,14 @@ class Preset:
         return make_radii(n or self.n_particles, self.dim, self.diameter, self.size_ratio, self.small_fraction,
                           self.polydispersity, rng=np.random.default_rng(seed) if self.polydispersity else None)
 
+    def spec(self) -> dict:
+        """The preset's generation values by the keys of ``granmech pack`` and of a sweep's
+        ``[base]``: dim, n, diameter (m), size_ratio, small_fraction, pressure (Pa),
+        protocol, polydispersity."""
+        return {"dim": self.dim, "n": self.n_particles, "diameter": self.diameter, "size_ratio": self.size_ratio,
+                "small_fraction": self.small_fraction, "pressure": self.pressure, "protocol": self.protocol,
+                "polydispersity": self.polydispersity}
+
     def geometry_law(self):
         """The law the preset's packing is generated with under the frictional protocol."""
         from ..laws import make_law
