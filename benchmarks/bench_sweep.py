@@ -75,7 +75,7 @@ folder = "trivial"
 def _cluster_start(workers: int) -> float:
     """Seconds to start (and have ready) the local cluster of a sweep on ``workers``
     processes (granmech.ensembles.sweep.DaskBackend's, started the same way)."""
-    from granmech.ensembles.tasks import DaskBackend
+    from granmech.runtime.backends import DaskBackend
 
     t0 = time.perf_counter()
     client, cluster = DaskBackend(workers=workers)._client()
@@ -92,7 +92,8 @@ def _records(folder: str) -> list[dict]:
 
 
 def bench_efficiency(tmp: str, workers: int, n: int, pressures: list, seeds: list) -> dict:
-    from granmech.ensembles.tasks import DaskBackend, run_case
+    from granmech.runtime.backends import DaskBackend
+    from granmech.ensembles.tasks import run_case
     from granmech.ensembles.sweep_file import load_sweep
     from granmech.ensembles.sweep import run_sweep
 
@@ -142,7 +143,7 @@ def _children_cpu() -> float:
 
 def _trivial_sweep(tmp: str, name: str, count: int, workers: int) -> tuple[float, float, int]:
     """(wall time, the cases' own time, failures) of a sweep of ``count`` trivial cases."""
-    from granmech.ensembles.tasks import DaskBackend
+    from granmech.runtime.backends import DaskBackend
     from granmech.ensembles.sweep_file import load_sweep
     from granmech.ensembles.sweep import run_sweep
 

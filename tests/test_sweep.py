@@ -24,8 +24,11 @@ import pytest
 from conftest import cli_result
 from granmech.ensembles import sweep as sweep_module
 from granmech.ensembles import tasks
+from granmech.runtime import backends
 from granmech.errors import GranmechError
-from granmech.ensembles.tasks import DaskBackend, SerialBackend, lost_result, run_case
+from granmech.ensembles.tasks import lost_result
+from granmech.runtime.backends import DaskBackend, SerialBackend
+from granmech.ensembles.tasks import run_case
 from granmech.ensembles.sweep import describe_sweep_schema, run_sweep
 from granmech.ensembles.statistics import fit_power_law, mean_ci95, summarize
 from granmech.ensembles.sweep_file import load_sweep
@@ -71,12 +74,12 @@ class CountingBackend(SerialBackend):
         self.stop_after = stop_after
         self.lose = set(lose)
 
-    def map_unordered(self, fn, tasks):
+    def map_unordered(self, fn, tasks, lost=None):
         self.tasks += len(tasks)
         for done, task in enumerate(tasks):
             if self.stop_after is not None and done == self.stop_after:
                 raise KeyboardInterrupt
-            yield done, lost_result(RuntimeError("worker died")) if done in self.lose else fn(task)
+            yield done, lost(RuntimeError("worker died")) if done in self.lose else fn(task)
 
 
 # ---------------------------------------------------------------- Dask = serial
@@ -243,7 +246,7 @@ def test_a_failing_case_is_recorded_and_not_fatal(tmp_path, capsys, monkeypatch)
     text = _grid(pressures="[17.25e3]", seeds="[0]").replace("pressure = [17.25e3]", "pressure = [17.25e3]\n"
                                                              "n = [36, 3]").replace("n = 36\n", "")
     path = _write(tmp_path, text)
-    monkeypatch.setattr(tasks, "DaskBackend", lambda *args: SerialBackend())
+    monkeypatch.setattr(backends, "DaskBackend", lambda *args: SerialBackend())
     rc, out, err = cli_result(capsys, "sweep", path, "--quiet")
     assert rc == 1
     assert err.count("\n") == 1 and err.startswith("granmech: error: 1 of 2 cases failed (first: 3 particles are "

@@ -472,7 +472,7 @@ def sweep(path: str, *, workers: int | None = None, scheduler: str | None = None
     sweep folder's ``dask.log``, never to stderr."""
     from .ensembles.sweep import run_sweep
     from .ensembles.sweep_file import load_sweep
-    from .ensembles.tasks import DaskBackend
+    from .runtime.backends import DaskBackend
 
     backend = DaskBackend(scheduler, workers)
     spec = load_sweep(os.fspath(path))

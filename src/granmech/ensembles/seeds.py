@@ -3,9 +3,9 @@
 One packing is one draw: a verdict that another seed turns over says more about that
 packing than about the paper.  :func:`reproduce_seeds` runs the whole study
 (:func:`granmech.study.reproduce.reproduce`) once per seed, each into ``DIR/seed<k>/`` with its
-own report, on the sweep's backends (:class:`granmech.ensembles.sweep.DaskBackend`: a
+own report, on the sweep's backends (:class:`granmech.runtime.backends.DaskBackend`: a
 ``LocalCluster`` of ``--workers`` processes by default, or the scheduler at
-``--scheduler``; :class:`~granmech.ensembles.tasks.SerialBackend` for one worker), and writes
+``--scheduler``; :class:`~granmech.runtime.backends.SerialBackend` for one worker), and writes
 
 * ``DIR/ensemble.csv`` -- per statement: the verdict of each seed, their frequencies,
   the deciding figure's mean and 95 % interval over the seeds (Student t,
@@ -38,6 +38,7 @@ import numpy as np
 
 from ..errors import GranmechError, require
 from ..runtime.interrupts import raise_if_interrupt
+from .tasks import lost_result
 
 #: share of the seeds that must agree for an ensemble verdict
 AGREEMENT = 0.8
@@ -90,7 +91,7 @@ def _backend(workers: int | None, scheduler: str | None, out: str):
     (a local cluster of ``workers``, default the usable cores, at most one per core:
     :mod:`granmech.runtime.parallel`; or ``scheduler``), Dask's warnings recorded in
     ``out/dask.log``."""
-    from .tasks import DaskBackend, SerialBackend
+    from ..runtime.backends import DaskBackend, SerialBackend
 
     if scheduler is None and workers == 1:
         return SerialBackend()
@@ -245,7 +246,7 @@ def _ensemble(out: str, seeds: list[int], quick: bool, particles: int | None, en
         backend = _backend(workers, scheduler, out)
         say(f"{len(summaries)} of {len(seeds)} seeds kept; running {len(tasks)} on {backend.workers} worker(s)", 0.0)
         failed = {}
-        for k, (_, result) in enumerate(backend.map_unordered(_seed_task, tasks), start=1):
+        for k, (_, result) in enumerate(backend.map_unordered(_seed_task, tasks, lost_result), start=1):
             seed = result.get("seed")
             if result["status"] != "ok":
                 failed[seed] = result.get("error", "")
@@ -491,7 +492,7 @@ def paper_z(out: str, seeds: list[int], quick: bool = False, particles: int | No
                               "packing": letter, "value": float(value), "resume": again, "overwrite": replace_it})
     if tasks:
         backend = _backend(workers, scheduler, out)
-        for k, (_, result) in enumerate(backend.map_unordered(_z_task, tasks), start=1):
+        for k, (_, result) in enumerate(backend.map_unordered(_z_task, tasks, lost_result), start=1):
             if result.get("status") == "lost":  # the worker died: not the point's failure, rerun it
                 raise GranmechError(f"a task of the Z study did not come back ({result.get('error', '')}); rerun "
                                     "with --resume")

@@ -14,9 +14,10 @@ The parts, each usable alone:
   case's full configuration (a JSON-able dict) before anything runs;
 * :func:`run_case` -- the task: a pure function of one case's configuration that never
   raises (a failure is returned as data with its one-line message);
-* :class:`SerialBackend` (in this process, one case after another) and
-  :class:`DaskBackend` (a ``LocalCluster`` of processes, or a scheduler's address), each
-  with one method ``map_unordered(fn, tasks)``; Dask is imported only inside the latter;
+* the backends of :mod:`granmech.runtime.backends`: :class:`SerialBackend` (in this
+  process, one case after another) and :class:`DaskBackend` (a ``LocalCluster`` of
+  processes, or a scheduler's address), each with one method ``map_unordered(fn, tasks,
+  lost)``; Dask is imported only inside the latter;
 * :func:`run_sweep` -- the bookkeeping: one JSON file per finished case, written
   atomically (the commit point; ``resume`` skips it), then the tables and figures
   rebuilt from those files;
@@ -39,7 +40,8 @@ from ..runtime.csvfiles import write_rows
 from ..errors import GranmechError
 from ..runtime.locking import folder_lock
 from .sweep_file import BASE_KEYS, OUTPUT_KEYS, Sweep
-from .tasks import SerialBackend, run_case
+from ..runtime.backends import SerialBackend
+from .tasks import lost_result, run_case
 from .statistics import _is_number, fit_power_law, summarize
 
 
@@ -166,7 +168,7 @@ def _run_sweep(sweep: Sweep, backend, resume: bool, progress) -> SweepOutcome:
     failed = sum(1 for c in sweep.cases if records.get(c.id, {}).get("status") == "error")
     total, computed = len(sweep.cases), 0
     try:
-        for index, result in backend.map_unordered(run_case, [case.task for case in todo]):
+        for index, result in backend.map_unordered(run_case, [case.task for case in todo], lost_result):
             case = todo[index]
             record = {"case": case.id, "coordinates": case.coordinates, "config": case.config, **result}
             _atomic_json(os.path.join(cases_dir, f"{case.id}.json"), record)
