@@ -102,6 +102,23 @@ def test_direct_csr_assembly_equals_coo_assembly(packing, case):
         assert np.abs(asm.coupling_t - ref_eq_t).max() <= 1e-14 * np.abs(ref_eq_t).max()
 
 
+@pytest.mark.parametrize("case", ["bonded", "general"])
+def test_the_macroscopic_assembly_alone_is_the_full_ones_macroscopic_blocks(packing, case):
+    """particles=False (uniform strain: no particle dof free) assembles the same K_ee and
+    C (bit for bit) and leaves K_qq and K_qe without an entry."""
+    pk, cs, st = packing
+    kn, kt = BONDED.stiffness(st, cs, pk.radii)
+    kmat = contact_stiffness_matrices(kn, kt, cs.normal)
+    if case == "general":
+        kmat = kmat + 0.1 * np.abs(kmat).max() * np.random.default_rng(3).standard_normal(kmat.shape)
+    full, macro = assemble(cs, kmat, pk.volume), assemble(cs, kmat, pk.volume, particles=False)
+    assert np.array_equal(full.macro, macro.macro) and np.array_equal(full.tensor, macro.tensor)
+    assert macro.symmetric == full.symmetric == (case == "bonded")
+    assert macro.particle.shape == full.particle.shape and macro.particle.nnz == 0
+    assert macro.coupling.shape == full.coupling.shape and not np.any(macro.coupling)
+    assert macro.coupling_eq_t.shape == full.coupling_eq_t.shape and not np.any(macro.coupling_eq_t)
+
+
 def _particle_blocks_of(kqq, n: int, nd: int, every: int) -> sp.csr_matrix:
     """Random symmetric nd x nd diagonal blocks on every ``every``-th particle (like the
     local mechanism stabiliser), of the scale of K."""

@@ -320,7 +320,8 @@ class IncrementSolver:
         # frictional increments (for bonded contacts, whose tangent never changes, the
         # tangent's own diagonal), its macroscopic block the moduli of the load
         k_elastic = self._tangent(st0, cs, radii, False)[2]
-        elastic = assemble(cs, k_elastic, vol, self._couple_k(inc, st0)) if frictional else None
+        elastic = (assemble(cs, k_elastic, vol, self._couple_k(inc, st0), particles=inc.free_q.size > 0)
+                   if frictional else None)
         macro_diag = np.diag(elastic.macro if frictional else
                              macro_stiffness(stiffness_tensor(cs.branch, k_elastic, vol), vol))
         # the control increment in stress units (Pa): stress components as they are,
@@ -472,7 +473,7 @@ class IncrementSolver:
         search's result, None for a mechanism (damp more), or the record of a failure."""
         cs = inc.ss.contacts
         asm = assemble(cs, self.law.increment_tangent(inc.st0, cs, inc.radii, cur.approach, cap=cap), inc.vol,
-                       self._couple_k(inc, cur.state))
+                       self._couple_k(inc, cur.state), particles=free_q.size > 0)
         if self.geometric and not np.isfinite(inc.mu):  # (frictional: in the exact tangent only)
             asm = self._with_geometric(asm, cs, cur.state)
         on = (lambda metric, free: None if metric is None else metric[free])  # the metric on free dofs
@@ -496,7 +497,8 @@ class IncrementSolver:
     def _exact_newton(self, evaluate, st0, cs, radii, vol, cur, q, e, free_q, free_e, damping,
                       metric_q, metric_e, translation, reach_q, reach_e, couples=None, fields=None):
         """One full Newton step with the exact tangent; ``(q, e, iterate)`` or None."""
-        asm = assemble(cs, self.law.increment_tangent(st0, cs, radii, cur.approach), vol, couples)
+        asm = assemble(cs, self.law.increment_tangent(st0, cs, radii, cur.approach), vol, couples,
+                       particles=free_q.size > 0)
         if self.geometric:
             asm = self._with_geometric(asm, cs, cur.state)
         try:

@@ -192,7 +192,7 @@ class Assembly:
 
 
 def assemble(contacts: ContactSet, contact_stiffness: np.ndarray, volume: float,
-             rotational_stiffness: np.ndarray | None = None) -> Assembly:
+             rotational_stiffness: np.ndarray | None = None, particles: bool = True) -> Assembly:
     """Assemble ``B^T K B`` (Eqs. 32-33 linearised) straight into CSR.
 
     Every contact adds the four nd x nd blocks (i,i), (i,j), (j,i), (j,j) of its
@@ -210,6 +210,11 @@ def assemble(contacts: ContactSet, contact_stiffness: np.ndarray, volume: float,
     volume : float
     rotational_stiffness : ndarray, shape (C, rot, rot), optional
         G_ij of Eq. 6 acting on the relative rotation w_i - w_j (Eq. 2).
+    particles : bool
+        False where no particle dof is free (uniform strain, every particle on the
+        affine field): K_qq and K_qe are then left empty (no entry, all zero) and only
+        the macroscopic blocks are assembled -- on a million particles K_qq alone would
+        take gigabytes.
     """
     n, d = contacts.n_particles, contacts.dim
     rot = rotation_dofs(d)
@@ -221,16 +226,21 @@ def assemble(contacts: ContactSet, contact_stiffness: np.ndarray, volume: float,
         contacts, contact_stiffness = contacts.subset(carries), contact_stiffness[carries]
         if rotational_stiffness is not None:
             rotational_stiffness = rotational_stiffness[carries]
+    tensor = stiffness_tensor(contacts.branch, contact_stiffness, volume)
+    symmetric = np.array_equal(contact_stiffness, contact_stiffness.transpose(0, 2, 1))
+    if not particles:
+        size, m = n * nd, macro_basis(d)[0].shape[0]
+        empty = np.broadcast_to(np.zeros(1), (size, m))
+        return Assembly(sp.csr_matrix((size, size)), empty, macro_stiffness(tensor, volume), tensor,
+                        None if symmetric else empty)
     b_i, b_j = particle_operators(contacts.contact_vector_i, contacts.contact_vector_j)
     kqq = block_matrix(contacts.i, contacts.j, n, nd, lambda part: _local_blocks(
         b_i[part], b_j[part], contact_stiffness[part],
         None if rotational_stiffness is None else rotational_stiffness[part], d))
     be = macro_operator(contacts.branch)  # (C, d, m)
     kqe = _coupling(contacts.i, contacts.j, b_i, b_j, contact_stiffness, be, n)
-    symmetric = np.array_equal(contact_stiffness, contact_stiffness.transpose(0, 2, 1))
     keq_t = None if symmetric else _coupling(contacts.i, contacts.j, b_i, b_j,
                                              contact_stiffness.transpose(0, 2, 1), be, n)
-    tensor = stiffness_tensor(contacts.branch, contact_stiffness, volume)
     return Assembly(kqq, kqe, macro_stiffness(tensor, volume), tensor, keq_t)
 
 
