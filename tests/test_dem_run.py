@@ -186,3 +186,72 @@ def test_a_liggghts_layout_without_the_needed_keywords_is_refused(tmp_path):
     assert "needs the keywords pos, id and force" in _error(contact_frames(path, liggghts=["pos", "force"]))
     assert "history" in _error(contact_frames(path, liggghts=["pos", "id", "force", "history"]))
     assert "make 15" in _error(contact_frames(path, liggghts=["pos", "id", "force", "torque"]))
+
+
+def _frames_both_ways(monkeypatch, read):
+    """``read()`` as it is (rows parsed in bulk, in chunks of whole lines), with chunks of
+    997 bytes (lines cut everywhere), and line by line (the bulk reader refused)."""
+    import granmech.io.dem_run as dem_run
+    import granmech.io.lammps as lammps
+
+    bulk = list(read())
+    with monkeypatch.context() as m:
+        m.setattr(lammps, "_CHUNK", 997)
+        small = list(read())
+    with monkeypatch.context() as m:
+        m.setattr(lammps, "_bulk_rows", lambda *a, **k: None)
+        m.setattr(dem_run, "_bulk_rows", lambda *a, **k: None)
+        lines = list(read())
+    return bulk, small, lines
+
+
+def test_rows_parsed_in_bulk_are_the_rows_parsed_line_by_line(monkeypatch):
+    """The bulk reader (numpy's loadtxt over chunks of lines: a 10^6-particle frame
+    without a Python object per value) gives the line-by-line reader's frames bit for
+    bit, whatever the chunks; and the frames start where a line-by-line scan finds them."""
+    from granmech.io import lammps
+
+    for bulk, small, lines in (_frames_both_ways(monkeypatch, lambda: particle_frames(RUN / "run.dump")),
+                               _frames_both_ways(monkeypatch, lambda: contact_frames(RUN / "contacts.dump"))):
+        assert len(bulk) == len(small) == len(lines) == 10
+        for a, b, c in zip(bulk, small, lines):
+            for field in ("ids", "id1", "id2", "normal_force", "tangential_force", "separation"):
+                if hasattr(a, field):
+                    assert np.array_equal(getattr(a, field), getattr(b, field))
+                    assert np.array_equal(getattr(a, field), getattr(c, field))
+            if hasattr(a, "packing"):
+                for x in (b, c):
+                    assert np.array_equal(a.packing.positions, x.packing.positions)
+                    assert np.array_equal(a.packing.radii, x.packing.radii)
+                    assert np.array_equal(a.packing.cell, x.packing.cell)
+    raw = (RUN / "contacts.dump").read_bytes().split(b"\n")
+    offsets = np.cumsum([0] + [len(line) + 1 for line in raw[:-1]])
+    expected = [(int(offsets[k]), k + 1) for k, line in enumerate(raw) if line.startswith(b"ITEM: TIMESTEP")]
+    with monkeypatch.context() as m:
+        m.setattr(lammps, "_CHUNK", 997)
+        assert lammps._frame_starts(RUN / "contacts.dump") == (expected, (RUN / "contacts.dump").stat().st_size)
+    assert lammps._frame_starts(RUN / "contacts.dump")[0] == expected
+
+
+@pytest.mark.parametrize("edit, expected", [
+    (lambda rows: rows[:40] + [""] + rows[40:], "an entry of 0 values"),
+    (lambda rows: rows[:40] + ["# a comment"] + rows[40:], "an entry of 3 values"),
+    (lambda rows: rows[:40] + [rows[40] + " 1.0"] + rows[41:], "an entry of 15 values"),
+    (lambda rows: rows[:40] + [" ".join(["41", "55.5", *rows[40].split()[2:]])] + rows[41:], "not a whole number"),
+    (lambda rows: rows[:-1] + [rows[-1], "1 2 3"], "more lines than the"),
+])
+def test_a_contact_frame_with_a_line_out_of_place_is_refused_at_that_line(tmp_path, edit, expected):
+    """A blank line, a comment, a line too long, an id that is not whole, or one line too
+    many among a frame's entries: refused in one line (the bulk reader hands such a frame
+    to the line-by-line one, which names the line)."""
+    text = (RUN / "contacts.dump").read_text()
+    frames = text.split("ITEM: TIMESTEP\n")
+    head, rows = frames[2].split("ITEM: ENTRIES")[0], frames[2].split("\n")
+    start = next(k for k, r in enumerate(rows) if r.startswith("ITEM: ENTRIES")) + 1
+    rows = rows[:start] + edit(rows[start:-1]) + [""]
+    frames[2] = "\n".join(rows)
+    path = tmp_path / "contacts.dump"
+    path.write_text("ITEM: TIMESTEP\n".join(frames))
+    message = _error(contact_frames(path))
+    assert expected in message and "frame 1 of 10" in message and "\n" not in message
+    assert head  # (the frame's items were kept)

@@ -41,7 +41,7 @@ import numpy as np
 
 from ..errors import GranmechError
 from ..packing import Packing
-from .lammps import _Cursor, _frame_starts, _read_box, _read_frame, _segment, _units_item
+from .lammps import _Cursor, _bulk_rows, _frame_starts, _head_lines, _plain_tail, _read_box, _read_frame_at, _segment, _units_item
 from .lammps_box import _dimension_of, _packing, _whole
 
 #: the columns of a contact dump, by role: LAMMPS names them with dump_modify colname
@@ -149,8 +149,8 @@ def particle_frames(path, dimension: int | None = None) -> Iterator[ParticleFram
     first_ids, last_step = None, None
     for k, (path, starts, size, at, units) in enumerate(frames):
         where = f" (frame {k} of {count})"
-        step, ids, numbers, coords, radii, box, scaled, unwrapped, has_z = _read_frame(
-            path, _frame_lines(path, starts, size, at), where, units)
+        step, ids, numbers, coords, radii, box, scaled, unwrapped, has_z = _read_frame_at(
+            path, starts[at][0], starts[at + 1][0] if at + 1 < len(starts) else size, starts[at][1], where, units)
         if last_step is not None and step <= last_step:
             raise GranmechError(f"{path}:{starts[at][1]}: timestep {step} after {last_step}{where}: the frames are "
                                 "not in the order of the run (two runs appended to one file?)")
@@ -191,39 +191,28 @@ def contact_frames(path, columns: dict | None = None, liggghts=None) -> Iterator
     last_step = None
     for k, (path, starts, size, at, _) in enumerate(frames):
         where = f" (frame {k} of {count})"
-        cursor = _Cursor(path, _frame_lines(path, starts, size, at), where)
-        cursor.item("TIMESTEP")
-        number, text = cursor.next("the timestep")
-        step = _whole(path, number, text, "the timestep")
-        if last_step is not None and step <= last_step:
-            raise GranmechError(f"{path}:{number}: timestep {step} after {last_step}{where}: the frames are not in "
-                                "the order of the run")
-        cursor.item("NUMBER OF ENTRIES")
-        number, text = cursor.next("the number of entries")
-        n = _whole(path, number, text, "the number of entries", minimum=0)
-        box = _read_box(cursor)
-        number, rest = cursor.item("ENTRIES")
-        found = rest.split()
-        if liggghts is not None:
-            found = _liggghts_names(path, number, found, liggghts, where)
+        start, end, first = starts[at][0], starts[at + 1][0] if at + 1 < len(starts) else size, starts[at][1]
+        head = _head_lines(path, start, end, first, "ENTRIES")
+        cursor = _Cursor(path, head[0] if head is not None else _segment(path, start, end, first), where)
+        step, n, box, number, found = _contact_head(cursor, last_step, where, liggghts)
         index = {name: c for c, name in enumerate(found)}
         missing = [c for role in names.values() for c in role if c not in index]
         if missing:
             raise GranmechError(f"{path}:{number}: no column {missing[0]!r} in ITEM: ENTRIES ({' '.join(found)[:100]})"
                                 f"{where}; name the columns with dump_modify colname: "
                                 f"{' '.join(c for role in names.values() for c in role)} (docs/dem.md)")
-        rows = [text for _, text in cursor.lines[cursor.k:cursor.k + n]]
-        if len(rows) < n or any(r.startswith("ITEM:") for r in rows):
-            last = cursor.lines[-1][0] if cursor.lines else number
-            raise GranmechError(f"{path}:{last}: the frame ends before its {n} entries{where}; the file is "
-                                "truncated (a run stopped while writing it?)")
-        try:
-            table = np.array([r.split() for r in rows], dtype=float).reshape(n, len(found))
-        except ValueError:
-            raise GranmechError(f"{path}:{number + 1}-{number + n}: an entry is not {len(found)} numbers{where}") \
-                from None
+        used = sorted({index[c] for role in names.values() for c in role} if liggghts is None else
+                      {c for name, c in index.items() if ":" in name})  # (LIGGGHTS: every role's columns)
+        bulk = _bulk_rows(path, head[1], end, n, len(found), used) if head is not None else None
+        if bulk is not None and _plain_tail(path, bulk[1], first):
+            table = bulk[0]
+        else:  # (line by line: it says which line is wrong)
+            cursor = _Cursor(path, _segment(path, start, end, first), where)
+            _contact_head(cursor, last_step, where, liggghts)
+            table = _contact_rows(path, cursor, number, n, len(found), where)[:, used]
         if not np.all(np.isfinite(table)):
             raise GranmechError(f"{path}: NaN or infinite value among the entries{where}")
+        index = {name: used.index(c) for name, c in index.items() if c in used}
 
         def cols(role):
             return table[:, [index[c] for c in names[role]]]
@@ -238,10 +227,58 @@ def contact_frames(path, columns: dict | None = None, liggghts=None) -> Iterator
         touching = np.any(fn != 0, axis=1) | np.any(ft != 0, axis=1)
         if liggghts is None:  # (LAMMPS: a touching pair has a separation; LIGGGHTS gives every pair's positions)
             touching |= np.any(sep != 0, axis=1)
-        ids = cols("ids").astype(np.int64)[touching]
+        ids = cols("ids")
+        if not (np.all(ids == np.rint(ids)) and np.abs(ids).max(initial=0) < 2.0 ** 53):
+            raise GranmechError(f"{path}: an atom id of the entries is not a whole number{where}")
+        ids = ids[touching].astype(np.int64)
         last_step = step
         yield ContactFrame(k, step, ids[:, 0], ids[:, 1], fn[touching], ft[touching], sep[touching],
                            abs(float(np.linalg.det(box.cell))), n)
+
+
+def _contact_head(cursor, last_step, where: str, liggghts):
+    """A contact frame's items before its entries: (timestep, entries, box, the ENTRIES
+    line's number, its column names -- LIGGGHTS's renamed by role)."""
+    path = cursor.path
+    cursor.item("TIMESTEP")
+    number, text = cursor.next("the timestep")
+    step = _whole(path, number, text, "the timestep")
+    if last_step is not None and step <= last_step:
+        raise GranmechError(f"{path}:{number}: timestep {step} after {last_step}{where}: the frames are not in "
+                            "the order of the run")
+    cursor.item("NUMBER OF ENTRIES")
+    number, text = cursor.next("the number of entries")
+    n = _whole(path, number, text, "the number of entries", minimum=0)
+    box = _read_box(cursor)
+    number, rest = cursor.item("ENTRIES")
+    found = rest.split()
+    if liggghts is not None:
+        found = _liggghts_names(path, number, found, liggghts, where)
+    return step, n, box, number, found
+
+
+def _contact_rows(path, cursor, number: int, n: int, width: int, where: str) -> np.ndarray:
+    """The entries of a contact frame, line by line (n, width)."""
+    rows = [text for _, text in cursor.lines[cursor.k:cursor.k + n]]
+    if len(rows) < n or any(r.startswith("ITEM:") for r in rows):
+        last = cursor.lines[-1][0] if cursor.lines else number
+        raise GranmechError(f"{path}:{last}: the frame ends before its {n} entries{where}; the file is "
+                            "truncated (a run stopped while writing it?)")
+    split = [r.split() for r in rows]
+    bad = next((k for k, r in enumerate(split) if len(r) != width), None)
+    if bad is not None:
+        raise GranmechError(f"{path}:{number + 1 + bad}: an entry of {len(split[bad])} values, ITEM: ENTRIES names "
+                            f"{width} columns{where}")
+    extra = [(k, t) for k, t in cursor.lines[cursor.k + n:] if t.strip()]
+    while extra and extra[0][1].strip() in ("ITEM: TIME", "ITEM: UNITS"):
+        extra = extra[2:]
+    if extra:
+        raise GranmechError(f"{path}:{extra[0][0]}: more lines than the {n} entries the frame announces (NUMBER OF "
+                            f"ENTRIES){where}: {extra[0][1].strip()[:60]!r}")
+    try:
+        return np.array(split, dtype=float).reshape(n, width)
+    except ValueError:
+        raise GranmechError(f"{path}:{number + 1}-{number + n}: an entry is not {width} numbers{where}") from None
 
 
 def _liggghts_layout(path, keywords) -> tuple:

@@ -91,15 +91,108 @@ from .lammps_data import read_data, write_data
 
 
 # ----------------------------------------------------------------------------- dumps
+#: bytes read at a time where a dump is scanned for its frames or its rows parsed in bulk
+_CHUNK = 1 << 26
+
+
+def _lines_chunks(fh, limit: float = float("inf")):
+    """The bytes of ``fh`` from where it stands, ``limit`` of them at most, in chunks of
+    whole lines (:data:`_CHUNK` or so; the last may end without a newline)."""
+    carry = b""
+    while True:
+        block = fh.read(int(min(_CHUNK, limit)))
+        limit -= len(block)
+        if not block or limit <= 0:
+            if carry + block:
+                yield carry + block
+            return
+        chunk = carry + block
+        cut = chunk.rfind(b"\n") + 1
+        chunk, carry = chunk[:cut], chunk[cut:]
+        if chunk:
+            yield chunk
+
+
 def _frame_starts(path) -> list:
-    """(byte offset, line number) of every ``ITEM: TIMESTEP`` line, and the file size."""
-    starts, offset = [], 0
+    """(byte offset, line number) of every ``ITEM: TIMESTEP`` line, and the file size
+    (the file read in chunks of lines: a dump of gigabytes is scanned at the disk's pace)."""
+    starts, offset, lines = [], 0, 0
     with open(path, "rb") as fh:
-        for number, line in enumerate(fh, start=1):
-            if line.startswith(_TIMESTEP):
-                starts.append((offset, number))
-            offset += len(line)
+        for chunk in _lines_chunks(fh):
+            at, counted = 0, 0
+            while (at := chunk.find(_TIMESTEP, at)) >= 0:
+                if at == 0 or chunk[at - 1:at] == b"\n":
+                    lines += chunk.count(b"\n", counted, at)
+                    counted = at
+                    starts.append((offset + at, lines + 1))
+                at += 1
+            lines += chunk.count(b"\n", counted)
+            offset += len(chunk)
     return starts, offset
+
+
+def _head_lines(path, start: int, end: int, first: int, item: str):
+    """The lines ``(number, text)`` of a frame from its start to its ``ITEM: <item>`` line,
+    and the byte offset after that line; None where it is not within the frame's first
+    64 kB (the line-by-line reader then says what is wrong)."""
+    with open(path, "rb") as fh:
+        fh.seek(start)
+        raw = fh.read(min(end - start, 1 << 16))
+    head, at = [], 0
+    while (stop := raw.find(b"\n", at)) >= 0:
+        head.append((first + len(head), _decode(path, first + len(head), raw[at:stop])))
+        at = stop + 1
+        if head[-1][1].startswith(f"ITEM: {item}"):
+            return head, start + at
+    return None
+
+
+def _bulk_rows(path, start: int, end: int, n: int, width: int, keep=None):
+    """The ``n`` rows of ``width`` numbers from byte ``start`` (a line start) of a frame
+    ending at ``end``, parsed in bulk (numpy's loadtxt, a chunk of lines at a time: the
+    memory of the columns ``keep`` kept, not of the text), and the bytes after them:
+    ``(table (n, len(keep)), tail)``; None where they are not exactly ``n`` lines of
+    ``width`` numbers (the line-by-line reader then says which line is wrong)."""
+    import io
+
+    parts, rows, tail, offset = [], 0, b"", start
+    with open(path, "rb") as fh:
+        fh.seek(start)
+        for chunk in _lines_chunks(fh, end - start):
+            item = chunk.find(b"ITEM:")
+            if item >= 0:  # (the next frame's ITEM: TIME, or a frame cut short)
+                fh.seek(offset + item)
+                chunk, tail = chunk[:item], fh.read(end - offset - item)
+            offset += len(chunk)
+            lines = chunk.count(b"\n") + (not chunk.endswith(b"\n") and bool(chunk))
+            if lines:
+                try:
+                    table = np.loadtxt(io.BytesIO(chunk), dtype=float, ndmin=2, comments=None)
+                except (ValueError, UnicodeDecodeError):
+                    return None
+                if table.shape != (lines, width):  # (a blank line, a short or long one)
+                    return None
+                parts.append(table if keep is None else table[:, keep])
+                rows += lines
+            if item >= 0:
+                break
+    if rows != n:
+        return None
+    return (np.concatenate(parts) if parts else np.zeros((0, width if keep is None else len(keep)))), tail
+
+
+def _plain_tail(path, tail: bytes, first: int) -> bool:
+    """Only the next frame's ``ITEM: TIME`` / ``ITEM: UNITS`` (and blank lines) follow."""
+    lines = [text.strip() for text in tail.decode("utf-8", "replace").split("\n")]
+    k = 0
+    while k < len(lines):
+        if not lines[k]:
+            k += 1
+        elif lines[k] in ("ITEM: TIME", "ITEM: UNITS") and k + 1 < len(lines):
+            k += 2
+        else:
+            return False
+    return True
 
 
 def _segment(path, start: int, end: int, first: int) -> list:
@@ -223,11 +316,10 @@ def _columns(path, number, names: list):
     return index["id"], xyz, size, scaled, unwrapped, has_z, is_diameter
 
 
-def _read_frame(path, lines, where, units):
-    """Parse one frame's lines into (timestep, ids, line numbers, coords, radii, box,
-    scaled, unwrapped, has_z)."""
-    cursor = _Cursor(path, lines, where)
-    number, _ = cursor.item("TIMESTEP")
+def _frame_head(cursor: _Cursor):
+    """A frame's items before its atoms: (timestep, number of atoms, box, column names)."""
+    path = cursor.path
+    cursor.item("TIMESTEP")
     number, text = cursor.next("the timestep")
     timestep = _whole(path, number, text, "the timestep")
     cursor.item("NUMBER OF ATOMS")
@@ -235,7 +327,45 @@ def _read_frame(path, lines, where, units):
     n = _whole(path, number, text, "the number of atoms", minimum=1)
     box = _read_box(cursor)
     number, rest = cursor.item("ATOMS")
-    names = rest.split()
+    return timestep, n, box, number, rest.split()
+
+
+def _read_frame_at(path, start: int, end: int, first: int, where, units):
+    """:func:`_read_frame` of the frame at bytes ``start:end`` (its first line numbered
+    ``first``), its atom lines parsed in bulk (:func:`_bulk_rows`) where they are plain
+    numbers, else line by line (which says what is wrong, and where)."""
+    head = _head_lines(path, start, end, first, "ATOMS")
+    if head is not None:
+        cursor = _Cursor(path, head[0], where)
+        timestep, n, box, number, names = _frame_head(cursor)
+        i_id, xyz, i_size, scaled, unwrapped, has_z, is_diameter = _columns(path, number, names)
+        bulk = _bulk_rows(path, head[1], end, n, len(names), [i_id, *xyz, i_size])
+        if bulk is not None and _plain_tail(path, bulk[1], first):
+            table = bulk[0]
+            ids = table[:, 0]
+            if (np.all(np.isfinite(table)) and np.all(ids == np.rint(ids)) and np.abs(ids).max() < 2.0 ** 53):
+                coords = np.zeros((n, 3))
+                coords[:, :len(xyz)] = table[:, 1:-1]
+                numbers = number + 1 + np.arange(n)
+                return _scaled_units(timestep, ids.astype(np.int64), numbers, coords, table[:, -1], box, scaled,
+                                     unwrapped, has_z, is_diameter, units)
+    return _read_frame(path, _segment(path, start, end, first), where, units)
+
+
+def _scaled_units(timestep, ids, numbers, coords, sizes, box, scaled, unwrapped, has_z, is_diameter, units):
+    radii = sizes / 2.0 if is_diameter else sizes
+    if units is not None and units != 1.0:
+        coords = coords if scaled else coords * units
+        radii = radii * units
+        box = Box(box.origin * units, box.cell * units, box.periodic, box.boundary)
+    return timestep, ids, numbers, coords, radii, box, scaled, unwrapped, has_z
+
+
+def _read_frame(path, lines, where, units):
+    """Parse one frame's lines into (timestep, ids, line numbers, coords, radii, box,
+    scaled, unwrapped, has_z), line by line."""
+    cursor = _Cursor(path, lines, where)
+    timestep, n, box, number, names = _frame_head(cursor)
     i_id, xyz, i_size, scaled, unwrapped, has_z, is_diameter = _columns(path, number, names)
     width = len(names)
     rest = [text for _, text in cursor.lines[cursor.k:cursor.k + n]]
@@ -277,12 +407,7 @@ def _read_frame(path, lines, where, units):
             continue
         raise GranmechError(f"{path}:{number}: more lines than the {n} atoms the frame announces (NUMBER OF "
                             f"ATOMS){where}: {text.strip()[:60]!r}")
-    radii = sizes / 2.0 if is_diameter else sizes
-    if units is not None and units != 1.0:
-        coords = coords if scaled else coords * units
-        radii = radii * units
-        box = Box(box.origin * units, box.cell * units, box.periodic, box.boundary)
-    return timestep, ids, numbers, coords, radii, box, scaled, unwrapped, has_z
+    return _scaled_units(timestep, ids, numbers, coords, sizes, box, scaled, unwrapped, has_z, is_diameter, units)
 
 
 def read_dump(path, frame: int | None = None, dimension: int | None = None) -> PackingFile:
@@ -324,11 +449,11 @@ def read_dump(path, frame: int | None = None, dimension: int | None = None) -> P
         k %= count
         units = _units_item(path, _segment(path, 0, starts[0][0], 1))
         end = starts[k + 1][0] if k + 1 < count else size
-        lines = _segment(path, starts[k][0], end, starts[k][1])
+        where = f" (frame {k} of {count})" if count > 1 else ""
+        timestep, ids, numbers, coords, radii, box, scaled, unwrapped, has_z = _read_frame_at(
+            path, starts[k][0], end, starts[k][1], where, units)
     except OSError as exc:
         raise GranmechError(f"cannot read {path}: {exc.strerror or exc}") from None
-    where = f" (frame {k} of {count})" if count > 1 else ""
-    timestep, ids, numbers, coords, radii, box, scaled, unwrapped, has_z = _read_frame(path, lines, where, units)
     dim = _dimension_of(coords if not scaled else box.origin + coords @ box.cell.T, box, has_z, dimension)
     if dim == 3 and not has_z:
         raise GranmechError(f"{path}: dimension 3 needs a z column")
