@@ -167,6 +167,29 @@ def test_the_first_frame_gives_what_reading_it_as_a_packing_gives(tmp_path):
     assert (tmp_path / "figures" / "fig2_stress_strain.csv").exists()
 
 
+def test_the_simulation_moduli_of_a_large_first_frame_are_left_out_unless_asked(monkeypatch, capsys, tmp_path):
+    """--moduli auto leaves the simulation method out above SIMULATION_MODULI_PARTICLES
+    (it factorizes the whole tangent: 48 s at 8000 spheres), saying so in its place; the
+    other hypotheses' moduli are those of every size; a name that is no hypothesis is
+    refused before a frame is read."""
+    import granmech.study.dem_analysis as dem_analysis
+
+    law = make_law("hertz-mindlin", shear_modulus=29e9, poisson_ratio=0.2, friction_angle=15.0)
+    first = next(particle_frames(RUN / "run.dump")).packing
+    whole = dem_analysis._first_frame(first, law)["moduli"]
+    monkeypatch.setattr(dem_analysis, "SIMULATION_MODULI_PARTICLES", 199)
+    auto = dem_analysis._first_frame(first, law)["moduli"]
+    assert "error" not in whole["simulation"] and auto["simulation"]["error"].startswith("not computed: 200 particles")
+    assert all(auto[m] == whole[m] for m in whole if m != "simulation")
+    assert dem_analysis._first_frame(first, law, "all")["moduli"] == whole
+    only = dem_analysis._first_frame(first, law, "uniform-strain,pair")["moduli"]
+    assert [m for m in only if "error" not in only[m]] == ["uniform-strain", "pair"]
+    rc, out, err = cli_result(capsys, "analyze-dem", str(RUN / "run.dump"), "--contacts", str(RUN / "contacts.dump"),
+                              "--out", str(tmp_path / "out"), "--moduli", "uniform,pair", *HM)
+    assert rc == 2 and not (tmp_path / "out" / "stress_strain.csv").exists()
+    assert err.startswith("granmech: error: --moduli: unknown method 'uniform'") and err.count("\n") == 1
+
+
 def test_an_output_folder_another_process_works_in_is_refused(tmp_path):
     import subprocess
     import sys

@@ -196,6 +196,10 @@ def _analyze_dem_parser(sub) -> None:
     p.add_argument("--methods", default="uniform-strain", metavar="METHOD[,METHOD...]",
                    help="the hypotheses driven along the run's strain path: uniform-strain, particle, pair, "
                         "comma-separated (one folder each) (default: %(default)s)")
+    p.add_argument("--moduli", default="auto", metavar="auto|all|METHOD[,METHOD...]",
+                   help="the hypotheses whose initial moduli the first frame gets (first_frame.json): auto is every "
+                        "one, the simulation method's only up to 5000 particles (it factorizes the whole tangent) "
+                        "(default: %(default)s)")
     p.add_argument("--pressure", metavar="FILE",
                    help="the code's own pressure tensor to compare with, lines of step pxx pyy pzz pxy pxz pyz (Pa), "
                         "e.g. LAMMPS's compute pressure NULL pair written by fix print (default: none)")

@@ -357,7 +357,8 @@ def _cmd_analyze_dem(args) -> int:
         _check_input_file(args.pressure, "a text file of the code's pressure tensor (step pxx pyy pzz pxy pxz pyz)")
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     result = analyze_dem(args.dump, args.contacts, args.out, law, progress=_progress(args.quiet),
-                         liggghts=args.liggghts, pressure=args.pressure, methods=methods)
+                         liggghts=args.liggghts, pressure=args.pressure, methods=methods,
+                         moduli=args.moduli)
     _end_progress(args.quiet)
     last_dem = result["dem"][-1]
     print(f"{result['frames']} frames; at the last (axial strain {last_dem['axial_strain']:.4%}): stress ratio "

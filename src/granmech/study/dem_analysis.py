@@ -235,7 +235,8 @@ def _pairs(frame) -> set:
 
 
 def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | None = None,
-                progress=None, liggghts=None, pressure: str | None = None, methods=("uniform-strain",)) -> dict:
+                progress=None, liggghts=None, pressure: str | None = None, methods=("uniform-strain",),
+                moduli="auto") -> dict:
     """The DEM run's stress-strain table and the uniform strain model along its path.
 
     Parameters
@@ -261,6 +262,10 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
     methods : sequence of str
         The hypotheses driven along the run's strain path (:data:`PATH_METHODS`; default
         the uniform strain model alone), one folder each.
+    moduli : str or sequence of str
+        The hypotheses whose initial moduli the first frame gets (:func:`moduli_methods`:
+        ``"auto"``, every one but the simulation method's above
+        :data:`SIMULATION_MODULI_PARTICLES` particles; ``"all"``; or names).
 
     Returns
     -------
@@ -276,9 +281,11 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
     if bad or not methods:
         raise GranmechError(f"method {bad[0] if bad else ''!r} cannot follow a run's strain path: give one or more of "
                             f"{', '.join(PATH_METHODS)}")
+    moduli_methods(moduli, 0)  # (bad names refused before a frame is read)
     with folder_lock(os.fspath(out), "DEM analysis"):  # (one writer: a second process is refused)
         return _analyze_dem(os.fspath(particles), os.fspath(contacts), os.fspath(out), law, columns, progress,
-                            liggghts, _pressure_table(pressure) if pressure is not None else None, methods)
+                            liggghts, _pressure_table(pressure) if pressure is not None else None, methods,
+                            moduli)
 
 
 def _pressure_table(path) -> dict:
@@ -331,7 +338,7 @@ def _state_row(pf, ss) -> dict:
 
 
 def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress, liggghts, pressure,
-                 methods=("uniform-strain",)) -> dict:
+                 methods=("uniform-strain",), moduli="auto") -> dict:
     from ..engines.newton import IncrementSolver
     from ..hypotheses.registry import tangent_state
 
@@ -383,28 +390,64 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
     result = {"frames": len(dem_rows), "files": files, "dem": dem_rows, "paths": paths,
               "status": {m: status.get(m, "followed every frame") for m in methods},
               "uniform_strain": paths.get("uniform-strain"), "strains": strains, "contacts": frame_rows}
-    result.update(_first_frame(first, law))
+    result.update(_first_frame(first, law, moduli))
     files.append(_write_json(os.path.join(out, "first_frame.json"),
                              {"packing": result["packing"], "moduli": result["moduli"]}))
     files += _report(out, particles, contacts, law, result)
     return result
 
 
-def _first_frame(first, law) -> dict:
+#: ``moduli="auto"`` leaves out the simulation method's moduli of a first frame of more
+#: particles than this: they need the whole particle tangent factorized (0.5 s at 1000
+#: spheres, 48 s at 8000 -- 51 million entries in its Cholesky factor -- and out of reach
+#: at 10^5); the kinematic hypotheses' cost grows with the particles
+SIMULATION_MODULI_PARTICLES = 5000
+
+
+def moduli_methods(moduli, n_particles: int) -> tuple[tuple[str, ...], dict]:
+    """The hypotheses whose moduli a first frame of ``n_particles`` gets, and why the
+    others are left out: ``moduli`` is ``"auto"`` (every one, the simulation method up to
+    :data:`SIMULATION_MODULI_PARTICLES`), ``"all"``, or names (``granmech moduli
+    --method``'s)."""
+    from ..hypotheses.registry import METHODS, method_names
+
+    if moduli == "auto":
+        if n_particles <= SIMULATION_MODULI_PARTICLES:
+            return tuple(METHODS), {}
+        return tuple(m for m in METHODS if m != "simulation"), {"simulation": (
+            f"not computed: {n_particles} particles, more than {SIMULATION_MODULI_PARTICLES} (the whole particle "
+            "tangent would be factorized); give --moduli all to compute it")}
+    try:
+        names = method_names(moduli) if isinstance(moduli, str) else tuple(moduli)
+    except GranmechError as exc:
+        raise GranmechError(f"--moduli: {exc}") from None
+    bad = [m for m in names if m not in METHODS]
+    if bad or not names:
+        raise GranmechError(f"--moduli: no hypothesis {bad[0] if bad else ''!r}; give auto, all, or names among "
+                            f"{', '.join(METHODS)}")
+    return names, {m: "not computed: not among --moduli" for m in METHODS if m not in names}
+
+
+def _first_frame(first, law, moduli="auto") -> dict:
     """The first frame read as a packing: its Table 1 quantities and its initial moduli by
-    every hypothesis of ``granmech moduli --method all`` (Pa), at the tangent the command
-    takes (the law's initial state on the detected contacts)."""
+    the hypotheses of ``granmech moduli --method all`` (Pa; :func:`moduli_methods` says
+    which), at the tangent the command takes (the law's initial state on the detected
+    contacts)."""
     from ..hypotheses.registry import METHODS, estimate_moduli, tangent_state
     from .report_info import packing_info
 
     pk, cs, state = tangent_state(first, None, None, law)
-    moduli = {}
+    chosen, left_out = moduli_methods(moduli, pk.n_particles)
+    result = {}
     for method in METHODS:
+        if method not in chosen:
+            result[method] = {"error": left_out[method]}
+            continue
         try:
-            moduli[method] = dict(estimate_moduli(pk, cs, state, law, method).moduli)
+            result[method] = dict(estimate_moduli(pk, cs, state, law, method).moduli)
         except GranmechError as exc:  # (a hypothesis that has no answer here says why)
-            moduli[method] = {"error": str(exc)}
-    return {"packing": packing_info(pk, cs, state), "moduli": moduli}
+            result[method] = {"error": str(exc)}
+    return {"packing": packing_info(pk, cs, state), "moduli": result}
 
 
 def _write_json(path: str, value) -> str:
@@ -474,4 +517,4 @@ def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[
     return [*figure, write_html(os.path.join(out, "report.html"), "granmech analyze-dem", parts)]
 
 
-__all__ = ["COLUMNS", "FRAME_COLUMNS", "PATH_METHODS", "analyze_dem", "displacement_between", "frame_contacts", "strain_increment"]
+__all__ = ["COLUMNS", "FRAME_COLUMNS", "PATH_METHODS", "SIMULATION_MODULI_PARTICLES", "analyze_dem", "moduli_methods", "displacement_between", "frame_contacts", "strain_increment"]
