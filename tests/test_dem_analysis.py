@@ -310,3 +310,26 @@ def test_a_series_of_one_file_per_frame_is_the_same_run(tmp_path, capsys):
     rc, _, err = cli_result(capsys, "analyze-dem", str(tmp_path / "nothing.*.dump"), "--contacts",
                             RUN / "contacts.dump", "--out", tmp_path / "none", *HM, "--quiet")
     assert rc == 2 and err.count("\n") == 1 and "no file matches" in err
+
+
+def test_the_frames_on_dask_give_the_same_files_and_the_earliest_error(tmp_path, capsys):
+    """--workers 2: the frames as tasks on a local Dask cluster, the hypotheses' path as
+    one more task beside them: the same tables byte for byte as in one process; and a
+    run with two bad frames (the third's atom renamed, the last cut short) is refused at
+    the earlier, whichever task finishes first."""
+    base = ["analyze-dem", RUN / "run.dump", "--contacts", RUN / "contacts.dump", *HM, "--quiet"]
+    rc, _, err = cli_result(capsys, *base, "--out", tmp_path / "one")
+    assert rc == 0, err
+    rc, _, err = cli_result(capsys, *base, "--out", tmp_path / "dask", "--workers", "2")
+    assert rc == 0, err
+    for name in ("stress_strain.csv", "frames.csv", "first_frame.json", "uniform-strain/stress_strain.csv"):
+        assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "dask" / name).read_bytes(), name
+    text = (RUN / "contacts.dump").read_text()
+    frames = text.split("ITEM: TIMESTEP\n")
+    frames[3] = frames[3].replace("\n1 55 107 ", "\n1 555 107 ", 1)
+    bad = tmp_path / "bad.dump"
+    bad.write_text("ITEM: TIMESTEP\n".join(frames)[:-3000])
+    for workers in ([], ["--workers", "2"]):
+        rc, _, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", bad, *HM, "--quiet",
+                                "--out", tmp_path / f"bad{len(workers)}", *workers)
+        assert rc == 2 and err.count("\n") == 1 and "frame 2 has a contact of atom 555" in err, err

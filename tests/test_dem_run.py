@@ -135,7 +135,7 @@ def test_frames_out_of_order_and_atoms_that_change_are_refused(tmp_path):
         return head + sep + "\n".join(lines)
     path = _copy(tmp_path, "run.dump", renumber)
     message = _error(particle_frames(path))
-    assert "atom 7 of the first frame is missing" in message and "frame 2 of 10" in message
+    assert "atom 7 of the frame before is missing" in message and "frame 2 of 10" in message
 
 
 # ---------------------------------------------------------------- LIGGGHTS

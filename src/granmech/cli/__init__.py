@@ -196,6 +196,12 @@ def _analyze_dem_parser(sub) -> None:
     p.add_argument("--methods", default="uniform-strain", metavar="METHOD[,METHOD...]",
                    help="the hypotheses driven along the run's strain path: uniform-strain, particle, pair, "
                         "comma-separated (one folder each) (default: %(default)s)")
+    p.add_argument("--workers", type=_integer(1), metavar="N",
+                   help="the frames on a local Dask cluster of N worker processes, one thread each, at most one per "
+                        "usable core (default: every frame in this process, one after another)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="the frames on the Dask scheduler at ADDRESS, e.g. tcp://host:8786; its workers must see the "
+                        "dumps at the same paths (default: none)")
     p.add_argument("--moduli", default="auto", metavar="auto|all|METHOD[,METHOD...]",
                    help="the hypotheses whose initial moduli the first frame gets (first_frame.json): auto is every "
                         "one, the simulation method's only up to 5000 particles (it factorizes the whole tangent) "

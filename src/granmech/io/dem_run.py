@@ -41,7 +41,8 @@ import numpy as np
 
 from ..errors import GranmechError
 from ..packing import Packing
-from .lammps import _Cursor, _bulk_rows, _frame_starts, _head_lines, _plain_tail, _read_box, _read_frame_at, _segment, _units_item
+from .lammps import (_Cursor, _bulk_rows, _frame_starts, _head_lines, _plain_tail, _read_box,
+                     _read_frame_at, _segment, _units_item)
 from .lammps_box import _dimension_of, _packing, _whole
 
 #: the columns of a contact dump, by role: LAMMPS names them with dump_modify colname
@@ -133,6 +134,43 @@ def _frames_of(path, what: str) -> list:
     return frames
 
 
+def frame_index(path, what: str = "particles") -> list:
+    """Where each frame of a dump (or of a one-file-per-frame series) is, in order: the
+    entries :func:`particle_frame` and :func:`contact_frame` take (``what``: the
+    ``particles`` or the ``contacts`` dump, for the message of a file that is neither)."""
+    return _frames_of(path, "dump (written by dump custom)" if what == "particles" else
+                      "dump local (written by dump local)")
+
+
+def particle_frame(frames: list, k: int, dimension: int | None = None) -> ParticleFrame:
+    """Frame ``k`` of a particle dump whose :func:`frame_index` is ``frames``, alone (its
+    order and its ids against the other frames are :func:`particle_frames`' checks)."""
+    path, starts, size, at, units = frames[k]
+    where = f" (frame {k} of {len(frames)})"
+    step, ids, numbers, coords, radii, box, scaled, unwrapped, has_z = _read_frame_at(
+        path, starts[at][0], starts[at + 1][0] if at + 1 < len(starts) else size, starts[at][1], where, units)
+    dim = _dimension_of(coords if not scaled else box.origin + coords @ box.cell.T, box, has_z, dimension)
+    packing = _packing(path, where, ids, numbers, coords, radii, box, scaled, unwrapped, dim)
+    return ParticleFrame(k, step, np.sort(ids), packing)
+
+
+def check_sequence(frames: list, before: ParticleFrame, after: ParticleFrame) -> None:
+    """Two successive frames of one run: timesteps that increase, the same atom ids (the
+    particles are matched by id).  Raises GranmechError (one line, file and line)."""
+    path, starts, _, at, _ = frames[after.index]
+    where = f" (frame {after.index} of {len(frames)})"
+    if after.timestep <= before.timestep:
+        raise GranmechError(f"{path}:{starts[at][1]}: timestep {after.timestep} after {before.timestep}{where}: the "
+                            "frames are not in the order of the run (two runs appended to one file?)")
+    if after.ids.shape != before.ids.shape or not np.array_equal(after.ids, before.ids):
+        gone = np.setdiff1d(before.ids, after.ids)
+        new = np.setdiff1d(after.ids, before.ids)
+        what = (f"atom {gone[0]} of the frame before is missing" if gone.size
+                else f"atom {new[0]} is not in the frame before")
+        raise GranmechError(f"{path}:{starts[at][1]}: {what}{where}: the particles are matched by id from frame "
+                            "to frame, and a run that deletes or inserts atoms cannot be")
+
+
 def particle_frames(path, dimension: int | None = None) -> Iterator[ParticleFrame]:
     """The frames of a ``dump custom`` file (or of a one-file-per-frame series,
     ``run.*.dump``: :func:`series_files`), in order, one at a time.
@@ -142,37 +180,37 @@ def particle_frames(path, dimension: int | None = None) -> Iterator[ParticleFram
     GranmechError
         One line naming the file and line: a frame that cannot be read (see
         :func:`granmech.io.lammps.read_dump`), timesteps that do not increase, or a frame
-        whose atom ids are not the first frame's (particles are matched by id).
+        whose atom ids are not the frame before's (particles are matched by id).
     """
-    frames = _frames_of(path, "dump (written by dump custom)")
-    count = len(frames)
-    first_ids, last_step = None, None
-    for k, (path, starts, size, at, units) in enumerate(frames):
-        where = f" (frame {k} of {count})"
-        step, ids, numbers, coords, radii, box, scaled, unwrapped, has_z = _read_frame_at(
-            path, starts[at][0], starts[at + 1][0] if at + 1 < len(starts) else size, starts[at][1], where, units)
-        if last_step is not None and step <= last_step:
-            raise GranmechError(f"{path}:{starts[at][1]}: timestep {step} after {last_step}{where}: the frames are "
-                                "not in the order of the run (two runs appended to one file?)")
-        dim = _dimension_of(coords if not scaled else box.origin + coords @ box.cell.T, box, has_z, dimension)
-        packing = _packing(path, where, ids, numbers, coords, radii, box, scaled, unwrapped, dim)
-        ids = np.sort(ids)
-        if first_ids is None:
-            first_ids = ids
-        elif ids.shape != first_ids.shape or not np.array_equal(ids, first_ids):
-            gone = np.setdiff1d(first_ids, ids)
-            new = np.setdiff1d(ids, first_ids)
-            what = (f"atom {gone[0]} of the first frame is missing" if gone.size
-                    else f"atom {new[0]} is not in the first frame")
-            raise GranmechError(f"{path}:{starts[at][1]}: {what}{where}: the particles are matched by id from frame "
-                                "to frame, and a run that deletes or inserts atoms cannot be")
-        last_step = step
-        yield ParticleFrame(k, step, ids, packing)
+    frames = frame_index(path, "particles")
+    before = None
+    for k in range(len(frames)):
+        frame = particle_frame(frames, k, dimension)
+        if before is not None:
+            check_sequence(frames, before, frame)
+        before = frame
+        yield frame
 
 
 def contact_frames(path, columns: dict | None = None, liggghts=None) -> Iterator[ContactFrame]:
     """The frames of a ``dump local`` file of contacts (or of a series, ``contacts.*.dump``),
-    in order, one at a time.
+    in order, one at a time (:func:`contact_frame`; timesteps that do not increase are
+    refused)."""
+    frames = frame_index(path, "contacts")
+    last = None
+    for k in range(len(frames)):
+        frame = contact_frame(frames, k, columns, liggghts)
+        if last is not None and frame.timestep <= last.timestep:
+            name, starts, _, at, _ = frames[k]
+            raise GranmechError(f"{name}:{starts[at][1] + 1}: timestep {frame.timestep} after {last.timestep} (frame "
+                                f"{k} of {len(frames)}): the frames are not in the order of the run")
+        last = frame
+        yield frame
+
+
+def contact_frame(frames: list, k: int, columns: dict | None = None, liggghts=None) -> ContactFrame:
+    """Frame ``k`` of a ``dump local`` file of contacts whose :func:`frame_index` is
+    ``frames``.
 
     ``columns`` maps the roles of :data:`CONTACT_COLUMNS` to the dump's own column names
     (default: those names).  ``liggghts``: the keywords of a LIGGGHTS ``compute
@@ -181,71 +219,65 @@ def contact_frames(path, columns: dict | None = None, liggghts=None) -> Iterator
     ``force_normal`` with ``force_tangential``): the separation is that of the two
     positions across the periodic cell (the nearest image), a total ``force`` is split
     along it.  Raises GranmechError (one line, file and line) for a missing column, a
-    value that is not a number, a truncated frame, or timesteps that do not increase.
+    value that is not a number, or a truncated frame.
     """
+    path, starts, size, at, _ = frames[k]
     if liggghts is not None:
         liggghts = _liggghts_layout(path, liggghts)
     names = {"ids": ("id:0", "id:1")} if liggghts is not None else {**CONTACT_COLUMNS, **(columns or {})}
-    frames = _frames_of(path, "dump local (written by dump local)")
     count = len(frames)
-    last_step = None
-    for k, (path, starts, size, at, _) in enumerate(frames):
-        where = f" (frame {k} of {count})"
-        start, end, first = starts[at][0], starts[at + 1][0] if at + 1 < len(starts) else size, starts[at][1]
-        head = _head_lines(path, start, end, first, "ENTRIES")
-        cursor = _Cursor(path, head[0] if head is not None else _segment(path, start, end, first), where)
-        step, n, box, number, found = _contact_head(cursor, last_step, where, liggghts)
-        index = {name: c for c, name in enumerate(found)}
-        missing = [c for role in names.values() for c in role if c not in index]
-        if missing:
-            raise GranmechError(f"{path}:{number}: no column {missing[0]!r} in ITEM: ENTRIES ({' '.join(found)[:100]})"
-                                f"{where}; name the columns with dump_modify colname: "
-                                f"{' '.join(c for role in names.values() for c in role)} (docs/dem.md)")
-        used = sorted({index[c] for role in names.values() for c in role} if liggghts is None else
-                      {c for name, c in index.items() if ":" in name})  # (LIGGGHTS: every role's columns)
-        bulk = _bulk_rows(path, head[1], end, n, len(found), used) if head is not None else None
-        if bulk is not None and _plain_tail(path, bulk[1], first):
-            table = bulk[0]
-        else:  # (line by line: it says which line is wrong)
-            cursor = _Cursor(path, _segment(path, start, end, first), where)
-            _contact_head(cursor, last_step, where, liggghts)
-            table = _contact_rows(path, cursor, number, n, len(found), where)[:, used]
-        if not np.all(np.isfinite(table)):
-            raise GranmechError(f"{path}: NaN or infinite value among the entries{where}")
-        index = {name: used.index(c) for name, c in index.items() if c in used}
+    where = f" (frame {k} of {count})"
+    start, end, first = starts[at][0], starts[at + 1][0] if at + 1 < len(starts) else size, starts[at][1]
+    head = _head_lines(path, start, end, first, "ENTRIES")
+    cursor = _Cursor(path, head[0] if head is not None else _segment(path, start, end, first), where)
+    step, n, box, number, found = _contact_head(cursor, where, liggghts)
+    index = {name: c for c, name in enumerate(found)}
+    missing = [c for role in names.values() for c in role if c not in index]
+    if missing:
+        raise GranmechError(f"{path}:{number}: no column {missing[0]!r} in ITEM: ENTRIES ({' '.join(found)[:100]})"
+                            f"{where}; name the columns with dump_modify colname: "
+                            f"{' '.join(c for role in names.values() for c in role)} (docs/dem.md)")
+    used = sorted({index[c] for role in names.values() for c in role} if liggghts is None else
+                  {c for name, c in index.items() if ":" in name})  # (LIGGGHTS: every role's columns)
+    bulk = _bulk_rows(path, head[1], end, n, len(found), used) if head is not None else None
+    if bulk is not None and _plain_tail(path, bulk[1], first):
+        table = bulk[0]
+    else:  # (line by line: it says which line is wrong)
+        cursor = _Cursor(path, _segment(path, start, end, first), where)
+        _contact_head(cursor, where, liggghts)
+        table = _contact_rows(path, cursor, number, n, len(found), where)[:, used]
+    if not np.all(np.isfinite(table)):
+        raise GranmechError(f"{path}: NaN or infinite value among the entries{where}")
+    index = {name: used.index(c) for name, c in index.items() if c in used}
 
-        def cols(role):
-            return table[:, [index[c] for c in names[role]]]
+    def cols(role):
+        return table[:, [index[c] for c in names[role]]]
 
-        # compute pair/local lists every pair of the neighbour list within the force
-        # cut-off, touching or not: pair granular's single() gives a pair that does not
-        # touch no force and no separation (on the committed run, half the entries)
-        if liggghts is not None:
-            sep, fn, ft = _liggghts_vectors(table, index, liggghts, box)
-        else:
-            sep, fn, ft = cols("separation"), cols("normal_force"), cols("tangential_force")
-        touching = np.any(fn != 0, axis=1) | np.any(ft != 0, axis=1)
-        if liggghts is None:  # (LAMMPS: a touching pair has a separation; LIGGGHTS gives every pair's positions)
-            touching |= np.any(sep != 0, axis=1)
-        ids = cols("ids")
-        if not (np.all(ids == np.rint(ids)) and np.abs(ids).max(initial=0) < 2.0 ** 53):
-            raise GranmechError(f"{path}: an atom id of the entries is not a whole number{where}")
-        ids = ids[touching].astype(np.int64)
-        last_step = step
-        yield ContactFrame(k, step, ids[:, 0], ids[:, 1], fn[touching], ft[touching], sep[touching],
-                           abs(float(np.linalg.det(box.cell))), n)
+    # compute pair/local lists every pair of the neighbour list within the force
+    # cut-off, touching or not: pair granular's single() gives a pair that does not
+    # touch no force and no separation (on the committed run, half the entries)
+    if liggghts is not None:
+        sep, fn, ft = _liggghts_vectors(table, index, liggghts, box)
+    else:
+        sep, fn, ft = cols("separation"), cols("normal_force"), cols("tangential_force")
+    touching = np.any(fn != 0, axis=1) | np.any(ft != 0, axis=1)
+    if liggghts is None:  # (LAMMPS: a touching pair has a separation; LIGGGHTS gives every pair's positions)
+        touching |= np.any(sep != 0, axis=1)
+    ids = cols("ids")
+    if not (np.all(ids == np.rint(ids)) and np.abs(ids).max(initial=0) < 2.0 ** 53):
+        raise GranmechError(f"{path}: an atom id of the entries is not a whole number{where}")
+    ids = ids[touching].astype(np.int64)
+    return ContactFrame(k, step, ids[:, 0], ids[:, 1], fn[touching], ft[touching], sep[touching],
+                       abs(float(np.linalg.det(box.cell))), n)
 
 
-def _contact_head(cursor, last_step, where: str, liggghts):
+def _contact_head(cursor, where: str, liggghts):
     """A contact frame's items before its entries: (timestep, entries, box, the ENTRIES
     line's number, its column names -- LIGGGHTS's renamed by role)."""
     path = cursor.path
     cursor.item("TIMESTEP")
     number, text = cursor.next("the timestep")
     step = _whole(path, number, text, "the timestep")
-    if last_step is not None and step <= last_step:
-        raise GranmechError(f"{path}:{number}: timestep {step} after {last_step}{where}: the frames are not in "
-                            "the order of the run")
     cursor.item("NUMBER OF ENTRIES")
     number, text = cursor.next("the number of entries")
     n = _whole(path, number, text, "the number of entries", minimum=0)

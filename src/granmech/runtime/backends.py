@@ -19,10 +19,11 @@ class SerialBackend:
 
     workers = 1
 
-    def map_unordered(self, fn, tasks: list, lost=None):
-        """Yield ``(index, fn(task))`` as each task finishes (``lost``: never used here)."""
+    def map_unordered(self, fn, tasks: list, lost=None, shared=None):
+        """Yield ``(index, fn(task))`` (``fn(task, shared)`` where ``shared`` is given) as
+        each task finishes (``lost``: never used here)."""
         for index, task in enumerate(tasks):
-            yield index, fn(task)
+            yield index, (fn(task) if shared is None else fn(task, shared))
 
 
 class DaskBackend:
@@ -89,10 +90,12 @@ class DaskBackend:
                                    dashboard_address=None, silence_logs=logging.ERROR)
         return Client(cluster), cluster
 
-    def map_unordered(self, fn, tasks: list, lost=None):
+    def map_unordered(self, fn, tasks: list, lost=None, shared=None):
         """Yield ``(index, result)`` as each task finishes; a task that raised, or whose
         worker was lost (or that the scheduler could not run), yields ``lost(exception)``
-        -- or raises its exception where ``lost`` is None."""
+        -- or raises its exception where ``lost`` is None.  ``shared``: a value every
+        task needs (``fn(task, shared)``), sent to the workers once (Dask's scatter), not
+        with each task."""
         if not tasks:
             return
         with library_messages_to(self.log):
@@ -100,7 +103,8 @@ class DaskBackend:
 
             client, cluster = self._client()
             try:
-                futures = [client.submit(_without_warnings, fn, task, pure=False) for task in tasks]
+                extra = () if shared is None else (client.scatter(shared, broadcast=True),)
+                futures = [client.submit(_without_warnings, fn, task, *extra, pure=False) for task in tasks]
                 index = {future.key: k for k, future in enumerate(futures)}
                 for future in as_completed(futures):
                     try:
@@ -116,8 +120,8 @@ class DaskBackend:
                     cluster.close()
 
 
-def _without_warnings(fn, task):
-    """``fn(task)`` in a worker, its Python warnings not shown (a worker's stderr is the
+def _without_warnings(fn, task, *shared):
+    """``fn(task, *shared)`` in a worker, its Python warnings not shown (a worker's stderr is the
     terminal's; every result a task returns is checked for finiteness), its compiled
     loops on one thread: the workers are the parallelism (one process a core), and a
     parallel loop whose threads wait for cores the other workers hold is many times
@@ -129,7 +133,7 @@ def _without_warnings(fn, task):
 
     with warnings.catch_warnings(), kernel_threads(1):
         warnings.simplefilter("ignore")
-        return fn(task)
+        return fn(task, *shared)
 
 
 #: The loggers of dask.distributed and the libraries under it: Dask's logging

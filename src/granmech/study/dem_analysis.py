@@ -42,13 +42,12 @@ Frames are streamed: one particle frame and one contact frame are in memory at a
 from __future__ import annotations
 
 import csv
-import itertools
 import os
 
 import numpy as np
 
 from ..errors import GranmechError
-from ..io.dem_run import contact_frames, contact_stress, particle_frames
+from ..io.dem_run import check_sequence, contact_frame, contact_stress, frame_index, particle_frame
 from ..mechanics.kinematics import macro_basis
 from ..mechanics.system import Control, start_state, stress_ratio
 
@@ -230,13 +229,9 @@ def _frame_row(pf, contacts, mu: float) -> dict:
             "tension_fraction": float(np.mean(fn < 0))}
 
 
-def _pairs(frame) -> set:
-    return set(zip(np.minimum(frame.id1, frame.id2).tolist(), np.maximum(frame.id1, frame.id2).tolist()))
-
-
 def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | None = None,
                 progress=None, liggghts=None, pressure: str | None = None, methods=("uniform-strain",),
-                moduli="auto") -> dict:
+                moduli="auto", workers: int | None = None, scheduler: str | None = None, note=None) -> dict:
     """The DEM run's stress-strain table and the uniform strain model along its path.
 
     Parameters
@@ -266,6 +261,15 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
         The hypotheses whose initial moduli the first frame gets (:func:`moduli_methods`:
         ``"auto"``, every one but the simulation method's above
         :data:`SIMULATION_MODULI_PARTICLES` particles; ``"all"``; or names).
+    workers, scheduler : optional
+        The frames on Dask (:class:`granmech.runtime.backends.DaskBackend`, as ``granmech
+        sweep``): a local cluster of ``workers`` processes, or the scheduler at
+        ``scheduler`` (its workers see the dumps at the same paths).  One task per frame,
+        one for the hypotheses along the path (sequential by nature: it runs beside the
+        frames); Dask's messages go to ``DIR/dask.log``.  Default: every task in this
+        process, one after another.  The results are the same either way.
+    note : callable, optional
+        ``note(text)`` hears a note on the workers (more asked for than there are cores).
 
     Returns
     -------
@@ -282,10 +286,17 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
         raise GranmechError(f"method {bad[0] if bad else ''!r} cannot follow a run's strain path: give one or more of "
                             f"{', '.join(PATH_METHODS)}")
     moduli_methods(moduli, 0)  # (bad names refused before a frame is read)
+    backend = None
+    if workers is not None or scheduler is not None:
+        from ..runtime.backends import DaskBackend
+
+        backend = DaskBackend(scheduler, workers, log=os.path.join(os.fspath(out), "dask.log"))
+        if note is not None and backend.note:
+            note(backend.note)
     with folder_lock(os.fspath(out), "DEM analysis"):  # (one writer: a second process is refused)
         return _analyze_dem(os.fspath(particles), os.fspath(contacts), os.fspath(out), law, columns, progress,
                             liggghts, _pressure_table(pressure) if pressure is not None else None, methods,
-                            moduli)
+                            moduli, backend)
 
 
 def _pressure_table(path) -> dict:
@@ -337,53 +348,133 @@ def _state_row(pf, ss) -> dict:
                 float(ss.contact_state.sliding.mean()) if c else 0.0, float(ss.contact_state.lost.mean()) if c else 0.0)
 
 
-def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress, liggghts, pressure,
-                 methods=("uniform-strain",), moduli="auto") -> dict:
-    from ..engines.newton import IncrementSolver
-    from ..hypotheses.registry import tangent_state
+def pair_keys(cf, base: int) -> np.ndarray:
+    """The contact pairs of a contact frame as sorted distinct integers (``lo * base + hi``
+    of the two atom ids, ``base`` above every id): a frame's lost pairs by one set
+    difference of two arrays, not of a million Python tuples."""
+    lo, hi = np.minimum(cf.id1, cf.id2), np.maximum(cf.id1, cf.id2)
+    return np.unique(lo * np.int64(base) + hi)
 
-    say = progress or (lambda message, fraction=None: None)
-    mu = float(getattr(law, "friction_coefficient", np.inf))
-    dem_rows, strains, frame_rows = [], [], []
-    paths, status = {m: [] for m in methods}, {}
-    first_pairs, cell_before, strain, states, first, previous = None, None, None, None, None, None
-    for pf, cf in itertools.zip_longest(particle_frames(particles), contact_frames(contacts, columns, liggghts)):
-        _check_frames(pf, cf, particles, contacts, len(dem_rows))
+
+def _frame_task(task: dict, first_keys: np.ndarray) -> dict:
+    """The DEM's own quantities at one frame (a task: the frames are independent): its
+    stress (Eq. 13) and cell, the sliding and lost fractions, and frames.csv's row (the
+    displacement field from the frame before for zeta); ``{"index", "error"}`` where a
+    file does not read (the driver reports the earliest frame's)."""
+    k, mu = task["k"], task["mu"]
+    particles, contacts = task["particles"], task["contacts"]
+    try:
+        pf = particle_frame(task["pframes"], k)
+        before = particle_frame(task["pframes"], k - 1) if k else None
+        if before is not None:
+            check_sequence(task["pframes"], before, pf)
+        cf = contact_frame(task["cframes"], k, task["columns"], task["liggghts"])
+        _check_frames(pf, cf, particles, contacts, k)
         d = pf.packing.dim
         full_stress = contact_stress(cf)
-        stress = full_stress[:d, :d]
         contacts_k = frame_contacts(pf, cf) if len(cf.id1) else None
         fn = np.linalg.norm(cf.normal_force, axis=1)
         ft = np.linalg.norm(cf.tangential_force, axis=1)
         sliding = float(np.mean(ft >= mu * fn * (1 - SLIDING_TOLERANCE))) if fn.size and np.isfinite(mu) else 0.0
-        pairs = _pairs(cf)
-        if first_pairs is None:
-            first_pairs, strain, first = pairs, np.zeros((d, d)), pf.packing
+        kept = np.intersect1d(first_keys, pair_keys(cf, task["base"]), assume_unique=True).size
+        row = {**_frame_row(pf, contacts_k, mu), **_zeta_stats(before.packing if before is not None else None, pf.packing),
+               **_lambda_stats(pf, contacts_k, full_stress[:d, :d]),
+               "pressure_difference": _pressure_difference(task["pressure"], pf.timestep, full_stress)}
+    except GranmechError as exc:
+        return {"index": k, "error": str(exc)}
+    return {"index": k, "timestep": pf.timestep, "cell": pf.packing.cell, "stress": full_stress[:d, :d],
+            "sliding": sliding, "lost": float(first_keys.size - kept) / max(first_keys.size, 1), "row": row}
+
+
+def _path_task(task: dict) -> dict:
+    """The hypotheses driven along the run's strain path (a task: one after another over
+    the frames, each from the state the last left): their rows by method, and why each
+    stopped where it did; ``{"index", "error"}`` where a frame does not read."""
+    from ..engines.newton import IncrementSolver
+    from ..hypotheses.registry import tangent_state
+
+    say = task.get("progress") or (lambda message, fraction=None: None)
+    frames, law, methods = task["pframes"], task["law"], task["methods"]
+    paths, status, states, cell = {m: [] for m in methods}, {}, None, None
+    for k in range(len(frames)):
+        try:
+            pf = particle_frame(frames, k)
+        except GranmechError as exc:
+            return {"index": k, "error": str(exc)}
+        if states is None:
             start = start_state(*tangent_state(pf.packing, None, None, law))
             states = {m: (IncrementSolver(law, method=m), start) for m in methods}
         else:
-            d_strain = strain_increment(cell_before, pf.packing.cell)
-            strain = strain + d_strain
+            d_strain = strain_increment(cell, pf.packing.cell)
             for m in [m for m in states if m not in status]:
                 solver, ss = states[m]
                 ss, why = _follow(solver, ss, d_strain, pf.index)
                 states[m] = (solver, ss)
                 if why is not None:
                     status[m] = why
-        lost = float(len(first_pairs - pairs)) / max(len(first_pairs), 1)
-        frame_rows.append({**_frame_row(pf, contacts_k, mu), **_zeta_stats(previous, pf.packing),
-                           **_lambda_stats(pf, contacts_k, stress),
-                           "pressure_difference": _pressure_difference(pressure, pf.timestep, full_stress)})
-        previous, cell_before = pf.packing, pf.packing.cell
-        dem_rows.append(_row(pf.index, pf.timestep, stress, strain, sliding, lost))
-        strains.append(strain)
+        cell = pf.packing.cell
         for m, (_, ss) in states.items():
             if m not in status:
                 paths[m].append(_state_row(pf, ss))
-        say(f"frame {pf.index}: timestep {pf.timestep}, stress ratio {dem_rows[-1]['stress_ratio']:.3f} (DEM), "
-            + ", ".join(f"{paths[m][-1]['stress_ratio']:.3f} ({m})" for m in methods if m not in status))
-    if not dem_rows:
-        raise GranmechError(f"{particles}: no frame")
+        say(f"frame {k}: " + ", ".join(f"stress ratio {paths[m][-1]['stress_ratio']:.3f} ({m})" for m in methods
+                                       if m not in status), (k + 1) / len(frames))
+    return {"index": len(frames), "paths": paths, "status": status}
+
+
+def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress, liggghts, pressure,
+                 methods=("uniform-strain",), moduli="auto", backend=None) -> dict:
+    from ..runtime.backends import SerialBackend
+
+    say = progress or (lambda message, fraction=None: None)
+    backend = backend or SerialBackend()
+    pframes, cframes = frame_index(particles, "particles"), frame_index(contacts, "contacts")
+    if len(pframes) != len(cframes):  # (never a silently partial answer)
+        more, fewer = (particles, contacts) if len(pframes) > len(cframes) else (contacts, particles)
+        raise GranmechError(f"{fewer} ends at frame {min(len(pframes), len(cframes)) - 1}, {more} goes on: the two "
+                            "dumps must hold the same frames")
+    first = particle_frame(pframes, 0)
+    first_contacts = contact_frame(cframes, 0, columns, liggghts)
+    _check_frames(first, first_contacts, particles, contacts, 0)
+    base = int(first.ids.max()) + 1
+    if base > 2 ** 31:
+        raise GranmechError(f"{particles}: atom ids up to {base - 1}: granmech matches contact pairs by ids below "
+                            "2^31 (LAMMPS's default tagint)")
+    mu = float(getattr(law, "friction_coefficient", np.inf))
+    common = {"particles": particles, "contacts": contacts, "pframes": pframes, "cframes": cframes}
+    serial = isinstance(backend, SerialBackend)
+    tasks = [{**common, "kind": "path", "law": law, "methods": methods, "progress": say if serial else None}]
+    tasks += [{**common, "kind": "frame", "k": k, "mu": mu, "base": base, "columns": columns, "liggghts": liggghts,
+               "pressure": pressure} for k in range(len(pframes))]
+    done, results = 0, {}
+    for index, result in backend.map_unordered(_task, tasks, shared=pair_keys(first_contacts, base)):
+        results[index] = result
+        done += 1
+        if index and "error" not in result:
+            say(f"frame {result['index']}: timestep {result['timestep']}, stress ratio "
+                f"{stress_ratio(result['stress']):.3f} (DEM)", done / len(tasks))
+    failed = [r for r in results.values() if "error" in r]
+    if failed:
+        raise GranmechError(min(failed, key=lambda r: r["index"])["error"])
+    return _outputs(out, particles, contacts, law, methods, moduli, first.packing, results[0],
+                    [results[k + 1] for k in range(len(pframes))])
+
+
+def _task(task: dict, first_keys: np.ndarray) -> dict:
+    return _path_task(task) if task["kind"] == "path" else _frame_task(task, first_keys)
+
+
+def _outputs(out: str, particles: str, contacts: str, law, methods, moduli, first, path: dict,
+             frames: list[dict]) -> dict:
+    """The tables, first_frame.json and the report from the tasks' results."""
+    dem_rows, strains, strain, cell = [], [], None, None
+    for f in frames:
+        d = f["cell"].shape[0]
+        strain = np.zeros((d, d)) if strain is None else strain + strain_increment(cell, f["cell"])
+        cell = f["cell"]
+        dem_rows.append(_row(f["index"], f["timestep"], f["stress"], strain, f["sliding"], f["lost"]))
+        strains.append(strain)
+    frame_rows = [f["row"] for f in frames]
+    paths, status = path["paths"], path["status"]
     files = [_write(os.path.join(out, "stress_strain.csv"), dem_rows)]
     files += [_write(os.path.join(out, m, "stress_strain.csv"), rows) for m, rows in paths.items()]
     files.append(_write(os.path.join(out, "frames.csv"), frame_rows, FRAME_COLUMNS))
