@@ -333,3 +333,89 @@ def test_the_frames_on_dask_give_the_same_files_and_the_earliest_error(tmp_path,
         rc, _, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", bad, *HM, "--quiet",
                                 "--out", tmp_path / f"bad{len(workers)}", *workers)
         assert rc == 2 and err.count("\n") == 1 and "frame 2 has a contact of atom 555" in err, err
+
+
+def _edit_frames(path, out, edit):
+    """``path``'s frames, each with the rows of ITEM: ATOMS/ENTRIES passed through
+    ``edit(k, header, rows) -> (header, rows)``, written to ``out``."""
+    frames = path.read_text().split("ITEM: TIMESTEP\n")[1:]
+    text = []
+    for k, frame in enumerate(frames):
+        lines = frame.rstrip("\n").split("\n")
+        at = next(i for i, line in enumerate(lines) if line.startswith(("ITEM: ATOMS", "ITEM: ENTRIES")))
+        header, rows = edit(k, lines[at], [r.split() for r in lines[at + 1:]])
+        text.append("\n".join(lines[:at] + [header] + [" ".join(r) for r in rows]) + "\n")
+    out.write_text("".join("ITEM: TIMESTEP\n" + t for t in text))
+    return out
+
+
+def test_the_particle_rotations_come_from_the_dumped_rotations_or_angular_velocities(tmp_path):
+    """frames.csv's rotation increments over the force-carrying particles: from rotation
+    vectors rotx roty rotz (their difference: every particle turned 0.01 rad about z a
+    frame gives mean 0.01, spread 0), or from omegax omegay omegaz sampled at the frames
+    times the steps between them (a constant 3 rad/s over 25,000 steps of 2e-8 s is
+    1.5e-3 rad); NaN with neither."""
+    law = make_law("hertz-mindlin", shear_modulus=29e9, poisson_ratio=0.2, friction_angle=15.0)
+
+    def turned(k, header, rows):
+        for r in rows:
+            r[-3:] = ["0", "0", repr(0.01 * k)]
+        return header.replace("omegax omegay omegaz", "rotx roty rotz"), rows
+
+    def spinning(k, header, rows):
+        for r in rows:
+            r[-3:] = ["0", "3.0", "0"]
+        return header, rows
+
+    for edit, dt, expected in ((turned, None, 0.01), (spinning, 2e-8, 3.0 * 25000 * 2e-8), (spinning, None, None)):
+        dump = _edit_frames(RUN / "run.dump", tmp_path / f"{edit.__name__}{dt}.dump", edit)
+        analyze_dem(dump, RUN / "contacts.dump", str(tmp_path / f"{edit.__name__}{dt}"), law, timestep_size=dt)
+        frames = _rows(tmp_path / f"{edit.__name__}{dt}" / "frames.csv")
+        for f in frames[1:]:
+            mean, std = float(f["rotation_increment_mean"]), float(f["rotation_increment_std"])
+            if expected is None:
+                assert np.isnan(mean) and np.isnan(std)
+            else:
+                assert mean == pytest.approx(expected, rel=1e-12) and std < 1e-12 * expected
+    with pytest.raises(GranmechError, match="--timestep-size must be a positive"):
+        analyze_dem(RUN / "run.dump", RUN / "contacts.dump", str(tmp_path / "bad"), law, timestep_size=-1.0)
+
+
+def test_dumps_in_cgs_units_give_the_si_answer(tmp_path):
+    """Both dumps written in units cgs (dump_modify units yes: ITEM: UNITS, lengths in cm,
+    forces in dyne): the stresses, strains and network statistics are those of the SI
+    run to 1e-12."""
+    law = make_law("hertz-mindlin", shear_modulus=29e9, poisson_ratio=0.2, friction_angle=15.0)
+
+    def cgs(path, out, columns):
+        def edit(k, header, rows):
+            names = header.split()[2:]
+            for r in rows:
+                for c, name in enumerate(names):
+                    if name in columns:
+                        r[c] = repr(float(r[c]) * columns[name])
+            return header, rows
+
+        _edit_frames(path, out, edit)
+        text = out.read_text()
+        for lo in ("BOX BOUNDS xy xz yz pp pp pp\n",):
+            head, *frames = text.split("ITEM: " + lo)
+            fixed = [head]
+            for frame in frames:
+                lines = frame.split("\n")
+                lines[:3] = [" ".join(repr(float(v) * 100) for v in line.split()) for line in lines[:3]]
+                fixed.append("\n".join(lines))
+            text = ("ITEM: " + lo).join(fixed)
+        out.write_text("ITEM: UNITS\ncgs\n" + text)
+        return out
+
+    length = {name: 100.0 for name in ("x", "y", "z", "radius", "distance", "dx", "dy", "dz")}
+    force = {name: 1e5 for name in ("fnx", "fny", "fnz", "ftx", "fty", "ftz", "ft")}
+    dump = cgs(RUN / "run.dump", tmp_path / "run.dump", length)
+    contacts = cgs(RUN / "contacts.dump", tmp_path / "contacts.dump", {**length, **force})
+    analyze_dem(RUN / "run.dump", RUN / "contacts.dump", str(tmp_path / "si"), law)
+    analyze_dem(dump, contacts, str(tmp_path / "cgs"), law)
+    for name in ("stress_strain.csv", "frames.csv"):
+        for a, b in zip(_rows(tmp_path / "si" / name), _rows(tmp_path / "cgs" / name)):
+            for key in a:
+                assert float(b[key]) == pytest.approx(float(a[key]), rel=1e-10, abs=1e-12, nan_ok=True), (name, key)

@@ -196,6 +196,10 @@ def _analyze_dem_parser(sub) -> None:
     p.add_argument("--methods", default="uniform-strain", metavar="METHOD[,METHOD...]",
                    help="the hypotheses driven along the run's strain path: uniform-strain, particle, pair, "
                         "comma-separated (one folder each) (default: %(default)s)")
+    p.add_argument("--timestep-size", type=float, metavar="DT",
+                   help="the run's timestep (s): the particle rotations between frames from the dumped omegax omegay "
+                        "omegaz (LAMMPS's spheres have no rotation vector) (default: none; rotations only from dumped "
+                        "rotx roty rotz)")
     p.add_argument("--workers", type=_integer(1), metavar="N",
                    help="the frames on a local Dask cluster of N worker processes, one thread each, at most one per "
                         "usable core (default: every frame in this process, one after another)")

@@ -358,7 +358,8 @@ def _cmd_analyze_dem(args) -> int:
     methods = tuple(m.strip() for m in args.methods.split(",") if m.strip())
     result = analyze_dem(args.dump, args.contacts, args.out, law, progress=_progress(args.quiet),
                          liggghts=args.liggghts, pressure=args.pressure, methods=methods,
-                         moduli=args.moduli, workers=args.workers, scheduler=args.scheduler, note=_note)
+                         moduli=args.moduli, workers=args.workers, scheduler=args.scheduler, note=_note,
+                         timestep_size=args.timestep_size)
     _end_progress(args.quiet)
     last_dem = result["dem"][-1]
     print(f"{result['frames']} frames; at the last (axial strain {last_dem['axial_strain']:.4%}): stress ratio "

@@ -26,8 +26,10 @@ forces that pair/local recomputed after ``fix deform`` moved the box (1e-4 off t
 step's virial) -- a frame dumped after ``run 0 post no`` holds exactly the forces of the
 printed pressure (to 1e-16).
 
-Units: the dumps' own (SI for ``units si``; the particle dump's ``ITEM: UNITS`` converts
-lengths); forces N, lengths m, stresses Pa.  Frames are read one at a time (the file is
+Units: SI (forces N, lengths m, stresses Pa, angular velocities rad/s) unless a dump
+names its own (``dump_modify units yes`` writes ``ITEM: UNITS``): then lengths, times
+and forces are converted from LAMMPS's ``cgs``, ``micro``, ``nano``, ``metal`` or
+``real`` (:data:`granmech.io.lammps_box.FORCE_UNITS`); ``lj`` is refused.  Frames are read one at a time (the file is
 scanned once for where each frame starts): a run of any length streams.
 """
 
@@ -42,7 +44,8 @@ import numpy as np
 from ..errors import GranmechError
 from ..packing import Packing
 from .lammps import (_Cursor, _bulk_rows, _frame_starts, _head_lines, _plain_tail, _read_box,
-                     _read_frame_at, _segment, _units_item)
+                     _read_frame_at, _segment, _units_style)
+from .lammps_box import FORCE_UNITS, LENGTH_UNITS, TIME_UNITS
 from .lammps_box import _dimension_of, _packing, _whole
 
 #: the columns of a contact dump, by role: LAMMPS names them with dump_modify colname
@@ -56,15 +59,29 @@ LIGGGHTS_KEYWORDS = (("pos", 6), ("vel", 6), ("id", 3), ("force", 3), ("force_no
 _COMPUTE_COLUMN = re.compile(r"^c_([^\[\]]+)\[(\d+)\]$")
 
 
+#: a particle dump's rotation columns, read where present: the rotation vector so far
+#: (rad; YADE's ``State.rot()``, as examples/yade_dump.py writes it), the angular
+#: velocity (rad per time unit) or, with the mass, the angular momentum (a sphere's
+#: moment of inertia 2/5 m r^2, LAMMPS's for atom_style sphere)
+ROTATION_COLUMNS = ("rotx", "roty", "rotz")
+OMEGA_COLUMNS = ("omegax", "omegay", "omegaz")
+ANGMOM_COLUMNS = ("angmomx", "angmomy", "angmomz", "mass")
+
+
 @dataclass(frozen=True)
 class ParticleFrame:
     """One frame of a particle dump: its timestep, the atom ids (sorted) and the packing
-    (positions m, radii m, the box as the cell), atom k of the packing being ``ids[k]``."""
+    (positions m, radii m, the box as the cell), atom k of the packing being ``ids[k]``;
+    where the dump has them (:data:`ROTATION_COLUMNS`, :data:`OMEGA_COLUMNS`,
+    :data:`ANGMOM_COLUMNS`), the rotation vector so far (N, 3) rad and the angular
+    velocity (N, 3) rad/s, in the same order (else None)."""
 
     index: int
     timestep: int
     ids: np.ndarray
     packing: Packing
+    rotation: np.ndarray | None = None
+    omega: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -129,8 +146,8 @@ def _frames_of(path, what: str) -> list:
     frames = []
     for name in series_files(path):
         starts, size = _starts(name, what)
-        units = _units_item(name, _segment(name, 0, starts[0][0], 1))
-        frames += [(name, starts, size, k, units) for k in range(len(starts))]
+        style = _units_style(name, _segment(name, 0, starts[0][0], 1))
+        frames += [(name, starts, size, k, style) for k in range(len(starts))]
     return frames
 
 
@@ -145,13 +162,27 @@ def frame_index(path, what: str = "particles") -> list:
 def particle_frame(frames: list, k: int, dimension: int | None = None) -> ParticleFrame:
     """Frame ``k`` of a particle dump whose :func:`frame_index` is ``frames``, alone (its
     order and its ids against the other frames are :func:`particle_frames`' checks)."""
-    path, starts, size, at, units = frames[k]
+    path, starts, size, at, style = frames[k]
     where = f" (frame {k} of {len(frames)})"
-    step, ids, numbers, coords, radii, box, scaled, unwrapped, has_z = _read_frame_at(
-        path, starts[at][0], starts[at + 1][0] if at + 1 < len(starts) else size, starts[at][1], where, units)
+    units = None if style is None else LENGTH_UNITS[style]
+    step, ids, numbers, coords, radii, box, scaled, unwrapped, has_z, extra = _read_frame_at(
+        path, starts[at][0], starts[at + 1][0] if at + 1 < len(starts) else size, starts[at][1], where, units,
+        ROTATION_COLUMNS + OMEGA_COLUMNS + ANGMOM_COLUMNS)
     dim = _dimension_of(coords if not scaled else box.origin + coords @ box.cell.T, box, has_z, dimension)
     packing = _packing(path, where, ids, numbers, coords, radii, box, scaled, unwrapped, dim)
-    return ParticleFrame(k, step, np.sort(ids), packing)
+    order = np.argsort(ids, kind="stable")
+    rotation = np.stack([extra[c] for c in ROTATION_COLUMNS], axis=1)[order] if set(ROTATION_COLUMNS) <= set(extra) \
+        else None
+    per_time = 1.0 / TIME_UNITS[style or "si"]
+    if set(OMEGA_COLUMNS) <= set(extra):
+        omega = np.stack([extra[c] for c in OMEGA_COLUMNS], axis=1)[order] * per_time
+    elif set(ANGMOM_COLUMNS) <= set(extra):  # (omega = L / (2/5 m r^2), in the file's units, then per second)
+        r = radii / (units or 1.0)
+        inertia = 0.4 * extra["mass"] * r ** 2
+        omega = (np.stack([extra[c] for c in ANGMOM_COLUMNS[:3]], axis=1) / inertia[:, None])[order] * per_time
+    else:
+        omega = None
+    return ParticleFrame(k, step, np.sort(ids), packing, rotation, omega)
 
 
 def check_sequence(frames: list, before: ParticleFrame, after: ParticleFrame) -> None:
@@ -221,7 +252,7 @@ def contact_frame(frames: list, k: int, columns: dict | None = None, liggghts=No
     along it.  Raises GranmechError (one line, file and line) for a missing column, a
     value that is not a number, or a truncated frame.
     """
-    path, starts, size, at, _ = frames[k]
+    path, starts, size, at, style = frames[k]
     if liggghts is not None:
         liggghts = _liggghts_layout(path, liggghts)
     names = {"ids": ("id:0", "id:1")} if liggghts is not None else {**CONTACT_COLUMNS, **(columns or {})}
@@ -267,8 +298,9 @@ def contact_frame(frames: list, k: int, columns: dict | None = None, liggghts=No
     if not (np.all(ids == np.rint(ids)) and np.abs(ids).max(initial=0) < 2.0 ** 53):
         raise GranmechError(f"{path}: an atom id of the entries is not a whole number{where}")
     ids = ids[touching].astype(np.int64)
-    return ContactFrame(k, step, ids[:, 0], ids[:, 1], fn[touching], ft[touching], sep[touching],
-                       abs(float(np.linalg.det(box.cell))), n)
+    metre, newton = LENGTH_UNITS[style or "si"], FORCE_UNITS[style or "si"]  # (the dump's ITEM: UNITS, else SI)
+    return ContactFrame(k, step, ids[:, 0], ids[:, 1], fn[touching] * newton, ft[touching] * newton,
+                        sep[touching] * metre, abs(float(np.linalg.det(box.cell))) * metre ** 3, n)
 
 
 def _contact_head(cursor, where: str, liggghts):

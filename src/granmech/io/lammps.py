@@ -236,7 +236,14 @@ class _Cursor:
 def _units_item(path, lines) -> float | None:
     """Metres per length unit from the ITEM: UNITS / ITEM: TIME items before a frame (or
     None), checking that nothing else stands there."""
-    factor = None
+    style = _units_style(path, lines)
+    return None if style is None else LENGTH_UNITS[style]
+
+
+def _units_style(path, lines) -> str | None:
+    """The unit style of the ITEM: UNITS item before a frame (None without one), checking
+    that nothing but ITEM: UNITS / ITEM: TIME stands there."""
+    found = None
     k = 0
     while k < len(lines):
         number, text = lines[k]
@@ -254,9 +261,9 @@ def _units_item(path, lines) -> float | None:
                 raise GranmechError(f"{path}:{value_number}: units {style!r}: granmech reads lengths in metres "
                                     f"and converts only {', '.join(LENGTH_UNITS)} (lj has no length scale); "
                                     "write the dump from a run in units si")
-            factor = LENGTH_UNITS[style]
+            found = style
         k += 2
-    return factor
+    return found
 
 
 def _read_box(cursor: _Cursor) -> Box:
@@ -330,26 +337,30 @@ def _frame_head(cursor: _Cursor):
     return timestep, n, box, number, rest.split()
 
 
-def _read_frame_at(path, start: int, end: int, first: int, where, units):
+def _read_frame_at(path, start: int, end: int, first: int, where, units, extra: tuple = ()):
     """:func:`_read_frame` of the frame at bytes ``start:end`` (its first line numbered
     ``first``), its atom lines parsed in bulk (:func:`_bulk_rows`) where they are plain
-    numbers, else line by line (which says what is wrong, and where)."""
+    numbers, else line by line (which says what is wrong, and where).  ``extra``: other
+    columns wanted (e.g. ``omegax omegay omegaz``); those the frame has come back as
+    ``{name: (n,) array}`` after the nine values (as written: no unit converted)."""
     head = _head_lines(path, start, end, first, "ATOMS")
     if head is not None:
         cursor = _Cursor(path, head[0], where)
         timestep, n, box, number, names = _frame_head(cursor)
         i_id, xyz, i_size, scaled, unwrapped, has_z, is_diameter = _columns(path, number, names)
-        bulk = _bulk_rows(path, head[1], end, n, len(names), [i_id, *xyz, i_size])
+        found = [c for c in extra if c in names]
+        bulk = _bulk_rows(path, head[1], end, n, len(names), [i_id, *xyz, i_size, *(names.index(c) for c in found)])
         if bulk is not None and _plain_tail(path, bulk[1], first):
             table = bulk[0]
             ids = table[:, 0]
             if (np.all(np.isfinite(table)) and np.all(ids == np.rint(ids)) and np.abs(ids).max() < 2.0 ** 53):
                 coords = np.zeros((n, 3))
-                coords[:, :len(xyz)] = table[:, 1:-1]
+                coords[:, :len(xyz)] = table[:, 1:len(xyz) + 1]
                 numbers = number + 1 + np.arange(n)
-                return _scaled_units(timestep, ids.astype(np.int64), numbers, coords, table[:, -1], box, scaled,
-                                     unwrapped, has_z, is_diameter, units)
-    return _read_frame(path, _segment(path, start, end, first), where, units)
+                return (*_scaled_units(timestep, ids.astype(np.int64), numbers, coords, table[:, len(xyz) + 1], box,
+                                       scaled, unwrapped, has_z, is_diameter, units),
+                        {c: table[:, len(xyz) + 2 + k] for k, c in enumerate(found)})
+    return _read_frame(path, _segment(path, start, end, first), where, units, extra)
 
 
 def _scaled_units(timestep, ids, numbers, coords, sizes, box, scaled, unwrapped, has_z, is_diameter, units):
@@ -361,12 +372,14 @@ def _scaled_units(timestep, ids, numbers, coords, sizes, box, scaled, unwrapped,
     return timestep, ids, numbers, coords, radii, box, scaled, unwrapped, has_z
 
 
-def _read_frame(path, lines, where, units):
+def _read_frame(path, lines, where, units, extra: tuple = ()):
     """Parse one frame's lines into (timestep, ids, line numbers, coords, radii, box,
-    scaled, unwrapped, has_z), line by line."""
+    scaled, unwrapped, has_z, the ``extra`` columns it has), line by line."""
     cursor = _Cursor(path, lines, where)
     timestep, n, box, number, names = _frame_head(cursor)
     i_id, xyz, i_size, scaled, unwrapped, has_z, is_diameter = _columns(path, number, names)
+    found = [c for c in extra if c in names]
+    extras = np.zeros((n, len(found)))
     width = len(names)
     rest = [text for _, text in cursor.lines[cursor.k:cursor.k + n]]
     short = next((k for k, text in enumerate(rest) if text.startswith("ITEM:")), len(rest))
@@ -379,7 +392,7 @@ def _read_frame(path, lines, where, units):
     numbers = np.empty(n, dtype=np.int64)
     coords = np.zeros((n, 3))
     sizes = np.empty(n)
-    wanted = [*xyz, i_size]
+    wanted = [*xyz, i_size, *(names.index(c) for c in found)]
     for k in range(n):
         number, text = cursor.next("the atoms")
         fields = text.split()
@@ -390,13 +403,14 @@ def _read_frame(path, lines, where, units):
             ids[k] = int(fields[i_id])
             values = [float(fields[c]) for c in wanted]
         except (ValueError, OverflowError):
-            raise GranmechError(f"{path}:{number}: not a number in the id, position or radius columns: "
-                                f"{text.strip()[:80]!r}{where}") from None
+            raise GranmechError(f"{path}:{number}: not a number in the {', '.join(['id', 'position', 'radius', *found])} "
+                                f"columns: {text.strip()[:80]!r}{where}") from None
         if not all(np.isfinite(values)):
             raise GranmechError(f"{path}:{number}: NaN or infinite value in the position or radius columns"
                                 f"{where}")
-        coords[k, :len(xyz)] = values[:-1]
-        sizes[k] = values[-1]
+        coords[k, :len(xyz)] = values[:len(xyz)]
+        sizes[k] = values[len(xyz)]
+        extras[k] = values[len(xyz) + 1:]
         numbers[k] = number
     while cursor.more():  # only the next frame's ITEM: TIME (or blank lines) may follow
         number, text = cursor.next("")
@@ -407,7 +421,8 @@ def _read_frame(path, lines, where, units):
             continue
         raise GranmechError(f"{path}:{number}: more lines than the {n} atoms the frame announces (NUMBER OF "
                             f"ATOMS){where}: {text.strip()[:60]!r}")
-    return _scaled_units(timestep, ids, numbers, coords, sizes, box, scaled, unwrapped, has_z, is_diameter, units)
+    return (*_scaled_units(timestep, ids, numbers, coords, sizes, box, scaled, unwrapped, has_z, is_diameter, units),
+            {c: extras[:, k] for k, c in enumerate(found)})
 
 
 def read_dump(path, frame: int | None = None, dimension: int | None = None) -> PackingFile:
@@ -450,7 +465,7 @@ def read_dump(path, frame: int | None = None, dimension: int | None = None) -> P
         units = _units_item(path, _segment(path, 0, starts[0][0], 1))
         end = starts[k + 1][0] if k + 1 < count else size
         where = f" (frame {k} of {count})" if count > 1 else ""
-        timestep, ids, numbers, coords, radii, box, scaled, unwrapped, has_z = _read_frame_at(
+        timestep, ids, numbers, coords, radii, box, scaled, unwrapped, has_z, _ = _read_frame_at(
             path, starts[k][0], end, starts[k][1], where, units)
     except OSError as exc:
         raise GranmechError(f"cannot read {path}: {exc.strerror or exc}") from None

@@ -19,6 +19,12 @@ from ..packing import Packing
 
 #: metres per length unit of the LAMMPS ``units`` styles a dump can name; ``lj`` has none
 LENGTH_UNITS = {"si": 1.0, "cgs": 1e-2, "micro": 1e-6, "nano": 1e-9, "metal": 1e-10, "real": 1e-10}
+#: seconds per time unit and newtons per force unit of LAMMPS's unit styles (its "units"
+#: documentation: cgs dyne; micro picogram-micrometre/microsecond^2; nano
+#: attogram-nanometre/nanosecond^2; metal eV/Angstrom; real kcal/mol-Angstrom)
+TIME_UNITS = {"si": 1.0, "cgs": 1.0, "micro": 1e-6, "nano": 1e-9, "metal": 1e-12, "real": 1e-15}
+FORCE_UNITS = {"si": 1.0, "cgs": 1e-5, "micro": 1e-9, "nano": 1e-12, "metal": 1.602176634e-19 / 1e-10,
+               "real": 4184.0 / 6.02214076e23 / 1e-10}
 
 #: particle density written to data files (kg/m^3, a glass or quartz sand grain); the
 #: quasi-static analyses of granmech do not use masses

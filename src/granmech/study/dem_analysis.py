@@ -56,7 +56,8 @@ COLUMNS = ("increment", "axial_strain", "stress_ratio", "volumetric_strain", "sl
            "timestep", "stress_xx", "stress_yy", "stress_zz", "stress_yz", "stress_zx", "stress_xy")
 #: the columns of frames.csv: the contact network of each frame
 FRAME_COLUMNS = ("increment", "timestep", "contacts", "coordination_number", "fabric_axial_over_lateral", "rho_mean",
-                 "rho_std", "rho_iqr", "tension_fraction", "zeta_mean", "zeta_std", "lambda_xx_std", "lambda_yy_std",
+                 "rho_std", "rho_iqr", "tension_fraction", "zeta_mean", "zeta_std", "rotation_increment_mean",
+                 "rotation_increment_std", "lambda_xx_std", "lambda_yy_std",
                  "lambda_zz_std", "lambda_xy_std", "particle_stress_mean_difference", "pressure_difference")
 #: the components of Lambda (Eq. 22) whose spread frames.csv gives
 LAMBDA_COMPONENTS = ((0, 0), (1, 1), (2, 2), (0, 1))
@@ -203,6 +204,32 @@ def _zeta_stats(before, after) -> dict:
     return {"zeta_mean": float(z.mean()), "zeta_std": float(z.std())}
 
 
+def _rotation_stats(before, after, contacts, timestep_size: float | None) -> dict:
+    """The particle rotations from the frame before (Fig. 6's quantity), over the
+    force-carrying particles: their mean and standard deviation, rad (2D the signed
+    rotation about z, 3D its magnitude).  From the dumped rotation vectors where both
+    frames have them (their difference), else from the angular velocities sampled at the
+    two frames times the time between them (``timestep_size`` s per step: the trapezoid
+    estimate, exact for an angular velocity linear in time); NaN without either."""
+    from ..analysis import force_carrying
+
+    nan = {"rotation_increment_mean": float("nan"), "rotation_increment_std": float("nan")}
+    if before is None or contacts is None:
+        return nan
+    if before.rotation is not None and after.rotation is not None:
+        turn = after.rotation - before.rotation
+    elif before.omega is not None and after.omega is not None and timestep_size is not None:
+        turn = 0.5 * (before.omega + after.omega) * (after.timestep - before.timestep) * timestep_size
+    else:
+        return nan
+    cs = contacts[0]
+    carrying = force_carrying(cs.i, cs.j, np.zeros(len(cs.i), dtype=bool), after.packing.n_particles)
+    value = (turn[:, 2] if after.packing.dim == 2 else np.linalg.norm(turn, axis=1))[carrying]
+    if not value.size:
+        return nan
+    return {"rotation_increment_mean": float(value.mean()), "rotation_increment_std": float(value.std())}
+
+
 def _frame_row(pf, contacts, mu: float) -> dict:
     """The contact network of a frame (``contacts``: its :func:`frame_contacts`, None
     where it has none): contacts, coordination number, the fabric's axial over lateral
@@ -231,7 +258,8 @@ def _frame_row(pf, contacts, mu: float) -> dict:
 
 def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | None = None,
                 progress=None, liggghts=None, pressure: str | None = None, methods=("uniform-strain",),
-                moduli="auto", workers: int | None = None, scheduler: str | None = None, note=None) -> dict:
+                moduli="auto", workers: int | None = None, scheduler: str | None = None, note=None,
+                timestep_size: float | None = None) -> dict:
     """The DEM run's stress-strain table and the uniform strain model along its path.
 
     Parameters
@@ -270,6 +298,10 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
         process, one after another.  The results are the same either way.
     note : callable, optional
         ``note(text)`` hears a note on the workers (more asked for than there are cores).
+    timestep_size : float, optional
+        The run's timestep, s: the particle rotations between two frames from their
+        angular velocities (frames.csv's ``rotation_increment_*``) where the dump has no
+        rotation vectors (LAMMPS's spheres have none).
 
     Returns
     -------
@@ -286,6 +318,8 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
         raise GranmechError(f"method {bad[0] if bad else ''!r} cannot follow a run's strain path: give one or more of "
                             f"{', '.join(PATH_METHODS)}")
     moduli_methods(moduli, 0)  # (bad names refused before a frame is read)
+    if timestep_size is not None and not (np.isfinite(timestep_size) and timestep_size > 0):
+        raise GranmechError(f"--timestep-size must be a positive number of seconds, got {timestep_size!r}")
     backend = None
     if workers is not None or scheduler is not None:
         from ..runtime.backends import DaskBackend
@@ -296,7 +330,7 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
     with folder_lock(os.fspath(out), "DEM analysis"):  # (one writer: a second process is refused)
         return _analyze_dem(os.fspath(particles), os.fspath(contacts), os.fspath(out), law, columns, progress,
                             liggghts, _pressure_table(pressure) if pressure is not None else None, methods,
-                            moduli, backend)
+                            moduli, backend, timestep_size)
 
 
 def _pressure_table(path) -> dict:
@@ -378,6 +412,7 @@ def _frame_task(task: dict, first_keys: np.ndarray) -> dict:
         sliding = float(np.mean(ft >= mu * fn * (1 - SLIDING_TOLERANCE))) if fn.size and np.isfinite(mu) else 0.0
         kept = np.intersect1d(first_keys, pair_keys(cf, task["base"]), assume_unique=True).size
         row = {**_frame_row(pf, contacts_k, mu), **_zeta_stats(before.packing if before is not None else None, pf.packing),
+               **_rotation_stats(before, pf, contacts_k, task["timestep_size"]),
                **_lambda_stats(pf, contacts_k, full_stress[:d, :d]),
                "pressure_difference": _pressure_difference(task["pressure"], pf.timestep, full_stress)}
     except GranmechError as exc:
@@ -422,7 +457,7 @@ def _path_task(task: dict) -> dict:
 
 
 def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress, liggghts, pressure,
-                 methods=("uniform-strain",), moduli="auto", backend=None) -> dict:
+                 methods=("uniform-strain",), moduli="auto", backend=None, timestep_size=None) -> dict:
     from ..runtime.backends import SerialBackend
 
     say = progress or (lambda message, fraction=None: None)
@@ -444,7 +479,7 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
     serial = isinstance(backend, SerialBackend)
     tasks = [{**common, "kind": "path", "law": law, "methods": methods, "progress": say if serial else None}]
     tasks += [{**common, "kind": "frame", "k": k, "mu": mu, "base": base, "columns": columns, "liggghts": liggghts,
-               "pressure": pressure} for k in range(len(pframes))]
+               "pressure": pressure, "timestep_size": timestep_size} for k in range(len(pframes))]
     done, results = 0, {}
     for index, result in backend.map_unordered(_task, tasks, shared=pair_keys(first_contacts, base)):
         results[index] = result
