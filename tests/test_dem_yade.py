@@ -63,3 +63,27 @@ def test_uniform_strain_along_yades_path_starts_at_yades_stress(tmp_path):
     for key in ("stress_xx", "stress_yy", "stress_zz"):
         assert abs(float(us[0][key]) - 69e3) < 5e-3 * 69e3 and abs(float(dem[0][key]) - 69e3) < 1e-5 * 69e3
     assert len(us) == 11 and float(us[-1]["stress_ratio"]) > 3 * float(dem[-1]["stress_ratio"])
+
+
+def test_the_papers_stages_are_read_on_the_runs_own_curve(tmp_path):
+    """stages.json: stage 1 the first frame, 3 the onset of dilation (this dense packing
+    dilates from its first 0.5 %), 4 95 % of the peak stress ratio, 2 midway; each at the
+    first frame whose stress ratio reaches the stage's, and the frame before below it;
+    uniform strain, stiffer, reaches every stage no later than the run."""
+    import json
+
+    law = make_law("hertz-mindlin", shear_modulus=29e9, poisson_ratio=0.2, friction_angle=15.0)
+    analyze_dem(RUN / "run.dump", RUN / "contacts.dump", str(tmp_path), law)
+    stages = json.loads((tmp_path / "stages.json").read_text())
+    dem = _rows(tmp_path / "stress_strain.csv")
+    ratio = [float(r["stress_ratio"]) for r in dem]
+    ev = [float(r["volumetric_strain"]) for r in dem]
+    s = {int(k): v for k, v in stages["stress_ratios"].items()}
+    assert s[1] == 1.0 and s[2] == 0.5 * (1 + s[3]) and s[4] == 0.95 * max(ratio[1:])
+    assert s[3] == ratio[1 + int(np.argmax(ev[1:]))] and 1 < s[2] < s[3] < s[4]
+    frames = {int(k): v for k, v in stages["frames"]["DEM"].items()}
+    assert frames[1] == 0
+    for k in (2, 3, 4):
+        assert ratio[frames[k]] >= s[k] * (1 - 1e-9) and all(r < s[k] for r in ratio[1:frames[k]])
+    assert all(v <= frames[int(k)] for k, v in stages["frames"]["uniform-strain"].items())
+    assert "The paper's stages on the run's curve" in (tmp_path / "report.html").read_text()

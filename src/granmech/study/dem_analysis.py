@@ -516,11 +516,54 @@ def _outputs(out: str, particles: str, contacts: str, law, methods, moduli, firs
     result = {"frames": len(dem_rows), "files": files, "dem": dem_rows, "paths": paths,
               "status": {m: status.get(m, "followed every frame") for m in methods},
               "uniform_strain": paths.get("uniform-strain"), "strains": strains, "contacts": frame_rows}
+    result["stages"] = dem_stages(dem_rows, paths)
+    files.append(_write_json(os.path.join(out, "stages.json"), result["stages"]))
     result.update(_first_frame(first, law, moduli))
     files.append(_write_json(os.path.join(out, "first_frame.json"),
                              {"packing": result["packing"], "moduli": result["moduli"]}))
     files += _report(out, particles, contacts, law, result)
     return result
+
+
+def dem_stages(dem_rows: list[dict], paths: dict) -> dict:
+    """The paper's four stages on the DEM's own curve (:func:`~granmech.study.run_analysis.
+    stage_ratios`: 1 the isotropic start, 3 the onset of dilation, 4 95 % of the peak, 2
+    midway; read on the frames after the first, the run's start), the frame of the run at
+    each (the first that reaches its stress ratio), and the frame where each hypothesis
+    along the path reaches it (absent: never).  Frames far apart place a stage only to
+    the frame."""
+    from .run_analysis import stage_increments, stage_ratios
+
+    def phased(rows):  # (the first frame the start, as a run's confinement; the others the test)
+        return [{**r, "phase": "confinement" if k == 0 else "compression"} for k, r in enumerate(rows)]
+
+    if len(dem_rows) < 2:
+        return {"stress_ratios": {"1": 1.0}, "frames": {name: {"1": 0} for name in ("DEM", *paths)}}
+    ratios = stage_ratios(phased(dem_rows))
+    return {"stress_ratios": {str(k): v for k, v in ratios.items()},
+            "frames": {name: {str(k): v for k, v in stage_increments(phased(rows), ratios).items()}
+                       for name, rows in (("DEM", dem_rows), *paths.items())}}
+
+
+def _stage_table(result: dict, dim: int) -> str:
+    """The report's table of the run at the paper's stages (frames.csv's statistics)."""
+    from .pages import html_table
+
+    stages, net, dem = result["stages"], result["contacts"], result["dem"]
+    rows = []
+    for stage, ratio in stages["stress_ratios"].items():
+        k = stages["frames"]["DEM"].get(stage)
+        if k is None:
+            continue
+        f, d = net[k], dem[k]
+        reached = ", ".join(f"{m} at frame {frames[stage]}" if stage in frames else f"{m} never"
+                            for m, frames in stages["frames"].items() if m != "DEM")
+        rows.append([stage, ratio, k, 100 * d["axial_strain"], d["sliding_fraction"], d["lost_fraction"],
+                     f["coordination_number"], f["fabric_axial_over_lateral"], f["rho_mean"], f["zeta_std"],
+                     f["rotation_increment_std"], f[f"lambda_{'xyz'[dim - 1] * 2}_std"], reached])
+    return html_table(["stage", "stress ratio", "frame", "axial strain (%)", "sliding", "lost", "Z",
+                       "fabric axial/lateral", "rho mean", "zeta std (%)", "rotation std (rad)",
+                       "Lambda axial std", "the hypotheses reach it"], rows)
 
 
 #: ``moduli="auto"`` leaves out the simulation method's moduli of a first frame of more
@@ -629,18 +672,23 @@ def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[
              "<p>" + "; ".join(f"{html.escape(m)}: {html.escape(s)}" for m, s in result["status"].items()) + ".</p>",
              _pressure_sentence(result["contacts"]),
              "<h2>Stress-strain path: the run and the hypotheses along its strain</h2>", embed(figure[0]),
+             "<h2>The paper's stages on the run's curve</h2><p>Stage 1 the isotropic start, 3 the onset of "
+             "dilation, 4 95 % of the peak stress ratio, 2 midway (stages.json); each at the first frame that "
+             "reaches its stress ratio, with the statistics of frames.csv there.</p>", _stage_table(result, dim),
              "<h2>The contact network, frame by frame</h2><p>rho of Eq. 23; fabric: the contact-normal "
              "fabric tensor's axial over lateral component; zeta (Eqs. 18-19) of the displacement field from "
              "the frame before; Lambda (Eq. 22) of the particle stresses (frames.csv).</p>",
              html_table(["frame", "timestep", "contacts", "Z", "fabric axial/lateral", "rho mean", "rho IQR",
-                         "zeta std (%)", "Lambda axial std"],
+                         "zeta std (%)", "rotation std (rad)", "Lambda axial std"],
                         [[r["increment"], r["timestep"], r["contacts"], r["coordination_number"],
                           r["fabric_axial_over_lateral"], r["rho_mean"], r["rho_iqr"], r["zeta_std"],
-                          r[f"lambda_{'xyz'[dim - 1] * 2}_std"]] for r in result["contacts"]]),
+                          r["rotation_increment_std"], r[f"lambda_{'xyz'[dim - 1] * 2}_std"]]
+                         for r in result["contacts"]]),
              "<h2>The first frame as a packing (Table 1)</h2>", table1,
              "<h2>Initial moduli of the first frame by hypothesis (MPa)</h2>",
              html_table(["method", *shown], rows)]
     return [*figure, write_html(os.path.join(out, "report.html"), "granmech analyze-dem", parts)]
 
 
-__all__ = ["COLUMNS", "FRAME_COLUMNS", "PATH_METHODS", "SIMULATION_MODULI_PARTICLES", "analyze_dem", "moduli_methods", "displacement_between", "frame_contacts", "strain_increment"]
+__all__ = ["COLUMNS", "FRAME_COLUMNS", "PATH_METHODS", "SIMULATION_MODULI_PARTICLES", "analyze_dem", "dem_stages",
+           "moduli_methods", "displacement_between", "frame_contacts", "strain_increment"]
