@@ -169,9 +169,10 @@ def test_the_first_frame_gives_what_reading_it_as_a_packing_gives(tmp_path):
 
 def test_the_simulation_moduli_of_a_large_first_frame_are_left_out_unless_asked(monkeypatch, capsys, tmp_path):
     """--moduli auto leaves the simulation method out above SIMULATION_MODULI_PARTICLES
-    (it factorizes the whole tangent: 48 s at 8000 spheres), saying so in its place; the
-    other hypotheses' moduli are those of every size; a name that is no hypothesis is
-    refused before a frame is read."""
+    (it factorizes the whole tangent: 48 s at 8000 spheres), and the particle and pair
+    hypotheses above LOCAL_MODULI_PARTICLES, saying so in their place; the others'
+    moduli are those of every size; a name that is no hypothesis is refused before a
+    frame is read."""
     import granmech.study.dem_analysis as dem_analysis
 
     law = make_law("hertz-mindlin", shear_modulus=29e9, poisson_ratio=0.2, friction_angle=15.0)
@@ -181,6 +182,10 @@ def test_the_simulation_moduli_of_a_large_first_frame_are_left_out_unless_asked(
     auto = dem_analysis._first_frame(first, law)["moduli"]
     assert "error" not in whole["simulation"] and auto["simulation"]["error"].startswith("not computed: 200 particles")
     assert all(auto[m] == whole[m] for m in whole if m != "simulation")
+    monkeypatch.setattr(dem_analysis, "LOCAL_MODULI_PARTICLES", 199)
+    local = dem_analysis._first_frame(first, law)["moduli"]
+    assert [m for m in local if "error" not in local[m]] == ["uniform-strain", "static"]
+    assert local["pair"]["error"].startswith("not computed: 200 particles, more than 199 (the whole tangent")
     assert dem_analysis._first_frame(first, law, "all")["moduli"] == whole
     only = dem_analysis._first_frame(first, law, "uniform-strain,pair")["moduli"]
     assert [m for m in only if "error" not in only[m]] == ["uniform-strain", "pair"]

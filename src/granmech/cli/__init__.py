@@ -208,7 +208,8 @@ def _analyze_dem_parser(sub) -> None:
                         "dumps at the same paths (default: none)")
     p.add_argument("--moduli", default="auto", metavar="auto|all|METHOD[,METHOD...]",
                    help="the hypotheses whose initial moduli the first frame gets (first_frame.json): auto is every "
-                        "one, the simulation method's only up to 5000 particles (it factorizes the whole tangent) "
+                        "one, the simulation method's only up to 5000 particles (it factorizes the whole tangent), the "
+                        "particle and pair hypotheses' up to 200,000 (they assemble it) "
                         "(default: %(default)s)")
     p.add_argument("--pressure", metavar="FILE",
                    help="the code's own pressure tensor to compare with, lines of step pxx pyy pzz pxy pxz pyz (Pa), "

@@ -288,7 +288,8 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
     moduli : str or sequence of str
         The hypotheses whose initial moduli the first frame gets (:func:`moduli_methods`:
         ``"auto"``, every one but the simulation method's above
-        :data:`SIMULATION_MODULI_PARTICLES` particles; ``"all"``; or names).
+        :data:`SIMULATION_MODULI_PARTICLES` particles and the particle and pair
+        hypotheses' above :data:`LOCAL_MODULI_PARTICLES`; ``"all"``; or names).
     workers, scheduler : optional
         The frames on Dask (:class:`granmech.runtime.backends.DaskBackend`, as ``granmech
         sweep``): a local cluster of ``workers`` processes, or the scheduler at
@@ -571,21 +572,27 @@ def _stage_table(result: dict, dim: int) -> str:
 #: spheres, 48 s at 8000 -- 51 million entries in its Cholesky factor -- and out of reach
 #: at 10^5); the kinematic hypotheses' cost grows with the particles
 SIMULATION_MODULI_PARTICLES = 5000
+#: ... and those of the particle and pair hypotheses above this many: they assemble the
+#: whole tangent for their Ritz combination (measured on 1.25e5 tiled spheres: 1.7 GB and
+#: 6.6 s for pair, 0.9 GB and 3.5 s for particle; at 10^6, a 14-15 GB peak)
+LOCAL_MODULI_PARTICLES = 200_000
 
 
 def moduli_methods(moduli, n_particles: int) -> tuple[tuple[str, ...], dict]:
     """The hypotheses whose moduli a first frame of ``n_particles`` gets, and why the
     others are left out: ``moduli`` is ``"auto"`` (every one, the simulation method up to
-    :data:`SIMULATION_MODULI_PARTICLES`), ``"all"``, or names (``granmech moduli
+    :data:`SIMULATION_MODULI_PARTICLES`, the particle and pair hypotheses up to
+    :data:`LOCAL_MODULI_PARTICLES`), ``"all"``, or names (``granmech moduli
     --method``'s)."""
     from ..hypotheses.registry import METHODS, method_names
 
     if moduli == "auto":
-        if n_particles <= SIMULATION_MODULI_PARTICLES:
-            return tuple(METHODS), {}
-        return tuple(m for m in METHODS if m != "simulation"), {"simulation": (
-            f"not computed: {n_particles} particles, more than {SIMULATION_MODULI_PARTICLES} (the whole particle "
-            "tangent would be factorized); give --moduli all to compute it")}
+        limits = {"simulation": (SIMULATION_MODULI_PARTICLES, "the whole particle tangent would be factorized"),
+                  "particle": (LOCAL_MODULI_PARTICLES, "the whole tangent would be assembled"),
+                  "pair": (LOCAL_MODULI_PARTICLES, "the whole tangent would be assembled")}
+        left_out = {m: f"not computed: {n_particles} particles, more than {limit} ({why}); give --moduli all to "
+                       "compute it" for m, (limit, why) in limits.items() if n_particles > limit}
+        return tuple(m for m in METHODS if m not in left_out), left_out
     try:
         names = method_names(moduli) if isinstance(moduli, str) else tuple(moduli)
     except GranmechError as exc:
@@ -690,5 +697,5 @@ def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[
     return [*figure, write_html(os.path.join(out, "report.html"), "granmech analyze-dem", parts)]
 
 
-__all__ = ["COLUMNS", "FRAME_COLUMNS", "PATH_METHODS", "SIMULATION_MODULI_PARTICLES", "analyze_dem", "dem_stages",
+__all__ = ["COLUMNS", "FRAME_COLUMNS", "LOCAL_MODULI_PARTICLES", "PATH_METHODS", "SIMULATION_MODULI_PARTICLES", "analyze_dem", "dem_stages",
            "moduli_methods", "displacement_between", "frame_contacts", "strain_increment"]
