@@ -255,3 +255,28 @@ def test_a_contact_frame_with_a_line_out_of_place_is_refused_at_that_line(tmp_pa
     message = _error(contact_frames(path))
     assert expected in message and "frame 1 of 10" in message and "\n" not in message
     assert head  # (the frame's items were kept)
+
+
+RUN_2D = RUN.parent / "lammps_run_2d"
+
+
+def test_a_2d_runs_stress_is_per_unit_thickness_as_lammps_2d_pressure(tmp_path):
+    """The 2D LAMMPS run (200 disks, dimension 2, a z box 1 cm thick: in.biaxial): read as
+    disks, its dumped contacts' stress over the box's area is LAMMPS's 2D pressure (N/m)
+    to 1e-9 at every frame; the same dumps with a z box 1 m thick give the same stresses
+    (a stress over the 3D volume would be 100 times LAMMPS's here, 1 times there)."""
+    pressure = np.loadtxt(RUN_2D / "pressure.txt", comments="step")
+    for frame, pf, row in zip(contact_frames(RUN_2D / "contacts.dump"), particle_frames(RUN_2D / "run.dump"),
+                              pressure):
+        assert pf.packing.dim == 2 and frame.timestep == row[0]
+        s = contact_stress(frame, 2)
+        assert np.abs(_voigt(s) - row[1:]).max() <= 1e-9 * np.abs(row[1:4]).max()
+        assert abs(frame.volume / frame.area - 0.01) < 1e-12
+    for name in ("run.dump", "contacts.dump"):
+        _copy_2d = (RUN_2D / name).read_text().replace("\n-5.0000000000000001e-03 5.0000000000000001e-03 ",
+                                                       "\n-0.5 0.5 ")
+        assert _copy_2d != (RUN_2D / name).read_text()
+        (tmp_path / name).write_text(_copy_2d)
+    for a, b in zip(contact_frames(RUN_2D / "contacts.dump"), contact_frames(tmp_path / "contacts.dump")):
+        assert np.array_equal(contact_stress(a, 2), contact_stress(b, 2))
+        assert abs(b.volume - b.area) <= 1e-15 * b.area

@@ -88,7 +88,8 @@ class ParticleFrame:
 class ContactFrame:
     """One frame of a contact dump (C contacts): atom ids ``id1``, ``id2`` (C,), the
     normal and tangential parts of the force on ``id1`` (C, 3) N, the separation
-    ``x_1 - x_2`` (C, 3) m, the volume of the box, m^3, and the number of entries of the
+    ``x_1 - x_2`` (C, 3) m, the box's edge vectors as columns (3, 3) m (its ``volume``,
+    m^3, and ``area``, m^2: a 2D run's "volume", whatever its z box), and the number of entries of the
     frame (pairs within the neighbour list's cut-off, touching or not: ``entries >= C``)."""
 
     index: int
@@ -98,8 +99,16 @@ class ContactFrame:
     normal_force: np.ndarray
     tangential_force: np.ndarray
     separation: np.ndarray
-    volume: float
+    cell: np.ndarray
     entries: int
+
+    @property
+    def volume(self) -> float:
+        return abs(float(np.linalg.det(self.cell)))
+
+    @property
+    def area(self) -> float:
+        return abs(float(np.linalg.det(self.cell[:2, :2])))
 
 
 def _starts(path, what: str):
@@ -300,7 +309,7 @@ def contact_frame(frames: list, k: int, columns: dict | None = None, liggghts=No
     ids = ids[touching].astype(np.int64)
     metre, newton = LENGTH_UNITS[style or "si"], FORCE_UNITS[style or "si"]  # (the dump's ITEM: UNITS, else SI)
     return ContactFrame(k, step, ids[:, 0], ids[:, 1], fn[touching] * newton, ft[touching] * newton,
-                        sep[touching] * metre, abs(float(np.linalg.det(box.cell))) * metre ** 3, n)
+                        sep[touching] * metre, box.cell * metre, n)
 
 
 def _contact_head(cursor, where: str, liggghts):
@@ -400,13 +409,15 @@ def _liggghts_vectors(table: np.ndarray, index: dict, keywords: tuple, box):
     return sep, normal, force - normal
 
 
-def contact_stress(frame: ContactFrame) -> np.ndarray:
+def contact_stress(frame: ContactFrame, dim: int = 3) -> np.ndarray:
     """The stress of a frame's contact forces (Eq. 13), Pa, compression positive, (3, 3):
     ``sigma_ab = (1/V) sum_c s_a f_b`` with ``s`` the separation ``x_1 - x_2`` and ``f``
     the whole force on atom 1 (normal and tangential parts) -- LAMMPS's pair virial over
-    the volume, ``compute pressure NULL pair``."""
+    the volume, ``compute pressure NULL pair``.  ``dim = 2``: ``V`` is the box's area
+    (m^2), as LAMMPS's 2D volume is, whatever the thickness of its z box: the stress per
+    unit thickness (N/m), granmech's 2D convention (docs/conventions.md)."""
     force = frame.normal_force + frame.tangential_force
-    return np.einsum("ca,cb->ab", frame.separation, force) / frame.volume
+    return np.einsum("ca,cb->ab", frame.separation, force) / (frame.area if dim == 2 else frame.volume)
 
 
 __all__ = ["CONTACT_COLUMNS", "LIGGGHTS_KEYWORDS", "ContactFrame", "ParticleFrame", "contact_frames", "contact_stress",

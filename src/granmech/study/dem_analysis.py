@@ -406,7 +406,7 @@ def _frame_task(task: dict, first_keys: np.ndarray) -> dict:
         cf = contact_frame(task["cframes"], k, task["columns"], task["liggghts"])
         _check_frames(pf, cf, particles, contacts, k)
         d = pf.packing.dim
-        full_stress = contact_stress(cf)
+        full_stress = contact_stress(cf, d)
         contacts_k = frame_contacts(pf, cf) if len(cf.id1) else None
         fn = np.linalg.norm(cf.normal_force, axis=1)
         ft = np.linalg.norm(cf.tangential_force, axis=1)
