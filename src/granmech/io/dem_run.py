@@ -43,10 +43,9 @@ import numpy as np
 
 from ..errors import GranmechError
 from ..packing import Packing
-from .lammps import (_Cursor, _bulk_rows, _frame_starts, _head_lines, _plain_tail, _read_box,
-                     _read_frame_at, _segment, _units_style)
-from .lammps_box import FORCE_UNITS, LENGTH_UNITS, TIME_UNITS
-from .lammps_box import _dimension_of, _packing, _whole
+from .lammps import (_Cursor, _bulk_rows, _frame_head, _frame_starts, _head_lines, _plain_tail, _read_frame_at,
+                     _segment, _units_style)
+from .lammps_box import FORCE_UNITS, LENGTH_UNITS, TIME_UNITS, _dimension_of, _packing
 
 #: the columns of a contact dump, by role: LAMMPS names them with dump_modify colname
 CONTACT_COLUMNS = {"ids": ("id1", "id2"), "normal_force": ("fnx", "fny", "fnz"),
@@ -315,18 +314,9 @@ def contact_frame(frames: list, k: int, columns: dict | None = None, liggghts=No
 def _contact_head(cursor, where: str, liggghts):
     """A contact frame's items before its entries: (timestep, entries, box, the ENTRIES
     line's number, its column names -- LIGGGHTS's renamed by role)."""
-    path = cursor.path
-    cursor.item("TIMESTEP")
-    number, text = cursor.next("the timestep")
-    step = _whole(path, number, text, "the timestep")
-    cursor.item("NUMBER OF ENTRIES")
-    number, text = cursor.next("the number of entries")
-    n = _whole(path, number, text, "the number of entries", minimum=0)
-    box = _read_box(cursor)
-    number, rest = cursor.item("ENTRIES")
-    found = rest.split()
+    step, n, box, number, found = _frame_head(cursor, "ENTRIES")
     if liggghts is not None:
-        found = _liggghts_names(path, number, found, liggghts, where)
+        found = _liggghts_names(cursor.path, number, found, liggghts, where)
     return step, n, box, number, found
 
 

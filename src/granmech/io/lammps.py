@@ -323,17 +323,19 @@ def _columns(path, number, names: list):
     return index["id"], xyz, size, scaled, unwrapped, has_z, is_diameter
 
 
-def _frame_head(cursor: _Cursor):
-    """A frame's items before its atoms: (timestep, number of atoms, box, column names)."""
+def _frame_head(cursor: _Cursor, rows: str = "ATOMS"):
+    """A frame's items before its rows (``ATOMS`` of a dump custom, at least one;
+    ``ENTRIES`` of a dump local, maybe none): (timestep, number of rows, box, the number
+    of the ITEM: <rows> line, its column names)."""
     path = cursor.path
     cursor.item("TIMESTEP")
     number, text = cursor.next("the timestep")
     timestep = _whole(path, number, text, "the timestep")
-    cursor.item("NUMBER OF ATOMS")
-    number, text = cursor.next("the number of atoms")
-    n = _whole(path, number, text, "the number of atoms", minimum=1)
+    cursor.item(f"NUMBER OF {rows}")
+    number, text = cursor.next(f"the number of {rows.lower()}")
+    n = _whole(path, number, text, f"the number of {rows.lower()}", minimum=1 if rows == "ATOMS" else 0)
     box = _read_box(cursor)
-    number, rest = cursor.item("ATOMS")
+    number, rest = cursor.item(rows)
     return timestep, n, box, number, rest.split()
 
 
