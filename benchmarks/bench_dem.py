@@ -3,13 +3,17 @@ target: analysed in at most 60 s here).
 
     pip install lammps mpich
     LD_LIBRARY_PATH=<venv>/lib python benchmarks/bench_dem.py [--particles 1000] [--frames 50]
-        [--steps 1000] [--work /tmp/granmech_bench_dem]
+        [--steps 1000] [--work /tmp/granmech_bench_dem] [--tile K --tile-frames 3] [--workers N]
 
 Makes the run once in ``--work`` (a granmech packing of ``--particles`` spheres at 69 kPa
 written as a LAMMPS data file, then tests/data/lammps_run/in.triaxial with ``--frames``
 frames of ``--steps`` steps each: a shorter, faster test than the committed run's), then
 times ``granmech analyze-dem`` on it in a child process and prints its wall time, its
-CPU time, its peak resident memory (ru_maxrss) and the dumps' sizes.  Nothing is asserted.
+CPU time, its peak resident memory (ru_maxrss) and the dumps' sizes.  With ``--tile K``
+the run's first ``--tile-frames`` frames are tiled K x K x K times across its periodic box
+first (benchmarks/tile_dem_run.py: K = 5 gives 1.25e5 spheres, K = 10 10^6), and that is
+timed; ``--workers N`` runs analyze-dem's frames on a local Dask cluster.  Nothing is
+asserted.
 """
 
 from __future__ import annotations
@@ -56,14 +60,25 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=50)
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--work", default="/tmp/granmech_bench_dem")
+    ap.add_argument("--tile", type=int)
+    ap.add_argument("--tile-frames", type=int, default=3)
+    ap.add_argument("--workers", type=int)
     args = ap.parse_args()
     work = Path(args.work) / f"n{args.particles}_f{args.frames}_s{args.steps}"
     if not (work / "contacts.dump").exists():
         make_run(work, args.particles, args.frames, args.steps)
-    out = work / "analysis"
+    if args.tile:
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        from tile_dem_run import tile
+
+        tiled = work / f"tile{args.tile}_f{args.tile_frames}"
+        if not (tiled / "contacts.dump").exists():
+            tile(work, tiled, args.tile, args.tile_frames)
+        work, args.particles, args.frames = tiled, args.particles * args.tile ** 3, args.tile_frames
+    out = work / ("analysis" if args.workers is None else f"analysis_w{args.workers}")
     command = [sys.executable, "-m", "granmech.cli", "analyze-dem", str(work / "run.dump"), "--contacts",
                str(work / "contacts.dump"), "--out", str(out), "--shear-modulus", "29e9", "--poisson-ratio", "0.2",
-               "--friction-angle", "15", "--quiet"]
+               "--friction-angle", "15", "--quiet", *(["--workers", str(args.workers)] if args.workers else [])]
     t0 = time.perf_counter()
     proc = subprocess.run(command, capture_output=True, text=True)
     wall = time.perf_counter() - t0
