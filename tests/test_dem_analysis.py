@@ -321,7 +321,22 @@ def test_the_frames_on_dask_give_the_same_files_and_the_earliest_error(tmp_path,
     """--workers 2: the frames as tasks on a local Dask cluster, the hypotheses' path as
     one more task beside them: the same tables byte for byte as in one process; and a
     run with two bad frames (the third's atom renamed, the last cut short) is refused at
-    the earlier, whichever task finishes first."""
+    the earlier, whichever task finishes first.  The parallel kernels' threads are started
+    first (as the rest of the suite, or a notebook, does): the cluster's workers are then
+    spawned, not forked (forked from Dask's thread while TBB's workers existed, they hung
+    under the full suite)."""
+    import numba
+
+    from granmech.runtime.backends import fork_is_safe
+
+    @numba.njit(parallel=True)
+    def total(a):
+        s = 0.0
+        for i in numba.prange(a.size):
+            s += a[i]
+        return s
+
+    assert total(np.ones(1000)) == 1000.0 and not fork_is_safe()
     base = ["analyze-dem", RUN / "run.dump", "--contacts", RUN / "contacts.dump", *HM, "--quiet"]
     rc, _, err = cli_result(capsys, *base, "--out", tmp_path / "one")
     assert rc == 0, err

@@ -44,6 +44,7 @@ class DaskBackend:
         ``distributed.worker.multiprocessing-method``).  Default: ``fork`` on Linux --
         the workers start with granmech already imported: start-up, first imports and
         shut-down took 0.6 s against 11.7 s with ``spawn`` on a loaded 2-core machine --
+        unless this process has started numba's kernel threads (:func:`fork_is_safe`),
         else Dask's setting (``spawn``).
         The local workers run without Dask's statistical profiler.
     log : str, optional
@@ -61,7 +62,7 @@ class DaskBackend:
                                 "workers: give one of them")
         self.scheduler = scheduler
         self.workers, self.note = local_workers(workers)
-        self.start_method = start_method or ("fork" if sys.platform.startswith("linux") else None)
+        self.start_method = start_method
         self.log = log
 
     def _client(self):
@@ -83,8 +84,10 @@ class DaskBackend:
         # (the workers' statistical profiler samples the task's stack every 10 ms: it cost
         # 25-60 % more CPU per case, measured on 300-sphere cases as in bench_sweep.py)
         settings = {"distributed.worker.profile.enabled": False}
-        if self.start_method:
-            settings["distributed.worker.multiprocessing-method"] = self.start_method
+        method = self.start_method or (("fork" if fork_is_safe() else "spawn") if sys.platform.startswith("linux")
+                                       else None)
+        if method:
+            settings["distributed.worker.multiprocessing-method"] = method
         with dask.config.set(settings):
             cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=logging.ERROR)
@@ -118,6 +121,22 @@ class DaskBackend:
                 client.close()
                 if cluster is not None:
                     cluster.close()
+
+
+def fork_is_safe() -> bool:
+    """Whether this process may fork its Dask workers: not once numba has started its
+    kernel threads (its threading layer initialised by a parallel loop run here).  A
+    process forked from a thread while TBB's or OpenMP's workers exist can inherit their
+    locks held: under pytest, after the parallel kernels' tests, analyze-dem's forked
+    workers hung with the CPU idle.  Dask forks from its own event-loop thread."""
+    numba = sys.modules.get("numba")
+    if numba is None:
+        return True
+    try:
+        numba.threading_layer()
+    except ValueError:  # (not initialised: no kernel thread has been started)
+        return True
+    return False
 
 
 def _without_warnings(fn, task, *shared):
