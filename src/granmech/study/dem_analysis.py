@@ -452,8 +452,9 @@ def _path_task(task: dict) -> dict:
         for m, (_, ss) in states.items():
             if m not in status:
                 paths[m].append(_state_row(pf, ss))
-        say(f"frame {k}: " + ", ".join(f"stress ratio {paths[m][-1]['stress_ratio']:.3f} ({m})" for m in methods
-                                       if m not in status), (k + 1) / len(frames))
+        say(f"along the path, frame {k} of {len(frames)}: " + ", ".join(
+            f"stress ratio {paths[m][-1]['stress_ratio']:.3f} ({m})" for m in methods if m not in status),
+            (k + 1) / len(frames))
     return {"index": len(frames), "paths": paths, "status": status}
 
 
@@ -484,10 +485,12 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
     done, results = 0, {}
     for index, result in backend.map_unordered(_task, tasks, shared=pair_keys(first_contacts, base)):
         results[index] = result
-        done += 1
+        done += bool(index)
         if index and "error" not in result:
-            say(f"frame {result['index']}: timestep {result['timestep']}, stress ratio "
-                f"{stress_ratio(result['stress']):.3f} (DEM)", done / len(tasks))
+            say(f"the run's frames, {done} of {len(pframes)} done: frame {result['index']}, timestep "
+                f"{result['timestep']}, stress ratio {stress_ratio(result['stress']):.3f} (DEM)", done / len(pframes))
+        elif not index and not serial:
+            say("the hypotheses along the path: done", None)
     failed = [r for r in results.values() if "error" in r]
     if failed:
         raise GranmechError(min(failed, key=lambda r: r["index"])["error"])
