@@ -75,7 +75,8 @@ def test_the_uniform_strain_model_follows_the_dem_strain_path_exactly(tmp_path):
 def _affine_run(tmp_path, strain):
     """A two-frame 'run': the committed run's first frame, then the same particles mapped
     by the uniform strain (compression positive) ``strain`` (3, 3), with frame 0's contact
-    entries twice (the model reads only their frames' steps)."""
+    entries twice, the second time their separations mapped too (the model reads only
+    their frames' steps)."""
     first = next(particle_frames(RUN / "run.dump")).packing
     f = np.eye(3) - strain
     from granmech.packing import Packing
@@ -88,7 +89,15 @@ def _affine_run(tmp_path, strain):
     (tmp_path / "run.dump").write_text(a.read_text() + b.read_text())
     text = (RUN / "contacts.dump").read_text()
     block = text[:text.index("ITEM: TIMESTEP", 10)]
-    (tmp_path / "contacts.dump").write_text(block + block.replace("ITEM: TIMESTEP\n0\n", "ITEM: TIMESTEP\n10\n", 1))
+    lines = block.rstrip("\n").split("\n")
+    at = next(k for k, line in enumerate(lines) if line.startswith("ITEM: ENTRIES")) + 1
+    moved = []
+    for line in lines[at:]:
+        row = line.split()
+        row[11:14] = [repr(float(v)) for v in f @ np.array([float(v) for v in row[11:14]])]
+        moved.append(" ".join(row))
+    second = "\n".join(lines[:at] + moved) + "\n"
+    (tmp_path / "contacts.dump").write_text(block + second.replace("ITEM: TIMESTEP\n0\n", "ITEM: TIMESTEP\n10\n", 1))
     return tmp_path / "run.dump", tmp_path / "contacts.dump"
 
 
@@ -439,3 +448,20 @@ def test_dumps_in_cgs_units_give_the_si_answer(tmp_path):
         for a, b in zip(_rows(tmp_path / "si" / name), _rows(tmp_path / "cgs" / name)):
             for key in a:
                 assert float(b[key]) == pytest.approx(float(a[key]), rel=1e-10, abs=1e-12, nan_ok=True), (name, key)
+
+
+def test_contacts_of_another_step_or_in_other_units_are_refused(tmp_path, capsys):
+    """A contact frame whose separations are not the particle frame's (the contacts of the
+    next frame written under this frame's timestep; or a contact dump that says cgs while
+    its numbers are SI) is refused in one line: its stress would be another state's."""
+    frames = (RUN / "contacts.dump").read_text().split("ITEM: TIMESTEP\n")
+    steps = [f.split("\n", 1)[0] for f in frames[1:]]
+    swapped = list(frames)
+    swapped[2], swapped[3] = (frames[3].replace(steps[2], steps[1], 1), frames[2].replace(steps[1], steps[2], 1))
+    (tmp_path / "swapped.dump").write_text("ITEM: TIMESTEP\n".join(swapped))
+    (tmp_path / "cgs.dump").write_text("ITEM: UNITS\ncgs\n" + (RUN / "contacts.dump").read_text())
+    for name in ("swapped.dump", "cgs.dump"):
+        rc, _, err = cli_result(capsys, "analyze-dem", RUN / "run.dump", "--contacts", tmp_path / name, *HM,
+                                "--quiet", "--out", tmp_path / name.replace(".dump", ""))
+        assert rc == 2 and err.count("\n") == 1, err
+        assert "off the particle dump's positions: the two dumps are not of the same run at the same step" in err

@@ -63,6 +63,10 @@ FRAME_COLUMNS = ("increment", "timestep", "contacts", "coordination_number", "fa
 LAMBDA_COMPONENTS = ((0, 0), (1, 1), (2, 2), (0, 1))
 #: a contact slides at the Coulomb limit to this relative tolerance
 SLIDING_TOLERANCE = 1e-9
+#: a dumped contact's separation may differ from the particle dump's positions by this
+#: fraction of the two radii (the round-off of LAMMPS's default 6 digits is ~1e-5 of it);
+#: more, and the contacts are not those particles' (another run, another step, units)
+SEPARATION_TOLERANCE = 1e-3
 #: the uniform strain model follows a frame's strain in steps of at most this (any
 #: component), halved down to MIN_STEP_STRAIN where one does not converge
 MAX_STEP_STRAIN = 1e-4
@@ -161,7 +165,14 @@ def frame_contacts(pf, cf):
     pk, d = pf.packing, pf.packing.dim
     i, j = np.searchsorted(pf.ids, cf.id1), np.searchsorted(pf.ids, cf.id2)
     branch = -cf.separation[:, :d]  # (from i to j)
-    shift = np.rint(np.linalg.solve(pk.cell, (branch - (pk.positions[j] - pk.positions[i])).T).T).astype(np.int64)
+    frac = np.linalg.solve(pk.cell, (branch - (pk.positions[j] - pk.positions[i])).T).T
+    shift = np.rint(frac).astype(np.int64)
+    off = np.linalg.norm((frac - shift) @ pk.cell.T, axis=1) / (pk.radii[i] + pk.radii[j])
+    if off.size and off.max() > SEPARATION_TOLERANCE:  # (never a stress of another run's contacts)
+        c = int(np.argmax(off))
+        raise GranmechError(f"frame {pf.index}: the contact dump's separation of atoms {cf.id1[c]} and {cf.id2[c]} is "
+                            f"{off[c]:.2g} of their radii sum off the particle dump's positions: the two dumps are not "
+                            "of the same run at the same step (or not in the same units)")
     dist = np.linalg.norm(branch, axis=1)
     overlap = pk.radii[i] + pk.radii[j] - dist
     cs = ContactSet(i, j, shift, branch, branch / dist[:, None], overlap, pk.radii[i] - 0.5 * overlap,
