@@ -465,3 +465,20 @@ def test_contacts_of_another_step_or_in_other_units_are_refused(tmp_path, capsys
                                 "--quiet", "--out", tmp_path / name.replace(".dump", ""))
         assert rc == 2 and err.count("\n") == 1, err
         assert "off the particle dump's positions: the two dumps are not of the same run at the same step" in err
+
+
+def test_a_friction_that_is_not_the_runs_is_refused_or_noted(tmp_path, capsys):
+    """The dumped |f_t| / f_n reach in.triaxial's 0.268: a friction angle of 10 deg
+    (0.176) puts them outside its cone -- refused in one line, the sliding fractions
+    would be counted at a cone the run never had; 25 deg (0.466) is reached by none --
+    noted on stderr and in the report (no contact counts as sliding)."""
+    base = ["analyze-dem", RUN / "run.dump", "--contacts", RUN / "contacts.dump", "--shear-modulus", "29e9",
+            "--poisson-ratio", "0.2", "--quiet"]
+    rc, _, err = cli_result(capsys, *base, "--friction-angle", "10", "--out", tmp_path / "ten")
+    assert rc == 2 and err.count("\n") == 1 and "beyond the friction coefficient given, 0.176327" in err
+    rc, _, err = cli_result(capsys, *base, "--friction-angle", "25", "--out", tmp_path / "wide")
+    assert rc == 0 and "granmech: note: no dumped contact reaches the given friction's cone" in err
+    assert all(float(r["sliding_fraction"]) == 0.0 for r in _rows(tmp_path / "wide" / "stress_strain.csv"))
+    assert "no dumped contact reaches the given friction" in (tmp_path / "wide" / "report.html").read_text()
+    rc, _, err = cli_result(capsys, *base, "--friction-angle", "15", "--out", tmp_path / "right")
+    assert rc == 0 and "note" not in err

@@ -430,7 +430,8 @@ def _frame_task(task: dict, first_keys: np.ndarray) -> dict:
     except GranmechError as exc:
         return {"index": k, "error": str(exc)}
     return {"index": k, "timestep": pf.timestep, "cell": pf.packing.cell, "stress": full_stress[:d, :d],
-            "sliding": sliding, "lost": float(first_keys.size - kept) / max(first_keys.size, 1), "row": row}
+            "sliding": sliding, "lost": float(first_keys.size - kept) / max(first_keys.size, 1), "row": row,
+            "mobilised": float(np.max(ft[fn > 0] / fn[fn > 0], initial=0.0))}
 
 
 def _path_task(task: dict) -> dict:
@@ -505,8 +506,34 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
     failed = [r for r in results.values() if "error" in r]
     if failed:
         raise GranmechError(min(failed, key=lambda r: r["index"])["error"])
-    return _outputs(out, particles, contacts, law, methods, moduli, first.packing, results[0],
-                    [results[k + 1] for k in range(len(pframes))])
+    frames = [results[k + 1] for k in range(len(pframes))]
+    note = _friction_check(mu, max(f["mobilised"] for f in frames))
+    return _outputs(out, particles, contacts, law, methods, moduli, first.packing, results[0], frames, note)
+
+
+#: the dumped |f_t| / f_n may exceed the given friction coefficient by this (relative)
+#: before the friction given is refused as not the run's (LAMMPS's own Coulomb return
+#: leaves 1e-12; tan 15 deg against in.triaxial's 0.268 is 1.9e-4)
+FRICTION_TOLERANCE = 1e-3
+
+
+def _friction_check(mu: float, mobilised: float) -> str | None:
+    """Whether the friction coefficient given is the run's, from the largest dumped
+    ``|f_t| / f_n`` over every frame: beyond ``mu`` (more than :data:`FRICTION_TOLERANCE`)
+    the forces lie outside the given law's cone, which no frame of the run can -- refused;
+    1 % or more below it, a note (no contact reached the given cone: the sliding fractions
+    are zero, or the friction given is too large)."""
+    if not np.isfinite(mu):
+        return None
+    if mobilised > mu * (1 + FRICTION_TOLERANCE):
+        raise GranmechError(f"the dumped contacts carry |f_t| up to {mobilised:.6g} f_n, beyond the friction "
+                            f"coefficient given, {mu:.6g} (tan {np.degrees(np.arctan(mu)):.4g} deg): give the run's "
+                            "friction (--friction-angle); the sliding fractions are counted at it")
+    if mobilised < mu * (1 - 1e-2):
+        return (f"no dumped contact reaches the given friction's cone (the largest |f_t| / f_n is {mobilised:.4g}, "
+                f"the friction coefficient given {mu:.4g}): no contact is counted as sliding; is --friction-angle "
+                "the run's?")
+    return None
 
 
 def _task(task: dict, first_keys: np.ndarray) -> dict:
@@ -514,7 +541,7 @@ def _task(task: dict, first_keys: np.ndarray) -> dict:
 
 
 def _outputs(out: str, particles: str, contacts: str, law, methods, moduli, first, path: dict,
-             frames: list[dict]) -> dict:
+             frames: list[dict], note: str | None = None) -> dict:
     """The tables, first_frame.json and the report from the tasks' results."""
     dem_rows, strains, strain, cell = [], [], None, None
     for f in frames:
@@ -530,7 +557,8 @@ def _outputs(out: str, particles: str, contacts: str, law, methods, moduli, firs
     files.append(_write(os.path.join(out, "frames.csv"), frame_rows, FRAME_COLUMNS))
     result = {"frames": len(dem_rows), "files": files, "dem": dem_rows, "paths": paths,
               "status": {m: status.get(m, "followed every frame") for m in methods},
-              "uniform_strain": paths.get("uniform-strain"), "strains": strains, "contacts": frame_rows}
+              "uniform_strain": paths.get("uniform-strain"), "strains": strains, "contacts": frame_rows,
+              "friction_note": note}
     result["stages"] = dem_stages(dem_rows, paths)
     files.append(_write_json(os.path.join(out, "stages.json"), result["stages"]))
     result.update(_first_frame(first, law, moduli))
@@ -692,6 +720,7 @@ def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[
              f"{100 * last_dem['sliding_fraction']:.3g} % of the run's contacts slide.</p>",
              "<p>" + "; ".join(f"{html.escape(m)}: {html.escape(s)}" for m, s in result["status"].items()) + ".</p>",
              _pressure_sentence(result["contacts"]),
+             f"<p><b>Note:</b> {html.escape(result['friction_note'])}</p>" if result.get("friction_note") else "",
              "<h2>Stress-strain path: the run and the hypotheses along its strain</h2>", embed(figure[0]),
              "<h2>The paper's stages on the run's curve</h2><p>Stage 1 the isotropic start, 3 the onset of "
              "dilation, 4 95 % of the peak stress ratio, 2 midway (stages.json); each at the first frame that "
