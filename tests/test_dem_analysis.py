@@ -482,3 +482,16 @@ def test_a_friction_that_is_not_the_runs_is_refused_or_noted(tmp_path, capsys):
     assert "no dumped contact reaches the given friction" in (tmp_path / "wide" / "report.html").read_text()
     rc, _, err = cli_result(capsys, *base, "--friction-angle", "15", "--out", tmp_path / "right")
     assert rc == 0 and "note" not in err
+
+
+def test_a_law_that_is_not_the_runs_is_noted(tmp_path, capsys):
+    """The law given is the hypotheses' start: with in.triaxial's constants (G = 29 GPa)
+    its forces on the first frame's overlaps make the run's mean stress, no note; with
+    G = 20 GPa 69 % of it -- noted on stderr and in the report."""
+    base = ["analyze-dem", RUN / "run.dump", "--contacts", RUN / "contacts.dump", "--poisson-ratio", "0.2",
+            "--friction-angle", "15", "--quiet"]
+    rc, _, err = cli_result(capsys, *base, "--shear-modulus", "29e9", "--out", tmp_path / "right")
+    assert rc == 0 and "note" not in err
+    rc, _, err = cli_result(capsys, *base, "--shear-modulus", "20e9", "--out", tmp_path / "soft")
+    assert rc == 0 and "granmech: note: the hertz-mindlin law given makes a mean stress of 4.759e+04" in err
+    assert "the hypotheses start from another state" in (tmp_path / "soft" / "report.html").read_text()

@@ -508,6 +508,7 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
         raise GranmechError(min(failed, key=lambda r: r["index"])["error"])
     frames = [results[k + 1] for k in range(len(pframes))]
     note = _friction_check(mu, max(f["mobilised"] for f in frames))
+    note = "; ".join(n for n in (note, _law_check(results[0], frames[0], law)) if n) or None
     return _outputs(out, particles, contacts, law, methods, moduli, first.packing, results[0], frames, note)
 
 
@@ -515,6 +516,30 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
 #: before the friction given is refused as not the run's (LAMMPS's own Coulomb return
 #: leaves 1e-12; tan 15 deg against in.triaxial's 0.268 is 1.9e-4)
 FRICTION_TOLERANCE = 1e-3
+
+
+#: the hypotheses' start may make a mean stress this far (relative) from the run's first
+#: frame before a note says the law given is not the run's (the YADE run: 0.27 %, its
+#: tangential forces, which the start does not have)
+START_TOLERANCE = 0.05
+
+
+def _law_check(path: dict, first: dict, law) -> str | None:
+    """A note where the law given, on the first frame's overlaps, makes another mean
+    stress than the run's dumped contacts (more than :data:`START_TOLERANCE`): the
+    hypotheses then start from another state than the run's (another law, other
+    constants -- or LAMMPS's 2D contacts, which are the spheres' laws)."""
+    rows = next(iter(path["paths"].values()), [])
+    if not rows:
+        return None
+    d = first["stress"].shape[0]
+    ours = np.mean([rows[0][f"stress_{'xyz'[a] * 2}"] for a in range(d)])
+    run = float(np.trace(first["stress"])) / d
+    if run > 0 and abs(ours / run - 1.0) > START_TOLERANCE:
+        return (f"the {law.name} law given makes a mean stress of {ours:.4g} on the first frame's overlaps, the run's "
+                f"contacts {run:.4g}: the hypotheses start from another state than the run's (are the law and its "
+                "constants the run's?)")
+    return None
 
 
 def _friction_check(mu: float, mobilised: float) -> str | None:
