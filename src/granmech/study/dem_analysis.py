@@ -743,7 +743,11 @@ def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[
              f"hypotheses.  At the last frame (axial strain {100 * last_dem['axial_strain']:.3g} %) the "
              f"stress ratio is {last_dem['stress_ratio']:.4g} in the run, {last}; "
              f"{100 * last_dem['sliding_fraction']:.3g} % of the run's contacts slide.</p>",
-             "<p>" + "; ".join(f"{html.escape(m)}: {html.escape(s)}" for m, s in result["status"].items()) + ".</p>",
+             "<p>" + "; ".join(f"{html.escape(m)}: {html.escape(s)}" for m, s in result["status"].items()) + "."
+             + (" (Where a hypothesis fails is a threshold event -- its smallest increment losing too many "
+                "contacts at once -- that round-off can move by a few frames: read it as about there; "
+                "docs/dem.md.)" if any(s != "followed every frame" for s in result["status"].values()) else "")
+             + "</p>",
              _pressure_sentence(result["contacts"]),
              f"<p><b>Note:</b> {html.escape(result['friction_note'])}</p>" if result.get("friction_note") else "",
              "<h2>Stress-strain path: the run and the hypotheses along its strain</h2>", embed(figure[0]),
