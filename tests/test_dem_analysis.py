@@ -495,3 +495,17 @@ def test_a_law_that_is_not_the_runs_is_noted(tmp_path, capsys):
     rc, _, err = cli_result(capsys, *base, "--shear-modulus", "20e9", "--out", tmp_path / "soft")
     assert rc == 0 and "granmech: note: the hertz-mindlin law given makes a mean stress of 4.759e+04" in err
     assert "the hypotheses start from another state" in (tmp_path / "soft" / "report.html").read_text()
+
+
+def test_in_one_process_a_bad_frame_stops_the_analysis_before_the_path(tmp_path, monkeypatch):
+    """In one process the frames come first, in order, and the first bad one (here a
+    friction that is not the run's, found at frame 1) stops the analysis before the
+    hypotheses' path -- which at 10^6 particles takes most of the time -- is begun."""
+    import granmech.study.dem_analysis as dem_analysis
+
+    begun = []
+    monkeypatch.setattr(dem_analysis, "_path_task", lambda task: begun.append(task) or {})
+    law = make_law("hertz-mindlin", shear_modulus=29e9, poisson_ratio=0.2, friction_angle=10.0)
+    with pytest.raises(GranmechError, match="beyond the friction coefficient given"):
+        analyze_dem(RUN / "run.dump", RUN / "contacts.dump", str(tmp_path), law)
+    assert begun == []

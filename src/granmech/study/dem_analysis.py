@@ -491,25 +491,35 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
     mu = float(getattr(law, "friction_coefficient", np.inf))
     common = {"particles": particles, "contacts": contacts, "pframes": pframes, "cframes": cframes}
     serial = isinstance(backend, SerialBackend)
-    tasks = [{**common, "kind": "path", "law": law, "methods": methods, "progress": say if serial else None}]
-    tasks += [{**common, "kind": "frame", "k": k, "mu": mu, "base": base, "columns": columns, "liggghts": liggghts,
-               "pressure": pressure, "timestep_size": timestep_size} for k in range(len(pframes))]
-    done, results = 0, {}
+    path = {**common, "kind": "path", "law": law, "methods": methods, "progress": say if serial else None}
+    tasks = [{**common, "kind": "frame", "k": k, "mu": mu, "base": base, "columns": columns, "liggghts": liggghts,
+              "pressure": pressure, "timestep_size": timestep_size} for k in range(len(pframes))]
+    # the path, sequential and the longest, first on a cluster (beside the frames); last
+    # in one process, so that a bad frame or a friction that is not the run's stops the
+    # analysis before it
+    tasks = tasks + [path] if serial else [path] + tasks
+    done, results, path_result = 0, {}, None
     for index, result in backend.map_unordered(_task, tasks, shared=pair_keys(first_contacts, base)):
-        results[index] = result
-        done += bool(index)
-        if index and "error" not in result:
+        if tasks[index]["kind"] == "path":
+            path_result = result
+            if not serial:
+                say("the hypotheses along the path: done", None)
+            continue
+        results[result["index"]] = result
+        done += 1
+        if "error" in result and serial:  # (the frames in order: this is the earliest)
+            raise GranmechError(result["error"])
+        if "error" not in result:
+            _friction_check(mu, result["mobilised"])  # (refused at once: not after hours of the path)
             say(f"the run's frames, {done} of {len(pframes)} done: frame {result['index']}, timestep "
                 f"{result['timestep']}, stress ratio {stress_ratio(result['stress']):.3f} (DEM)", done / len(pframes))
-        elif not index and not serial:
-            say("the hypotheses along the path: done", None)
-    failed = [r for r in results.values() if "error" in r]
+    failed = [r for r in (*results.values(), path_result) if "error" in r]
     if failed:
         raise GranmechError(min(failed, key=lambda r: r["index"])["error"])
-    frames = [results[k + 1] for k in range(len(pframes))]
+    frames = [results[k] for k in range(len(pframes))]
     note = _friction_check(mu, max(f["mobilised"] for f in frames))
-    note = "; ".join(n for n in (note, _law_check(results[0], frames[0], law)) if n) or None
-    return _outputs(out, particles, contacts, law, methods, moduli, first.packing, results[0], frames, note)
+    note = "; ".join(n for n in (note, _law_check(path_result, frames[0], law)) if n) or None
+    return _outputs(out, particles, contacts, law, methods, moduli, first.packing, path_result, frames, note)
 
 
 #: the dumped |f_t| / f_n may exceed the given friction coefficient by this (relative)
