@@ -16,8 +16,8 @@ A run of LAMMPS (or LIGGGHTS) that a user already has is two series of frames:
 An entry of the contact dump is a contact when it has a force or a separation:
 ``compute pair/local`` lists every pair of the neighbour list within the force cut-off,
 touching or not, and pair granular gives a pair that does not touch neither (about half
-the entries of the committed run).  Only the two files' own numbers are used, so nothing is recomputed from a contact law:
-the stress of a frame (:func:`contact_stress`, Eq. 13) is the sum over the dumped
+the entries of the committed run).  Only the two files' own numbers are used, so
+nothing is recomputed from a contact law: the stress of a frame (:func:`contact_stress`, Eq. 13) is the sum over the dumped
 contacts of the separation times the force, over the box volume -- LAMMPS's pair virial.
 Two traps of the LAMMPS side, measured on the committed run (``tests/test_dem_run.py``):
 pair/local's ``fx fy fz`` alone (without the tangential ``p1 p2 p3``) give a stress
@@ -29,8 +29,15 @@ printed pressure (to 1e-16).
 Units: SI (forces N, lengths m, stresses Pa, angular velocities rad/s) unless a dump
 names its own (``dump_modify units yes`` writes ``ITEM: UNITS``): then lengths, times
 and forces are converted from LAMMPS's ``cgs``, ``micro``, ``nano``, ``metal`` or
-``real`` (:data:`granmech.io.lammps_box.FORCE_UNITS`); ``lj`` is refused.  Frames are read one at a time (the file is
-scanned once for where each frame starts): a run of any length streams.
+``real`` (:data:`granmech.io.lammps_box.FORCE_UNITS`); ``lj`` is refused.  A 2D run's
+stress is per unit thickness, over the box's area (LAMMPS's 2D volume).
+
+Frames are read one at a time: the files are scanned once for where each frame starts
+(:func:`frame_index`), and any frame is read alone (:func:`particle_frame`,
+:func:`contact_frame`: what a task on another process needs; :func:`particle_frames`
+and :func:`contact_frames` stream them in order, with the checks between frames), its
+rows parsed in bulk a chunk at a time, only the columns used kept: a run of any length
+and size streams.
 """
 
 from __future__ import annotations
@@ -118,11 +125,6 @@ def _starts(path, what: str):
     if not starts:
         raise GranmechError(f"{path}: no 'ITEM: TIMESTEP' line: not a LAMMPS {what}")
     return starts, size
-
-
-def _frame_lines(path, starts, size, k):
-    end = starts[k + 1][0] if k + 1 < len(starts) else size
-    return _segment(path, starts[k][0], end, starts[k][1])
 
 
 def series_files(path) -> list:
