@@ -51,7 +51,7 @@ import numpy as np
 from ..errors import GranmechError
 from ..packing import Packing
 from .lammps import (_Cursor, _bulk_rows, _frame_head, _frame_starts, _head_lines, _plain_tail, _read_frame_at,
-                     _segment, _units_style)
+                     _segment, _stray_line, _units_style)
 from .lammps_box import FORCE_UNITS, LENGTH_UNITS, TIME_UNITS, _dimension_of, _packing
 
 #: the columns of a contact dump, by role: LAMMPS names them with dump_modify colname
@@ -151,8 +151,9 @@ def series_files(path) -> list:
 
 
 def _frames_of(path, what: str) -> list:
-    """(file, frame starts, file size, index in the file, length units) of every frame of a
-    file or of a one-file-per-frame series (:func:`series_files`), in order."""
+    """(file, frame starts, file size, index in the file, unit style -- its ITEM: UNITS, or
+    None) of every frame of a file or of a one-file-per-frame series
+    (:func:`series_files`), in order."""
     frames = []
     for name in series_files(path):
         starts, size = _starts(name, what)
@@ -281,11 +282,12 @@ def contact_frame(frames: list, k: int, columns: dict | None = None, liggghts=No
     used = sorted({index[c] for role in names.values() for c in role} if liggghts is None else
                   {c for name, c in index.items() if ":" in name})  # (LIGGGHTS: every role's columns)
     bulk = _bulk_rows(path, head[1], end, n, len(found), used) if head is not None else None
-    if bulk is not None and _plain_tail(path, bulk[1], first):
+    if bulk is not None and _plain_tail(bulk[1]):
         table = bulk[0]
     else:  # (line by line: it says which line is wrong)
-        cursor = _Cursor(path, _segment(path, start, end, first), where)
-        _contact_head(cursor, where, liggghts)
+        if head is not None:  # (else the cursor holds the whole frame already, past its items)
+            cursor = _Cursor(path, _segment(path, start, end, first), where)
+            _contact_head(cursor, where, liggghts)
         table = _contact_rows(path, cursor, number, n, len(found), where)[:, used]
     if not np.all(np.isfinite(table)):
         raise GranmechError(f"{path}: NaN or infinite value among the entries{where}")
@@ -334,12 +336,10 @@ def _contact_rows(path, cursor, number: int, n: int, width: int, where: str) -> 
     if bad is not None:
         raise GranmechError(f"{path}:{number + 1 + bad}: an entry of {len(split[bad])} values, ITEM: ENTRIES names "
                             f"{width} columns{where}")
-    extra = [(k, t) for k, t in cursor.lines[cursor.k + n:] if t.strip()]
-    while extra and extra[0][1].strip() in ("ITEM: TIME", "ITEM: UNITS"):
-        extra = extra[2:]
-    if extra:
-        raise GranmechError(f"{path}:{extra[0][0]}: more lines than the {n} entries the frame announces (NUMBER OF "
-                            f"ENTRIES){where}: {extra[0][1].strip()[:60]!r}")
+    stray = _stray_line(cursor.lines[cursor.k + n:])
+    if stray is not None:
+        raise GranmechError(f"{path}:{stray[0]}: more lines than the {n} entries the frame announces (NUMBER OF "
+                            f"ENTRIES){where}: {stray[1].strip()[:60]!r}")
     try:
         return np.array(split, dtype=float).reshape(n, width)
     except ValueError:
@@ -412,5 +412,6 @@ def contact_stress(frame: ContactFrame, dim: int = 3) -> np.ndarray:
     return np.einsum("ca,cb->ab", frame.separation, force) / (frame.area if dim == 2 else frame.volume)
 
 
-__all__ = ["CONTACT_COLUMNS", "LIGGGHTS_KEYWORDS", "ContactFrame", "ParticleFrame", "contact_frames", "contact_stress",
-           "particle_frames", "series_files"]
+__all__ = ["ANGMOM_COLUMNS", "CONTACT_COLUMNS", "LIGGGHTS_KEYWORDS", "OMEGA_COLUMNS", "ROTATION_COLUMNS", "ContactFrame",
+           "ParticleFrame", "check_sequence", "contact_frame", "contact_frames", "contact_stress", "frame_index",
+           "particle_frame", "particle_frames", "series_files"]

@@ -181,18 +181,25 @@ def _bulk_rows(path, start: int, end: int, n: int, width: int, keep=None):
     return (np.concatenate(parts) if parts else np.zeros((0, width if keep is None else len(keep)))), tail
 
 
-def _plain_tail(path, tail: bytes, first: int) -> bool:
-    """Only the next frame's ``ITEM: TIME`` / ``ITEM: UNITS`` (and blank lines) follow."""
-    lines = [text.strip() for text in tail.decode("utf-8", "replace").split("\n")]
+def _stray_line(lines: list):
+    """The first of a frame's lines ``(number, text)`` after its rows that is neither blank
+    nor the next frame's ``ITEM: TIME`` / ``ITEM: UNITS`` item with its value, or None."""
     k = 0
     while k < len(lines):
-        if not lines[k]:
+        item = lines[k][1].strip()
+        if not item:
             k += 1
-        elif lines[k] in ("ITEM: TIME", "ITEM: UNITS") and k + 1 < len(lines):
+        elif item in ("ITEM: TIME", "ITEM: UNITS") and k + 1 < len(lines):
             k += 2
         else:
-            return False
-    return True
+            return lines[k]
+    return None
+
+
+def _plain_tail(tail: bytes) -> bool:
+    """Only the next frame's ``ITEM: TIME`` / ``ITEM: UNITS`` (and blank lines) follow the
+    rows (:func:`_stray_line` of the bytes after them)."""
+    return _stray_line([(0, text) for text in tail.decode("utf-8", "replace").split("\n")]) is None
 
 
 def _segment(path, start: int, end: int, first: int) -> list:
@@ -352,7 +359,7 @@ def _read_frame_at(path, start: int, end: int, first: int, where, units, extra: 
         i_id, xyz, i_size, scaled, unwrapped, has_z, is_diameter = _columns(path, number, names)
         found = [c for c in extra if c in names]
         bulk = _bulk_rows(path, head[1], end, n, len(names), [i_id, *xyz, i_size, *(names.index(c) for c in found)])
-        if bulk is not None and _plain_tail(path, bulk[1], first):
+        if bulk is not None and _plain_tail(bulk[1]):
             table = bulk[0]
             ids = table[:, 0]
             if (np.all(np.isfinite(table)) and np.all(ids == np.rint(ids)) and np.abs(ids).max() < 2.0 ** 53):
@@ -414,15 +421,10 @@ def _read_frame(path, lines, where, units, extra: tuple = ()):
         sizes[k] = values[len(xyz)]
         extras[k] = values[len(xyz) + 1:]
         numbers[k] = number
-    while cursor.more():  # only the next frame's ITEM: TIME (or blank lines) may follow
-        number, text = cursor.next("")
-        if not text.strip():
-            continue
-        if text.strip() in ("ITEM: TIME", "ITEM: UNITS") and cursor.more():
-            cursor.next("")
-            continue
-        raise GranmechError(f"{path}:{number}: more lines than the {n} atoms the frame announces (NUMBER OF "
-                            f"ATOMS){where}: {text.strip()[:60]!r}")
+    stray = _stray_line(cursor.lines[cursor.k:])  # (only the next frame's ITEM: TIME or blank lines may follow)
+    if stray is not None:
+        raise GranmechError(f"{path}:{stray[0]}: more lines than the {n} atoms the frame announces (NUMBER OF "
+                            f"ATOMS){where}: {stray[1].strip()[:60]!r}")
     return (*_scaled_units(timestep, ids, numbers, coords, sizes, box, scaled, unwrapped, has_z, is_diameter, units),
             {c: extras[:, k] for k, c in enumerate(found)})
 
