@@ -361,8 +361,8 @@ def _cmd_analyze_dem(args) -> int:
                          moduli=args.moduli, workers=args.workers, scheduler=args.scheduler, note=_note,
                          timestep_size=args.timestep_size)
     _end_progress(args.quiet)
-    if result.get("friction_note"):
-        _note(result["friction_note"])
+    if result.get("note"):
+        _note(result["note"])
     last_dem = result["dem"][-1]
     print(f"{result['frames']} frames; at the last (axial strain {last_dem['axial_strain']:.4%}): stress ratio "
           f"{last_dem['stress_ratio']:.4g} (DEM); sliding {last_dem['sliding_fraction']:.1%}, lost "

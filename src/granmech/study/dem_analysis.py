@@ -180,12 +180,13 @@ def frame_contacts(pf, cf):
     return cs, -(cf.normal_force + cf.tangential_force)[:, :d]
 
 
-def _lambda_stats(pf, contacts, stress: np.ndarray) -> dict:
+def _lambda_stats(pf, contacts, carrying, stress: np.ndarray) -> dict:
     """Lambda of Eq. 22 over the force-carrying particles of a frame (``contacts``: its
-    :func:`frame_contacts`, None where it has none; the standard deviation of each
-    component) and Eq. 21's check: the volume-weighted mean of the
-    particle stresses (Eq. 20) against the frame's stress, relative to its largest."""
-    from ..analysis import force_carrying, stress_deviation
+    :func:`frame_contacts`, None where it has none; ``carrying`` its
+    :func:`_carrying`; the standard deviation of each component) and Eq. 21's check: the
+    volume-weighted mean of the particle stresses (Eq. 20) against the frame's stress,
+    relative to its largest."""
+    from ..analysis import stress_deviation
     from ..mechanics.assembly import particle_stress
 
     d = pf.packing.dim
@@ -196,7 +197,6 @@ def _lambda_stats(pf, contacts, stress: np.ndarray) -> dict:
     pk = pf.packing
     ps = particle_stress(cs, force, pk.particle_volumes, pk.void_ratio)
     mean = np.einsum("n,nab->ab", pk.particle_volumes * (1.0 + pk.void_ratio), ps) / pk.volume
-    carrying = force_carrying(cs.i, cs.j, np.zeros(len(cs.i), dtype=bool), pk.n_particles)
     lam = stress_deviation(ps, stress)[carrying]
     out = {k: (float(lam[:, a, b].std()) if max(a, b) < d else float("nan"))
            for k, (a, b) in zip(keys, LAMBDA_COMPONENTS)}
@@ -215,17 +215,27 @@ def _zeta_stats(before, after) -> dict:
     return {"zeta_mean": float(z.mean()), "zeta_std": float(z.std())}
 
 
-def _rotation_stats(before, after, contacts, timestep_size: float | None) -> dict:
+def _carrying(pf, contacts):
+    """The force-carrying particles of a frame (bool, (N,)), or None where the frame has
+    no contact: the particles the statistics of Lambda and the rotations are over."""
+    from ..analysis import force_carrying
+
+    if contacts is None:
+        return None
+    cs = contacts[0]
+    return force_carrying(cs.i, cs.j, np.zeros(len(cs.i), dtype=bool), pf.packing.n_particles)
+
+
+def _rotation_stats(before, after, carrying, timestep_size: float | None) -> dict:
     """The particle rotations from the frame before (Fig. 6's quantity), over the
     force-carrying particles: their mean and standard deviation, rad (2D the signed
     rotation about z, 3D its magnitude).  From the dumped rotation vectors where both
     frames have them (their difference), else from the angular velocities sampled at the
     two frames times the time between them (``timestep_size`` s per step: the trapezoid
-    estimate, exact for an angular velocity linear in time); NaN without either."""
-    from ..analysis import force_carrying
-
+    estimate, exact for an angular velocity linear in time); NaN without either
+    (``carrying``: :func:`_carrying` of ``after``)."""
     nan = {"rotation_increment_mean": float("nan"), "rotation_increment_std": float("nan")}
-    if before is None or contacts is None:
+    if before is None or carrying is None:
         return nan
     if before.rotation is not None and after.rotation is not None:
         turn = after.rotation - before.rotation
@@ -233,8 +243,6 @@ def _rotation_stats(before, after, contacts, timestep_size: float | None) -> dic
         turn = 0.5 * (before.omega + after.omega) * (after.timestep - before.timestep) * timestep_size
     else:
         return nan
-    cs = contacts[0]
-    carrying = force_carrying(cs.i, cs.j, np.zeros(len(cs.i), dtype=bool), after.packing.n_particles)
     value = (turn[:, 2] if after.packing.dim == 2 else np.linalg.norm(turn, axis=1))[carrying]
     if not value.size:
         return nan
@@ -319,8 +327,9 @@ def analyze_dem(particles: str, contacts: str, out: str, law, columns: dict | No
     -------
     dict
         ``"frames"``, ``"files"``, the rows of the tables (``"dem"``, ``"paths"`` by method,
-        ``"uniform_strain"`` that of uniform strain)
-        and the DEM's strain tensor at each frame (``"strains"``, (d, d) each).
+        ``"uniform_strain"`` that of uniform strain), the DEM's strain tensor at each
+        frame (``"strains"``, (d, d) each), ``"stages"``, and ``"note"``: what the
+        friction and law checks noted (``_friction_check``, ``_law_check``), or None.
     """
     from ..runtime.locking import folder_lock
 
@@ -372,12 +381,9 @@ def _pressure_table(path) -> dict:
 PATH_METHODS = ("uniform-strain", "particle", "pair")
 
 
-def _check_frames(pf, cf, particles: str, contacts: str, done: int) -> None:
-    """The two dumps' frames belong together (one line each way they do not)."""
-    if pf is None or cf is None:  # (never a silently partial answer)
-        more, fewer = (contacts, particles) if pf is None else (particles, contacts)
-        raise GranmechError(f"{fewer} ends at frame {done - 1}, {more} goes on: the two dumps must hold the same "
-                            "frames")
+def _check_frames(pf, cf, particles: str, contacts: str) -> None:
+    """The two dumps' frames k belong together (one line each way they do not; that the
+    dumps hold as many frames is the driver's check)."""
     if pf.timestep != cf.timestep:
         raise GranmechError(f"{contacts}: frame {cf.index} is timestep {cf.timestep}, {particles}'s frame "
                             f"{pf.index} is {pf.timestep}: the two dumps must be written at the same steps")
@@ -415,17 +421,18 @@ def _frame_task(task: dict, first_keys: np.ndarray) -> dict:
         if before is not None:
             check_sequence(task["pframes"], before, pf)
         cf = contact_frame(task["cframes"], k, task["columns"], task["liggghts"])
-        _check_frames(pf, cf, particles, contacts, k)
+        _check_frames(pf, cf, particles, contacts)
         d = pf.packing.dim
         full_stress = contact_stress(cf, d)
         contacts_k = frame_contacts(pf, cf) if len(cf.id1) else None
+        carrying = _carrying(pf, contacts_k)
         fn = np.linalg.norm(cf.normal_force, axis=1)
         ft = np.linalg.norm(cf.tangential_force, axis=1)
         sliding = float(np.mean(ft >= mu * fn * (1 - SLIDING_TOLERANCE))) if fn.size and np.isfinite(mu) else 0.0
         kept = np.intersect1d(first_keys, pair_keys(cf, task["base"]), assume_unique=True).size
         row = {**_frame_row(pf, contacts_k, mu), **_zeta_stats(before.packing if before is not None else None, pf.packing),
-               **_rotation_stats(before, pf, contacts_k, task["timestep_size"]),
-               **_lambda_stats(pf, contacts_k, full_stress[:d, :d]),
+               **_rotation_stats(before, pf, carrying, task["timestep_size"]),
+               **_lambda_stats(pf, contacts_k, carrying, full_stress[:d, :d]),
                "pressure_difference": _pressure_difference(task["pressure"], pf.timestep, full_stress)}
     except GranmechError as exc:
         return {"index": k, "error": str(exc)}
@@ -483,7 +490,7 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
                             "dumps must hold the same frames")
     first = particle_frame(pframes, 0)
     first_contacts = contact_frame(cframes, 0, columns, liggghts)
-    _check_frames(first, first_contacts, particles, contacts, 0)
+    _check_frames(first, first_contacts, particles, contacts)
     base = int(first.ids.max()) + 1
     if base > 2 ** 31:
         raise GranmechError(f"{particles}: atom ids up to {base - 1}: granmech matches contact pairs by ids below "
@@ -593,7 +600,7 @@ def _outputs(out: str, particles: str, contacts: str, law, methods, moduli, firs
     result = {"frames": len(dem_rows), "files": files, "dem": dem_rows, "paths": paths,
               "status": {m: status.get(m, "followed every frame") for m in methods},
               "uniform_strain": paths.get("uniform-strain"), "strains": strains, "contacts": frame_rows,
-              "friction_note": note}
+              "note": note}
     result["stages"] = dem_stages(dem_rows, paths)
     files.append(_write_json(os.path.join(out, "stages.json"), result["stages"]))
     result.update(_first_frame(first, law, moduli))
@@ -759,7 +766,7 @@ def _report(out: str, particles: str, contacts: str, law, result: dict) -> list[
                 "docs/dem.md.)" if any(s != "followed every frame" for s in result["status"].values()) else "")
              + "</p>",
              _pressure_sentence(result["contacts"]),
-             f"<p><b>Note:</b> {html.escape(result['friction_note'])}</p>" if result.get("friction_note") else "",
+             f"<p><b>Note:</b> {html.escape(result['note'])}</p>" if result.get("note") else "",
              "<h2>Stress-strain path: the run and the hypotheses along its strain</h2>", embed(figure[0]),
              "<h2>The paper's stages on the run's curve</h2><p>Stage 1 the isotropic start, 3 the onset of "
              "dilation, 4 95 % of the peak stress ratio, 2 midway (stages.json); each at the first frame that "
