@@ -25,18 +25,28 @@ from granmech.io import write_packing  # noqa: E402
 from granmech.io.lammps_box import restricted  # noqa: E402
 
 
-def main() -> None:
-    res = generate(3, 200, hm_law(3), 5)
+def make_run(folder: Path, dim: int, input_name: str, edit_data=None) -> None:
+    """``folder/packing.data`` from granmech's ``generate(dim, 200, hm_law(dim), 5)`` in
+    LAMMPS's restricted triclinic form (its text passed through ``edit_data``, if given),
+    then LAMMPS on ``folder/input_name`` there, the old dumps removed first (they are
+    appended to)."""
+    res = generate(dim, 200, hm_law(dim), 5)
     turned, _ = restricted(res.packing)
-    write_packing(str(HERE / "packing.data"), turned)
+    write_packing(str(folder / "packing.data"), turned)
+    if edit_data is not None:
+        (folder / "packing.data").write_text(edit_data((folder / "packing.data").read_text()))
     for name in ("run.dump", "contacts.dump", "pressure.txt"):
-        (HERE / name).unlink(missing_ok=True)
+        (folder / name).unlink(missing_ok=True)
     from lammps import lammps
 
-    os.chdir(HERE)
+    os.chdir(folder)
     lmp = lammps(cmdargs=["-log", "none", "-screen", "none"])
-    lmp.file("in.triaxial")
+    lmp.file(input_name)
     lmp.close()
+
+
+def main() -> None:
+    make_run(HERE, 3, "in.triaxial")
 
 
 if __name__ == "__main__":

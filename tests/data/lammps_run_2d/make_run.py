@@ -11,33 +11,17 @@ its z box made 1 cm thick), then runs ``in.biaxial`` in this folder: ``run.dump`
 
 from __future__ import annotations
 
-import os
 import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-TESTS = HERE.parents[1]
-sys.path.insert(0, str(TESTS))
+sys.path.insert(0, str(HERE.parent / "lammps_run"))
 
-from conftest import generate, hm_law  # noqa: E402
-from granmech.io import write_packing  # noqa: E402
-from granmech.io.lammps_box import restricted  # noqa: E402
+from make_run import make_run  # noqa: E402  (the 3D run's: the same steps)
 
 
 def main() -> None:
-    res = generate(2, 200, hm_law(2), 5)
-    turned, _ = restricted(res.packing)
-    write_packing(str(HERE / "packing.data"), turned)
-    text = (HERE / "packing.data").read_text()
-    (HERE / "packing.data").write_text(text.replace("-0.5 0.5 zlo zhi", "-0.005 0.005 zlo zhi"))
-    for name in ("run.dump", "contacts.dump", "pressure.txt"):
-        (HERE / name).unlink(missing_ok=True)
-    from lammps import lammps
-
-    os.chdir(HERE)
-    lmp = lammps(cmdargs=["-log", "none", "-screen", "none"])
-    lmp.file("in.biaxial")
-    lmp.close()
+    make_run(HERE, 2, "in.biaxial", lambda text: text.replace("-0.5 0.5 zlo zhi", "-0.005 0.005 zlo zhi"))
 
 
 if __name__ == "__main__":
