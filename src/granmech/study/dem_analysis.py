@@ -525,7 +525,7 @@ def _analyze_dem(particles: str, contacts: str, out: str, law, columns, progress
         raise GranmechError(min(failed, key=lambda r: r["index"])["error"])
     frames = [results[k] for k in range(len(pframes))]
     note = _friction_check(mu, max(f["mobilised"] for f in frames))
-    note = "; ".join(n for n in (note, _law_check(path_result, frames[0], law)) if n) or None
+    note = " Also: ".join(n for n in (note, _law_check(path_result, frames[0], law)) if n) or None
     return _outputs(out, particles, contacts, law, methods, moduli, first.packing, path_result, frames, note)
 
 
