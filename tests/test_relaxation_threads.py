@@ -83,3 +83,50 @@ def test_the_command_line_refuses_a_thread_count_of_zero(capsys, command):
     code, _, err = cli_result(capsys, *argv, "--threads", "0")
     assert code == 2
     assert "--threads: must be a whole number of at least 1, got '0'" in err
+
+
+_LAYER = """
+import numba, numpy as np
+import granmech  # (asks numba for its threading layers: granmech.runtime.threads.prefer_openmp)
+from numba import njit, prange
+
+@njit(parallel=True)
+def twice(a):
+    for i in prange(a.shape[0]):
+        a[i] *= 2.0
+
+a = np.ones(4)
+twice(a)
+print(numba.threading_layer(), a.sum())
+"""
+
+
+def _omp_available():
+    try:
+        import numba.np.ufunc.omppool  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("chosen", [None, "workqueue"])
+def test_the_threading_layer_is_openmp_unless_the_user_chose(chosen):
+    """granmech asks numba for OpenMP before TBB (numba's first choice), whose workers made two
+    threads several times slower than one here; a layer the user names is kept."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_THREADING_LAYER")}
+    if chosen:
+        env["NUMBA_THREADING_LAYER"] = chosen
+    out = subprocess.run([sys.executable, "-c", _LAYER], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    layer, total = out.stdout.split()
+    assert float(total) == 8.0
+    if chosen:
+        assert layer == chosen
+    elif _omp_available():
+        assert layer == "omp"
+    else:
+        assert layer in ("tbb", "workqueue")

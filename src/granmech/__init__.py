@@ -17,7 +17,10 @@ What lives here: the layers of ``tests/test_architecture.py``, bottom up --
 May import: every layer (it is the top).
 """
 
+from .runtime.threads import prefer_openmp as _prefer_openmp
 from .version import __version__
+
+_prefer_openmp()  # numba's threading layer (granmech.runtime.threads.THREADING_LAYERS)
 
 _API = ("read_packing", "generate_packing", "moduli", "run", "open_run", "Run", "reproduce", "sweep")
 __all__ = ["Packing", "ContactSet", "detect_contacts", *_API, "__version__"]

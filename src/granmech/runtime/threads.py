@@ -25,6 +25,8 @@ versions of the libraries), written with each run (``segments.json``).
 from __future__ import annotations
 
 import contextlib
+import os
+import sys
 import threading
 
 #: The BLAS threads every pinned computation runs with
@@ -130,6 +132,31 @@ def environment_differences(recorded: dict | None, current: dict) -> list[str]:
 
 
 # ------------------------------------------------------------------ compiled kernels' threads
+#: numba's threading layers in the order granmech asks for them (numba's own order is
+#: tbb, omp, workqueue): OpenMP first.  Measured on the 2-core development machine with
+#: Debian's libtbb 2021.8 installed (YADE depends on it), numba 0.68: a parallel loop of
+#: 5000 entries took 74 us on one thread, 136 us on two under TBB (265 us of CPU: its
+#: workers spin and wait for each other) and 37 us under OpenMP; the relaxation engine on
+#: YADE's 1000 spheres to 0.2 % took 41 s of CPU on two threads under TBB and 6.0 s
+#: under OpenMP (5.6 s on one thread).  The results are the same bits on any layer.
+THREADING_LAYERS = ("omp", "tbb", "workqueue")
+
+
+def prefer_openmp() -> None:
+    """Ask numba for the layers of :data:`THREADING_LAYERS` in that order, unless the
+    user chose (``NUMBA_THREADING_LAYER`` or ``NUMBA_THREADING_LAYER_PRIORITY`` set).
+
+    Called when granmech is imported, before any parallel kernel has run; the
+    environment variable carries the choice to worker processes.  Once numba has started
+    its threads the layer is fixed, and this changes nothing."""
+    if "NUMBA_THREADING_LAYER" in os.environ or "NUMBA_THREADING_LAYER_PRIORITY" in os.environ:
+        return
+    os.environ["NUMBA_THREADING_LAYER_PRIORITY"] = " ".join(THREADING_LAYERS)
+    config = sys.modules.get("numba.core.config")
+    if config is not None:  # (numba imported already: it read the environment then)
+        config.THREADING_LAYER_PRIORITY = list(THREADING_LAYERS)
+
+
 #: What ``threads`` means when it is not given: every usable core (:func:`default_threads`)
 DEFAULT_THREADS = None
 
