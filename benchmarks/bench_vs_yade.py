@@ -205,10 +205,20 @@ max_increments = {max_increments}
 [solver]
 methods = ["simulation"]
 engine = "relaxation"
-
+{solver_extra}
 [output]
 folder = "{folder}"
 """
+
+
+def _solver_extra(args) -> str:
+    """The [solver] lines of ``--tolerance`` and ``--threads`` (none: the engine's defaults)."""
+    out = ""
+    if args.tolerance is not None:
+        out += f"tolerance_relaxation = {args.tolerance!r}\n"
+    if args.threads is not None:
+        out += f"threads = {args.threads}\n"
+    return out
 
 
 def granmech_triax(args, ydir: Path, n: int, rep: int, probe=False):
@@ -219,7 +229,7 @@ def granmech_triax(args, ydir: Path, n: int, rep: int, probe=False):
     cfg = runs / f"{name}.toml"
     cfg.write_text(CONFIG.format(packing=(ydir / f"iso_N{n}.txt").resolve(), folder=(runs / name).resolve(),
                                  max_strain=-math.log(1.0 - ea_max) + 1e-5,
-                                 max_increments=1 if probe else 8000))
+                                 max_increments=1 if probe else 8000, solver_extra=_solver_extra(args)))
     log = args.out / "logs" / f"{name}.log"
     rc, cpu, wall = run_timed([args.granmech, "run", str(cfg), "--overwrite"], runs, log)
     if rc:
@@ -281,6 +291,10 @@ def main():
     ap.add_argument("--yade", default="/usr/bin/yade", help="YADE executable (default /usr/bin/yade)")
     ap.add_argument("--yade-bench", type=Path, default=SHARED, help=f"the YADE scripts (default {SHARED})")
     ap.add_argument("--granmech", default=granmech_exe(), help="granmech executable")
+    ap.add_argument("--tolerance", type=float, default=None,
+                    help="granmech's solver.tolerance_relaxation (default: the engine's, 1e-4)")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="granmech's solver.threads (default: the engine's, every usable core)")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
     args.out = args.out.resolve()
@@ -297,7 +311,8 @@ def main():
     except OSError:
         commit = "?"
     print(f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, {os.cpu_count()} cores, "
-          f"{yver or 'YADE ?'}, granmech {commit}, {args.granmech}", flush=True)
+          f"{yver or 'YADE ?'}, granmech {commit}, {args.granmech}; solver: "
+          f"{_solver_extra(args).strip().replace(chr(10), ', ') or 'the engine defaults'}", flush=True)
 
     results = []  # (n, rep, side, dict)
     prep = {}
