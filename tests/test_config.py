@@ -602,6 +602,23 @@ def test_the_configuration_page_is_the_declared_schema():
     assert page.rstrip().endswith(describe_schema().rstrip())
 
 
+def test_a_relaxation_tolerance_of_a_state_that_is_not_static_is_refused_with_the_reason():
+    """An unbalanced-force ratio above 1e-2 is not a static state (measured on YADE's 100
+    spheres: 1e-2 took no fewer steps than 3e-3, and at 3e-2 the confinement itself ended
+    200 Pa off its target); the key's range ends there, the engine's too, and both say why."""
+    from granmech.engines.relaxation import RelaxationSolver
+    from granmech.laws import HertzMindlin
+    from granmech.runs.config import SCHEMA
+    from granmech.runs.schema import check_value
+
+    key = SCHEMA["solver"]["tolerance_relaxation"]
+    assert check_value(key, 1e-2) == 1e-2 and check_value(key, 3e-3) == 3e-3
+    with pytest.raises(GranmechError, match=r"in \[1e-8, 1e-2\].*got 0.05; beyond 1e-2 .* not a static one"):
+        check_value(key, 0.05)
+    with pytest.raises(GranmechError, match="not a static one"):
+        RelaxationSolver(HertzMindlin(29e9, 0.2, 15.0), tolerance=0.05)
+
+
 def test_an_inertial_number_of_a_dynamic_test_is_refused_with_the_reason():
     """The relaxation engine approximates the quasi-static path; beyond I = 1e-3 the
     loading is a dense flow (the grains' inertia shapes it), so the key's range ends

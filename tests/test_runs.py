@@ -620,3 +620,16 @@ def test_the_readme_figures_of_a_triaxial_run_come_from_its_folder(reference):
     assert out["stress_ratio_at_end"] == float(rows[-1]["stress_ratio"])
     assert out["largest_residual"] <= 1e-6
     assert out["largest_drift_of_held_stresses_Pa"] <= 1e-6 * 17250.0 * out["stress_ratio_at_end"]
+
+
+def test_the_progress_line_gives_the_rate_and_the_time_left():
+    """A relaxation run's line: steps per second since the last line, the time elapsed and,
+    from the fraction of the path done, the time left (elapsed x (1 - done) / done)."""
+    from granmech.runs.loading import pace_text
+
+    assert pace_text("steps", 30_000, 1.5, 0.25, 100.0) == "20,000 steps/s, 1:40 elapsed, ~5:00 left"
+    assert pace_text("steps", 10, 1.0, 0.5, 4000.0) == "10 steps/s, 1:06:40 elapsed, ~1:06:40 left"
+    # Newton counts iterations (no rate); a path done, or not begun, has no time left
+    assert pace_text("iterations", 12, 3.0, 0.5, 61.0) == "1:01 elapsed, ~1:01 left"
+    assert pace_text("steps", 100, 1.0, 1.0, 59.6) == "100 steps/s, 1:00 elapsed"
+    assert pace_text("steps", 0, 0.0, 0.0, 0.0) == "0:00 elapsed"

@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import argparse
 import math
+import shutil
 import re
 import sys
 import time
@@ -66,7 +67,8 @@ def _progress(quiet: bool):
             if fraction is not None:
                 filled = int(round(30 * fraction))
                 bar = f"[{'#' * filled}{'.' * (30 - filled)}] {100 * fraction:3.0f}% "
-            sys.stderr.write("\r\033[K" + bar + message[:100])
+            width = shutil.get_terminal_size((120, 24)).columns  # (a longer line wraps: no redraw)
+            sys.stderr.write("\r\033[K" + bar + message[:max(20, width - len(bar) - 1)])
         else:
             sys.stderr.write(message + (f" ({100 * fraction:.0f}%)" if fraction is not None else "") + "\n")
         sys.stderr.flush()

@@ -324,7 +324,8 @@ class RelaxationSolver:
     max_iterations: int = 3 * MAX_STEPS
 
     def __post_init__(self):
-        require(0 < self.tolerance <= 1e-1, f"relaxation tolerance must be in (0, 0.1], got {self.tolerance}")
+        require(0 < self.tolerance <= 1e-2, f"relaxation tolerance must be in (0, 0.01], got {self.tolerance}: "
+                "beyond, a recorded state is not a static one")
         require(0 < self.inertial_number <= 1e-1,
                 f"relaxation inertial number must be in (0, 0.1], got {self.inertial_number}")
         require(0 <= self.damping < 1, f"damping must be in [0, 1), got {self.damping}")

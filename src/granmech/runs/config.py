@@ -106,7 +106,9 @@ SCHEMA: dict[str, dict[str, Key]] = {section: {k.name: k for k in keys} for sect
              choices=ENGINES),
         _key("solver", "tolerance_relaxation", "number", "relaxation engine: largest unbalanced-force ratio "
              "(mean unbalanced force / mean contact force) and relative stress error of a recorded state",
-             1e-4, "[1e-8, 1e-1]", "dimensionless"),
+             1e-4, "[1e-8, 1e-2]", "dimensionless",
+             note="beyond 1e-2 a recorded state is not a static one: its unbalanced forces are more than a "
+                  "percent of the contact forces"),
         _key("solver", "inertial_number", "number", "relaxation engine: inertial number of the loading "
              "(quasi-static at most 1e-3; beyond, the path is a dense flow, not a quasi-static one)",
              INERTIAL_NUMBER, "[1e-7, 1e-3]", "dimensionless",

@@ -15,6 +15,7 @@ Axial direction: y in 2D (d sigma_yy > 0, d sigma_xx = d sigma_xy = 0), z in 3D
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field, fields, replace
 from typing import Callable
 
@@ -309,6 +310,8 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
     work = "steps" if getattr(solver, "engine", "newton") == "relaxation" else "iterations"
 
     _check_start(ss, path)
+    started = time.perf_counter()
+    pace = {"since": started, "work": 0}  # the steps (iterations) and clock since the last progress line
 
     def accept(ss_new: SystemState, rec: Increment, ds_new: DriverState) -> None:
         reason = untrusted(ss_new, rec, solver.tolerance, cohesionless, ss.strain)
@@ -329,8 +332,10 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
             continue
         ctl = _control(path, ds, ss, getattr(solver, "drift_tolerance", solver.tolerance))
         nxt, rec = solver.step(ss, ctl)
+        pace["work"] += rec.iterations
         if rec.converged and ds.phase != "confinement" and _overshoot(path, nxt) > landing:
             nxt, rec = _land(solver, path, ds, ss, nxt, rec, landing)
+            pace["work"] += rec.iterations
         if not rec.converged:
             if not rec.unstable and ds.step_fraction / 2 >= path.min_fraction:
                 ds = replace(ds, step_fraction=ds.step_fraction / 2)
@@ -363,7 +368,9 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
         accept(nxt, rec, ds)
         ss = nxt
         if progress:
-            _report(progress, path, ds, rec, work)
+            now = time.perf_counter()
+            _report(progress, path, ds, rec, work, pace["work"], now - pace["since"], now - started)
+            pace.update(since=now, work=0)
     return ss, ds, records
 
 
@@ -413,8 +420,32 @@ def _confinement_ended(path: CompressionPath, ds: DriverState, ss: SystemState) 
     return False
 
 
-def _report(progress, path: CompressionPath, ds: DriverState, rec: Increment, work: str) -> None:
-    """The progress line of an increment, with the fraction of the path done."""
+def _clock(seconds: float) -> str:
+    """``m:ss``, or ``h:mm:ss`` from an hour."""
+    s = int(round(seconds))
+    h, s = divmod(s, 3600)
+    m, s = divmod(s, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
+
+
+def pace_text(work: str, count: int, seconds: float, done: float, elapsed: float) -> str:
+    """The rate part of a progress line: for the relaxation engine the steps per second
+    since the last line (``count`` steps, halved and landing tries included, in
+    ``seconds``), then the time elapsed and, from the fraction ``done`` of the path, about
+    how long is left (``elapsed (1 - done) / done``)."""
+    parts = []
+    if work == "steps" and seconds > 0 and count > 0:
+        parts.append(f"{count / seconds:,.0f} steps/s")
+    parts.append(f"{_clock(elapsed)} elapsed")
+    if 0 < done < 1:
+        parts.append(f"~{_clock(elapsed * (1 - done) / done)} left")
+    return ", ".join(parts)
+
+
+def _report(progress, path: CompressionPath, ds: DriverState, rec: Increment, work: str, count: int = 0,
+            seconds: float = 0.0, elapsed: float = 0.0) -> None:
+    """The progress line of an increment, with the fraction of the path done and its pace
+    (:func:`pace_text`)."""
     ax = rec.strain.shape[0] - 1
     done = 0.0
     if ds.phase in ("compression", "post-peak"):
@@ -423,8 +454,10 @@ def _report(progress, path: CompressionPath, ds: DriverState, rec: Increment, wo
         if np.isfinite(path.max_axial_strain) and path.max_axial_strain > 0:
             done = max(done, rec.strain[ax, ax] / path.max_axial_strain)
         done = max(done, ds.index / path.max_increments)
+    done = min(done, 1.0)
     progress(f"{ds.phase} increment {ds.index}: stress ratio {rec.stress_ratio:.3f}, "
-             f"axial strain {rec.strain[ax, ax]:.4%}, {rec.iterations} {work}", min(done, 1.0))
+             f"axial strain {rec.strain[ax, ax]:.4%}, {rec.iterations} {work} "
+             f"({pace_text(work, count, seconds, done, elapsed)})", done)
 
 
 def _land(solver: IncrementSolver, path: CompressionPath, ds: DriverState, ss: SystemState,
