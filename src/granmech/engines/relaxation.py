@@ -144,14 +144,15 @@ Scheme (one increment)
 ``polish = True`` hands every relaxed state to one Newton increment at the same
 stresses (tolerance 1e-6), so that the stage analyses use exact equilibria.
 
-Where the steps go, and what did not remove them (benchmarks/README.md, "Fewer steps
-(item 1), second round"): most steps relax an increment's end, where the sliding contacts
-of its last span resist no reversal of their slip.
-- Measured and not kept: spans held at their end until relaxed, faster loading,
+Where the steps go, and what did not remove them (benchmarks/README.md, "Fewer steps,
+second round"): most steps relax an increment's end, where the sliding contacts of its
+last span resist no reversal of their slip.
+
+* Measured and not kept: spans held at their end until relaxed, faster loading,
   viscous damping, FIRE's uphill test and velocity mixing in the relaxation, a secant
   predictor of each span, and longer spans. Each took more steps than the default, or
   moved the answer.
-- The tolerance buys steps: ``tolerance = 3e-3`` took half the steps on YADE's 1000
+* The tolerance buys steps: ``tolerance = 3e-3`` took half the steps on YADE's 1000
   spheres to 5 %, with states within the noise of the default's.
 
 Units: SI throughout; time is in units of the (unit) time step and masses are scaled,

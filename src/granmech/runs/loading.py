@@ -310,8 +310,7 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
     work = "steps" if getattr(solver, "engine", "newton") == "relaxation" else "iterations"
 
     _check_start(ss, path)
-    started = time.perf_counter()
-    pace = {"since": started, "work": 0}  # the steps (iterations) and clock since the last progress line
+    pace = _Pace(work)
 
     def accept(ss_new: SystemState, rec: Increment, ds_new: DriverState) -> None:
         reason = untrusted(ss_new, rec, solver.tolerance, cohesionless, ss.strain)
@@ -332,10 +331,10 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
             continue
         ctl = _control(path, ds, ss, getattr(solver, "drift_tolerance", solver.tolerance))
         nxt, rec = solver.step(ss, ctl)
-        pace["work"] += rec.iterations
+        pace.count += rec.iterations
         if rec.converged and ds.phase != "confinement" and _overshoot(path, nxt) > landing:
             nxt, rec = _land(solver, path, ds, ss, nxt, rec, landing)
-            pace["work"] += rec.iterations
+            pace.count += rec.iterations
         if not rec.converged:
             if not rec.unstable and ds.step_fraction / 2 >= path.min_fraction:
                 ds = replace(ds, step_fraction=ds.step_fraction / 2)
@@ -368,9 +367,7 @@ def run_path(solver: IncrementSolver, ss: SystemState, path: CompressionPath,
         accept(nxt, rec, ds)
         ss = nxt
         if progress:
-            now = time.perf_counter()
-            _report(progress, path, ds, rec, work, pace["work"], now - pace["since"], now - started)
-            pace.update(since=now, work=0)
+            _report(progress, path, ds, rec, work, pace)
     return ss, ds, records
 
 
@@ -442,8 +439,24 @@ def pace_text(work: str, count: int, seconds: float, done: float, elapsed: float
     return ", ".join(parts)
 
 
-def _report(progress, path: CompressionPath, ds: DriverState, rec: Increment, work: str, count: int = 0,
-            seconds: float = 0.0, elapsed: float = 0.0) -> None:
+class _Pace:
+    """The steps (iterations) counted since the last progress line and the clock of a path."""
+
+    def __init__(self, work: str):
+        self.work = work
+        self.started = self.since = time.perf_counter()
+        self.count = 0
+
+    def text(self, done: float) -> str:
+        """:func:`pace_text` of the steps since the last call; starts the next count."""
+        now = time.perf_counter()
+        out = pace_text(self.work, self.count, now - self.since, done, now - self.started)
+        self.since, self.count = now, 0
+        return out
+
+
+def _report(progress, path: CompressionPath, ds: DriverState, rec: Increment, work: str,
+            pace: _Pace | None = None) -> None:
     """The progress line of an increment, with the fraction of the path done and its pace
     (:func:`pace_text`)."""
     ax = rec.strain.shape[0] - 1
@@ -456,8 +469,8 @@ def _report(progress, path: CompressionPath, ds: DriverState, rec: Increment, wo
         done = max(done, ds.index / path.max_increments)
     done = min(done, 1.0)
     progress(f"{ds.phase} increment {ds.index}: stress ratio {rec.stress_ratio:.3f}, "
-             f"axial strain {rec.strain[ax, ax]:.4%}, {rec.iterations} {work} "
-             f"({pace_text(work, count, seconds, done, elapsed)})", done)
+             f"axial strain {rec.strain[ax, ax]:.4%}, {rec.iterations} {work}"
+             + (f" ({pace.text(done)})" if pace is not None else ""), done)
 
 
 def _land(solver: IncrementSolver, path: CompressionPath, ds: DriverState, ss: SystemState,
