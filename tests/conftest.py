@@ -6,6 +6,8 @@ that each generation takes about a second; everything expensive is built once.
 
 from __future__ import annotations
 
+import signal
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +44,23 @@ def radii_for(dim: int, n: int, seed: int) -> np.ndarray:
 
 def generate(dim: int, n: int, law, seed: int):
     return generate_packing(n, dim, radii_for(dim, n, seed), law, P2D if dim == 2 else P3D, seed=seed)
+
+
+def interruptible(popen_args: list, **kwargs) -> subprocess.Popen:
+    """``subprocess.Popen(popen_args, **kwargs)`` whose child may be interrupted by SIGINT
+    even when this process ignores it.  A background job of a non-interactive shell
+    (``python -m pytest ... &``) ignores SIGINT, and its children inherit that: a test's
+    Ctrl-C would not reach the run (measured: a run went on to its end with status 0,
+    another past the test's 120 s).  The child gets SIGINT's default disposition, the
+    parent its own back."""
+    before = signal.getsignal(signal.SIGINT)
+    if before is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+    try:
+        return subprocess.Popen(popen_args, **kwargs)
+    finally:
+        if before is signal.SIG_IGN:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def cli_result(capsys, *argv):

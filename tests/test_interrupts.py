@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import generate, hm_law
+from conftest import generate, hm_law, interruptible
 from granmech.runtime import interrupts
 from granmech.io import write_packing
 
@@ -125,9 +125,9 @@ def test_ctrl_c_at_random_moments_of_a_relaxation_run_ends_with_130_and_one_line
         '[output]', 'folder = "run"']) + "\n")
     rng = np.random.default_rng(5)
     for attempt in range(6):
-        proc = subprocess.Popen([sys.executable, "-m", "granmech.cli", "run", str(config), "--quiet",
-                                 *(("--resume",) if attempt else ())],
-                                cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        proc = interruptible([sys.executable, "-m", "granmech.cli", "run", str(config), "--quiet",
+                              *(("--resume",) if attempt else ())],
+                             cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         hist = tmp_path / "run" / "simulation" / "history.csv"
         start = hist.read_text().count("\n") if hist.exists() else 0
         deadline = time.time() + 600  # (a loaded machine: the interpreter, numba's cache)

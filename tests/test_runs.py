@@ -70,8 +70,10 @@ def _arrays(path: Path) -> dict:
 
 # ---------------------------------------------------------------- kills
 def _cli(config: Path, *extra: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "granmech.cli", "run", str(config), "--quiet", *extra],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=config.parent)
+    from conftest import interruptible
+
+    return interruptible([sys.executable, "-m", "granmech.cli", "run", str(config), "--quiet", *extra],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=config.parent)
 
 
 def _vtk_frames(mdir: Path) -> dict[str, list[int]]:
