@@ -5,6 +5,7 @@
                                                              # granmech ~130 s) + 2.2 min preparing them once
     python benchmarks/bench_vs_yade.py --quick               # to 1 % axial strain: a check of the harness
     python benchmarks/bench_vs_yade.py --repeat 3 --rate 5 --out /tmp/bench_vs_yade
+    python benchmarks/bench_vs_yade.py --sizes 1000 --threads 1 --tolerance 3e-3   # granmech's solver settings
 
 Not part of the test suite (pytest collects ``tests/`` only) and nothing here asserts.
 Needs YADE (``apt-get install yade``; 2023.02a here) and the scripts of
