@@ -232,6 +232,14 @@ def test_fire_reports_every_second(monkeypatch):
     fire._fire_barostat(np.random.default_rng(0).uniform(0, 6, (40, 2)), radii / 2 / radii.mean(),
                               np.eye(2) * 6.0, 1e-2, ftol=1e-3, max_steps=30, progress=messages.append)
     assert 5 <= len(messages) <= 15 and all(m.startswith("structure: step ") for m in messages)
+    # each line gives the rate since the line before: its steps over its clock (0.4 s a reading)
+    import re
+
+    lines = [re.fullmatch(r"structure: step (\d+) \(([\d,]+) steps/s\), reduced pressure \S+", m) for m in messages]
+    assert all(lines), messages
+    steps = [int(m.group(1)) for m in lines]
+    rates = [int(m.group(2).replace(",", "")) for m in lines]
+    assert all(r > 0 for r in rates) and steps == sorted(steps)
 
 
 # ---------------------------------------------------------------- Dask stays off stderr
