@@ -271,6 +271,18 @@ def _fire_start(n: int, d: int, harmonic: bool, resume: dict | None):
     return state_v, fs, ints
 
 
+def _structure_line(progress, reported, ints, fs, p_target, d):
+    """The structure stage's progress line: its step, the steps per second since the line
+    before (``reported``: its clock and step) and the reduced pressure.  Returns this
+    line's (clock, step)."""
+    now, step = time.perf_counter(), int(ints[_kernels.I_STEP]) - 1
+    rate = (step - reported[1]) / (now - reported[0]) if now > reported[0] else 0.0
+    s_err = fs[_kernels.F_S_ERR:]
+    progress(f"structure: step {step} ({rate:,.0f} steps/s), reduced pressure "
+             f"{p_target + sum(s_err[a * d + a] for a in range(d)) / d:.3e}")
+    return now, step
+
+
 def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
                 normal_force=_HARMONIC, stol=1e-3, resume=None):
     """FIRE 2.0 relaxation of positions and cell shape at isotropic stress ``p_target``.
@@ -311,7 +323,7 @@ def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
     xt = np.ascontiguousarray(pos.T, dtype=float)  # (d, N)
     cols = None
     next_report = time.perf_counter() + 1.0
-    reported = (time.perf_counter(), int(ints[_kernels.I_STEP]) - 1)  # (clock, step) of the last progress line
+    reported = (time.perf_counter(), int(ints[_kernels.I_STEP]) - 1)  # (clock, step) of the last line
     pool = numba.get_num_threads()  # (the caller's: generate_packing(threads=))
     limit = 8  # steps a chunk: doubled or halved towards 0.05-0.2 s a call
     code = _kernels.REBUILD
@@ -342,13 +354,8 @@ def _fire_steps(pos, radii, cell, p_target, ftol, max_steps, progress=None,
             limit = limit * 2 if took < 0.05 else (max(1, limit // 2) if took > 0.2 else limit)
         # (also between a rebuild's chunks: a compaction far from jamming rebuilds often)
         if progress is not None and time.perf_counter() >= next_report:  # (every second)
-            now, step = time.perf_counter(), int(ints[_kernels.I_STEP]) - 1
-            rate = (step - reported[1]) / (now - reported[0]) if now > reported[0] else 0.0
-            reported = (now, step)
-            next_report = now + 1.0
-            s_err = fs[_kernels.F_S_ERR:]
-            progress(f"structure: step {step} ({rate:,.0f} steps/s), reduced pressure "
-                     f"{p_target + sum(s_err[a * d + a] for a in range(d)) / d:.3e}")
+            reported = _structure_line(progress, reported, ints, fs, p_target, d)
+            next_report = reported[0] + 1.0
     sig = fs[_kernels.F_S_ERR:].reshape(d, d) + p_target * np.eye(d)
     if resume is not None:
         resume.update(v=state_v, dt=float(fs[_kernels.F_DT]), alpha=float(fs[_kernels.F_ALPHA]),
