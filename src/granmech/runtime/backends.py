@@ -88,9 +88,14 @@ class DaskBackend:
                                        else None)
         if method:
             settings["distributed.worker.multiprocessing-method"] = method
+        # (the worker processes log to their own stderr, the terminal's: below CRITICAL
+        # nothing of theirs is shown.  A task's error comes back through its future and a
+        # lost worker through ``lost``; what else a worker logs at ERROR is the shutdown's
+        # race -- "Failed to communicate with scheduler during heartbeat", seen once in a
+        # full test suite on a sweep that had computed both its cases)
         with dask.config.set(settings):
             cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+                                   dashboard_address=None, silence_logs=logging.CRITICAL)
         return Client(cluster), cluster
 
     def map_unordered(self, fn, tasks: list, lost=None, shared=None):
