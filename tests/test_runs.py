@@ -629,9 +629,9 @@ def test_the_progress_line_gives_the_rate_and_the_time_left():
     from the fraction of the path done, the time left (elapsed x (1 - done) / done)."""
     from granmech.runs.loading import pace_text
 
-    assert pace_text("steps", 30_000, 1.5, 0.25, 100.0) == "20,000 steps/s, 1:40 elapsed, ~5:00 left"
-    assert pace_text("steps", 10, 1.0, 0.5, 4000.0) == "10 steps/s, 1:06:40 elapsed, ~1:06:40 left"
+    assert pace_text("steps", 30_000, 1.5, 0.25, 100.0) == "20,000 steps/s, 1m40s elapsed, ~5m00s left"
+    assert pace_text("steps", 10, 1.0, 0.5, 4000.0) == "10 steps/s, 66m40s elapsed, ~66m40s left"
     # Newton counts iterations (no rate); a path done, or not begun, has no time left
-    assert pace_text("iterations", 12, 3.0, 0.5, 61.0) == "1:01 elapsed, ~1:01 left"
-    assert pace_text("steps", 100, 1.0, 1.0, 59.6) == "100 steps/s, 1:00 elapsed"
-    assert pace_text("steps", 0, 0.0, 0.0, 0.0) == "0:00 elapsed"
+    assert pace_text("iterations", 12, 3.0, 0.5, 61.0) == "1m01s elapsed, ~1m01s left"
+    assert pace_text("steps", 100, 1.0, 1.0, 59.6) == "100 steps/s, 1m00s elapsed"
+    assert pace_text("steps", 0, 0.0, 0.0, 0.0) == "0s elapsed"

@@ -228,7 +228,7 @@ def _ensemble(out: str, seeds: list[int], quick: bool, particles: int | None, en
               resume: bool, progress, load_step_scale: float, at_paper_z: bool, settings: dict) -> dict:
     """:func:`reproduce_seeds` in its claimed, locked folder."""
     from ..runtime.folders import sub_flags
-    from .sweep import _clock
+    from ..runtime.progress import clock
 
     say = progress or (lambda message, fraction=None: None)
     t0 = time.time()
@@ -254,7 +254,7 @@ def _ensemble(out: str, seeds: list[int], quick: bool, particles: int | None, en
                 summaries[seed] = _finished(seed_folder(out, seed), settings)
                 if summaries[seed] is None:  # (a study that ended without its summary or report)
                     failed[seed] = "its study ended without summary.json and report.html of these settings"
-            say(f"seed {seed}: {result['status']} ({_clock(result.get('seconds', math.nan))}); {k} of {len(tasks)} "
+            say(f"seed {seed}: {result['status']} ({clock(result.get('seconds', math.nan))}); {k} of {len(tasks)} "
                 f"done", k / len(tasks))
         if failed:
             seed, error = next(iter(failed.items()))

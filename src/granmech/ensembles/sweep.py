@@ -39,6 +39,7 @@ from ..runs.schema import REQUIRED, Key, show_value
 from ..runtime.csvfiles import write_rows
 from ..errors import GranmechError
 from ..runtime.locking import folder_lock
+from ..runtime.progress import clock
 from .sweep_file import BASE_KEYS, OUTPUT_KEYS, Sweep
 from ..runtime.backends import SerialBackend
 from .tasks import lost_result, run_case
@@ -110,13 +111,6 @@ def _done(record: dict | None) -> bool:
     return record is not None and record.get("status") in ("ok", "error")
 
 
-def _clock(seconds: float) -> str:
-    if not math.isfinite(seconds):
-        return "?"
-    seconds = round(seconds)
-    return f"{seconds // 60}m{seconds % 60:02d}s" if seconds >= 60 else f"{seconds}s"
-
-
 def run_sweep(sweep: Sweep, backend=None, resume: bool = False, progress=None) -> SweepOutcome:
     """Run every case of ``sweep`` not finished yet; write the case files, the tables
     and the figures into ``sweep.folder``.
@@ -179,7 +173,7 @@ def _run_sweep(sweep: Sweep, backend, resume: bool, progress) -> SweepOutcome:
                 elapsed = time.perf_counter() - t0
                 eta = elapsed / computed * (len(todo) - computed)
                 progress(f"sweep: {skipped + computed}/{total} cases done, {failed} failed, elapsed "
-                         f"{_clock(elapsed)}, ETA {_clock(eta)}", (skipped + computed) / max(total, 1))
+                         f"{clock(elapsed)}, ETA {clock(eta)}", (skipped + computed) / max(total, 1))
     finally:
         files = write_outputs(sweep, records)
     errors = [records[c.id]["error"] for c in sweep.cases if records.get(c.id, {}).get("status") not in (None, "ok")]

@@ -26,6 +26,7 @@ from .schema import STRAIN_INCREMENTS, Interval, Key, _bad, _field_key, check_va
 from ..mechanics.kinematics import macro_basis, macro_coordinates
 from ..engines.newton import IncrementSolver
 from ..mechanics.system import Control, Increment, SystemState, stress_ratio
+from ..runtime.progress import clock
 from ..runtime.threads import one_blas_thread
 
 
@@ -417,14 +418,6 @@ def _confinement_ended(path: CompressionPath, ds: DriverState, ss: SystemState) 
     return False
 
 
-def _clock(seconds: float) -> str:
-    """``m:ss``, or ``h:mm:ss`` from an hour."""
-    s = int(round(seconds))
-    h, s = divmod(s, 3600)
-    m, s = divmod(s, 60)
-    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
-
-
 def pace_text(work: str, count: int, seconds: float, done: float, elapsed: float) -> str:
     """The rate part of a progress line: for the relaxation engine the steps per second
     since the last line (``count`` steps, halved and landing tries included, in
@@ -433,9 +426,9 @@ def pace_text(work: str, count: int, seconds: float, done: float, elapsed: float
     parts = []
     if work == "steps" and seconds > 0 and count > 0:
         parts.append(f"{count / seconds:,.0f} steps/s")
-    parts.append(f"{_clock(elapsed)} elapsed")
+    parts.append(f"{clock(elapsed)} elapsed")
     if 0 < done < 1:
-        parts.append(f"~{_clock(elapsed * (1 - done) / done)} left")
+        parts.append(f"~{clock(elapsed * (1 - done) / done)} left")
     return ", ".join(parts)
 
 
